@@ -155,8 +155,8 @@ impl GuidanceRepr {
         let applied = APPLIED.check_raw(i64::from(p.raw_applied()))?;
         let agent = AGENT.check_raw(i64::from(p.raw_agent()))?;
         Ok(Self {
-            applied_angle_deg: APPLIED.physical(applied) as f32,
-            agent_angle_deg: AGENT.physical(agent) as f32,
+            applied_angle_deg: APPLIED.physical(applied),
+            agent_angle_deg: AGENT.physical(agent),
             intervention: flags & FLAG_INTERVENTION != 0,
             authority,
             transferring: flags & FLAG_TRANSFERRING != 0,
@@ -172,8 +172,8 @@ impl GuidanceRepr {
     #[allow(clippy::cast_possible_truncation)]
     pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, p: &mut Guidance<T>) -> Result<(), EncodeError> {
         check_buffer(Message::Guidance, GUIDANCE.len, p.buffer.as_ref().len())?;
-        let applied = APPLIED.raw_from(f64::from(self.applied_angle_deg))? as i16;
-        let agent = AGENT.raw_from(f64::from(self.agent_angle_deg))? as i16;
+        let applied = APPLIED.raw_from(self.applied_angle_deg)? as i16;
+        let agent = AGENT.raw_from(self.agent_angle_deg)? as i16;
         let buf = p.buffer.as_mut();
         let mut flags = byte(buf, field::COUNTER_FLAGS) & 0x0F;
         flags |= self.authority.code() << AUTHORITY_SHIFT;

@@ -254,11 +254,11 @@ pub enum EncodeError {
         /// Field (DBC signal name).
         field: &'static str,
         /// Value given.
-        value: f64,
+        value: f32,
         /// Smallest encodable value.
-        min: f64,
+        min: f32,
         /// Largest encodable value.
-        max: f64,
+        max: f32,
         /// Physical unit.
         unit: &'static str,
     },
@@ -286,7 +286,7 @@ pub enum EncodeError {
 pub(crate) struct Signal {
     pub message: Message,
     pub name: &'static str,
-    pub scale: f64,
+    pub scale: f32,
     pub min_raw: i64,
     pub max_raw: i64,
     pub unit: &'static str,
@@ -307,19 +307,21 @@ impl Signal {
         }
     }
 
-    #[allow(clippy::cast_precision_loss)] // |raw| < 2^32
-    pub(crate) fn physical(&self, raw: i64) -> f64 {
-        raw as f64 * self.scale
+    /// Raw values are at most 16 bits, so exact in f32 (the ECU's FPU is
+    /// single precision).
+    #[allow(clippy::cast_precision_loss)]
+    pub(crate) fn physical(&self, raw: i64) -> f32 {
+        raw as f32 * self.scale
     }
 
     /// Rounds to the nearest raw step (ties away from zero) and checks range.
     #[allow(clippy::cast_precision_loss, clippy::cast_possible_truncation)]
-    pub(crate) fn raw_from(&self, value: f64) -> Result<i64, EncodeError> {
+    pub(crate) fn raw_from(&self, value: f32) -> Result<i64, EncodeError> {
         if !value.is_finite() {
             return Err(EncodeError::NotFinite { message: self.message, field: self.name });
         }
-        let raw = libm::round(value / self.scale);
-        if raw < self.min_raw as f64 || raw > self.max_raw as f64 {
+        let raw = libm::roundf(value / self.scale);
+        if raw < self.min_raw as f32 || raw > self.max_raw as f32 {
             return Err(EncodeError::OutOfRange {
                 message: self.message,
                 field: self.name,

@@ -131,7 +131,7 @@ impl ObservationRepr {
                 message: Message::Observation,
                 field: "FeatureCount",
                 #[allow(clippy::cast_precision_loss)]
-                value: features.len() as f64,
+                value: features.len() as f32,
                 min: 0.0,
                 max: 28.0,
                 unit: "features",
@@ -139,7 +139,7 @@ impl ObservationRepr {
         )?;
         let mut all = [0.0_f32; MAX_FEATURES];
         for (slot, &v) in all.iter_mut().zip(features) {
-            FEATURE.raw_from(f64::from(v))?;
+            FEATURE.raw_from(v)?;
             *slot = v;
         }
         Ok(Self { layout, step, episode_start: false, terminal: false, count, features: all })
@@ -182,7 +182,7 @@ impl ObservationRepr {
         for (k, slot) in features.iter_mut().enumerate() {
             let raw = p.raw_feature(k);
             if k < usize::from(count) {
-                *slot = FEATURE.physical(i64::from(raw)) as f32;
+                *slot = FEATURE.physical(i64::from(raw));
             } else if raw != 0 {
                 return Err(DecodeError::Reserved {
                     message: Message::Observation,
@@ -211,7 +211,7 @@ impl ObservationRepr {
         let mut raw = [0_i16; MAX_FEATURES];
         let count = usize::from(self.count).min(MAX_FEATURES);
         for (r, &v) in raw.iter_mut().zip(self.features.iter()).take(count) {
-            *r = FEATURE.raw_from(f64::from(v))? as i16;
+            *r = FEATURE.raw_from(v)? as i16;
         }
         let buf = p.buffer.as_mut();
         let mut flags = byte(buf, field::COUNTER_FLAGS) & 0x0F;

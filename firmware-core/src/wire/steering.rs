@@ -175,8 +175,8 @@ impl SteeringRepr {
         let angle = ANGLE.check_raw(i64::from(p.raw_angle()))?;
         let rate = RATE.check_raw(i64::from(p.raw_rate()))?;
         Ok(Self {
-            angle_deg: ANGLE.physical(angle) as f32,
-            rate_dps: RATE.physical(rate) as f32,
+            angle_deg: ANGLE.physical(angle),
+            rate_dps: RATE.physical(rate),
             angle_valid: p.angle_valid(),
             rate_valid: p.rate_valid(),
         })
@@ -191,8 +191,8 @@ impl SteeringRepr {
     pub fn emit<T: AsRef<[u8]> + AsMut<[u8]>>(&self, p: &mut Steering<T>) -> Result<(), EncodeError> {
         check_buffer(Message::Steering, STEERING.len, p.buffer.as_ref().len())?;
         // Ranges are within i16 (checked by the signals' limits).
-        let angle = ANGLE.raw_from(f64::from(self.angle_deg))? as i16;
-        let rate = RATE.raw_from(f64::from(self.rate_dps))? as i16;
+        let angle = ANGLE.raw_from(self.angle_deg)? as i16;
+        let rate = RATE.raw_from(self.rate_dps)? as i16;
         p.set_flags(self.angle_valid, self.rate_valid);
         p.set_raw_angle(angle);
         p.set_raw_rate(rate);

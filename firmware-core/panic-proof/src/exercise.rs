@@ -1,0 +1,272 @@
+//! Calls every public entry point of firmware-core with opaque inputs.
+
+use core::hint::black_box;
+use firmware_core::authority::{Authority, AuthoritySwitch, Faults, SwitchConfig};
+use firmware_core::control::ControlCore;
+use firmware_core::crc::{crc32, crc8_h2f, Crc32, Crc8H2f};
+use firmware_core::detector::{AngleRule, DetectorConfig, HandwheelSample, InterventionDetector};
+use firmware_core::e2e::{compute_crc, protect_with_counter, verify, DataIdList, Protector, Receiver};
+use firmware_core::units;
+use firmware_core::wire::{
+    self, classic_payload, fd_dlc, fd_payload, raw_id, ClassicFrame, FdFrame, FdFrameBuf, Frame, Guidance,
+    GuidanceRepr, Message, Observation, ObservationRepr, PolicyFaults, PolicyStatus, PolicyStatusRepr, Steering,
+    SteeringRepr, MESSAGES,
+};
+
+/// Opaque input bytes: 64 bytes of frame data and the floats below.
+static BYTES: [u8; 64] = [
+    0x3C, 0x11, 0x85, 0xFF, 0xE8, 0x03, 0x00, 0x00, 0x01, 0x02, 0x03, 0x04, 0x05, 0x06, 0x07, 0x08, 0xFF, 0xFE, 0x80,
+    0x7F, 0x00, 0x10, 0x20, 0x30, 0x40, 0x50, 0x60, 0x70, 0x80, 0x90, 0xA0, 0xB0, 0xC0, 0xD0, 0xE0, 0xF0, 0x0F, 0x1E,
+    0x2D, 0x3C, 0x4B, 0x5A, 0x69, 0x78, 0x87, 0x96, 0xA5, 0xB4, 0xC3, 0xD2, 0xE1, 0xF0, 0x00, 0x00, 0x00, 0x00, 0x11,
+    0x22, 0x33, 0x44, 0x55, 0x66, 0x77, 0x88,
+];
+static FLOATS: [f32; 8] = [0.0, -12.3, 450.0, f32::NAN, f32::INFINITY, 0.75, -1.0e30, 1.0e-30];
+
+struct Mix(u32);
+
+impl Mix {
+    fn add(&mut self, v: u32) {
+        self.0 = self.0.rotate_left(5) ^ black_box(v);
+    }
+    fn flag(&mut self, b: bool) {
+        self.add(u32::from(b));
+    }
+    fn f(&mut self, x: f32) {
+        self.add(x.to_bits());
+    }
+}
+
+// Arrays, not slices: the contents are opaque but the lengths are known, so
+// the exercise's own constant indexing has no bounds check to leave a panic.
+fn bytes() -> &'static [u8; 64] {
+    black_box(&BYTES)
+}
+
+fn floats() -> &'static [f32; 8] {
+    black_box(&FLOATS)
+}
+
+/// Runs everything; the result depends on every call.
+pub fn all() -> u32 {
+    let mut m = Mix(0);
+    units_and_crc(&mut m);
+    e2e(&mut m);
+    frames(&mut m);
+    control(&mut m);
+    #[cfg(feature = "canary")]
+    {
+        // A reachable bounds-check panic: the proof's link must fail.
+        let v: &[u8] = black_box(&BYTES[..]);
+        m.add(u32::from(v[usize::from(v[0])]));
+    }
+    m.0
+}
+
+fn units_and_crc(m: &mut Mix) {
+    for &x in floats() {
+        m.f(units::alpha_from_angle_deg(x));
+        m.f(units::alpha_from_angle_deg_saturating(x).unwrap_or(-1.0));
+        m.f(units::angle_deg_from_alpha(x));
+        m.f(units::alpha_rate_from_dps(x));
+        m.f(units::clamp_finite(x, black_box(0.0), black_box(1.0)));
+        m.f(units::clamp_finite(x, black_box(1.0), black_box(0.0)));
+        let us = units::us_from_s(x);
+        m.add(us as u32);
+        m.add(units::s_from_us(us).to_bits() as u32);
+    }
+    let b = bytes();
+    m.add(u32::from(crc8_h2f(b)));
+    let b = &b[..];
+    m.add(u32::from(Crc8H2f::default().update(b).update(b).finish()));
+    m.add(crc32(b));
+    m.add(Crc32::default().update(b).finish());
+}
+
+fn e2e(m: &mut Mix) {
+    let ids = DataIdList::sequential(black_box(0x10));
+    m.add(u32::from(ids.for_counter(black_box(200))));
+    let b = bytes();
+    m.add(u32::from(compute_crc(b, &ids).unwrap_or(0)));
+    let mut buf = [0_u8; 64];
+    let n = usize::from(black_box(b[0])) % 65;
+    buf[..n].copy_from_slice(&b[..n]);
+    let mut p = Protector::new(ids);
+    p.set_next_counter(black_box(17));
+    m.add(u32::from(p.next_counter()));
+    m.add(u32::from(p.protect(&mut buf[..n]).unwrap_or(99)));
+    m.flag(protect_with_counter(&mut buf[..n], &ids, black_box(3)).is_ok());
+    m.add(u32::from(verify(&buf[..n], &ids, black_box(8)).unwrap_or(0xEE)));
+    for spec in MESSAGES {
+        let mut rx = Receiver::new(spec.receiver_config());
+        for k in 0..(black_box(40_usize)) {
+            let off = k % 16;
+            let frame = if k % 7 == 3 { None } else { b.get(off..off + spec.len.min(48)) };
+            let s = rx.check(frame);
+            m.flag(s.is_usable());
+        }
+        rx.reset();
+        m.add(rx.stats().ok ^ rx.stats().no_new_data ^ rx.stats().timeouts);
+        m.add(u32::from(rx.last_counter().unwrap_or(16)));
+        m.add(rx.config().length as u32);
+        m.add(raw_id(spec.can_id()));
+        m.add(u32::from(spec.message.name().len() as u8));
+        m.add(spec.message.spec().period_us);
+    }
+}
+
+fn frames(m: &mut Mix) {
+    let b = bytes();
+    let len8 = usize::from(black_box(b[1]) & 0x0F).min(8);
+    let Some(id) = wire::StandardId::new(black_box(0x0C1)) else { return };
+    let classic = <ClassicFrame as Frame>::new(id, &b[..len8]);
+    let remote = ClassicFrame::new_remote(id, len8);
+    let fd = <FdFrameBuf as FdFrame>::new(id, &b[..usize::from(b[2] & 0x3F)]).map(|f| f.with_brs(true));
+    m.add(u32::from(fd_dlc(usize::from(b[3])).unwrap_or(0xF0)));
+
+    // Every message: view accessors, parse, emit, to_frame, from_frame.
+    if let Some(f) = classic.as_ref().or(remote.as_ref()) {
+        m.flag(f.is_extended() || f.is_remote_frame());
+        m.add(f.dlc() as u32);
+        m.add(raw_id(f.id()));
+        m.flag(classic_payload(&wire::STEERING, f).is_ok());
+        m.flag(SteeringRepr::from_frame(f).is_ok());
+        m.flag(GuidanceRepr::from_frame(f).is_ok());
+    }
+    if let Some(f) = fd.as_ref() {
+        m.flag(f.is_brs() ^ f.is_esi());
+        m.add(raw_id(f.id()));
+        m.flag(fd_payload(&wire::OBSERVATION, f).is_ok());
+        m.flag(ObservationRepr::from_frame(f).is_ok());
+        m.flag(PolicyStatusRepr::from_frame(f).is_ok());
+    }
+
+    let v = Steering::new_unchecked(&b[..8]);
+    m.add(u32::from(v.crc() ^ v.counter()) ^ u32::from(v.raw_angle() as u16) ^ u32::from(v.raw_rate() as u16));
+    m.flag(v.angle_valid() ^ v.rate_valid());
+    m.flag(Steering::new_checked(&b[..len8]).is_ok());
+    let steering = SteeringRepr::parse(&v).unwrap_or(SteeringRepr {
+        angle_deg: floats()[1],
+        rate_dps: floats()[2],
+        angle_valid: true,
+        rate_valid: false,
+    });
+    let mut out = [0_u8; 64];
+    let mut sv = Steering::new_unchecked(&mut out[..8]);
+    m.flag(steering.emit(&mut sv).is_ok());
+    sv.set_raw_angle(black_box(-5));
+    sv.set_raw_rate(black_box(7));
+    m.add(u32::from(sv.into_inner()[2]));
+    let mut p = Protector::new(wire::STEERING.data_ids);
+    m.flag(steering.to_frame::<ClassicFrame>(&mut p).is_ok());
+    let bad = SteeringRepr { angle_deg: floats()[3], ..steering };
+    m.flag(bad.to_frame::<ClassicFrame>(&mut p).is_ok());
+
+    let g = Guidance::new_unchecked(&b[..8]);
+    m.add(
+        u32::from(g.counter() ^ g.raw_faults() ^ g.step()) ^ u32::from(g.raw_applied() as u16 ^ g.raw_agent() as u16),
+    );
+    m.flag(Guidance::new_checked(&b[..len8]).is_ok());
+    if let Ok(r) = GuidanceRepr::parse(&g) {
+        m.flag(r.emit(&mut Guidance::new_unchecked(&mut out[..8])).is_ok());
+        m.flag(r.to_frame::<ClassicFrame>(&mut Protector::new(wire::GUIDANCE.data_ids)).is_ok());
+    }
+
+    let o = Observation::new_unchecked(&b[..]);
+    m.add(u32::from(o.counter() ^ o.layout() ^ o.raw_count()) ^ o.step() ^ u32::from(o.raw_feature(3) as u16));
+    m.flag(Observation::new_checked(&b[..usize::from(b[2]).min(64)]).is_ok());
+    if let Ok(r) = ObservationRepr::parse(&o) {
+        m.add(r.features().len() as u32);
+    }
+    let n = usize::from(black_box(b[9]) % 32);
+    let feats = [floats()[5]; 32];
+    if let Ok(mut r) = ObservationRepr::new(b[2], u32::from(b[3]), &feats[..n]) {
+        r.episode_start = true;
+        m.flag(r.emit(&mut Observation::new_unchecked(&mut out[..])).is_ok());
+        m.flag(r.to_frame::<FdFrameBuf>(&mut Protector::new(wire::OBSERVATION.data_ids)).is_ok());
+    }
+
+    let s = PolicyStatus::new_unchecked(&b[..16]);
+    m.add(s.weights_id() ^ u32::from(s.format_version()) ^ s.weights_crc() ^ u32::from(s.inference_time_us()));
+    m.add(u32::from(s.counter()));
+    m.flag(PolicyStatus::new_checked(&b[..len8]).is_ok());
+    let faults = PolicyFaults::from_bits(b[4] & 0x0F).unwrap_or(PolicyFaults::NONE) | PolicyFaults::OVERRUN;
+    m.flag(faults.contains(PolicyFaults::NO_POLICY));
+    let r = PolicyStatusRepr::parse(&s).unwrap_or(PolicyStatusRepr {
+        loaded: true,
+        weights_id: 1,
+        format_version: 1,
+        weights_crc: 2,
+        inference_time_us: 3,
+        faults,
+    });
+    m.flag(r.emit(&mut PolicyStatus::new_unchecked(&mut out[..16])).is_ok());
+    m.flag(r.to_frame::<FdFrameBuf>(&mut Protector::new(wire::POLICY_STATUS.data_ids)).is_ok());
+    m.add(u32::from(Message::PolicyStatus.name().len() as u8));
+}
+
+fn control(m: &mut Mix) {
+    let f = floats();
+    let b = bytes();
+    let rule = if b[0] & 1 == 0 { Some(AngleRule::default()) } else { None };
+    let dcfg = DetectorConfig { angle_rule: rule, activate_rate_dps: f[5] * 200.0, ..DetectorConfig::PAPER };
+    m.flag(dcfg.validate().is_ok());
+    m.f(DetectorConfig::rate_dps_from_paper(f[5], f[1]));
+    let scfg = SwitchConfig { transfer_rate_limit_dps: Some(f[2]), ..SwitchConfig::PAPER };
+    m.flag(scfg.validate().is_ok());
+
+    if let Ok(mut d) = InterventionDetector::<16>::new(dcfg) {
+        for (k, &byte) in b.iter().enumerate() {
+            let t = (k as u64) * u64::from(byte);
+            let det = d.update(HandwheelSample { timestamp_us: t, angle_deg: f[k % 8] }, Some(f[(k + 3) % 8]));
+            m.flag(det.intervention);
+            m.f(det.rate_dps.unwrap_or(0.0));
+            m.flag(det.event.is_some() ^ det.rejected.is_some() ^ det.gap_reset);
+        }
+        m.flag(d.manual_release(black_box(5)).is_some());
+        m.flag(d.is_active());
+        m.add(d.stats().samples);
+        m.f(d.last_sample().map_or(0.0, |s| s.angle_deg));
+        m.f(d.config().release_rate_dps);
+        d.reset();
+    }
+
+    if let Ok(mut s) = AuthoritySwitch::new(scfg) {
+        for (k, &byte) in b.iter().enumerate() {
+            let t = (k as u64) * 10_000 + u64::from(byte);
+            m.flag(s.human_sample(t, f[k % 8]).is_ok());
+            m.flag(s.agent_command(t, f[(k + 5) % 8]).is_ok());
+            if byte & 4 != 0 {
+                s.human_input_fault();
+            }
+            let out = s.step(t, byte & 1 != 0);
+            m.f(out.alpha);
+            m.f(out.angle_deg);
+            m.add(u32::from(out.authority.code()) ^ u32::from(out.faults.bits()));
+            m.flag(out.transferring ^ out.intervention);
+            let g = GuidanceRepr::from_output(&out, Faults::POLICY_FAULT, byte);
+            m.flag(g.to_frame::<ClassicFrame>(&mut Protector::new(wire::GUIDANCE.data_ids)).is_ok());
+        }
+        m.f(s.agent_alpha().unwrap_or(0.0));
+        m.add(u32::from(s.authority().code()));
+        m.f(s.config().alpha_high);
+    }
+    m.add(u32::from(Authority::from_code(b[5] & 3).map_or(9, Authority::code)));
+    let faults = Faults::from_bits(b[6]).unwrap_or(Faults::NONE) | Faults::AGENT_STALE;
+    m.flag(faults.contains(Faults::ALL) || faults.is_empty());
+
+    if let Ok(mut c) = ControlCore::<16>::new(dcfg, scfg) {
+        for (k, &byte) in b.iter().enumerate() {
+            let t = (k as u64) * 20_000;
+            let det = c.on_steering(HandwheelSample { timestamp_us: t, angle_deg: f[k % 8] * f32::from(byte) });
+            m.flag(det.intervention);
+            m.flag(c.on_agent(t, f[(k + 1) % 8]).is_ok());
+            if byte == 0x80 {
+                c.on_steering_fault();
+                m.flag(c.manual_release(t).is_some());
+            }
+            m.f(c.step(t).alpha);
+        }
+        m.flag(c.detector().is_active());
+        m.add(u32::from(c.switch().authority().code()));
+    }
+}
