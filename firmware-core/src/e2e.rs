@@ -417,6 +417,35 @@ mod tests {
         }
     }
 
+    /// The same for every hugdrl message at its own length (8, 16, 64 bytes)
+    /// and DataIDs, through the receiver: a flipped frame is never usable.
+    #[test]
+    fn every_single_bit_flip_is_rejected_for_every_message() {
+        for spec in crate::wire::MESSAGES {
+            let mut p = Protector::new(spec.data_ids);
+            for k in 0..16_u8 {
+                let mut f = [0_u8; 64];
+                let f = &mut f[..spec.len];
+                for (i, b) in f.iter_mut().enumerate().skip(2) {
+                    *b = (i as u8).wrapping_mul(31) ^ k;
+                }
+                p.protect(f).unwrap();
+                for bit in 0..spec.len * 8 {
+                    let mut rx = Receiver::new(spec.receiver_config());
+                    let mut g = [0_u8; 64];
+                    let g = &mut g[..spec.len];
+                    g.copy_from_slice(f);
+                    g[bit / 8] ^= 1 << (bit % 8);
+                    assert!(
+                        matches!(rx.check(Some(g)), E2eStatus::Error(E2eError::WrongCrc { .. })),
+                        "{}: flip of bit {bit} passed",
+                        spec.message
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn receiver_sequence_states() {
         let mut p = Protector::new(IDS);
