@@ -16,6 +16,23 @@ use crate::units::angle_deg_from_alpha;
 use crate::ConfigError;
 
 /// Detector + switch.
+///
+/// ```
+/// use firmware_core::{ControlCore, DetectorConfig, SwitchConfig, Authority};
+/// use firmware_core::detector::HandwheelSample;
+///
+/// let mut core: ControlCore = ControlCore::new(DetectorConfig::PAPER, SwitchConfig::PAPER)?;
+/// // 20 Hz: the wheel is still, then turns 10° in one step (200 °/s > 108 °/s).
+/// for (k, angle_deg) in [0.0, 0.0, 10.0].into_iter().enumerate() {
+///     let t_us = k as u64 * 50_000;
+///     core.on_steering(HandwheelSample { timestamp_us: t_us, angle_deg });
+///     core.on_agent(t_us, 0.5)?;
+///     let out = core.step(t_us);
+///     assert_eq!(out.intervention, k == 2);
+/// }
+/// assert_eq!(core.switch().authority(), Authority::Human);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 #[derive(Clone, Debug)]
 pub struct ControlCore<const N: usize = DEFAULT_HISTORY> {
     detector: InterventionDetector<N>,
