@@ -1,10 +1,12 @@
 //! # host
 //!
-//! The hugdrl trainer and the `hugdrl` CLI live here: the driving simulator,
-//! simulated participants, TD3/Hug-DRL and its baselines on candle-core,
-//! evaluation, int8 export and fine-tuning from CAN logs. They run the
-//! control path of `firmware-core` (intervention detector and authority
-//! switch) exactly as the ECU does.
-//!
-//! This crate holds no code yet: the simulator and trainer issues fill it.
-//! Its place in the workspace is fixed so that the layout and CI are final.
+//! The hugdrl trainer side: the driving simulator ([`sim`]), simulated
+//! participants ([`human`]) and the human-in-the-loop chain that joins them
+//! with firmware-core's detector and authority switch ([`guided`]). The
+//! trainer (TD3/Hug-DRL and baselines), evaluation and export come next.
+
+pub mod guided;
+pub mod human;
+pub mod io;
+pub mod rng;
+pub mod sim;

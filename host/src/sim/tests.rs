@@ -1,0 +1,216 @@
+use super::observe::category;
+use super::*;
+
+fn env(k: usize, config: SimConfig) -> Env {
+    Env::new(Scenario::built_in(k).unwrap(), config).unwrap()
+}
+
+fn run(env: &mut Env, seed: u64, policy: impl Fn(&World) -> f64) -> (Vec<(f64, f64, f64)>, Option<Outcome>, f64) {
+    env.reset(seed);
+    let mut path = Vec::new();
+    let mut ret = 0.0;
+    loop {
+        let a = policy(env.world());
+        let s = env.step(a).unwrap();
+        ret += s.reward;
+        let e = env.world().ego;
+        path.push((e.x_m, e.y_m, e.heading_rad));
+        if s.terminated || s.truncated {
+            return (path, s.info.outcome, ret);
+        }
+    }
+}
+
+/// A lane-keeping P controller, for tests.
+fn keep_lane(w: &World, y_ref: f64) -> f64 {
+    let steer_deg = (-(w.ego.y_m - y_ref) * 12.0 - w.ego.heading_rad.to_degrees() * 6.0).clamp(-135.0, 135.0);
+    0.5 - steer_deg / 270.0
+}
+
+#[test]
+fn straight_road_straight_action_succeeds() {
+    let mut e = env(1, SimConfig { randomise_spawn: false, ..SimConfig::default() });
+    let (path, outcome, _) = run(&mut e, 0, |_| 0.5);
+    assert_eq!(outcome, Some(Outcome::Success));
+    assert!(path.iter().all(|&(_, y, h)| y == -1.75 && h == 0.0), "straight stays straight");
+    let st = e.episode_stats();
+    assert!(st.success && st.mean_abs_yaw_rate_rps == 0.0 && st.mean_abs_lat_acc_mps2 == 0.0);
+}
+
+#[test]
+fn same_seed_same_episode_different_seed_different_spawn() {
+    let mut a = env(0, SimConfig::default());
+    let mut b = env(0, SimConfig::default());
+    let p = |w: &World| keep_lane(w, -1.75) + 0.01 * (w.step % 7) as f64;
+    let ra = run(&mut a, 42, p);
+    let rb = run(&mut b, 42, p);
+    assert_eq!(ra.0, rb.0);
+    assert_eq!(ra.2.to_bits(), rb.2.to_bits());
+    let mut ia = Box::new([0.0; IMAGE_LEN]);
+    let mut ib = Box::new([0.0; IMAGE_LEN]);
+    a.render_image(&mut ia);
+    b.render_image(&mut ib);
+    assert_eq!(ia, ib, "identical images");
+    a.reset(43);
+    b.reset(42);
+    assert_ne!(a.world().ego.y_m, b.world().ego.y_m);
+}
+
+#[test]
+fn driving_straight_into_a_parked_car_is_a_collision() {
+    let mut e = env(0, SimConfig { randomise_spawn: false, ..SimConfig::default() });
+    let (path, outcome, ret) = run(&mut e, 0, |w| keep_lane(w, -1.75));
+    assert_eq!(outcome, Some(Outcome::CollisionVehicle));
+    let x = path.last().unwrap().0;
+    // Car 0 at 30 m (4.8 m long), ego 4.7 m long: contact at x ≈ 30 − 2.4 − 2.35.
+    assert!((x - 25.25).abs() < 0.3, "contact at {x}");
+    assert!(ret < -10.0, "failure cost τ4 = 10");
+}
+
+#[test]
+fn leaving_the_road_and_time_limit() {
+    let mut e = env(1, SimConfig { randomise_spawn: false, ..SimConfig::default() });
+    let (_, outcome, _) = run(&mut e, 0, |_| 0.0);
+    assert_eq!(outcome, Some(Outcome::OffRoad));
+    // Scenario 3 has a 1 m/s car in the right lane... use a custom scenario:
+    // the ego weaving forever in an empty road until the time limit.
+    let text = Scenario::built_in_text(1).unwrap().replace("finish_x_m = 150.0", "finish_x_m = 1000.0");
+    let s = Scenario::from_toml(&text, "long").unwrap();
+    let mut e = Env::new(s, SimConfig { randomise_spawn: false, ..SimConfig::default() }).unwrap();
+    e.reset(0);
+    let mut last = None;
+    for _ in 0..e.max_steps() {
+        let st = e.step(0.5).unwrap();
+        last = Some(st);
+        if st.terminated || st.truncated {
+            break;
+        }
+    }
+    let st = last.unwrap();
+    assert!(st.truncated && !st.terminated, "time limit is truncation, not termination");
+    assert_eq!(st.info.outcome, Some(Outcome::TimeLimit));
+    assert_eq!(st.info.step, e.max_steps());
+}
+
+#[test]
+fn control_rate_does_not_change_the_physics() {
+    let cfg20 = SimConfig { randomise_spawn: false, ..SimConfig::default() };
+    let cfg50 = SimConfig { control_hz: TEST_HZ, ..cfg20 };
+    let mut a = env(1, cfg20);
+    let mut b = env(1, cfg50);
+    assert_eq!((a.substeps(), b.substeps()), (5, 2));
+    // The same α for 1 s: 20 steps at 20 Hz, 50 at 50 Hz.
+    for _ in 0..20 {
+        a.step(0.45).unwrap();
+    }
+    for _ in 0..50 {
+        b.step(0.45).unwrap();
+    }
+    let (ea, eb) = (a.world().ego, b.world().ego);
+    assert!((ea.x_m - eb.x_m).abs() < 1e-9 && (ea.y_m - eb.y_m).abs() < 1e-9);
+    assert!(SimConfig { control_hz: 30.0, ..cfg20 }.substeps().is_err());
+    assert!(a.step(1.5).is_err() && a.step(f64::NAN).is_err());
+}
+
+#[test]
+fn pedestrians_cross_when_the_ego_approaches() {
+    let mut e = env(5, SimConfig { randomise_spawn: false, ..SimConfig::default() });
+    e.reset(3);
+    let p0 = e.world().pedestrians[0];
+    assert_eq!(p0.phase, PedPhase::Waiting);
+    let mut walked = false;
+    for _ in 0..200 {
+        if e.step(keep_lane(e.world(), -1.75)).unwrap().terminated {
+            break;
+        }
+        let p = e.world().pedestrians[0];
+        if p.phase == PedPhase::Walking {
+            walked = true;
+            assert!(p.body.x_m - e.world().ego.x_m <= 25.0 + 1.0);
+        }
+    }
+    assert!(walked);
+}
+
+#[test]
+fn vector_observation_sees_the_obstacles() {
+    let mut e = env(0, SimConfig { randomise_spawn: false, ..SimConfig::default() });
+    e.reset(0);
+    let mut v = [0.0_f32; OBS_DIM];
+    e.observe_vector(&mut v);
+    assert!((v[0] + 1.75).abs() < 1e-6 && v[2] == 5.0);
+    assert!((v[6] - 0.8).abs() < 1e-5, "right edge distance");
+    assert_eq!(v[7], 1.0);
+    assert!((v[8] - 30.0).abs() < 1e-5 && v[9].abs() < 1e-5, "car 0 straight ahead at 30 m");
+    assert!((v[10] + 5.0).abs() < 1e-5, "closing at 5 m/s");
+    assert!((v[13] - 57.0).abs() < 1e-5 && (v[14] - 3.5).abs() < 1e-5, "car 1 in the left lane");
+    assert!(v.iter().all(|x| x.abs() < 128.0), "fits Q7.8");
+}
+
+#[test]
+fn semantic_image_shows_road_ego_and_vehicles() {
+    let mut e = env(0, SimConfig { randomise_spawn: false, ..SimConfig::default() });
+    e.reset(0);
+    for _ in 0..40 {
+        e.step(0.5).unwrap();
+    } // x = 10 m: car 0 is 20 m ahead.
+    let mut img = Box::new([0.0_f32; IMAGE_LEN]);
+    e.render_image(&mut img);
+    assert!(img.iter().all(|v| (0.0..=1.0).contains(v)));
+    let px = |r: usize, c: usize| img[r * IMAGE_COLS + c];
+    // Ego at rows 38..43 (4.5 m behind to 0), centre column 39/40.
+    assert_eq!(px(40, 40), category::EGO);
+    // Car 0: 20 m ahead (rows ≈ 17.6‥22.4), straight ahead.
+    assert_eq!(px(20, 40), category::VEHICLE);
+    // Road edge on the right: 1.75 m right of the ego → column ≈ 40 + 8.75.
+    assert_eq!(px(30, 52), category::OFF_ROAD);
+    assert_eq!(px(30, 45), category::ROAD);
+    // Left edge at 5.25 m left → column ≈ 40 − 26.
+    assert_eq!(px(30, 10), category::OFF_ROAD);
+    let count = |v: f32| img.iter().filter(|&&x| x == v).count();
+    assert!(count(category::VEHICLE) > 20 && count(category::MARKING) > 10);
+}
+
+#[test]
+fn reward_is_eq_14_to_18() {
+    let mut e = env(1, SimConfig { randomise_spawn: false, ..SimConfig::default() });
+    let s = e.step(0.5).unwrap();
+    // Centred in the right lane: d_right = 0.8 m, no front obstacle, α = 0.5.
+    let c = RewardConfig::default();
+    let side = -(1.0 - reward::f_sig(0.8, 2.0));
+    assert!((s.reward - c.tau_side * side).abs() < 1e-9, "{}", s.reward);
+    let pot = Env::new(
+        Scenario::built_in(1).unwrap(),
+        SimConfig {
+            randomise_spawn: false,
+            reward: RewardConfig { shaping: Shaping::Potential, ..c },
+            ..SimConfig::default()
+        },
+    );
+    let mut pot = pot.unwrap();
+    let s = pot.step(0.5).unwrap();
+    // Progress 0 → 0.4 m: F = 0.95·0.1·0.4 − 0.
+    assert!((s.info.terms.shaping - 0.95 * 0.1 * 0.4).abs() < 1e-9);
+    let mut ngu = Env::new(
+        Scenario::built_in(1).unwrap(),
+        SimConfig { reward: RewardConfig { shaping: Shaping::Ngu, ..c }, ..SimConfig::default() },
+    )
+    .unwrap();
+    assert!(ngu.step(0.5).unwrap().info.terms.shaping > 0.0);
+}
+
+#[test]
+fn batch_env_steps_and_resets() {
+    let template = env(1, SimConfig::default());
+    let mut b = batch::BatchEnv::new(&template, 4, 100);
+    let mut obs = vec![[0.0_f32; OBS_DIM]; 4];
+    let mut steps = Vec::new();
+    let mut ended = 0;
+    for _ in 0..300 {
+        b.step(&[0.5, 0.5, 0.0, 0.5], &mut obs, &mut steps).unwrap();
+        ended += steps.iter().filter(|s| s.terminated || s.truncated).count();
+    }
+    assert!(ended >= 4, "episodes ended and were reset: {ended}");
+    assert!(b.seeds().iter().any(|&s| s >= 104));
+    assert!(b.step(&[0.5, 2.0, 0.5, 0.5], &mut obs, &mut steps).is_err());
+}
