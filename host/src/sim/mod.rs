@@ -31,6 +31,9 @@ use vehicle::{EgoState, VehicleParams};
 
 pub use observe::{IMAGE_COLS, IMAGE_LEN, IMAGE_ROWS, OBS_DIM, OBS_LAYOUT_ID};
 
+/// Seed of the NGU networks (fixed, so runs are comparable).
+pub const NGU_SEED: u64 = 0x004E_4755;
+
 /// Half the road width, m: the road edges are at y = ±3.5 m.
 pub const ROAD_HALF_WIDTH_M: f64 = ROAD_WIDTH_M / 2.0;
 /// Training control rate (paper, Supplementary Note 2): 20 Hz.
@@ -254,7 +257,7 @@ impl Env {
     /// [`SimError::Rate`].
     pub fn new(scenario: Scenario, config: SimConfig) -> Result<Self, SimError> {
         let substeps = config.substeps()?;
-        let ngu = (config.reward.shaping == Shaping::Ngu).then(|| ngu::Ngu::new(0x4E47_55));
+        let ngu = (config.reward.shaping == Shaping::Ngu).then(|| ngu::Ngu::new(NGU_SEED));
         let mut env = Self {
             world: World {
                 ego: EgoState {

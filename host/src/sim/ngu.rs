@@ -126,7 +126,7 @@ impl Ngu {
         self.err.push(err);
         let sd = self.err.sd();
         let alpha = if sd > 0.0 { 1.0 + (err - self.err.mean) / sd } else { 1.0 };
-        let modulator = alpha.max(1.0).min(L_MAX);
+        let modulator = alpha.clamp(1.0, L_MAX);
         // Episodic novelty over the k nearest embeddings of this episode.
         let mut d2: Vec<f64> =
             self.memory.iter().map(|m| m.iter().zip(&yt).map(|(a, b)| (a - b) * (a - b)).sum()).collect();
@@ -152,8 +152,8 @@ impl Ngu {
         for j in 0..HIDDEN {
             let g = gh[j] * (1.0 - hp[j] * hp[j]);
             self.predictor.b1[j] -= LEARNING_RATE * g;
-            for i in 0..OBS_DIM {
-                self.predictor.w1[j * OBS_DIM + i] -= LEARNING_RATE * g * x[i];
+            for (w, xi) in self.predictor.w1[j * OBS_DIM..(j + 1) * OBS_DIM].iter_mut().zip(&x) {
+                *w -= LEARNING_RATE * g * xi;
             }
         }
         // The first visit of a state has no neighbours: bounded by 1/c, so cap it.
