@@ -1,1 +1,170 @@
+//! The human-in-the-loop chain every hugdrl session runs: the simulator,
+//! a [`HumanInput`], firmware-core's intervention detector and authority
+//! switch ([`firmware_core::ControlCore`]), in that order, once per control
+//! step:
+//!
+//! 1. the handwheel is sampled at the physics rate (100 Hz) for the interval
+//!    that ends at this step, and each sample goes to the detector;
+//! 2. the agent's action goes to the switch;
+//! 3. the switch applies Eq. 2a with the detector's I *at this step* (no
+//!    one-step lag) and the simulator advances with the applied action.
+//!
+//! The step result carries what replay stores: the applied action (the
+//! human's label when I = 1, in the same α units as the actor's output),
+//! the agent's action and I.
 
+use crate::human::{HumanInput, HumanView};
+use crate::sim::{Env, SimError, Step};
+use firmware_core::authority::{Authority, SwitchOutput};
+use firmware_core::detector::HandwheelSample;
+use firmware_core::{ControlCore, DetectorConfig, SwitchConfig};
+
+/// One guided step.
+#[derive(Clone, Copy, Debug)]
+pub struct GuidedStep {
+    /// The simulator's result for the applied action.
+    pub step: Step,
+    /// α sent by the agent.
+    pub agent_alpha: f64,
+    /// α applied (Eq. 2a).
+    pub applied_alpha: f64,
+    /// I(s_t): the human's action was applied at this step.
+    pub intervention: bool,
+    /// The switch's full output.
+    pub output: SwitchOutput,
+}
+
+/// Intervention counts of one episode.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct InterventionStats {
+    /// Control steps.
+    pub steps: u32,
+    /// Control steps with I = 1.
+    pub human_steps: u32,
+    /// Separate interventions (I going 0 → 1).
+    pub takeovers: u32,
+}
+
+impl InterventionStats {
+    /// Intervention rate by step.
+    #[must_use]
+    pub fn rate_by_step(&self) -> f64 {
+        f64::from(self.human_steps) / f64::from(self.steps.max(1))
+    }
+}
+
+/// Simulator + human + detector + switch.
+#[derive(Clone, Debug)]
+pub struct GuidedEnv<H: HumanInput> {
+    env: Env,
+    human: H,
+    core: ControlCore,
+    detector: DetectorConfig,
+    switch: SwitchConfig,
+    t_us: u64,
+    stats: InterventionStats,
+    last_intervention: bool,
+}
+
+impl<H: HumanInput> GuidedEnv<H> {
+    /// Builds the chain.
+    ///
+    /// # Errors
+    /// Invalid detector or switch configuration.
+    pub fn new(env: Env, human: H, detector: DetectorConfig, switch: SwitchConfig) -> anyhow::Result<Self> {
+        let core = ControlCore::new(detector, switch)?;
+        Ok(Self {
+            env,
+            human,
+            core,
+            detector,
+            switch,
+            t_us: 0,
+            stats: InterventionStats::default(),
+            last_intervention: false,
+        })
+    }
+
+    /// The simulator.
+    pub fn env(&self) -> &Env {
+        &self.env
+    }
+
+    /// The human input.
+    pub fn human(&self) -> &H {
+        &self.human
+    }
+
+    /// The control core (detector and switch state).
+    pub fn core(&self) -> &ControlCore {
+        &self.core
+    }
+
+    /// This episode's intervention counts.
+    pub fn stats(&self) -> InterventionStats {
+        self.stats
+    }
+
+    /// Simulated time of the next control step, µs.
+    pub fn time_us(&self) -> u64 {
+        self.t_us
+    }
+
+    /// Starts episode `episode` with spawn seed `seed`.
+    ///
+    /// # Errors
+    /// Never in practice (the configurations were validated in `new`).
+    pub fn reset(&mut self, episode: u64, seed: u64) -> anyhow::Result<()> {
+        self.env.reset(seed);
+        self.human.begin_episode(episode, seed);
+        self.core = ControlCore::new(self.detector, self.switch)?;
+        self.t_us = 0;
+        self.stats = InterventionStats::default();
+        self.last_intervention = false;
+        // The wheel's first reading, so the detector has a reference.
+        let view = HumanView { env: &self.env, applied_alpha: 0.5, intervening: false };
+        if let Some(r) = self.human.handwheel(&view, 0) {
+            self.core.on_steering(HandwheelSample { timestamp_us: 0, angle_deg: r.angle_deg });
+        }
+        Ok(())
+    }
+
+    /// One control step with the agent's action α.
+    ///
+    /// # Errors
+    /// [`SimError::Action`] for an action outside [0, 1].
+    pub fn step(&mut self, agent_alpha: f64) -> Result<GuidedStep, SimError> {
+        if !(agent_alpha.is_finite() && (0.0..=1.0).contains(&agent_alpha)) {
+            return Err(SimError::Action(agent_alpha));
+        }
+        let physics_us = (self.env.config().physics_dt_s * 1e6).round() as u64;
+        let substeps = u64::from(self.env.substeps());
+        let t_step = self.t_us + substeps * physics_us;
+        let applied_before = self.env.world().alpha;
+        let intervening = self.core.switch().authority() == Authority::Human;
+        // 1. Handwheel samples for (t, t_step], the last one at this step.
+        for k in 1..=substeps {
+            let t = self.t_us + k * physics_us;
+            let view = HumanView { env: &self.env, applied_alpha: applied_before, intervening };
+            if let Some(r) = self.human.handwheel(&view, t) {
+                self.core.on_steering(HandwheelSample { timestamp_us: t, angle_deg: r.angle_deg });
+            }
+        }
+        // 2–3. Agent action, Eq. 2a at this step.
+        // The agent's α is in [0, 1] (checked above): always accepted.
+        let _ = self.core.on_agent(t_step, agent_alpha as f32);
+        let output = self.core.step(t_step);
+        let applied = f64::from(output.alpha).clamp(0.0, 1.0);
+        let step = self.env.step(applied)?;
+        self.t_us = t_step;
+        self.stats.steps += 1;
+        if output.intervention {
+            self.stats.human_steps += 1;
+            if !self.last_intervention {
+                self.stats.takeovers += 1;
+            }
+        }
+        self.last_intervention = output.intervention;
+        Ok(GuidedStep { step, agent_alpha, applied_alpha: applied, intervention: output.intervention, output })
+    }
+}

@@ -143,7 +143,15 @@ fn vector_observation_sees_the_obstacles() {
     assert_eq!(v[7], 1.0);
     assert!((v[8] - 30.0).abs() < 1e-5 && v[9].abs() < 1e-5, "car 0 straight ahead at 30 m");
     assert!((v[10] + 5.0).abs() < 1e-5, "closing at 5 m/s");
-    assert!((v[13] - 57.0).abs() < 1e-5 && (v[14] - 3.5).abs() < 1e-5, "car 1 in the left lane");
+    // Car 1 (70 m, left lane) is beyond the 60 m sensor range at the start.
+    assert!(v[12..].iter().all(|&x| x == 0.0) || v[13] < 60.0);
+    for _ in 0..60 {
+        e.step(0.5).unwrap();
+    } // x = 15 m
+    e.observe_vector(&mut v);
+    let slots: Vec<&[f32]> = (0..4).map(|k| &v[7 + 5 * k..12 + 5 * k]).collect();
+    assert!(slots.iter().any(|s| s[0] == 1.0 && (s[1] - 55.0).abs() < 1e-4 && (s[2] - 3.5).abs() < 1e-5), "car 1 in the left lane: {slots:?}");
+    assert!(slots.windows(2).all(|w| w[0][0] == 0.0 || w[1][0] == 0.0 || w[0][1].abs() <= w[1][1].abs()), "nearest first");
     assert!(v.iter().all(|x| x.abs() < 128.0), "fits Q7.8");
 }
 
