@@ -5,6 +5,8 @@
 //! with firmware-core's detector and authority switch ([`guided`]). The
 //! trainer (TD3/Hug-DRL and baselines), evaluation and export come next.
 
+pub mod agents;
+pub mod bench;
 pub mod guided;
 pub mod human;
 pub mod io;

@@ -1,1 +1,294 @@
-fn main() {}
+//! `hugdrl`: the command-line front end.
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use firmware_core::{DetectorConfig, SwitchConfig};
+use host::bench::{replace_section, sim_throughput, ObsKind};
+use host::guided::GuidedEnv;
+use host::human::{
+    GuidanceMode, HumanInput, NoHuman, ParticipantParams, Proficiency, Qualification, SimulatedParticipant,
+};
+use host::sim::scenario::Scenario;
+use host::sim::topview::EpisodeRecord;
+use host::sim::{Env, Outcome, SimConfig, World};
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(
+    name = "hugdrl",
+    version,
+    about = "Human-in-the-loop deep reinforcement learning for vehicle steering (Hug-DRL)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The driving simulator.
+    #[command(subcommand)]
+    Sim(SimCommand),
+    /// Benchmarks that write their figures to docs/benchmarks.md.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Subcommand)]
+enum SimCommand {
+    /// Run one episode and write a top view (SVG), the agent's semantic
+    /// frames (PNG) and their animation (GIF).
+    ///
+    /// Example: hugdrl sim render --scenario 0 --participant proficient --out out/render
+    Render {
+        #[command(flatten)]
+        run: RunArgs,
+        /// Episode seed (spawn randomisation, pedestrians).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output directory.
+        #[arg(long, default_value = "out/render")]
+        out: PathBuf,
+        /// Write every N-th semantic frame as PNG.
+        #[arg(long, default_value_t = 10)]
+        png_every: usize,
+    },
+    /// Run episodes with a participant and report interventions by step and
+    /// by episode, success and dynamics.
+    ///
+    /// Example: hugdrl sim guide --scenario 0 --episodes 100 --mode intermittent
+    Guide {
+        #[command(flatten)]
+        run: RunArgs,
+        /// Episodes.
+        #[arg(long, default_value_t = 20)]
+        episodes: u64,
+        /// First episode seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Print a built-in scenario file (to copy and edit).
+    ///
+    /// Example: hugdrl sim scenario 2 > my-scenario.toml
+    Scenario {
+        /// Scenario index 0–5.
+        index: usize,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Simulator steps per second per core, vector and image observations.
+    ///
+    /// Example: cargo run --release -p host -- bench sim --write docs/benchmarks.md
+    Sim {
+        /// Seconds per repetition.
+        #[arg(long, default_value_t = 2.0)]
+        seconds: f64,
+        /// Repetitions (the median is reported).
+        #[arg(long, default_value_t = 5)]
+        repetitions: usize,
+        /// Update this Markdown file's simulator section.
+        #[arg(long)]
+        write: Option<PathBuf>,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum AgentKind {
+    /// Keeps its lane, ignores obstacles.
+    LaneKeeper,
+    /// Holds the wheel straight.
+    Straight,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ParticipantKind {
+    /// Nobody at the wheel.
+    None,
+    /// A proficient participant.
+    Proficient,
+    /// A non-proficient participant.
+    NonProficient,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ModeArg {
+    /// Every episode.
+    Continuous,
+    /// 30 of every 100 episodes.
+    Intermittent,
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// Built-in scenario 0–5.
+    #[arg(long, default_value_t = 0)]
+    scenario: usize,
+    /// A scenario file instead of a built-in one.
+    #[arg(long)]
+    scenario_file: Option<PathBuf>,
+    /// Control rate, Hz (20 training, 50 testing).
+    #[arg(long, default_value_t = 20.0)]
+    hz: f64,
+    /// The agent that drives.
+    #[arg(long, value_enum, default_value_t = AgentKind::LaneKeeper)]
+    agent: AgentKind,
+    /// The simulated participant.
+    #[arg(long, value_enum, default_value_t = ParticipantKind::Proficient)]
+    participant: ParticipantKind,
+    /// The participant holds no driving licence.
+    #[arg(long)]
+    unqualified: bool,
+    /// Guidance mode.
+    #[arg(long, value_enum, default_value_t = ModeArg::Continuous)]
+    mode: ModeArg,
+    /// Seed of the participant (its parameters and randomness).
+    #[arg(long, default_value_t = 1)]
+    participant_seed: u64,
+}
+
+impl RunArgs {
+    fn env(&self) -> Result<Env> {
+        let scenario = match &self.scenario_file {
+            Some(p) => Scenario::load(p)?,
+            None => Scenario::built_in(self.scenario)?,
+        };
+        Ok(Env::new(scenario, SimConfig { control_hz: self.hz, ..SimConfig::default() })?)
+    }
+
+    fn human(&self) -> Box<dyn HumanInput> {
+        let q = if self.unqualified { Qualification::Unqualified } else { Qualification::Qualified };
+        let mode = match self.mode {
+            ModeArg::Continuous => GuidanceMode::Continuous,
+            ModeArg::Intermittent => GuidanceMode::Intermittent,
+        };
+        let p = match self.participant {
+            ParticipantKind::None => return Box::new(NoHuman),
+            ParticipantKind::Proficient => Proficiency::Proficient,
+            ParticipantKind::NonProficient => Proficiency::NonProficient,
+        };
+        Box::new(SimulatedParticipant::new(
+            ParticipantParams::draw(p, q, self.participant_seed),
+            mode,
+            self.participant_seed,
+        ))
+    }
+
+    fn agent(&self) -> fn(&World) -> f64 {
+        match self.agent {
+            AgentKind::LaneKeeper => host::agents::lane_keeper,
+            AgentKind::Straight => host::agents::straight,
+        }
+    }
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Sim(SimCommand::Scenario { index }) => {
+            let text = Scenario::built_in_text(index)
+                .with_context(|| format!("no built-in scenario {index} (there are 0 to 5)"))?;
+            print!("{text}");
+        }
+        Command::Sim(SimCommand::Render { run, seed, out, png_every }) => {
+            let mut g = GuidedEnv::new(run.env()?, run.human(), DetectorConfig::PAPER, SwitchConfig::PAPER)?;
+            let agent = run.agent();
+            g.reset(0, seed)?;
+            let mut rec = EpisodeRecord::default();
+            rec.push(g.env(), false, true);
+            loop {
+                let s = g.step(agent(g.env().world()))?;
+                rec.push(g.env(), s.intervention, true);
+                if s.step.terminated || s.step.truncated {
+                    break;
+                }
+            }
+            let files = rec.write(&out, png_every).with_context(|| format!("writing {}", out.display()))?;
+            let st = g.stats();
+            println!(
+                "{}: {:?} after {} steps; human steered {} steps ({:.1} %) in {} take-overs",
+                g.env().scenario().name,
+                rec.outcome.unwrap_or(Outcome::TimeLimit),
+                st.steps,
+                st.human_steps,
+                100.0 * st.rate_by_step(),
+                st.takeovers
+            );
+            println!("wrote {} files to {} (topview.svg, view.gif, frame_*.png)", files.len(), out.display());
+        }
+        Command::Sim(SimCommand::Guide { run, episodes, seed }) => guide(&run, episodes, seed)?,
+        Command::Bench(BenchCommand::Sim { seconds, repetitions, write }) => bench_sim(seconds, repetitions, write)?,
+    }
+    Ok(())
+}
+
+fn guide(run: &RunArgs, episodes: u64, seed: u64) -> Result<()> {
+    if episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let mut g = GuidedEnv::new(run.env()?, run.human(), DetectorConfig::PAPER, SwitchConfig::PAPER)?;
+    let agent = run.agent();
+    let bar = indicatif::ProgressBar::new(episodes);
+    bar.set_style(indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} episodes, ETA {eta} {msg}")?);
+    let (mut steps, mut human_steps, mut intervened, mut available, mut successes) =
+        (0_u64, 0_u64, 0_u64, 0_u64, 0_u64);
+    let (mut yaw, mut lat) = (0.0, 0.0);
+    for k in 0..episodes {
+        g.reset(k, seed + k)?;
+        loop {
+            let s = g.step(agent(g.env().world()))?;
+            if s.step.terminated || s.step.truncated {
+                break;
+            }
+        }
+        let st = g.stats();
+        let ep = g.env().episode_stats();
+        steps += u64::from(st.steps);
+        human_steps += u64::from(st.human_steps);
+        intervened += u64::from(st.human_steps > 0);
+        available += u64::from(g.human().available());
+        successes += u64::from(ep.success);
+        yaw += ep.mean_abs_yaw_rate_rps;
+        lat += ep.mean_abs_lat_acc_mps2;
+        bar.inc(1);
+        bar.set_message(format!("success {successes}/{}", k + 1));
+    }
+    bar.finish_and_clear();
+    let n = episodes as f64;
+    println!("{}", g.env().scenario().name);
+    println!("episodes                          {episodes} (participant available in {available})");
+    println!("success rate                      {:.1} %", 100.0 * successes as f64 / n);
+    println!(
+        "intervention rate by step         {:.1} % ({human_steps} of {steps} steps)",
+        100.0 * human_steps as f64 / steps.max(1) as f64
+    );
+    println!("intervention rate by episode      {:.1} % ({intervened} of {episodes})", 100.0 * intervened as f64 / n);
+    println!("mean |yaw rate|                   {:.4} rad/s", yaw / n);
+    println!("mean |lateral acceleration|       {:.4} m/s²", lat / n);
+    Ok(())
+}
+
+fn bench_sim(seconds: f64, repetitions: usize, write: Option<PathBuf>) -> Result<()> {
+    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+    println!("measuring: scenario 0, 20 Hz, lane keeper, one thread, {repetitions} × {seconds} s");
+    let v = sim_throughput(ObsKind::Vector, seconds, repetitions);
+    let i = sim_throughput(ObsKind::Image, seconds, repetitions);
+    let body = format!(
+        "| observation | steps/s on one core (median) | range over {repetitions} runs | target |\n|---|---|---|---|\n\
+         | compact vector (27 features) | {:.0} | {:.0} – {:.0} | ≥ 1 000 000 |\n\
+         | semantic image (45×80) | {:.0} | {:.0} – {:.0} | ≥ 50 000 |\n\n\
+         Measured with `cargo run --release -p host -- bench sim --write docs/benchmarks.md` \
+         on a machine with {cores} logical cores (one used). A step is one 20 Hz control step \
+         (5 physics substeps), the reward and the observation.\n",
+        v.steps_per_s, v.range.0, v.range.1, i.steps_per_s, i.range.0, i.range.1
+    );
+    print!("{body}");
+    if let Some(path) = write {
+        let doc = std::fs::read_to_string(&path).unwrap_or_else(|_| "# Benchmarks\n".to_string());
+        let new = replace_section(&doc, "sim-bench", &body);
+        host::io::write_atomic(&path, new.as_bytes())?;
+        println!("updated {}", path.display());
+    }
+    Ok(())
+}

@@ -84,6 +84,18 @@ pub trait HumanInput {
     fn handwheel(&mut self, view: &HumanView<'_>, timestamp_us: u64) -> Option<HandwheelReading>;
 }
 
+impl<H: HumanInput + ?Sized> HumanInput for Box<H> {
+    fn begin_episode(&mut self, episode: u64, seed: u64) {
+        (**self).begin_episode(episode, seed);
+    }
+    fn available(&self) -> bool {
+        (**self).available()
+    }
+    fn handwheel(&mut self, view: &HumanView<'_>, timestamp_us: u64) -> Option<HandwheelReading> {
+        (**self).handwheel(view, timestamp_us)
+    }
+}
+
 /// A wheel nobody touches: held still at 0° (the "no human" baseline).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct NoHuman;
@@ -161,6 +173,9 @@ pub struct ParticipantParams {
     pub settle_s: f64,
     /// Extra lateral clearance wanted around obstacles, m.
     pub clearance_m: f64,
+    /// Largest bearing of the preview point from the road direction, degrees
+    /// (how steeply the participant changes lanes).
+    pub max_bearing_deg: f64,
 }
 
 impl ParticipantParams {
@@ -171,7 +186,7 @@ impl ParticipantParams {
             Proficiency::Proficient => Self {
                 reaction_delay_s: 0.45,
                 reaction_sd_s: 0.08,
-                horizon_s: 3.0,
+                horizon_s: 4.0,
                 preview_s: 1.6,
                 gain: 1.0,
                 bias_m: 0.0,
@@ -181,11 +196,12 @@ impl ParticipantParams {
                 grab_overshoot_deg: 12.0,
                 settle_s: 0.6,
                 clearance_m: 0.4,
+                max_bearing_deg: 22.0,
             },
             Proficiency::NonProficient => Self {
-                reaction_delay_s: 0.8,
+                reaction_delay_s: 0.7,
                 reaction_sd_s: 0.2,
-                horizon_s: 2.2,
+                horizon_s: 3.2,
                 preview_s: 1.2,
                 gain: 1.0,
                 bias_m: 0.0,
@@ -195,6 +211,7 @@ impl ParticipantParams {
                 grab_overshoot_deg: 15.0,
                 settle_s: 0.4,
                 clearance_m: 0.3,
+                max_bearing_deg: 18.0,
             },
         };
         if q == Qualification::Unqualified {
@@ -450,7 +467,12 @@ impl SimulatedParticipant {
         let p = env.config().vehicle;
         let d = (e.speed_mps * self.params.preview_s).max(MIN_PREVIEW_M);
         let y_t = self.target.centre_y_m() + self.params.bias_m;
-        let eta = (y_t - e.y_m).atan2(d) - e.heading_rad;
+        // Bearing of the preview point, limited: people change lanes at a
+        // moderate angle rather than aiming straight at the other lane.
+        let bearing = (y_t - e.y_m)
+            .atan2(d)
+            .clamp(-self.params.max_bearing_deg.to_radians(), self.params.max_bearing_deg.to_radians());
+        let eta = bearing - e.heading_rad;
         let delta = (2.0 * p.wheelbase_m * eta.sin() / d).atan();
         (self.params.gain * delta.to_degrees() * p.steering_ratio).clamp(-135.0, 135.0)
     }

@@ -126,4 +126,3 @@ fn guided_episodes_are_deterministic() {
     };
     assert_eq!(run(), run());
 }
-

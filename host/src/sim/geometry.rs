@@ -42,8 +42,9 @@ impl Obb {
     #[must_use]
     pub fn intersects(&self, other: &Obb) -> bool {
         // Cheap reject on the bounding circles.
-        let r1 = self.half_length_m.hypot(self.half_width_m);
-        let r2 = other.half_length_m.hypot(other.half_width_m);
+        // (`sqrt` is one instruction; `hypot` is a slow libm call.)
+        let r1 = (self.half_length_m * self.half_length_m + self.half_width_m * self.half_width_m).sqrt();
+        let r2 = (other.half_length_m * other.half_length_m + other.half_width_m * other.half_width_m).sqrt();
         let (dx, dy) = (other.x_m - self.x_m, other.y_m - self.y_m);
         if dx * dx + dy * dy > (r1 + r2) * (r1 + r2) {
             return false;

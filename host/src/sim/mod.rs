@@ -414,15 +414,18 @@ impl Env {
         let dt = self.config.physics_dt_s;
         let progress_before = self.world.ego.x_m - self.world.spawn_x_m;
         let mut outcome = None;
-        for _ in 0..self.substeps {
-            self.world.ego.advance(&self.config.vehicle, handwheel_deg, dt);
-            let ego_x = self.world.ego.x_m;
-            for v in &mut self.world.vehicles {
+        let omega = self.world.ego.yaw_rate_for(&self.config.vehicle, handwheel_deg);
+        let mut ego = self.world.ego;
+        let (hl, hw) = (self.config.vehicle.length_m / 2.0, self.config.vehicle.width_m / 2.0);
+        ego.advance_arc(omega, dt, self.substeps, |e, s, c| {
+            let w = &mut self.world;
+            w.ego = *e;
+            for v in &mut w.vehicles {
                 v.body.x_m += v.speed_mps * dt;
             }
-            for p in &mut self.world.pedestrians {
+            for p in &mut w.pedestrians {
                 match p.phase {
-                    PedPhase::Waiting if p.body.x_m - ego_x <= p.trigger_distance_m => p.phase = PedPhase::Walking,
+                    PedPhase::Waiting if p.body.x_m - e.x_m <= p.trigger_distance_m => p.phase = PedPhase::Walking,
                     PedPhase::Walking => {
                         p.body.y_m += p.vy_mps * dt;
                         if p.body.y_m.abs() > ROAD_HALF_WIDTH_M + PED_KERB_M + 1e-9 {
@@ -432,12 +435,17 @@ impl Env {
                     _ => {}
                 }
             }
-            self.world.time_s += dt;
-            outcome = self.check_outcome();
-            if outcome.is_some() {
-                break;
-            }
-        }
+            w.time_s += dt;
+            // Lateral half-extent of the rotated body: |sin ψ|·l/2 + |cos ψ|·w/2.
+            let half_y = s.abs() * hl + c.abs() * hw;
+            outcome = check_outcome(
+                w,
+                &self.scenario,
+                Obb { x_m: e.x_m, y_m: e.y_m, heading_rad: e.heading_rad, half_length_m: hl, half_width_m: hw },
+                half_y,
+            );
+            outcome.is_none()
+        });
         self.world.step += 1;
         let prev_alpha = self.world.alpha;
         self.world.alpha = alpha;
@@ -509,26 +517,6 @@ impl Env {
         }
     }
 
-    fn check_outcome(&self) -> Option<Outcome> {
-        let body = self.ego_body();
-        let (ylo, yhi) = body.y_extent();
-        if ylo < -ROAD_HALF_WIDTH_M || yhi > ROAD_HALF_WIDTH_M {
-            return Some(Outcome::OffRoad);
-        }
-        if self.world.vehicles.iter().any(|v| v.body.intersects(&body)) {
-            return Some(Outcome::CollisionVehicle);
-        }
-        if self.world.pedestrians.iter().any(|p| p.phase != PedPhase::Gone && p.body.intersects(&body)) {
-            return Some(Outcome::CollisionPedestrian);
-        }
-        let rear = body.x_m - body.half_length_m;
-        let passed_all = self.world.vehicles.iter().all(|v| rear > v.body.x_m + v.body.half_length_m);
-        if passed_all && rear > self.scenario.episode.finish_x_m {
-            return Some(Outcome::Success);
-        }
-        None
-    }
-
     /// Bumper-to-bumper distance to the nearest vehicle or walking/waiting
     /// pedestrian ahead whose footprint overlaps the ego's lane, m.
     #[must_use]
@@ -553,6 +541,25 @@ impl Env {
             .map(|d| d.max(0.0))
             .reduce(f64::min)
     }
+}
+
+/// Success or failure after a physics step; `half_y` is the ego's lateral
+/// half-extent.
+fn check_outcome(w: &World, scenario: &Scenario, body: Obb, half_y: f64) -> Option<Outcome> {
+    if body.y_m - half_y < -ROAD_HALF_WIDTH_M || body.y_m + half_y > ROAD_HALF_WIDTH_M {
+        return Some(Outcome::OffRoad);
+    }
+    if w.vehicles.iter().any(|v| v.body.intersects(&body)) {
+        return Some(Outcome::CollisionVehicle);
+    }
+    if w.pedestrians.iter().any(|p| p.phase != PedPhase::Gone && p.body.intersects(&body)) {
+        return Some(Outcome::CollisionPedestrian);
+    }
+    let rear = body.x_m - body.half_length_m;
+    if rear > scenario.episode.finish_x_m && w.vehicles.iter().all(|v| rear > v.body.x_m + v.body.half_length_m) {
+        return Some(Outcome::Success);
+    }
+    None
 }
 
 #[cfg(test)]

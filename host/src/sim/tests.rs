@@ -150,8 +150,14 @@ fn vector_observation_sees_the_obstacles() {
     } // x = 15 m
     e.observe_vector(&mut v);
     let slots: Vec<&[f32]> = (0..4).map(|k| &v[7 + 5 * k..12 + 5 * k]).collect();
-    assert!(slots.iter().any(|s| s[0] == 1.0 && (s[1] - 55.0).abs() < 1e-4 && (s[2] - 3.5).abs() < 1e-5), "car 1 in the left lane: {slots:?}");
-    assert!(slots.windows(2).all(|w| w[0][0] == 0.0 || w[1][0] == 0.0 || w[0][1].abs() <= w[1][1].abs()), "nearest first");
+    assert!(
+        slots.iter().any(|s| s[0] == 1.0 && (s[1] - 55.0).abs() < 1e-4 && (s[2] - 3.5).abs() < 1e-5),
+        "car 1 in the left lane: {slots:?}"
+    );
+    assert!(
+        slots.windows(2).all(|w| w[0][0] == 0.0 || w[1][0] == 0.0 || w[0][1].abs() <= w[1][1].abs()),
+        "nearest first"
+    );
     assert!(v.iter().all(|x| x.abs() < 128.0), "fits Q7.8");
 }
 

@@ -52,6 +52,46 @@ impl EgoState {
         (handwheel_deg / p.steering_ratio).to_radians()
     }
 
+    /// Yaw rate v·tan δ / L for a handwheel angle, rad/s.
+    #[must_use]
+    pub fn yaw_rate_for(&self, p: &VehicleParams, handwheel_deg: f64) -> f64 {
+        self.speed_mps * Self::road_wheel_rad(p, handwheel_deg).tan() / p.wheelbase_m
+    }
+
+    /// Advances `n` steps of `dt_s` at yaw rate `omega` (an exact arc per
+    /// step), rotating the heading's sine and cosine instead of evaluating
+    /// them per step. Returns (sin ψ, cos ψ) at the end.
+    pub fn advance_arc(
+        &mut self,
+        omega: f64,
+        dt_s: f64,
+        n: u32,
+        mut on_step: impl FnMut(&Self, f64, f64) -> bool,
+    ) -> (f64, f64) {
+        let v = self.speed_mps;
+        let (mut s, mut c) = self.heading_rad.sin_cos();
+        let (sd, cd) = (omega * dt_s).sin_cos();
+        self.yaw_rate_rps = omega;
+        self.lat_acc_mps2 = v * omega;
+        for _ in 0..n {
+            if omega.abs() < 1e-9 {
+                self.x_m += v * c * dt_s;
+                self.y_m += v * s * dt_s;
+            } else {
+                let r = v / omega;
+                let (s1, c1) = (s * cd + c * sd, c * cd - s * sd);
+                self.x_m += r * (s1 - s);
+                self.y_m += r * (c - c1);
+                self.heading_rad += omega * dt_s;
+                (s, c) = (s1, c1);
+            }
+            if !on_step(self, s, c) {
+                break;
+            }
+        }
+        (s, c)
+    }
+
     /// Advances `dt_s` with the handwheel at `handwheel_deg` (positive left).
     pub fn advance(&mut self, p: &VehicleParams, handwheel_deg: f64, dt_s: f64) {
         let delta = Self::road_wheel_rad(p, handwheel_deg);
