@@ -228,3 +228,33 @@ fn batch_env_steps_and_resets() {
     assert!(b.seeds().iter().any(|&s| s >= 104));
     assert!(b.step(&[0.5, 2.0, 0.5, 0.5], &mut obs, &mut steps).is_err());
 }
+
+/// The compact vector travels in one OBSERVATION frame unchanged (to the
+/// frame's 1/256 resolution), through firmware-core's codec.
+#[test]
+fn vector_observation_fits_one_observation_frame() {
+    use firmware_core::e2e::{Protector, Receiver};
+    use firmware_core::wire::{FdFrame, FdFrameBuf, ObservationRepr, OBSERVATION};
+    let mut e = env(5, SimConfig::default());
+    let mut tx = Protector::new(OBSERVATION.data_ids);
+    let mut rx = Receiver::new(OBSERVATION.receiver_config());
+    for seed in 0..5 {
+        e.reset(seed);
+        loop {
+            let mut v = [0.0_f32; OBS_DIM];
+            e.observe_vector(&mut v);
+            let repr = ObservationRepr::new(OBS_LAYOUT_ID, e.world().step, &v).unwrap();
+            let frame: FdFrameBuf = repr.to_frame(&mut tx).unwrap();
+            let _ = rx.check(Some(frame.data()));
+            let back = ObservationRepr::from_frame(&frame).unwrap();
+            for (a, b) in back.features().iter().zip(&v) {
+                assert!((a - b).abs() <= 0.5 / 256.0 + 1e-6, "{a} vs {b}");
+            }
+            let s = e.step(keep_lane(e.world(), -1.75)).unwrap();
+            if s.terminated || s.truncated {
+                break;
+            }
+        }
+    }
+    assert!(rx.stats().ok > 100);
+}
