@@ -1,0 +1,161 @@
+//! Portable int8 kernels (TFLite reference semantics). Slices are walked
+//! with iterators, so there is no index that can fail; shapes were validated
+//! when the policy was loaded.
+
+use super::quant::multiply_by_quantized_multiplier;
+
+/// Per-output-channel requantisation parameters of one layer.
+#[derive(Clone, Copy, Debug)]
+pub struct Requant<'a> {
+    /// `out` int32 biases, LE.
+    pub bias: &'a [u8],
+    /// `out` int32 multipliers, LE.
+    pub multiplier: &'a [u8],
+    /// `out` int8 shifts.
+    pub shift: &'a [u8],
+    /// Output zero point.
+    pub out_zp: i8,
+    /// Fused ReLU (clamp at the output zero point).
+    pub relu: bool,
+}
+
+fn le_i32(b: &[u8], i: usize) -> i32 {
+    let at = |k: usize| b.get(i.saturating_mul(4).saturating_add(k)).copied().unwrap_or(0);
+    i32::from_le_bytes([at(0), at(1), at(2), at(3)])
+}
+
+impl Requant<'_> {
+    /// bias of channel `o`.
+    #[must_use]
+    pub fn bias(&self, o: usize) -> i32 {
+        le_i32(self.bias, o)
+    }
+
+    /// The int8 output of channel `o` for the accumulator (without bias).
+    #[must_use]
+    pub fn output(&self, o: usize, acc_without_bias: i32) -> i8 {
+        let acc = acc_without_bias.wrapping_add(self.bias(o));
+        let m = le_i32(self.multiplier, o);
+        let s = self.shift.get(o).map_or(0, |&b| b.cast_signed());
+        let v = multiply_by_quantized_multiplier(acc, m, s).saturating_add(i32::from(self.out_zp));
+        let lo = if self.relu { i32::from(self.out_zp) } else { -128 };
+        // In −128..=127 after the clamp.
+        i8::try_from(v.clamp(lo, 127)).unwrap_or(0)
+    }
+}
+
+/// Σ w·(x − zp) over two equal-length int8 vectors, computed as
+/// Σ w·x − zp·Σ w (exact in i32 for the sizes a policy validates).
+#[must_use]
+pub fn dot(w: &[u8], x: &[i8], in_zp: i8) -> i32 {
+    let mut acc = 0_i32;
+    let mut sum_w = 0_i32;
+    for (&wb, &xv) in w.iter().zip(x) {
+        let wv = i32::from(wb.cast_signed());
+        acc = acc.wrapping_add(wv.wrapping_mul(i32::from(xv)));
+        sum_w = sum_w.wrapping_add(wv);
+    }
+    acc.wrapping_sub(i32::from(in_zp).wrapping_mul(sum_w))
+}
+
+/// Fully connected layer.
+pub fn dense(x: &[i8], in_zp: i8, in_features: usize, weights: &[u8], rq: &Requant<'_>, out: &mut [i8]) {
+    for (o, (row, y)) in weights.chunks_exact(in_features.max(1)).zip(out.iter_mut()).enumerate() {
+        *y = rq.output(o, dot(row, x, in_zp));
+    }
+}
+
+/// Shape of an HWC tensor.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct Shape {
+    /// Channels.
+    pub c: usize,
+    /// Height.
+    pub h: usize,
+    /// Width.
+    pub w: usize,
+}
+
+impl Shape {
+    /// Number of elements.
+    #[must_use]
+    pub const fn len(&self) -> usize {
+        self.c.saturating_mul(self.h).saturating_mul(self.w)
+    }
+
+    /// Whether it has no elements.
+    #[must_use]
+    pub const fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Geometry of a convolution.
+#[derive(Clone, Copy, Debug)]
+pub struct ConvGeom {
+    /// Input shape.
+    pub input: Shape,
+    /// Output channels.
+    pub out_channels: usize,
+    /// Square kernel size.
+    pub kernel: usize,
+}
+
+/// Valid-padding, stride-1 convolution, OHWI weights, HWC activations.
+pub fn conv2d(x: &[i8], in_zp: i8, g: &ConvGeom, weights: &[u8], rq: &Requant<'_>, out: &mut [i8]) {
+    let (input, out_channels, k) = (g.input, g.out_channels, g.kernel);
+    let oh = input.h.saturating_sub(k).saturating_add(1);
+    let ow = input.w.saturating_sub(k).saturating_add(1);
+    // One kernel row (k·C_in contiguous elements in HWC and in OHWI).
+    let row_len = k.saturating_mul(input.c);
+    let filter_len = row_len.saturating_mul(k);
+    let mut dst = out.iter_mut();
+    for oy in 0..oh {
+        for ox in 0..ow {
+            for (oc, filter) in weights.chunks_exact(filter_len.max(1)).take(out_channels).enumerate() {
+                let mut acc = 0_i32;
+                for (ky, wrow) in filter.chunks_exact(row_len.max(1)).enumerate() {
+                    let start = (oy.saturating_add(ky).saturating_mul(input.w).saturating_add(ox)).saturating_mul(input.c);
+                    let xrow = x.get(start..start.saturating_add(row_len)).unwrap_or(&[]);
+                    acc = acc.wrapping_add(dot(wrow, xrow, in_zp));
+                }
+                if let Some(d) = dst.next() {
+                    *d = rq.output(oc, acc);
+                }
+            }
+        }
+    }
+}
+
+/// Max pooling with window = stride = `size`, floor output size.
+pub fn max_pool(x: &[i8], input: Shape, size: usize, out: &mut [i8]) {
+    let size = size.max(1);
+    let (oh, ow) = (input.h.checked_div(size).unwrap_or(0), input.w.checked_div(size).unwrap_or(0));
+    let mut dst = out.iter_mut();
+    for oy in 0..oh {
+        for ox in 0..ow {
+            for c in 0..input.c {
+                let mut m = i8::MIN;
+                for dy in 0..size {
+                    let y = oy.saturating_mul(size).saturating_add(dy);
+                    for dx in 0..size {
+                        let xx = ox.saturating_mul(size).saturating_add(dx);
+                        let i = (y.saturating_mul(input.w).saturating_add(xx)).saturating_mul(input.c).saturating_add(c);
+                        m = m.max(x.get(i).copied().unwrap_or(i8::MIN));
+                    }
+                }
+                if let Some(d) = dst.next() {
+                    *d = m;
+                }
+            }
+        }
+    }
+}
+
+/// Elementwise table lookup.
+pub fn lut(x: &[i8], table: &[u8], out: &mut [i8]) {
+    for (y, &v) in out.iter_mut().zip(x) {
+        let idx = usize::from(v.cast_unsigned() ^ 0x80); // q + 128
+        *y = table.get(idx).copied().unwrap_or(0).cast_signed();
+    }
+}

@@ -1,0 +1,440 @@
+//! int8 policy inference from a weight blob, with TFLite int8 semantics.
+//!
+//! ```text
+//! blob (flash) ──Policy::from_bytes──► Policy (borrows the blob; validated)
+//! observation ──normalise, quantise──► int8 ──layers──► int8 ──LUT──► y ──► α, angle
+//! ```
+//!
+//! * Symmetric int8 weights with one scale per output channel, asymmetric
+//!   int8 activations with a zero point per tensor, int32 biases, and
+//!   requantisation with a Q31 multiplier and shift using gemmlowp rounding
+//!   ([`quant`]): TFLite's `FullyConnected`/`ConvPerChannel` reference
+//!   kernels, which CMSIS-NN reproduces.
+//! * Layers: Dense, Conv2D (valid, stride 1), MaxPool2D, ReLU (fused), the
+//!   output non-linearity as a 256-entry table (TFLite's int8 tanh/logistic
+//!   LUT), Flatten.
+//! * [`Policy::from_bytes`] checks everything before returning: length,
+//!   CRC-32, magic, version, every layer's shapes against the previous
+//!   layer's output, array lengths, quantisation parameters, and that the
+//!   largest activation fits the scratch capacity `N`. After that inference
+//!   cannot fail except for an input of the wrong length or a non-finite
+//!   input, which [`Policy::infer`] reports.
+//! * No allocation: the caller owns a [`Scratch<N>`] (two `N`-byte
+//!   activation buffers). Weights are read in place from the blob.
+
+pub mod format;
+pub mod kernels;
+pub mod quant;
+
+use crate::crc::crc32;
+use format::{Layer, Model, ModelKind, Provenance, FORMAT_VERSION, MAGIC, MAX_LAYERS};
+use kernels::{Requant, Shape};
+
+/// Activation buffers for inference: two of `N` bytes (ping-pong).
+#[derive(Clone, Debug)]
+pub struct Scratch<const N: usize> {
+    a: [i8; N],
+    b: [i8; N],
+}
+
+impl<const N: usize> Scratch<N> {
+    /// Zeroed buffers.
+    #[must_use]
+    pub const fn new() -> Self {
+        Self { a: [0; N], b: [0; N] }
+    }
+}
+
+impl<const N: usize> Default for Scratch<N> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Why a blob was refused. Nothing is loaded when any check fails.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum BlobError {
+    /// Shorter than the CRC trailer plus a header.
+    #[error("weight blob: {0} bytes is too short")]
+    TooShort(usize),
+    /// The CRC-32 trailer does not match.
+    #[error("weight blob: CRC-32 0x{stored:08X} stored, 0x{computed:08X} computed")]
+    Crc {
+        /// Trailer value.
+        stored: u32,
+        /// Computed over the rest.
+        computed: u32,
+    },
+    /// postcard could not decode the model.
+    #[error("weight blob: cannot decode the model: {0}")]
+    Decode(postcard::Error),
+    /// Bytes left between the model and the CRC.
+    #[error("weight blob: {0} bytes after the model")]
+    Trailing(usize),
+    /// Not a hugdrl blob.
+    #[error("weight blob: magic {0:02X?} is not \"HGDL\"")]
+    Magic([u8; 4]),
+    /// A format version this code does not read.
+    #[error("weight blob: format version {found}, this reader supports {FORMAT_VERSION}")]
+    Version {
+        /// Version in the blob.
+        found: u16,
+    },
+    /// The input description is invalid.
+    #[error("weight blob: input: {0}")]
+    Input(&'static str),
+    /// A layer is invalid.
+    #[error("weight blob: layer {index}: {reason}")]
+    Layer {
+        /// Layer index from 0.
+        index: usize,
+        /// What is wrong.
+        reason: &'static str,
+    },
+    /// The model must end in a single output value.
+    #[error("weight blob: the network's output has {0} elements, expected 1")]
+    Output(usize),
+    /// The largest activation does not fit the scratch buffers.
+    #[error("weight blob: needs {needed} bytes of scratch per buffer, capacity is {capacity}")]
+    Scratch {
+        /// Bytes needed.
+        needed: usize,
+        /// `N`.
+        capacity: usize,
+    },
+    /// The action mapping is not finite.
+    #[error("weight blob: action mapping is not finite")]
+    Action,
+}
+
+/// An observation the policy cannot take.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum InputError {
+    /// Wrong number of values.
+    #[error("policy input: {found} values, expected {expected}")]
+    Length {
+        /// Expected.
+        expected: usize,
+        /// Given.
+        found: usize,
+    },
+    /// NaN or infinite value.
+    #[error("policy input: value {index} is not finite")]
+    NonFinite {
+        /// Index.
+        index: usize,
+    },
+}
+
+/// One decision.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Inference {
+    /// The int8 network output.
+    pub output_q: i8,
+    /// The dequantised network output.
+    pub y: f32,
+    /// Steering action α ∈ [0, 1].
+    pub alpha: f32,
+    /// Handwheel angle, degrees, positive left.
+    pub angle_deg: f32,
+}
+
+/// A validated policy borrowing its blob.
+#[derive(Clone, Copy, Debug)]
+pub struct Policy<'a, const N: usize> {
+    model: Model<'a>,
+    crc: u32,
+    shapes: [Shape; MAX_LAYERS + 1],
+    zps: [i8; MAX_LAYERS + 1],
+    macs: u64,
+    inv_in_scale: f32,
+}
+
+fn f32_at(b: &[u8], i: usize) -> f32 {
+    let at = |k: usize| b.get(i.saturating_mul(4).saturating_add(k)).copied().unwrap_or(0);
+    f32::from_le_bytes([at(0), at(1), at(2), at(3)])
+}
+
+fn check_q(q: format::QParams, index: usize) -> Result<(), BlobError> {
+    if q.scale.is_finite() && q.scale > 0.0 {
+        Ok(())
+    } else {
+        Err(BlobError::Layer { index, reason: "output scale must be finite and > 0" })
+    }
+}
+
+fn check_requant(index: usize, out: usize, bias: &[u8], mult: &[u8], shift: &[u8]) -> Result<(), BlobError> {
+    let bad = |reason| Err(BlobError::Layer { index, reason });
+    if bias.len() != out.saturating_mul(4) {
+        return bad("bias length is not 4·out");
+    }
+    if mult.len() != out.saturating_mul(4) {
+        return bad("multiplier length is not 4·out");
+    }
+    if shift.len() != out {
+        return bad("shift length is not out");
+    }
+    for (m, &s) in mult.chunks_exact(4).zip(shift) {
+        let m = i32::from_le_bytes([m.first().copied().unwrap_or(0), m.get(1).copied().unwrap_or(0), m.get(2).copied().unwrap_or(0), m.get(3).copied().unwrap_or(0)]);
+        if !quant::valid_multiplier(m, s.cast_signed()) {
+            return bad("multiplier outside [2^30, 2^31) or shift outside -31..=30");
+        }
+    }
+    Ok(())
+}
+
+/// Largest accumulator magnitude allowed: 2^31 / (127·255) terms keep i32 exact.
+const MAX_DOT_LEN: usize = 65_000;
+
+impl<'a, const N: usize> Policy<'a, N> {
+    /// Validates `bytes` and borrows it.
+    ///
+    /// # Errors
+    /// [`BlobError`] naming the first failed check.
+    pub fn from_bytes(bytes: &'a [u8]) -> Result<Self, BlobError> {
+        let body_len = bytes.len().checked_sub(4).filter(|&n| n >= 8).ok_or(BlobError::TooShort(bytes.len()))?;
+        let (body, trailer) = bytes.split_at_checked(body_len).ok_or(BlobError::TooShort(bytes.len()))?;
+        let mut t = [0_u8; 4];
+        t.copy_from_slice(trailer.get(..4).ok_or(BlobError::TooShort(bytes.len()))?);
+        let stored = u32::from_le_bytes(t);
+        let computed = crc32(body);
+        if stored != computed {
+            return Err(BlobError::Crc { stored, computed });
+        }
+        let (model, rest) = postcard::take_from_bytes::<Model<'a>>(body).map_err(BlobError::Decode)?;
+        if !rest.is_empty() {
+            return Err(BlobError::Trailing(rest.len()));
+        }
+        if model.magic != MAGIC {
+            return Err(BlobError::Magic(model.magic));
+        }
+        if model.format_version != FORMAT_VERSION {
+            return Err(BlobError::Version { found: model.format_version });
+        }
+        let a = model.action;
+        if !(a.alpha_scale.is_finite() && a.alpha_offset.is_finite() && a.handwheel_range_deg.is_finite()) {
+            return Err(BlobError::Action);
+        }
+        // Input.
+        let inp = model.input;
+        let [c, h, w] = inp.shape;
+        let mut shape = Shape { c: usize::from(c), h: usize::from(h), w: usize::from(w) };
+        if shape.is_empty() {
+            return Err(BlobError::Input("shape has a zero dimension"));
+        }
+        if !(inp.quant.scale.is_finite() && inp.quant.scale > 0.0) {
+            return Err(BlobError::Input("scale must be finite and > 0"));
+        }
+        for arr in [inp.norm_offset, inp.norm_scale] {
+            if !(arr.is_empty() || arr.len() == shape.len().saturating_mul(4)) {
+                return Err(BlobError::Input("normalisation arrays need 4 bytes per input element, or none"));
+            }
+            if (0..arr.len() >> 2).any(|i| !f32_at(arr, i).is_finite()) {
+                return Err(BlobError::Input("normalisation values must be finite"));
+            }
+        }
+        if inp.norm_offset.len() != inp.norm_scale.len() {
+            return Err(BlobError::Input("normalisation offset and scale differ in length"));
+        }
+        let mut shapes = [Shape::default(); MAX_LAYERS + 1];
+        let mut zps = [0_i8; MAX_LAYERS + 1];
+        shapes[0] = shape;
+        zps[0] = inp.quant.zero_point;
+        let mut zp = inp.quant.zero_point;
+        let mut needed = shape.len();
+        let mut macs = 0_u64;
+        for (index, layer) in model.layers.iter().enumerate() {
+            let bad = |reason| Err(BlobError::Layer { index, reason });
+            match *layer {
+                Layer::Dense { in_features, out_features, weights, bias, multiplier, shift, output, .. } => {
+                    let (i, o) = (usize::from(in_features), usize::from(out_features));
+                    if shape.h != 1 || shape.w != 1 || shape.c != i {
+                        return bad("Dense input does not match the previous output (flatten first)");
+                    }
+                    if o == 0 || i == 0 || i > MAX_DOT_LEN {
+                        return bad("Dense size out of range");
+                    }
+                    if weights.len() != i.saturating_mul(o) {
+                        return bad("Dense weights length is not in·out");
+                    }
+                    check_requant(index, o, bias, multiplier, shift)?;
+                    check_q(output, index)?;
+                    macs = macs.saturating_add((i as u64).saturating_mul(o as u64));
+                    shape = Shape { c: o, h: 1, w: 1 };
+                    zp = output.zero_point;
+                }
+                Layer::Conv2d { out_channels, kernel, weights, bias, multiplier, shift, output, .. } => {
+                    let (o, k) = (usize::from(out_channels), usize::from(kernel));
+                    if o == 0 || k == 0 || k > shape.h || k > shape.w {
+                        return bad("Conv2d kernel larger than its input, or zero-sized");
+                    }
+                    let filter = k.saturating_mul(k).saturating_mul(shape.c);
+                    if filter > MAX_DOT_LEN {
+                        return bad("Conv2d filter too large for an exact int32 accumulator");
+                    }
+                    if weights.len() != filter.saturating_mul(o) {
+                        return bad("Conv2d weights length is not out·k·k·in");
+                    }
+                    check_requant(index, o, bias, multiplier, shift)?;
+                    check_q(output, index)?;
+                    let next = Shape { c: o, h: shape.h.saturating_sub(k).saturating_add(1), w: shape.w.saturating_sub(k).saturating_add(1) };
+                    macs = macs.saturating_add((next.len() as u64).saturating_mul(filter as u64));
+                    shape = next;
+                    zp = output.zero_point;
+                }
+                Layer::MaxPool2d { size } => {
+                    let s = usize::from(size);
+                    if s == 0 || s > shape.h || s > shape.w {
+                        return bad("MaxPool2d size zero or larger than its input");
+                    }
+                    shape = Shape { c: shape.c, h: shape.h.checked_div(s).unwrap_or(0), w: shape.w.checked_div(s).unwrap_or(0) };
+                }
+                Layer::Flatten => shape = Shape { c: shape.len(), h: 1, w: 1 },
+                Layer::Lut { table, output, .. } => {
+                    if table.len() != 256 {
+                        return bad("LUT table must have 256 entries");
+                    }
+                    check_q(output, index)?;
+                    zp = output.zero_point;
+                }
+            }
+            needed = needed.max(shape.len());
+            if let Some(s) = shapes.get_mut(index.saturating_add(1)) {
+                *s = shape;
+            }
+            if let Some(z) = zps.get_mut(index.saturating_add(1)) {
+                *z = zp;
+            }
+        }
+        if shape.len() != 1 {
+            return Err(BlobError::Output(shape.len()));
+        }
+        if needed > N {
+            return Err(BlobError::Scratch { needed, capacity: N });
+        }
+        Ok(Self { model, crc: stored, shapes, zps, macs, inv_in_scale: 1.0 / inp.quant.scale })
+    }
+
+    /// The decoded model header (layers, quantisation, provenance).
+    #[must_use]
+    pub const fn model(&self) -> &Model<'a> {
+        &self.model
+    }
+
+    /// Which network.
+    #[must_use]
+    pub const fn kind(&self) -> ModelKind {
+        self.model.kind
+    }
+
+    /// Provenance.
+    #[must_use]
+    pub const fn provenance(&self) -> &Provenance<'a> {
+        &self.model.provenance
+    }
+
+    /// The blob's CRC-32 (POLICY_STATUS `WeightsCrc`).
+    #[must_use]
+    pub const fn blob_crc(&self) -> u32 {
+        self.crc
+    }
+
+    /// Number of input values.
+    #[must_use]
+    pub fn input_len(&self) -> usize {
+        self.shapes[0].len()
+    }
+
+    /// Multiply-accumulates per inference.
+    #[must_use]
+    pub const fn macs(&self) -> u64 {
+        self.macs
+    }
+
+    /// Normalises and quantises an observation into `out` (length
+    /// [`Policy::input_len`]), as inference does.
+    ///
+    /// # Errors
+    /// [`InputError`].
+    pub fn quantize_input(&self, input: &[f32], out: &mut [i8]) -> Result<(), InputError> {
+        let n = self.input_len();
+        if input.len() != n || out.len() < n {
+            return Err(InputError::Length { expected: n, found: input.len() });
+        }
+        let inp = &self.model.input;
+        let norm = !inp.norm_scale.is_empty();
+        for (i, (&x, q)) in input.iter().zip(out.iter_mut()).enumerate() {
+            if !x.is_finite() {
+                return Err(InputError::NonFinite { index: i });
+            }
+            let xn = if norm { (x - f32_at(inp.norm_offset, i)) * f32_at(inp.norm_scale, i) } else { x };
+            let v = libm::roundf(xn * self.inv_in_scale) + f32::from(inp.quant.zero_point);
+            // Clamped to the int8 range (and NaN cannot reach here).
+            *q = v.clamp(-128.0, 127.0) as i8;
+        }
+        Ok(())
+    }
+
+    /// One decision for an observation.
+    ///
+    /// # Errors
+    /// [`InputError`] for a wrong length or a non-finite value.
+    pub fn infer(&self, input: &[f32], scratch: &mut Scratch<N>) -> Result<Inference, InputError> {
+        let n = self.input_len();
+        self.quantize_input(input, scratch.a.get_mut(..n).unwrap_or(&mut []))?;
+        Ok(self.run(scratch))
+    }
+
+    /// One decision for an already quantised input (length
+    /// [`Policy::input_len`]; shorter inputs are zero-padded).
+    pub fn infer_quantized(&self, input_q: &[i8], scratch: &mut Scratch<N>) -> Inference {
+        let n = self.input_len();
+        for (d, s) in scratch.a.iter_mut().take(n).zip(input_q.iter().chain(core::iter::repeat(&0))) {
+            *d = *s;
+        }
+        self.run(scratch)
+    }
+
+    fn run(&self, scratch: &mut Scratch<N>) -> Inference {
+        let mut src_is_a = true;
+        for (index, layer) in self.model.layers.iter().enumerate() {
+            let input = self.shapes.get(index).copied().unwrap_or_default();
+            let output = self.shapes.get(index.saturating_add(1)).copied().unwrap_or_default();
+            let in_zp = self.zps.get(index).copied().unwrap_or(0);
+            let (src, dst) = if src_is_a { (&scratch.a[..], &mut scratch.b[..]) } else { (&scratch.b[..], &mut scratch.a[..]) };
+            let x = src.get(..input.len()).unwrap_or(&[]);
+            let y = dst.get_mut(..output.len()).unwrap_or(&mut []);
+            match *layer {
+                Layer::Dense { in_features, weights, bias, multiplier, shift, output: q, relu, .. } => {
+                    let rq = Requant { bias, multiplier, shift, out_zp: q.zero_point, relu };
+                    kernels::dense(x, in_zp, usize::from(in_features), weights, &rq, y);
+                }
+                Layer::Conv2d { out_channels, kernel, weights, bias, multiplier, shift, output: q, relu } => {
+                    let rq = Requant { bias, multiplier, shift, out_zp: q.zero_point, relu };
+                    let geom = kernels::ConvGeom { input, out_channels: usize::from(out_channels), kernel: usize::from(kernel) };
+                    kernels::conv2d(x, in_zp, &geom, weights, &rq, y);
+                }
+                Layer::MaxPool2d { size } => kernels::max_pool(x, input, usize::from(size), y),
+                Layer::Flatten => {
+                    // HWC order is already the flat order: copy through.
+                    for (d, s) in y.iter_mut().zip(x) {
+                        *d = *s;
+                    }
+                }
+                Layer::Lut { table, .. } => kernels::lut(x, table, y),
+            }
+            src_is_a = !src_is_a;
+        }
+        let out = if src_is_a { scratch.a.first() } else { scratch.b.first() };
+        let q = out.copied().unwrap_or(0);
+        let last = self.model.layers.iter().last();
+        let oq = match last {
+            Some(Layer::Dense { output, .. } | Layer::Conv2d { output, .. } | Layer::Lut { output, .. }) => *output,
+            _ => self.model.input.quant,
+        };
+        let y = oq.scale * (f32::from(q) - f32::from(oq.zero_point));
+        let a = self.model.action;
+        let alpha = crate::units::clamp_finite(a.alpha_scale * y + a.alpha_offset, 0.0, 1.0);
+        Inference { output_q: q, y, alpha, angle_deg: (0.5 - alpha) * 2.0 * a.handwheel_range_deg }
+    }
+}
