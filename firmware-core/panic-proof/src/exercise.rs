@@ -53,6 +53,7 @@ pub fn all() -> u32 {
     e2e(&mut m);
     frames(&mut m);
     control(&mut m);
+    policy(&mut m);
     #[cfg(feature = "canary")]
     {
         // A reachable bounds-check panic: the proof's link must fail.
@@ -269,4 +270,43 @@ fn control(m: &mut Mix) {
         m.flag(c.detector().is_active());
         m.add(u32::from(c.switch().authority().code()));
     }
+}
+
+/// Opaque blob bytes: a small valid model is not needed to prove the
+/// validation and inference paths panic-free; the bytes below reach the
+/// parser, and `infer`/`infer_quantized` run on whatever validates.
+static BLOB: [u8; 96] = [0; 96];
+
+fn policy(m: &mut Mix) {
+    use firmware_core::policy::quant;
+    use firmware_core::policy::{Policy, Scratch};
+    let b = black_box(&BLOB);
+    let f = floats();
+    let bytes = bytes();
+    let mut blob = [0_u8; 96];
+    blob.copy_from_slice(b);
+    blob[..64].copy_from_slice(&bytes[..]);
+    let n = usize::from(bytes[7]) % 97;
+    match Policy::<64>::from_bytes(&blob[..n]) {
+        Ok(p) => {
+            let mut s = Scratch::<64>::new();
+            m.add(p.input_len() as u32 ^ p.macs() as u32 ^ p.blob_crc() ^ p.provenance().weights_id);
+            if let Ok(r) = p.infer(&f[..], &mut s) {
+                m.f(r.alpha);
+            }
+            let mut q = [0_i8; 8];
+            m.flag(p.quantize_input(&f[..], &mut q).is_ok());
+            m.f(p.infer_quantized(&q, &mut s).angle_deg);
+            m.add(p.model().layers.len() as u32 ^ p.kind() as u32);
+        }
+        Err(e) => m.flag(matches!(e, firmware_core::policy::BlobError::Crc { .. })),
+    }
+    for &x in f {
+        let (mq, sh) = quant::quantize_multiplier(f64::from(x));
+        m.add(mq as u32 ^ sh as u32);
+        m.add(quant::multiply_by_quantized_multiplier(i32::from(bytes[3]) * 1000, mq, sh) as u32);
+        m.flag(quant::valid_multiplier(mq, sh));
+    }
+    m.add(quant::rounding_divide_by_pot(i32::from(bytes[9]) - 128, u32::from(bytes[10] % 40)) as u32);
+    m.add(quant::saturating_rounding_doubling_high_mul(i32::from(bytes[11]) << 24, i32::from(bytes[12]) << 23) as u32);
 }

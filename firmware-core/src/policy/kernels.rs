@@ -115,7 +115,8 @@ pub fn conv2d(x: &[i8], in_zp: i8, g: &ConvGeom, weights: &[u8], rq: &Requant<'_
             for (oc, filter) in weights.chunks_exact(filter_len.max(1)).take(out_channels).enumerate() {
                 let mut acc = 0_i32;
                 for (ky, wrow) in filter.chunks_exact(row_len.max(1)).enumerate() {
-                    let start = (oy.saturating_add(ky).saturating_mul(input.w).saturating_add(ox)).saturating_mul(input.c);
+                    let start =
+                        (oy.saturating_add(ky).saturating_mul(input.w).saturating_add(ox)).saturating_mul(input.c);
                     let xrow = x.get(start..start.saturating_add(row_len)).unwrap_or(&[]);
                     acc = acc.wrapping_add(dot(wrow, xrow, in_zp));
                 }
@@ -140,7 +141,8 @@ pub fn max_pool(x: &[i8], input: Shape, size: usize, out: &mut [i8]) {
                     let y = oy.saturating_mul(size).saturating_add(dy);
                     for dx in 0..size {
                         let xx = ox.saturating_mul(size).saturating_add(dx);
-                        let i = (y.saturating_mul(input.w).saturating_add(xx)).saturating_mul(input.c).saturating_add(c);
+                        let i =
+                            (y.saturating_mul(input.w).saturating_add(xx)).saturating_mul(input.c).saturating_add(c);
                         m = m.max(x.get(i).copied().unwrap_or(i8::MIN));
                     }
                 }

@@ -175,7 +175,12 @@ fn check_requant(index: usize, out: usize, bias: &[u8], mult: &[u8], shift: &[u8
         return bad("shift length is not out");
     }
     for (m, &s) in mult.chunks_exact(4).zip(shift) {
-        let m = i32::from_le_bytes([m.first().copied().unwrap_or(0), m.get(1).copied().unwrap_or(0), m.get(2).copied().unwrap_or(0), m.get(3).copied().unwrap_or(0)]);
+        let m = i32::from_le_bytes([
+            m.first().copied().unwrap_or(0),
+            m.get(1).copied().unwrap_or(0),
+            m.get(2).copied().unwrap_or(0),
+            m.get(3).copied().unwrap_or(0),
+        ]);
         if !quant::valid_multiplier(m, s.cast_signed()) {
             return bad("multiplier outside [2^30, 2^31) or shift outside -31..=30");
         }
@@ -277,7 +282,11 @@ impl<'a, const N: usize> Policy<'a, N> {
                     }
                     check_requant(index, o, bias, multiplier, shift)?;
                     check_q(output, index)?;
-                    let next = Shape { c: o, h: shape.h.saturating_sub(k).saturating_add(1), w: shape.w.saturating_sub(k).saturating_add(1) };
+                    let next = Shape {
+                        c: o,
+                        h: shape.h.saturating_sub(k).saturating_add(1),
+                        w: shape.w.saturating_sub(k).saturating_add(1),
+                    };
                     macs = macs.saturating_add((next.len() as u64).saturating_mul(filter as u64));
                     shape = next;
                     zp = output.zero_point;
@@ -287,7 +296,11 @@ impl<'a, const N: usize> Policy<'a, N> {
                     if s == 0 || s > shape.h || s > shape.w {
                         return bad("MaxPool2d size zero or larger than its input");
                     }
-                    shape = Shape { c: shape.c, h: shape.h.checked_div(s).unwrap_or(0), w: shape.w.checked_div(s).unwrap_or(0) };
+                    shape = Shape {
+                        c: shape.c,
+                        h: shape.h.checked_div(s).unwrap_or(0),
+                        w: shape.w.checked_div(s).unwrap_or(0),
+                    };
                 }
                 Layer::Flatten => shape = Shape { c: shape.len(), h: 1, w: 1 },
                 Layer::Lut { table, output, .. } => {
@@ -401,7 +414,8 @@ impl<'a, const N: usize> Policy<'a, N> {
             let input = self.shapes.get(index).copied().unwrap_or_default();
             let output = self.shapes.get(index.saturating_add(1)).copied().unwrap_or_default();
             let in_zp = self.zps.get(index).copied().unwrap_or(0);
-            let (src, dst) = if src_is_a { (&scratch.a[..], &mut scratch.b[..]) } else { (&scratch.b[..], &mut scratch.a[..]) };
+            let (src, dst) =
+                if src_is_a { (&scratch.a[..], &mut scratch.b[..]) } else { (&scratch.b[..], &mut scratch.a[..]) };
             let x = src.get(..input.len()).unwrap_or(&[]);
             let y = dst.get_mut(..output.len()).unwrap_or(&mut []);
             match *layer {
@@ -411,7 +425,11 @@ impl<'a, const N: usize> Policy<'a, N> {
                 }
                 Layer::Conv2d { out_channels, kernel, weights, bias, multiplier, shift, output: q, relu } => {
                     let rq = Requant { bias, multiplier, shift, out_zp: q.zero_point, relu };
-                    let geom = kernels::ConvGeom { input, out_channels: usize::from(out_channels), kernel: usize::from(kernel) };
+                    let geom = kernels::ConvGeom {
+                        input,
+                        out_channels: usize::from(out_channels),
+                        kernel: usize::from(kernel),
+                    };
                     kernels::conv2d(x, in_zp, &geom, weights, &rq, y);
                 }
                 Layer::MaxPool2d { size } => kernels::max_pool(x, input, usize::from(size), y),
@@ -438,3 +456,6 @@ impl<'a, const N: usize> Policy<'a, N> {
         Inference { output_q: q, y, alpha, angle_deg: (0.5 - alpha) * 2.0 * a.handwheel_range_deg }
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -8,8 +8,14 @@
 //! `out = RoundingDivideByPOT(SaturatingRoundingDoublingHighMul(acc · 2^max(shift,0), m), max(−shift,0))`
 //!
 //! * `SaturatingRoundingDoublingHighMul(a, b)` = the high 32 bits of 2·a·b,
-//!   rounded half away from zero; saturates only for a = b = i32::MIN.
+//!   rounded by gemmlowp's nudge (2³⁰ for a non-negative product, 1 − 2³⁰
+//!   for a negative one, then division truncating toward zero): halves round
+//!   toward +∞; saturates only for a = b = i32::MIN.
 //! * `RoundingDivideByPOT(x, e)` = x / 2^e rounded half away from zero.
+//!
+//! The two roundings in a row can be off the correctly rounded product by up
+//! to one step (e.g. −777 × 0.2 = −155.4 gives −156); that is TFLite's
+//! behaviour, reproduced bit for bit, not an error to fix.
 //!
 //! These are gemmlowp's `SaturatingRoundingDoublingHighMul` and
 //! `RoundingDivideByPOT`, used by TFLite's `MultiplyByQuantizedMultiplier`
@@ -102,11 +108,14 @@ mod tests {
         assert_eq!(saturating_rounding_doubling_high_mul(i32::MIN, i32::MIN), i32::MAX);
         // 2·a·b / 2^32 = a·b / 2^31: (2^30 · 2^30) / 2^31 = 2^29.
         assert_eq!(saturating_rounding_doubling_high_mul(1 << 30, 1 << 30), 1 << 29);
-        // Rounding half away from zero: 3·2^30 / 2^31 = 1.5 → 2; −1.5 → −2.
+        // gemmlowp's nudge rounds halves toward +∞: 1.5 → 2, −1.5 → −1,
+        // 0.5 → 1, −0.5 → 0; other values to nearest.
         assert_eq!(saturating_rounding_doubling_high_mul(3, 1 << 30), 2);
-        assert_eq!(saturating_rounding_doubling_high_mul(-3, 1 << 30), -2);
-        assert_eq!(saturating_rounding_doubling_high_mul(1, 1 << 30), 1); // 0.5 → 1
-        assert_eq!(saturating_rounding_doubling_high_mul(-1, 1 << 30), -1); // −0.5 → −1
+        assert_eq!(saturating_rounding_doubling_high_mul(-3, 1 << 30), -1);
+        assert_eq!(saturating_rounding_doubling_high_mul(1, 1 << 30), 1);
+        assert_eq!(saturating_rounding_doubling_high_mul(-1, 1 << 30), 0);
+        assert_eq!(saturating_rounding_doubling_high_mul(-5, 1 << 29), -1); // −1.25 → −1
+        assert_eq!(saturating_rounding_doubling_high_mul(-7, 1 << 29), -2); // −1.75 → −2
     }
 
     #[test]
@@ -132,11 +141,16 @@ mod tests {
             assert!(valid_multiplier(m, s));
             let back = f64::from(m) * 2f64.powi(i32::from(s) - 31);
             assert!((back / real - 1.0).abs() < 1e-9, "{real} {m} {s}");
-            // Requantising agrees with real arithmetic to within one step.
+            // Requantising agrees with real arithmetic to within one step
+            // (two roundings in a row, as in TFLite).
             for acc in [-100_000, -777, -1, 0, 1, 555, 123_456] {
                 let q = multiply_by_quantized_multiplier(acc, m, s);
-                assert!((f64::from(q) - f64::from(acc) * real).abs() <= 0.5 + 1e-6, "{acc}·{real} → {q}");
+                assert!((f64::from(q) - f64::from(acc) * real).abs() < 1.0, "{acc}·{real} → {q}");
             }
         }
+        // The documented double-rounding case.
+        let (m, s) = quantize_multiplier(0.2);
+        assert_eq!(multiply_by_quantized_multiplier(-777, m, s), -156);
+        {}
     }
 }

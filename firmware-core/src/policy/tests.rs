@@ -1,0 +1,246 @@
+use super::format::*;
+use super::*;
+use std::{vec, vec::Vec};
+
+fn le32(v: &[i32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+fn seal(model: &Model<'_>) -> Vec<u8> {
+    let mut b = postcard::to_allocvec(model).unwrap();
+    let crc = crate::crc::crc32(&b);
+    b.extend_from_slice(&crc.to_le_bytes());
+    b
+}
+
+struct Owned {
+    w: Vec<u8>,
+    bias: Vec<u8>,
+    mult: Vec<u8>,
+    shift: Vec<u8>,
+    table: Vec<u8>,
+}
+
+/// A 2 → 1 dense layer then a tanh-like table, with hand-computable numbers:
+/// input scale 0.5, zp −1; weights [3, −2]; bias 10; M = 0.25 → (2^30, −1);
+/// output zp 5.
+fn owned() -> Owned {
+    let (m, s) = quant::quantize_multiplier(0.25);
+    Owned {
+        w: vec![3_i8 as u8, (-2_i8) as u8],
+        bias: le32(&[10]),
+        mult: le32(&[m]),
+        shift: vec![s as u8],
+        table: (0..256).map(|i| ((i as i32 - 128) / 2) as i8 as u8).collect(),
+    }
+}
+
+fn model(o: &Owned) -> Model<'_> {
+    let mut layers = LayerTable::new();
+    layers
+        .push(Layer::Dense {
+            in_features: 2,
+            out_features: 1,
+            weights: &o.w,
+            bias: &o.bias,
+            multiplier: &o.mult,
+            shift: &o.shift,
+            output: QParams { scale: 0.1, zero_point: 5 },
+            relu: false,
+        })
+        .unwrap();
+    layers
+        .push(Layer::Lut {
+            table: &o.table,
+            output: QParams { scale: 1.0 / 64.0, zero_point: 0 },
+            function: LutFunction::Tanh,
+        })
+        .unwrap();
+    Model {
+        magic: MAGIC,
+        format_version: FORMAT_VERSION,
+        kind: ModelKind::Mlp,
+        provenance: Provenance { algorithm: "test", seed: 7, steps: 100, weights_id: 42 },
+        input: InputSpec {
+            shape: [2, 1, 1],
+            layout_id: 1,
+            norm_offset: &[],
+            norm_scale: &[],
+            quant: QParams { scale: 0.5, zero_point: -1 },
+        },
+        layers,
+        action: ActionMap { alpha_scale: 0.5, alpha_offset: 0.5, handwheel_range_deg: 135.0 },
+    }
+}
+
+#[test]
+fn hand_computed_dense_and_lut() {
+    let o = owned();
+    let blob = seal(&model(&o));
+    let p = Policy::<16>::from_bytes(&blob).unwrap();
+    assert_eq!((p.input_len(), p.macs(), p.provenance().weights_id), (2, 2, 42));
+    let mut s = Scratch::<16>::new();
+    // x = [2.0, 1.0] → q = round(x/0.5) − 1 = [3, 1]; x − zp = [4, 2];
+    // acc = 10 + 3·4 − 2·2 = 18; 18·0.25 = 4.5 → 5 (half away from zero);
+    // + zp 5 = 10; table[10 + 128] = (10)/2 = 5; y = 5/64.
+    let r = p.infer(&[2.0, 1.0], &mut s).unwrap();
+    assert_eq!(r.output_q, 5);
+    assert!((r.y - 5.0 / 64.0).abs() < 1e-7);
+    assert!((r.alpha - (0.5 + 0.5 * 5.0 / 64.0)).abs() < 1e-7);
+    assert!((r.angle_deg - (0.5 - r.alpha) * 270.0).abs() < 1e-4);
+    // Negative accumulator: x = [−3, 2] → q = [−7, 3]; x − zp = [−6, 4];
+    // acc = 10 − 18 − 8 = −16; ·0.25 = −4; + 5 = 1; table[129] = 0.
+    assert_eq!(p.infer(&[-3.0, 2.0], &mut s).unwrap().output_q, 0);
+    // Saturation: huge inputs clamp to ±128/127 before the layer.
+    assert!(p.infer(&[1e30, -1e30], &mut s).is_ok());
+    assert_eq!(p.infer(&[f32::NAN, 0.0], &mut s), Err(InputError::NonFinite { index: 0 }));
+    assert_eq!(p.infer(&[0.0], &mut s), Err(InputError::Length { expected: 2, found: 1 }));
+}
+
+#[test]
+fn every_corruption_is_refused_with_a_typed_error() {
+    let o = owned();
+    let blob = seal(&model(&o));
+    assert!(matches!(Policy::<16>::from_bytes(&blob[..5]), Err(BlobError::TooShort(5))));
+    for i in 0..blob.len() {
+        for bit in 0..8 {
+            let mut b = blob.clone();
+            b[i] ^= 1 << bit;
+            assert!(Policy::<16>::from_bytes(&b).is_err(), "flip of byte {i} bit {bit} accepted");
+        }
+        assert!(Policy::<16>::from_bytes(&blob[..i]).is_err(), "truncation to {i} accepted");
+    }
+    assert!(matches!(Policy::<1>::from_bytes(&blob), Err(BlobError::Scratch { needed: 2, capacity: 1 })));
+}
+
+#[test]
+fn semantic_checks_name_the_problem() {
+    let o = owned();
+    let mut m = model(&o);
+    m.magic = *b"XXXX";
+    assert!(matches!(Policy::<16>::from_bytes(&seal(&m)), Err(BlobError::Magic(_))));
+    let mut m = model(&o);
+    m.format_version = 9;
+    assert!(matches!(Policy::<16>::from_bytes(&seal(&m)), Err(BlobError::Version { found: 9 })));
+    let mut m = model(&o);
+    m.input.shape = [3, 1, 1];
+    assert!(matches!(Policy::<16>::from_bytes(&seal(&m)), Err(BlobError::Layer { index: 0, .. })));
+    let bad_mult = le32(&[12345]);
+    let mut m = model(&o);
+    let mut layers = LayerTable::new();
+    if let Some(Layer::Dense { in_features, out_features, weights, bias, shift, output, relu, .. }) =
+        m.layers.iter().next().copied()
+    {
+        layers
+            .push(Layer::Dense { in_features, out_features, weights, bias, multiplier: &bad_mult, shift, output, relu })
+            .unwrap();
+    }
+    m.layers = layers;
+    let e = Policy::<16>::from_bytes(&seal(&m)).unwrap_err();
+    assert_eq!(std::format!("{e}"), "weight blob: layer 0: multiplier outside [2^30, 2^31) or shift outside -31..=30");
+}
+
+#[test]
+fn conv_and_pool_match_a_naive_reference() {
+    // 1×6×6 input → conv 2@3×3 → 4×4×2 → pool 2 → 2×2×2 → flatten → dense 8→1.
+    let mut rng = 0x1234_5678_u32;
+    let mut next = || {
+        rng ^= rng << 13;
+        rng ^= rng >> 17;
+        rng ^= rng << 5;
+        rng
+    };
+    let cw: Vec<u8> = (0..2 * 9).map(|_| (next() % 255) as u8).collect();
+    let (m1, s1) = quant::quantize_multiplier(0.003);
+    let (m2, s2) = quant::quantize_multiplier(0.01);
+    let cb = le32(&[100, -50]);
+    let cm = le32(&[m1, m1]);
+    let cs = vec![s1 as u8; 2];
+    let dw: Vec<u8> = (0..8).map(|_| (next() % 255) as u8).collect();
+    let db = le32(&[7]);
+    let dm = le32(&[m2]);
+    let ds = vec![s2 as u8];
+    let mut layers = LayerTable::new();
+    layers
+        .push(Layer::Conv2d {
+            out_channels: 2,
+            kernel: 3,
+            weights: &cw,
+            bias: &cb,
+            multiplier: &cm,
+            shift: &cs,
+            output: QParams { scale: 0.05, zero_point: -128 },
+            relu: true,
+        })
+        .unwrap();
+    layers.push(Layer::MaxPool2d { size: 2 }).unwrap();
+    layers.push(Layer::Flatten).unwrap();
+    layers
+        .push(Layer::Dense {
+            in_features: 8,
+            out_features: 1,
+            weights: &dw,
+            bias: &db,
+            multiplier: &dm,
+            shift: &ds,
+            output: QParams { scale: 0.02, zero_point: 3 },
+            relu: false,
+        })
+        .unwrap();
+    let m = Model {
+        magic: MAGIC,
+        format_version: FORMAT_VERSION,
+        kind: ModelKind::Cnn,
+        provenance: Provenance { algorithm: "test", seed: 0, steps: 0, weights_id: 1 },
+        input: InputSpec {
+            shape: [1, 6, 6],
+            layout_id: 0,
+            norm_offset: &[],
+            norm_scale: &[],
+            quant: QParams { scale: 1.0 / 255.0, zero_point: -128 },
+        },
+        layers,
+        action: ActionMap { alpha_scale: 0.5, alpha_offset: 0.5, handwheel_range_deg: 135.0 },
+    };
+    let blob = seal(&m);
+    let p = Policy::<72>::from_bytes(&blob).unwrap();
+    assert_eq!(p.macs(), 4 * 4 * 2 * 9 + 8);
+    let mut s = Scratch::<72>::new();
+    for _ in 0..200 {
+        let x: Vec<i8> = (0..36).map(|_| (next() % 256) as u8 as i8).collect();
+        let got = p.infer_quantized(&x, &mut s).output_q;
+        // Naive reference with explicit indices and i64 arithmetic.
+        let mbqm = |acc: i64, m: i32, sh: i8| quant::multiply_by_quantized_multiplier(acc as i32, m, sh) as i64;
+        let mut conv = [[[0_i64; 2]; 4]; 4];
+        for oy in 0..4 {
+            for ox in 0..4 {
+                for oc in 0..2 {
+                    let mut acc = [100_i64, -50][oc];
+                    for ky in 0..3 {
+                        for kx in 0..3 {
+                            let w = cw[oc * 9 + ky * 3 + kx] as i8 as i64;
+                            acc += w * (x[(oy + ky) * 6 + ox + kx] as i64 + 128);
+                        }
+                    }
+                    conv[oy][ox][oc] = (mbqm(acc, m1, s1 as i8) - 128).clamp(-128, 127);
+                }
+            }
+        }
+        let mut flat = Vec::new();
+        for py in 0..2 {
+            for px in 0..2 {
+                for c in 0..2 {
+                    let v = (0..2)
+                        .flat_map(|dy| (0..2).map(move |dx| (dy, dx)))
+                        .map(|(dy, dx)| conv[py * 2 + dy][px * 2 + dx][c])
+                        .max()
+                        .unwrap();
+                    flat.push(v);
+                }
+            }
+        }
+        let acc: i64 = 7 + flat.iter().zip(&dw).map(|(v, w)| (*w as i8 as i64) * (v + 128)).sum::<i64>();
+        let want = (mbqm(acc, m2, s2 as i8) + 3).clamp(-128, 127);
+        assert_eq!(i64::from(got), want);
+    }
+}
