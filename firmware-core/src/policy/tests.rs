@@ -31,7 +31,7 @@ fn owned() -> Owned {
         bias: le32(&[10]),
         mult: le32(&[m]),
         shift: vec![s as u8],
-        table: (0..256).map(|i| ((i as i32 - 128) / 2) as i8 as u8).collect(),
+        table: (0..256).map(|i| ((i - 128) / 2) as i8 as u8).collect(),
     }
 }
 
@@ -141,6 +141,7 @@ fn semantic_checks_name_the_problem() {
 }
 
 #[test]
+#[allow(clippy::needless_range_loop)] // the reference spells its indices out
 fn conv_and_pool_match_a_naive_reference() {
     // 1×6×6 input → conv 2@3×3 → 4×4×2 → pool 2 → 2×2×2 → flatten → dense 8→1.
     let mut rng = 0x1234_5678_u32;
@@ -222,7 +223,7 @@ fn conv_and_pool_match_a_naive_reference() {
                             acc += w * (x[(oy + ky) * 6 + ox + kx] as i64 + 128);
                         }
                     }
-                    conv[oy][ox][oc] = (mbqm(acc, m1, s1 as i8) - 128).clamp(-128, 127);
+                    conv[oy][ox][oc] = (mbqm(acc, m1, s1) - 128).clamp(-128, 127);
                 }
             }
         }
@@ -240,7 +241,7 @@ fn conv_and_pool_match_a_naive_reference() {
             }
         }
         let acc: i64 = 7 + flat.iter().zip(&dw).map(|(v, w)| (*w as i8 as i64) * (v + 128)).sum::<i64>();
-        let want = (mbqm(acc, m2, s2 as i8) + 3).clamp(-128, 127);
+        let want = (mbqm(acc, m2, s2) + 3).clamp(-128, 127);
         assert_eq!(i64::from(got), want);
     }
 }
