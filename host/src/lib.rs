@@ -10,5 +10,6 @@ pub mod bench;
 pub mod guided;
 pub mod human;
 pub mod io;
+pub mod policy;
 pub mod rng;
 pub mod sim;
