@@ -47,6 +47,11 @@ if ! command -v c++ >/dev/null; then
     apt_install g++    # libFuzzer is C++
 fi
 
+# QEMU for the Cortex-M4 ECU image (mps2-an386 with semihosting).
+if ! command -v qemu-system-arm >/dev/null; then
+    apt_install qemu-system-arm
+fi
+
 # Python with cantools (the DBC check), in a virtual environment under target/.
 if ! command -v python3 >/dev/null; then
     apt_install python3 python3-venv

@@ -1,0 +1,139 @@
+//! The program both builds run: load, validate, infer over the inputs.
+
+use core::fmt::Write as _;
+use firmware_core::policy::{Policy, Scratch};
+
+/// Scratch capacity per buffer: the paper CNN's largest activation
+/// (40 × 75 × 6 after the first convolution).
+pub const SCRATCH: usize = 18_000;
+/// Largest input (the 45 × 80 image).
+pub const MAX_INPUT: usize = 3_600;
+
+/// What the program needs from its platform.
+pub trait Io {
+    /// Fills `buf` from the inputs; `Ok(false)` at a clean end of input.
+    fn read_exact(&mut self, buf: &mut [u8]) -> Result<bool, ()>;
+    /// Appends to the outputs.
+    fn write(&mut self, buf: &[u8]) -> Result<(), ()>;
+    /// Prints a message on the console.
+    fn print(&mut self, s: &str);
+    /// Restarts the instruction/tick counter.
+    fn start_ticks(&mut self);
+    /// Ticks since `start_ticks` (0 where there is no counter).
+    fn ticks(&mut self) -> u32;
+}
+
+/// A fixed-capacity text buffer for console lines.
+struct Line {
+    buf: [u8; 160],
+    len: usize,
+}
+
+impl core::fmt::Write for Line {
+    fn write_str(&mut self, s: &str) -> core::fmt::Result {
+        for &b in s.as_bytes() {
+            if let Some(slot) = self.buf.get_mut(self.len) {
+                *slot = b;
+                self.len = self.len.saturating_add(1);
+            }
+        }
+        Ok(())
+    }
+}
+
+fn say(io: &mut impl Io, args: core::fmt::Arguments<'_>) {
+    let mut l = Line { buf: [0; 160], len: 0 };
+    let _ = l.write_fmt(args);
+    let _ = l.write_str("\n");
+    io.print(core::str::from_utf8(l.buf.get(..l.len).unwrap_or(&[])).unwrap_or("?\n"));
+}
+
+/// Runs every input in the inputs through the policy in `partition`
+/// (u32 LE length, then the blob); returns the exit status.
+pub fn run(io: &mut impl Io, partition: &[u8], scratch: &mut Scratch<SCRATCH>, input: &mut [f32]) -> i32 {
+    let len = partition.get(..4).map_or(0, |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize);
+    let Some(blob) = partition.get(4..4 + len) else {
+        say(
+            io,
+            format_args!("ecu: weight partition holds {} bytes, header says {len}", partition.len().saturating_sub(4)),
+        );
+        return 2;
+    };
+    let policy = match Policy::<SCRATCH>::from_bytes(blob) {
+        Ok(p) => p,
+        Err(e) => {
+            say(io, format_args!("ecu: {e}"));
+            return 2;
+        }
+    };
+    let n = policy.input_len();
+    say(
+        io,
+        format_args!(
+            "ecu: policy {:?} crc {:08x}, {} inputs, {} MACs",
+            policy.kind(),
+            policy.blob_crc(),
+            n,
+            policy.macs()
+        ),
+    );
+    let Some(x) = input.get_mut(..n) else {
+        say(io, format_args!("ecu: input of {n} values exceeds {MAX_INPUT}"));
+        return 3;
+    };
+    let mut raw = [0_u8; 4 * 64];
+    let mut count = 0_u32;
+    let mut min_t = u32::MAX;
+    let mut max_t = 0_u32;
+    let mut sum_t = 0_u64;
+    loop {
+        // Read one input in 64-value chunks.
+        let mut filled = 0;
+        while filled < n {
+            let take = (n - filled).min(64);
+            match io.read_exact(&mut raw[..4 * take]) {
+                Ok(true) => {}
+                Ok(false) if filled == 0 => {
+                    say(
+                        io,
+                        format_args!(
+                            "ecu: {count} decisions; ticks per decision min {min_t} mean {} max {max_t}",
+                            sum_t.checked_div(u64::from(count)).unwrap_or(0)
+                        ),
+                    );
+                    return 0;
+                }
+                _ => {
+                    say(io, format_args!("ecu: inputs end inside input {count}"));
+                    return 4;
+                }
+            }
+            for (v, b) in x[filled..filled + take].iter_mut().zip(raw.chunks_exact(4)) {
+                *v = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+            }
+            filled += take;
+        }
+        io.start_ticks();
+        let r = match policy.infer(x, scratch) {
+            Ok(r) => r,
+            Err(e) => {
+                say(io, format_args!("ecu: input {count}: {e}"));
+                return 3;
+            }
+        };
+        let t = io.ticks();
+        min_t = min_t.min(t);
+        max_t = max_t.max(t);
+        sum_t += u64::from(t);
+        let mut rec = [0_u8; 13];
+        rec[0] = r.output_q as u8;
+        rec[1..5].copy_from_slice(&r.alpha.to_le_bytes());
+        rec[5..9].copy_from_slice(&r.angle_deg.to_le_bytes());
+        rec[9..13].copy_from_slice(&t.to_le_bytes());
+        if io.write(&rec).is_err() {
+            say(io, format_args!("ecu: cannot write outputs"));
+            return 4;
+        }
+        count += 1;
+    }
+}
