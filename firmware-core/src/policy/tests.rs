@@ -245,3 +245,16 @@ fn conv_and_pool_match_a_naive_reference() {
         assert_eq!(i64::from(got), want);
     }
 }
+
+/// `docs/weights.md` shows this blob byte for byte; keep them equal.
+#[test]
+fn documented_example_blob() {
+    let o = owned();
+    let blob = seal(&model(&o));
+    let hex: std::string::String = blob.iter().map(|b| std::format!("{b:02x}")).collect::<Vec<_>>().join(" ");
+    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/weights.md")).unwrap();
+    let start = doc.find("<!-- example-blob:start -->").unwrap();
+    let end = doc.find("<!-- example-blob:end -->").unwrap();
+    let shown: std::string::String = doc[start..end].lines().filter(|l| l.starts_with("    ")).map(|l| l.trim()).collect::<Vec<_>>().join(" ");
+    assert_eq!(shown, hex, "docs/weights.md example differs from the encoder");
+}
