@@ -15,6 +15,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 const SCRATCH: usize = 18_000;
+const RECORD: usize = 17;
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
@@ -72,7 +73,19 @@ fn run_case(name: &str, blob: &[u8], inputs: &[Vec<f32>]) {
     let start = Instant::now();
     let out = Command::new("qemu-system-arm")
         .current_dir(&dir)
-        .args(["-M", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none", "-serial", "none"])
+        .args([
+            "-M",
+            "mps2-an386",
+            "-cpu",
+            "cortex-m4",
+            "-nographic",
+            "-monitor",
+            "none",
+            "-serial",
+            "none",
+            "-icount",
+            "shift=0",
+        ])
         .args(["-semihosting-config", "enable=on,target=native", "-kernel"])
         .arg(&image)
         .args(["-device", "loader,file=weights.bin,addr=0x00100000"])
@@ -84,9 +97,9 @@ fn run_case(name: &str, blob: &[u8], inputs: &[Vec<f32>]) {
     assert!(start.elapsed() < Duration::from_secs(600));
 
     let got = std::fs::read(dir.join("outputs.bin")).unwrap();
-    assert_eq!(got.len(), 13 * inputs.len(), "{name}: one 13-byte record per input");
+    assert_eq!(got.len(), RECORD * inputs.len(), "{name}: one record per input");
     let mut mismatches = 0;
-    for (k, (rec, w)) in got.chunks_exact(13).zip(&want).enumerate() {
+    for (k, (rec, w)) in got.chunks_exact(RECORD).zip(&want).enumerate() {
         let g = (
             rec[0] as i8,
             u32::from_le_bytes(rec[1..5].try_into().unwrap()),
@@ -100,7 +113,20 @@ fn run_case(name: &str, blob: &[u8], inputs: &[Vec<f32>]) {
         }
     }
     assert_eq!(mismatches, 0, "{name}: {mismatches} of {} decisions differ", inputs.len());
-    println!("{name}: {} decisions bit-exact between host and emulated Cortex-M4", inputs.len());
+    let ticks: Vec<u32> = got.chunks_exact(RECORD).map(|r| u32::from_le_bytes(r[9..13].try_into().unwrap())).collect();
+    let portable: Vec<u32> = got
+        .chunks_exact(RECORD)
+        .map(|r| u32::from_le_bytes(r[13..17].try_into().unwrap()))
+        .filter(|&t| t > 0)
+        .collect();
+    let mean = |v: &[u32]| v.iter().map(|&t| f64::from(t)).sum::<f64>() / v.len().max(1) as f64;
+    println!(
+        "{name}: {} decisions bit-exact between host and emulated Cortex-M4; {} MACs; SysTick ticks (icount: instructions) per decision: DSP {:.0}, portable {:.0}",
+        inputs.len(),
+        p.macs(),
+        mean(&ticks),
+        mean(&portable)
+    );
 }
 
 #[test]

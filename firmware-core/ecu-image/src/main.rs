@@ -4,9 +4,13 @@
 //! place from the weight partition, test inputs come from the host over
 //! semihosting (`inputs.bin`: n × input_len f32 LE), and every decision goes
 //! back (`outputs.bin`: per input `output_q: i8, alpha: f32 LE, angle_deg:
-//! f32 LE, ticks: u32 LE`). The exit status is the firmware's own
-//! (semihosting SYS_EXIT_EXTENDED): 0 on success, 2 for a refused blob, 3
-//! for an input error, 4 for an I/O error.
+//! f32 LE, ticks: u32 LE, portable_ticks: u32 LE`). The first 100 inputs
+//! also run the portable kernel, which must agree with the DSP kernel bit for
+//! bit. Ticks are SysTick counts of the processor clock; under QEMU's
+//! `-icount shift=0` they count instructions. The exit status is the
+//! firmware's own (semihosting SYS_EXIT_EXTENDED): 0 on success, 2 for a
+//! refused blob, 3 for an input error, 4 for an I/O error, 5 when the two
+//! kernels disagree.
 //!
 //! Built for the host (`cargo run -p ecu-image -- DIR`), the same code reads
 //! `DIR/weights.bin` and the files with std, so the host and the target run

@@ -1,13 +1,20 @@
 //! The program both builds run: load, validate, infer over the inputs.
 
 use core::fmt::Write as _;
-use firmware_core::policy::{Policy, Scratch};
+use firmware_core::policy::{Kernel, Policy, Scratch};
 
 /// Scratch capacity per buffer: the paper CNN's largest activation
 /// (40 × 75 × 6 after the first convolution).
 pub const SCRATCH: usize = 18_000;
 /// Largest input (the 45 × 80 image).
 pub const MAX_INPUT: usize = 3_600;
+/// The first this many inputs also run the portable kernel, which must agree
+/// bit for bit with the default (DSP) one; both are timed.
+pub const KERNEL_CHECK: u32 = 100;
+
+/// Bytes per output record: output_q i8, alpha f32, angle_deg f32, ticks of
+/// the default kernel u32, ticks of the portable kernel u32 (0 if not run).
+pub const RECORD: usize = 17;
 
 /// What the program needs from its platform.
 pub trait Io {
@@ -46,6 +53,16 @@ fn say(io: &mut impl Io, args: core::fmt::Arguments<'_>) {
     let _ = l.write_fmt(args);
     let _ = l.write_str("\n");
     io.print(core::str::from_utf8(l.buf.get(..l.len).unwrap_or(&[])).unwrap_or("?\n"));
+}
+
+/// "ecu: calibration: N ticks for 200000 instructions" into `buf`.
+#[cfg(target_os = "none")]
+pub fn calibration_line(ticks: u32, buf: &mut [u8; 64]) -> &str {
+    let mut l = Line { buf: [0; 160], len: 0 };
+    let _ = writeln!(l, "ecu: calibration: {ticks} ticks for 200000 instructions");
+    let n = l.len.min(buf.len());
+    buf[..n].copy_from_slice(&l.buf[..n]);
+    core::str::from_utf8(&buf[..n]).unwrap_or("ecu: calibration\n")
 }
 
 /// Runs every input in the inputs through the policy in `partition`
@@ -114,7 +131,7 @@ pub fn run(io: &mut impl Io, partition: &[u8], scratch: &mut Scratch<SCRATCH>, i
             filled += take;
         }
         io.start_ticks();
-        let r = match policy.infer(x, scratch) {
+        let r = match policy.infer_with(x, scratch, Kernel::DEFAULT) {
             Ok(r) => r,
             Err(e) => {
                 say(io, format_args!("ecu: input {count}: {e}"));
@@ -122,14 +139,25 @@ pub fn run(io: &mut impl Io, partition: &[u8], scratch: &mut Scratch<SCRATCH>, i
             }
         };
         let t = io.ticks();
+        let mut t_portable = 0_u32;
+        if count < KERNEL_CHECK && Kernel::DEFAULT != Kernel::Portable {
+            io.start_ticks();
+            let p = policy.infer_with(x, scratch, Kernel::Portable);
+            t_portable = io.ticks();
+            if p != Ok(r) {
+                say(io, format_args!("ecu: input {count}: DSP and portable kernels differ"));
+                return 5;
+            }
+        }
         min_t = min_t.min(t);
         max_t = max_t.max(t);
         sum_t += u64::from(t);
-        let mut rec = [0_u8; 13];
+        let mut rec = [0_u8; RECORD];
         rec[0] = r.output_q as u8;
         rec[1..5].copy_from_slice(&r.alpha.to_le_bytes());
         rec[5..9].copy_from_slice(&r.angle_deg.to_le_bytes());
         rec[9..13].copy_from_slice(&t.to_le_bytes());
+        rec[13..17].copy_from_slice(&t_portable.to_le_bytes());
         if io.write(&rec).is_err() {
             say(io, format_args!("ecu: cannot write outputs"));
             return 4;

@@ -115,6 +115,16 @@ fn main() -> ! {
         exit(4);
     };
     let mut io = Semihosting { inputs, outputs };
+    // Calibration: a loop of exactly 2 × 100 000 instructions.
+    io.start_ticks();
+    // SAFETY: a register-only countdown loop.
+    unsafe {
+        core::arch::asm!("2:", "subs {n}, {n}, #1", "bne 2b", n = inout(reg) 100_000_u32 => _, options(nomem, nostack));
+    }
+    let t = io.ticks();
+    let mut line = [0_u8; 64];
+    let text = run::calibration_line(t, &mut line);
+    io.print(text);
     let code = run::run(&mut io, partition, SCRATCH, INPUT);
     exit(code);
 }

@@ -44,6 +44,41 @@ impl Requant<'_> {
     }
 }
 
+/// Which multiply-accumulate kernel runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// Plain Rust, any target.
+    Portable,
+    /// SMLAD/SXTB16 on ARMv7E-M (falls back to `Portable` elsewhere).
+    Dsp,
+}
+
+impl Kernel {
+    /// The fastest kernel this build has.
+    pub const DEFAULT: Self = if cfg!(hugdrl_dsp) { Self::Dsp } else { Self::Portable };
+
+    /// Whether this build really has the kernel (the DSP one only on ARMv7E-M).
+    #[must_use]
+    pub const fn available(self) -> bool {
+        match self {
+            Self::Portable => true,
+            Self::Dsp => cfg!(hugdrl_dsp),
+        }
+    }
+}
+
+/// Σ w·(x − zp) with the chosen kernel.
+#[must_use]
+#[inline]
+pub fn dot_with(kernel: Kernel, w: &[u8], x: &[i8], in_zp: i8) -> i32 {
+    #[cfg(hugdrl_dsp)]
+    if kernel == Kernel::Dsp {
+        return super::dsp::dot(w, x, in_zp);
+    }
+    let _ = kernel;
+    dot(w, x, in_zp)
+}
+
 /// Σ w·(x − zp) over two equal-length int8 vectors, computed as
 /// Σ w·x − zp·Σ w (exact in i32 for the sizes a policy validates).
 #[must_use]
@@ -59,9 +94,40 @@ pub fn dot(w: &[u8], x: &[i8], in_zp: i8) -> i32 {
 }
 
 /// Fully connected layer.
-pub fn dense(x: &[i8], in_zp: i8, in_features: usize, weights: &[u8], rq: &Requant<'_>, out: &mut [i8]) {
-    for (o, (row, y)) in weights.chunks_exact(in_features.max(1)).zip(out.iter_mut()).enumerate() {
-        *y = rq.output(o, dot(row, x, in_zp));
+pub fn dense(
+    kernel: Kernel,
+    x: &[i8],
+    in_zp: i8,
+    in_features: usize,
+    weights: &[u8],
+    rq: &Requant<'_>,
+    out: &mut [i8],
+) {
+    let rows = weights.chunks_exact(in_features.max(1));
+    #[cfg(hugdrl_dsp)]
+    if kernel == Kernel::Dsp {
+        // Two rows at a time share the input's sign extension.
+        let mut o = 0_usize;
+        let mut rows = rows;
+        for block in out.chunks_mut(2) {
+            if block.len() == 2 {
+                let (Some(r0), Some(r1)) = (rows.next(), rows.next()) else { return };
+                let acc = super::dsp::dot2([r0, r1], x, in_zp);
+                for (k, (y, a)) in block.iter_mut().zip(acc).enumerate() {
+                    *y = rq.output(o.saturating_add(k), a);
+                }
+            } else {
+                for (k, y) in block.iter_mut().enumerate() {
+                    let Some(r) = rows.next() else { return };
+                    *y = rq.output(o.saturating_add(k), super::dsp::dot(r, x, in_zp));
+                }
+            }
+            o = o.saturating_add(2);
+        }
+        return;
+    }
+    for (o, (row, y)) in rows.zip(out.iter_mut()).enumerate() {
+        *y = rq.output(o, dot_with(kernel, row, x, in_zp));
     }
 }
 
@@ -101,28 +167,35 @@ pub struct ConvGeom {
     pub kernel: usize,
 }
 
+/// Largest filter (k·k·C_in) a convolution may have: its input patch is
+/// gathered into a stack buffer of this size.
+pub const MAX_PATCH: usize = 1024;
+
 /// Valid-padding, stride-1 convolution, OHWI weights, HWC activations.
-pub fn conv2d(x: &[i8], in_zp: i8, g: &ConvGeom, weights: &[u8], rq: &Requant<'_>, out: &mut [i8]) {
+///
+/// Each output pixel's input patch (k rows of k·C_in contiguous HWC values)
+/// is gathered into a contiguous buffer in the weights' OHWI order; the
+/// pixel's channels are then one fully connected layer over the patch, so the
+/// convolution runs on the same (blocked) dot-product kernels as Dense.
+pub fn conv2d(kernel: Kernel, x: &[i8], in_zp: i8, g: &ConvGeom, weights: &[u8], rq: &Requant<'_>, out: &mut [i8]) {
     let (input, out_channels, k) = (g.input, g.out_channels, g.kernel);
     let oh = input.h.saturating_sub(k).saturating_add(1);
     let ow = input.w.saturating_sub(k).saturating_add(1);
-    // One kernel row (k·C_in contiguous elements in HWC and in OHWI).
     let row_len = k.saturating_mul(input.c);
     let filter_len = row_len.saturating_mul(k);
-    let mut dst = out.iter_mut();
+    let mut patch = [0_i8; MAX_PATCH];
+    let Some(patch) = patch.get_mut(..filter_len) else { return };
+    let mut pixels = out.chunks_exact_mut(out_channels.max(1));
     for oy in 0..oh {
         for ox in 0..ow {
-            for (oc, filter) in weights.chunks_exact(filter_len.max(1)).take(out_channels).enumerate() {
-                let mut acc = 0_i32;
-                for (ky, wrow) in filter.chunks_exact(row_len.max(1)).enumerate() {
-                    let start =
-                        (oy.saturating_add(ky).saturating_mul(input.w).saturating_add(ox)).saturating_mul(input.c);
-                    let xrow = x.get(start..start.saturating_add(row_len)).unwrap_or(&[]);
-                    acc = acc.wrapping_add(dot(wrow, xrow, in_zp));
+            for (ky, dst) in patch.chunks_exact_mut(row_len.max(1)).enumerate() {
+                let start = (oy.saturating_add(ky).saturating_mul(input.w).saturating_add(ox)).saturating_mul(input.c);
+                if let Some(src) = x.get(start..start.saturating_add(row_len)) {
+                    dst.copy_from_slice(src);
                 }
-                if let Some(d) = dst.next() {
-                    *d = rq.output(oc, acc);
-                }
+            }
+            if let Some(px) = pixels.next() {
+                dense(kernel, patch, in_zp, filter_len, weights, rq, px);
             }
         }
     }

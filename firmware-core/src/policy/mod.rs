@@ -22,12 +22,15 @@
 //! * No allocation: the caller owns a [`Scratch<N>`] (two `N`-byte
 //!   activation buffers). Weights are read in place from the blob.
 
+#[cfg(hugdrl_dsp)]
+mod dsp;
 pub mod format;
 pub mod kernels;
 pub mod quant;
 
 use crate::crc::crc32;
 use format::{Layer, Model, ModelKind, Provenance, FORMAT_VERSION, MAGIC, MAX_LAYERS};
+pub use kernels::Kernel;
 use kernels::{Requant, Shape};
 
 /// Activation buffers for inference: two of `N` bytes (ping-pong).
@@ -274,8 +277,8 @@ impl<'a, const N: usize> Policy<'a, N> {
                         return bad("Conv2d kernel larger than its input, or zero-sized");
                     }
                     let filter = k.saturating_mul(k).saturating_mul(shape.c);
-                    if filter > MAX_DOT_LEN {
-                        return bad("Conv2d filter too large for an exact int32 accumulator");
+                    if filter > kernels::MAX_PATCH {
+                        return bad("Conv2d filter (k·k·C_in) larger than 1024");
                     }
                     if weights.len() != filter.saturating_mul(o) {
                         return bad("Conv2d weights length is not out·k·k·in");
@@ -395,7 +398,18 @@ impl<'a, const N: usize> Policy<'a, N> {
     pub fn infer(&self, input: &[f32], scratch: &mut Scratch<N>) -> Result<Inference, InputError> {
         let n = self.input_len();
         self.quantize_input(input, scratch.a.get_mut(..n).unwrap_or(&mut []))?;
-        Ok(self.run(scratch))
+        Ok(self.run(scratch, Kernel::DEFAULT))
+    }
+
+    /// [`Policy::infer`] with a chosen kernel (to compare or measure them;
+    /// `Kernel::Dsp` runs the portable kernel where it is not available).
+    ///
+    /// # Errors
+    /// [`InputError`].
+    pub fn infer_with(&self, input: &[f32], scratch: &mut Scratch<N>, kernel: Kernel) -> Result<Inference, InputError> {
+        let n = self.input_len();
+        self.quantize_input(input, scratch.a.get_mut(..n).unwrap_or(&mut []))?;
+        Ok(self.run(scratch, kernel))
     }
 
     /// One decision for an already quantised input (length
@@ -405,10 +419,10 @@ impl<'a, const N: usize> Policy<'a, N> {
         for (d, s) in scratch.a.iter_mut().take(n).zip(input_q.iter().chain(core::iter::repeat(&0))) {
             *d = *s;
         }
-        self.run(scratch)
+        self.run(scratch, Kernel::DEFAULT)
     }
 
-    fn run(&self, scratch: &mut Scratch<N>) -> Inference {
+    fn run(&self, scratch: &mut Scratch<N>, kernel: Kernel) -> Inference {
         let mut src_is_a = true;
         for (index, layer) in self.model.layers.iter().enumerate() {
             let input = self.shapes.get(index).copied().unwrap_or_default();
@@ -421,16 +435,13 @@ impl<'a, const N: usize> Policy<'a, N> {
             match *layer {
                 Layer::Dense { in_features, weights, bias, multiplier, shift, output: q, relu, .. } => {
                     let rq = Requant { bias, multiplier, shift, out_zp: q.zero_point, relu };
-                    kernels::dense(x, in_zp, usize::from(in_features), weights, &rq, y);
+                    kernels::dense(kernel, x, in_zp, usize::from(in_features), weights, &rq, y);
                 }
-                Layer::Conv2d { out_channels, kernel, weights, bias, multiplier, shift, output: q, relu } => {
+                Layer::Conv2d { out_channels, kernel: k, weights, bias, multiplier, shift, output: q, relu } => {
                     let rq = Requant { bias, multiplier, shift, out_zp: q.zero_point, relu };
-                    let geom = kernels::ConvGeom {
-                        input,
-                        out_channels: usize::from(out_channels),
-                        kernel: usize::from(kernel),
-                    };
-                    kernels::conv2d(x, in_zp, &geom, weights, &rq, y);
+                    let geom =
+                        kernels::ConvGeom { input, out_channels: usize::from(out_channels), kernel: usize::from(k) };
+                    kernels::conv2d(kernel, x, in_zp, &geom, weights, &rq, y);
                 }
                 Layer::MaxPool2d { size } => kernels::max_pool(x, input, usize::from(size), y),
                 Layer::Flatten => {

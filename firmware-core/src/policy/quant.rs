@@ -31,9 +31,10 @@ pub fn saturating_rounding_doubling_high_mul(a: i32, b: i32) -> i32 {
     }
     let ab = i64::from(a).wrapping_mul(i64::from(b));
     let nudge: i64 = if ab >= 0 { 1 << 30 } else { 1 - (1 << 30) };
-    // C++ divides with truncation toward zero; `checked_div` by a non-zero
-    // constant cannot fail, and the quotient fits i32 (|ab| ≤ 2^62).
-    let q = ab.wrapping_add(nudge).checked_div(1_i64 << 31).unwrap_or(0);
+    // C++ divides by 2^31 truncating toward zero: an arithmetic shift after
+    // adding 2^31 − 1 to negative values (no 64-bit division on the ECU).
+    let x = ab.wrapping_add(nudge);
+    let q = x.wrapping_add((x >> 63) & ((1_i64 << 31) - 1)) >> 31;
     i32::try_from(q).unwrap_or(if q > 0 { i32::MAX } else { i32::MIN })
 }
 
@@ -116,6 +117,17 @@ mod tests {
         assert_eq!(saturating_rounding_doubling_high_mul(-1, 1 << 30), 0);
         assert_eq!(saturating_rounding_doubling_high_mul(-5, 1 << 29), -1); // −1.25 → −1
         assert_eq!(saturating_rounding_doubling_high_mul(-7, 1 << 29), -2); // −1.75 → −2
+    }
+
+    proptest::proptest! {
+        /// The shift form equals C's truncating division by 2^31.
+        #[test]
+        fn high_mul_matches_division(a: i32, b: i32) {
+            let ab = i64::from(a) * i64::from(b);
+            let nudge: i64 = if ab >= 0 { 1 << 30 } else { 1 - (1 << 30) };
+            let want = if a == i32::MIN && b == i32::MIN { i32::MAX } else { ((ab + nudge) / (1_i64 << 31)) as i32 };
+            proptest::prop_assert_eq!(saturating_rounding_doubling_high_mul(a, b), want);
+        }
     }
 
     #[test]

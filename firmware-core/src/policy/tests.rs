@@ -255,6 +255,7 @@ fn documented_example_blob() {
     let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/weights.md")).unwrap();
     let start = doc.find("<!-- example-blob:start -->").unwrap();
     let end = doc.find("<!-- example-blob:end -->").unwrap();
-    let shown: std::string::String = doc[start..end].lines().filter(|l| l.starts_with("    ")).map(|l| l.trim()).collect::<Vec<_>>().join(" ");
+    let shown: std::string::String =
+        doc[start..end].lines().filter(|l| l.starts_with("    ")).map(|l| l.trim()).collect::<Vec<_>>().join(" ");
     assert_eq!(shown, hex, "docs/weights.md example differs from the encoder");
 }
