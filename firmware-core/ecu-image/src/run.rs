@@ -65,6 +65,16 @@ pub fn calibration_line(ticks: u32, buf: &mut [u8; 64]) -> &str {
     core::str::from_utf8(&buf[..n]).unwrap_or("ecu: calibration\n")
 }
 
+/// "ecu: stack high-water mark N bytes of M" into `buf`.
+#[cfg(target_os = "none")]
+pub fn stack_line(used: usize, free: usize, buf: &mut [u8; 64]) -> &str {
+    let mut l = Line { buf: [0; 160], len: 0 };
+    let _ = writeln!(l, "ecu: stack high-water mark {used} bytes of {free}");
+    let n = l.len.min(buf.len());
+    buf[..n].copy_from_slice(&l.buf[..n]);
+    core::str::from_utf8(&buf[..n]).unwrap_or("ecu: stack\n")
+}
+
 /// Runs every input in the inputs through the policy in `partition`
 /// (u32 LE length, then the blob); returns the exit status.
 pub fn run(io: &mut impl Io, partition: &[u8], scratch: &mut Scratch<SCRATCH>, input: &mut [f32]) -> i32 {

@@ -95,6 +95,38 @@ impl Io for Semihosting {
 extern "C" {
     static __weights_start: u8;
     static __weights_length: u8;
+    /// End of .bss/.uninit: the lowest address the stack may grow to (cortex-m-rt).
+    static __sheap: u32;
+    /// Initial stack pointer, the top of RAM (cortex-m-rt).
+    static _stack_start: u32;
+}
+
+const STACK_PAINT: u32 = 0x5A5A_A5A5;
+
+/// Fills the unused stack (from the end of .bss to 256 bytes below the
+/// current stack pointer) with a pattern.
+fn paint_stack() {
+    let sp: usize;
+    // SAFETY: reads the stack pointer.
+    unsafe { core::arch::asm!("mov {}, sp", out(reg) sp, options(nomem, nostack, preserves_flags)) };
+    let mut p = core::ptr::addr_of!(__sheap) as usize;
+    while p + 4 < sp.saturating_sub(256) {
+        // SAFETY: [__sheap, sp − 256) is RAM that no object occupies: below
+        // the live stack and above every static.
+        unsafe { core::ptr::write_volatile(p as *mut u32, STACK_PAINT) };
+        p += 4;
+    }
+}
+
+/// Deepest stack use since `paint_stack`, bytes.
+fn stack_high_water() -> usize {
+    let top = core::ptr::addr_of!(_stack_start) as usize;
+    let mut p = core::ptr::addr_of!(__sheap) as usize;
+    // SAFETY: reads the painted region written by `paint_stack`.
+    while p < top && unsafe { core::ptr::read_volatile(p as *const u32) } == STACK_PAINT {
+        p += 4;
+    }
+    top - p
 }
 
 #[entry]
@@ -114,6 +146,7 @@ fn main() -> ! {
         io.print("ecu: cannot open inputs.bin / outputs.bin over semihosting\n");
         exit(4);
     };
+    paint_stack();
     let mut io = Semihosting { inputs, outputs };
     // Calibration: a loop of exactly 2 × 100 000 instructions.
     io.start_ticks();
@@ -126,6 +159,9 @@ fn main() -> ! {
     let text = run::calibration_line(t, &mut line);
     io.print(text);
     let code = run::run(&mut io, partition, SCRATCH, INPUT);
+    let free = core::ptr::addr_of!(_stack_start) as usize - core::ptr::addr_of!(__sheap) as usize;
+    let mut line = [0_u8; 64];
+    io.print(run::stack_line(stack_high_water(), free, &mut line));
     exit(code);
 }
 

@@ -19,9 +19,13 @@ pub struct Requant<'a> {
     pub relu: bool,
 }
 
+#[inline]
 fn le_i32(b: &[u8], i: usize) -> i32 {
-    let at = |k: usize| b.get(i.saturating_mul(4).saturating_add(k)).copied().unwrap_or(0);
-    i32::from_le_bytes([at(0), at(1), at(2), at(3)])
+    let start = i.saturating_mul(4);
+    match b.get(start..start.saturating_add(4)) {
+        Some(&[a, b, c, d]) => i32::from_le_bytes([a, b, c, d]),
+        _ => 0,
+    }
 }
 
 impl Requant<'_> {
@@ -33,6 +37,7 @@ impl Requant<'_> {
 
     /// The int8 output of channel `o` for the accumulator (without bias).
     #[must_use]
+    #[inline]
     pub fn output(&self, o: usize, acc_without_bias: i32) -> i8 {
         let acc = acc_without_bias.wrapping_add(self.bias(o));
         let m = le_i32(self.multiplier, o);

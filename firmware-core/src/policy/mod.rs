@@ -153,9 +153,13 @@ pub struct Policy<'a, const N: usize> {
     inv_in_scale: f32,
 }
 
+#[inline]
 fn f32_at(b: &[u8], i: usize) -> f32 {
-    let at = |k: usize| b.get(i.saturating_mul(4).saturating_add(k)).copied().unwrap_or(0);
-    f32::from_le_bytes([at(0), at(1), at(2), at(3)])
+    let start = i.saturating_mul(4);
+    match b.get(start..start.saturating_add(4)) {
+        Some(&[a, b, c, d]) => f32::from_le_bytes([a, b, c, d]),
+        _ => 0.0,
+    }
 }
 
 fn check_q(q: format::QParams, index: usize) -> Result<(), BlobError> {

@@ -1,0 +1,75 @@
+//! `cargo run --release -p hugdrl-tests --bin ecu-bench [-- --write docs/benchmarks.md]`
+//!
+//! Instructions per decision on the emulated Cortex-M4 (QEMU `-icount
+//! shift=0`, SysTick calibrated against a loop of known length), for both
+//! policies and both kernels, with code size, RAM and the stack high-water
+//! mark. Instruction counts, not cycles: QEMU does not model the M4's
+//! pipeline, so a real part runs somewhat more cycles than instructions.
+
+use anyhow::{ensure, Context, Result};
+use host::bench::replace_section;
+use host::policy::{calibration_set, quantize, FloatNet, ObsKind};
+use hugdrl_tests::ecu;
+
+fn main() -> Result<()> {
+    let write = std::env::args().skip_while(|a| a != "--write").nth(1);
+    let image = ecu::build_image()?;
+    let (text, rodata, ram) = ecu::section_sizes(&image)?;
+    let mut rows = Vec::new();
+    let mut instructions_per_tick = 0.0;
+    for (name, kind) in [("compact MLP (27→64→64→1)", ObsKind::Vector), ("paper CNN (1×45×80 → … → 1)", ObsKind::Image)]
+    {
+        let (blob, inputs) = match kind {
+            ObsKind::Vector => {
+                let calib = calibration_set(ObsKind::Vector, 2000, 3, 1);
+                let mut net = FloatNet::mlp(&[64, 64], 11);
+                net.fit_normalisation(&calib);
+                (quantize(&net, &calib).to_blob(), calibration_set(ObsKind::Vector, 100, 2, 77))
+            }
+            ObsKind::Image => {
+                let calib = calibration_set(ObsKind::Image, 60, 7, 2);
+                (quantize(&FloatNet::paper_cnn(12), &calib).to_blob(), calibration_set(ObsKind::Image, 100, 3, 78))
+            }
+        };
+        let macs =
+            firmware_core::policy::Policy::<18_000>::from_bytes(&blob).map_err(|e| anyhow::anyhow!("{e}"))?.macs();
+        let dir = ecu::repo().join("target/ecu-qemu/bench");
+        let run = ecu::run(&image, &dir, &blob, &inputs, true)?;
+        ensure!(run.status == Some(0), "ECU image failed:\n{}", run.console);
+        let per_tick = run.instructions_per_tick().context("no calibration line")?;
+        instructions_per_tick = per_tick;
+        let mean = |f: &dyn Fn(&ecu::Record) -> u32| {
+            let v: Vec<f64> = run.records.iter().map(f).filter(|&t| t > 0).map(f64::from).collect();
+            v.iter().sum::<f64>() / v.len().max(1) as f64 * per_tick
+        };
+        let dsp = mean(&|r| r.ticks);
+        let portable = mean(&|r| r.portable_ticks);
+        println!("{name}: {macs} MACs; DSP {dsp:.0} instructions ({:.2}/MAC); portable {portable:.0} ({:.2}/MAC); blob {} bytes", dsp / macs as f64, portable / macs as f64, blob.len());
+        rows.push(format!(
+            "| {name} | {macs} | {} | {dsp:.0} | {:.2} | {portable:.0} | {:.2} | {} |",
+            blob.len(),
+            dsp / macs as f64,
+            portable / macs as f64,
+            run.stack_bytes().map_or("?".into(), |s| s.to_string())
+        ));
+    }
+    let body = format!(
+        "| policy | MACs | blob (bytes) | instructions, DSP kernel | per MAC | instructions, portable kernel | per MAC | stack high-water (bytes) |\n\
+         |---|---|---|---|---|---|---|---|\n{}\n\n\
+         ECU image: .vector_table + .text {text} bytes, .rodata {rodata} bytes (code partition limit 512 KiB), \
+         .data + .bss {ram} bytes (scratch 2 × 18 000 + input 14 400; RAM limit 64 KiB).\n\n\
+         **Instruction counts, not cycles**: QEMU `-icount shift=0` (one instruction per virtual ns), SysTick at the \
+         processor clock calibrated against a loop of 200 000 instructions ({:.0} instructions per tick, so each figure \
+         is ± one tick). Targets: ≤ 1.2 instructions per MAC with the DSP kernel, the paper CNN in ≤ 3.36 M \
+         instructions. Measured with `cargo run --release -p hugdrl-tests --bin ecu-bench -- --write docs/benchmarks.md`.\n",
+        rows.join("\n"),
+        instructions_per_tick
+    );
+    print!("{body}");
+    if let Some(path) = write {
+        let doc = std::fs::read_to_string(&path).unwrap_or_else(|_| "# Benchmarks\n".into());
+        host::io::write_atomic(std::path::Path::new(&path), replace_section(&doc, "ecu-bench", &body).as_bytes())?;
+        println!("updated {path}");
+    }
+    Ok(())
+}

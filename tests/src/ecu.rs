@@ -1,0 +1,157 @@
+//! Build the ECU image and run it in `qemu-system-arm -M mps2-an386`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// Bytes per output record of the ECU image.
+pub const RECORD: usize = 17;
+
+/// The repository root.
+#[must_use]
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf)
+}
+
+/// Builds the ECU image (firmware profile) in its own target directory, so
+/// that it shares no build lock with a cargo that runs the caller.
+///
+/// # Errors
+/// When cargo cannot be run or the build fails.
+pub fn build_image() -> anyhow::Result<PathBuf> {
+    let target_dir = repo().join("target").join("ecu-qemu");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = Command::new(cargo)
+        .current_dir(repo())
+        .args([
+            "build",
+            "--quiet",
+            "--locked",
+            "-p",
+            "ecu-image",
+            "--profile",
+            "firmware",
+            "--target",
+            "thumbv7em-none-eabihf",
+            "--target-dir",
+        ])
+        .arg(&target_dir)
+        .status()?;
+    anyhow::ensure!(status.success(), "building the ECU image failed");
+    Ok(target_dir.join("thumbv7em-none-eabihf/firmware/ecu-image"))
+}
+
+/// One decision as the ECU reported it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Record {
+    /// int8 network output.
+    pub output_q: i8,
+    /// α, f32 bits.
+    pub alpha_bits: u32,
+    /// Angle, f32 bits.
+    pub angle_bits: u32,
+    /// SysTick ticks of the default (DSP) kernel.
+    pub ticks: u32,
+    /// SysTick ticks of the portable kernel (0 where not run).
+    pub portable_ticks: u32,
+}
+
+/// The result of one QEMU run.
+#[derive(Clone, Debug)]
+pub struct Run {
+    /// Exit status of QEMU (the firmware's).
+    pub status: Option<i32>,
+    /// Console (semihosting) output.
+    pub console: String,
+    /// One record per input.
+    pub records: Vec<Record>,
+    /// Wall time, s.
+    pub wall_s: f64,
+}
+
+impl Run {
+    /// Instructions per SysTick tick from the image's calibration loop.
+    #[must_use]
+    pub fn instructions_per_tick(&self) -> Option<f64> {
+        let line = self.console.lines().find(|l| l.starts_with("ecu: calibration:"))?;
+        let ticks: f64 = line.split_whitespace().nth(2)?.parse().ok()?;
+        Some(200_000.0 / ticks)
+    }
+
+    /// The stack high-water mark the image reported, bytes.
+    #[must_use]
+    pub fn stack_bytes(&self) -> Option<usize> {
+        let line = self.console.lines().find(|l| l.starts_with("ecu: stack high-water mark"))?;
+        line.split_whitespace().nth(4)?.parse().ok()
+    }
+}
+
+/// Writes `blob` into the weight partition and `inputs` over semihosting,
+/// boots `image` in QEMU (with `-icount shift=0` when `icount`), and reads
+/// the records back.
+///
+/// # Errors
+/// I/O errors, or QEMU missing (`scripts/setup.sh` installs it).
+pub fn run(image: &Path, dir: &Path, blob: &[u8], inputs: &[Vec<f32>], icount: bool) -> anyhow::Result<Run> {
+    std::fs::create_dir_all(dir)?;
+    let mut part = u32::try_from(blob.len())?.to_le_bytes().to_vec();
+    part.extend_from_slice(blob);
+    anyhow::ensure!(part.len() <= 1 << 20, "{} bytes exceed the 1 MiB weight partition", part.len());
+    std::fs::write(dir.join("weights.bin"), &part)?;
+    let raw: Vec<u8> = inputs.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
+    std::fs::write(dir.join("inputs.bin"), raw)?;
+    let _ = std::fs::remove_file(dir.join("outputs.bin"));
+    let start = std::time::Instant::now();
+    let mut cmd = Command::new("qemu-system-arm");
+    cmd.current_dir(dir)
+        .args(["-M", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none", "-serial", "none"])
+        .args(["-semihosting-config", "enable=on,target=native", "-kernel"])
+        .arg(image)
+        .args(["-device", "loader,file=weights.bin,addr=0x00100000"]);
+    if icount {
+        cmd.args(["-icount", "shift=0"]);
+    }
+    let out = cmd.output().map_err(|e| anyhow::anyhow!("qemu-system-arm: {e} (scripts/setup.sh installs it)"))?;
+    let console = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let bytes = std::fs::read(dir.join("outputs.bin")).unwrap_or_default();
+    let word = |r: &[u8], i: usize| u32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]]);
+    let records = bytes
+        .chunks_exact(RECORD)
+        .map(|r| Record {
+            output_q: r[0] as i8,
+            alpha_bits: word(r, 1),
+            angle_bits: word(r, 5),
+            ticks: word(r, 9),
+            portable_ticks: word(r, 13),
+        })
+        .collect();
+    Ok(Run { status: out.status.code(), console, records, wall_s: start.elapsed().as_secs_f64() })
+}
+
+/// Sizes of the image's sections, bytes: (.vector_table + .text, .rodata,
+/// .data + .bss).
+///
+/// # Errors
+/// The file is not a 32-bit little-endian ELF.
+pub fn section_sizes(image: &Path) -> anyhow::Result<(u64, u64, u64)> {
+    let b = std::fs::read(image)?;
+    anyhow::ensure!(b.len() > 52 && &b[..4] == b"\x7fELF" && b[4] == 1 && b[5] == 1, "not an ELF32 LE file");
+    let u16_at = |o: usize| u64::from(u16::from_le_bytes([b[o], b[o + 1]]));
+    let u32_at = |o: usize| u64::from(u32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]]));
+    let (shoff, shentsize, shnum, shstrndx) =
+        (u32_at(32) as usize, u16_at(46) as usize, u16_at(48) as usize, u16_at(50) as usize);
+    let sh = |i: usize| shoff + i * shentsize;
+    let strtab = u32_at(sh(shstrndx) + 16) as usize;
+    let (mut text, mut rodata, mut ram) = (0, 0, 0);
+    for i in 0..shnum {
+        let name_off = strtab + u32_at(sh(i)) as usize;
+        let name: String = b[name_off..].iter().take_while(|&&c| c != 0).map(|&c| c as char).collect();
+        let size = u32_at(sh(i) + 20);
+        match name.as_str() {
+            ".vector_table" | ".text" => text += size,
+            ".rodata" => rodata += size,
+            ".data" | ".bss" | ".uninit" => ram += size,
+            _ => {}
+        }
+    }
+    Ok((text, rodata, ram))
+}
