@@ -1,4 +1,6 @@
-//! Puts `memory.x` on the linker search path for cortex-m-rt's `link.x`.
+//! Build script of the Cortex-M images (`panic-proof`, `ecu-image`): puts
+//! the crate's own `memory.x` on the linker search path for cortex-m-rt's
+//! `link.x`.
 use std::{env, fs, path::PathBuf};
 
 fn main() {
