@@ -195,8 +195,9 @@ pub fn conv2d(kernel: Kernel, x: &[i8], in_zp: i8, g: &ConvGeom, weights: &[u8],
         for ox in 0..ow {
             for (ky, dst) in patch.chunks_exact_mut(row_len.max(1)).enumerate() {
                 let start = (oy.saturating_add(ky).saturating_mul(input.w).saturating_add(ox)).saturating_mul(input.c);
-                if let Some(src) = x.get(start..start.saturating_add(row_len)) {
-                    dst.copy_from_slice(src);
+                // (Element-wise: `copy_from_slice` would keep a length-mismatch panic.)
+                for (d, s) in dst.iter_mut().zip(x.get(start..).unwrap_or(&[])) {
+                    *d = *s;
                 }
             }
             if let Some(px) = pixels.next() {
