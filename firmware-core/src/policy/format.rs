@@ -75,7 +75,7 @@ pub struct ActionMap {
 /// A layer. Weights are OHWI (TFLite's layout) and activations HWC.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Layer<'a> {
-    /// Fully connected: out[o] = requant(bias[o] + Σ_i w[o][i]·(x[i] − zp_in)).
+    /// Fully connected: `out[o] = requant(bias[o] + Σ_i w[o][i]·(x[i] − zp_in))`.
     Dense {
         /// Inputs.
         in_features: u16,
@@ -83,7 +83,7 @@ pub enum Layer<'a> {
         out_features: u16,
         /// `out·in` int8 weights, row-major (symmetric, per-output-channel scale).
         weights: &'a [u8],
-        /// `out` int32 biases, LE (scale s_in·s_w[o]).
+        /// `out` int32 biases, LE (scale `s_in·s_w[o]`).
         bias: &'a [u8],
         /// `out` int32 Q31 multipliers, LE.
         multiplier: &'a [u8],
