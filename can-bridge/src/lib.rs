@@ -5,5 +5,9 @@
 //! and replay, and the `ecu` process (firmware-core on Linux). The frame
 //! codecs are `firmware_core::wire`, shared with the ECU.
 //!
-//! This crate holds no code yet: the can-bridge issue fills it. Its place in
-//! the workspace is fixed so that the layout and CI are final.
+//! Built so far: [`candump`], the reader and writer of can-utils log files
+//! that the bridge (recording, replay) and the trainer (fine-tuning from CAN
+//! logs) share. The SocketCAN/iceoryx2 bridge and the `ecu` process are the
+//! can-bridge issue's remaining work.
+
+pub mod candump;
