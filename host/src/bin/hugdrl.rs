@@ -32,6 +32,20 @@ enum Command {
     /// Benchmarks that write their figures to docs/benchmarks.md.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// int8 policy blobs.
+    #[command(subcommand)]
+    Policy(PolicyCommand),
+}
+
+#[derive(Subcommand)]
+enum PolicyCommand {
+    /// Validate a weight blob as the ECU would and print what it holds.
+    ///
+    /// Example: hugdrl policy info out/policy.hgdl
+    Info {
+        /// The blob file.
+        file: PathBuf,
+    },
 }
 
 #[derive(Subcommand)]
@@ -219,6 +233,7 @@ fn main() -> Result<()> {
         }
         Command::Sim(SimCommand::Guide { run, episodes, seed }) => guide(&run, episodes, seed)?,
         Command::Bench(BenchCommand::Sim { seconds, repetitions, write }) => bench_sim(seconds, repetitions, write)?,
+        Command::Policy(PolicyCommand::Info { file }) => policy_info(&file)?,
     }
     Ok(())
 }
@@ -289,6 +304,51 @@ fn bench_sim(seconds: f64, repetitions: usize, write: Option<PathBuf>) -> Result
         let new = replace_section(&doc, "sim-bench", &body);
         host::io::write_atomic(&path, new.as_bytes())?;
         println!("updated {}", path.display());
+    }
+    Ok(())
+}
+
+fn policy_info(file: &std::path::Path) -> Result<()> {
+    use firmware_core::policy::format::Layer;
+    let bytes = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
+    let p = firmware_core::policy::Policy::<18_000>::from_bytes(&bytes)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    let m = p.model();
+    let pr = p.provenance();
+    println!(
+        "{}: valid hugdrl weight blob, format {}, {} bytes, CRC-32 {:08x}",
+        file.display(),
+        m.format_version,
+        bytes.len(),
+        p.blob_crc()
+    );
+    println!(
+        "model {:?}, input {:?} (layout {}), {} MACs per decision",
+        m.kind,
+        m.input.shape,
+        m.input.layout_id,
+        p.macs()
+    );
+    println!("trained by {} (seed {}, {} steps), weights id {}", pr.algorithm, pr.seed, pr.steps, pr.weights_id);
+    for (k, l) in m.layers.iter().enumerate() {
+        let text = match l {
+            Layer::Dense { in_features, out_features, relu, output, .. } => format!(
+                "Dense {in_features} → {out_features}{} (out scale {:.5}, zp {})",
+                if *relu { " + ReLU" } else { "" },
+                output.scale,
+                output.zero_point
+            ),
+            Layer::Conv2d { out_channels, kernel, relu, output, .. } => format!(
+                "Conv2d {out_channels}@{kernel}×{kernel}{} (out scale {:.5}, zp {})",
+                if *relu { " + ReLU" } else { "" },
+                output.scale,
+                output.zero_point
+            ),
+            Layer::MaxPool2d { size } => format!("MaxPool2d {size}"),
+            Layer::Flatten => "Flatten".to_string(),
+            Layer::Lut { function, .. } => format!("Lut {function:?}"),
+        };
+        println!("  layer {k}: {text}");
     }
     Ok(())
 }
