@@ -17,6 +17,7 @@ fn main() -> Result<()> {
     let (text, rodata, ram) = ecu::section_sizes(&image)?;
     let mut rows = Vec::new();
     let mut instructions_per_tick = 0.0;
+    let mut verdicts = Vec::new();
     for (name, kind) in [("compact MLP (27→64→64→1)", ObsKind::Vector), ("paper CNN (1×45×80 → … → 1)", ObsKind::Image)]
     {
         let (blob, inputs) = match kind {
@@ -45,6 +46,25 @@ fn main() -> Result<()> {
         let dsp = mean(&|r| r.ticks);
         let portable = mean(&|r| r.portable_ticks);
         println!("{name}: {macs} MACs; DSP {dsp:.0} instructions ({:.2}/MAC); portable {portable:.0} ({:.2}/MAC); blob {} bytes", dsp / macs as f64, portable / macs as f64, blob.len());
+        let target_per_mac = 1.2;
+        verdicts.push(format!(
+            "{name}: {:.2} instructions per MAC with the DSP kernel against the target {target_per_mac}: {}",
+            dsp / macs as f64,
+            if dsp / macs as f64 <= target_per_mac { "met" } else { "**not met**" }
+        ));
+        if kind == ObsKind::Image {
+            verdicts.push(format!(
+                "{name}: {:.2} M instructions per decision against the target 3.36 M (one 20 ms period at 168 MHz): {}",
+                dsp / 1e6,
+                if dsp <= 3.36e6 { "met" } else { "**not met**" }
+            ));
+            verdicts.push(format!(
+                "{name}: blob {} bytes + code {} bytes against 512 KiB of flash: {} (a 1 MiB part such as the STM32F407 holds it)",
+                blob.len(),
+                text + rodata,
+                if blob.len() as u64 + text + rodata <= 512 * 1024 { "fits" } else { "**does not fit**" }
+            ));
+        }
         rows.push(format!(
             "| {name} | {macs} | {} | {dsp:.0} | {:.2} | {portable:.0} | {:.2} | {} |",
             blob.len(),
@@ -55,7 +75,7 @@ fn main() -> Result<()> {
     }
     let body = format!(
         "| policy | MACs | blob (bytes) | instructions, DSP kernel | per MAC | instructions, portable kernel | per MAC | stack high-water (bytes) |\n\
-         |---|---|---|---|---|---|---|---|\n{}\n\n\
+         |---|---|---|---|---|---|---|---|\n{}\n\n{}\n\n\
          ECU image: .vector_table + .text {text} bytes, .rodata {rodata} bytes (code partition limit 512 KiB), \
          .data + .bss {ram} bytes (scratch 2 × 18 000 + input 14 400; RAM limit 64 KiB).\n\n\
          **Instruction counts, not cycles**: QEMU `-icount shift=0` (one instruction per virtual ns), SysTick at the \
@@ -63,6 +83,7 @@ fn main() -> Result<()> {
          is ± one tick). Targets: ≤ 1.2 instructions per MAC with the DSP kernel, the paper CNN in ≤ 3.36 M \
          instructions. Measured with `cargo run --release -p hugdrl-tests --bin ecu-bench -- --write docs/benchmarks.md`.\n",
         rows.join("\n"),
+        verdicts.iter().map(|v| format!("- {v}")).collect::<Vec<_>>().join("\n"),
         instructions_per_tick
     );
     print!("{body}");
