@@ -344,37 +344,36 @@ fn qparams(lo: f32, hi: f32) -> QParams {
     QParams { scale, zero_point: zp }
 }
 
+/// Per-output-channel int8 weights, int32 biases and requantisation of a
+/// Dense or Conv2d layer (owned; the blob borrows from it).
+#[derive(Clone, Debug, PartialEq)]
+struct QChannels {
+    weights: Vec<u8>,
+    bias: Vec<u8>,
+    multiplier: Vec<u8>,
+    shift: Vec<u8>,
+    output: QParams,
+    relu: bool,
+}
+
+impl QChannels {
+    /// Quantises `w`/`b` with `out` output channels; the input has scale
+    /// `s_in`, the output the calibrated range [lo, hi].
+    fn new(w: &[f32], b: &[f32], out: usize, s_in: f32, (lo, hi): (f32, f32), relu: bool) -> Self {
+        let output = qparams(lo, hi);
+        let (weights, bias, multiplier, shift) = quantize_channels(w, b, out, s_in, output.scale);
+        Self { weights, bias, multiplier, shift, output, relu }
+    }
+}
+
 /// An owned quantised layer (the blob borrows from it).
 #[derive(Clone, Debug, PartialEq)]
 enum QLayer {
-    Dense {
-        in_features: u16,
-        out_features: u16,
-        weights: Vec<u8>,
-        bias: Vec<u8>,
-        multiplier: Vec<u8>,
-        shift: Vec<u8>,
-        output: QParams,
-        relu: bool,
-    },
-    Conv2d {
-        out_channels: u16,
-        kernel: u8,
-        weights: Vec<u8>,
-        bias: Vec<u8>,
-        multiplier: Vec<u8>,
-        shift: Vec<u8>,
-        output: QParams,
-        relu: bool,
-    },
-    MaxPool2d {
-        size: u8,
-    },
+    Dense { in_features: u16, out_features: u16, ch: QChannels },
+    Conv2d { out_channels: u16, kernel: u8, ch: QChannels },
+    MaxPool2d { size: u8 },
     Flatten,
-    Lut {
-        table: Vec<u8>,
-        output: QParams,
-    },
+    Lut { table: Vec<u8>, output: QParams },
 }
 
 /// A quantised network ready to export.
@@ -444,35 +443,14 @@ pub fn quantize(net: &FloatNet, calib: &[Vec<f32>]) -> QuantizedNet {
         }
         match layer {
             FloatLayer::Dense { in_features, out_features, weights, bias, relu } => {
-                // The last Dense before tanh: its range feeds the table.
-                let out_q = qparams(lo, hi);
-                let (w, b, m, s) = quantize_channels(weights, bias, *out_features, prev.scale, out_q.scale);
-                layers.push(QLayer::Dense {
-                    in_features: *in_features as u16,
-                    out_features: *out_features as u16,
-                    weights: w,
-                    bias: b,
-                    multiplier: m,
-                    shift: s,
-                    output: out_q,
-                    relu: *relu,
-                });
-                prev = out_q;
+                let ch = QChannels::new(weights, bias, *out_features, prev.scale, (lo, hi), *relu);
+                prev = ch.output;
+                layers.push(QLayer::Dense { in_features: *in_features as u16, out_features: *out_features as u16, ch });
             }
             FloatLayer::Conv2d { out_channels, kernel, weights, bias, relu } => {
-                let out_q = qparams(lo, hi);
-                let (w, b, m, s) = quantize_channels(weights, bias, *out_channels, prev.scale, out_q.scale);
-                layers.push(QLayer::Conv2d {
-                    out_channels: *out_channels as u16,
-                    kernel: *kernel as u8,
-                    weights: w,
-                    bias: b,
-                    multiplier: m,
-                    shift: s,
-                    output: out_q,
-                    relu: *relu,
-                });
-                prev = out_q;
+                let ch = QChannels::new(weights, bias, *out_channels, prev.scale, (lo, hi), *relu);
+                prev = ch.output;
+                layers.push(QLayer::Conv2d { out_channels: *out_channels as u16, kernel: *kernel as u8, ch });
             }
             FloatLayer::MaxPool2d { size } => layers.push(QLayer::MaxPool2d { size: *size as u8 }),
             FloatLayer::Flatten => layers.push(QLayer::Flatten),
@@ -514,30 +492,26 @@ impl QuantizedNet {
         let mut table = LayerTable::new();
         for l in &self.layers {
             let layer = match l {
-                QLayer::Dense { in_features, out_features, weights, bias, multiplier, shift, output, relu } => {
-                    Layer::Dense {
-                        in_features: *in_features,
-                        out_features: *out_features,
-                        weights,
-                        bias,
-                        multiplier,
-                        shift,
-                        output: *output,
-                        relu: *relu,
-                    }
-                }
-                QLayer::Conv2d { out_channels, kernel, weights, bias, multiplier, shift, output, relu } => {
-                    Layer::Conv2d {
-                        out_channels: *out_channels,
-                        kernel: *kernel,
-                        weights,
-                        bias,
-                        multiplier,
-                        shift,
-                        output: *output,
-                        relu: *relu,
-                    }
-                }
+                QLayer::Dense { in_features, out_features, ch } => Layer::Dense {
+                    in_features: *in_features,
+                    out_features: *out_features,
+                    weights: &ch.weights,
+                    bias: &ch.bias,
+                    multiplier: &ch.multiplier,
+                    shift: &ch.shift,
+                    output: ch.output,
+                    relu: ch.relu,
+                },
+                QLayer::Conv2d { out_channels, kernel, ch } => Layer::Conv2d {
+                    out_channels: *out_channels,
+                    kernel: *kernel,
+                    weights: &ch.weights,
+                    bias: &ch.bias,
+                    multiplier: &ch.multiplier,
+                    shift: &ch.shift,
+                    output: ch.output,
+                    relu: ch.relu,
+                },
                 QLayer::MaxPool2d { size } => Layer::MaxPool2d { size: *size },
                 QLayer::Flatten => Layer::Flatten,
                 QLayer::Lut { table, output } => Layer::Lut { table, output: *output, function: LutFunction::Tanh },
