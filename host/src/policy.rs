@@ -252,27 +252,23 @@ impl FloatNet {
     }
 }
 
+/// He-initialised weights (N(0, 2/fan_in)) and small biases (N(0, 0.05²)),
+/// drawn in that order.
+fn he_init(rng: &mut Rng, fan_in: usize, outputs: usize) -> (Vec<f32>, Vec<f32>) {
+    let sd = (2.0 / fan_in as f64).sqrt();
+    let weights = (0..outputs * fan_in).map(|_| (rng.normal() * sd) as f32).collect();
+    let bias = (0..outputs).map(|_| (rng.normal() * 0.05) as f32).collect();
+    (weights, bias)
+}
+
 fn dense(rng: &mut Rng, i: usize, o: usize, relu: bool) -> FloatLayer {
-    let sd = (2.0 / i as f64).sqrt();
-    FloatLayer::Dense {
-        in_features: i,
-        out_features: o,
-        weights: (0..i * o).map(|_| (rng.normal() * sd) as f32).collect(),
-        bias: (0..o).map(|_| (rng.normal() * 0.05) as f32).collect(),
-        relu,
-    }
+    let (weights, bias) = he_init(rng, i, o);
+    FloatLayer::Dense { in_features: i, out_features: o, weights, bias, relu }
 }
 
 fn conv(rng: &mut Rng, cin: usize, cout: usize, k: usize) -> FloatLayer {
-    let fan_in = cin * k * k;
-    let sd = (2.0 / fan_in as f64).sqrt();
-    FloatLayer::Conv2d {
-        out_channels: cout,
-        kernel: k,
-        weights: (0..cout * fan_in).map(|_| (rng.normal() * sd) as f32).collect(),
-        bias: (0..cout).map(|_| (rng.normal() * 0.05) as f32).collect(),
-        relu: true,
-    }
+    let (weights, bias) = he_init(rng, cin * k * k, cout);
+    FloatLayer::Conv2d { out_channels: cout, kernel: k, weights, bias, relu: true }
 }
 
 /// Which observation a calibration set holds.
