@@ -134,6 +134,21 @@ impl<H: HumanInput> GuidedEnv<H> {
     /// # Errors
     /// [`SimError::Action`] for an action outside [0, 1].
     pub fn step(&mut self, agent_alpha: f64) -> Result<GuidedStep, SimError> {
+        self.step_with(agent_alpha, |out| f64::from(out.alpha))
+    }
+
+    /// One control step where `mix` chooses the applied α from the switch's
+    /// output (DAgger's shared control, Eq. S2, mixes the agent's and the
+    /// human's actions instead of Eq. 2a's rigid transfer). The result is
+    /// clamped to [0, 1].
+    ///
+    /// # Errors
+    /// [`SimError::Action`] for an action outside [0, 1].
+    pub fn step_with(
+        &mut self,
+        agent_alpha: f64,
+        mix: impl FnOnce(&SwitchOutput) -> f64,
+    ) -> Result<GuidedStep, SimError> {
         if !(agent_alpha.is_finite() && (0.0..=1.0).contains(&agent_alpha)) {
             return Err(SimError::Action(agent_alpha));
         }
@@ -154,7 +169,8 @@ impl<H: HumanInput> GuidedEnv<H> {
         // The agent's α is in [0, 1] (checked above): always accepted.
         let _ = self.core.on_agent(t_step, agent_alpha as f32);
         let output = self.core.step(t_step);
-        let applied = f64::from(output.alpha).clamp(0.0, 1.0);
+        let applied = mix(&output);
+        let applied = if applied.is_finite() { applied.clamp(0.0, 1.0) } else { f64::from(output.alpha) };
         let step = self.env.step(applied)?;
         self.t_us = t_step;
         self.stats.steps += 1;

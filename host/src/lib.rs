@@ -11,5 +11,6 @@ pub mod guided;
 pub mod human;
 pub mod io;
 pub mod policy;
+pub mod rl;
 pub mod rng;
 pub mod sim;

@@ -328,6 +328,15 @@ impl SimulatedParticipant {
         &self.stats
     }
 
+    /// The handwheel angle the participant steers when it drives the whole
+    /// episode itself (Vanilla-IL's demonstrations, Supp. Note 6): the target
+    /// lane is re-chosen and the preview controller's angle, with motor noise,
+    /// is returned, degrees (positive left).
+    pub fn demonstrate_deg(&mut self, env: &Env) -> f64 {
+        self.target = self.choose_lane(env);
+        (self.wanted_deg(env) + self.rng.gaussian(0.0, self.params.noise_deg)).clamp(-135.0, 135.0)
+    }
+
     /// Whether the participant is in intermittent mode's active set for
     /// `episode`: 30 episodes drawn without replacement in each block of 100.
     #[must_use]

@@ -53,6 +53,13 @@ pub struct RewardConfig {
     pub tau_fail: f64,
     /// Reward on success (not in Eq. 14; 0 = the paper).
     pub tau_success: f64,
+    /// Reward for every step that does not fail (not in Eq. 14; 0 = the
+    /// paper, the authors' code used +0.2). Eq. 14 alone costs at least
+    /// 2·(1 − f_sig(0.85 m; 2)) ≈ 0.62 per step in a lane centre, so under
+    /// γ = 0.95 an early crash (−10) returns more than driving on; the
+    /// trainer's default of 1.0 makes a well-driven step worth more than it
+    /// costs.
+    pub alive_per_step: f64,
     /// θ of f_sig for the road-side distance, 1/m.
     pub theta_side_per_m: f64,
     /// Road-side distance clip, m.
@@ -79,6 +86,7 @@ impl Default for RewardConfig {
             tau_smooth: 3.0,
             tau_fail: 10.0,
             tau_success: 0.0,
+            alive_per_step: 0.0,
             theta_side_per_m: 2.0,
             side_clip_m: 10.0,
             theta_front_per_m: 1.0,
@@ -104,6 +112,8 @@ pub struct RewardTerms {
     pub fail: f64,
     /// Success bonus (if configured).
     pub success: f64,
+    /// Survival bonus (if configured).
+    pub alive: f64,
     /// Shaping term F (scheme 1 or 2), already scaled.
     pub shaping: f64,
 }
@@ -117,6 +127,7 @@ impl RewardTerms {
             + c.tau_smooth * self.smooth
             + c.tau_fail * self.fail
             + self.success
+            + self.alive
             + self.shaping
     }
 }
@@ -168,6 +179,7 @@ pub fn terms(c: &RewardConfig, i: &RewardInputs) -> RewardTerms {
         smooth,
         fail: if i.failed { -1.0 } else { 0.0 },
         success: if i.succeeded { c.tau_success } else { 0.0 },
+        alive: if i.failed { 0.0 } else { c.alive_per_step },
         shaping: 0.0,
     }
 }

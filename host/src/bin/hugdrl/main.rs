@@ -13,6 +13,8 @@ use host::sim::topview::EpisodeRecord;
 use host::sim::{Env, Outcome, SimConfig, World};
 use std::path::PathBuf;
 
+mod train_cli;
+
 #[derive(Parser)]
 #[command(
     name = "hugdrl",
@@ -26,6 +28,39 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Train a steering policy (Hug-DRL by default) and export and evaluate it.
+    ///
+    /// Examples:
+    ///   hugdrl train                                  # the README's main job
+    ///   hugdrl train --method ia-rl --seed 2 --out out/ia-rl
+    ///   hugdrl train --env pendulum --seed 3 --out out/pendulum
+    ///   hugdrl train --observation image --episodes 300 --cuda
+    ///   hugdrl train --out out/train --resume         # continue after an interruption
+    #[command(verbatim_doc_comment)]
+    Train(Box<train_cli::TrainArgs>),
+    /// Evaluate a checkpoint (float actor) or an int8 blob on scenarios 1–5.
+    ///
+    /// Example: hugdrl eval out/train/policy.hgdl --episodes 50
+    Eval {
+        /// checkpoint.bin or a .hgdl blob.
+        policy: PathBuf,
+        /// Randomised episodes per scenario.
+        #[arg(long, default_value_t = 20)]
+        episodes: u32,
+        /// Spawn seed base.
+        #[arg(long, default_value_t = 0x4556_414c)]
+        seed: u64,
+    },
+    /// Quantise a checkpoint's actor into the int8 weight blob.
+    ///
+    /// Example: hugdrl export out/train/checkpoint.bin --out policy.hgdl
+    Export {
+        /// checkpoint.bin.
+        checkpoint: PathBuf,
+        /// Blob to write.
+        #[arg(long, default_value = "policy.hgdl")]
+        out: PathBuf,
+    },
     /// The driving simulator.
     #[command(subcommand)]
     Sim(SimCommand),
@@ -234,6 +269,9 @@ fn main() -> Result<()> {
         Command::Sim(SimCommand::Guide { run, episodes, seed }) => guide(&run, episodes, seed)?,
         Command::Bench(BenchCommand::Sim { seconds, repetitions, write }) => bench_sim(seconds, repetitions, write)?,
         Command::Policy(PolicyCommand::Info { file }) => policy_info(&file)?,
+        Command::Train(args) => train_cli::train(&args)?,
+        Command::Eval { policy, episodes, seed } => train_cli::eval(&policy, episodes, seed)?,
+        Command::Export { checkpoint, out } => train_cli::export(&checkpoint, &out)?,
     }
     Ok(())
 }
