@@ -82,6 +82,47 @@ pub fn replace_section(doc: &str, tag: &str, body: &str) -> String {
     }
 }
 
+/// Milliseconds per TD3 update (critic every call, actor and targets every
+/// second) of hugdrl's Hug-DRL agent on a random replay minibatch of 128,
+/// measured over `updates` updates after 5 warm-up updates.
+///
+/// # Errors
+/// candle failures.
+pub fn td3_update_ms(obs: crate::rl::td3::ObsShape, updates: usize) -> anyhow::Result<f64> {
+    use crate::rl::replay::{Batch, Replay, Transition};
+    use crate::rl::td3::{Agent, GuidanceConfig, Method, Td3Config};
+    use crate::rng::Rng;
+    let mut rng = Rng::seed_from_u64(0);
+    let device = candle_core::Device::Cpu;
+    let mut agent =
+        Agent::new(Method::HugDrl, Td3Config::default(), GuidanceConfig::default(), obs, &mut rng, &device)?;
+    let d = obs.len();
+    let mut replay = Replay::new(1024, d);
+    for _ in 0..1024 {
+        let s: Vec<f32> = (0..d).map(|_| rng.uniform() as f32).collect();
+        let s2: Vec<f32> = (0..d).map(|_| rng.uniform() as f32).collect();
+        replay.push(Transition {
+            obs: &s,
+            action: rng.uniform() as f32,
+            reward: rng.normal() as f32,
+            done: rng.chance(0.05),
+            next_obs: &s2,
+            human: rng.chance(0.3),
+        });
+    }
+    let mut b = Batch::default();
+    for _ in 0..5 {
+        replay.sample_into(128, &mut rng, &mut b);
+        agent.update(&b, 1, &mut rng)?;
+    }
+    let start = Instant::now();
+    for _ in 0..updates.max(1) {
+        replay.sample_into(128, &mut rng, &mut b);
+        agent.update(&b, 1, &mut rng)?;
+    }
+    Ok(start.elapsed().as_secs_f64() * 1e3 / updates.max(1) as f64)
+}
+
 #[cfg(test)]
 mod tests {
     #[test]

@@ -133,3 +133,46 @@ fn export_and_eval_read_a_checkpoint() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success() && text.contains("| int8 | 5 |"), "{text}");
 }
+
+#[test]
+fn every_method_trains_and_writes_its_policy() {
+    for method in ["hug-drl", "ia-rl", "hi-rl", "td3", "vanilla-il", "dagger"] {
+        let d = tmp(method);
+        let out = train_n(
+            &d,
+            2,
+            &[
+                "--method",
+                method,
+                "--demo-episodes",
+                "1",
+                "--il-steps",
+                "20",
+                "--dagger-steps",
+                "5",
+                "--omega",
+                "authors-code",
+            ],
+        )
+        .output()
+        .unwrap();
+        assert!(out.status.success(), "{method}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(d.join("policy.hgdl").exists() && d.join("eval.md").exists(), "{method}");
+        let csv = String::from_utf8_lossy(&read(&d.join("episodes.csv"))).into_owned();
+        // Vanilla-IL learns offline: no training episodes.
+        let rows = if method == "vanilla-il" { 1 } else { 3 };
+        assert_eq!(csv.lines().count(), rows, "{method}: {csv}");
+        if method == "td3" {
+            // No human in vanilla TD3.
+            assert!(csv.lines().skip(1).all(|l| l.split(',').nth(7) == Some("0")), "{csv}");
+        }
+    }
+    // The pretrained start and the pendulum run too.
+    let d = tmp("pretrain");
+    let out = train_n(&d, 1, &["--pretrain", "--demo-episodes", "1", "--il-steps", "20"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let d = tmp("pendulum");
+    let out = train_n(&d, 2, &["--env", "pendulum"]).output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && text.contains("pendulum: mean return"), "{text}");
+}

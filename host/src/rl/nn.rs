@@ -31,6 +31,9 @@ pub enum NnError {
     },
 }
 
+/// Half-width of the output layer's uniform initialisation (DDPG's 3e-3).
+pub const OUT_INIT: f64 = 3e-3;
+
 /// One layer of a [`Net`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum LayerSpec {
@@ -83,8 +86,9 @@ pub struct Net {
 }
 
 impl Net {
-    /// Builds `specs` on `device`, He-initialised (Supp. Table 1): weights
-    /// N(0, 2/fan_in), biases 0.
+    /// Builds `specs` on `device`: hidden layers He-initialised (Supp.
+    /// Table 1), weights N(0, 2/fan_in); the output layer uniform within
+    /// ±[`OUT_INIT`]; biases 0.
     ///
     /// # Errors
     /// candle allocation failures.
@@ -97,7 +101,8 @@ impl Net {
     ) -> Result<Self, NnError> {
         let mut host = Vec::new();
         let mut shapes = Vec::new();
-        for s in specs {
+        let last = specs.iter().rposition(|s| matches!(s, LayerSpec::Dense { .. }));
+        for (k, s) in specs.iter().enumerate() {
             let (w_shape, fan_in, bias) = match *s {
                 LayerSpec::Dense { inputs, outputs, .. } => (vec![inputs, outputs], inputs, outputs),
                 LayerSpec::Conv { in_channels, out_channels, kernel } => {
@@ -105,9 +110,15 @@ impl Net {
                 }
                 LayerSpec::MaxPool { .. } | LayerSpec::Flatten => continue,
             };
-            let sd = (2.0 / fan_in as f64).sqrt();
             let n: usize = w_shape.iter().product();
-            host.push((0..n).map(|_| (rng.normal() * sd) as f32).collect());
+            if Some(k) == last {
+                // The output layer: U(−3e-3, 3e-3) (Lillicrap et al. 2016), so
+                // the actor starts unsaturated near α = 0.5 and Q near 0.
+                host.push((0..n).map(|_| rng.range(-OUT_INIT, OUT_INIT) as f32).collect());
+            } else {
+                let sd = (2.0 / fan_in as f64).sqrt();
+                host.push((0..n).map(|_| (rng.normal() * sd) as f32).collect());
+            }
             shapes.push(w_shape);
             host.push(vec![0.0; bias]);
             shapes.push(vec![bias]);

@@ -83,11 +83,14 @@ pub struct Td3Config {
     /// Actor and target updates every d critic updates (Table 1: 2).
     pub policy_delay: u32,
     /// Exploration noise σ at the start, α units (the authors' code: 0.5 in
-    /// [−1, 1] units = 0.25 in α).
+    /// [−1, 1] units = 0.25 in α; hugdrl: 0.1, 27° of handwheel, since 0.25
+    /// made every early step cost more in smoothness than it taught).
     pub explore_sd_start: f32,
-    /// Exploration noise floor, α units (the authors' code: 0.05 → 0.025).
+    /// Exploration noise floor, α units (the authors' code: 0.05 → 0.025;
+    /// hugdrl: 0.02).
     pub explore_sd_end: f32,
-    /// Exploration decay per environment step (the authors' code: 0.99988).
+    /// Exploration decay per environment step (the authors' code: 0.99988;
+    /// hugdrl: 0.99992, reaching the floor after about 20 000 steps).
     pub explore_decay: f32,
     /// Environment steps before the first update (the authors' code: 256).
     pub learning_starts: usize,
@@ -112,9 +115,9 @@ impl Default for Td3Config {
             policy_noise: 0.2,
             noise_clip: 0.5,
             policy_delay: 2,
-            explore_sd_start: 0.25,
-            explore_sd_end: 0.025,
-            explore_decay: 0.99988,
+            explore_sd_start: 0.1,
+            explore_sd_end: 0.02,
+            explore_decay: 0.99992,
             learning_starts: 256,
             updates_per_step: 1,
             actor_hidden: vec![64, 64],

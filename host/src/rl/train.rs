@@ -112,7 +112,7 @@ impl Default for TrainConfig {
             proficiency: Proficiency::Proficient,
             qualification: Qualification::Qualified,
             guidance_mode: GuidanceMode::Intermittent,
-            reward: RewardConfig { alive_per_step: 1.0, ..RewardConfig::default() },
+            reward: training_reward(),
             episodes: 400,
             max_steps: 50_000,
             seed: 1,
@@ -156,6 +156,21 @@ impl TrainConfig {
             },
             ..Self::default()
         }
+    }
+}
+
+/// The trainer's reward: Eq. 14 with a survival reward of 1.0 per step, the
+/// front-distance cost starting at 25 m (θ_front = 0.15 /m), τ4 = 50 and
+/// τ3 = 1 (docs/training.md explains why Eq. 14 with the authors' weights
+/// makes crashing the better return under γ = 0.95).
+#[must_use]
+pub fn training_reward() -> RewardConfig {
+    RewardConfig {
+        alive_per_step: 1.0,
+        theta_front_per_m: 0.15,
+        tau_fail: 50.0,
+        tau_smooth: 1.0,
+        ..RewardConfig::default()
     }
 }
 

@@ -50,6 +50,12 @@ enum Command {
         /// Spawn seed base.
         #[arg(long, default_value_t = 0x4556_414c)]
         seed: u64,
+        /// Scenarios, e.g. 1,2,3,4,5.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5")]
+        scenarios: Vec<usize>,
+        /// Control rate, Hz (paper's testing: 50).
+        #[arg(long, default_value_t = 50.0)]
+        hz: f64,
     },
     /// Quantise a checkpoint's actor into the int8 weight blob.
     ///
@@ -127,6 +133,24 @@ enum SimCommand {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// Time per TD3 update of hugdrl against the PyTorch reference
+    /// (scripts/td3_pytorch.py), both in this run.
+    ///
+    /// Example: cargo run --release -p host -- bench td3 --python target/py-torch/bin/python --write docs/benchmarks.md
+    Td3 {
+        /// MLP updates to time.
+        #[arg(long, default_value_t = 300)]
+        updates: usize,
+        /// CNN updates to time.
+        #[arg(long, default_value_t = 10)]
+        cnn_updates: usize,
+        /// Python with torch installed (scripts/bench-setup.sh makes one).
+        #[arg(long, default_value = "python3")]
+        python: String,
+        /// Update this Markdown file's TD3 section.
+        #[arg(long)]
+        write: Option<PathBuf>,
+    },
     /// Simulator steps per second per core, vector and image observations.
     ///
     /// Example: cargo run --release -p host -- bench sim --write docs/benchmarks.md
@@ -268,9 +292,15 @@ fn main() -> Result<()> {
         }
         Command::Sim(SimCommand::Guide { run, episodes, seed }) => guide(&run, episodes, seed)?,
         Command::Bench(BenchCommand::Sim { seconds, repetitions, write }) => bench_sim(seconds, repetitions, write)?,
+        Command::Bench(BenchCommand::Td3 { updates, cnn_updates, python, write }) => {
+            bench_td3(updates, cnn_updates, &python, write)?;
+        }
         Command::Policy(PolicyCommand::Info { file }) => policy_info(&file)?,
         Command::Train(args) => train_cli::train(&args)?,
-        Command::Eval { policy, episodes, seed } => train_cli::eval(&policy, episodes, seed)?,
+        Command::Eval { policy, episodes, seed, scenarios, hz } => {
+            let cfg = host::rl::eval::EvalConfig { scenarios, episodes, control_hz: hz, seed };
+            train_cli::eval(&policy, &cfg)?;
+        }
         Command::Export { checkpoint, out } => train_cli::export(&checkpoint, &out)?,
     }
     Ok(())
@@ -387,6 +417,59 @@ fn policy_info(file: &std::path::Path) -> Result<()> {
             Layer::Lut { function, .. } => format!("Lut {function:?}"),
         };
         println!("  layer {k}: {text}");
+    }
+    Ok(())
+}
+
+fn bench_td3(updates: usize, cnn_updates: usize, python: &str, write: Option<PathBuf>) -> Result<()> {
+    use host::rl::td3::ObsShape;
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/td3_pytorch.py");
+    let torch = |case: &str, n: usize| -> Result<f64> {
+        let out = std::process::Command::new(python)
+            .arg(&script)
+            .args(["--case", case, "--updates", &n.to_string()])
+            .output()
+            .with_context(|| format!("running {python} {}", script.display()))?;
+        if !out.status.success() {
+            bail!("{python} {}: {}", script.display(), String::from_utf8_lossy(&out.stderr));
+        }
+        let text = String::from_utf8_lossy(&out.stdout);
+        let key = "\"ms_per_update\": ";
+        let v = text
+            .split(key)
+            .nth(1)
+            .and_then(|t| t.split([',', '}']).next())
+            .and_then(|t| t.trim().parse::<f64>().ok())
+            .with_context(|| format!("no ms_per_update in the PyTorch output: {text}"))?;
+        Ok(v)
+    };
+    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+    println!("TD3 update, batch 128, {cores} cores: hugdrl (candle) and PyTorch in this run");
+    let mlp_h = host::bench::td3_update_ms(ObsShape::Vector(27), updates)?;
+    let mlp_t = torch("mlp", updates)?;
+    println!("MLP: hugdrl {mlp_h:.2} ms, PyTorch {mlp_t:.2} ms");
+    let cnn_h = host::bench::td3_update_ms(ObsShape::Image { rows: 45, cols: 80 }, cnn_updates)?;
+    let cnn_t = torch("cnn", cnn_updates)?;
+    println!("CNN: hugdrl {cnn_h:.1} ms, PyTorch {cnn_t:.1} ms");
+    let verdict = |r: f64, target: f64| if r >= target { "met" } else { "not met" };
+    let body = format!(
+        "| case | hugdrl (candle-core) ms/update | PyTorch ms/update | speed-up (PyTorch ÷ hugdrl) | target | verdict |\n|---|---|---|---|---|---|\n\
+         | compact MLP (actor 27-64-64-1, critics 28-256-256-1) | {mlp_h:.2} | {mlp_t:.2} | {:.2}× | ≥ 2× | {} |\n\
+         | paper CNN (actor conv 6/16, critics 3601-256-256-256-1) | {cnn_h:.1} | {cnn_t:.1} | {:.2}× | ≥ 1.25× | {} |\n\n\
+         Measured with `cargo run --release -p host -- bench td3 --write docs/benchmarks.md` on {cores} cores, \
+         both implementations in the same run ({updates} MLP and {cnn_updates} CNN updates each, after warm-up). \
+         An update is one critic step on both critics plus, every second update, the actor step and the \
+         Polyak averaging, as in `host/src/rl/td3.rs`; the reference is `scripts/td3_pytorch.py`.\n",
+        mlp_t / mlp_h,
+        verdict(mlp_t / mlp_h, 2.0),
+        cnn_t / cnn_h,
+        verdict(cnn_t / cnn_h, 1.25)
+    );
+    print!("{body}");
+    if let Some(path) = write {
+        let doc = std::fs::read_to_string(&path).unwrap_or_else(|_| "# Benchmarks\n".to_string());
+        host::io::write_atomic(&path, replace_section(&doc, "td3-bench", &body).as_bytes())?;
+        println!("updated {}", path.display());
     }
     Ok(())
 }

@@ -79,6 +79,21 @@ pub struct TrainArgs {
     /// Success reward.
     #[arg(long)]
     pub success_bonus: Option<f64>,
+    /// τ1, road-side cost weight.
+    #[arg(long)]
+    pub tau_side: Option<f64>,
+    /// τ2, front-distance cost weight.
+    #[arg(long)]
+    pub tau_front: Option<f64>,
+    /// τ3, smoothness cost weight.
+    #[arg(long)]
+    pub tau_smooth: Option<f64>,
+    /// τ4, failure cost weight.
+    #[arg(long)]
+    pub tau_fail: Option<f64>,
+    /// θ of the front-distance normalisation, 1/m.
+    #[arg(long)]
+    pub theta_front: Option<f64>,
     /// Episode limit.
     #[arg(long)]
     pub episodes: Option<u64>,
@@ -222,6 +237,11 @@ impl TrainArgs {
         }
         set!(c.reward.alive_per_step, self.alive_bonus);
         set!(c.reward.tau_success, self.success_bonus);
+        set!(c.reward.tau_side, self.tau_side);
+        set!(c.reward.tau_front, self.tau_front);
+        set!(c.reward.tau_smooth, self.tau_smooth);
+        set!(c.reward.tau_fail, self.tau_fail);
+        set!(c.reward.theta_front_per_m, self.theta_front);
         set!(c.episodes, self.episodes);
         set!(c.max_steps, self.max_steps);
         set!(c.seed, self.seed);
@@ -358,18 +378,17 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<()> {
 ///
 /// # Errors
 /// Reading the policy or evaluation failures.
-pub fn eval(policy: &Path, episodes: u32, seed: u64) -> Result<()> {
+pub fn eval(policy: &Path, cfg: &EvalConfig) -> Result<()> {
     let bytes = std::fs::read(policy).with_context(|| format!("reading {}", policy.display()))?;
-    let cfg = EvalConfig { episodes, seed, ..EvalConfig::default() };
     let (name, res) = if bytes.starts_with(b"HGDLCKP1") {
         let st = load_checkpoint(policy)?;
         let t = Trainer::resume(policy, &candle_core::Device::Cpu)?;
         let mut net = t.float_policy();
-        ("float", evaluate(&mut net, st.config.observation, &cfg)?)
+        ("float", evaluate(&mut net, st.config.observation, cfg)?)
     } else {
         let mut p = Int8Policy::new(&bytes).with_context(|| format!("{}", policy.display()))?;
         let obs = if p.input_len() == host::sim::IMAGE_LEN { Observation::Image } else { Observation::Compact };
-        ("int8", evaluate(&mut p, obs, &cfg)?)
+        ("int8", evaluate(&mut p, obs, cfg)?)
     };
     print!("{}", table(&[(name, &res)]));
     Ok(())
