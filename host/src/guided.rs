@@ -90,6 +90,11 @@ impl<H: HumanInput> GuidedEnv<H> {
         &self.env
     }
 
+    /// Replaces the simulator state (between reset and the first step).
+    pub fn set_world(&mut self, world: crate::sim::World) {
+        self.env.set_world(world);
+    }
+
     /// The human input.
     pub fn human(&self) -> &H {
         &self.human

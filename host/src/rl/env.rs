@@ -181,9 +181,19 @@ pub struct DrivingEnv {
     human_steps: u32,
     takeovers: u32,
     last_human: bool,
+    dropout: f64,
 }
 
 impl DrivingEnv {
+    /// Removes each obstacle vehicle with probability `p` at every reset
+    /// (spawn augmentation: the training scenario then also shows empty
+    /// road and single obstacles). 0 keeps the scenario as written.
+    #[must_use]
+    pub fn with_obstacle_dropout(mut self, p: f64) -> Self {
+        self.dropout = p.clamp(0.0, 1.0);
+        self
+    }
+
     /// The chain with the paper's detector and switch.
     ///
     /// # Errors
@@ -196,6 +206,7 @@ impl DrivingEnv {
             human_steps: 0,
             takeovers: 0,
             last_human: false,
+            dropout: 0.0,
         })
     }
 
@@ -241,7 +252,15 @@ impl RlEnv for DrivingEnv {
         self.human_steps = 0;
         self.takeovers = 0;
         self.last_human = false;
-        self.guided.reset(episode, seed)
+        self.guided.reset(episode, seed)?;
+        if self.dropout > 0.0 {
+            let mut rng = Rng::substream(seed, 0x4452_4f50);
+            let mut w = self.guided.env().world().clone();
+            let p = self.dropout;
+            w.vehicles.retain(|_| !rng.chance(p));
+            self.guided.set_world(w);
+        }
+        Ok(())
     }
 
     fn observe(&mut self, out: &mut Vec<f32>) {

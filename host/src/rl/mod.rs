@@ -1,6 +1,6 @@
 //! Reinforcement and imitation learning: TD3 with the Hug-DRL actor loss and
 //! the paper's baselines ([`td3`]), replay ([`replay`]), networks on
-//! candle-core ([`nn`]), environments ([`env`]), the training loop with
+//! candle-core ([`nn`]), environments ([`mod@env`]), the training loop with
 //! resumable checkpoints ([`train`]), evaluation ([`eval`]) and plots
 //! ([`plot`]).
 

@@ -413,7 +413,7 @@ impl Agent {
         Ok((r + (not_done * q_next)?.affine(f64::from(self.config.gamma), 0.0)?)?.detach())
     }
 
-    /// [`Agent::target`] for a batch and given (already clipped) smoothing
+    /// The critic target of Eq. 3–4 for a batch and given (already clipped) smoothing
     /// noise: the y of every row.
     ///
     /// # Errors

@@ -83,6 +83,10 @@ pub struct TrainConfig {
     pub guidance_mode: GuidanceMode,
     /// Reward (Eq. 14–21): weights, survival bonus and the shaping scheme.
     pub reward: RewardConfig,
+    /// Probability of removing each obstacle vehicle of the training
+    /// scenario per episode (spawn augmentation; 0: the scenario as written,
+    /// the paper's protocol).
+    pub obstacle_dropout: f64,
     /// Episode limit.
     pub episodes: u64,
     /// Environment-step limit (Supp. Table 1 "maximum steps": 50 000).
@@ -113,6 +117,7 @@ impl Default for TrainConfig {
             qualification: Qualification::Qualified,
             guidance_mode: GuidanceMode::Intermittent,
             reward: training_reward(),
+            obstacle_dropout: 0.0,
             episodes: 400,
             max_steps: 50_000,
             seed: 1,
@@ -338,7 +343,10 @@ pub fn build_env(c: &TrainConfig, norm: &Normaliser) -> anyhow::Result<Box<dyn R
             let scenario = Scenario::built_in(c.scenario).with_context(|| format!("scenario {}", c.scenario))?;
             let sim = SimConfig { reward: c.reward, ..SimConfig::default() };
             let env = Env::new(scenario, sim)?;
-            Box::new(DrivingEnv::new(env, participant(c), c.observation, norm.clone())?)
+            Box::new(
+                DrivingEnv::new(env, participant(c), c.observation, norm.clone())?
+                    .with_obstacle_dropout(c.obstacle_dropout),
+            )
         }
     })
 }

@@ -40,12 +40,17 @@ pub struct TrainArgs {
     /// Output directory (checkpoint, CSV, plots, blob, evaluation).
     #[arg(long, default_value = "out/train")]
     pub out: PathBuf,
-    /// Continue from <out>/checkpoint.bin (same settings required).
+    /// Continue from OUT/checkpoint.bin (same settings required).
     #[arg(long)]
     pub resume: bool,
     /// Train on CUDA device 0 (needs a build with --features cuda).
     #[arg(long)]
     pub cuda: bool,
+    /// Threads for tensor operations (0: one for the compact networks, whose
+    /// per-operation threading overhead exceeds the gain (measured), every
+    /// core for the image networks). RAYON_NUM_THREADS, if set, wins.
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
     /// Evaluation episodes per test scenario.
     #[arg(long, default_value_t = 20)]
     pub eval_episodes: u32,
@@ -94,6 +99,9 @@ pub struct TrainArgs {
     /// θ of the front-distance normalisation, 1/m.
     #[arg(long)]
     pub theta_front: Option<f64>,
+    /// Probability of removing each obstacle vehicle per training episode.
+    #[arg(long)]
+    pub obstacle_dropout: Option<f64>,
     /// Episode limit.
     #[arg(long)]
     pub episodes: Option<u64>,
@@ -242,6 +250,7 @@ impl TrainArgs {
         set!(c.reward.tau_smooth, self.tau_smooth);
         set!(c.reward.tau_fail, self.tau_fail);
         set!(c.reward.theta_front_per_m, self.theta_front);
+        set!(c.obstacle_dropout, self.obstacle_dropout);
         set!(c.episodes, self.episodes);
         set!(c.max_steps, self.max_steps);
         set!(c.seed, self.seed);
@@ -295,6 +304,15 @@ fn progress_bar(c: &TrainConfig) -> indicatif::ProgressBar {
 /// Everything the job can fail with.
 pub fn train(args: &TrainArgs) -> Result<()> {
     let config = args.config()?;
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        let n = match (args.threads, config.observation, config.env) {
+            (0, Observation::Compact, _) | (0, _, EnvKind::Pendulum) => 1,
+            (0, Observation::Image, _) => std::thread::available_parallelism().map_or(1, std::num::NonZero::get),
+            (n, _, _) => n,
+        };
+        // Read by candle's CPU matmul on every call; set before any thread starts.
+        std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+    }
     let dev = device(args.cuda)?;
     let eval = EvalConfig { episodes: args.eval_episodes, ..EvalConfig::default() };
     println!(
