@@ -63,6 +63,29 @@ pub fn write_log(path: &Path, log: &[EpisodeLog]) -> anyhow::Result<()> {
     write_atomic(path, s.as_bytes()).with_context(|| format!("writing {}", path.display()))
 }
 
+/// Reads the reward and length columns of an `episodes.csv`.
+///
+/// # Errors
+/// I/O, or a malformed line, named by file and line number.
+pub fn read_log(path: &Path) -> anyhow::Result<Vec<EpisodeLog>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let num = |k: usize, name: &str| -> anyhow::Result<f64> {
+            f.get(k)
+                .and_then(|v| v.parse::<f64>().ok())
+                .with_context(|| format!("{}:{}: column {} ({name}) is not a number", path.display(), i + 1, k + 1))
+        };
+        let mut l = EpisodeLog { episode: num(0, "episode")? as u64, ..EpisodeLog::default() };
+        l.metrics.reward = num(2, "reward")?;
+        l.metrics.length = num(3, "length")? as u32;
+        l.metrics.success = num(4, "success")? > 0.5;
+        out.push(l);
+    }
+    Ok(out)
+}
+
 /// Reward and length curves (10-episode moving average) of one or more
 /// runs, mean ± SD across them, as PNG and SVG.
 ///

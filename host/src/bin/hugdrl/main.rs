@@ -67,6 +67,20 @@ enum Command {
         #[arg(long, default_value = "policy.hgdl")]
         out: PathBuf,
     },
+    /// Reward and length curves, mean ± SD across runs (the paper's Fig. 3).
+    ///
+    /// Example: hugdrl plot out/seed-1 out/seed-2 out/seed-3 --label HUG-DRL --out out/fig3
+    Plot {
+        /// Run directories (each with episodes.csv).
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// Legend label.
+        #[arg(long, default_value = "RUNS")]
+        label: String,
+        /// Output directory for reward.png/.svg and length.png/.svg.
+        #[arg(long, default_value = "out/plot")]
+        out: PathBuf,
+    },
     /// The driving simulator.
     #[command(subcommand)]
     Sim(SimCommand),
@@ -297,6 +311,13 @@ fn main() -> Result<()> {
         }
         Command::Policy(PolicyCommand::Info { file }) => policy_info(&file)?,
         Command::Train(args) => train_cli::train(&args)?,
+        Command::Plot { runs, label, out } => {
+            let logs =
+                runs.iter().map(|r| host::rl::job::read_log(&r.join("episodes.csv"))).collect::<Result<Vec<_>>>()?;
+            let refs: Vec<&[host::rl::train::EpisodeLog]> = logs.iter().map(Vec::as_slice).collect();
+            host::rl::job::write_curves(&out, &label, &refs)?;
+            println!("wrote {}/reward.png, length.png (+ .svg) from {} runs", out.display(), runs.len());
+        }
         Command::Eval { policy, episodes, seed, scenarios, hz } => {
             let cfg = host::rl::eval::EvalConfig { scenarios, episodes, control_hz: hz, seed };
             train_cli::eval(&policy, &cfg)?;
@@ -445,7 +466,11 @@ fn bench_td3(updates: usize, cnn_updates: usize, python: &str, write: Option<Pat
     };
     let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
     println!("TD3 update, batch 128, {cores} cores: hugdrl (candle) and PyTorch in this run");
+    // hugdrl's own thread choice per case (as `hugdrl train` makes it):
+    // one thread for the compact networks, every core for the CNN.
+    std::env::set_var("RAYON_NUM_THREADS", "1");
     let mlp_h = host::bench::td3_update_ms(ObsShape::Vector(27), updates)?;
+    std::env::set_var("RAYON_NUM_THREADS", cores.to_string());
     let mlp_t = torch("mlp", updates)?;
     println!("MLP: hugdrl {mlp_h:.2} ms, PyTorch {mlp_t:.2} ms");
     let cnn_h = host::bench::td3_update_ms(ObsShape::Image { rows: 45, cols: 80 }, cnn_updates)?;
@@ -457,7 +482,8 @@ fn bench_td3(updates: usize, cnn_updates: usize, python: &str, write: Option<Pat
          | compact MLP (actor 27-64-64-1, critics 28-256-256-1) | {mlp_h:.2} | {mlp_t:.2} | {:.2}× | ≥ 2× | {} |\n\
          | paper CNN (actor conv 6/16, critics 3601-256-256-256-1) | {cnn_h:.1} | {cnn_t:.1} | {:.2}× | ≥ 1.25× | {} |\n\n\
          Measured with `cargo run --release -p host -- bench td3 --write docs/benchmarks.md` on {cores} cores, \
-         both implementations in the same run ({updates} MLP and {cnn_updates} CNN updates each, after warm-up). \
+         both implementations in the same run ({updates} MLP and {cnn_updates} CNN updates each, after warm-up; \
+         hugdrl on one thread for the MLP and {cores} for the CNN, PyTorch on its default of {cores}). \
          An update is one critic step on both critics plus, every second update, the actor step and the \
          Polyak averaging, as in `host/src/rl/td3.rs`; the reference is `scripts/td3_pytorch.py`.\n",
         mlp_t / mlp_h,
