@@ -122,8 +122,17 @@ pub fn write_curves(dir: &Path, label: &str, runs: &[&[EpisodeLog]]) -> anyhow::
 pub fn export(net: &FloatNet, state: &TrainState, path: &Path) -> anyhow::Result<(Vec<u8>, QuantReport)> {
     let kind = if net.input_shape[1] > 1 { ObsKind::Image } else { ObsKind::Vector };
     let (n_cal, n_test) = if kind == ObsKind::Image { (200, 100) } else { (3000, 2000) };
-    let calib = calibration_set(kind, n_cal, 3, state.config.seed ^ 0xCA11);
-    let test = calibration_set(kind, n_test, 7, state.config.seed ^ 0x7E57);
+    // The guided lane-keeper set and the states the policy itself visits:
+    // a trained actor's activations span more than the scripted driver's.
+    let mut calib = calibration_set(kind, n_cal, 3, state.config.seed ^ 0xCA11);
+    // (Vector policies only: the float CNN forward is too slow for rollouts.)
+    if kind == ObsKind::Vector {
+        calib.extend(policy_states(net, kind, 3, 3, state.config.seed ^ 0xCA12)?);
+    }
+    let mut test = calibration_set(kind, n_test, 7, state.config.seed ^ 0x7E57);
+    if kind == ObsKind::Vector {
+        test.extend(policy_states(net, kind, 2, 7, state.config.seed ^ 0x7E58)?);
+    }
     let mut q = quantize(net, &calib);
     let method = format!("{:?}", state.config.method).to_lowercase();
     let id = firmware_core::crc::crc32(&net.layers.iter().map(|l| format!("{l:?}")).collect::<String>().into_bytes());
@@ -132,6 +141,44 @@ pub fn export(net: &FloatNet, state: &TrainState, path: &Path) -> anyhow::Result
     let report = compare::<18_000>(net, &blob, &test)?;
     write_atomic(path, &blob).with_context(|| format!("writing {}", path.display()))?;
     Ok((blob, report))
+}
+
+/// Raw observations every `stride`-th step of `episodes` episodes per
+/// scenario 0–5 driven by `net` alone at 20 Hz.
+///
+/// # Errors
+/// Scenario loading.
+pub fn policy_states(
+    net: &FloatNet,
+    kind: ObsKind,
+    episodes: u64,
+    stride: usize,
+    seed: u64,
+) -> anyhow::Result<Vec<Vec<f32>>> {
+    use crate::sim::{scenario::Scenario, Env, SimConfig};
+    let obs_kind = if kind == ObsKind::Image { Observation::Image } else { Observation::Compact };
+    let none = super::env::Normaliser::default();
+    let mut out = Vec::new();
+    let mut obs = Vec::new();
+    for sc in 0..6 {
+        let mut env = Env::new(Scenario::built_in(sc)?, SimConfig::default())?;
+        for k in 0..episodes {
+            env.reset(super::train::episode_seed(seed ^ sc as u64, k));
+            let mut t = 0;
+            loop {
+                super::env::observe_env(&env, obs_kind, &none, &mut obs);
+                if t % stride.max(1) == 0 {
+                    out.push(obs.clone());
+                }
+                t += 1;
+                let s = env.step(f64::from(net.alpha(&obs)))?;
+                if s.terminated || s.truncated {
+                    break;
+                }
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// Trains in `dir` (resuming from its checkpoint if `resume`), then exports

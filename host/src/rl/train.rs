@@ -235,8 +235,9 @@ takeovers,intervention_rate,omega_mean,omega_max,critic_loss,actor_loss,explore_
     }
 }
 
-/// Checkpoint file magic and version.
-const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKP1";
+/// Checkpoint file magic: "HGDLCKP" and the format version digit. Bump the
+/// digit whenever `TrainState` changes (postcard is not self-describing).
+const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKP2";
 
 /// Everything a resumed run needs.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -285,6 +286,14 @@ pub fn load_checkpoint(path: &Path) -> anyhow::Result<TrainState> {
     let Some(body_len) = body_len else { anyhow::bail!("{}: too short for a checkpoint", path.display()) };
     let (body, crc) = bytes.split_at(body_len);
     if !body.starts_with(CHECKPOINT_MAGIC) {
+        if body.starts_with(&CHECKPOINT_MAGIC[..7]) {
+            anyhow::bail!(
+                "{}: checkpoint format {} (this hugdrl reads format {}); resume it with the hugdrl that wrote it",
+                path.display(),
+                char::from(body[7]),
+                char::from(CHECKPOINT_MAGIC[7])
+            );
+        }
         anyhow::bail!("{}: not a hugdrl checkpoint (magic {:?})", path.display(), &body[..8]);
     }
     let want = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);

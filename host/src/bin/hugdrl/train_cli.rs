@@ -398,7 +398,7 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<()> {
 /// Reading the policy or evaluation failures.
 pub fn eval(policy: &Path, cfg: &EvalConfig) -> Result<()> {
     let bytes = std::fs::read(policy).with_context(|| format!("reading {}", policy.display()))?;
-    let (name, res) = if bytes.starts_with(b"HGDLCKP1") {
+    let (name, res) = if bytes.starts_with(b"HGDLCKP") {
         let st = load_checkpoint(policy)?;
         let t = Trainer::resume(policy, &candle_core::Device::Cpu)?;
         let mut net = t.float_policy();
