@@ -139,18 +139,9 @@ impl FloatNet {
     /// every feature the full 8 bits; a z-score would let one heavy-tailed
     /// feature coarsen all the others.
     pub fn fit_normalisation(&mut self, data: &[Vec<f32>]) {
-        let n = self.input_len();
-        let mut lo = vec![f32::INFINITY; n];
-        let mut hi = vec![f32::NEG_INFINITY; n];
-        for x in data {
-            for (i, &v) in x.iter().enumerate().take(n) {
-                lo[i] = lo[i].min(v);
-                hi[i] = hi[i].max(v);
-            }
-        }
-        self.norm_offset = lo.iter().zip(&hi).map(|(l, h)| if l.is_finite() { 0.5 * (l + h) } else { 0.0 }).collect();
-        // Features that never vary (e.g. the constant speed) keep scale 1.
-        self.norm_scale = lo.iter().zip(&hi).map(|(l, h)| if h - l > 1e-6 { 2.0 / (h - l) } else { 1.0 }).collect();
+        let n = crate::rl::env::Normaliser::fit(data, self.input_len());
+        self.norm_offset = n.offset;
+        self.norm_scale = n.scale;
     }
 
     fn normalise(&self, x: &[f32]) -> Vec<f32> {
