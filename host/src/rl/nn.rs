@@ -227,13 +227,29 @@ impl Net {
     /// # Errors
     /// Shape mismatches.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor, NnError> {
+        self.forward_with(x, false)
+    }
+
+    /// Forward pass with the parameters treated as constants: gradients
+    /// still flow to `x` but none are computed for this network's weights
+    /// (the critic in the actor step, target networks).
+    ///
+    /// # Errors
+    /// Shape mismatches.
+    pub fn forward_frozen(&self, x: &Tensor) -> Result<Tensor, NnError> {
+        self.forward_with(x, true)
+    }
+
+    fn forward_with(&self, x: &Tensor, frozen: bool) -> Result<Tensor, NnError> {
         let mut a = x.clone();
-        let mut p = self.vars.iter();
+        let params: Vec<Tensor> =
+            self.vars.iter().map(|v| if frozen { v.as_detached_tensor() } else { v.as_tensor().clone() }).collect();
+        let mut p = params.iter();
         for s in &self.specs {
             a = match *s {
                 LayerSpec::Dense { relu, .. } => {
                     let (Some(w), Some(b)) = (p.next(), p.next()) else { unreachable!("one W and b per dense layer") };
-                    let y = a.matmul(w.as_tensor())?.broadcast_add(b.as_tensor())?;
+                    let y = a.matmul(w)?.broadcast_add(b)?;
                     if relu {
                         y.relu()?
                     } else {
@@ -242,8 +258,8 @@ impl Net {
                 }
                 LayerSpec::Conv { out_channels, .. } => {
                     let (Some(w), Some(b)) = (p.next(), p.next()) else { unreachable!("one W and b per conv layer") };
-                    let y = a.conv2d(w.as_tensor(), 0, 1, 1, 1)?;
-                    y.broadcast_add(&b.as_tensor().reshape((1, out_channels, 1, 1))?)?.relu()?
+                    let y = a.conv2d(w, 0, 1, 1, 1)?;
+                    y.broadcast_add(&b.reshape((1, out_channels, 1, 1))?)?.relu()?
                 }
                 LayerSpec::MaxPool { size } => a.max_pool2d(size)?,
                 LayerSpec::Flatten => a.flatten_from(1)?,

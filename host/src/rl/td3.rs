@@ -397,6 +397,11 @@ impl Agent {
         net.forward(&Tensor::cat(&[s_flat, a], D::Minus1)?)
     }
 
+    /// Q with the critic's weights as constants (no weight gradients).
+    fn q_frozen(net: &Net, s_flat: &Tensor, a: &Tensor) -> Result<Tensor, NnError> {
+        net.forward_frozen(&Tensor::cat(&[s_flat, a], D::Minus1)?)
+    }
+
     /// The critic target of Eq. 3–4, detached:
     /// a′ = clip(μ′(s′) + ε, 0, 1), y = r + γ (1 − done) min(Q1′, Q2′)(s′, a′).
     fn target(
@@ -408,8 +413,8 @@ impl Agent {
         eps: &[f32],
     ) -> Result<Tensor, NnError> {
         let eps = Tensor::from_slice(eps, (eps.len(), 1), &self.device)?;
-        let a2 = (self.actor_t.forward(s2)? + eps)?.clamp(0.0_f32, 1.0_f32)?;
-        let q_next = Self::q(&self.q1_t, s2_flat, &a2)?.minimum(&Self::q(&self.q2_t, s2_flat, &a2)?)?;
+        let a2 = (self.actor_t.forward_frozen(s2)? + eps)?.clamp(0.0_f32, 1.0_f32)?;
+        let q_next = Self::q_frozen(&self.q1_t, s2_flat, &a2)?.minimum(&Self::q_frozen(&self.q2_t, s2_flat, &a2)?)?;
         Ok((r + (not_done * q_next)?.affine(f64::from(self.config.gamma), 0.0)?)?.detach())
     }
 
@@ -511,15 +516,16 @@ impl Agent {
     ) -> Result<(Tensor, ActorWeights), NnError> {
         let n = b.len;
         let mu = self.actor.forward(s)?;
-        let q_mu = Self::q(&self.q1, s_flat, &mu)?;
+        // The critic is a constant here: only the actor's weights get gradients.
+        let q_mu = Self::q_frozen(&self.q1, s_flat, &mu)?;
         let vals = |t: Tensor| -> Result<Vec<f32>, NnError> { Ok(t.flatten_all()?.to_vec1::<f32>()?) };
         let (q_a, q_mu_v, qt_a, qt_mu) = if self.method == Method::HugDrl {
             let mu_d = mu.detach();
             (
-                vals(Self::q(&self.q1, s_flat, a)?)?,
+                vals(Self::q_frozen(&self.q1, s_flat, a)?)?,
                 vals(q_mu.detach())?,
-                vals(Self::q(&self.q1_t, s_flat, a)?)?,
-                vals(Self::q(&self.q1_t, s_flat, &mu_d)?)?,
+                vals(Self::q_frozen(&self.q1_t, s_flat, a)?)?,
+                vals(Self::q_frozen(&self.q1_t, s_flat, &mu_d)?)?,
             )
         } else {
             Default::default()
