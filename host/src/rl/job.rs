@@ -135,7 +135,10 @@ pub fn export(net: &FloatNet, state: &TrainState, path: &Path) -> anyhow::Result
     }
     let mut q = quantize(net, &calib);
     let method = format!("{:?}", state.config.method).to_lowercase();
-    let id = firmware_core::crc::crc32(&net.layers.iter().map(|l| format!("{l:?}")).collect::<String>().into_bytes());
+    // The weights' identity: CRC-32 of the actor's parameters as trained.
+    let id = firmware_core::crc::crc32(
+        &state.agent.nets.first().into_iter().flatten().flatten().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>(),
+    );
     q.provenance = (method, state.config.seed, state.steps, id);
     let blob = q.to_blob();
     let report = compare::<18_000>(net, &blob, &test)?;

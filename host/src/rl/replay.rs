@@ -155,8 +155,8 @@ impl Replay {
         }
     }
 
-    /// Observations of every stored human-labelled transition and their
-    /// labels (for behaviour cloning).
+    /// Indices of every stored human-labelled transition (for behaviour
+    /// cloning on the human's labels).
     #[must_use]
     pub fn human_indices(&self) -> Vec<usize> {
         (0..self.len).filter(|&i| self.human[i] > 0.5).collect()

@@ -328,17 +328,26 @@ pub fn participant(c: &TrainConfig) -> Human {
     if !c.method.uses_human() {
         return Human::Nobody(crate::human::NoHuman);
     }
-    let seed = c.seed ^ 0x4855_4d41_4e00;
-    let mode = match c.method {
-        // Vanilla-IL's agent learns offline; DAgger is supervised throughout.
-        Method::Dagger | Method::VanillaIl => GuidanceMode::Continuous,
-        _ => c.guidance_mode,
-    };
+    let seed = participant_seed(c);
     Human::Simulated(Box::new(SimulatedParticipant::new(
         ParticipantParams::draw(c.proficiency, c.qualification, seed),
-        mode,
+        guidance_mode(c),
         seed,
     )))
+}
+
+/// The participant's seed (its parameters and randomness).
+fn participant_seed(c: &TrainConfig) -> u64 {
+    c.seed ^ 0x4855_4d41_4e00
+}
+
+/// The guidance mode the participant follows: Vanilla-IL's agent learns
+/// offline and DAgger is supervised throughout, so both are continuous.
+fn guidance_mode(c: &TrainConfig) -> GuidanceMode {
+    match c.method {
+        Method::Dagger | Method::VanillaIl => GuidanceMode::Continuous,
+        _ => c.guidance_mode,
+    }
 }
 
 /// Builds the training environment.
@@ -672,13 +681,5 @@ fn random_steps(c: &TrainConfig) -> usize {
 /// Whether the run's participant takes part in episode `k`.
 #[must_use]
 pub fn participant_available(c: &TrainConfig, k: u64) -> bool {
-    c.method.uses_human()
-        && SimulatedParticipant::active_in(
-            match c.method {
-                Method::Dagger | Method::VanillaIl => GuidanceMode::Continuous,
-                _ => c.guidance_mode,
-            },
-            c.seed ^ 0x4855_4d41_4e00,
-            k,
-        )
+    c.method.uses_human() && SimulatedParticipant::active_in(guidance_mode(c), participant_seed(c), k)
 }

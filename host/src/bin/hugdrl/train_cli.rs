@@ -9,7 +9,7 @@ use host::rl::env::Observation;
 use host::rl::eval::{evaluate, overall_success, table, EvalConfig, Int8Policy};
 use host::rl::job::{self, files};
 use host::rl::td3::{Method, OmegaVariant};
-use host::rl::train::{device, load_checkpoint, EnvKind, TrainConfig, Trainer};
+use host::rl::train::{device, EnvKind, TrainConfig, Trainer};
 use host::sim::reward::Shaping;
 use std::path::{Path, PathBuf};
 
@@ -399,10 +399,9 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<()> {
 pub fn eval(policy: &Path, cfg: &EvalConfig) -> Result<()> {
     let bytes = std::fs::read(policy).with_context(|| format!("reading {}", policy.display()))?;
     let (name, res) = if bytes.starts_with(b"HGDLCKP") {
-        let st = load_checkpoint(policy)?;
         let t = Trainer::resume(policy, &candle_core::Device::Cpu)?;
         let mut net = t.float_policy();
-        ("float", evaluate(&mut net, st.config.observation, cfg)?)
+        ("float", evaluate(&mut net, t.state.config.observation, cfg)?)
     } else {
         let mut p = Int8Policy::new(&bytes).with_context(|| format!("{}", policy.display()))?;
         let obs = if p.input_len() == host::sim::IMAGE_LEN { Observation::Image } else { Observation::Compact };
