@@ -52,6 +52,13 @@ if ! command -v qemu-system-arm >/dev/null; then
     apt_install qemu-system-arm
 fi
 
+# The vcan HIL VM (tests/hil/run-vm.sh): QEMU for x86-64, a static busybox
+# for the initramfs, can-utils for interop. The kernel package is fetched by
+# run-vm.sh itself into target/hil/cache.
+for pkg in qemu-system-x86 busybox-static can-utils; do
+    apt_install "$pkg"
+done
+
 # Python with cantools (the DBC check), in a virtual environment under target/.
 if ! command -v python3 >/dev/null; then
     apt_install python3 python3-venv

@@ -1,13 +1,27 @@
 //! # can-bridge
 //!
 //! SocketCAN (vcan or a real bus) ↔ iceoryx2 shared memory for hugdrl's
-//! STEERING, GUIDANCE and OBSERVATION frames, candump log reading, writing
-//! and replay, and the `ecu` process (firmware-core on Linux). The frame
-//! codecs are `firmware_core::wire`, shared with the ECU.
+//! STEERING, GUIDANCE, OBSERVATION and POLICY_STATUS frames, candump log
+//! reading, writing and replay, and the `ecu` process (firmware-core on
+//! Linux). The frame layouts are `firmware_core::wire`, shared with the ECU.
 //!
-//! Built so far: [`candump`], the reader and writer of can-utils log files
-//! that the bridge (recording, replay) and the trainer (fine-tuning from CAN
-//! logs) share. The SocketCAN/iceoryx2 bridge and the `ecu` process are the
-//! can-bridge issue's remaining work.
+//! * [`candump`]: can-utils log files (reader, writer), shared with the trainer.
+//! * [`shm`]: the `#[repr(C)]` payloads and service names other iceoryx2
+//!   clients use.
+//! * [`config`]: the bridge's TOML configuration.
+//! * [`port`]: a SocketCAN port (the `socketcan` crate) and frame conversions.
+//! * [`codec`]: firmware-core's codecs with configured ids and DataIDs.
+//! * [`recorder`]: the bridge's rotating candump log and its flush policy.
+//! * [`bridge`]: the event loop.
+//! * [`replay`]: canplayer-style replay onto CAN or into shared memory.
+//! * [`ecu`]: the ECU logic of the `ecu` binary.
 
+pub mod bridge;
 pub mod candump;
+pub mod codec;
+pub mod config;
+pub mod ecu;
+pub mod port;
+pub mod recorder;
+pub mod replay;
+pub mod shm;

@@ -88,6 +88,7 @@ pub fn replace_section(doc: &str, tag: &str, body: &str) -> String {
 ///
 /// # Errors
 /// candle failures.
+#[cfg(feature = "train")]
 pub fn td3_update_ms(obs: crate::rl::td3::ObsShape, updates: usize) -> anyhow::Result<f64> {
     use crate::rl::replay::{Batch, Replay, Transition};
     use crate::rl::td3::{Agent, GuidanceConfig, Method, Td3Config};

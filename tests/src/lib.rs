@@ -6,3 +6,4 @@
 //! QEMU (the bit-exact test and the `ecu-bench` benchmark both use it).
 
 pub mod ecu;
+pub mod hil;

@@ -2,7 +2,6 @@
 //! switch) and a port of gymnasium's `Pendulum-v1` for validating TD3
 //! against a published result.
 
-use super::td3::ObsShape;
 use crate::guided::GuidedEnv;
 use crate::human::{HumanInput, HumanView, NoHuman, SimulatedParticipant};
 use crate::rng::Rng;
@@ -381,6 +380,51 @@ impl RlEnv for Pendulum {
     fn metrics(&self) -> EpisodeMetrics {
         EpisodeMetrics { reward: self.reward, length: self.steps, ..EpisodeMetrics::default() }
     }
+}
+
+/// Observation shapes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ObsShape {
+    /// A feature vector of this length (compact MLP networks).
+    Vector(usize),
+    /// A 1×H×W image (the paper's CNN actor, FC critics on the flattened image).
+    Image {
+        /// Rows.
+        rows: usize,
+        /// Columns.
+        cols: usize,
+    },
+}
+
+impl ObsShape {
+    /// Elements per observation.
+    #[must_use]
+    pub fn len(self) -> usize {
+        match self {
+            Self::Vector(n) => n,
+            Self::Image { rows, cols } => rows * cols,
+        }
+    }
+
+    /// Never empty.
+    #[must_use]
+    pub fn is_empty(self) -> bool {
+        self.len() == 0
+    }
+
+    #[cfg(feature = "train")]
+    pub(crate) fn chw(self) -> [usize; 3] {
+        match self {
+            Self::Vector(n) => [n, 1, 1],
+            Self::Image { rows, cols } => [1, rows, cols],
+        }
+    }
+}
+
+/// Spawn seed of episode `k`.
+#[must_use]
+pub fn episode_seed(seed: u64, k: u64) -> u64 {
+    Rng::substream(seed, 0x4550_0000 ^ k).next_u64()
 }
 
 #[cfg(test)]

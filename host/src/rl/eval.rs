@@ -3,8 +3,8 @@
 //! metrics of the paper's Fig. 6 (success rate, mean |yaw rate|, mean
 //! |lateral acceleration|).
 
+use super::env::episode_seed;
 use super::env::{observe_env, Normaliser, Observation};
-use super::train::episode_seed;
 use crate::policy::FloatNet;
 use crate::sim::scenario::Scenario;
 use crate::sim::{Env, Outcome, SimConfig, TEST_HZ};

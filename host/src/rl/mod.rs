@@ -6,9 +6,13 @@
 
 pub mod env;
 pub mod eval;
+#[cfg(feature = "train")]
 pub mod job;
+#[cfg(feature = "train")]
 pub mod nn;
 pub mod plot;
 pub mod replay;
+#[cfg(feature = "train")]
 pub mod td3;
+#[cfg(feature = "train")]
 pub mod train;

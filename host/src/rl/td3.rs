@@ -242,43 +242,7 @@ pub struct UpdateStats {
     pub mean_q: f32,
 }
 
-/// Observation shapes.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub enum ObsShape {
-    /// A feature vector of this length (compact MLP networks).
-    Vector(usize),
-    /// A 1×H×W image (the paper's CNN actor, FC critics on the flattened image).
-    Image {
-        /// Rows.
-        rows: usize,
-        /// Columns.
-        cols: usize,
-    },
-}
-
-impl ObsShape {
-    /// Elements per observation.
-    #[must_use]
-    pub fn len(self) -> usize {
-        match self {
-            Self::Vector(n) => n,
-            Self::Image { rows, cols } => rows * cols,
-        }
-    }
-
-    /// Never empty.
-    #[must_use]
-    pub fn is_empty(self) -> bool {
-        self.len() == 0
-    }
-
-    fn chw(self) -> [usize; 3] {
-        match self {
-            Self::Vector(n) => [n, 1, 1],
-            Self::Image { rows, cols } => [1, rows, cols],
-        }
-    }
-}
+pub use super::env::ObsShape;
 
 /// The actor, twin critics, their targets and optimisers.
 #[derive(Debug)]

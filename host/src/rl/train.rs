@@ -305,11 +305,7 @@ pub fn load_checkpoint(path: &Path) -> anyhow::Result<TrainState> {
         .with_context(|| format!("decoding checkpoint {}", path.display()))
 }
 
-/// Spawn seed of episode `k`.
-#[must_use]
-pub fn episode_seed(seed: u64, k: u64) -> u64 {
-    Rng::substream(seed, 0x4550_0000 ^ k).next_u64()
-}
+pub use super::env::episode_seed;
 
 /// The normaliser for the driving vector observation: min-max over guided
 /// lane-keeper episodes in scenarios 0–5 (the quantiser's calibration set).

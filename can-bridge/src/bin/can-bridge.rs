@@ -1,0 +1,198 @@
+//! `can-bridge`: SocketCAN ↔ iceoryx2, candump replay, vcan set-up.
+
+use anyhow::Context as _;
+use can_bridge::bridge::{install_stop_handler, Bridge, STOP};
+use can_bridge::config::{BridgeConfig, Flush, RecordConfig};
+use can_bridge::port::{self, CanPort};
+use can_bridge::replay::{parse_map, replay, ReplayConfig};
+use can_bridge::shm;
+use clap::{Parser, Subcommand};
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+
+#[derive(Parser, Debug)]
+#[command(name = "can-bridge", version, about = "hugdrl's SocketCAN <-> iceoryx2 bridge", after_help = EXAMPLES)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+const EXAMPLES: &str = "Examples:
+  can-bridge run --interface vcan0 --record logs/session.log
+  can-bridge run --config bridge.toml
+  can-bridge replay logs/session.log --map vcan0=can0 --speed 1
+  can-bridge vcan vcan0 --fd
+  can-bridge link vcan0 down";
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Run the bridge until SIGINT/SIGTERM; prints its counters on exit.
+    Run {
+        /// TOML configuration (see the crate docs); flags below override it.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// SocketCAN interface.
+        #[arg(long)]
+        interface: Option<String>,
+        /// candump log to record every frame into.
+        #[arg(long)]
+        record: Option<PathBuf>,
+        /// Rotate the log beyond this many bytes.
+        #[arg(long)]
+        max_bytes: Option<u64>,
+        /// Log frames with unconfigured ids too.
+        #[arg(long)]
+        record_foreign: bool,
+        /// Publish every received frame on `<prefix>/can/rx`.
+        #[arg(long)]
+        raw_rx: bool,
+        /// Also decode OBSERVATION (and stop encoding it) and encode GUIDANCE,
+        /// for an ECU running on the host side of the bus.
+        #[arg(long)]
+        ecu_side: bool,
+        /// iceoryx2 service prefix.
+        #[arg(long)]
+        prefix: Option<String>,
+    },
+    /// Replay a candump log with its timing (like canplayer).
+    Replay {
+        /// The log.
+        log: PathBuf,
+        /// Interface mapping FROM=TO (repeatable).
+        #[arg(long)]
+        map: Vec<String>,
+        /// Only replay mapped interfaces.
+        #[arg(long)]
+        only_mapped: bool,
+        /// Speed factor (0: no delays).
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Publish on `<prefix>/can/tx` (the bridge sends them) instead of
+        /// opening the interfaces.
+        #[arg(long)]
+        to_shm: bool,
+        /// iceoryx2 service prefix.
+        #[arg(long, default_value = "hugdrl")]
+        prefix: String,
+    },
+    /// Create a vcan interface and bring it up (needs CAP_NET_ADMIN).
+    Vcan {
+        /// Name.
+        name: String,
+        /// Set the CAN FD MTU.
+        #[arg(long)]
+        fd: bool,
+    },
+    /// Bring an interface up or down.
+    Link {
+        /// Name.
+        name: String,
+        /// up or down.
+        state: String,
+    },
+    /// Remove stale iceoryx2 resources of crashed processes.
+    Clean,
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.cmd {
+        Cmd::Run { config, interface, record, max_bytes, record_foreign, raw_rx, ecu_side, prefix } => {
+            let mut cfg = match &config {
+                Some(p) => BridgeConfig::load(p)?,
+                None => {
+                    BridgeConfig::for_interface(interface.as_deref().context("--interface or --config is required")?)
+                }
+            };
+            if let Some(i) = interface {
+                cfg.interface = i;
+            }
+            if let Some(path) = record {
+                cfg.record = Some(RecordConfig { path, max_bytes: 100 << 20, flush: Flush::Frame, foreign: false });
+            }
+            if let Some(r) = &mut cfg.record {
+                if let Some(m) = max_bytes {
+                    r.max_bytes = m;
+                }
+                r.foreign |= record_foreign;
+            }
+            cfg.raw_rx |= raw_rx;
+            if let Some(p) = prefix {
+                cfg.service_prefix = p;
+            }
+            if ecu_side {
+                use can_bridge::config::MessageKind as K;
+                cfg.decode = vec![K::Steering, K::Observation];
+                cfg.encode = vec![K::Guidance];
+            }
+            install_stop_handler();
+            let mut bridge = Bridge::new(cfg.clone()).context("starting the bridge")?;
+            if !bridge.is_open() {
+                eprintln!("can-bridge: {} not available yet; retrying every 100 ms", cfg.interface);
+            }
+            eprintln!("can-bridge: {} <-> iceoryx2 {}/*", cfg.interface, cfg.service_prefix);
+            bridge.run()?;
+            eprintln!("can-bridge: stopped: {}", bridge.stats());
+            Ok(())
+        }
+        Cmd::Replay { log, map, only_mapped, speed, to_shm, prefix } => {
+            let cfg = ReplayConfig { map: parse_map(&map)?, only_mapped, speed };
+            let file = std::io::BufReader::new(
+                std::fs::File::open(&log).with_context(|| format!("opening {}", log.display()))?,
+            );
+            install_stop_handler();
+            let stats = if to_shm {
+                let node = shm::node("can-replay")?;
+                let names = shm::Names { prefix };
+                let publisher = shm::open_pubsub::<shm::RawFrame>(&node, &names.of(shm::service::RAW_TX))?
+                    .publisher_builder()
+                    .create()
+                    .map_err(|e| anyhow::anyhow!("publisher: {e:?}"))?;
+                let notifier = shm::open_event(&node, &names.of(shm::service::TX_EVENT))?
+                    .notifier_builder()
+                    .create()
+                    .map_err(|e| anyhow::anyhow!("notifier: {e:?}"))?;
+                replay(file, &cfg, |_, f| {
+                    let ok = publisher.send_copy(*f).is_ok();
+                    let _ = notifier.notify();
+                    ok && !STOP.load(Ordering::SeqCst)
+                })
+            } else {
+                let mut ports: HashMap<String, CanPort> = HashMap::new();
+                replay(file, &cfg, |iface, f| {
+                    if !ports.contains_key(iface) {
+                        match CanPort::open(iface) {
+                            Ok(p) => {
+                                ports.insert(iface.to_owned(), p);
+                            }
+                            Err(e) => {
+                                eprintln!("can-bridge replay: {e}");
+                                return false;
+                            }
+                        }
+                    }
+                    ports.get(iface).is_some_and(|p| p.send(f).is_ok())
+                })
+            }
+            .with_context(|| format!("replaying {}", log.display()))?;
+            eprintln!(
+                "can-bridge replay: sent {} skipped {} failed {} max late {} us",
+                stats.sent, stats.skipped, stats.failed, stats.max_late_us
+            );
+            anyhow::ensure!(stats.failed == 0, "{} frames could not be sent", stats.failed);
+            Ok(())
+        }
+        Cmd::Vcan { name, fd } => port::create_vcan(&name, fd),
+        Cmd::Link { name, state } => match state.as_str() {
+            "up" => port::set_link(&name, true),
+            "down" => port::set_link(&name, false),
+            other => anyhow::bail!("link state {other:?}: expected up or down"),
+        },
+        Cmd::Clean => {
+            let n = shm::clean_stale_nodes()?;
+            eprintln!("can-bridge: cleaned {n} dead iceoryx2 nodes");
+            Ok(())
+        }
+    }
+}

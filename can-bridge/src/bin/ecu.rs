@@ -1,0 +1,174 @@
+//! `ecu`: firmware-core on Linux. Reads STEERING and OBSERVATION from a CAN
+//! interface, runs the detector, the authority switch and the int8 policy,
+//! and sends GUIDANCE at the control rate and POLICY_STATUS at 10 Hz.
+//! See `can_bridge::ecu` for the two clocks.
+
+use anyhow::Context as _;
+use can_bridge::bridge::{install_stop_handler, STOP};
+use can_bridge::ecu::{Clock, Ecu, EcuConfig};
+use can_bridge::port::{now_ns, CanPort};
+use can_bridge::shm::RawFrame;
+use clap::Parser;
+use std::collections::VecDeque;
+use std::io::Write as _;
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+#[derive(Parser, Debug)]
+#[command(name = "ecu", version, about = "hugdrl's ECU process (firmware-core on Linux)", after_help = EXAMPLES)]
+struct Cli {
+    /// SocketCAN interface.
+    #[arg(long, default_value = "vcan0")]
+    interface: String,
+    /// int8 policy blob (`hugdrl export`); without one the ECU reports
+    /// NO_POLICY and never commands.
+    #[arg(long)]
+    policy: Option<PathBuf>,
+    /// Time base: `wall` (periodic steps) or `sim` (one step per OBSERVATION).
+    #[arg(long, value_enum, default_value_t = Clock::Wall)]
+    clock: Clock,
+    /// Control rate, Hz (20 training, 50 testing).
+    #[arg(long, default_value_t = 20)]
+    hz: u32,
+    /// Sim clock: longest wait for the steering sample of a step, ms.
+    #[arg(long, default_value_t = 300)]
+    sample_wait_ms: u64,
+    /// Write one CSV line per control step here.
+    #[arg(long)]
+    trace: Option<PathBuf>,
+    /// Exit after this many terminal observations (sim clock).
+    #[arg(long)]
+    episodes: Option<u32>,
+}
+
+const EXAMPLES: &str = "Examples:
+  ecu --interface can0 --policy policy.bin --hz 50
+  ecu --interface vcan0 --policy policy.bin --clock sim --hz 20 --trace ecu.csv --episodes 1";
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    let blob: Option<&'static [u8]> = match &cli.policy {
+        Some(p) => Some(Vec::leak(std::fs::read(p).with_context(|| format!("reading {}", p.display()))?)),
+        None => None,
+    };
+    let cfg = EcuConfig::at_hz(cli.hz, cli.clock);
+    let mut ecu = Ecu::new(cfg, blob)?;
+    if let Some(e) = ecu.policy_error() {
+        eprintln!("ecu: no usable policy ({e}): POLICY_FAULT until restarted with a valid blob");
+    }
+    let port = CanPort::open(&cli.interface)?;
+    let mut trace = match &cli.trace {
+        Some(p) => {
+            let mut f = std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("{}", p.display()))?);
+            writeln!(f, "step,time_us,intervention,authority,applied_raw,agent_raw,faults")?;
+            Some(f)
+        }
+        None => None,
+    };
+    install_stop_handler();
+    let start = Instant::now();
+    ecu.set_epoch_ns(now_ns());
+    let period = Duration::from_micros(cfg.control_period_us);
+    let status_period = Duration::from_micros(cfg.status_period_us);
+    let mut next_step = start + period;
+    let mut next_status = start;
+    let mut observations: VecDeque<RawFrame> = VecDeque::new();
+    let mut terminals = 0_u32;
+    let send = |port: &CanPort, f: &RawFrame| {
+        if let Err(e) = port.send(f) {
+            eprintln!("ecu: send 0x{:X}: {e}", f.can_id);
+        }
+    };
+    let receive = |ecu: &mut Ecu, port: &CanPort, wait: Duration, obs_q: &mut VecDeque<RawFrame>| {
+        if port.wait_readable(wait).unwrap_or(false) {
+            while let Ok(Some(raw)) = port.recv() {
+                if raw.can_id == u32::from(cfg.messages.observation.id) && cfg.clock == Clock::Sim {
+                    obs_q.push_back(raw);
+                } else {
+                    let _ = ecu.on_frame(&raw);
+                }
+            }
+        }
+    };
+    while !STOP.load(Ordering::SeqCst) {
+        let now = Instant::now();
+        if now >= next_status {
+            send(&port, &ecu.status_frame());
+            next_status += status_period;
+        }
+        match cfg.clock {
+            Clock::Wall => {
+                if now >= next_step {
+                    let now_us = u64::try_from(start.elapsed().as_micros()).unwrap_or(u64::MAX);
+                    let fresh = ecu
+                        .latest_observation()
+                        .filter(|(_, rx_ns)| now_ns().saturating_sub(*rx_ns) <= 5 * cfg.control_period_us * 1000);
+                    let r = ecu.control_step(now_us, fresh.as_ref().map(|(o, _)| o));
+                    send(&port, &r.frame);
+                    if let Some(t) = &mut trace {
+                        write_trace(t, u64::from(r.guidance.step), now_us, &r)?;
+                    }
+                    next_step += period;
+                    if next_step < Instant::now() {
+                        next_step = Instant::now() + period; // overrun: skip, do not burst
+                    }
+                }
+                let wait = next_step.min(next_status).saturating_duration_since(Instant::now());
+                receive(&mut ecu, &port, wait, &mut observations);
+            }
+            Clock::Sim => {
+                if let Some(raw) = observations.pop_front() {
+                    let Some(obs) = ecu.on_frame(&raw) else { continue };
+                    if obs.terminal {
+                        ecu.reset_episode()?;
+                        terminals += 1;
+                        if cli.episodes.is_some_and(|n| terminals >= n) {
+                            break;
+                        }
+                        continue;
+                    }
+                    let t_us = ecu.step_time_us(obs.step);
+                    let deadline = Instant::now() + Duration::from_millis(cli.sample_wait_ms);
+                    while ecu.latest_sample_us().is_none_or(|t| t < t_us) && Instant::now() < deadline {
+                        receive(&mut ecu, &port, Duration::from_millis(5), &mut observations);
+                        if STOP.load(Ordering::SeqCst) {
+                            break;
+                        }
+                    }
+                    let r = ecu.control_step(t_us, Some(&obs));
+                    send(&port, &r.frame);
+                    if let Some(t) = trace.as_mut().filter(|_| !r.repeat) {
+                        write_trace(t, u64::from(obs.step), t_us, &r)?;
+                        t.flush()?;
+                    }
+                } else {
+                    let wait = next_status.saturating_duration_since(Instant::now()).min(Duration::from_millis(50));
+                    receive(&mut ecu, &port, wait, &mut observations);
+                }
+            }
+        }
+    }
+    if let Some(t) = &mut trace {
+        t.flush()?;
+    }
+    eprintln!("ecu: stopped: {:?}", ecu.stats());
+    Ok(())
+}
+
+fn write_trace(
+    t: &mut impl std::io::Write,
+    step: u64,
+    time_us: u64,
+    r: &can_bridge::ecu::StepResult,
+) -> std::io::Result<()> {
+    writeln!(
+        t,
+        "{step},{time_us},{},{},{},{},{}",
+        u8::from(r.guidance.intervention),
+        r.guidance.authority.code(),
+        (r.guidance.applied_angle_deg * 10.0).round() as i32,
+        (r.guidance.agent_angle_deg * 10.0).round() as i32,
+        r.guidance.faults.bits()
+    )
+}

@@ -1,0 +1,470 @@
+//! The bridge: one SocketCAN interface ↔ iceoryx2 services (see [`crate::shm`]).
+//!
+//! Each wake-up (an iceoryx2 `WaitSet` on the CAN socket, the `tx_event`
+//! listener and a 100 ms interval; or a spin in [`Latency::Poll`] mode):
+//!
+//! 1. every waiting frame is read with its kernel receive timestamp, logged
+//!    (before anything else, see [`crate::recorder`]), published on `can/rx`
+//!    if asked, and — for configured ids in `decode` — E2E-checked, decoded
+//!    and published; then `rx_event` is notified once;
+//! 2. every sample waiting on an `encode` service or `can/tx` is encoded,
+//!    E2E-protected (its own alive counter per message), sent and logged;
+//! 3. the interface is reopened if it disappeared (`ENODEV`); while it is
+//!    down (`ENETDOWN`) frames to send are counted as failed, never queued
+//!    for later (stale control frames must not reach a bus).
+//!
+//! Frames whose id is not configured are counted (`foreign`) and logged only
+//! with `record.foreign = true`; they are never decoded or acted on.
+
+use crate::codec;
+use crate::config::{BridgeConfig, Latency, MessageKind};
+use crate::port::{now_ns, payload, record, CanPort};
+use crate::recorder::Recorder;
+use crate::shm::{self, service, GuidanceMsg, Names, ObservationMsg, PolicyStatusMsg, RawFrame, SteeringSample};
+use firmware_core::e2e::{Protector, Receiver};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// What the bridge counted.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BridgeStats {
+    /// Frames received.
+    pub rx: u64,
+    /// Frames sent.
+    pub tx: u64,
+    /// Frames that could not be sent (interface down, bad frame).
+    pub tx_failed: u64,
+    /// Received frames with an id that is not configured.
+    pub foreign: u64,
+    /// Decoded frames that failed E2E or decoding.
+    pub e2e_errors: u64,
+    /// Error frames seen.
+    pub error_frames: u64,
+    /// Bus-off error frames seen.
+    pub bus_off: u64,
+    /// Times the interface was found down.
+    pub link_down: u64,
+    /// Times the socket was reopened.
+    pub reopened: u64,
+    /// Lines logged.
+    pub logged: u64,
+    /// Samples taken from shared memory that could not be encoded.
+    pub encode_errors: u64,
+}
+
+impl std::fmt::Display for BridgeStats {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "rx {} tx {} tx_failed {} foreign {} e2e_errors {} error_frames {} bus_off {} link_down {} reopened {} logged {} encode_errors {}",
+            self.rx,
+            self.tx,
+            self.tx_failed,
+            self.foreign,
+            self.e2e_errors,
+            self.error_frames,
+            self.bus_off,
+            self.link_down,
+            self.reopened,
+            self.logged,
+            self.encode_errors
+        )
+    }
+}
+
+/// `CAN_ERR_BUSOFF` error class.
+pub const CAN_ERR_BUSOFF: u32 = 0x40;
+
+type Pub<T> = Publisher<ipc::Service, T, ()>;
+type Sub<T> = Subscriber<ipc::Service, T, ()>;
+
+struct Ports {
+    steering: Option<Pub<SteeringSample>>,
+    guidance: Option<Pub<GuidanceMsg>>,
+    policy_status: Option<Pub<PolicyStatusMsg>>,
+    observation_rx: Option<Pub<ObservationMsg>>,
+    raw_rx: Option<Pub<RawFrame>>,
+    observation_tx: Option<Sub<ObservationMsg>>,
+    steering_tx: Option<Sub<SteeringSample>>,
+    guidance_tx: Option<Sub<GuidanceMsg>>,
+    raw_tx: Option<Sub<RawFrame>>,
+    rx_event: Notifier<ipc::Service>,
+    tx_event: Listener<ipc::Service>,
+}
+
+/// The bridge.
+pub struct Bridge {
+    cfg: BridgeConfig,
+    _node: Node<ipc::Service>,
+    ports: Ports,
+    port: Option<CanPort>,
+    recorder: Option<Recorder>,
+    rx: [Receiver; 4],
+    prot: [Protector; 4],
+    stats: BridgeStats,
+    last_reopen: Instant,
+}
+
+impl std::fmt::Debug for Bridge {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Bridge").field("interface", &self.cfg.interface).field("stats", &self.stats).finish()
+    }
+}
+
+fn slot(k: MessageKind) -> usize {
+    match k {
+        MessageKind::Steering => 0,
+        MessageKind::Guidance => 1,
+        MessageKind::Observation => 2,
+        MessageKind::PolicyStatus => 3,
+    }
+}
+
+const KINDS: [MessageKind; 4] =
+    [MessageKind::Steering, MessageKind::Guidance, MessageKind::Observation, MessageKind::PolicyStatus];
+
+/// Set by SIGINT/SIGTERM (see [`install_stop_handler`]).
+pub static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::SeqCst);
+}
+
+/// Makes SIGINT and SIGTERM set [`STOP`].
+pub fn install_stop_handler() {
+    // SAFETY: the handler only stores to an atomic (async-signal-safe).
+    unsafe {
+        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+    }
+}
+
+#[derive(Debug)]
+struct FdHandle(iceoryx2::prelude::FileDescriptor);
+impl FileDescriptorBased for FdHandle {
+    fn file_descriptor(&self) -> &iceoryx2::prelude::FileDescriptor {
+        &self.0
+    }
+}
+impl SynchronousMultiplexing for FdHandle {}
+
+fn io_fatal(e: &std::io::Error) -> bool {
+    matches!(e.raw_os_error(), Some(libc::ENODEV | libc::ENXIO | libc::EBADF))
+}
+
+impl Bridge {
+    /// Opens the services, the log and the interface (a missing interface is
+    /// retried by [`Bridge::run`], not an error).
+    ///
+    /// # Errors
+    /// iceoryx2 or the log file failed.
+    pub fn new(cfg: BridgeConfig) -> anyhow::Result<Self> {
+        let node = shm::node(&cfg.node_name)?;
+        let names = Names { prefix: cfg.service_prefix.clone() };
+        let dec = |k| cfg.decode.contains(&k);
+        let enc = |k| cfg.encode.contains(&k);
+        macro_rules! publisher {
+            ($on:expr, $t:ty, $name:expr) => {
+                if $on {
+                    Some(
+                        shm::open_pubsub::<$t>(&node, &names.of($name))?
+                            .publisher_builder()
+                            .create()
+                            .map_err(|e| anyhow::anyhow!("publisher {}: {e:?}", $name))?,
+                    )
+                } else {
+                    None
+                }
+            };
+        }
+        macro_rules! subscriber {
+            ($on:expr, $t:ty, $name:expr) => {
+                if $on {
+                    Some(
+                        shm::open_pubsub::<$t>(&node, &names.of($name))?
+                            .subscriber_builder()
+                            .create()
+                            .map_err(|e| anyhow::anyhow!("subscriber {}: {e:?}", $name))?,
+                    )
+                } else {
+                    None
+                }
+            };
+        }
+        let ports = Ports {
+            steering: publisher!(dec(MessageKind::Steering), SteeringSample, service::STEERING),
+            guidance: publisher!(dec(MessageKind::Guidance), GuidanceMsg, service::GUIDANCE),
+            policy_status: publisher!(dec(MessageKind::PolicyStatus), PolicyStatusMsg, service::POLICY_STATUS),
+            observation_rx: publisher!(dec(MessageKind::Observation), ObservationMsg, service::OBSERVATION_RX),
+            raw_rx: publisher!(cfg.raw_rx, RawFrame, service::RAW_RX),
+            observation_tx: subscriber!(enc(MessageKind::Observation), ObservationMsg, service::OBSERVATION),
+            steering_tx: subscriber!(enc(MessageKind::Steering), SteeringSample, service::STEERING_TX),
+            guidance_tx: subscriber!(enc(MessageKind::Guidance), GuidanceMsg, service::GUIDANCE_TX),
+            raw_tx: subscriber!(cfg.raw_tx, RawFrame, service::RAW_TX),
+            rx_event: shm::open_event(&node, &names.of(service::RX_EVENT))?
+                .notifier_builder()
+                .create()
+                .map_err(|e| anyhow::anyhow!("rx_event notifier: {e:?}"))?,
+            tx_event: shm::open_event(&node, &names.of(service::TX_EVENT))?
+                .listener_builder()
+                .create()
+                .map_err(|e| anyhow::anyhow!("tx_event listener: {e:?}"))?,
+        };
+        let recorder = match &cfg.record {
+            Some(r) => Some(
+                Recorder::open(&r.path, r.max_bytes, r.flush)
+                    .map_err(|e| anyhow::anyhow!("log {}: {e}", r.path.display()))?,
+            ),
+            None => None,
+        };
+        let m = cfg.messages;
+        let rx = KINDS.map(|k| Receiver::new(m.get(k).receiver(k.spec().len)));
+        let prot = KINDS.map(|k| Protector::new(m.get(k).data_ids()));
+        let port = CanPort::open(&cfg.interface).ok();
+        Ok(Self {
+            cfg,
+            _node: node,
+            ports,
+            port,
+            recorder,
+            rx,
+            prot,
+            stats: BridgeStats::default(),
+            last_reopen: Instant::now(),
+        })
+    }
+
+    /// Counts so far.
+    #[must_use]
+    pub fn stats(&self) -> BridgeStats {
+        self.stats
+    }
+
+    /// Whether the interface is open.
+    #[must_use]
+    pub fn is_open(&self) -> bool {
+        self.port.is_some()
+    }
+
+    fn log(&mut self, raw: &RawFrame) {
+        if let Some(r) = &mut self.recorder {
+            if r.log(&record(&self.cfg.interface, raw)).is_ok() {
+                self.stats.logged += 1;
+            }
+        }
+    }
+
+    fn handle_rx(&mut self, raw: &RawFrame) -> bool {
+        self.stats.rx += 1;
+        let kind = self.cfg.messages.by_id(raw.can_id);
+        let is_error = raw.can_id & crate::candump::CAN_ERR_FLAG != 0;
+        if is_error {
+            self.stats.error_frames += 1;
+            if raw.can_id & CAN_ERR_BUSOFF != 0 {
+                self.stats.bus_off += 1;
+            }
+        }
+        let foreign = kind.is_none() && !is_error;
+        if foreign {
+            self.stats.foreign += 1;
+        }
+        if !foreign || self.cfg.record.as_ref().is_some_and(|r| r.foreign) {
+            self.log(raw);
+        }
+        let mut published = false;
+        if let Some(p) = &self.ports.raw_rx {
+            published |= p.send_copy(*raw).is_ok();
+        }
+        let Some(kind) = kind.filter(|k| self.cfg.decode.contains(k)) else { return published };
+        let p = payload(raw);
+        let rx = &mut self.rx[slot(kind)];
+        let t = raw.time_ns;
+        let ok = |e: u8| e <= shm::e2e_code::REPEATED;
+        match kind {
+            MessageKind::Steering => {
+                let s = codec::decode_steering(p, rx, t);
+                self.stats.e2e_errors += u64::from(!ok(s.e2e));
+                if let Some(pb) = &self.ports.steering {
+                    published |= pb.send_copy(s).is_ok();
+                }
+            }
+            MessageKind::Guidance => {
+                let g = codec::decode_guidance(p, rx, t);
+                self.stats.e2e_errors += u64::from(!ok(g.e2e));
+                if let Some(pb) = &self.ports.guidance {
+                    published |= pb.send_copy(g).is_ok();
+                }
+            }
+            MessageKind::PolicyStatus => {
+                let m = codec::decode_policy_status(p, rx, t);
+                self.stats.e2e_errors += u64::from(!ok(m.e2e));
+                if let Some(pb) = &self.ports.policy_status {
+                    published |= pb.send_copy(m).is_ok();
+                }
+            }
+            MessageKind::Observation => {
+                let (o, e2e) = codec::decode_observation(p, rx, t);
+                self.stats.e2e_errors += u64::from(!ok(e2e));
+                if let Some(pb) = &self.ports.observation_rx {
+                    published |= pb.send_copy(o).is_ok();
+                }
+            }
+        }
+        published
+    }
+
+    fn send(&mut self, mut raw: RawFrame) {
+        let Some(port) = &self.port else {
+            self.stats.tx_failed += 1;
+            return;
+        };
+        match port.send(&raw) {
+            Ok(()) => {
+                self.stats.tx += 1;
+                raw.time_ns = now_ns();
+                self.log(&raw);
+            }
+            Err(e) => {
+                self.stats.tx_failed += 1;
+                if e.raw_os_error() == Some(libc::ENETDOWN) {
+                    self.stats.link_down += 1;
+                } else if io_fatal(&e) {
+                    self.port = None;
+                }
+            }
+        }
+    }
+
+    /// Reads every waiting frame. Returns whether anything was published.
+    fn drain_can(&mut self) -> bool {
+        let mut published = false;
+        for _ in 0..4096 {
+            let Some(port) = &self.port else { break };
+            match port.recv() {
+                Ok(Some(raw)) => published |= self.handle_rx(&raw),
+                Ok(None) => break,
+                Err(e) => {
+                    if e.raw_os_error() == Some(libc::ENETDOWN) {
+                        self.stats.link_down += 1;
+                    } else if io_fatal(&e) {
+                        self.port = None;
+                    }
+                    break;
+                }
+            }
+        }
+        published
+    }
+
+    /// Sends everything waiting in the shared-memory services.
+    fn drain_tx(&mut self) {
+        let _ = self.ports.tx_event.try_wait(|_| {});
+        let m = self.cfg.messages;
+        macro_rules! drain {
+            ($sub:ident, $kind:expr, $enc:path) => {
+                loop {
+                    let Some(sub) = &self.ports.$sub else { break };
+                    let Ok(Some(sample)) = sub.receive() else { break };
+                    let value = *sample.payload();
+                    drop(sample);
+                    match $enc(&value, &mut self.prot[slot($kind)], m.get($kind)) {
+                        Ok(raw) => self.send(raw),
+                        Err(_) => self.stats.encode_errors += 1,
+                    }
+                }
+            };
+        }
+        drain!(observation_tx, MessageKind::Observation, codec::encode_observation);
+        drain!(steering_tx, MessageKind::Steering, codec::encode_steering);
+        drain!(guidance_tx, MessageKind::Guidance, codec::encode_guidance);
+        while let Some(value) =
+            self.ports.raw_tx.as_ref().and_then(|sub| sub.receive().ok().flatten().map(|s| *s.payload()))
+        {
+            self.send(value);
+        }
+    }
+
+    fn housekeeping(&mut self) {
+        if let Some(r) = &mut self.recorder {
+            let _ = r.flush();
+        }
+        if self.port.is_none() && self.last_reopen.elapsed() >= Duration::from_millis(100) {
+            self.last_reopen = Instant::now();
+            if let Ok(p) = CanPort::open(&self.cfg.interface) {
+                self.port = Some(p);
+                self.stats.reopened += 1;
+            }
+        }
+    }
+
+    /// One pass without waiting: read, publish, send, housekeeping.
+    pub fn poll_once(&mut self) {
+        if self.drain_can() {
+            let _ = self.ports.rx_event.notify();
+        }
+        self.drain_tx();
+        self.housekeeping();
+    }
+
+    /// Runs until [`STOP`] is set.
+    ///
+    /// # Errors
+    /// The iceoryx2 wait set failed.
+    pub fn run(&mut self) -> anyhow::Result<()> {
+        while !STOP.load(Ordering::SeqCst) {
+            match self.cfg.latency {
+                Latency::Poll => {
+                    self.poll_once();
+                    std::hint::spin_loop();
+                }
+                Latency::Event => self.run_event_session()?,
+            }
+        }
+        self.housekeeping();
+        Ok(())
+    }
+
+    /// Blocks on a wait set until the socket changes or a stop is asked.
+    fn run_event_session(&mut self) -> anyhow::Result<()> {
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow::anyhow!("iceoryx2 wait set: {e:?}"))?;
+        let fd = self.port.as_ref().map(std::os::fd::AsRawFd::as_raw_fd);
+        let handle = fd.and_then(iceoryx2::prelude::FileDescriptor::non_owning_new).map(FdHandle);
+        // SAFETY-free borrow juggling: the listener lives in self.ports; the
+        // guard must not outlive this function, and self is only touched
+        // after the wait returns.
+        let listener_fd = FdHandle(
+            iceoryx2::prelude::FileDescriptor::non_owning_new(unsafe {
+                self.ports.tx_event.file_descriptor().native_handle()
+            })
+            .ok_or_else(|| anyhow::anyhow!("tx_event listener has no file descriptor"))?,
+        );
+        let _g1 = match &handle {
+            Some(h) => Some(waitset.attach_notification(h).map_err(|e| anyhow::anyhow!("attach CAN socket: {e:?}"))?),
+            None => None,
+        };
+        let _g2 = waitset.attach_notification(&listener_fd).map_err(|e| anyhow::anyhow!("attach tx_event: {e:?}"))?;
+        loop {
+            if STOP.load(Ordering::SeqCst) {
+                return Ok(());
+            }
+            waitset
+                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_millis(100))
+                .map_err(|e| anyhow::anyhow!("iceoryx2 wait: {e:?}"))?;
+            let was_open = self.port.as_ref().map(std::os::fd::AsRawFd::as_raw_fd);
+            self.poll_once();
+            let now_open = self.port.as_ref().map(std::os::fd::AsRawFd::as_raw_fd);
+            if was_open != now_open {
+                // The socket went away or came back: rebuild the wait set.
+                return Ok(());
+            }
+        }
+    }
+}

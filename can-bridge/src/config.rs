@@ -1,0 +1,330 @@
+//! The bridge's TOML configuration.
+//!
+//! ```toml
+//! interface = "vcan0"          # SocketCAN interface (vcan or a real bus)
+//! service_prefix = "hugdrl"    # iceoryx2 service names: hugdrl/steering, ...
+//! decode = ["steering", "guidance", "policy_status"]   # CAN → shared memory
+//! encode = ["observation"]                             # shared memory → CAN
+//! raw_rx = false               # publish every received frame on hugdrl/can/rx
+//! raw_tx = true                # send frames published on hugdrl/can/tx
+//! latency = "event"            # "event": block on iceoryx2 events; "poll": spin
+//!
+//! [record]                     # candump -L log of every frame the bridge sees
+//! path = "bridge.log"
+//! max_bytes = 104857600        # rotate to bridge.1.log, bridge.2.log, ... beyond this
+//! flush = "frame"              # "frame": one write(2) per frame; "batch": per wake-up
+//! foreign = false              # also log frames whose id is not configured
+//!
+//! [messages.steering]          # any of steering, guidance, observation, policy_status
+//! id = 0x0C1
+//! data_id_base = 0x10          # E2E Profile 2 DataIDs base..base+15
+//! period_ms = 10
+//! timeout_cycles = 10
+//! max_delta_counter = 3
+//! ```
+//!
+//! Unknown keys are refused, and errors name the file and the line.
+
+use firmware_core::e2e::{DataIdList, ReceiverConfig};
+use firmware_core::wire::{self, MessageSpec};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+
+/// A message the bridge knows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MessageKind {
+    /// STEERING (wheel → ECU).
+    Steering,
+    /// GUIDANCE (ECU → vehicle/simulator).
+    Guidance,
+    /// OBSERVATION (simulator → ECU).
+    Observation,
+    /// POLICY_STATUS (ECU → diagnostics).
+    PolicyStatus,
+}
+
+impl MessageKind {
+    /// firmware-core's specification (default id, length, period, DataIDs).
+    #[must_use]
+    pub fn spec(self) -> &'static MessageSpec {
+        match self {
+            Self::Steering => &wire::STEERING,
+            Self::Guidance => &wire::GUIDANCE,
+            Self::Observation => &wire::OBSERVATION,
+            Self::PolicyStatus => &wire::POLICY_STATUS,
+        }
+    }
+}
+
+/// How the event loop waits.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Latency {
+    /// Block in an iceoryx2 `WaitSet` on the CAN socket and the tx event.
+    #[default]
+    Event,
+    /// Poll the socket and the services in a loop (lowest latency, one core).
+    Poll,
+}
+
+/// When the log is handed to the kernel.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Flush {
+    /// One `write(2)` per frame, before the frame is published: a killed
+    /// bridge has logged every frame it acted on.
+    #[default]
+    Frame,
+    /// One `write(2)` per wake-up (all frames drained in it).
+    Batch,
+}
+
+/// Per-message settings (defaults: `docs/frames.md`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MessageConfig {
+    /// 11-bit identifier.
+    pub id: u16,
+    /// First E2E DataID (the list is base, base+1, …, base+15).
+    pub data_id_base: u8,
+    /// Nominal period, ms.
+    pub period_ms: u32,
+    /// E2E receiver time-out, in periods.
+    pub timeout_cycles: u16,
+    /// Largest accepted counter step.
+    pub max_delta_counter: u8,
+}
+
+impl MessageConfig {
+    /// The defaults of firmware-core's specification.
+    #[must_use]
+    pub fn default_for(kind: MessageKind) -> Self {
+        let s = kind.spec();
+        Self {
+            id: s.id,
+            data_id_base: s.data_ids.for_counter(0),
+            period_ms: s.period_us / 1000,
+            timeout_cycles: s.timeout_cycles,
+            max_delta_counter: s.max_delta_counter,
+        }
+    }
+
+    /// The DataID list.
+    #[must_use]
+    pub const fn data_ids(&self) -> DataIdList {
+        DataIdList::sequential(self.data_id_base)
+    }
+
+    /// E2E receiver settings for a message of length `len`.
+    #[must_use]
+    pub const fn receiver(&self, len: usize) -> ReceiverConfig {
+        ReceiverConfig {
+            ids: self.data_ids(),
+            length: len,
+            max_delta_counter: self.max_delta_counter,
+            timeout_cycles: self.timeout_cycles,
+        }
+    }
+}
+
+/// The four messages.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Messages {
+    /// STEERING.
+    pub steering: MessageConfig,
+    /// GUIDANCE.
+    pub guidance: MessageConfig,
+    /// OBSERVATION.
+    pub observation: MessageConfig,
+    /// POLICY_STATUS.
+    pub policy_status: MessageConfig,
+}
+
+impl Default for Messages {
+    fn default() -> Self {
+        Self {
+            steering: MessageConfig::default_for(MessageKind::Steering),
+            guidance: MessageConfig::default_for(MessageKind::Guidance),
+            observation: MessageConfig::default_for(MessageKind::Observation),
+            policy_status: MessageConfig::default_for(MessageKind::PolicyStatus),
+        }
+    }
+}
+
+impl Messages {
+    /// The settings of one message.
+    #[must_use]
+    pub fn get(&self, kind: MessageKind) -> &MessageConfig {
+        match kind {
+            MessageKind::Steering => &self.steering,
+            MessageKind::Guidance => &self.guidance,
+            MessageKind::Observation => &self.observation,
+            MessageKind::PolicyStatus => &self.policy_status,
+        }
+    }
+
+    /// Which message has this 11-bit id (extended ids are never ours).
+    #[must_use]
+    pub fn by_id(&self, can_id: u32) -> Option<MessageKind> {
+        if can_id & (crate::candump::CAN_EFF_FLAG | crate::port::CAN_RTR_FLAG | crate::candump::CAN_ERR_FLAG) != 0 {
+            return None;
+        }
+        [MessageKind::Steering, MessageKind::Guidance, MessageKind::Observation, MessageKind::PolicyStatus]
+            .into_iter()
+            .find(|&k| u32::from(self.get(k).id) == can_id)
+    }
+}
+
+/// The candump recording.
+#[derive(Clone, Debug, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordConfig {
+    /// Log file (`candump -L` format).
+    pub path: PathBuf,
+    /// Rotate beyond this many bytes (0: never).
+    #[serde(default = "default_max_bytes")]
+    pub max_bytes: u64,
+    /// Flush policy.
+    #[serde(default)]
+    pub flush: Flush,
+    /// Also log frames whose id is not configured.
+    #[serde(default)]
+    pub foreign: bool,
+}
+
+fn default_max_bytes() -> u64 {
+    100 << 20
+}
+
+/// The bridge configuration.
+#[derive(Clone, Debug, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BridgeConfig {
+    /// SocketCAN interface.
+    pub interface: String,
+    /// iceoryx2 service prefix.
+    #[serde(default = "default_prefix")]
+    pub service_prefix: String,
+    /// iceoryx2 node name.
+    #[serde(default = "default_node")]
+    pub node_name: String,
+    /// Messages decoded from CAN into shared memory.
+    #[serde(default = "default_decode")]
+    pub decode: Vec<MessageKind>,
+    /// Messages taken from shared memory, E2E-protected and sent.
+    #[serde(default = "default_encode")]
+    pub encode: Vec<MessageKind>,
+    /// Publish every received frame on `can/rx`.
+    #[serde(default)]
+    pub raw_rx: bool,
+    /// Send frames published on `can/tx`.
+    #[serde(default = "yes")]
+    pub raw_tx: bool,
+    /// Wait strategy.
+    #[serde(default)]
+    pub latency: Latency,
+    /// Recording (none: no log).
+    #[serde(default)]
+    pub record: Option<RecordConfig>,
+    /// Message ids, DataIDs, rates and time-outs.
+    #[serde(default)]
+    pub messages: Messages,
+}
+
+fn default_prefix() -> String {
+    "hugdrl".into()
+}
+fn default_node() -> String {
+    "can-bridge".into()
+}
+fn default_decode() -> Vec<MessageKind> {
+    vec![MessageKind::Steering, MessageKind::Guidance, MessageKind::PolicyStatus]
+}
+fn default_encode() -> Vec<MessageKind> {
+    vec![MessageKind::Observation]
+}
+fn yes() -> bool {
+    true
+}
+
+impl BridgeConfig {
+    /// Defaults for `interface`.
+    #[must_use]
+    pub fn for_interface(interface: &str) -> Self {
+        Self {
+            interface: interface.into(),
+            service_prefix: default_prefix(),
+            node_name: default_node(),
+            decode: default_decode(),
+            encode: default_encode(),
+            raw_rx: false,
+            raw_tx: true,
+            latency: Latency::Event,
+            record: None,
+            messages: Messages::default(),
+        }
+    }
+
+    /// Parses TOML text; `origin` names the file in errors.
+    ///
+    /// # Errors
+    /// Syntax, unknown keys, wrong types, or a message both decoded and
+    /// encoded; the message names `origin` and the line.
+    pub fn parse(text: &str, origin: &str) -> anyhow::Result<Self> {
+        let cfg: Self = toml::from_str(text).map_err(|e| {
+            let line = e.span().map_or(0, |s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+            anyhow::anyhow!("{origin}:{line}: {}", e.message())
+        })?;
+        for k in &cfg.decode {
+            anyhow::ensure!(!cfg.encode.contains(k), "{origin}: {k:?} is both decoded and encoded");
+        }
+        let ids: Vec<u16> =
+            [MessageKind::Steering, MessageKind::Guidance, MessageKind::Observation, MessageKind::PolicyStatus]
+                .iter()
+                .map(|&k| cfg.messages.get(k).id)
+                .collect();
+        for (i, a) in ids.iter().enumerate() {
+            anyhow::ensure!(*a <= 0x7FF, "{origin}: message id 0x{a:X} is not an 11-bit id");
+            anyhow::ensure!(!ids[i + 1..].contains(a), "{origin}: two messages share id 0x{a:X}");
+        }
+        Ok(cfg)
+    }
+
+    /// Reads a TOML file.
+    ///
+    /// # Errors
+    /// I/O or [`BridgeConfig::parse`].
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        Self::parse(&text, &path.display().to_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_frame_spec() {
+        let c = BridgeConfig::parse("interface = \"vcan0\"\n", "t.toml").expect("valid");
+        assert_eq!(c, BridgeConfig::for_interface("vcan0"));
+        assert_eq!(c.messages.steering.id, 0x0C1);
+        assert_eq!(c.messages.by_id(0x3A0), Some(MessageKind::Observation));
+        assert_eq!(c.messages.by_id(0x3A0 | crate::candump::CAN_EFF_FLAG), None);
+    }
+
+    #[test]
+    fn errors_name_the_file_and_line() {
+        let e = BridgeConfig::parse("interface = \"vcan0\"\n\n[record]\npath = \"x\"\nbogus = 1\n", "b.toml")
+            .expect_err("unknown key");
+        let s = e.to_string();
+        assert!(s.starts_with("b.toml:5:"), "{s}");
+        let e = BridgeConfig::parse("interface = \"v\"\n[messages.guidance]\nid = 0x0C1\ndata_id_base = 1\nperiod_ms = 1\ntimeout_cycles = 1\nmax_delta_counter = 1\n", "c.toml")
+            .expect_err("duplicate id");
+        assert!(e.to_string().contains("share id 0xC1"), "{e}");
+        let e = BridgeConfig::parse("interface = \"v\"\nencode = [\"steering\"]\n", "d.toml").expect_err("both");
+        assert!(e.to_string().contains("both"), "{e}");
+    }
+}

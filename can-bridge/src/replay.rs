@@ -1,0 +1,126 @@
+//! Replay of a candump log with its timing, like can-utils' `canplayer`:
+//! interface mapping (`vcan0=can1`), a speed factor, onto CAN interfaces or
+//! into shared memory.
+
+use crate::candump::{OnError, Reader, Record};
+use crate::port::from_log_frame;
+use crate::shm::RawFrame;
+use std::collections::HashMap;
+use std::io::BufRead;
+use std::time::{Duration, Instant};
+
+/// Replay settings.
+#[derive(Clone, Debug)]
+pub struct ReplayConfig {
+    /// Log interface → output name; unmapped interfaces keep their name.
+    /// With `only_mapped`, frames of unmapped interfaces are skipped.
+    pub map: HashMap<String, String>,
+    /// Only replay mapped interfaces.
+    pub only_mapped: bool,
+    /// Speed factor: 2.0 replays twice as fast; 0 sends without delays.
+    pub speed: f64,
+}
+
+impl Default for ReplayConfig {
+    fn default() -> Self {
+        Self { map: HashMap::new(), only_mapped: false, speed: 1.0 }
+    }
+}
+
+/// Parses `from=to` mappings.
+///
+/// # Errors
+/// A mapping without `=`.
+pub fn parse_map(items: &[String]) -> anyhow::Result<HashMap<String, String>> {
+    items
+        .iter()
+        .map(|m| {
+            m.split_once('=')
+                .map(|(a, b)| (a.to_owned(), b.to_owned()))
+                .ok_or_else(|| anyhow::anyhow!("interface mapping {m:?} is not FROM=TO"))
+        })
+        .collect()
+}
+
+/// What a replay did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ReplayStats {
+    /// Frames sent.
+    pub sent: u64,
+    /// Frames skipped (unmapped interface).
+    pub skipped: u64,
+    /// Frames the sink refused.
+    pub failed: u64,
+    /// Largest lateness behind the log's schedule, µs.
+    pub max_late_us: u64,
+}
+
+/// Replays `log` into `sink(interface, frame)` with the log's timing.
+///
+/// # Errors
+/// A line of the log cannot be read (line number and reason).
+pub fn replay<R: BufRead>(
+    log: R,
+    cfg: &ReplayConfig,
+    mut sink: impl FnMut(&str, &RawFrame) -> bool,
+) -> anyhow::Result<ReplayStats> {
+    let mut stats = ReplayStats::default();
+    let start = Instant::now();
+    let mut t0: Option<u128> = None;
+    for rec in Reader::new(log, OnError::Fail) {
+        let (_line, rec): (usize, Record) = rec?;
+        let iface = match cfg.map.get(&rec.interface) {
+            Some(to) => to.clone(),
+            None if cfg.only_mapped => {
+                stats.skipped += 1;
+                continue;
+            }
+            None => rec.interface.clone(),
+        };
+        let t = rec.timestamp.as_nanos();
+        let base = *t0.get_or_insert(t);
+        if cfg.speed > 0.0 {
+            let due = Duration::from_nanos((t.saturating_sub(base) as f64 / cfg.speed) as u64);
+            let now = start.elapsed();
+            if due > now {
+                std::thread::sleep(due - now);
+            } else {
+                stats.max_late_us = stats.max_late_us.max(u64::try_from((now - due).as_micros()).unwrap_or(u64::MAX));
+            }
+        }
+        let raw = from_log_frame(&rec.frame);
+        if sink(&iface, &raw) {
+            stats.sent += 1;
+        } else {
+            stats.failed += 1;
+        }
+    }
+    Ok(stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keeps_the_log_timing_and_maps_interfaces() {
+        let log = "(100.000000) vcan0 0C1#0011\n(100.050000) vcan1 1A0#22\n(100.100000) vcan0 0C1#33\n";
+        let cfg = ReplayConfig { map: parse_map(&["vcan0=can9".into()]).expect("map"), only_mapped: true, speed: 2.0 };
+        let start = Instant::now();
+        let mut got = Vec::new();
+        let stats = replay(log.as_bytes(), &cfg, |i, f| {
+            got.push((i.to_owned(), f.can_id, start.elapsed()));
+            true
+        })
+        .expect("replays");
+        assert_eq!(stats.sent, 2);
+        assert_eq!(stats.skipped, 1);
+        assert_eq!(got[0].0, "can9");
+        // 100 ms of log at speed 2 is 50 ms.
+        assert!(got[1].2 >= Duration::from_millis(49), "{:?}", got[1].2);
+        let bad = "(1.000000) vcan0 0C1#00\nnot a line\n";
+        let e = replay(bad.as_bytes(), &ReplayConfig { speed: 0.0, ..ReplayConfig::default() }, |_, _| true)
+            .expect_err("bad line");
+        assert!(e.to_string().contains("line 2"), "{e}");
+    }
+}

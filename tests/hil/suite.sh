@@ -1,0 +1,100 @@
+#!/bin/sh
+# The vcan HIL suite, run inside the VM by tests/hil/run-vm.sh (busybox sh).
+# It drives the real binaries and can-utils and writes what they produced
+# into $1; the host-side test (tests/tests/hil_vcan.rs) checks it.
+R=${1:?results dir}
+fail=0
+step() { echo "== $*"; }
+must() { if "$@"; then echo "ok: $*"; else echo "FAILED ($?): $*"; fail=1; fi; }
+
+step "vcan0 up (CAN FD MTU)"
+must can-bridge vcan vcan0 --fd
+cat /sys/class/net/vcan0/mtu
+
+# 1. Interop with can-utils --------------------------------------------------
+step "interop"
+D=$R/interop; mkdir -p $D
+candump -L vcan0 > $D/candump.log & CD=$!
+can-bridge run --interface vcan0 --record $D/bridge.log --record-foreign --raw-rx > $D/bridge.out 2>&1 & BR=$!
+sleep 1
+# can-utils -> bridge: every log form the bus can carry.
+for f in 0C1#1122334455667788 123#DEADBEEF 12345678#0011 7FF#R 1A0#R3 3F0#  \
+         3A0##1000102030405060708090A0B0C0D0E0F101112131415161718191A1B1C1D1E1F202122232425262728292A2B2C2D2E2F303132333435363738393A3B3C3D3E3F \
+         555##3AABB 1FFFFFFF##0; do
+    must cansend vcan0 $f
+done
+cat > $D/tx.log <<'EOF'
+(1700000000.000000) vcan0 0C1#00100A0000000000
+(1700000000.001000) vcan0 1ABCDEF0#CAFE
+(1700000000.002000) vcan0 3A0##500112233445566778899AABBCCDDEEFF
+(1700000000.003000) vcan0 321#R
+(1700000000.004000) vcan0 400#
+EOF
+# bridge -> bus: frames published on hugdrl/can/tx, sent by the bridge.
+must can-bridge replay $D/tx.log --to-shm --speed 0
+sleep 1
+kill $BR; wait $BR; echo "bridge exit $?" >> $D/bridge.out
+kill $CD
+
+# 2. Closed loop over a whole episode ----------------------------------------
+run_loop() { # name steering-log sample-wait-ms
+    L=$R/$1; mkdir -p $L
+    can-bridge run --interface vcan0 --record $L/bridge.log > $L/bridge.out 2>&1 & BR=$!
+    ecu --interface vcan0 --policy /hil/loop/policy.bin --clock sim --hz 20 --trace $L/ecu.csv \
+        --episodes 1 --sample-wait-ms $3 > $L/ecu.out 2>&1 & ECU=$!
+    sleep 1
+    hil-sim run $L --max-steps 240 > $L/sim.out 2>&1 & SIM=$!
+    sleep 0.2
+    canplayer -I $2 > $L/canplayer.out 2>&1 &
+    CP=$!
+    wait $SIM; echo "sim exit $?" >> $L/sim.out
+    wait $CP
+    sleep 0.5
+    kill $ECU 2>/dev/null; wait $ECU
+    kill $BR; wait $BR; echo "bridge exit $?" >> $L/bridge.out
+}
+step "closed loop"
+run_loop loop /hil/loop/steering.log 3000
+cat $R/loop/sim.out
+
+# 3. Faults: the steering stops for 1 s, and frames with a bad CRC ---------
+step "faults"
+awk '{ t = substr($1, 2, 17) + 0; if (t < 1700000003.0 || t >= 1700000004.0) print }' \
+    /hil/loop/steering.log > /tmp/gap.log
+( sleep 3; for i in 1 2 3; do cansend vcan0 0C1#0011000000000000; sleep 0.3; done ) &
+run_loop faults /tmp/gap.log 300
+cat $R/faults/sim.out
+
+# 4. The interface goes down and up under the bridge ------------------------
+step "link down/up"
+D=$R/updown; mkdir -p $D
+can-bridge run --interface vcan0 --record $D/bridge.log > $D/bridge.out 2>&1 & BR=$!
+sleep 0.5
+i=0
+while [ $i -lt 20 ]; do cansend vcan0 $(printf '0C1#%016X' $i); i=$((i+1)); done
+sleep 0.2
+must can-bridge link vcan0 down
+sleep 0.3
+cansend vcan0 0C1#FFFFFFFFFFFFFFFF 2>/dev/null && echo "sent while down?!"
+must can-bridge link vcan0 up
+sleep 0.3
+while [ $i -lt 40 ]; do cansend vcan0 $(printf '0C1#%016X' $i); i=$((i+1)); done
+sleep 0.5
+if kill -0 $BR; then echo "bridge alive after down/up"; else echo "bridge died"; fail=1; fi
+kill $BR; wait $BR; echo "bridge exit $?" >> $D/bridge.out
+
+# 5. kill -9 under load: the log misses nothing it acted on ----------------
+step "kill -9 under load"
+D=$R/kill; mkdir -p $D
+candump -L vcan0 > $D/candump.log & CD=$!
+can-bridge run --interface vcan0 --record $D/bridge.log > $D/bridge.out 2>&1 & BR=$!
+sleep 0.5
+cangen vcan0 -g 0.5 -I 0C1 -L 8 -D i -n 4000 & CG=$!
+sleep 1
+kill -9 $BR
+wait $CG
+sleep 0.3
+kill $CD
+
+step "done"
+exit $fail

@@ -1,0 +1,111 @@
+//! The vcan hardware-in-the-loop suite: boots the HIL VM
+//! (`tests/hil/run-vm.sh`, a Debian kernel with the CAN modules under QEMU
+//! TCG), which runs `tests/hil/suite.sh` with the real `can-bridge`, `ecu`
+//! and `hil-sim` binaries and can-utils, and checks what came back.
+
+use can_bridge::candump::{LogFrame, OnError, Reader};
+use hugdrl_tests::hil::{read_rows, StepRow};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+fn repo() -> PathBuf {
+    hugdrl_tests::ecu::repo()
+}
+
+/// Runs the VM once for all tests of this file.
+fn results() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = repo().join("target/hil/results");
+        let _ = std::fs::remove_dir_all(&dir);
+        let status = Command::new("bash")
+            .arg(repo().join("tests/hil/run-vm.sh"))
+            .arg(&dir)
+            .status()
+            .expect("running tests/hil/run-vm.sh");
+        let log = std::fs::read_to_string(dir.join("suite.log")).unwrap_or_default();
+        assert!(status.success(), "HIL suite failed ({status}); suite log:\n{log}");
+        dir
+    })
+}
+
+fn frames(path: &Path) -> Vec<LogFrame> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    Reader::new(text.as_bytes(), OnError::Fail)
+        .map(|r| r.unwrap_or_else(|e| panic!("{}: {e}", path.display())).1.frame)
+        .collect()
+}
+
+fn text(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+#[test]
+fn interop_with_can_utils() {
+    let d = results().join("interop");
+    let dumped = frames(&d.join("candump.log"));
+    let bridged = frames(&d.join("bridge.log"));
+    // 9 frames from cansend, 5 sent by the bridge from shared memory.
+    assert_eq!(dumped.len(), 14, "candump -L saw {dumped:?}");
+    assert_eq!(bridged, dumped, "the bridge's log and candump's differ");
+    let sent = frames(&d.join("tx.log"));
+    assert_eq!(&dumped[9..], &sent[..], "what the bridge sent is what candump recorded");
+    assert!(text(&d.join("bridge.out")).contains("bridge exit 0"));
+}
+
+#[test]
+fn closed_loop_equals_the_in_process_episode() {
+    let r = results();
+    let expected = read_rows(&r.join("prepared/expected.csv"), false).expect("expected rows");
+    let closed = read_rows(&r.join("loop/closed_loop.csv"), false).expect("closed-loop rows");
+    let ecu = read_rows(&r.join("loop/ecu.csv"), true).expect("ECU trace");
+    assert!(expected.len() >= 100, "{} steps", expected.len());
+    assert!(expected.iter().filter(|s| s.intervention).count() >= 10, "the episode has interventions");
+    for (name, got) in [("closed loop", &closed), ("ECU trace", &ecu)] {
+        for (a, b) in expected.iter().zip(got.iter()) {
+            assert_eq!(a, b, "{name}: step {} differs", a.step);
+        }
+        assert_eq!(expected.len(), got.len(), "{name}: episode length");
+    }
+    assert!(text(&r.join("loop/sim.out")).contains("sim exit 0"));
+}
+
+#[test]
+fn ecu_reaches_the_documented_state_on_faults_and_recovers() {
+    let r = results().join("faults");
+    let ecu: Vec<StepRow> = read_rows(&r.join("ecu.csv"), true).expect("ECU trace");
+    let timeout = ecu.iter().filter(|s| s.faults & 0x01 != 0).collect::<Vec<_>>();
+    assert!(!timeout.is_empty(), "no STEERING_TIMEOUT while the steering stopped");
+    assert!(timeout.iter().all(|s| !s.intervention && s.authority == 0), "I = 0 and the agent drives on a time-out");
+    assert!(ecu.iter().any(|s| s.faults & 0x02 != 0), "bad-CRC frames show STEERING_INVALID");
+    let tail = &ecu[ecu.len().saturating_sub(20)..];
+    assert!(ecu.len() > 60 && tail.iter().all(|s| s.faults & 0x01 == 0), "recovered after the gap");
+    assert!(text(&r.join("sim.out")).contains("sim exit 0"));
+}
+
+#[test]
+fn bridge_survives_the_interface_going_down_and_up() {
+    let d = results().join("updown");
+    let logged = frames(&d.join("bridge.log"));
+    let want: Vec<LogFrame> = (0_u64..40)
+        .map(|i| LogFrame::Data {
+            id: can_bridge::candump::CanId::Standard(0x0C1),
+            data: i.to_be_bytes().to_vec(),
+            len8_dlc: None,
+        })
+        .collect();
+    assert_eq!(logged, want, "every frame sent while up is logged, in order");
+    let out = text(&d.join("bridge.out"));
+    assert!(out.contains("bridge exit 0"), "{out}");
+}
+
+#[test]
+fn a_killed_bridge_has_logged_a_gapless_run_of_frames() {
+    let d = results().join("kill");
+    let dumped = frames(&d.join("candump.log"));
+    let bridged = frames(&d.join("bridge.log"));
+    assert!(!bridged.is_empty() && bridged.len() < dumped.len(), "{} of {}", bridged.len(), dumped.len());
+    let start = dumped.iter().position(|f| *f == bridged[0]).expect("first logged frame on the bus");
+    assert_eq!(&dumped[start..start + bridged.len()], &bridged[..], "the log has a gap");
+}
