@@ -468,3 +468,82 @@ impl Bridge {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Flush, MessageConfig, RecordConfig};
+
+    fn bridge(tag: &str) -> (Bridge, std::path::PathBuf, String) {
+        let prefix = format!("hugdrl-test-{tag}-{}", std::process::id());
+        let dir = std::env::temp_dir().join(&prefix);
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut cfg = BridgeConfig::for_interface("hugdrlnone0");
+        cfg.service_prefix = prefix.clone();
+        cfg.node_name = format!("bridge-{tag}");
+        cfg.raw_rx = true;
+        cfg.record = Some(RecordConfig { path: dir.join("b.log"), max_bytes: 0, flush: Flush::Frame, foreign: false });
+        (Bridge::new(cfg).expect("bridge without an interface"), dir, prefix)
+    }
+
+    #[test]
+    fn decodes_configured_ids_counts_the_rest_and_logs_before_publishing() {
+        let (mut b, dir, prefix) = bridge("rx");
+        assert!(!b.is_open());
+        let node = shm::node("test-client").expect("node");
+        let names = Names { prefix };
+        let sub = shm::open_pubsub::<SteeringSample>(&node, &names.of(service::STEERING))
+            .expect("service")
+            .subscriber_builder()
+            .create()
+            .expect("subscriber");
+        let cfg = MessageConfig::default_for(MessageKind::Steering);
+        let mut prot = Protector::new(cfg.data_ids());
+        for k in 0..3 {
+            let s = SteeringSample { angle_deg: 10.0 + k as f32, angle_valid: 1, ..SteeringSample::default() };
+            let mut raw = codec::encode_steering(&s, &mut prot, &cfg).expect("encodes");
+            raw.time_ns = 1_000_000_000 * (k + 1);
+            b.handle_rx(&raw);
+        }
+        let foreign = RawFrame { can_id: 0x123, len: 2, ..RawFrame::default() };
+        b.handle_rx(&foreign);
+        let busoff = RawFrame { can_id: crate::candump::CAN_ERR_FLAG | CAN_ERR_BUSOFF, len: 8, ..RawFrame::default() };
+        b.handle_rx(&busoff);
+        let got: Vec<SteeringSample> =
+            std::iter::from_fn(|| sub.receive().ok().flatten().map(|s| *s.payload())).collect();
+        assert_eq!(got.len(), 3);
+        assert_eq!(got[0].e2e, shm::e2e_code::INITIAL);
+        assert_eq!(got[2].e2e, shm::e2e_code::OK);
+        assert_eq!(got[2].angle_deg, 12.0);
+        let st = b.stats();
+        assert_eq!((st.rx, st.foreign, st.error_frames, st.bus_off), (5, 1, 1, 1));
+        // 3 steering + the error frame; the foreign frame is counted, not logged.
+        let log = std::fs::read_to_string(dir.join("b.log")).expect("log");
+        assert_eq!(log.lines().count(), 4, "{log}");
+        assert!(log.contains("0C1#"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn frames_to_send_while_the_interface_is_missing_are_counted_not_queued() {
+        let (mut b, dir, prefix) = bridge("tx");
+        let node = shm::node("test-tx").expect("node");
+        let names = Names { prefix };
+        let publ = shm::open_pubsub::<ObservationMsg>(&node, &names.of(service::OBSERVATION))
+            .expect("service")
+            .publisher_builder()
+            .create()
+            .expect("publisher");
+        let mut o = ObservationMsg { count: 2, layout: 1, ..ObservationMsg::default() };
+        o.features[0] = 1.0;
+        publ.send_copy(o).expect("send");
+        o.features[0] = f32::INFINITY;
+        publ.send_copy(o).expect("send");
+        b.poll_once();
+        let st = b.stats();
+        assert_eq!((st.tx, st.tx_failed, st.encode_errors), (0, 1, 1));
+        b.poll_once();
+        assert_eq!(b.stats().tx_failed, 1, "nothing was queued for later");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

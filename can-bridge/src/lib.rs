@@ -15,7 +15,9 @@
 //! * [`bridge`]: the event loop.
 //! * [`replay`]: canplayer-style replay onto CAN or into shared memory.
 //! * [`ecu`]: the ECU logic of the `ecu` binary.
+//! * [`bench`](mod@bench): latency figures (`can-bridge bench`).
 
+pub mod bench;
 pub mod bridge;
 pub mod candump;
 pub mod codec;

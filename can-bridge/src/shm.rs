@@ -316,3 +316,22 @@ pub fn node(name: &str) -> anyhow::Result<Node<ipc::Service>> {
         .create::<ipc::Service>()
         .map_err(|e| anyhow::anyhow!("iceoryx2 node {name}: {e:?}"))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn payload_layouts_are_the_documented_c_layouts() {
+        // docs/can-bridge.md: what C, C++ and Python clients declare.
+        assert_eq!(std::mem::size_of::<SteeringSample>(), 24);
+        assert_eq!(std::mem::size_of::<GuidanceMsg>(), 24);
+        assert_eq!(std::mem::size_of::<PolicyStatusMsg>(), 24);
+        assert_eq!(std::mem::size_of::<ObservationMsg>(), 128);
+        assert_eq!(std::mem::size_of::<RawFrame>(), 80);
+        assert_eq!(std::mem::align_of::<RawFrame>(), 8);
+        assert_eq!(std::mem::offset_of!(ObservationMsg, features), 16);
+        assert_eq!(std::mem::offset_of!(RawFrame, data), 16);
+        assert_eq!(std::mem::offset_of!(SteeringSample, counter), 16);
+    }
+}

@@ -13,4 +13,5 @@ pub mod io;
 pub mod policy;
 pub mod rl;
 pub mod rng;
+pub mod session;
 pub mod sim;

@@ -20,9 +20,24 @@ CACHE=$WORK/cache
 mkdir -p "$CACHE"
 log() { printf '[hil] %s\n' "$*" >&2; }
 
-for tool in qemu-system-x86_64 busybox candump canplayer cansend canfdtest cangen; do
-    command -v "$tool" >/dev/null || { log "missing $tool: run scripts/setup.sh"; exit 2; }
-done
+# What the VM needs, installed when missing (as scripts/setup.sh does).
+need() { # command package
+    command -v "$1" >/dev/null && return 0
+    log "installing $2"
+    if ! DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-upgrade --no-install-recommends "$2" >/dev/null; then
+        DEBIAN_FRONTEND=noninteractive apt-get update -qq
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-upgrade --no-install-recommends "$2" >/dev/null
+    fi
+    command -v "$1" >/dev/null || { log "cannot install $2"; exit 2; }
+}
+need qemu-system-x86_64 qemu-system-x86
+need busybox busybox-static
+if ldd "$(command -v busybox)" >/dev/null 2>&1; then
+    log "busybox is dynamically linked; installing busybox-static"
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-upgrade busybox-static >/dev/null
+fi
+for tool in candump canplayer cansend canfdtest cangen; do need "$tool" can-utils; done
+rustup target list --installed | grep -qx x86_64-unknown-linux-musl || rustup target add x86_64-unknown-linux-musl
 
 # 1. The kernel and its CAN modules, from Debian's linux-image package.
 KDIR=$CACHE/kernel

@@ -11,6 +11,40 @@ step "vcan0 up (CAN FD MTU)"
 must can-bridge vcan vcan0 --fd
 cat /sys/class/net/vcan0/mtu
 
+if [ "${2:-}" = bench ]; then
+    # Benchmarks (tests/src/bin/bridge-bench.rs reads these), not tests.
+    B=$R/bench; mkdir -p $B
+    step "bench: iceoryx2 hops in the VM"
+    can-bridge bench shm --n 20000 > $B/shm.txt 2>/dev/null
+    step "bench: round trips, canfdtest alone and through the bridge"
+    canfdtest vcan0 > /dev/null 2>&1 & DUT=$!
+    sleep 0.5
+    ( time canfdtest -g -f 1 -l ${RTT_N:-5000} vcan0 > /dev/null ) 2> $B/canfdtest_time.txt
+    can-bridge run --interface vcan0 --raw-rx > $B/rtt_bridge.out 2>&1 & BR=$!
+    sleep 0.5
+    can-bridge bench rtt --n ${RTT_N:-5000} > $B/rtt.txt 2>/dev/null
+    kill $BR; wait $BR; kill $DUT; wait $DUT 2>/dev/null
+    load() { # name seconds cangen-args...
+        name=$1; secs=$2; shift 2
+        can-bridge run --interface vcan0 --record /tmp/$name.log > $B/$name.bridge.out 2>&1 & BR=$!
+        candump -L vcan0 > /tmp/$name.candump & CD=$!
+        sleep 0.5
+        ( time timeout $((secs + 5)) cangen vcan0 "$@" ) 2> $B/$name.time.txt
+        sleep 1
+        kill $BR; wait $BR; kill $CD
+        echo "candump $(wc -l < /tmp/$name.candump) bridge $(wc -l < /tmp/$name.log)" > $B/$name.counts.txt
+        # Gapless: the bridge's log is candump's, line for line (frames only).
+        cut -d' ' -f3- /tmp/$name.candump > /tmp/a; cut -d' ' -f3- /tmp/$name.log > /tmp/b
+        if cmp -s /tmp/a /tmp/b; then echo identical >> $B/$name.counts.txt; else echo differ >> $B/$name.counts.txt; fi
+        rm -f /tmp/$name.log /tmp/$name.candump /tmp/a /tmp/b
+    }
+    step "bench: classic CAN at 1 Mbit/s saturation"
+    load classic ${LOAD_S:-60} -g 0.125 -I 0C1 -L 8 -D i -n $(( ${LOAD_S:-60} * 8000 ))
+    step "bench: CAN FD 64 bytes, BRS"
+    load fd ${LOAD_S:-60} -f -b -g 0.15 -I 3A0 -L 64 -D i -n $(( ${LOAD_S:-60} * 6600 ))
+    exit 0
+fi
+
 # 1. Interop with can-utils --------------------------------------------------
 step "interop"
 D=$R/interop; mkdir -p $D

@@ -14,22 +14,21 @@
 //! must equal the reference step for step.
 
 use anyhow::Context as _;
-use can_bridge::candump::{format_record, CanId, LogFrame, Record, Timestamp};
+use can_bridge::candump::{format_record, Record, Timestamp};
 use can_bridge::shm::{self, e2e_code, service, GuidanceMsg, ObservationMsg};
-use firmware_core::authority::Faults;
 use firmware_core::e2e::Protector;
 use firmware_core::policy::{Policy, Scratch};
 use firmware_core::units::alpha_from_angle_deg;
-use firmware_core::wire::guidance::{Guidance, GuidanceRepr};
-use firmware_core::wire::observation::{Observation, ObservationRepr};
-use firmware_core::wire::steering::{Steering, SteeringRepr};
+use firmware_core::wire::guidance::GuidanceRepr;
+use firmware_core::wire::observation::ObservationRepr;
 use firmware_core::wire::STEERING;
 use firmware_core::{DetectorConfig, SwitchConfig};
 use host::guided::GuidedEnv;
-use host::human::{GuidanceMode, HandwheelReading, HumanInput, HumanView, ParticipantParams, SimulatedParticipant};
+use host::human::{GuidanceMode, HumanInput, ParticipantParams, SimulatedParticipant};
 use host::policy::{calibration_set, quantize, FloatNet, ObsKind};
+pub use host::session::{wire_guidance, wire_observation, Recorded, Replayed};
 use host::sim::scenario::Scenario;
-use host::sim::{Env, SimConfig, OBS_DIM, OBS_LAYOUT_ID};
+use host::sim::{Env, SimConfig};
 use std::fmt::Write as _;
 use std::time::{Duration, Instant};
 
@@ -122,109 +121,12 @@ pub fn make_policy(seed: u64) -> Vec<u8> {
     q.to_blob()
 }
 
-/// A human input whose readings pass through the STEERING codec (0.1°) and
-/// are logged with their times.
-#[derive(Debug)]
-pub struct Recorded<H> {
-    inner: H,
-    /// (time µs, angle °) of every reading.
-    pub log: Vec<(u64, f32)>,
-}
-
-impl<H> Recorded<H> {
-    /// Wraps `inner`.
-    pub fn new(inner: H) -> Self {
-        Self { inner, log: Vec::new() }
-    }
-}
-
-/// The angle as a STEERING frame carries it.
-#[must_use]
-pub fn wire_angle(angle_deg: f32) -> f32 {
-    let repr =
-        SteeringRepr { angle_deg: angle_deg.clamp(-780.0, 780.0), rate_dps: 0.0, angle_valid: true, rate_valid: false };
-    let mut buf = [0_u8; 8];
-    if repr.emit(&mut Steering::new_unchecked(&mut buf[..])).is_err() {
-        return 0.0;
-    }
-    SteeringRepr::parse(&Steering::new_unchecked(&buf[..])).map_or(0.0, |r| r.angle_deg)
-}
-
-impl<H: HumanInput> HumanInput for Recorded<H> {
-    fn begin_episode(&mut self, episode: u64, seed: u64) {
-        self.inner.begin_episode(episode, seed);
-        self.log.clear();
-    }
-    fn available(&self) -> bool {
-        self.inner.available()
-    }
-    fn handwheel(&mut self, view: &HumanView<'_>, t_us: u64) -> Option<HandwheelReading> {
-        let r = self.inner.handwheel(view, t_us)?;
-        let angle_deg = wire_angle(r.angle_deg);
-        self.log.push((t_us, angle_deg));
-        Some(HandwheelReading { angle_deg })
-    }
-}
-
-/// A human input replaying logged readings at their times.
-#[derive(Clone, Debug)]
-pub struct Replayed {
-    log: Vec<(u64, f32)>,
-}
-
-impl Replayed {
-    /// From (time µs, angle °) samples.
-    #[must_use]
-    pub fn new(log: Vec<(u64, f32)>) -> Self {
-        Self { log }
-    }
-}
-
-impl HumanInput for Replayed {
-    fn begin_episode(&mut self, _: u64, _: u64) {}
-    fn available(&self) -> bool {
-        true
-    }
-    fn handwheel(&mut self, _: &HumanView<'_>, t_us: u64) -> Option<HandwheelReading> {
-        let i = self.log.binary_search_by_key(&t_us, |s| s.0).ok()?;
-        Some(HandwheelReading { angle_deg: self.log[i].1 })
-    }
-}
-
 /// The episode's environment.
 ///
 /// # Errors
 /// A built-in scenario failed to load.
 pub fn make_env(scenario: usize) -> anyhow::Result<Env> {
     Ok(Env::new(Scenario::built_in(scenario)?, SimConfig::default())?)
-}
-
-/// The observation of `env` at step `k` as OBSERVATION carries it.
-///
-/// # Errors
-/// A feature outside the frame's range.
-pub fn wire_observation(env: &Env, k: u32) -> anyhow::Result<ObservationRepr> {
-    let mut v = [0.0_f32; OBS_DIM];
-    env.observe_vector(&mut v);
-    let mut o = ObservationRepr::new(OBS_LAYOUT_ID, k, &v).context("observation outside the frame's range")?;
-    o.episode_start = k == 0;
-    // Through the frame: the features at Q7.8, as the ECU receives them.
-    let mut buf = [0_u8; 64];
-    o.emit(&mut Observation::new_unchecked(&mut buf[..])).map_err(|e| anyhow::anyhow!("{e}"))?;
-    ObservationRepr::parse(&Observation::new_unchecked(&buf[..])).map_err(|e| anyhow::anyhow!("{e}"))
-}
-
-/// The applied α as GUIDANCE carries it.
-#[must_use]
-pub fn wire_applied_alpha(out: &firmware_core::authority::SwitchOutput, step: u8) -> (f64, GuidanceRepr) {
-    let repr = GuidanceRepr::from_output(out, Faults::NONE, step);
-    let mut buf = [0_u8; 8];
-    let parsed = repr
-        .emit(&mut Guidance::new_unchecked(&mut buf[..]))
-        .ok()
-        .and_then(|()| GuidanceRepr::parse(&Guidance::new_unchecked(&buf[..])).ok())
-        .unwrap_or(repr);
-    (f64::from(alpha_from_angle_deg(parsed.applied_angle_deg)), parsed)
 }
 
 fn row_of(k: u32, g: &GuidanceRepr) -> StepRow {
@@ -263,7 +165,7 @@ pub fn reference_episode<H: HumanInput>(
         let agent = policy.infer(obs.features(), &mut scratch).map_err(|e| anyhow::anyhow!("{e:?}"))?.alpha;
         let mut g = None;
         let s = guided.step_with(f64::from(agent), |out| {
-            let (a, repr) = wire_applied_alpha(out, k as u8);
+            let (a, repr) = wire_guidance(out, k as u8);
             g = Some(repr);
             a
         })?;
@@ -295,22 +197,13 @@ pub const LOG_EPOCH_S: u64 = 1_700_000_000;
 /// # Errors
 /// An angle outside the frame's range.
 pub fn steering_log(samples: &[(u64, f32)], iface: &str) -> anyhow::Result<String> {
-    let period = u64::from(STEERING.period_us);
     let mut prot = Protector::new(STEERING.data_ids);
     let mut out = String::new();
-    let first = samples.first().map_or(0.0, |s| s.1);
-    let mut frames: Vec<(i64, f32)> = vec![(-(period as i64), first)];
-    frames.extend(samples.iter().map(|&(t, a)| (t as i64, a)));
-    for (t, angle) in frames {
-        let idx = (t + period as i64) / period as i64; // sync frame is index 0
-        prot.set_next_counter((idx % 16) as u8);
-        let repr = SteeringRepr { angle_deg: angle, rate_dps: 0.0, angle_valid: true, rate_valid: false };
-        let f: firmware_core::wire::ClassicFrame = repr.to_frame(&mut prot).map_err(|e| anyhow::anyhow!("{e}"))?;
-        let us = (LOG_EPOCH_S as i64) * 1_000_000 + t;
+    for (us, frame) in host::session::steering_frames(samples, LOG_EPOCH_S * 1_000_000, STEERING.id, &mut prot)? {
         let rec = Record {
-            timestamp: Timestamp { secs: (us / 1_000_000) as u64, nanos: ((us % 1_000_000) * 1000) as u32, digits: 6 },
+            timestamp: Timestamp { secs: us / 1_000_000, nanos: ((us % 1_000_000) * 1000) as u32, digits: 6 },
             interface: iface.into(),
-            frame: LogFrame::Data { id: CanId::Standard(STEERING.id), data: f.payload().to_vec(), len8_dlc: None },
+            frame,
             direction: None,
         };
         let _ = writeln!(out, "{}", format_record(&rec));

@@ -93,6 +93,19 @@ enum Cmd {
     },
     /// Remove stale iceoryx2 resources of crashed processes.
     Clean,
+    /// Latency figures: `shm` (one iceoryx2 hop per payload, poll and event
+    /// waits) or `rtt` (round trips through a running bridge and an echoing
+    /// canfdtest DUT).
+    Bench {
+        /// shm or rtt.
+        what: String,
+        /// Samples.
+        #[arg(long, default_value_t = 20_000)]
+        n: usize,
+        /// iceoryx2 service prefix (rtt).
+        #[arg(long, default_value = "hugdrl")]
+        prefix: String,
+    },
 }
 
 fn main() -> anyhow::Result<()> {
@@ -189,6 +202,34 @@ fn main() -> anyhow::Result<()> {
             "down" => port::set_link(&name, false),
             other => anyhow::bail!("link state {other:?}: expected up or down"),
         },
+        Cmd::Bench { what, n, prefix } => {
+            use can_bridge::bench::{bridge_rtt, hop_latency};
+            use can_bridge::shm::{GuidanceMsg, ObservationMsg, RawFrame, SteeringSample};
+            match what.as_str() {
+                "shm" => {
+                    let p = can_bridge::bench::atomic_hop(n);
+                    println!("hop atomic-baseline poll {:.0} {:.0} {:.0} {}", p.median_ns, p.p99_ns, p.mean_ns, p.n);
+                    for event in [false, true] {
+                        let mode = if event { "event" } else { "poll" };
+                        let rows = [
+                            ("SteeringSample", hop_latency::<SteeringSample>("steering", n, event)?),
+                            ("GuidanceMsg", hop_latency::<GuidanceMsg>("guidance", n, event)?),
+                            ("ObservationMsg", hop_latency::<ObservationMsg>("observation", n, event)?),
+                            ("RawFrame", hop_latency::<RawFrame>("raw", n, event)?),
+                        ];
+                        for (name, p) in rows {
+                            println!("hop {name} {mode} {:.0} {:.0} {:.0} {}", p.median_ns, p.p99_ns, p.mean_ns, p.n);
+                        }
+                    }
+                }
+                "rtt" => {
+                    let p = bridge_rtt(&prefix, n)?;
+                    println!("rtt bridge {:.0} {:.0} {:.0} {}", p.median_ns, p.p99_ns, p.mean_ns, p.n);
+                }
+                other => anyhow::bail!("bench {other:?}: expected shm or rtt"),
+            }
+            Ok(())
+        }
         Cmd::Clean => {
             let n = shm::clean_stale_nodes()?;
             eprintln!("can-bridge: cleaned {n} dead iceoryx2 nodes");

@@ -7,6 +7,8 @@
 pub mod env;
 pub mod eval;
 #[cfg(feature = "train")]
+pub mod finetune;
+#[cfg(feature = "train")]
 pub mod job;
 #[cfg(feature = "train")]
 pub mod nn;

@@ -556,6 +556,15 @@ impl Trainer {
         Ok(())
     }
 
+    /// One training episode on `env` (updates included), not logged or
+    /// counted in the state: the caller does that (fine-tuning's online stage).
+    ///
+    /// # Errors
+    /// Environment or network failures.
+    pub fn run_episode(&mut self, env: &mut dyn RlEnv) -> anyhow::Result<EpisodeLog> {
+        self.episode(env)
+    }
+
     fn episode(&mut self, env: &mut dyn RlEnv) -> anyhow::Result<EpisodeLog> {
         let c = self.state.config.clone();
         let k = self.state.episode;

@@ -78,7 +78,13 @@ fn main() -> anyhow::Result<()> {
             let blob = hil::make_policy(seed);
             std::fs::write(dir.join("policy.bin"), &blob)?;
             let (rows, log) = hil::reference_episode(&blob, hil::participant(seed), scenario, seed, max_steps)?;
-            let (again, _) = hil::reference_episode(&blob, hil::Replayed::new(log.clone()), scenario, seed, max_steps)?;
+            let (again, _) = hil::reference_episode(
+                &blob,
+                hil::Replayed { log: log.clone(), present: true },
+                scenario,
+                seed,
+                max_steps,
+            )?;
             anyhow::ensure!(again == rows, "replaying the logged steering in-process changed the episode");
             write_rows(&dir.join("expected.csv"), &rows)?;
             std::fs::write(dir.join("steering.log"), hil::steering_log(&log, &interface)?)?;

@@ -81,6 +81,64 @@ enum Command {
         #[arg(long, default_value = "out/plot")]
         out: PathBuf,
     },
+    /// Record a driving session (the simulator, a deployed int8 policy and a
+    /// simulated participant through the ECU's chain) as a candump log and a
+    /// manifest, for `hugdrl finetune` (docs/finetune.md).
+    ///
+    /// Example: hugdrl session --policy out/train/policy.hgdl --out out/session --episodes 10
+    #[command(verbatim_doc_comment)]
+    Session {
+        /// The deployed policy (int8 blob).
+        #[arg(long)]
+        policy: PathBuf,
+        /// Session directory to write.
+        #[arg(long, default_value = "out/session")]
+        out: PathBuf,
+        /// Guided episodes (the paper's Experiment D: 10).
+        #[arg(long, default_value_t = 10)]
+        episodes: u64,
+        /// Scenario.
+        #[arg(long, default_value_t = 0)]
+        scenario: usize,
+        /// Seed (spawns and the participant).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// A non-proficient participant.
+        #[arg(long)]
+        non_proficient: bool,
+    },
+    /// Fine-tune a policy from a recorded session: rebuild the guided episodes
+    /// from the CAN log, train on them with Hug-DRL, continue online without
+    /// guidance, export the new blob, and report (docs/finetune.md).
+    ///
+    /// Example: hugdrl finetune --policy out/train/checkpoint.bin --session out/session --out out/finetune
+    #[command(verbatim_doc_comment)]
+    Finetune {
+        /// The base checkpoint (the deployed policy's training run).
+        #[arg(long)]
+        policy: PathBuf,
+        /// Session directory (session.log, manifest.toml).
+        #[arg(long)]
+        session: PathBuf,
+        /// Output directory.
+        #[arg(long, default_value = "out/finetune")]
+        out: PathBuf,
+        /// Learning method of the updates.
+        #[arg(long, value_enum, default_value_t = host::rl::td3::Method::HugDrl)]
+        method: host::rl::td3::Method,
+        /// Gradient updates per session transition.
+        #[arg(long, default_value_t = 1)]
+        updates_per_transition: usize,
+        /// Episodes without guidance after the guided stage (paper: 20).
+        #[arg(long, default_value_t = 20)]
+        online_episodes: u64,
+        /// Noise-free evaluation episodes for the base level and the result.
+        #[arg(long, default_value_t = 10)]
+        eval_episodes: u64,
+        /// Seed of the online and evaluation episodes.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
     /// The driving simulator.
     #[command(subcommand)]
     Sim(SimCommand),
@@ -273,6 +331,61 @@ impl RunArgs {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Session { policy, out, episodes, scenario, seed, non_proficient } => {
+            let blob = std::fs::read(&policy).with_context(|| format!("reading {}", policy.display()))?;
+            let prof = if non_proficient { Proficiency::NonProficient } else { Proficiency::Proficient };
+            let person = SimulatedParticipant::new(
+                ParticipantParams::draw(prof, Qualification::Qualified, seed ^ 0x4855_4d41_4e00),
+                GuidanceMode::Continuous,
+                seed ^ 0x4855_4d41_4e00,
+            );
+            let sim = SimConfig { reward: host::rl::train::training_reward(), ..SimConfig::default() };
+            let m = host::session::record(&out, &blob, person, scenario, seed, episodes, sim)?;
+            for e in &m.episodes {
+                println!("episode {}: {} after {} steps, reward {:.1}", e.index, e.outcome, e.steps, e.reward);
+            }
+            println!("session written to {} (session.log, manifest.toml)", out.display());
+        }
+        Command::Finetune {
+            policy,
+            session,
+            out,
+            method,
+            updates_per_transition,
+            online_episodes,
+            eval_episodes,
+            seed,
+        } => {
+            let cfg = host::rl::finetune::FinetuneConfig {
+                session,
+                base: policy,
+                out: out.clone(),
+                method,
+                updates_per_transition,
+                online_episodes,
+                eval_episodes,
+                seed,
+            };
+            let r = host::rl::finetune::finetune(&cfg, &candle_core::Device::Cpu)?;
+            let i = &r.issues;
+            println!(
+                "rebuilt {} transitions; log: {} lines, {} skipped, {} foreign, {} CRC errors, {} repeated, {} out of order, {} steps without GUIDANCE, {} I mismatches",
+                r.transitions,
+                i.lines,
+                i.skipped.len(),
+                i.foreign,
+                i.crc_errors,
+                i.repeated,
+                i.out_of_order,
+                i.missing_guidance.len(),
+                i.intervention_mismatches.len()
+            );
+            println!(
+                "base level {:.2}, after fine-tuning {:.2} (mean noise-free episodic reward)",
+                r.base_level, r.final_level
+            );
+            println!("wrote {}/policy.bin, finetune.csv, finetune.png, lengths.png, report.md", out.display());
+        }
         Command::Sim(SimCommand::Scenario { index }) => {
             let text = Scenario::built_in_text(index)
                 .with_context(|| format!("no built-in scenario {index} (there are 0 to 5)"))?;

@@ -1,0 +1,211 @@
+//! Latency figures of the bridge (`can-bridge bench …`, written to
+//! `docs/benchmarks.md` by `tests/src/bin/bridge-bench.rs`).
+//!
+//! * [`hop_latency`]: one iceoryx2 hop (publish → receive) for a payload,
+//!   measured as half a ping-pong round trip between two threads with their
+//!   own nodes and ports on `ipc` services (shared memory, as between
+//!   processes). `poll`: the receivers spin on `receive`; `event`: they
+//!   block on the event service, as the bridge does by default.
+//! * [`bridge_rtt`]: a frame published on `can/tx`, sent by a running
+//!   bridge, echoed by a peer on the bus (can-utils' `canfdtest` DUT: id+1,
+//!   data+1), received by the bridge and published on `can/rx`.
+
+use crate::shm::{self, service, RawFrame};
+use iceoryx2::prelude::*;
+use std::time::{Duration, Instant};
+
+/// Median and 99th percentile, ns.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Percentiles {
+    /// Median.
+    pub median_ns: f64,
+    /// 99th percentile.
+    pub p99_ns: f64,
+    /// Mean.
+    pub mean_ns: f64,
+    /// Samples.
+    pub n: usize,
+}
+
+/// Percentiles of `v` (sorted in place).
+#[must_use]
+pub fn percentiles(v: &mut [f64]) -> Percentiles {
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v.get(((v.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or(f64::NAN);
+    Percentiles {
+        median_ns: at(0.5),
+        p99_ns: at(0.99),
+        mean_ns: v.iter().sum::<f64>() / v.len().max(1) as f64,
+        n: v.len(),
+    }
+}
+
+/// One iceoryx2 hop for payload `T`: half the round trip of `n` ping-pongs
+/// after 1000 warm-up ones.
+///
+/// # Errors
+/// iceoryx2 failures.
+pub fn hop_latency<T>(tag: &str, n: usize, event: bool) -> anyhow::Result<Percentiles>
+where
+    T: Copy + Default + std::fmt::Debug + ZeroCopySend + Send + 'static,
+{
+    let ping = format!("hugdrl-bench/{tag}/{}/ping", std::process::id());
+    let pong = format!("hugdrl-bench/{tag}/{}/pong", std::process::id());
+    let total = n + 1000;
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel::<()>();
+    let (p1, p2) = (ping.clone(), pong.clone());
+    let echo = std::thread::spawn(move || -> anyhow::Result<()> {
+        let node = shm::node("bench-echo")?;
+        let sub =
+            shm::open_pubsub::<T>(&node, &p1)?.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let publ =
+            shm::open_pubsub::<T>(&node, &p2)?.publisher_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let ev_in = shm::open_event(&node, &format!("{p1}.ev"))?
+            .listener_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let ev_out = shm::open_event(&node, &format!("{p2}.ev"))?
+            .notifier_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let _ = ready_tx.send(());
+        let mut done = 0;
+        while done < total {
+            if event {
+                let _ = ev_in.timed_wait(|_| {}, Duration::from_millis(100));
+            }
+            while let Ok(Some(s)) = sub.receive() {
+                let v = *s.payload();
+                drop(s);
+                let _ = publ.send_copy(v);
+                if event {
+                    let _ = ev_out.notify();
+                }
+                done += 1;
+            }
+        }
+        Ok(())
+    });
+    let node = shm::node("bench-ping")?;
+    let publ =
+        shm::open_pubsub::<T>(&node, &ping)?.publisher_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let sub =
+        shm::open_pubsub::<T>(&node, &pong)?.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let ev_out = shm::open_event(&node, &format!("{ping}.ev"))?
+        .notifier_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let ev_in = shm::open_event(&node, &format!("{pong}.ev"))?
+        .listener_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    ready_rx.recv_timeout(Duration::from_secs(10)).map_err(|_| anyhow::anyhow!("echo thread did not start"))?;
+    // Both sides connected: iceoryx2 connects ports on the next send/receive.
+    std::thread::sleep(Duration::from_millis(50));
+    let mut hops = Vec::with_capacity(n);
+    for i in 0..total {
+        let t0 = Instant::now();
+        publ.send_copy(T::default()).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        if event {
+            let _ = ev_out.notify();
+        }
+        let deadline = t0 + Duration::from_secs(2);
+        loop {
+            if let Ok(Some(s)) = sub.receive() {
+                drop(s);
+                break;
+            }
+            anyhow::ensure!(Instant::now() < deadline, "no echo within 2 s");
+            if event {
+                let _ = ev_in.timed_wait(|_| {}, Duration::from_millis(100));
+            }
+        }
+        if i >= 1000 {
+            hops.push(t0.elapsed().as_nanos() as f64 / 2.0);
+        }
+    }
+    echo.join().map_err(|_| anyhow::anyhow!("echo thread panicked"))??;
+    Ok(percentiles(&mut hops))
+}
+
+/// The same ping-pong over one shared atomic (two threads spinning): the
+/// machine's floor for handing a cache line between cores, the baseline
+/// the iceoryx2 hop is compared with in the same run.
+#[must_use]
+pub fn atomic_hop(n: usize) -> Percentiles {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    use std::sync::Arc;
+    let flag = Arc::new(AtomicU64::new(0));
+    let total = (n + 1000) as u64;
+    let f2 = Arc::clone(&flag);
+    let echo = std::thread::spawn(move || {
+        for i in 0..total {
+            while f2.load(Ordering::Acquire) != 2 * i + 1 {
+                std::hint::spin_loop();
+            }
+            f2.store(2 * i + 2, Ordering::Release);
+        }
+    });
+    let mut hops = Vec::with_capacity(n);
+    for i in 0..total {
+        let t0 = Instant::now();
+        flag.store(2 * i + 1, Ordering::Release);
+        while flag.load(Ordering::Acquire) != 2 * i + 2 {
+            std::hint::spin_loop();
+        }
+        if i >= 1000 {
+            hops.push(t0.elapsed().as_nanos() as f64 / 2.0);
+        }
+    }
+    let _ = echo.join();
+    percentiles(&mut hops)
+}
+
+/// Round trips through a running bridge (with `raw_rx`) and an echoing peer
+/// (`canfdtest` DUT): sends id `0x77` and waits for id `0x78`.
+///
+/// # Errors
+/// iceoryx2 failures or a lost echo.
+pub fn bridge_rtt(prefix: &str, n: usize) -> anyhow::Result<Percentiles> {
+    let node = shm::node("bench-rtt")?;
+    let names = shm::Names { prefix: prefix.into() };
+    let publ = shm::open_pubsub::<RawFrame>(&node, &names.of(service::RAW_TX))?
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let tx_ev = shm::open_event(&node, &names.of(service::TX_EVENT))?
+        .notifier_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let sub = shm::open_pubsub::<RawFrame>(&node, &names.of(service::RAW_RX))?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let rx_ev = shm::open_event(&node, &names.of(service::RX_EVENT))?
+        .listener_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    std::thread::sleep(Duration::from_millis(200));
+    let mut rtts = Vec::with_capacity(n);
+    for i in 0..n + 100 {
+        let mut f = RawFrame { can_id: 0x77, len: 8, ..RawFrame::default() };
+        f.data[..8].copy_from_slice(&(i as u64).to_le_bytes());
+        let t0 = Instant::now();
+        publ.send_copy(f).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let _ = tx_ev.notify();
+        let deadline = t0 + Duration::from_secs(2);
+        'wait: loop {
+            let _ = rx_ev.timed_wait(|_| {}, Duration::from_millis(50));
+            while let Ok(Some(s)) = sub.receive() {
+                if s.payload().can_id == 0x78 {
+                    break 'wait;
+                }
+            }
+            anyhow::ensure!(Instant::now() < deadline, "round trip {i}: no echo within 2 s");
+        }
+        if i >= 100 {
+            rtts.push(t0.elapsed().as_nanos() as f64);
+        }
+    }
+    Ok(percentiles(&mut rtts))
+}

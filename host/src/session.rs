@@ -1,0 +1,431 @@
+//! Driving sessions recorded as CAN logs, for fine-tuning (`hugdrl session`).
+//!
+//! A session runs the simulator with a deployed int8 policy and a human input
+//! through the same chain as the ECU (firmware-core's detector and switch)
+//! and records every frame the bus would carry:
+//!
+//! * STEERING (0x0C1) for every handwheel reading (100 Hz), the E2E counter
+//!   counting sample periods, plus one sync frame 10 ms before the first;
+//! * OBSERVATION (0x3A0) for every control step, at its start;
+//! * GUIDANCE (0x1A0) for every control step at its decision time, with the
+//!   applied angle, the agent's angle and the flag I.
+//!
+//! All values go through the frame codecs before the simulator uses them
+//! (observation Q7.8, angles 0.1°), so the log is a complete record: the
+//! simulator can be replayed from it exactly. The directory holds
+//! `session.log` (`candump -L` format) and `manifest.toml`:
+//!
+//! ```toml
+//! format = "hugdrl-session/1"
+//! scenario = 0
+//! control_hz = 20.0
+//! steering_period_us = 10000
+//! interface = "vcan0"
+//! policy_id = 1234            # the blob's weights id (POLICY_STATUS.WeightsId)
+//! policy_crc = 305419896      # the blob's CRC-32
+//! policy_algorithm = "HugDrl" # the blob's provenance
+//! detector = "paper"          # DetectorConfig::PAPER, SwitchConfig::PAPER
+//! [frames]
+//! steering = 0x0C1            # ids as decimal integers in the file
+//! guidance = 0x1A0
+//! observation = 0x3A0
+//! [[episodes]]
+//! index = 0
+//! seed = 99
+//! start_us = 1700000000000000 # log time of simulated t = 0 of this episode
+//! steps = 312
+//! outcome = "Success"
+//! reward = 187.2
+//! human = true                # a human took part
+//! state_hashes = ["9ae16a3b2f90404f", ...] # FNV-1a 64 of each step's f32 observation
+//! ```
+//!
+//! Time mapping: in episode e, OBSERVATION k is logged at
+//! `start_us + k·T`, GUIDANCE k at `start_us + (k+1)·T` (T = 10⁶/control_hz
+//! µs) and the handwheel reading taken at simulated time t at `start_us + t`.
+//! The GUIDANCE `ControlStep` field is k mod 256.
+
+use crate::guided::GuidedEnv;
+use crate::human::{HandwheelReading, HumanInput, HumanView};
+use crate::sim::scenario::Scenario;
+use crate::sim::{Env, SimConfig, OBS_DIM, OBS_LAYOUT_ID};
+use anyhow::Context as _;
+use can_bridge::candump::{format_record, CanId, LogFrame, Record, Timestamp};
+use firmware_core::authority::{Faults, SwitchOutput};
+use firmware_core::e2e::Protector;
+use firmware_core::policy::{Policy, Scratch};
+use firmware_core::units::{alpha_from_angle_deg, angle_deg_from_alpha};
+use firmware_core::wire::guidance::{Guidance, GuidanceRepr};
+use firmware_core::wire::observation::{Observation, ObservationRepr};
+use firmware_core::wire::steering::{Steering, SteeringRepr};
+use firmware_core::wire::{ClassicFrame, FdFrame, FdFrameBuf, GUIDANCE, OBSERVATION, STEERING};
+use firmware_core::{DetectorConfig, SwitchConfig};
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Manifest format tag.
+pub const FORMAT: &str = "hugdrl-session/1";
+/// Log time of the first episode's t = 0, µs (2023-11-14, any fixed epoch).
+pub const EPOCH_US: u64 = 1_700_000_000_000_000;
+/// Log time between episode starts, µs (longer than any episode).
+pub const EPISODE_SPACING_US: u64 = 1_000_000_000;
+/// int8 scratch capacity (the paper's CNN fits).
+pub const SCRATCH: usize = 18_000;
+
+/// Frame ids of a session.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FrameIds {
+    /// STEERING.
+    pub steering: u16,
+    /// GUIDANCE.
+    pub guidance: u16,
+    /// OBSERVATION.
+    pub observation: u16,
+}
+
+impl Default for FrameIds {
+    fn default() -> Self {
+        Self { steering: STEERING.id, guidance: GUIDANCE.id, observation: OBSERVATION.id }
+    }
+}
+
+/// One recorded episode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeManifest {
+    /// Episode index within the session.
+    pub index: u64,
+    /// Simulator spawn seed.
+    pub seed: u64,
+    /// Log time of simulated t = 0, µs.
+    pub start_us: u64,
+    /// Control steps.
+    pub steps: u32,
+    /// How it ended.
+    pub outcome: String,
+    /// Episodic reward (the simulator's).
+    pub reward: f64,
+    /// Whether a human took part.
+    pub human: bool,
+    /// FNV-1a 64 of each step's observation (f32 little-endian bytes, after
+    /// the OBSERVATION codec), hex.
+    pub state_hashes: Vec<String>,
+}
+
+/// `manifest.toml`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// [`FORMAT`].
+    pub format: String,
+    /// Built-in scenario.
+    pub scenario: usize,
+    /// Control rate, Hz.
+    pub control_hz: f64,
+    /// STEERING period, µs.
+    pub steering_period_us: u64,
+    /// Interface name in the log.
+    pub interface: String,
+    /// The policy blob's weights id.
+    pub policy_id: u32,
+    /// The policy blob's CRC-32.
+    pub policy_crc: u32,
+    /// The policy's training algorithm (blob provenance).
+    pub policy_algorithm: String,
+    /// Detector and switch configuration name (`paper`).
+    pub detector: String,
+    /// Frame ids.
+    pub frames: FrameIds,
+    /// Episodes.
+    pub episodes: Vec<EpisodeManifest>,
+}
+
+impl Manifest {
+    /// Control period, µs.
+    #[must_use]
+    pub fn period_us(&self) -> u64 {
+        (1e6 / self.control_hz).round() as u64
+    }
+
+    /// Reads `manifest.toml`; errors name the file and line.
+    ///
+    /// # Errors
+    /// I/O, syntax, or an unknown format.
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let m: Self = toml::from_str(&text).map_err(|e| {
+            let line = e.span().map_or(0, |s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+            anyhow::anyhow!("{}:{line}: {}", path.display(), e.message())
+        })?;
+        anyhow::ensure!(m.format == FORMAT, "{}: format {:?}, expected {FORMAT:?}", path.display(), m.format);
+        Ok(m)
+    }
+}
+
+/// FNV-1a 64 of an observation's f32 bytes.
+#[must_use]
+pub fn state_hash(v: &[f32]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for x in v {
+        for b in x.to_le_bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    h
+}
+
+/// The angle as a STEERING frame carries it (0.1°).
+#[must_use]
+pub fn wire_angle(angle_deg: f32) -> f32 {
+    let repr =
+        SteeringRepr { angle_deg: angle_deg.clamp(-780.0, 780.0), rate_dps: 0.0, angle_valid: true, rate_valid: false };
+    let mut buf = [0_u8; 8];
+    if repr.emit(&mut Steering::new_unchecked(&mut buf[..])).is_err() {
+        return 0.0;
+    }
+    SteeringRepr::parse(&Steering::new_unchecked(&buf[..])).map_or(0.0, |r| r.angle_deg)
+}
+
+/// The agent's α as the GUIDANCE `AgentAngle` carries it (0.1°).
+#[must_use]
+pub fn wire_alpha(alpha: f32) -> f32 {
+    let angle = (angle_deg_from_alpha(alpha) * 10.0).round() / 10.0;
+    alpha_from_angle_deg(angle)
+}
+
+/// The compact observation of `env` at step `k` as OBSERVATION carries it.
+///
+/// # Errors
+/// A feature outside the frame's range.
+pub fn wire_observation(env: &Env, k: u32) -> anyhow::Result<ObservationRepr> {
+    let mut v = [0.0_f32; OBS_DIM];
+    env.observe_vector(&mut v);
+    let mut o = ObservationRepr::new(OBS_LAYOUT_ID, k, &v).context("observation outside the frame's range")?;
+    o.episode_start = k == 0;
+    let mut buf = [0_u8; 64];
+    o.emit(&mut Observation::new_unchecked(&mut buf[..])).map_err(|e| anyhow::anyhow!("{e}"))?;
+    ObservationRepr::parse(&Observation::new_unchecked(&buf[..])).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// The GUIDANCE content of a switch output, as the frame carries it, and the
+/// applied α the simulator uses.
+#[must_use]
+pub fn wire_guidance(out: &SwitchOutput, step: u8) -> (f64, GuidanceRepr) {
+    let repr = GuidanceRepr::from_output(out, Faults::NONE, step);
+    let mut buf = [0_u8; 8];
+    let parsed = repr
+        .emit(&mut Guidance::new_unchecked(&mut buf[..]))
+        .ok()
+        .and_then(|()| GuidanceRepr::parse(&Guidance::new_unchecked(&buf[..])).ok())
+        .unwrap_or(repr);
+    (f64::from(alpha_from_angle_deg(parsed.applied_angle_deg)), parsed)
+}
+
+/// A human input whose readings pass through the STEERING codec (0.1°) and
+/// are kept with their times.
+#[derive(Debug)]
+pub struct Recorded<H> {
+    inner: H,
+    /// (simulated time µs, angle °) of every reading this episode.
+    pub log: Vec<(u64, f32)>,
+}
+
+impl<H> Recorded<H> {
+    /// Wraps `inner`.
+    pub fn new(inner: H) -> Self {
+        Self { inner, log: Vec::new() }
+    }
+
+    /// The wrapped input.
+    pub fn inner(&self) -> &H {
+        &self.inner
+    }
+}
+
+impl<H: HumanInput> HumanInput for Recorded<H> {
+    fn begin_episode(&mut self, episode: u64, seed: u64) {
+        self.inner.begin_episode(episode, seed);
+        self.log.clear();
+    }
+    fn available(&self) -> bool {
+        self.inner.available()
+    }
+    fn handwheel(&mut self, view: &HumanView<'_>, t_us: u64) -> Option<HandwheelReading> {
+        let r = self.inner.handwheel(view, t_us)?;
+        let angle_deg = wire_angle(r.angle_deg);
+        self.log.push((t_us, angle_deg));
+        Some(HandwheelReading { angle_deg })
+    }
+}
+
+/// Readings replayed at their simulated times (a session's STEERING frames).
+#[derive(Clone, Debug, Default)]
+pub struct Replayed {
+    /// (simulated time µs, angle °), sorted by time.
+    pub log: Vec<(u64, f32)>,
+    /// Whether this episode had a human.
+    pub present: bool,
+}
+
+impl HumanInput for Replayed {
+    fn begin_episode(&mut self, _: u64, _: u64) {}
+    fn available(&self) -> bool {
+        self.present
+    }
+    fn handwheel(&mut self, _: &HumanView<'_>, t_us: u64) -> Option<HandwheelReading> {
+        let i = self.log.binary_search_by_key(&t_us, |s| s.0).ok()?;
+        self.log.get(i).map(|s| HandwheelReading { angle_deg: s.1 })
+    }
+}
+
+fn ts(us: u64) -> Timestamp {
+    Timestamp { secs: us / 1_000_000, nanos: ((us % 1_000_000) * 1000) as u32, digits: 6 }
+}
+
+fn line(out: &mut String, iface: &str, us: u64, frame: LogFrame) {
+    let rec = Record { timestamp: ts(us), interface: iface.into(), frame, direction: None };
+    let _ = writeln!(out, "{}", format_record(&rec));
+}
+
+/// STEERING frames of handwheel readings `(simulated time µs, angle °)`
+/// for an episode whose t = 0 is log time `start_us`: a sync frame one
+/// period before the first reading (the E2E `Initial` frame a receiver does
+/// not use), then one frame per reading, the alive counter counting sample
+/// periods (a missing reading shows as a counter step).
+///
+/// # Errors
+/// An angle outside the frame's range.
+pub fn steering_frames(
+    readings: &[(u64, f32)],
+    start_us: u64,
+    id: u16,
+    prot: &mut Protector,
+) -> anyhow::Result<Vec<(u64, LogFrame)>> {
+    let sp = u64::from(STEERING.period_us);
+    let mut out = Vec::with_capacity(readings.len() + 1);
+    let Some(&(t0, a0)) = readings.first() else { return Ok(out) };
+    // (log time, counter index, angle): the sync frame is index t0/sp.
+    let mut all = vec![((start_us + t0).saturating_sub(sp), t0 / sp, a0)];
+    all.extend(readings.iter().map(|&(t, a)| (start_us + t, t / sp + 1, a)));
+    for (at, idx, angle) in all {
+        prot.set_next_counter((idx % 16) as u8);
+        let repr = SteeringRepr { angle_deg: angle, rate_dps: 0.0, angle_valid: true, rate_valid: false };
+        let f: ClassicFrame = repr.to_frame(prot).map_err(|e| anyhow::anyhow!("{e}"))?;
+        out.push((at, LogFrame::Data { id: CanId::Standard(id), data: f.payload().to_vec(), len8_dlc: None }));
+    }
+    Ok(out)
+}
+
+/// What one recorded session step was (for tests and reports).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RecordedStep {
+    /// I.
+    pub intervention: bool,
+    /// Applied α.
+    pub applied_alpha: f64,
+    /// Reward.
+    pub reward: f64,
+}
+
+/// Records `episodes` episodes of `blob` driving with `human` into `dir`.
+///
+/// # Errors
+/// Invalid blob, simulator failure, I/O.
+pub fn record<H: HumanInput>(
+    dir: &Path,
+    blob: &[u8],
+    human: H,
+    scenario: usize,
+    seed: u64,
+    episodes: u64,
+    sim: SimConfig,
+) -> anyhow::Result<Manifest> {
+    let policy = Policy::<'_, SCRATCH>::from_bytes(blob).map_err(|e| anyhow::anyhow!("policy blob: {e}"))?;
+    anyhow::ensure!(policy.input_len() == OBS_DIM, "sessions record the compact policy (27 inputs)");
+    let mut scratch = Box::new(Scratch::new());
+    let env = Env::new(Scenario::built_in(scenario)?, sim)?;
+    let period_us = (1e6 / sim.control_hz).round() as u64;
+    let mut guided = GuidedEnv::new(env, Recorded::new(human), DetectorConfig::PAPER, SwitchConfig::PAPER)?;
+    let iface = "vcan0";
+    let ids = FrameIds::default();
+    let mut log = String::new();
+    let (mut p_steer, mut p_obs, mut p_guid) =
+        (Protector::new(STEERING.data_ids), Protector::new(OBSERVATION.data_ids), Protector::new(GUIDANCE.data_ids));
+    let mut manifest = Manifest {
+        format: FORMAT.into(),
+        scenario,
+        control_hz: sim.control_hz,
+        steering_period_us: u64::from(STEERING.period_us),
+        interface: iface.into(),
+        policy_id: policy.provenance().weights_id,
+        policy_crc: policy.blob_crc(),
+        policy_algorithm: policy.provenance().algorithm.to_owned(),
+        detector: "paper".into(),
+        frames: ids,
+        episodes: Vec::new(),
+    };
+    for e in 0..episodes {
+        let ep_seed = crate::rl::env::episode_seed(seed ^ 0x5345_5353, e);
+        guided.reset(e, ep_seed)?;
+        let start_us = EPOCH_US + e * EPISODE_SPACING_US;
+        // Frames of this episode, sorted by time before writing.
+        let mut frames: Vec<(u64, u8, LogFrame)> = Vec::new();
+        let mut hashes = Vec::new();
+        let mut reward = 0.0;
+        let mut steps = 0;
+        let mut outcome = String::from("TimeLimit");
+        for k in 0..u32::MAX {
+            let obs = wire_observation(guided.env(), k)?;
+            hashes.push(format!("{:016x}", state_hash(obs.features())));
+            let of: FdFrameBuf = obs.to_frame(&mut p_obs).map_err(|e| anyhow::anyhow!("{e}"))?;
+            frames.push((
+                start_us + u64::from(k) * period_us,
+                1,
+                LogFrame::Fd { id: CanId::Standard(ids.observation), flags: 0x05, data: FdFrame::data(&of).to_vec() },
+            ));
+            let agent = policy.infer(obs.features(), &mut scratch).map_err(|e| anyhow::anyhow!("{e:?}"))?.alpha;
+            let mut g = None;
+            let s = guided.step_with(f64::from(wire_alpha(agent)), |out| {
+                let (a, repr) = wire_guidance(out, k as u8);
+                g = Some(repr);
+                a
+            })?;
+            let g = g.context("the mix closure always runs")?;
+            let gf: ClassicFrame = g.to_frame(&mut p_guid).map_err(|e| anyhow::anyhow!("{e}"))?;
+            frames.push((
+                start_us + u64::from(k + 1) * period_us,
+                2,
+                LogFrame::Data { id: CanId::Standard(ids.guidance), data: gf.payload().to_vec(), len8_dlc: None },
+            ));
+            reward += s.step.reward;
+            steps = k + 1;
+            if s.step.terminated || s.step.truncated {
+                outcome = format!("{:?}", s.step.info.outcome.unwrap_or(crate::sim::Outcome::TimeLimit));
+                break;
+            }
+        }
+        for (at, f) in steering_frames(&guided.human().log, start_us, ids.steering, &mut p_steer)? {
+            frames.push((at, 0, f));
+        }
+        frames.sort_by_key(|f| (f.0, f.1));
+        for (t, _, f) in frames {
+            line(&mut log, iface, t, f);
+        }
+        manifest.episodes.push(EpisodeManifest {
+            index: e,
+            seed: ep_seed,
+            start_us,
+            steps,
+            outcome,
+            reward,
+            human: guided.human().inner().available(),
+            state_hashes: hashes,
+        });
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    crate::io::write_atomic(&dir.join("session.log"), log.as_bytes())?;
+    let text = toml::to_string(&manifest).context("encoding the manifest")?;
+    crate::io::write_atomic(&dir.join("manifest.toml"), text.as_bytes())?;
+    Ok(manifest)
+}

@@ -1,0 +1,152 @@
+//! Sessions and fine-tuning: a session recorded in-process with a simulated
+//! participant is rebuilt from its CAN log exactly, fine-tunes
+//! deterministically, and survives the defects of real logs.
+
+use host::human::{GuidanceMode, ParticipantParams, Proficiency, Qualification, SimulatedParticipant};
+use host::rl::env::Observation;
+use host::rl::finetune::{finetune, rebuild, FinetuneConfig};
+use host::rl::td3::Method;
+use host::rl::train::{load_checkpoint, training_reward, TrainConfig, Trainer};
+use host::sim::SimConfig;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hugdrl-ft-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
+fn sim() -> SimConfig {
+    SimConfig { reward: training_reward(), ..SimConfig::default() }
+}
+
+/// A short base run, its blob, and a two-episode session.
+fn fixture() -> &'static (PathBuf, PathBuf) {
+    static F: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
+    F.get_or_init(|| {
+        let dir = tmp("base");
+        let cfg = TrainConfig { max_steps: 800, episodes: 4, seed: 5, ..TrainConfig::default() };
+        let mut t = Trainer::new(cfg, &candle_core::Device::Cpu).expect("trainer");
+        t.set_checkpoint(dir.join("checkpoint.bin"));
+        t.run(&mut |_| {}).expect("base run");
+        let (blob, _) = host::rl::job::export(&t.float_policy(), &t.state, &dir.join("policy.hgdl")).expect("export");
+        let person = SimulatedParticipant::new(
+            ParticipantParams::draw(Proficiency::Proficient, Qualification::Qualified, 3),
+            GuidanceMode::Continuous,
+            3,
+        );
+        let session = dir.join("session");
+        host::session::record(&session, &blob, person, 0, 9, 2, sim()).expect("session");
+        (dir.join("checkpoint.bin"), session)
+    })
+}
+
+fn config(out: &Path) -> FinetuneConfig {
+    let (base, session) = fixture();
+    FinetuneConfig {
+        session: session.clone(),
+        base: base.clone(),
+        out: out.to_path_buf(),
+        method: Method::HugDrl,
+        updates_per_transition: 1,
+        online_episodes: 1,
+        eval_episodes: 1,
+        seed: 4,
+    }
+}
+
+#[test]
+fn rebuilt_states_equal_the_recorded_ones_step_by_step() {
+    let (base, session) = fixture();
+    let norm = load_checkpoint(base).expect("base").norm;
+    let (m, eps, issues) = rebuild(session, sim(), Observation::Compact, &norm).expect("rebuild");
+    assert_eq!(eps.len(), 2);
+    for (e, r) in m.episodes.iter().zip(&eps) {
+        assert!(r.complete, "episode {} complete", e.index);
+        assert_eq!(r.steps.len(), e.steps as usize);
+        for (k, s) in r.steps.iter().enumerate() {
+            assert_eq!(format!("{:016x}", s.state_hash), e.state_hashes[k], "episode {} step {k}", e.index);
+        }
+    }
+    assert!(eps.iter().flat_map(|e| &e.steps).any(|s| s.human), "the participant intervened");
+    assert_eq!(issues.intervention_mismatches, vec![], "I recomputed from the log equals GUIDANCE's I");
+    assert_eq!((issues.crc_errors, issues.foreign, issues.skipped.len()), (0, 0, 0));
+}
+
+#[test]
+fn the_same_log_and_seed_give_identical_weights() {
+    let a = tmp("a");
+    let b = tmp("b");
+    let ra = finetune(&config(&a), &candle_core::Device::Cpu).expect("fine-tune a");
+    let rb = finetune(&config(&b), &candle_core::Device::Cpu).expect("fine-tune b");
+    assert_eq!(ra.blob, rb.blob, "identical blobs");
+    assert_eq!(std::fs::read(a.join("checkpoint.bin")).ok(), std::fs::read(b.join("checkpoint.bin")).ok());
+    for f in ["finetune.csv", "finetune.png", "lengths.png", "report.md", "policy.bin"] {
+        assert!(a.join(f).exists(), "{f} written");
+    }
+    assert!(ra.transitions > 0);
+}
+
+#[test]
+fn defects_of_real_logs_are_handled_and_counted() {
+    let (base, session) = fixture();
+    let norm = load_checkpoint(base).expect("base").norm;
+    let dir = tmp("defects");
+    std::fs::copy(session.join("manifest.toml"), dir.join("manifest.toml")).expect("manifest");
+    let text = std::fs::read_to_string(session.join("session.log")).expect("log");
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    let m = host::session::Manifest::load(&session.join("manifest.toml")).expect("manifest");
+    // A foreign id.
+    lines.insert(5, "(1700000000.000500) vcan0 7DF#0201".into());
+    // A STEERING frame with a broken CRC (byte 0).
+    let i = lines.iter().position(|l| l.contains(" 0C1#") && l.starts_with("(1700000000.5")).expect("steering line");
+    let mut bad = lines[i].clone();
+    let h = bad.find('#').expect("#") + 1;
+    let flipped = if &bad[h..h + 2] == "00" { "01" } else { "00" };
+    bad.replace_range(h..h + 2, flipped);
+    lines[i] = bad;
+    // A repeated STEERING frame and two lines out of order.
+    let j = lines.iter().position(|l| l.contains(" 0C1#") && l.starts_with("(1700000001.0")).expect("line");
+    lines.insert(j + 1, lines[j].clone());
+    lines.swap(j + 3, j + 4);
+    // The GUIDANCE of step 10 of episode 1 is lost.
+    let e1 = &m.episodes[1];
+    let t = e1.start_us + 11 * m.period_us();
+    let tag = format!("({}.{:06}) vcan0 1A0#", t / 1_000_000, t % 1_000_000);
+    let g = lines.iter().position(|l| l.starts_with(&tag)).expect("guidance line");
+    lines.remove(g);
+    // A truncated last line.
+    let last = lines.pop().expect("last");
+    let mut out = lines.join("\n");
+    out.push('\n');
+    out.push_str(&last[..last.len() / 2]);
+    std::fs::write(dir.join("session.log"), out).expect("write");
+
+    let (_, eps, issues) = rebuild(&dir, sim(), Observation::Compact, &norm).expect("still rebuilds");
+    assert_eq!(issues.foreign, 1);
+    assert_eq!(issues.crc_errors, 1);
+    assert_eq!(issues.repeated, 1);
+    assert!(issues.out_of_order >= 1);
+    assert_eq!(issues.skipped.len(), 1, "{:?}", issues.skipped);
+    assert_eq!(issues.missing_guidance.len(), 1);
+    assert_eq!(issues.missing_guidance[0].0, 1);
+    assert_eq!(issues.missing_guidance[0].1, 10);
+    assert!(eps[0].complete);
+    assert!(!eps[1].complete && eps[1].steps.len() == 10);
+}
+
+#[test]
+fn a_log_that_cannot_be_aligned_says_where() {
+    let (base, session) = fixture();
+    let norm = load_checkpoint(base).expect("base").norm;
+    let dir = tmp("noalign");
+    std::fs::copy(session.join("manifest.toml"), dir.join("manifest.toml")).expect("manifest");
+    let text = std::fs::read_to_string(session.join("session.log")).expect("log");
+    let kept: Vec<&str> = text.lines().filter(|l| !l.contains(" 1A0#")).collect();
+    std::fs::write(dir.join("session.log"), kept.join("\n") + "\n").expect("write");
+    let e = rebuild(&dir, sim(), Observation::Compact, &norm).expect_err("no GUIDANCE at all");
+    let s = format!("{e:#}");
+    assert!(s.contains("no step could be aligned") && s.contains("1700000000"), "{s}");
+}

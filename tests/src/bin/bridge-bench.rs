@@ -1,0 +1,119 @@
+//! `cargo run --release -p hugdrl-tests --bin bridge-bench [-- --write docs/benchmarks.md]`
+//!
+//! The bridge's figures: one iceoryx2 hop per payload on the host (with a
+//! spinning-atomic ping-pong as the same run's baseline), then in the HIL VM
+//! the round trip through the bridge against can-utils' `canfdtest` doing
+//! the same round trip, and sustained load at classic and CAN FD bus
+//! saturation with the frames counted on both sides.
+
+use anyhow::{Context, Result};
+use host::bench::replace_section;
+use std::fmt::Write as _;
+use std::path::Path;
+use std::process::Command;
+
+fn hops(text: &str) -> Vec<(String, String, f64, f64)> {
+    text.lines()
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            (f.first() == Some(&"hop") && f.len() >= 5).then(|| {
+                (f[1].to_owned(), f[2].to_owned(), f[3].parse().unwrap_or(f64::NAN), f[4].parse().unwrap_or(f64::NAN))
+            })
+        })
+        .collect()
+}
+
+/// busybox `time` output: `real\t0m 1.23s`.
+fn real_s(text: &str) -> Option<f64> {
+    let l = text.lines().find(|l| l.trim_start().starts_with("real"))?;
+    let v = l.split_whitespace().skip(1).collect::<String>();
+    let (m, s) = v.split_once('m')?;
+    Some(m.parse::<f64>().ok()? * 60.0 + s.trim_end_matches('s').parse::<f64>().ok()?)
+}
+
+fn main() -> Result<()> {
+    let write = std::env::args().skip_while(|a| a != "--write").nth(1);
+    let repo = hugdrl_tests::ecu::repo();
+    let status = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+        .current_dir(&repo)
+        .args(["build", "--quiet", "--locked", "--release", "-p", "can-bridge", "--bin", "can-bridge"])
+        .status()?;
+    anyhow::ensure!(status.success(), "building can-bridge failed");
+    let out = Command::new(repo.join("target/release/can-bridge")).args(["bench", "shm", "--n", "50000"]).output()?;
+    let host_hops = hops(&String::from_utf8_lossy(&out.stdout));
+    anyhow::ensure!(!host_hops.is_empty(), "no hop figures: {}", String::from_utf8_lossy(&out.stderr));
+
+    let dir = repo.join("target/hil/bench");
+    let _ = std::fs::remove_dir_all(&dir);
+    let status = Command::new("bash").arg(repo.join("tests/hil/run-vm.sh")).arg(&dir).arg("bench").status()?;
+    anyhow::ensure!(status.success(), "the HIL VM bench failed (see {})", dir.display());
+    let b = dir.join("bench");
+    let read = |p: &str| std::fs::read_to_string(b.join(p)).with_context(|| format!("{}/{p}", b.display()));
+    let vm_hops = hops(&read("shm.txt")?);
+    let canfdtest_s = real_s(&read("canfdtest_time.txt")?).context("canfdtest time")?;
+    let rtt: Vec<f64> =
+        read("rtt.txt")?.split_whitespace().skip(2).take(4).map(|v| v.parse().unwrap_or(f64::NAN)).collect();
+    let n_rtt = rtt.get(3).copied().unwrap_or(0.0);
+    let canfdtest_us = canfdtest_s * 1e6 / n_rtt.max(1.0);
+    let bridge_mean_us = rtt.get(2).copied().unwrap_or(f64::NAN) / 1e3;
+
+    let mut body = String::new();
+    let _ = writeln!(body, "Measured by `cargo run --release -p hugdrl-tests --bin bridge-bench`.\n");
+    let _ = writeln!(body, "**One iceoryx2 hop** (publish → receive, half a ping-pong between two threads with their own nodes on `ipc` services; 50 000 samples on the host, 20 000 in the VM). Target: ≤ 1 µs median in `poll` mode.\n");
+    let _ = writeln!(
+        body,
+        "| payload | wait | host median | host p99 | VM (TCG) median | VM p99 |\n|---|---|---|---|---|---|"
+    );
+    for (name, mode, med, p99) in &host_hops {
+        let vm = vm_hops.iter().find(|v| &v.0 == name && &v.1 == mode);
+        let _ = writeln!(
+            body,
+            "| {name} | {mode} | {:.2} µs | {:.2} µs | {} | {} |",
+            med / 1e3,
+            p99 / 1e3,
+            vm.map_or("–".into(), |v| format!("{:.2} µs", v.2 / 1e3)),
+            vm.map_or("–".into(), |v| format!("{:.2} µs", v.3 / 1e3)),
+        );
+    }
+    let _ = writeln!(body, "\n`atomic-baseline` is two threads handing one atomic back and forth: the machine's floor for a cross-core hand-off in the same run.\n");
+    let _ = writeln!(
+        body,
+        "**Round trip through the bridge** in the VM (TCG, 2 vCPUs): a frame published on `hugdrl/can/tx`, sent by the bridge, echoed by `canfdtest`'s DUT, received by the bridge and published on `hugdrl/can/rx`: mean {bridge_mean_us:.0} µs (median {:.0} µs, p99 {:.0} µs, {n_rtt:.0} round trips). `canfdtest -g -f 1` doing the same round trip alone: {canfdtest_us:.0} µs mean. **Ratio {:.2}×** (target ≤ 1.2×).\n",
+        rtt.first().copied().unwrap_or(f64::NAN) / 1e3,
+        rtt.get(1).copied().unwrap_or(f64::NAN) / 1e3,
+        bridge_mean_us / canfdtest_us
+    );
+    let _ = writeln!(
+        body,
+        "**Sustained load** (cangen → vcan0, the bridge recording every frame, candump -L alongside):\n"
+    );
+    let _ = writeln!(body, "| traffic | frames (candump) | logged by the bridge | lost | duration | rate | logs identical |\n|---|---|---|---|---|---|---|");
+    for (name, label) in [
+        ("classic", "classic 8-byte, target 8 000 frames/s (1 Mbit/s)"),
+        ("fd", "CAN FD 64-byte BRS, target 6 600 frames/s"),
+    ] {
+        let counts = read(&format!("{name}.counts.txt"))?;
+        let nums: Vec<u64> = counts.split_whitespace().filter_map(|w| w.parse().ok()).collect();
+        let (dumped, logged) = (nums.first().copied().unwrap_or(0), nums.get(1).copied().unwrap_or(0));
+        let secs = real_s(&read(&format!("{name}.time.txt"))?).unwrap_or(f64::NAN);
+        let _ = writeln!(
+            body,
+            "| {label} | {dumped} | {logged} | {} | {secs:.1} s | {:.0} frames/s | {} |",
+            dumped.saturating_sub(logged),
+            dumped as f64 / secs,
+            if counts.contains("identical") { "yes" } else { "no" }
+        );
+    }
+    let _ = writeln!(
+        body,
+        "\nThe VM's TCG emulation is several times slower than the host; absolute VM times are not a real bus's."
+    );
+    println!("{body}");
+    if let Some(path) = write {
+        let p = Path::new(&path);
+        let doc = std::fs::read_to_string(p).unwrap_or_default();
+        std::fs::write(p, replace_section(&doc, "bridge-bench", &body))?;
+        println!("wrote {path}");
+    }
+    Ok(())
+}
