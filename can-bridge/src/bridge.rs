@@ -323,10 +323,13 @@ impl Bridge {
             self.stats.tx_failed += 1;
             return;
         };
+        // Logged with the time the send was asked for: a reply to this frame
+        // (received with a kernel timestamp) is then never logged before it.
+        let asked_ns = now_ns();
         match port.send(&raw) {
             Ok(()) => {
                 self.stats.tx += 1;
-                raw.time_ns = now_ns();
+                raw.time_ns = asked_ns;
                 self.log(&raw);
             }
             Err(e) => {

@@ -108,14 +108,17 @@ pub struct EcuStats {
     pub foreign: u64,
 }
 
+/// The STEERING sample clock of [`Clock::Sim`]: sample indices from alive
+/// counter steps, with whole counter wraps resolved by receive times.
 #[derive(Clone, Copy, Debug, Default)]
-struct SampleClock {
+pub struct SampleClock {
     last: Option<(u8, i64, u64)>, // counter, index, rx time ns
 }
 
 impl SampleClock {
-    /// Sample index of a usable frame with `counter` received at `rx_ns`.
-    fn index(&mut self, counter: u8, rx_ns: u64, period_us: u64) -> i64 {
+    /// Sample index of a CRC-good frame with `counter` received at `rx_ns`
+    /// (the first frame is index 0).
+    pub fn index(&mut self, counter: u8, rx_ns: u64, period_us: u64) -> i64 {
         let idx = match self.last {
             None => 0,
             Some((c, i, t)) => {

@@ -136,8 +136,26 @@ pub struct Manifest {
     pub detector: String,
     /// Frame ids.
     pub frames: FrameIds,
+    /// How STEERING samples are timed when the log is read back.
+    #[serde(default)]
+    pub steering_clock: SteeringClock,
     /// Episodes.
     pub episodes: Vec<EpisodeManifest>,
+}
+
+/// How STEERING samples are placed in simulated time when a log is read.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SteeringClock {
+    /// Log time minus the episode's `start_us` (a session written by
+    /// `hugdrl session`, whose log times are simulated times).
+    #[default]
+    LogTime,
+    /// The ECU's sample clock (`can_bridge::ecu::SampleClock`): the first
+    /// usable frame of the episode is t = 0, later ones counter steps × the
+    /// period later (a log recorded on a bus in real time, e.g. by the
+    /// bridge in the HIL suite).
+    Counter,
 }
 
 impl Manifest {
@@ -363,6 +381,7 @@ pub fn record<H: HumanInput>(
         policy_algorithm: policy.provenance().algorithm.to_owned(),
         detector: "paper".into(),
         frames: ids,
+        steering_clock: SteeringClock::LogTime,
         episodes: Vec::new(),
     };
     for e in 0..episodes {

@@ -153,15 +153,17 @@ pub fn reference_episode<H: HumanInput>(
     scenario: usize,
     seed: u64,
     max_steps: u32,
-) -> anyhow::Result<(Vec<StepRow>, SteeringSamples)> {
+) -> anyhow::Result<(Vec<StepRow>, SteeringSamples, Vec<String>)> {
     let policy = Policy::<'_, { can_bridge::ecu::SCRATCH }>::from_bytes(blob).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut scratch = Box::new(Scratch::new());
     let env = make_env(scenario)?;
     let mut guided = GuidedEnv::new(env, Recorded::new(human), DetectorConfig::PAPER, SwitchConfig::PAPER)?;
     guided.reset(0, seed)?;
     let mut rows = Vec::new();
+    let mut hashes = Vec::new();
     for k in 0..max_steps {
         let obs = wire_observation(guided.env(), k)?;
+        hashes.push(format!("{:016x}", host::session::state_hash(obs.features())));
         let agent = policy.infer(obs.features(), &mut scratch).map_err(|e| anyhow::anyhow!("{e:?}"))?.alpha;
         let mut g = None;
         let s = guided.step_with(f64::from(agent), |out| {
@@ -175,7 +177,46 @@ pub fn reference_episode<H: HumanInput>(
             break;
         }
     }
-    Ok((rows, guided.human().log.clone()))
+    Ok((rows, guided.human().log.clone(), hashes))
+}
+
+/// The session manifest of the closed-loop episode: the bridge's log of it
+/// is a session recorded on a bus in real time (counter sample clock).
+#[must_use]
+pub fn manifest(
+    blob: &[u8],
+    scenario: usize,
+    seed: u64,
+    rows: &[StepRow],
+    hashes: Vec<String>,
+) -> host::session::Manifest {
+    let (id, crc, algo) = Policy::<'_, { can_bridge::ecu::SCRATCH }>::from_bytes(blob)
+        .map_or((0, 0, String::new()), |p| {
+            (p.provenance().weights_id, p.blob_crc(), p.provenance().algorithm.to_owned())
+        });
+    host::session::Manifest {
+        format: host::session::FORMAT.into(),
+        scenario,
+        control_hz: 20.0,
+        steering_period_us: u64::from(STEERING.period_us),
+        interface: "vcan0".into(),
+        policy_id: id,
+        policy_crc: crc,
+        policy_algorithm: algo,
+        detector: "paper".into(),
+        frames: host::session::FrameIds::default(),
+        steering_clock: host::session::SteeringClock::Counter,
+        episodes: vec![host::session::EpisodeManifest {
+            index: 0,
+            seed,
+            start_us: 0,
+            steps: rows.len() as u32,
+            outcome: String::new(),
+            reward: 0.0,
+            human: true,
+            state_hashes: hashes,
+        }],
+    }
 }
 
 /// A proficient simulated participant in continuous mode.

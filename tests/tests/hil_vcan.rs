@@ -109,3 +109,27 @@ fn a_killed_bridge_has_logged_a_gapless_run_of_frames() {
     let start = dumped.iter().position(|f| *f == bridged[0]).expect("first logged frame on the bus");
     assert_eq!(&dumped[start..start + bridged.len()], &bridged[..], "the log has a gap");
 }
+
+#[test]
+fn a_session_recorded_over_vcan_rebuilds_exactly_on_the_host() {
+    use host::rl::env::Observation;
+    let r = results();
+    // The bridge's recording of the closed loop is a session log.
+    let dir = r.join("loop-session");
+    std::fs::create_dir_all(&dir).expect("dir");
+    std::fs::copy(r.join("loop/bridge.log"), dir.join("session.log")).expect("log");
+    std::fs::copy(r.join("prepared/manifest.toml"), dir.join("manifest.toml")).expect("manifest");
+    let norm = host::rl::train::driving_normaliser(Observation::Compact, 1);
+    let sim = host::sim::SimConfig::default();
+    let (m, eps, issues) = host::rl::finetune::rebuild(&dir, sim, Observation::Compact, &norm).expect("rebuild");
+    // Every state hashed as recorded (rebuild checks each step), all steps.
+    assert_eq!(eps.len(), 1);
+    assert!(eps[0].complete, "{issues:?}");
+    assert_eq!(eps[0].steps.len(), m.episodes[0].steps as usize);
+    let expected = read_rows(&r.join("prepared/expected.csv"), false).expect("rows");
+    for (s, e) in eps[0].steps.iter().zip(&expected) {
+        assert_eq!(s.human, e.intervention, "step {}", e.step);
+    }
+    assert_eq!(issues.intervention_mismatches, vec![], "I recomputed from the vcan log");
+    assert!(issues.foreign > 0, "POLICY_STATUS frames are foreign to a session");
+}

@@ -135,12 +135,22 @@ fn ts_us(r: &Record) -> u64 {
     r.timestamp.secs.saturating_mul(1_000_000) + u64::from(r.timestamp.nanos / 1000)
 }
 
-/// Usable frames by id, with times, after E2E checks.
+/// A CRC-good STEERING frame.
+#[derive(Clone, Copy, Debug)]
+struct SteeringFrame {
+    t_us: u64,
+    counter: u8,
+    /// E2E says usable (in sequence); the first after a re-synchronisation is not.
+    usable: bool,
+    angle_deg: f32,
+}
+
+/// CRC-good frames by id, in time order, after E2E checks.
 #[derive(Debug, Default)]
 struct Frames {
-    steering: Vec<(u64, f32)>,
-    observation: BTreeMap<u64, ObservationRepr>,
-    guidance: BTreeMap<u64, GuidanceRepr>,
+    steering: Vec<SteeringFrame>,
+    observation: Vec<(u64, ObservationRepr)>,
+    guidance: Vec<(u64, GuidanceRepr)>,
 }
 
 /// Reads and checks a session log.
@@ -203,19 +213,20 @@ fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> anyhow::Result
             S::OkSomeLost { lost } => issues.lost_frames += usize::from(lost),
             _ => {}
         }
-        // Session logs are complete records: the first frame after a
-        // (re)synchronisation carries valid data too (its CRC is good).
+        // Frames whose CRC is good carry valid data even when their counter
+        // restarts a sequence (the first after a gap); only STEERING's
+        // sample clock needs to know which were in sequence.
         let t = ts_us(r);
+        let usable = status.is_usable();
+        let counter = data.get(1).copied().unwrap_or(0) & 0x0F;
         let ok = if id == m.frames.steering {
-            Steering::new_checked(data).and_then(|v| SteeringRepr::parse(&v)).map(|s| f.steering.push((t, s.angle_deg)))
+            Steering::new_checked(data)
+                .and_then(|v| SteeringRepr::parse(&v))
+                .map(|s| f.steering.push(SteeringFrame { t_us: t, counter, usable, angle_deg: s.angle_deg }))
         } else if id == m.frames.observation {
-            ObsView::new_checked(data).and_then(|v| ObservationRepr::parse(&v)).map(|o| {
-                f.observation.insert(t, o);
-            })
+            ObsView::new_checked(data).and_then(|v| ObservationRepr::parse(&v)).map(|o| f.observation.push((t, o)))
         } else {
-            Guidance::new_checked(data).and_then(|v| GuidanceRepr::parse(&v)).map(|g| {
-                f.guidance.insert(t, g);
-            })
+            Guidance::new_checked(data).and_then(|v| GuidanceRepr::parse(&v)).map(|g| f.guidance.push((t, g)))
         };
         if ok.is_err() {
             issues.decode_errors += 1;
@@ -243,19 +254,59 @@ pub fn rebuild(
     let sp = m.steering_period_us;
     let sim = SimConfig { control_hz: m.control_hz, ..sim };
     let mut env = Env::new(Scenario::built_in(m.scenario)?, sim)?;
+    // Episodes begin at OBSERVATION frames with EpisodeStart and step 0 (a
+    // re-sent copy right after is the same start).
+    let mut starts = Vec::new();
+    for (i, (_, o)) in frames.observation.iter().enumerate() {
+        let start = o.episode_start && o.step == 0;
+        let prev_start = i > 0 && frames.observation[i - 1].1.episode_start && frames.observation[i - 1].1.step == 0;
+        if start && !prev_start {
+            starts.push(i);
+        }
+    }
+    anyhow::ensure!(
+        starts.len() >= m.episodes.len(),
+        "{}: the manifest lists {} episodes, the log has {} OBSERVATION frames with EpisodeStart",
+        dir.display(),
+        m.episodes.len(),
+        starts.len()
+    );
     let mut out = Vec::new();
-    for e in &m.episodes {
+    for (ei, e) in m.episodes.iter().enumerate() {
         env.reset(e.seed);
         let mut core: ControlCore = ControlCore::new(DetectorConfig::PAPER, SwitchConfig::PAPER)?;
-        // Samples of this episode in simulated time (the sync frame before
-        // t = 0 is not a reading).
-        let window_end = e.start_us + (u64::from(e.steps) + 2) * period;
-        let samples: Vec<(u64, f32)> = frames
-            .steering
-            .iter()
-            .filter(|(t, _)| *t >= e.start_us && *t <= window_end)
-            .map(|&(t, a)| (t - e.start_us, a))
-            .collect();
+        let lo = starts[ei];
+        let hi = starts.get(ei + 1).copied().unwrap_or(frames.observation.len());
+        let t_lo = frames.observation[lo].0;
+        let t_hi = frames.observation.get(hi).map_or(u64::MAX, |o| o.0);
+        // The first copy of each step's observation, with its time.
+        let mut first_obs: BTreeMap<u32, (u64, ObservationRepr)> = BTreeMap::new();
+        for (t, o) in &frames.observation[lo..hi] {
+            first_obs.entry(o.step).or_insert((*t, *o));
+        }
+        // Steering samples in simulated time.
+        let samples: Vec<(u64, f32)> = match m.steering_clock {
+            session::SteeringClock::LogTime => frames
+                .steering
+                .iter()
+                .filter(|s| s.t_us >= e.start_us && s.t_us < t_hi)
+                .map(|s| (s.t_us - e.start_us, s.angle_deg))
+                .collect(),
+            session::SteeringClock::Counter => {
+                let mut clock = can_bridge::ecu::SampleClock::default();
+                let mut offset = None;
+                let mut v = Vec::new();
+                let margin = 1_000_000;
+                for s in frames.steering.iter().filter(|s| s.t_us + margin >= t_lo && s.t_us + margin < t_hi) {
+                    let idx = clock.index(s.counter, s.t_us * 1000, sp);
+                    if s.usable {
+                        let off = *offset.get_or_insert(idx);
+                        v.push((u64::try_from(idx - off).unwrap_or(0) * sp, s.angle_deg));
+                    }
+                }
+                v
+            }
+        };
         issues.steering_gaps += samples.windows(2).filter(|w| w[1].0 - w[0].0 > sp).count();
         let mut si = 0;
         if let Some(&(0, a)) = samples.first() {
@@ -268,20 +319,26 @@ pub fn rebuild(
         observe_env(&env, observation, norm, &mut obs);
         for k in 0..e.steps {
             let t_step = u64::from(k + 1) * period;
-            let at = e.start_us + t_step;
+            let logged = first_obs.get(&k);
+            let at = logged.map_or(e.start_us + t_step, |o| o.0);
             // The state must be what was logged.
             let wire = session::wire_observation(&env, k)?;
             let h = session::state_hash(wire.features());
-            let logged = frames.observation.get(&(e.start_us + u64::from(k) * period));
             let want = e.state_hashes.get(k as usize).and_then(|s| u64::from_str_radix(s, 16).ok());
             anyhow::ensure!(
-                want == Some(h) && logged.is_none_or(|o| o.features() == wire.features() && o.step == k),
+                want == Some(h) && logged.is_none_or(|(_, o)| o.features() == wire.features()),
                 "episode {} step {k} (log time {}.{:06}): the rebuilt state differs from the recorded one",
                 e.index,
                 at / 1_000_000,
                 at % 1_000_000
             );
-            let Some(g) = frames.guidance.get(&at).filter(|g| g.step == k as u8) else {
+            // GUIDANCE k: the first with ControlStep k mod 256 after
+            // OBSERVATION k and before the next step's observation.
+            let until = first_obs.range(k + 1..).next().map_or(t_hi, |(_, o)| o.0);
+            let from = logged.map_or(t_lo, |o| o.0);
+            let g =
+                frames.guidance.iter().find(|(t, g)| *t >= from && *t <= until && g.step == k as u8).map(|(_, g)| *g);
+            let Some(g) = g else {
                 issues.missing_guidance.push((e.index, k, at));
                 ep.complete = false;
                 break;

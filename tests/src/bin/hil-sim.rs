@@ -77,8 +77,8 @@ fn main() -> anyhow::Result<()> {
             std::fs::create_dir_all(&dir)?;
             let blob = hil::make_policy(seed);
             std::fs::write(dir.join("policy.bin"), &blob)?;
-            let (rows, log) = hil::reference_episode(&blob, hil::participant(seed), scenario, seed, max_steps)?;
-            let (again, _) = hil::reference_episode(
+            let (rows, log, hashes) = hil::reference_episode(&blob, hil::participant(seed), scenario, seed, max_steps)?;
+            let (again, _, _) = hil::reference_episode(
                 &blob,
                 hil::Replayed { log: log.clone(), present: true },
                 scenario,
@@ -87,6 +87,8 @@ fn main() -> anyhow::Result<()> {
             )?;
             anyhow::ensure!(again == rows, "replaying the logged steering in-process changed the episode");
             write_rows(&dir.join("expected.csv"), &rows)?;
+            let manifest = hil::manifest(&blob, scenario, seed, &rows, hashes);
+            std::fs::write(dir.join("manifest.toml"), toml::to_string(&manifest)?)?;
             std::fs::write(dir.join("steering.log"), hil::steering_log(&log, &interface)?)?;
             let human = rows.iter().filter(|r| r.intervention).count();
             println!("hil-sim: {} steps, {human} with I = 1, {} steering samples", rows.len(), log.len());
