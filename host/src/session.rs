@@ -297,6 +297,69 @@ impl HumanInput for Replayed {
     }
 }
 
+/// A live handwheel: STEERING samples published by `can-bridge` on
+/// `<prefix>/steering` (a real wheel on a CAN bus). The session then runs in
+/// real time: each reading waits until the wall clock reaches its simulated
+/// time, then takes the newest sample that passed E2E and whose angle the
+/// sensor vouches for (none yet: no reading, as with a silent sensor).
+pub struct LiveWheel {
+    _node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+    sub: iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, can_bridge::shm::SteeringSample, ()>,
+    start: std::time::Instant,
+    latest: Option<f32>,
+    /// Samples taken, and samples refused (E2E or validity).
+    pub counts: (u64, u64),
+}
+
+impl std::fmt::Debug for LiveWheel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LiveWheel").field("latest", &self.latest).field("counts", &self.counts).finish()
+    }
+}
+
+impl LiveWheel {
+    /// Subscribes to `<prefix>/steering`.
+    ///
+    /// # Errors
+    /// iceoryx2 failures.
+    pub fn new(prefix: &str) -> anyhow::Result<Self> {
+        let node = can_bridge::shm::node("hugdrl-session")?;
+        let name = can_bridge::shm::Names { prefix: prefix.into() }.of(can_bridge::shm::service::STEERING);
+        let sub = can_bridge::shm::open_pubsub::<can_bridge::shm::SteeringSample>(&node, &name)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow::anyhow!("subscribing to {name}: {e:?}"))?;
+        Ok(Self { _node: node, sub, start: std::time::Instant::now(), latest: None, counts: (0, 0) })
+    }
+}
+
+impl HumanInput for LiveWheel {
+    fn begin_episode(&mut self, _: u64, _: u64) {
+        self.start = std::time::Instant::now();
+        self.latest = None;
+    }
+    fn available(&self) -> bool {
+        true
+    }
+    fn handwheel(&mut self, _: &HumanView<'_>, t_us: u64) -> Option<HandwheelReading> {
+        let due = self.start + std::time::Duration::from_micros(t_us);
+        if let Some(wait) = due.checked_duration_since(std::time::Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        while let Ok(Some(s)) = self.sub.receive() {
+            let v = *s.payload();
+            let ok = v.e2e == can_bridge::shm::e2e_code::OK || v.e2e == can_bridge::shm::e2e_code::OK_SOME_LOST;
+            if ok && v.angle_valid != 0 && v.angle_deg.is_finite() {
+                self.latest = Some(v.angle_deg);
+                self.counts.0 += 1;
+            } else {
+                self.counts.1 += 1;
+            }
+        }
+        self.latest.map(|angle_deg| HandwheelReading { angle_deg })
+    }
+}
+
 fn ts(us: u64) -> Timestamp {
     Timestamp { secs: us / 1_000_000, nanos: ((us % 1_000_000) * 1000) as u32, digits: 6 }
 }
@@ -346,19 +409,27 @@ pub struct RecordedStep {
     pub reward: f64,
 }
 
-/// Records `episodes` episodes of `blob` driving with `human` into `dir`.
+/// What a session drives.
+#[derive(Clone, Copy, Debug)]
+pub struct SessionPlan {
+    /// Built-in scenario.
+    pub scenario: usize,
+    /// Seed of the episodes' spawns.
+    pub seed: u64,
+    /// Episodes.
+    pub episodes: u64,
+    /// Simulator settings (control rate, reward).
+    pub sim: SimConfig,
+    /// Steps after which an episode is stopped.
+    pub max_steps: u32,
+}
+
+/// Records the plan's episodes of `blob` driving with `human` into `dir`.
 ///
 /// # Errors
 /// Invalid blob, simulator failure, I/O.
-pub fn record<H: HumanInput>(
-    dir: &Path,
-    blob: &[u8],
-    human: H,
-    scenario: usize,
-    seed: u64,
-    episodes: u64,
-    sim: SimConfig,
-) -> anyhow::Result<Manifest> {
+pub fn record<H: HumanInput>(dir: &Path, blob: &[u8], human: H, plan: &SessionPlan) -> anyhow::Result<Manifest> {
+    let SessionPlan { scenario, seed, episodes, sim, max_steps } = *plan;
     let policy = Policy::<'_, SCRATCH>::from_bytes(blob).map_err(|e| anyhow::anyhow!("policy blob: {e}"))?;
     anyhow::ensure!(policy.input_len() == OBS_DIM, "sessions record the compact policy (27 inputs)");
     let mut scratch = Box::new(Scratch::new());
@@ -394,7 +465,7 @@ pub fn record<H: HumanInput>(
         let mut reward = 0.0;
         let mut steps = 0;
         let mut outcome = String::from("TimeLimit");
-        for k in 0..u32::MAX {
+        for k in 0..max_steps.max(1) {
             let obs = wire_observation(guided.env(), k)?;
             hashes.push(format!("{:016x}", state_hash(obs.features())));
             let of: FdFrameBuf = obs.to_frame(&mut p_obs).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -422,6 +493,9 @@ pub fn record<H: HumanInput>(
             if s.step.terminated || s.step.truncated {
                 outcome = format!("{:?}", s.step.info.outcome.unwrap_or(crate::sim::Outcome::TimeLimit));
                 break;
+            }
+            if k + 1 == max_steps {
+                outcome = "Stopped".into();
             }
         }
         for (at, f) in steering_frames(&guided.human().log, start_us, ids.steering, &mut p_steer)? {

@@ -18,6 +18,10 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
+fn plan(seed: u64, episodes: u64, max_steps: u32) -> host::session::SessionPlan {
+    host::session::SessionPlan { scenario: 0, seed, episodes, sim: sim(), max_steps }
+}
+
 fn sim() -> SimConfig {
     SimConfig { reward: training_reward(), ..SimConfig::default() }
 }
@@ -38,7 +42,7 @@ fn fixture() -> &'static (PathBuf, PathBuf) {
             3,
         );
         let session = dir.join("session");
-        host::session::record(&session, &blob, person, 0, 9, 2, sim()).expect("session");
+        host::session::record(&session, &blob, person, &plan(9, 2, u32::MAX)).expect("session");
         (dir.join("checkpoint.bin"), session)
     })
 }
@@ -149,4 +153,48 @@ fn a_log_that_cannot_be_aligned_says_where() {
     let e = rebuild(&dir, sim(), Observation::Compact, &norm).expect_err("no GUIDANCE at all");
     let s = format!("{e:#}");
     assert!(s.contains("no step could be aligned") && s.contains("1700000000"), "{s}");
+}
+
+#[test]
+fn a_live_wheel_over_shared_memory_drives_a_real_time_session() {
+    use can_bridge::shm::{self, e2e_code, service, SteeringSample};
+    let (base, _) = fixture();
+    let blob = std::fs::read(base.with_file_name("policy.hgdl")).expect("blob");
+    let prefix = format!("hugdrl-live-{}", std::process::id());
+    let wheel = host::session::LiveWheel::new(&prefix).expect("subscribe");
+    // A wheel on the bus, as can-bridge publishes it: 100 Hz, a slow sweep.
+    let p2 = prefix.clone();
+    let feeder = std::thread::spawn(move || {
+        let node = shm::node("test-wheel").expect("node");
+        let publ = shm::open_pubsub::<SteeringSample>(&node, &shm::Names { prefix: p2 }.of(service::STEERING))
+            .expect("service")
+            .publisher_builder()
+            .create()
+            .expect("publisher");
+        for i in 0..200_u32 {
+            let bad = i % 50 == 7;
+            let s = SteeringSample {
+                angle_deg: (i as f32 * 0.5).min(40.0),
+                angle_valid: 1,
+                e2e: if bad { e2e_code::WRONG_CRC } else { e2e_code::OK },
+                ..SteeringSample::default()
+            };
+            let _ = publ.send_copy(s);
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+    });
+    let dir = tmp("live");
+    let t0 = std::time::Instant::now();
+    let m = host::session::record(&dir, &blob, wheel, &plan(2, 1, 30)).expect("live session");
+    let took = t0.elapsed();
+    feeder.join().expect("feeder");
+    assert_eq!(m.episodes[0].steps, 30);
+    assert!(took >= std::time::Duration::from_millis(1400), "30 steps at 20 Hz run in real time: {took:?}");
+    // The log carries the wheel's angles (0.5° steps), and the session rebuilds.
+    let log = std::fs::read_to_string(dir.join("session.log")).expect("log");
+    assert!(log.lines().filter(|l| l.contains(" 0C1#")).count() > 100);
+    let norm = load_checkpoint(base).expect("base").norm;
+    let (_, eps, issues) = rebuild(&dir, sim(), Observation::Compact, &norm).expect("rebuild");
+    assert_eq!(eps[0].steps.len(), 30);
+    assert_eq!(issues.intervention_mismatches, vec![]);
 }

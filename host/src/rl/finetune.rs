@@ -179,6 +179,7 @@ fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> anyhow::Result
     let mut rx_o = Receiver::new(OBSERVATION.receiver_config());
     let mut rx_g = Receiver::new(GUIDANCE.receiver_config());
     let mut f = Frames::default();
+    let mut last_seen: [Option<u64>; 3] = [None; 3];
     for r in &recs {
         let (id, data) = match &r.frame {
             LogFrame::Data { id: CanId::Standard(id), data, .. }
@@ -199,6 +200,17 @@ fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> anyhow::Result
             continue;
         };
         use firmware_core::e2e::E2eStatus as S;
+        // A receiver that heard nothing for its time-out re-initialises (a
+        // new episode, a pause in the recording): the next frame starts a
+        // new sequence instead of counting as repeated or jumped.
+        let t = ts_us(r);
+        let slot = usize::from(id == m.frames.observation) + 2 * usize::from(id == m.frames.guidance);
+        let spec = [&STEERING, &OBSERVATION, &GUIDANCE][slot];
+        let timeout_us = u64::from(spec.timeout_cycles) * u64::from(spec.period_us);
+        if last_seen[slot].is_some_and(|l: u64| t.saturating_sub(l) > timeout_us) {
+            rx.reset();
+        }
+        last_seen[slot] = Some(t);
         let status = rx.check(Some(data));
         match status {
             S::Error(_) => {
@@ -216,7 +228,6 @@ fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> anyhow::Result
         // Frames whose CRC is good carry valid data even when their counter
         // restarts a sequence (the first after a gap); only STEERING's
         // sample clock needs to know which were in sequence.
-        let t = ts_us(r);
         let usable = status.is_usable();
         let counter = data.get(1).copied().unwrap_or(0) & 0x0F;
         let ok = if id == m.frames.steering {
@@ -289,7 +300,7 @@ pub fn rebuild(
             session::SteeringClock::LogTime => frames
                 .steering
                 .iter()
-                .filter(|s| s.t_us >= e.start_us && s.t_us < t_hi)
+                .filter(|s| s.t_us >= e.start_us && s.t_us <= e.start_us + (u64::from(e.steps) + 1) * period)
                 .map(|s| (s.t_us - e.start_us, s.angle_deg))
                 .collect(),
             session::SteeringClock::Counter => {

@@ -106,6 +106,17 @@ enum Command {
         /// A non-proficient participant.
         #[arg(long)]
         non_proficient: bool,
+        /// Who steers: `participant` (simulated) or `live` (a wheel on CAN:
+        /// STEERING samples from can-bridge on <prefix>/steering; the session
+        /// then runs in real time).
+        #[arg(long, default_value = "participant")]
+        human: String,
+        /// iceoryx2 service prefix of the bridge (`--human live`).
+        #[arg(long, default_value = "hugdrl")]
+        prefix: String,
+        /// Stop an episode after this many steps.
+        #[arg(long, default_value_t = u32::MAX)]
+        max_steps: u32,
     },
     /// Fine-tune a policy from a recorded session: rebuild the guided episodes
     /// from the CAN log, train on them with Hug-DRL, continue online without
@@ -331,16 +342,27 @@ impl RunArgs {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Session { policy, out, episodes, scenario, seed, non_proficient } => {
+        Command::Session { policy, out, episodes, scenario, seed, non_proficient, human, prefix, max_steps } => {
             let blob = std::fs::read(&policy).with_context(|| format!("reading {}", policy.display()))?;
-            let prof = if non_proficient { Proficiency::NonProficient } else { Proficiency::Proficient };
-            let person = SimulatedParticipant::new(
-                ParticipantParams::draw(prof, Qualification::Qualified, seed ^ 0x4855_4d41_4e00),
-                GuidanceMode::Continuous,
-                seed ^ 0x4855_4d41_4e00,
-            );
             let sim = SimConfig { reward: host::rl::train::training_reward(), ..SimConfig::default() };
-            let m = host::session::record(&out, &blob, person, scenario, seed, episodes, sim)?;
+            let plan = host::session::SessionPlan { scenario, seed, episodes, sim, max_steps };
+            let m = match human.as_str() {
+                "participant" => {
+                    let prof = if non_proficient { Proficiency::NonProficient } else { Proficiency::Proficient };
+                    let person = SimulatedParticipant::new(
+                        ParticipantParams::draw(prof, Qualification::Qualified, seed ^ 0x4855_4d41_4e00),
+                        GuidanceMode::Continuous,
+                        seed ^ 0x4855_4d41_4e00,
+                    );
+                    host::session::record(&out, &blob, person, &plan)?
+                }
+                "live" => {
+                    let wheel = host::session::LiveWheel::new(&prefix)?;
+                    println!("live wheel on {prefix}/steering: the session runs in real time");
+                    host::session::record(&out, &blob, wheel, &plan)?
+                }
+                other => bail!("--human {other:?}: expected participant or live"),
+            };
             for e in &m.episodes {
                 println!("episode {}: {} after {} steps, reward {:.1}", e.index, e.outcome, e.steps, e.reward);
             }
