@@ -107,7 +107,7 @@ enum Command {
         #[arg(long)]
         non_proficient: bool,
         /// Who steers: `participant` (simulated) or `live` (a wheel on CAN:
-        /// STEERING samples from can-bridge on <prefix>/steering; the session
+        /// STEERING samples from can-bridge on `PREFIX/steering`; the session
         /// then runs in real time).
         #[arg(long, default_value = "participant")]
         human: String,
