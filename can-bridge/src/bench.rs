@@ -56,18 +56,10 @@ where
     let (p1, p2) = (ping.clone(), pong.clone());
     let echo = std::thread::spawn(move || -> anyhow::Result<()> {
         let node = shm::node("bench-echo")?;
-        let sub =
-            shm::open_pubsub::<T>(&node, &p1)?.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        let publ =
-            shm::open_pubsub::<T>(&node, &p2)?.publisher_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        let ev_in = shm::open_event(&node, &format!("{p1}.ev"))?
-            .listener_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        let ev_out = shm::open_event(&node, &format!("{p2}.ev"))?
-            .notifier_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        let sub = shm::subscriber::<T>(&node, &p1)?;
+        let publ = shm::publisher::<T>(&node, &p2)?;
+        let ev_in = shm::listener(&node, &format!("{p1}.ev"))?;
+        let ev_out = shm::notifier(&node, &format!("{p2}.ev"))?;
         let _ = ready_tx.send(());
         let mut done = 0;
         while done < total {
@@ -87,18 +79,10 @@ where
         Ok(())
     });
     let node = shm::node("bench-ping")?;
-    let publ =
-        shm::open_pubsub::<T>(&node, &ping)?.publisher_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let sub =
-        shm::open_pubsub::<T>(&node, &pong)?.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let ev_out = shm::open_event(&node, &format!("{ping}.ev"))?
-        .notifier_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let ev_in = shm::open_event(&node, &format!("{pong}.ev"))?
-        .listener_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let publ = shm::publisher::<T>(&node, &ping)?;
+    let sub = shm::subscriber::<T>(&node, &pong)?;
+    let ev_out = shm::notifier(&node, &format!("{ping}.ev"))?;
+    let ev_in = shm::listener(&node, &format!("{pong}.ev"))?;
     ready_rx.recv_timeout(Duration::from_secs(10)).map_err(|_| anyhow::anyhow!("echo thread did not start"))?;
     // Both sides connected: iceoryx2 connects ports on the next send/receive.
     std::thread::sleep(Duration::from_millis(50));
@@ -169,22 +153,10 @@ pub fn atomic_hop(n: usize) -> Percentiles {
 pub fn bridge_rtt(prefix: &str, n: usize) -> anyhow::Result<Percentiles> {
     let node = shm::node("bench-rtt")?;
     let names = shm::Names { prefix: prefix.into() };
-    let publ = shm::open_pubsub::<RawFrame>(&node, &names.of(service::RAW_TX))?
-        .publisher_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let tx_ev = shm::open_event(&node, &names.of(service::TX_EVENT))?
-        .notifier_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let sub = shm::open_pubsub::<RawFrame>(&node, &names.of(service::RAW_RX))?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let rx_ev = shm::open_event(&node, &names.of(service::RX_EVENT))?
-        .listener_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let publ = shm::publisher::<RawFrame>(&node, &names.of(service::RAW_TX))?;
+    let tx_ev = shm::notifier(&node, &names.of(service::TX_EVENT))?;
+    let sub = shm::subscriber::<RawFrame>(&node, &names.of(service::RAW_RX))?;
+    let rx_ev = shm::listener(&node, &names.of(service::RX_EVENT))?;
     std::thread::sleep(Duration::from_millis(200));
     let mut rtts = Vec::with_capacity(n);
     for i in 0..n + 100 {

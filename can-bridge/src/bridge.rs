@@ -168,52 +168,28 @@ impl Bridge {
         let names = Names { prefix: cfg.service_prefix.clone() };
         let dec = |k| cfg.decode.contains(&k);
         let enc = |k| cfg.encode.contains(&k);
-        macro_rules! publisher {
-            ($on:expr, $t:ty, $name:expr) => {
+        // A port only where the configuration asks for it.
+        macro_rules! port {
+            ($on:expr, $make:ident, $t:ty, $name:expr) => {
                 if $on {
-                    Some(
-                        shm::open_pubsub::<$t>(&node, &names.of($name))?
-                            .publisher_builder()
-                            .create()
-                            .map_err(|e| anyhow::anyhow!("publisher {}: {e:?}", $name))?,
-                    )
-                } else {
-                    None
-                }
-            };
-        }
-        macro_rules! subscriber {
-            ($on:expr, $t:ty, $name:expr) => {
-                if $on {
-                    Some(
-                        shm::open_pubsub::<$t>(&node, &names.of($name))?
-                            .subscriber_builder()
-                            .create()
-                            .map_err(|e| anyhow::anyhow!("subscriber {}: {e:?}", $name))?,
-                    )
+                    Some(shm::$make::<$t>(&node, &names.of($name))?)
                 } else {
                     None
                 }
             };
         }
         let ports = Ports {
-            steering: publisher!(dec(MessageKind::Steering), SteeringSample, service::STEERING),
-            guidance: publisher!(dec(MessageKind::Guidance), GuidanceMsg, service::GUIDANCE),
-            policy_status: publisher!(dec(MessageKind::PolicyStatus), PolicyStatusMsg, service::POLICY_STATUS),
-            observation_rx: publisher!(dec(MessageKind::Observation), ObservationMsg, service::OBSERVATION_RX),
-            raw_rx: publisher!(cfg.raw_rx, RawFrame, service::RAW_RX),
-            observation_tx: subscriber!(enc(MessageKind::Observation), ObservationMsg, service::OBSERVATION),
-            steering_tx: subscriber!(enc(MessageKind::Steering), SteeringSample, service::STEERING_TX),
-            guidance_tx: subscriber!(enc(MessageKind::Guidance), GuidanceMsg, service::GUIDANCE_TX),
-            raw_tx: subscriber!(cfg.raw_tx, RawFrame, service::RAW_TX),
-            rx_event: shm::open_event(&node, &names.of(service::RX_EVENT))?
-                .notifier_builder()
-                .create()
-                .map_err(|e| anyhow::anyhow!("rx_event notifier: {e:?}"))?,
-            tx_event: shm::open_event(&node, &names.of(service::TX_EVENT))?
-                .listener_builder()
-                .create()
-                .map_err(|e| anyhow::anyhow!("tx_event listener: {e:?}"))?,
+            steering: port!(dec(MessageKind::Steering), publisher, SteeringSample, service::STEERING),
+            guidance: port!(dec(MessageKind::Guidance), publisher, GuidanceMsg, service::GUIDANCE),
+            policy_status: port!(dec(MessageKind::PolicyStatus), publisher, PolicyStatusMsg, service::POLICY_STATUS),
+            observation_rx: port!(dec(MessageKind::Observation), publisher, ObservationMsg, service::OBSERVATION_RX),
+            raw_rx: port!(cfg.raw_rx, publisher, RawFrame, service::RAW_RX),
+            observation_tx: port!(enc(MessageKind::Observation), subscriber, ObservationMsg, service::OBSERVATION),
+            steering_tx: port!(enc(MessageKind::Steering), subscriber, SteeringSample, service::STEERING_TX),
+            guidance_tx: port!(enc(MessageKind::Guidance), subscriber, GuidanceMsg, service::GUIDANCE_TX),
+            raw_tx: port!(cfg.raw_tx, subscriber, RawFrame, service::RAW_TX),
+            rx_event: shm::notifier(&node, &names.of(service::RX_EVENT))?,
+            tx_event: shm::listener(&node, &names.of(service::TX_EVENT))?,
         };
         let recorder = match &cfg.record {
             Some(r) => Some(

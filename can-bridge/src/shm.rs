@@ -283,6 +283,56 @@ pub fn open_event(
         .map_err(|e| anyhow::anyhow!("iceoryx2 event service {name}: {e:?}"))
 }
 
+/// A publisher on the publish-subscribe service `name` ([`open_pubsub`]).
+///
+/// # Errors
+/// iceoryx2's, with the service name.
+pub fn publisher<P: std::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> anyhow::Result<iceoryx2::port::publisher::Publisher<ipc::Service, P, ()>> {
+    open_pubsub::<P>(node, name)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("publisher on {name}: {e:?}"))
+}
+
+/// A subscriber on the publish-subscribe service `name` ([`open_pubsub`]).
+///
+/// # Errors
+/// iceoryx2's, with the service name.
+pub fn subscriber<P: std::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> anyhow::Result<iceoryx2::port::subscriber::Subscriber<ipc::Service, P, ()>> {
+    open_pubsub::<P>(node, name)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("subscriber on {name}: {e:?}"))
+}
+
+/// A notifier on the event service `name` ([`open_event`]).
+///
+/// # Errors
+/// iceoryx2's, with the service name.
+pub fn notifier(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> anyhow::Result<iceoryx2::port::notifier::Notifier<ipc::Service>> {
+    open_event(node, name)?.notifier_builder().create().map_err(|e| anyhow::anyhow!("notifier on {name}: {e:?}"))
+}
+
+/// A listener on the event service `name` ([`open_event`]).
+///
+/// # Errors
+/// iceoryx2's, with the service name.
+pub fn listener(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> anyhow::Result<iceoryx2::port::listener::Listener<ipc::Service>> {
+    open_event(node, name)?.listener_builder().create().map_err(|e| anyhow::anyhow!("listener on {name}: {e:?}"))
+}
+
 /// Removes the shared-memory resources of iceoryx2 nodes whose process died
 /// (a crashed peer), so that services can be opened again. Returns how many
 /// dead nodes were cleaned.

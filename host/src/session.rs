@@ -325,10 +325,7 @@ impl LiveWheel {
     pub fn new(prefix: &str) -> anyhow::Result<Self> {
         let node = can_bridge::shm::node("hugdrl-session")?;
         let name = can_bridge::shm::Names { prefix: prefix.into() }.of(can_bridge::shm::service::STEERING);
-        let sub = can_bridge::shm::open_pubsub::<can_bridge::shm::SteeringSample>(&node, &name)?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| anyhow::anyhow!("subscribing to {name}: {e:?}"))?;
+        let sub = can_bridge::shm::subscriber::<can_bridge::shm::SteeringSample>(&node, &name)?;
         Ok(Self { _node: node, sub, start: std::time::Instant::now(), latest: None, counts: (0, 0) })
     }
 }
@@ -364,7 +361,8 @@ fn ts(us: u64) -> Timestamp {
     Timestamp { secs: us / 1_000_000, nanos: ((us % 1_000_000) * 1000) as u32, digits: 6 }
 }
 
-fn line(out: &mut String, iface: &str, us: u64, frame: LogFrame) {
+/// Appends one `candump -L` line for `frame` on `iface` at log time `us` (µs).
+pub fn write_line(out: &mut String, iface: &str, us: u64, frame: LogFrame) {
     let rec = Record { timestamp: ts(us), interface: iface.into(), frame, direction: None };
     let _ = writeln!(out, "{}", format_record(&rec));
 }
@@ -503,7 +501,7 @@ pub fn record<H: HumanInput>(dir: &Path, blob: &[u8], human: H, plan: &SessionPl
         }
         frames.sort_by_key(|f| (f.0, f.1));
         for (t, _, f) in frames {
-            line(&mut log, iface, t, f);
+            write_line(&mut log, iface, t, f);
         }
         manifest.episodes.push(EpisodeManifest {
             index: e,

@@ -14,7 +14,6 @@
 //! must equal the reference step for step.
 
 use anyhow::Context as _;
-use can_bridge::candump::{format_record, Record, Timestamp};
 use can_bridge::shm::{self, e2e_code, service, GuidanceMsg, ObservationMsg};
 use firmware_core::e2e::Protector;
 use firmware_core::policy::{Policy, Scratch};
@@ -29,7 +28,6 @@ use host::policy::{calibration_set, quantize, FloatNet, ObsKind};
 pub use host::session::{wire_guidance, wire_observation, Recorded, Replayed};
 use host::sim::scenario::Scenario;
 use host::sim::{Env, SimConfig};
-use std::fmt::Write as _;
 use std::time::{Duration, Instant};
 
 /// One control step as both sides see it.
@@ -241,13 +239,7 @@ pub fn steering_log(samples: &[(u64, f32)], iface: &str) -> anyhow::Result<Strin
     let mut prot = Protector::new(STEERING.data_ids);
     let mut out = String::new();
     for (us, frame) in host::session::steering_frames(samples, LOG_EPOCH_S * 1_000_000, STEERING.id, &mut prot)? {
-        let rec = Record {
-            timestamp: Timestamp { secs: us / 1_000_000, nanos: ((us % 1_000_000) * 1000) as u32, digits: 6 },
-            interface: iface.into(),
-            frame,
-            direction: None,
-        };
-        let _ = writeln!(out, "{}", format_record(&rec));
+        host::session::write_line(&mut out, iface, us, frame);
     }
     Ok(out)
 }
@@ -268,22 +260,10 @@ pub fn closed_loop_episode(
 ) -> anyhow::Result<(Vec<StepRow>, u64)> {
     let node = shm::node("hil-sim")?;
     let names = shm::Names { prefix: prefix.into() };
-    let obs_pub = shm::open_pubsub::<ObservationMsg>(&node, &names.of(service::OBSERVATION))?
-        .publisher_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let tx_event = shm::open_event(&node, &names.of(service::TX_EVENT))?
-        .notifier_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let guid_sub = shm::open_pubsub::<GuidanceMsg>(&node, &names.of(service::GUIDANCE))?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let rx_event = shm::open_event(&node, &names.of(service::RX_EVENT))?
-        .listener_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let obs_pub = shm::publisher::<ObservationMsg>(&node, &names.of(service::OBSERVATION))?;
+    let tx_event = shm::notifier(&node, &names.of(service::TX_EVENT))?;
+    let guid_sub = shm::subscriber::<GuidanceMsg>(&node, &names.of(service::GUIDANCE))?;
+    let rx_event = shm::listener(&node, &names.of(service::RX_EVENT))?;
     let mut env = make_env(scenario)?;
     env.reset(seed);
     let mut rows = Vec::new();

@@ -158,14 +158,8 @@ fn main() -> anyhow::Result<()> {
             let stats = if to_shm {
                 let node = shm::node("can-replay")?;
                 let names = shm::Names { prefix };
-                let publisher = shm::open_pubsub::<shm::RawFrame>(&node, &names.of(shm::service::RAW_TX))?
-                    .publisher_builder()
-                    .create()
-                    .map_err(|e| anyhow::anyhow!("publisher: {e:?}"))?;
-                let notifier = shm::open_event(&node, &names.of(shm::service::TX_EVENT))?
-                    .notifier_builder()
-                    .create()
-                    .map_err(|e| anyhow::anyhow!("notifier: {e:?}"))?;
+                let publisher = shm::publisher::<shm::RawFrame>(&node, &names.of(shm::service::RAW_TX))?;
+                let notifier = shm::notifier(&node, &names.of(shm::service::TX_EVENT))?;
                 replay(file, &cfg, |_, f| {
                     let ok = publisher.send_copy(*f).is_ok();
                     let _ = notifier.notify();

@@ -20,29 +20,35 @@ struct Cli {
     cmd: Cmd,
 }
 
+/// The episode both sides drive (they must agree).
+#[derive(clap::Args, Debug, Clone, Copy)]
+struct Episode {
+    /// Spawn and participant seed.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Built-in scenario.
+    #[arg(long, default_value_t = 0)]
+    scenario: usize,
+    /// Steps at most.
+    #[arg(long, default_value_t = 200)]
+    max_steps: u32,
+}
+
 #[derive(Subcommand, Debug)]
 enum Cmd {
     /// Write policy.bin, expected.csv and steering.log into DIR.
     Prepare {
         dir: PathBuf,
-        #[arg(long, default_value_t = 7)]
-        seed: u64,
-        #[arg(long, default_value_t = 0)]
-        scenario: usize,
-        #[arg(long, default_value_t = 200)]
-        max_steps: u32,
+        #[command(flatten)]
+        episode: Episode,
         #[arg(long, default_value = "vcan0")]
         interface: String,
     },
     /// Run the closed loop; writes DIR/closed_loop.csv.
     Run {
         dir: PathBuf,
-        #[arg(long, default_value_t = 7)]
-        seed: u64,
-        #[arg(long, default_value_t = 0)]
-        scenario: usize,
-        #[arg(long, default_value_t = 200)]
-        max_steps: u32,
+        #[command(flatten)]
+        episode: Episode,
         #[arg(long, default_value = "hugdrl")]
         prefix: String,
         /// Re-send an observation after this long without a usable GUIDANCE, ms.
@@ -73,7 +79,7 @@ fn write_rows(path: &std::path::Path, rows: &[StepRow]) -> anyhow::Result<()> {
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().cmd {
-        Cmd::Prepare { dir, seed, scenario, max_steps, interface } => {
+        Cmd::Prepare { dir, episode: Episode { seed, scenario, max_steps }, interface } => {
             std::fs::create_dir_all(&dir)?;
             let blob = hil::make_policy(seed);
             std::fs::write(dir.join("policy.bin"), &blob)?;
@@ -94,7 +100,7 @@ fn main() -> anyhow::Result<()> {
             println!("hil-sim: {} steps, {human} with I = 1, {} steering samples", rows.len(), log.len());
             Ok(())
         }
-        Cmd::Run { dir, seed, scenario, max_steps, prefix, retry_ms, timeout_ms } => {
+        Cmd::Run { dir, episode: Episode { seed, scenario, max_steps }, prefix, retry_ms, timeout_ms } => {
             let (rows, resent) = hil::closed_loop_episode(
                 &prefix,
                 scenario,
