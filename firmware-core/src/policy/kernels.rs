@@ -28,6 +28,43 @@ fn le_i32(b: &[u8], i: usize) -> i32 {
     }
 }
 
+/// One output channel's requantisation parameters.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Channel {
+    /// int32 bias.
+    pub bias: i32,
+    /// Q31 multiplier.
+    pub multiplier: i32,
+    /// Power-of-two shift.
+    pub shift: i8,
+}
+
+impl<'a> Requant<'a> {
+    /// The channels' parameters in order (read sequentially, without an
+    /// index per channel).
+    pub fn channels(&self) -> impl Iterator<Item = Channel> + 'a {
+        let (b, _) = self.bias.as_chunks::<4>();
+        let (m, _) = self.multiplier.as_chunks::<4>();
+        b.iter().zip(m).zip(self.shift).map(|((b, m), &s)| Channel {
+            bias: i32::from_le_bytes(*b),
+            multiplier: i32::from_le_bytes(*m),
+            shift: s.cast_signed(),
+        })
+    }
+
+    /// The int8 output of a channel for the accumulator (without bias),
+    /// with [`super::quant::requantize`] (the blocked plan's path).
+    #[must_use]
+    #[inline(always)]
+    pub fn apply(&self, c: Channel, acc_without_bias: i32) -> i8 {
+        let acc = acc_without_bias.wrapping_add(c.bias);
+        let v = super::quant::requantize(acc, c.multiplier, c.shift).saturating_add(i32::from(self.out_zp));
+        let lo = if self.relu { i32::from(self.out_zp) } else { -128 };
+        // In −128..=127 after the clamp.
+        i8::try_from(v.clamp(lo, 127)).unwrap_or(0)
+    }
+}
+
 impl Requant<'_> {
     /// bias of channel `o`.
     #[must_use]
@@ -49,12 +86,15 @@ impl Requant<'_> {
     }
 }
 
-/// Which multiply-accumulate kernel runs.
+/// Which plan inference runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Kernel {
-    /// Plain Rust, any target.
+    /// The layer-by-layer TFLite reference kernels in plain Rust.
     Portable,
-    /// SMLAD/SXTB16 on ARMv7E-M (falls back to `Portable` elsewhere).
+    /// The blocked plan ([`super::fast`]): dual 16-bit SMLAD micro-kernels,
+    /// convolution fused with the 2×2 pooling after it. On ARMv7E-M the
+    /// micro-kernels are DSP instructions; on other targets exact Rust
+    /// emulations of them (so the host can check the plan, slowly).
     Dsp,
 }
 
@@ -62,7 +102,8 @@ impl Kernel {
     /// The fastest kernel this build has.
     pub const DEFAULT: Self = if cfg!(hugdrl_dsp) { Self::Dsp } else { Self::Portable };
 
-    /// Whether this build really has the kernel (the DSP one only on ARMv7E-M).
+    /// Whether this build runs the kernel natively (the DSP one only on
+    /// ARMv7E-M; elsewhere it is emulated).
     #[must_use]
     pub const fn available(self) -> bool {
         match self {
@@ -70,18 +111,6 @@ impl Kernel {
             Self::Dsp => cfg!(hugdrl_dsp),
         }
     }
-}
-
-/// Σ w·(x − zp) with the chosen kernel.
-#[must_use]
-#[inline]
-pub fn dot_with(kernel: Kernel, w: &[u8], x: &[i8], in_zp: i8) -> i32 {
-    #[cfg(hugdrl_dsp)]
-    if kernel == Kernel::Dsp {
-        return super::dsp::dot(w, x, in_zp);
-    }
-    let _ = kernel;
-    dot(w, x, in_zp)
 }
 
 /// Σ w·(x − zp) over two equal-length int8 vectors, computed as
@@ -98,41 +127,10 @@ pub fn dot(w: &[u8], x: &[i8], in_zp: i8) -> i32 {
     acc.wrapping_sub(i32::from(in_zp).wrapping_mul(sum_w))
 }
 
-/// Fully connected layer.
-pub fn dense(
-    kernel: Kernel,
-    x: &[i8],
-    in_zp: i8,
-    in_features: usize,
-    weights: &[u8],
-    rq: &Requant<'_>,
-    out: &mut [i8],
-) {
-    let rows = weights.chunks_exact(in_features.max(1));
-    #[cfg(hugdrl_dsp)]
-    if kernel == Kernel::Dsp {
-        // Two rows at a time share the input's sign extension.
-        let mut o = 0_usize;
-        let mut rows = rows;
-        for block in out.chunks_mut(2) {
-            if block.len() == 2 {
-                let (Some(r0), Some(r1)) = (rows.next(), rows.next()) else { return };
-                let acc = super::dsp::dot2([r0, r1], x, in_zp);
-                for (k, (y, a)) in block.iter_mut().zip(acc).enumerate() {
-                    *y = rq.output(o.saturating_add(k), a);
-                }
-            } else {
-                for (k, y) in block.iter_mut().enumerate() {
-                    let Some(r) = rows.next() else { return };
-                    *y = rq.output(o.saturating_add(k), super::dsp::dot(r, x, in_zp));
-                }
-            }
-            o = o.saturating_add(2);
-        }
-        return;
-    }
-    for (o, (row, y)) in rows.zip(out.iter_mut()).enumerate() {
-        *y = rq.output(o, dot_with(kernel, row, x, in_zp));
+/// Fully connected layer (TFLite `FullyConnected` reference).
+pub fn dense(x: &[i8], in_zp: i8, in_features: usize, weights: &[u8], rq: &Requant<'_>, out: &mut [i8]) {
+    for (o, (row, y)) in weights.chunks_exact(in_features.max(1)).zip(out.iter_mut()).enumerate() {
+        *y = rq.output(o, dot(row, x, in_zp));
     }
 }
 
@@ -180,9 +178,9 @@ pub const MAX_PATCH: usize = 1024;
 ///
 /// Each output pixel's input patch (k rows of k·C_in contiguous HWC values)
 /// is gathered into a contiguous buffer in the weights' OHWI order; the
-/// pixel's channels are then one fully connected layer over the patch, so the
-/// convolution runs on the same (blocked) dot-product kernels as Dense.
-pub fn conv2d(kernel: Kernel, x: &[i8], in_zp: i8, g: &ConvGeom, weights: &[u8], rq: &Requant<'_>, out: &mut [i8]) {
+/// pixel's channels are then one fully connected layer over the patch
+/// (TFLite `ConvPerChannel` computes the same sums).
+pub fn conv2d(x: &[i8], in_zp: i8, g: &ConvGeom, weights: &[u8], rq: &Requant<'_>, out: &mut [i8]) {
     let (input, out_channels, k) = (g.input, g.out_channels, g.kernel);
     let oh = input.h.saturating_sub(k).saturating_add(1);
     let ow = input.w.saturating_sub(k).saturating_add(1);
@@ -201,7 +199,7 @@ pub fn conv2d(kernel: Kernel, x: &[i8], in_zp: i8, g: &ConvGeom, weights: &[u8],
                 }
             }
             if let Some(px) = pixels.next() {
-                dense(kernel, patch, in_zp, filter_len, weights, rq, px);
+                dense(patch, in_zp, filter_len, weights, rq, px);
             }
         }
     }

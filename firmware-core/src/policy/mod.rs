@@ -22,29 +22,32 @@
 //! * No allocation: the caller owns a [`Scratch<N>`] (two `N`-byte
 //!   activation buffers). Weights are read in place from the blob.
 
-#[cfg(hugdrl_dsp)]
-mod dsp;
+pub mod fast;
 pub mod format;
 pub mod kernels;
 pub mod quant;
+pub mod simd;
 
 use crate::crc::crc32;
 use format::{Layer, Model, ModelKind, Provenance, FORMAT_VERSION, MAGIC, MAX_LAYERS};
 pub use kernels::Kernel;
 use kernels::{Requant, Shape};
 
-/// Activation buffers for inference: two of `N` bytes (ping-pong).
+/// Buffers for inference: two activation buffers of `N` bytes (ping-pong)
+/// and the blocked plan's [`fast::WORK_WORDS`] words of 16-bit-pair work
+/// space (word-aligned).
 #[derive(Clone, Debug)]
 pub struct Scratch<const N: usize> {
     a: [i8; N],
     b: [i8; N],
+    work: [u32; fast::WORK_WORDS],
 }
 
 impl<const N: usize> Scratch<N> {
     /// Zeroed buffers.
     #[must_use]
     pub const fn new() -> Self {
-        Self { a: [0; N], b: [0; N] }
+        Self { a: [0; N], b: [0; N], work: [0; fast::WORK_WORDS] }
     }
 }
 
@@ -193,6 +196,21 @@ fn check_requant(index: usize, out: usize, bias: &[u8], mult: &[u8], shift: &[u8
         }
     }
     Ok(())
+}
+
+/// `roundf` (half away from zero) of `v` as a saturated i32: truncation by
+/// the FPU's conversion, then the exact remainder decides (cheaper than
+/// libm's `roundf` on an M4F; the same result).
+#[inline]
+fn round_half_away(v: f32) -> i32 {
+    // The cast truncates toward zero, saturating outside the i32 range (one
+    // VCVT); the remainder is exact below 2^24, and above it v is an
+    // integer and the remainder 0 (or, beyond i32, large and saturated).
+    #[allow(clippy::cast_possible_truncation)]
+    let t = v as i32;
+    #[allow(clippy::cast_precision_loss)]
+    let r = v - t as f32;
+    t.saturating_add(i32::from(r >= 0.5)).saturating_sub(i32::from(r <= -0.5))
 }
 
 /// Largest accumulator magnitude allowed: 2^31 / (127·255) terms keep i32 exact.
@@ -382,15 +400,26 @@ impl<'a, const N: usize> Policy<'a, N> {
             return Err(InputError::Length { expected: n, found: input.len() });
         }
         let inp = &self.model.input;
-        let norm = !inp.norm_scale.is_empty();
-        for (i, (&x, q)) in input.iter().zip(out.iter_mut()).enumerate() {
-            if !x.is_finite() {
-                return Err(InputError::NonFinite { index: i });
+        let zp = i32::from(inp.quant.zero_point);
+        let inv = self.inv_in_scale;
+        // round(xn / scale) + zp clamped to int8.
+        let q8 = |xn: f32| i8::try_from(round_half_away(xn * inv).saturating_add(zp).clamp(-128, 127)).unwrap_or(0);
+        if inp.norm_scale.is_empty() {
+            for (i, (&x, q)) in input.iter().zip(out.iter_mut()).enumerate() {
+                if !x.is_finite() {
+                    return Err(InputError::NonFinite { index: i });
+                }
+                *q = q8(x);
             }
-            let xn = if norm { (x - f32_at(inp.norm_offset, i)) * f32_at(inp.norm_scale, i) } else { x };
-            let v = libm::roundf(xn * self.inv_in_scale) + f32::from(inp.quant.zero_point);
-            // Clamped to the int8 range (and NaN cannot reach here).
-            *q = v.clamp(-128.0, 127.0) as i8;
+        } else {
+            let (offs, _) = inp.norm_offset.as_chunks::<4>();
+            let (scales, _) = inp.norm_scale.as_chunks::<4>();
+            for (i, (((&x, q), o), s)) in input.iter().zip(out.iter_mut()).zip(offs).zip(scales).enumerate() {
+                if !x.is_finite() {
+                    return Err(InputError::NonFinite { index: i });
+                }
+                *q = q8((x - f32::from_le_bytes(*o)) * f32::from_le_bytes(*s));
+            }
         }
         Ok(())
     }
@@ -428,24 +457,51 @@ impl<'a, const N: usize> Policy<'a, N> {
 
     fn run(&self, scratch: &mut Scratch<N>, kernel: Kernel) -> Inference {
         let mut src_is_a = true;
-        for (index, layer) in self.model.layers.iter().enumerate() {
+        let blocked = kernel == Kernel::Dsp;
+        let mut layers = self.model.layers.iter().enumerate().peekable();
+        while let Some((index, layer)) = layers.next() {
             let input = self.shapes.get(index).copied().unwrap_or_default();
-            let output = self.shapes.get(index.saturating_add(1)).copied().unwrap_or_default();
             let in_zp = self.zps.get(index).copied().unwrap_or(0);
-            let (src, dst) =
-                if src_is_a { (&scratch.a[..], &mut scratch.b[..]) } else { (&scratch.b[..], &mut scratch.a[..]) };
+            let Scratch { a, b, work } = scratch;
+            let (src, dst) = if src_is_a { (&a[..], &mut b[..]) } else { (&b[..], &mut a[..]) };
             let x = src.get(..input.len()).unwrap_or(&[]);
-            let y = dst.get_mut(..output.len()).unwrap_or(&mut []);
+            let out_len = self.shapes.get(index.saturating_add(1)).map_or(0, Shape::len);
+            // A convolution fused with the 2×2 pooling after it writes the
+            // pooled tensor (the next layer's input) and skips the pooling.
+            let pool_next = matches!(layers.peek(), Some((_, Layer::MaxPool2d { size: 2 })));
+            if let (
+                true,
+                Layer::Conv2d { out_channels, kernel: k, weights, bias, multiplier, shift, output: q, relu },
+            ) = (blocked && pool_next, *layer)
+            {
+                let rq = Requant { bias, multiplier, shift, out_zp: q.zero_point, relu };
+                let geom = kernels::ConvGeom { input, out_channels: usize::from(out_channels), kernel: usize::from(k) };
+                if fast::conv_pool2(x, in_zp, &geom, weights, &rq, work, dst) {
+                    layers.next();
+                    src_is_a = !src_is_a;
+                    continue;
+                }
+            }
+            let y = dst.get_mut(..out_len).unwrap_or(&mut []);
             match *layer {
                 Layer::Dense { in_features, weights, bias, multiplier, shift, output: q, relu, .. } => {
                     let rq = Requant { bias, multiplier, shift, out_zp: q.zero_point, relu };
-                    kernels::dense(kernel, x, in_zp, usize::from(in_features), weights, &rq, y);
+                    let n = usize::from(in_features);
+                    if blocked {
+                        fast::dense(x, in_zp, n, weights, &rq, work, y);
+                    } else {
+                        kernels::dense(x, in_zp, n, weights, &rq, y);
+                    }
                 }
                 Layer::Conv2d { out_channels, kernel: k, weights, bias, multiplier, shift, output: q, relu } => {
                     let rq = Requant { bias, multiplier, shift, out_zp: q.zero_point, relu };
                     let geom =
                         kernels::ConvGeom { input, out_channels: usize::from(out_channels), kernel: usize::from(k) };
-                    kernels::conv2d(kernel, x, in_zp, &geom, weights, &rq, y);
+                    if blocked {
+                        fast::conv2d(x, in_zp, &geom, weights, &rq, work, y);
+                    } else {
+                        kernels::conv2d(x, in_zp, &geom, weights, &rq, y);
+                    }
                 }
                 Layer::MaxPool2d { size } => kernels::max_pool(x, input, usize::from(size), y),
                 Layer::Flatten => {

@@ -24,23 +24,27 @@
 //! overflowing for shift > 0 — saturates here.
 
 /// gemmlowp `SaturatingRoundingDoublingHighMul`.
+///
+/// gemmlowp adds a nudge of 2³⁰ (product ≥ 0) or 1 − 2³⁰ (product < 0) and
+/// divides by 2³¹ truncating toward zero. For a negative product that is
+/// ⌈(ab + 1 − 2³⁰)/2³¹⌉ = ⌊(ab + 2³⁰)/2³¹⌋, the same expression as for a
+/// non-negative one, so one multiply, one add and one arithmetic shift give
+/// it exactly (the property test checks it against the division).
 #[must_use]
+#[inline]
 pub fn saturating_rounding_doubling_high_mul(a: i32, b: i32) -> i32 {
     if a == i32::MIN && b == i32::MIN {
         return i32::MAX;
     }
-    let ab = i64::from(a).wrapping_mul(i64::from(b));
-    let nudge: i64 = if ab >= 0 { 1 << 30 } else { 1 - (1 << 30) };
-    // C++ divides by 2^31 truncating toward zero: an arithmetic shift after
-    // adding 2^31 − 1 to negative values (no 64-bit division on the ECU).
-    let x = ab.wrapping_add(nudge);
-    let q = x.wrapping_add((x >> 63) & ((1_i64 << 31) - 1)) >> 31;
-    i32::try_from(q).unwrap_or(if q > 0 { i32::MAX } else { i32::MIN })
+    let q = i64::from(a).wrapping_mul(i64::from(b)).wrapping_add(1 << 30) >> 31;
+    // |q| ≤ 2^31 − 1 except for MIN·MIN, handled above.
+    i32::try_from(q).unwrap_or(i32::MAX)
 }
 
 /// gemmlowp `RoundingDivideByPOT`: x / 2^exponent, rounded half away from
 /// zero; `exponent` in 0..=31.
 #[must_use]
+#[inline]
 pub fn rounding_divide_by_pot(x: i32, exponent: u32) -> i32 {
     let exponent = exponent.min(31);
     #[allow(clippy::cast_possible_truncation)] // exponent ≤ 31: the mask fits i32
@@ -52,11 +56,35 @@ pub fn rounding_divide_by_pot(x: i32, exponent: u32) -> i32 {
 
 /// TFLite `MultiplyByQuantizedMultiplier(acc, multiplier, shift)`.
 #[must_use]
+#[inline]
 pub fn multiply_by_quantized_multiplier(acc: i32, multiplier: i32, shift: i8) -> i32 {
     let left = u32::try_from(shift.max(0)).unwrap_or(0);
     let right = u32::from(shift.min(0).unsigned_abs());
     let shifted = acc.saturating_mul(1_i32.checked_shl(left).unwrap_or(i32::MAX));
     rounding_divide_by_pot(saturating_rounding_doubling_high_mul(shifted, multiplier), right)
+}
+
+/// [`multiply_by_quantized_multiplier`] for a validated multiplier (0 or
+/// in [2³⁰, 2³¹)), written for the M4: no MIN·MIN case (the multiplier
+/// cannot be i32::MIN), the high product as one 64-bit multiply-add and
+/// shift (its result always fits i32: |x·m + 2³⁰| < 2⁶²), the left shift
+/// only for shift > 0. The same value as the reference for every input (the
+/// property test compares them).
+#[must_use]
+#[inline(always)]
+pub fn requantize(acc: i32, multiplier: i32, shift: i8) -> i32 {
+    let x = if shift > 0 {
+        acc.saturating_mul(1_i32.checked_shl(u32::from(shift.unsigned_abs())).unwrap_or(i32::MAX))
+    } else {
+        acc
+    };
+    #[allow(clippy::cast_possible_truncation)] // fits, see above
+    let high = (i64::from(x).wrapping_mul(i64::from(multiplier)).wrapping_add(1 << 30) >> 31) as i32;
+    if shift < 0 {
+        rounding_divide_by_pot(high, u32::from(shift.unsigned_abs()))
+    } else {
+        high
+    }
 }
 
 /// Smallest valid non-zero Q31 multiplier (TFLite requires m ∈ [2³⁰, 2³¹)).
@@ -117,6 +145,16 @@ mod tests {
         assert_eq!(saturating_rounding_doubling_high_mul(-1, 1 << 30), 0);
         assert_eq!(saturating_rounding_doubling_high_mul(-5, 1 << 29), -1); // −1.25 → −1
         assert_eq!(saturating_rounding_doubling_high_mul(-7, 1 << 29), -2); // −1.75 → −2
+        let edges = [i32::MIN, i32::MIN + 1, -(1 << 30) - 1, -(1 << 30), -1, 0, 1, 1 << 30, i32::MAX - 1, i32::MAX];
+        for a in edges {
+            for b in edges {
+                let ab = i64::from(a) * i64::from(b);
+                let nudge: i64 = if ab >= 0 { 1 << 30 } else { 1 - (1 << 30) };
+                let want =
+                    if a == i32::MIN && b == i32::MIN { i32::MAX } else { ((ab + nudge) / (1_i64 << 31)) as i32 };
+                assert_eq!(saturating_rounding_doubling_high_mul(a, b), want, "{a}·{b}");
+            }
+        }
     }
 
     proptest::proptest! {
@@ -127,6 +165,44 @@ mod tests {
             let nudge: i64 = if ab >= 0 { 1 << 30 } else { 1 - (1 << 30) };
             let want = if a == i32::MIN && b == i32::MIN { i32::MAX } else { ((ab + nudge) / (1_i64 << 31)) as i32 };
             proptest::prop_assert_eq!(saturating_rounding_doubling_high_mul(a, b), want);
+        }
+    }
+
+    /// x / 2^e rounded half away from zero, in exact arithmetic.
+    fn exact_divide_by_pot(x: i32, e: u32) -> i32 {
+        let (x, d) = (i128::from(x), 1_i128 << e);
+        let q = (2 * x.abs() + d) / (2 * d); // |x|/d rounded half up
+        (if x < 0 { -q } else { q }) as i32
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn divide_by_pot_is_round_half_away(x: i32, e in 0_u32..=31) {
+            proptest::prop_assert_eq!(rounding_divide_by_pot(x, e), exact_divide_by_pot(x, e));
+        }
+
+        /// The fast path the blocked plan uses is the reference function.
+        #[test]
+        fn requantize_matches_the_reference(acc: i32, m in (1_i32 << 30)..=i32::MAX, shift in -31_i8..=30) {
+            proptest::prop_assert_eq!(requantize(acc, m, shift), multiply_by_quantized_multiplier(acc, m, shift));
+        }
+    }
+
+    #[test]
+    fn divide_by_pot_edges() {
+        for x in [i32::MIN, i32::MIN + 1, -1, 0, 1, i32::MAX - 1, i32::MAX] {
+            for e in 0..=31 {
+                assert_eq!(rounding_divide_by_pot(x, e), exact_divide_by_pot(x, e), "{x} >> {e}");
+            }
+            for m in [0, 1 << 30, i32::MAX] {
+                for shift in -31..=30 {
+                    assert_eq!(
+                        requantize(x, m, shift),
+                        multiply_by_quantized_multiplier(x, m, shift),
+                        "{x} {m} {shift}"
+                    );
+                }
+            }
         }
     }
 

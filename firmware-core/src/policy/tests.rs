@@ -259,3 +259,148 @@ fn documented_example_blob() {
         doc[start..end].lines().filter(|l| l.starts_with("    ")).map(|l| l.trim()).collect::<Vec<_>>().join(" ");
     assert_eq!(shown, hex, "docs/weights.md example differs from the encoder");
 }
+
+/// Owned arrays of one random layer.
+struct RandLayer {
+    w: Vec<u8>,
+    bias: Vec<u8>,
+    mult: Vec<u8>,
+    shift: Vec<u8>,
+}
+
+fn rand_layer(next: &mut impl FnMut() -> u32, weights: usize, out: usize, bias_range: i32, gain: f64) -> RandLayer {
+    let mut bias = Vec::new();
+    let mut mult = Vec::new();
+    let mut shift = Vec::new();
+    for _ in 0..out {
+        let b = (i64::from(next()) % (2 * i64::from(bias_range) + 1) - i64::from(bias_range)) as i32;
+        bias.push(b);
+        // Outputs of about ±gain for accumulators of about ±80·√fan-in·74.
+        let fan_in = (weights / out) as f64;
+        let real = (0.5 + f64::from(next() % 1000) / 1000.0) * gain / (fan_in.sqrt() * 80.0 * 74.0);
+        let (m, s) = quant::quantize_multiplier(real);
+        mult.push(m);
+        shift.push(s as u8);
+    }
+    // Zero-mean rows: a row's Σw times the inputs' mean would otherwise
+    // push every output to one end of the int8 range.
+    let n = weights / out;
+    let mut w = Vec::new();
+    for _ in 0..out {
+        let row: Vec<i32> = (0..n).map(|_| (next() % 201) as i32 - 100).collect();
+        let mean = row.iter().sum::<i32>() / n as i32;
+        w.extend(row.iter().map(|v| (v - mean).clamp(-127, 127) as i8 as u8));
+    }
+    RandLayer { w, bias: le32(&bias), mult: le32(&mult), shift }
+}
+
+/// The blocked plan (fused convolution + pooling, SMLAD micro-kernels,
+/// emulated off ARM) gives the reference kernels' outputs bit for bit, on
+/// shapes that exercise every path: a C_in = 1 filter whose rows are not
+/// whole groups (the gather path), one whose rows are (the direct path),
+/// odd spatial sizes the pooling floors, an unfused convolution, dense
+/// layers with a tail of 1–3 inputs and an odd number of rows, and a bias
+/// too large to fuse.
+#[test]
+fn blocked_plan_matches_the_reference_bit_for_bit() {
+    let mut rng = 0x9e37_79b9_u32;
+    let mut next = move || {
+        rng ^= rng << 13;
+        rng ^= rng >> 17;
+        rng ^= rng << 5;
+        rng
+    };
+    // (pool after the second conv, one bias of conv 1 too large to fuse)
+    for (pool2, huge) in [(true, false), (false, false), (true, true)] {
+        // 1×15×17 → conv 4@6×6 → 10×12×4 → pool → 5×6×4 → conv 3@2×2 (filter 16)
+        // → 4×5×3 [→ pool → 2×2×3] → flatten → dense 7 → dense 1.
+        let mut c1 = rand_layer(&mut next, 4 * 36, 4, 3000, 60.0);
+        if huge {
+            c1.bias[..4].copy_from_slice(&(i32::MAX - 1000).to_le_bytes());
+            assert!(fast::Fusable::check(36, 4, &c1.bias, 1000).is_none());
+            assert!(fast::Fusable::check(36, 4, &c1.bias[4..], 1000).is_some());
+        }
+        let c2 = rand_layer(&mut next, 3 * 16, 3, 3000, 60.0);
+        let flat = if pool2 { 12 } else { 60 };
+        let d1 = rand_layer(&mut next, flat * 7, 7, 3000, 200.0);
+        let d2 = rand_layer(&mut next, 7, 1, 3000, 200.0);
+        let mut layers = LayerTable::new();
+        fn conv(l: &RandLayer, o: u16, k: u8, zp: i8) -> Layer<'_> {
+            Layer::Conv2d {
+                out_channels: o,
+                kernel: k,
+                weights: &l.w[..],
+                bias: &l.bias[..],
+                multiplier: &l.mult[..],
+                shift: &l.shift[..],
+                output: QParams { scale: 0.05, zero_point: zp },
+                relu: true,
+            }
+        }
+        fn dense(l: &RandLayer, i: u16, o: u16, zp: i8, relu: bool) -> Layer<'_> {
+            Layer::Dense {
+                in_features: i,
+                out_features: o,
+                weights: &l.w[..],
+                bias: &l.bias[..],
+                multiplier: &l.mult[..],
+                shift: &l.shift[..],
+                output: QParams { scale: 0.05, zero_point: zp },
+                relu,
+            }
+        }
+        layers.push(conv(&c1, 4, 6, -100)).unwrap();
+        layers.push(Layer::MaxPool2d { size: 2 }).unwrap();
+        layers.push(conv(&c2, 3, 2, -20)).unwrap();
+        if pool2 {
+            layers.push(Layer::MaxPool2d { size: 2 }).unwrap();
+        }
+        layers.push(Layer::Flatten).unwrap();
+        layers.push(dense(&d1, flat as u16, 7, 11, true)).unwrap();
+        layers.push(dense(&d2, 7, 1, -3, false)).unwrap();
+        let m = Model {
+            magic: MAGIC,
+            format_version: FORMAT_VERSION,
+            kind: ModelKind::Cnn,
+            provenance: Provenance { algorithm: "test", seed: 0, steps: 0, weights_id: 2 },
+            input: InputSpec {
+                shape: [1, 15, 17],
+                layout_id: 0,
+                norm_offset: &[],
+                norm_scale: &[],
+                quant: QParams { scale: 1.0 / 255.0, zero_point: -128 },
+            },
+            layers,
+            action: ActionMap { alpha_scale: 0.5, alpha_offset: 0.5, handwheel_range_deg: 135.0 },
+        };
+        let blob = seal(&m);
+        let p = Policy::<480>::from_bytes(&blob).unwrap();
+        let mut s = Scratch::<480>::new();
+        let mut distinct = std::collections::BTreeSet::new();
+        for _ in 0..300 {
+            let x: Vec<f32> = (0..255).map(|_| (next() % 1000) as f32 / 1000.0).collect();
+            let a = p.infer_with(&x, &mut s, Kernel::Portable).unwrap();
+            let b = p.infer_with(&x, &mut s, Kernel::Dsp).unwrap();
+            assert_eq!(a, b, "pool2 {pool2} huge bias {huge}");
+            distinct.insert(a.output_q);
+        }
+        // The comparison is only worth something if the outputs vary.
+        assert!(distinct.len() > 20, "outputs barely vary: {distinct:?}");
+    }
+}
+
+#[test]
+fn input_rounding_is_roundf() {
+    let mut v = -600.0_f32;
+    while v < 600.0 {
+        for x in [v, v + 0.5, v - 0.5, f32::from_bits((v + 0.5).to_bits() + 1), f32::from_bits((v + 0.5).to_bits() - 1)]
+        {
+            let want = libm::roundf(x) as i32;
+            assert_eq!(round_half_away(x), want, "{x}");
+        }
+        v += 0.173;
+    }
+    for x in [1e9_f32, -1e9, 3e9, -3e9, f32::MAX, f32::MIN, 16_777_217.0, -16_777_217.0] {
+        assert_eq!(round_half_away(x), libm::roundf(x) as i32, "{x}");
+    }
+}

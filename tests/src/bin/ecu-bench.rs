@@ -77,7 +77,7 @@ fn main() -> Result<()> {
         "| policy | MACs | blob (bytes) | instructions, DSP kernel | per MAC | instructions, portable kernel | per MAC | stack high-water (bytes) |\n\
          |---|---|---|---|---|---|---|---|\n{}\n\n{}\n\n\
          ECU image: .vector_table + .text {text} bytes, .rodata {rodata} bytes (code partition limit 512 KiB), \
-         .data + .bss {ram} bytes (scratch 2 × 18 000 + input 14 400; RAM limit 64 KiB).\n\n\
+         .data + .bss {ram} bytes (scratch 2 × 18 000 + 4 096 of work space, input 14 400; RAM limit 64 KiB).\n\n\
          **Instruction counts, not cycles**: QEMU `-icount shift=0` (one instruction per virtual ns), SysTick at the \
          processor clock calibrated against a loop of 200 000 instructions ({:.0} instructions per tick, so each figure \
          is ± one tick). Targets: ≤ 1.2 instructions per MAC with the DSP kernel, the paper CNN in ≤ 3.36 M \
