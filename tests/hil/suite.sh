@@ -6,6 +6,24 @@ R=${1:?results dir}
 fail=0
 step() { echo "== $*"; }
 must() { if "$@"; then echo "ok: $*"; else echo "FAILED ($?): $*"; fail=1; fi; }
+# Waits (up to 30 s, the TCG VM can be slow on a loaded host) until file $1
+# matches $2: a started bridge prints "<-> iceoryx2" once its services exist.
+wait_for() {
+    n=0
+    while ! grep -q "$2" "$1" 2>/dev/null; do
+        n=$((n+1)); if [ $n -gt 300 ]; then echo "FAILED: no '$2' in $1 after 30 s"; fail=1; return 1; fi
+        sleep 0.1
+    done
+}
+bridge_up() { wait_for "$1" '<-> iceoryx2'; }
+# Waits (up to 30 s) until file $1 has at least $2 lines.
+wait_lines() {
+    n=0
+    while [ "$(wc -l < "$1" 2>/dev/null || echo 0)" -lt "$2" ]; do
+        n=$((n+1)); if [ $n -gt 300 ]; then echo "FAILED: $1 has fewer than $2 lines after 30 s"; fail=1; return 1; fi
+        sleep 0.1
+    done
+}
 
 step "vcan0 up (CAN FD MTU)"
 must can-bridge vcan vcan0 --fd
@@ -50,7 +68,8 @@ step "interop"
 D=$R/interop; mkdir -p $D
 candump -L vcan0 > $D/candump.log & CD=$!
 can-bridge run --interface vcan0 --record $D/bridge.log --record-foreign --raw-rx > $D/bridge.out 2>&1 & BR=$!
-sleep 1
+bridge_up $D/bridge.out
+sleep 0.5
 # can-utils -> bridge: every log form the bus can carry.
 for f in 0C1#1122334455667788 123#DEADBEEF 12345678#0011 7FF#R 1A0#R3 3F0#  \
          3A0##1000102030405060708090A0B0C0D0E0F101112131415161718191A1B1C1D1E1F202122232425262728292A2B2C2D2E2F303132333435363738393A3B3C3D3E3F \
@@ -66,7 +85,9 @@ cat > $D/tx.log <<'EOF'
 EOF
 # bridge -> bus: frames published on hugdrl/can/tx, sent by the bridge.
 must can-bridge replay $D/tx.log --to-shm --speed 0
-sleep 1
+# 9 received + 5 sent frames in the bridge's log, then candump's last.
+wait_lines $D/bridge.log 14
+sleep 0.5
 kill $BR; wait $BR; echo "bridge exit $?" >> $D/bridge.out
 kill $CD
 
@@ -74,6 +95,7 @@ kill $CD
 run_loop() { # name steering-log sample-wait-ms
     L=$R/$1; mkdir -p $L
     can-bridge run --interface vcan0 --record $L/bridge.log > $L/bridge.out 2>&1 & BR=$!
+    bridge_up $L/bridge.out
     ecu --interface vcan0 --policy /hil/loop/policy.bin --clock sim --hz 20 --trace $L/ecu.csv \
         --episodes 1 --sample-wait-ms $3 > $L/ecu.out 2>&1 & ECU=$!
     sleep 1
@@ -103,7 +125,7 @@ cat $R/faults/sim.out
 step "link down/up"
 D=$R/updown; mkdir -p $D
 can-bridge run --interface vcan0 --record $D/bridge.log > $D/bridge.out 2>&1 & BR=$!
-sleep 0.5
+bridge_up $D/bridge.out
 i=0
 while [ $i -lt 20 ]; do cansend vcan0 $(printf '0C1#%016X' $i); i=$((i+1)); done
 sleep 0.2
@@ -122,7 +144,7 @@ step "kill -9 under load"
 D=$R/kill; mkdir -p $D
 candump -L vcan0 > $D/candump.log & CD=$!
 can-bridge run --interface vcan0 --record $D/bridge.log > $D/bridge.out 2>&1 & BR=$!
-sleep 0.5
+bridge_up $D/bridge.out
 cangen vcan0 -g 0.5 -I 0C1 -L 8 -D i -n 4000 & CG=$!
 sleep 1
 kill -9 $BR
