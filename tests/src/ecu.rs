@@ -155,3 +155,116 @@ pub fn section_sizes(image: &Path) -> anyhow::Result<(u64, u64, u64)> {
     }
     Ok((text, rodata, ram))
 }
+
+/// Instructions executed per function, from one run of `image` on one
+/// input under QEMU's translation-block trace (`-d in_asm,exec,nochain`:
+/// every block's instructions, and every block executed, with the symbol it
+/// starts in). Exact counts, not samples; includes the image's start-up and,
+/// for the first inputs, the portable plan's run as well.
+///
+/// # Errors
+/// I/O errors, or QEMU missing.
+pub fn profile(image: &Path, dir: &Path, blob: &[u8], input: &[f32]) -> anyhow::Result<Vec<(String, u64)>> {
+    use std::collections::HashMap;
+    use std::io::BufRead;
+    std::fs::create_dir_all(dir)?;
+    let mut part = u32::try_from(blob.len())?.to_le_bytes().to_vec();
+    part.extend_from_slice(blob);
+    std::fs::write(dir.join("weights.bin"), &part)?;
+    std::fs::write(dir.join("inputs.bin"), input.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
+    let trace = dir.join("trace.log");
+    let status = Command::new("qemu-system-arm")
+        .current_dir(dir)
+        .args(["-M", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none", "-serial", "none"])
+        .args(["-semihosting-config", "enable=on,target=native", "-kernel"])
+        .arg(image)
+        .args(["-device", "loader,file=weights.bin,addr=0x00100000", "-d", "in_asm,exec,nochain", "-D"])
+        .arg(&trace)
+        .stdout(std::process::Stdio::null())
+        .status()
+        .map_err(|e| anyhow::anyhow!("qemu-system-arm: {e} (scripts/setup.sh installs it)"))?;
+    anyhow::ensure!(status.success(), "the traced ECU run failed: {status}");
+    // Block start → (symbol, instructions); then executions per block.
+    let mut blocks: HashMap<u64, (String, u64)> = HashMap::new();
+    let mut execs: HashMap<u64, u64> = HashMap::new();
+    let (mut symbol, mut current) = (String::new(), None::<u64>);
+    for line in std::io::BufReader::new(std::fs::File::open(&trace)?).lines() {
+        let line = line?;
+        if let Some(s) = line.strip_prefix("IN: ") {
+            symbol = s.trim().to_string();
+            current = None;
+        } else if let Some(pc) =
+            line.strip_prefix("0x").and_then(|l| l.get(..8)).and_then(|h| u64::from_str_radix(h, 16).ok())
+        {
+            // A block translated again (same start) is counted afresh.
+            let start = match current {
+                Some(s) => s,
+                None => {
+                    blocks.insert(pc, (symbol.clone(), 0));
+                    current = Some(pc);
+                    pc
+                }
+            };
+            if let Some(b) = blocks.get_mut(&start) {
+                b.1 += 1;
+            }
+        } else if line.starts_with("Trace ") {
+            current = None;
+            // "Trace 0: 0xHOST [flags/PC/...] sym"
+            if let Some(pc) =
+                line.split('[').nth(1).and_then(|r| r.split('/').nth(1)).and_then(|h| u64::from_str_radix(h, 16).ok())
+            {
+                *execs.entry(pc).or_default() += 1;
+            }
+        } else if line.trim().is_empty() {
+            current = None;
+        }
+    }
+    let _ = std::fs::remove_file(&trace);
+    let mut per: HashMap<String, u64> = HashMap::new();
+    for (pc, n) in execs {
+        if let Some((sym, len)) = blocks.get(&pc) {
+            *per.entry(sym.clone()).or_default() += n * len;
+        }
+    }
+    let mut v: Vec<_> = per.into_iter().map(|(s, n)| (demangle(&s), n)).collect();
+    v.sort_by_key(|e| std::cmp::Reverse(e.1));
+    Ok(v)
+}
+
+/// A Rust legacy-mangled symbol (`_ZN…E`) as a path without its hash;
+/// anything else unchanged.
+#[must_use]
+pub fn demangle(sym: &str) -> String {
+    let Some(mut rest) = sym.strip_prefix("_ZN") else { return sym.to_string() };
+    let mut parts = Vec::new();
+    while let Some(len_end) = rest.find(|c: char| !c.is_ascii_digit()) {
+        let Ok(len) = rest[..len_end].parse::<usize>() else { break };
+        let Some(part) = rest.get(len_end..len_end + len) else { break };
+        parts.push(part);
+        rest = &rest[len_end + len..];
+    }
+    if parts.last().is_some_and(|p| p.len() == 17 && p.starts_with('h')) {
+        parts.pop();
+    }
+    let path = parts.join("::");
+    [("$LT$", "<"), ("$GT$", ">"), ("$u20$", " "), ("$RF$", "&"), ("$C$", ","), ("..", "::")]
+        .iter()
+        .fold(path, |p, (from, to)| p.replace(from, to))
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn demangles_legacy_symbols() {
+        assert_eq!(
+            super::demangle("_ZN13firmware_core6policy4fast5dense17hfe0a1610899090cfE"),
+            "firmware_core::policy::fast::dense"
+        );
+        assert_eq!(
+            super::demangle("_ZN13firmware_core6policy15Policy$LT$_$GT$10infer_with17h4bdeede599182047E"),
+            "firmware_core::policy::Policy<_>::infer_with"
+        );
+        assert_eq!(super::demangle("hugdrl_mac_4x1"), "hugdrl_mac_4x1");
+    }
+}

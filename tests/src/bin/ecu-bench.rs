@@ -1,4 +1,7 @@
-//! `cargo run --release -p hugdrl-tests --bin ecu-bench [-- --write docs/benchmarks.md]`
+//! `cargo run --release -p hugdrl-tests --bin ecu-bench [-- --write docs/benchmarks.md] [--profile]`
+//!
+//! `--profile` also prints the instructions per function of one traced
+//! decision (a QEMU translation-block trace: exact counts).
 //!
 //! Instructions per decision on the emulated Cortex-M4 (QEMU `-icount
 //! shift=0`, SysTick calibrated against a loop of known length), for both
@@ -10,6 +13,45 @@ use anyhow::{ensure, Context, Result};
 use host::bench::replace_section;
 use host::policy::{calibration_set, quantize, FloatNet, ObsKind};
 use hugdrl_tests::ecu;
+
+/// MACs the two assembly loops do in the blocked plan: fused convolutions
+/// (each 2×2 window's four pixels, filters a multiple of 4) and dense layers'
+/// rows in blocks of four (whole groups of four inputs).
+fn kernel_macs(blob: &[u8]) -> Result<(u64, u64)> {
+    use firmware_core::policy::format::Layer;
+    let p = firmware_core::policy::Policy::<18_000>::from_bytes(blob).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let [c, h, w] = p.model().input.shape;
+    let (mut c, mut h, mut w) = (u64::from(c), u64::from(h), u64::from(w));
+    let (mut conv, mut dense) = (0, 0);
+    let layers: Vec<_> = p.model().layers.iter().copied().collect();
+    let mut i = 0;
+    while i < layers.len() {
+        match layers[i] {
+            Layer::Conv2d { out_channels, kernel, .. } => {
+                let (o, k) = (u64::from(out_channels), u64::from(kernel));
+                let (oh, ow) = (h - k + 1, w - k + 1);
+                let filter = k * k * c;
+                if matches!(layers.get(i + 1), Some(Layer::MaxPool2d { size: 2 })) && filter % 4 == 0 {
+                    conv += (oh / 2) * (ow / 2) * 4 * filter * o;
+                    (h, w) = (oh / 2, ow / 2);
+                    i += 1;
+                } else {
+                    (h, w) = (oh, ow);
+                }
+                c = o;
+            }
+            Layer::MaxPool2d { size } => (h, w) = (h / u64::from(size), w / u64::from(size)),
+            Layer::Flatten => (c, h, w) = (c * h * w, 1, 1),
+            Layer::Dense { in_features, out_features, .. } => {
+                dense += u64::from(out_features) / 4 * 4 * (u64::from(in_features) / 4 * 4);
+                c = u64::from(out_features);
+            }
+            Layer::Lut { .. } => {}
+        }
+        i += 1;
+    }
+    Ok((conv, dense))
+}
 
 fn main() -> Result<()> {
     let write = std::env::args().skip_while(|a| a != "--write").nth(1);
@@ -65,6 +107,31 @@ fn main() -> Result<()> {
                 if blob.len() as u64 + text + rodata <= 512 * 1024 { "fits" } else { "**does not fit**" }
             ));
         }
+        // The MAC loops alone, from an exact instruction trace of one
+        // decision: what CMSIS-NN's per-MAC figures describe.
+        let prof = ecu::profile(&image, &dir.join("trace"), &blob, &inputs[0])?;
+        if std::env::args().any(|a| a == "--profile") {
+            println!(
+                "{name}: instructions per function, one decision (and the start-up, and the portable plan's run):"
+            );
+            for (sym, n) in prof.iter().take(15) {
+                println!("  {n:>10}  {sym}");
+            }
+        }
+        let spent = |sym: &str| prof.iter().find(|(s, _)| s == sym).map_or(0, |(_, n)| *n);
+        let (conv_macs, dense_macs) = kernel_macs(&blob)?;
+        for (sym, kind, m) in [
+            ("hugdrl_max_mac_1x4", "filter loop (fused convolution)", conv_macs),
+            ("hugdrl_mac_4x1", "dense loop (4 rows)", dense_macs),
+        ] {
+            if m > 0 {
+                let n = spent(sym);
+                verdicts.push(format!(
+                    "{name}: {kind} `{sym}`: {n} instructions for the {m} MACs it does, {:.2} per MAC",
+                    n as f64 / m as f64
+                ));
+            }
+        }
         rows.push(format!(
             "| {name} | {macs} | {} | {dsp:.0} | {:.2} | {portable:.0} | {:.2} | {} |",
             blob.len(),
@@ -76,6 +143,11 @@ fn main() -> Result<()> {
     let body = format!(
         "| policy | MACs | blob (bytes) | instructions, DSP kernel | per MAC | instructions, portable kernel | per MAC | stack high-water (bytes) |\n\
          |---|---|---|---|---|---|---|---|\n{}\n\n{}\n\n\
+         Why the compact MLP stays above 1.2: a dense layer uses each int8 weight once, and on the M4 a word of \
+         four weights costs a load, two `SXTB16` and two `SMLAD`s, 1.25 instructions per MAC before any loop or \
+         input load; a network of 5 888 MACs also spends about as much again on per-output work (129 \
+         requantisations, quantising the input). Weight reuse is what gets below 1.2: the fused convolution's filter \
+         loop meets each extended filter word in four pixels.\n\n\
          ECU image: .vector_table + .text {text} bytes, .rodata {rodata} bytes (code partition limit 512 KiB), \
          .data + .bss {ram} bytes (scratch 2 × 18 000 + 4 096 of work space, input 14 400; RAM limit 64 KiB).\n\n\
          **Instruction counts, not cycles**: QEMU `-icount shift=0` (one instruction per virtual ns), SysTick at the \
