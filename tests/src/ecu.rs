@@ -18,22 +18,27 @@ pub fn repo() -> PathBuf {
 /// # Errors
 /// When cargo cannot be run or the build fails.
 pub fn build_image() -> anyhow::Result<PathBuf> {
-    let target_dir = repo().join("target").join("ecu-qemu");
+    build("ecu-qemu", &[])
+}
+
+/// The `deploy` build of the ECU image: the DSP plan only, no formatted
+/// console (what a production image's inference costs in flash).
+///
+/// # Errors
+/// When cargo cannot be run or the build fails.
+pub fn build_deploy_image() -> anyhow::Result<PathBuf> {
+    build("ecu-deploy", &["--features", "deploy"])
+}
+
+fn build(dir: &str, extra: &[&str]) -> anyhow::Result<PathBuf> {
+    let target_dir = repo().join("target").join(dir);
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let status = Command::new(cargo)
         .current_dir(repo())
-        .args([
-            "build",
-            "--quiet",
-            "--locked",
-            "-p",
-            "ecu-image",
-            "--profile",
-            "firmware",
-            "--target",
-            "thumbv7em-none-eabihf",
-            "--target-dir",
-        ])
+        .args(["build", "--quiet", "--locked", "-p", "ecu-image", "--profile", "firmware"])
+        .args(["--target", "thumbv7em-none-eabihf"])
+        .args(extra)
+        .arg("--target-dir")
         .arg(&target_dir)
         .status()?;
     anyhow::ensure!(status.success(), "building the ECU image failed");

@@ -9,7 +9,8 @@ pub const SCRATCH: usize = 18_000;
 /// Largest input (the 45 × 80 image).
 pub const MAX_INPUT: usize = 3_600;
 /// The first this many inputs also run the portable kernel, which must agree
-/// bit for bit with the default (DSP) one; both are timed.
+/// bit for bit with the default (DSP) one; both are timed (not in the
+/// `deploy` build).
 pub const KERNEL_CHECK: u32 = 100;
 
 /// Bytes per output record: output_q i8, alpha f32, angle_deg f32, ticks of
@@ -48,6 +49,13 @@ impl core::fmt::Write for Line {
     }
 }
 
+/// Prints a console line; the `deploy` build prints nothing (its size is
+/// what a production image's inference costs in flash, without
+/// `core::fmt`).
+#[cfg(feature = "deploy")]
+fn say(_io: &mut impl Io, _args: core::fmt::Arguments<'_>) {}
+
+#[cfg(not(feature = "deploy"))]
 fn say(io: &mut impl Io, args: core::fmt::Arguments<'_>) {
     let mut l = Line { buf: [0; 160], len: 0 };
     let _ = l.write_fmt(args);
@@ -150,7 +158,7 @@ pub fn run(io: &mut impl Io, partition: &[u8], scratch: &mut Scratch<SCRATCH>, i
         };
         let t = io.ticks();
         let mut t_portable = 0_u32;
-        if count < KERNEL_CHECK && Kernel::DEFAULT != Kernel::Portable {
+        if cfg!(not(feature = "deploy")) && count < KERNEL_CHECK && Kernel::DEFAULT != Kernel::Portable {
             io.start_ticks();
             let p = policy.infer_with(x, scratch, Kernel::Portable);
             t_portable = io.ticks();

@@ -156,12 +156,14 @@ fn main() -> ! {
     }
     let t = io.ticks();
     let mut line = [0_u8; 64];
-    let text = run::calibration_line(t, &mut line);
-    io.print(text);
+    if cfg!(not(feature = "deploy")) {
+        io.print(run::calibration_line(t, &mut line));
+    }
     let code = run::run(&mut io, partition, SCRATCH, INPUT);
-    let free = core::ptr::addr_of!(_stack_start) as usize - core::ptr::addr_of!(__sheap) as usize;
-    let mut line = [0_u8; 64];
-    io.print(run::stack_line(stack_high_water(), free, &mut line));
+    if cfg!(not(feature = "deploy")) {
+        let free = core::ptr::addr_of!(_stack_start) as usize - core::ptr::addr_of!(__sheap) as usize;
+        io.print(run::stack_line(stack_high_water(), free, &mut line));
+    }
     exit(code);
 }
 

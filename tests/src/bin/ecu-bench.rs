@@ -53,10 +53,27 @@ fn kernel_macs(blob: &[u8]) -> Result<(u64, u64)> {
     Ok((conv, dense))
 }
 
+/// Bytes of int8 weights in a blob.
+fn weight_bytes(blob: &[u8]) -> Result<usize> {
+    use firmware_core::policy::format::Layer;
+    let p = firmware_core::policy::Policy::<18_000>::from_bytes(blob).map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(p.model()
+        .layers
+        .iter()
+        .map(|l| match l {
+            Layer::Dense { weights, .. } | Layer::Conv2d { weights, .. } => weights.len(),
+            _ => 0,
+        })
+        .sum())
+}
+
 fn main() -> Result<()> {
     let write = std::env::args().skip_while(|a| a != "--write").nth(1);
     let image = ecu::build_image()?;
     let (text, rodata, ram) = ecu::section_sizes(&image)?;
+    let deploy = ecu::build_deploy_image()?;
+    let (d_text, d_rodata, _) = ecu::section_sizes(&deploy)?;
+    let deploy_code = d_text + d_rodata;
     let mut rows = Vec::new();
     let mut instructions_per_tick = 0.0;
     let mut verdicts = Vec::new();
@@ -100,15 +117,28 @@ fn main() -> Result<()> {
                 dsp / 1e6,
                 if dsp <= 3.36e6 { "met" } else { "**not met**" }
             ));
+            let total = blob.len() as u64 + deploy_code;
+            let flash = 512 * 1024;
             verdicts.push(format!(
-                "{name}: blob {} bytes + code {} bytes against 512 KiB of flash: {} (a 1 MiB part such as the STM32F407 holds it)",
+                "{name}: blob {} bytes + inference-only code {deploy_code} bytes (the `deploy` build) = {total} bytes against 512 KiB of flash: {}",
                 blob.len(),
-                text + rodata,
-                if blob.len() as u64 + text + rodata <= 512 * 1024 { "fits" } else { "**does not fit**" }
+                if total <= flash {
+                    format!("fits, {} bytes left for the rest of the firmware", flash - total)
+                } else {
+                    format!("**does not fit** ({} bytes over; its int8 weights alone are {} bytes, so the paper CNN needs a 1 MiB part such as the STM32F407 or S32K146)", total - flash, weight_bytes(&blob)?)
+                }
             ));
         }
         // The MAC loops alone, from an exact instruction trace of one
         // decision: what CMSIS-NN's per-MAC figures describe.
+        // The deploy build decides the same (it is the same plan), once.
+        let d = ecu::run(&deploy, &dir.join("deploy"), &blob, &inputs[..10], false)?;
+        ensure!(d.status == Some(0), "deploy image failed:\n{}", d.console);
+        ensure!(
+            d.records.iter().zip(&run.records).all(|(a, b)| (a.output_q, a.alpha_bits) == (b.output_q, b.alpha_bits))
+                && d.records.len() == 10,
+            "the deploy build decides differently"
+        );
         let prof = ecu::profile(&image, &dir.join("trace"), &blob, &inputs[0])?;
         if std::env::args().any(|a| a == "--profile") {
             println!(
@@ -148,7 +178,8 @@ fn main() -> Result<()> {
          input load; a network of 5 888 MACs also spends about as much again on per-output work (129 \
          requantisations, quantising the input). Weight reuse is what gets below 1.2: the fused convolution's filter \
          loop meets each extended filter word in four pixels.\n\n\
-         ECU image: .vector_table + .text {text} bytes, .rodata {rodata} bytes (code partition limit 512 KiB), \
+         ECU image (test build, with the portable plan and a formatted console): .vector_table + .text {text} \
+         bytes, .rodata {rodata} bytes (code partition limit 512 KiB), \
          .data + .bss {ram} bytes (scratch 2 × 18 000 + 4 096 of work space, input 14 400; RAM limit 64 KiB).\n\n\
          **Instruction counts, not cycles**: QEMU `-icount shift=0` (one instruction per virtual ns), SysTick at the \
          processor clock calibrated against a loop of 200 000 instructions ({:.0} instructions per tick, so each figure \
