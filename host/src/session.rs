@@ -357,6 +357,139 @@ impl HumanInput for LiveWheel {
     }
 }
 
+/// A handwheel replayed from a candump log: the STEERING frames of a
+/// recorded wheel (a rig, a car, an earlier session), decoded and E2E-checked
+/// as a receiver on the bus would (a receiver that heard nothing for its
+/// time-out starts a new sequence), then held sample by sample like
+/// [`LiveWheel`], but at simulated time: the session does not wait.
+///
+/// * From a **session directory** (`session.log` + `manifest.toml`) each
+///   episode starts at its recorded start time and has a human when the
+///   recorded one had: with the same policy, scenario and seed the session
+///   is re-driven exactly.
+/// * From a **plain candump file** the log is one stream: episode 0 starts at
+///   the first STEERING frame that passed E2E, each later episode one
+///   control period after the previous one stopped, and an episode has a
+///   human while the log has samples left.
+#[derive(Clone, Debug)]
+pub struct LoggedWheel {
+    /// (log time µs, angle °) of the samples that passed E2E and validity.
+    samples: Vec<(u64, f32)>,
+    /// Recorded episodes: (start µs, had a human).
+    episodes: Option<Vec<(u64, bool)>>,
+    period_us: u64,
+    offset_us: u64,
+    last_t_us: u64,
+    cursor: usize,
+    latest: Option<f32>,
+    present: bool,
+    /// STEERING frames used, and refused (E2E, validity or decoding).
+    pub counts: (u64, u64),
+}
+
+impl LoggedWheel {
+    /// Reads `path`: a session directory or a candump file. `steering_id`
+    /// is the STEERING frame's id (a session's manifest overrides it);
+    /// `control_hz` spaces a plain log's episodes.
+    ///
+    /// # Errors
+    /// Unreadable files, or a log without one usable STEERING frame.
+    pub fn open(path: &Path, steering_id: u16, control_hz: f64) -> anyhow::Result<Self> {
+        use can_bridge::candump::{OnError, Reader};
+        use firmware_core::e2e::Receiver;
+        let (log, manifest) = if path.is_dir() {
+            (path.join("session.log"), Some(Manifest::load(&path.join("manifest.toml"))?))
+        } else {
+            (path.to_path_buf(), None)
+        };
+        let id = manifest.as_ref().map_or(steering_id, |m| m.frames.steering);
+        let text = std::fs::read_to_string(&log).with_context(|| format!("reading {}", log.display()))?;
+        let mut frames: Vec<(u64, Vec<u8>)> = Vec::new();
+        for item in Reader::new(text.as_bytes(), OnError::Skip) {
+            let (_, r) = item?;
+            if let LogFrame::Data { id: CanId::Standard(i), data, .. } = r.frame {
+                if i == id {
+                    let t = r.timestamp.secs * 1_000_000 + u64::from(r.timestamp.nanos) / 1000;
+                    frames.push((t, data));
+                }
+            }
+        }
+        frames.sort_by_key(|f| f.0);
+        let timeout_us = u64::from(STEERING.timeout_cycles) * u64::from(STEERING.period_us);
+        let mut rx = Receiver::new(STEERING.receiver_config());
+        let (mut samples, mut counts, mut last) = (Vec::new(), (0_u64, 0_u64), None::<u64>);
+        for (t, data) in frames {
+            if last.is_some_and(|l| t.saturating_sub(l) > timeout_us) {
+                rx.reset();
+            }
+            last = Some(t);
+            let reading = rx
+                .check(Some(&data))
+                .is_usable()
+                .then(|| Steering::new_checked(&data[..]).ok().and_then(|v| SteeringRepr::parse(&v).ok()))
+                .flatten()
+                .filter(|s| s.angle_valid && s.angle_deg.is_finite());
+            match reading {
+                Some(s) => {
+                    samples.push((t, s.angle_deg));
+                    counts.0 += 1;
+                }
+                None => counts.1 += 1,
+            }
+        }
+        anyhow::ensure!(
+            !samples.is_empty(),
+            "{}: no STEERING frame (id 0x{id:03X}) passed the E2E check ({} refused)",
+            log.display(),
+            counts.1
+        );
+        let episodes = manifest.map(|m| m.episodes.iter().map(|e| (e.start_us, e.human)).collect());
+        Ok(Self {
+            samples,
+            episodes,
+            period_us: (1e6 / control_hz).round() as u64,
+            offset_us: 0,
+            last_t_us: 0,
+            cursor: 0,
+            latest: None,
+            present: false,
+            counts,
+        })
+    }
+}
+
+impl HumanInput for LoggedWheel {
+    fn begin_episode(&mut self, episode: u64, _: u64) {
+        let first = self.samples.first().map_or(0, |s| s.0);
+        (self.offset_us, self.present) = match &self.episodes {
+            Some(eps) => usize::try_from(episode).ok().and_then(|e| eps.get(e)).copied().unwrap_or((u64::MAX, false)),
+            None if episode == 0 => (first, true),
+            None => {
+                let next = self.offset_us.saturating_add(self.last_t_us).saturating_add(self.period_us);
+                (next, self.samples.last().is_some_and(|s| s.0 >= next))
+            }
+        };
+        self.cursor = self.samples.partition_point(|s| s.0 < self.offset_us);
+        self.latest = None;
+        self.last_t_us = 0;
+    }
+    fn available(&self) -> bool {
+        self.present
+    }
+    fn handwheel(&mut self, _: &HumanView<'_>, t_us: u64) -> Option<HandwheelReading> {
+        self.last_t_us = t_us;
+        let now = self.offset_us.saturating_add(t_us);
+        while let Some(&(t, a)) = self.samples.get(self.cursor) {
+            if t > now {
+                break;
+            }
+            self.latest = Some(a);
+            self.cursor += 1;
+        }
+        self.latest.map(|angle_deg| HandwheelReading { angle_deg })
+    }
+}
+
 fn ts(us: u64) -> Timestamp {
     Timestamp { secs: us / 1_000_000, nanos: ((us % 1_000_000) * 1000) as u32, digits: 6 }
 }

@@ -198,3 +198,62 @@ fn a_live_wheel_over_shared_memory_drives_a_real_time_session() {
     assert_eq!(eps[0].steps.len(), 30);
     assert_eq!(issues.intervention_mismatches, vec![]);
 }
+
+/// A session re-driven by its own recorded wheel (`hugdrl session --human
+/// log --wheel-log DIR`) reproduces it step for step; a plain candump file of
+/// it re-drives its first episode; a log whose STEERING frames all fail E2E
+/// is refused.
+#[test]
+fn a_replayed_wheel_log_re_drives_the_session_exactly() {
+    let (base, session) = fixture();
+    let blob = std::fs::read(base.with_file_name("policy.hgdl")).expect("blob");
+    let recorded = host::session::Manifest::load(&session.join("manifest.toml")).expect("manifest");
+    let ids = host::session::FrameIds::default();
+    let hz = sim().control_hz;
+
+    let dir = tmp("replayed");
+    let wheel = host::session::LoggedWheel::open(session, ids.steering, hz).expect("wheel from the session");
+    assert!(wheel.counts.0 > 100, "samples used: {:?}", wheel.counts);
+    let again = host::session::record(&dir, &blob, wheel, &plan(9, 2, u32::MAX)).expect("replayed session");
+    assert_eq!(again.episodes.len(), recorded.episodes.len());
+    for (a, b) in again.episodes.iter().zip(&recorded.episodes) {
+        assert_eq!((a.steps, &a.outcome, a.human), (b.steps, &b.outcome, b.human), "episode {}", a.index);
+        assert_eq!(a.state_hashes, b.state_hashes, "episode {}: states differ", a.index);
+        assert_eq!(a.reward.to_bits(), b.reward.to_bits());
+    }
+    // The replayed session's own log carries the same steering.
+    let steer = |p: &Path| -> Vec<String> {
+        std::fs::read_to_string(p)
+            .expect("log")
+            .lines()
+            .filter(|l| l.contains(&format!(" vcan0 {:03X}#", ids.steering)))
+            .map(str::to_owned)
+            .collect()
+    };
+    assert_eq!(steer(&dir.join("session.log")), steer(&session.join("session.log")));
+
+    // A plain candump file: one stream; its first episode is re-driven.
+    let plain = tmp("plain").join("wheel.log");
+    std::fs::copy(session.join("session.log"), &plain).expect("copy");
+    let wheel = host::session::LoggedWheel::open(&plain, ids.steering, hz).expect("wheel from a file");
+    let one = host::session::record(&tmp("plain-out"), &blob, wheel, &plan(9, 1, u32::MAX)).expect("plain session");
+    assert_eq!(one.episodes[0].state_hashes, recorded.episodes[0].state_hashes);
+
+    // Every STEERING frame's CRC broken: nothing to steer with.
+    let broken: String = std::fs::read_to_string(&plain)
+        .expect("log")
+        .lines()
+        .map(|l| {
+            if l.contains(&format!(" vcan0 {:03X}#", ids.steering)) {
+                let (head, data) = l.rsplit_once('#').expect("frame");
+                format!("{head}#{}{}\n", if data.starts_with("00") { "FF" } else { "00" }, &data[2..])
+            } else {
+                format!("{l}\n")
+            }
+        })
+        .collect();
+    let bad = tmp("broken").join("wheel.log");
+    std::fs::write(&bad, broken).expect("write");
+    let err = host::session::LoggedWheel::open(&bad, ids.steering, hz).expect_err("refused").to_string();
+    assert!(err.contains("passed the E2E check"), "{err}");
+}

@@ -106,11 +106,16 @@ enum Command {
         /// A non-proficient participant.
         #[arg(long)]
         non_proficient: bool,
-        /// Who steers: `participant` (simulated) or `live` (a wheel on CAN:
+        /// Who steers: `participant` (simulated), `live` (a wheel on CAN:
         /// STEERING samples from can-bridge on `PREFIX/steering`; the session
-        /// then runs in real time).
+        /// then runs in real time) or `log` (the STEERING frames of
+        /// `--wheel-log`, replayed at simulated time).
         #[arg(long, default_value = "participant")]
         human: String,
+        /// A candump log, or a session directory, whose STEERING frames steer
+        /// (`--human log`; a session directory re-drives its episodes).
+        #[arg(long)]
+        wheel_log: Option<PathBuf>,
         /// iceoryx2 service prefix of the bridge (`--human live`).
         #[arg(long, default_value = "hugdrl")]
         prefix: String,
@@ -342,7 +347,18 @@ impl RunArgs {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Session { policy, out, episodes, scenario, seed, non_proficient, human, prefix, max_steps } => {
+        Command::Session {
+            policy,
+            out,
+            episodes,
+            scenario,
+            seed,
+            non_proficient,
+            human,
+            wheel_log,
+            prefix,
+            max_steps,
+        } => {
             let blob = std::fs::read(&policy).with_context(|| format!("reading {}", policy.display()))?;
             let sim = SimConfig { reward: host::rl::train::training_reward(), ..SimConfig::default() };
             let plan = host::session::SessionPlan { scenario, seed, episodes, sim, max_steps };
@@ -361,7 +377,22 @@ fn main() -> Result<()> {
                     println!("live wheel on {prefix}/steering: the session runs in real time");
                     host::session::record(&out, &blob, wheel, &plan)?
                 }
-                other => bail!("--human {other:?}: expected participant or live"),
+                "log" => {
+                    let path = wheel_log.context("--human log needs --wheel-log FILE|DIR")?;
+                    let wheel = host::session::LoggedWheel::open(
+                        &path,
+                        host::session::FrameIds::default().steering,
+                        sim.control_hz,
+                    )?;
+                    println!(
+                        "wheel replayed from {}: {} STEERING samples ({} frames refused)",
+                        path.display(),
+                        wheel.counts.0,
+                        wheel.counts.1
+                    );
+                    host::session::record(&out, &blob, wheel, &plan)?
+                }
+                other => bail!("--human {other:?}: expected participant, live or log"),
             };
             for e in &m.episodes {
                 println!("episode {}: {} after {} steps, reward {:.1}", e.index, e.outcome, e.steps, e.reward);
