@@ -11,7 +11,7 @@
 //! kernel. `scripts/setup.sh` installs qemu-system-arm.
 
 use firmware_core::policy::{Policy, Scratch};
-use host::policy::{calibration_set, quantize, FloatNet, ObsKind};
+use host::policy::{calibration_set, quantize, FloatLayer, FloatNet, ObsKind};
 use hugdrl_tests::ecu;
 
 const SCRATCH: usize = 18_000;
@@ -58,4 +58,123 @@ fn paper_cnn_is_bit_exact_on_the_emulated_cortex_m4() {
     let net = FloatNet::paper_cnn(12);
     let blob = quantize(&net, &calib).to_blob();
     run_case("cnn", &blob, &inputs);
+}
+
+/// Small xorshift for the shape nets' weights and inputs.
+struct XorShift(u64);
+
+impl XorShift {
+    /// Uniform in [0, 1).
+    fn next(&mut self) -> f32 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 40) as f32 / (1u64 << 24) as f32
+    }
+    /// He-style: uniform with variance 2 / fan-in, and a small bias.
+    fn layer(&mut self, fan_in: usize, n_weights: usize, n_bias: usize) -> (Vec<f32>, Vec<f32>) {
+        let a = (6.0 / fan_in as f32).sqrt();
+        let w = (0..n_weights).map(|_| (self.next() * 2.0 - 1.0) * a).collect();
+        let b = (0..n_bias).map(|_| (self.next() - 0.5) * 0.2).collect();
+        (w, b)
+    }
+}
+
+fn conv(r: &mut XorShift, c_in: usize, c_out: usize, k: usize, relu: bool) -> FloatLayer {
+    let (weights, bias) = r.layer(c_in * k * k, c_out * c_in * k * k, c_out);
+    FloatLayer::Conv2d { out_channels: c_out, kernel: k, weights, bias, relu }
+}
+
+fn dense(r: &mut XorShift, i: usize, o: usize, relu: bool) -> FloatLayer {
+    let (weights, bias) = r.layer(i, i * o, o);
+    FloatLayer::Dense { in_features: i, out_features: o, weights, bias, relu }
+}
+
+/// Every path of the ECU's blocked plan (each assembly loop and gather
+/// variant, each fallback) against the host's reference kernels, on two
+/// small CNNs whose shapes were chosen for it:
+///
+/// * 1×40×44 → conv 6@6×6 (rows of 6 values: the PKHBT straddle with one
+///   group per row) → pool → conv 5@2×2 on 6 channels (rows of 12: an odd
+///   number of whole groups) → pool → conv 4@2×2 on 5 channels (rows of 10:
+///   the straddle with two groups) → pool → conv 3@1×1 (no pooling after it:
+///   unfused) → flatten 36 → dense 7 (one block of four rows, a pair, a
+///   single row) → dense 1 on 7 inputs (a tail of three) → tanh;
+/// * 1×12×13 → conv 2@3×3 (a filter of 9: not fusable, reference
+///   convolution and pooling) → pool → flatten 50 → dense 3 → dense 1 → tanh.
+#[test]
+fn every_blocked_plan_path_is_bit_exact_on_the_emulated_cortex_m4() {
+    let mut r = XorShift(0x1234_5678_9abc_def1);
+    let nets = [
+        (
+            "shapes-a",
+            [1, 40, 44],
+            vec![
+                conv(&mut r, 1, 6, 6, true),
+                FloatLayer::MaxPool2d { size: 2 },
+                conv(&mut r, 6, 5, 2, true),
+                FloatLayer::MaxPool2d { size: 2 },
+                conv(&mut r, 5, 4, 2, true),
+                FloatLayer::MaxPool2d { size: 2 },
+                conv(&mut r, 4, 3, 1, true),
+                FloatLayer::Flatten,
+                dense(&mut r, 36, 7, true),
+                dense(&mut r, 7, 1, false),
+                FloatLayer::Tanh,
+            ],
+        ),
+        (
+            "shapes-b",
+            [1, 12, 13],
+            vec![
+                conv(&mut r, 1, 2, 3, true),
+                FloatLayer::MaxPool2d { size: 2 },
+                FloatLayer::Flatten,
+                dense(&mut r, 50, 3, true),
+                dense(&mut r, 3, 1, false),
+                FloatLayer::Tanh,
+            ],
+        ),
+    ];
+    for (name, shape, layers) in nets {
+        let net = FloatNet {
+            kind: firmware_core::policy::format::ModelKind::Cnn,
+            input_shape: shape,
+            norm_offset: Vec::new(),
+            norm_scale: Vec::new(),
+            layers,
+        };
+        let (h, w) = (shape[1], shape[2]);
+        // Images like the semantic one: a few filled rectangles of random
+        // place, size and class value on an empty background.
+        let mut sample = |k: usize| -> Vec<Vec<f32>> {
+            (0..k)
+                .map(|_| {
+                    let mut img = vec![0.0_f32; h * w];
+                    for _ in 0..4 {
+                        let (y0, x0) = ((r.next() * h as f32) as usize, (r.next() * w as f32) as usize);
+                        let (dy, dx) =
+                            (1 + (r.next() * h as f32 / 2.0) as usize, 1 + (r.next() * w as f32 / 2.0) as usize);
+                        let v = [0.25, 0.5, 1.0][(r.next() * 3.0) as usize % 3];
+                        for y in y0..(y0 + dy).min(h) {
+                            for x in x0..(x0 + dx).min(w) {
+                                img[y * w + x] = v;
+                            }
+                        }
+                    }
+                    img
+                })
+                .collect()
+        };
+        let calib = sample(64);
+        let inputs = sample(400);
+        let blob = quantize(&net, &calib).to_blob();
+        // The outputs must vary, or equality would prove little.
+        let p = Policy::<SCRATCH>::from_bytes(&blob).unwrap();
+        let mut s = Box::new(Scratch::<SCRATCH>::new());
+        let distinct: std::collections::BTreeSet<i8> =
+            inputs.iter().map(|x| p.infer(x, &mut s).unwrap().output_q).collect();
+        assert!(distinct.len() > 10, "{name}: outputs barely vary ({distinct:?})");
+        run_case(name, &blob, &inputs);
+    }
 }
