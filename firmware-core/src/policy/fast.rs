@@ -7,7 +7,7 @@
 //!   ([`simd::mac_4x1`]; the last rows in pairs, [`simd::mac_2x1`]).
 //! * **Conv2D followed by MaxPool2D(2)** runs fused: for each pooling window
 //!   the four pixels' input patches are extended side by side, each filter
-//!   meets all four at once ([`simd::mac_1x4`]), and only the window's
+//!   meets all four at once ([`simd::max_mac_1x4`]), and only the window's
 //!   largest accumulator is requantised. That is exact, not an
 //!   approximation: TFLite's requantisation (positive Q31 multiplier,
 //!   rounding shifts, zero point, clamp, fused ReLU) is monotone
@@ -16,8 +16,11 @@
 //!   [`Fusable`] admits a layer only when `accumulator + bias` cannot
 //!   wrap. Pixels the floor-sized pooling would drop are never computed.
 //!
-//! Anything else (filters whose length is not a multiple of 4, inputs larger
-//! than the work buffer, other pooling sizes) runs the reference kernels.
+//! A convolution that cannot be fused (no 2×2 pooling after it, a filter
+//! whose length is not a multiple of 4, a bias with no headroom, too little
+//! spare space) runs as one dense layer per pixel over its gathered patch
+//! ([`conv2d`]), then the reference pooling; a dense layer whose input does
+//! not fit the work area runs the reference kernel.
 
 use super::kernels::{ConvGeom, Requant};
 use super::simd;
