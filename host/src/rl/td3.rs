@@ -139,11 +139,19 @@ pub struct GuidanceConfig {
     /// Upper bound on ω_I (not in the paper: exp() of a large Q gap would
     /// overflow; 0 disables the bound).
     pub omega_max: f32,
+    /// Scale of the policy-gradient term against the imitation term, as in
+    /// TD3+BC (Fujimoto & Gu 2021): with κ > 0 the −Q1 term is multiplied by
+    /// κ / mean|Q1(s, μ(s))| over the minibatch (a constant, no gradient),
+    /// so that the imitation term's weight does not depend on the size of
+    /// the returns (Eq. 10 leaves them unscaled: with Q values of tens, the
+    /// human's (a − μ)² barely moves the actor). 0 (the default): Eq. 10 as
+    /// printed. TD3+BC uses 2.5.
+    pub q_norm: f32,
 }
 
 impl Default for GuidanceConfig {
     fn default() -> Self {
-        Self { omega: OmegaVariant::Paper, lambda: 0.997, fixed_weight: 3.0, omega_max: 20.0 }
+        Self { omega: OmegaVariant::Paper, lambda: 0.997, fixed_weight: 3.0, omega_max: 20.0, q_norm: 0.0 }
     }
 }
 
@@ -500,7 +508,15 @@ impl Agent {
             episode,
             QValues { human: &b.human, q_a: &q_a, q_mu: &q_mu_v, qt_a: &qt_a, qt_mu: &qt_mu },
         );
-        let pg = Tensor::from_slice(&w.pg, (n, 1), &self.device)?;
+        let mut pg_w = w.pg.clone();
+        if self.guidance.q_norm > 0.0 {
+            // TD3+BC's λ = κ / mean|Q|, a constant of the batch.
+            let q = vals(q_mu.detach())?;
+            let mean_abs = q.iter().map(|v| v.abs()).sum::<f32>() / q.len().max(1) as f32;
+            let scale = self.guidance.q_norm / mean_abs.max(1e-6);
+            pg_w.iter_mut().for_each(|p| *p *= scale);
+        }
+        let pg = Tensor::from_slice(&pg_w, (n, 1), &self.device)?;
         let im = Tensor::from_slice(&w.imitation, (n, 1), &self.device)?;
         let loss = ((im * (a - &mu)?.sqr()?)? - (pg * q_mu)?)?.mean_all()?;
         Ok((loss, w))

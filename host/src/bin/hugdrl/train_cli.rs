@@ -177,6 +177,10 @@ pub struct TrainArgs {
     /// Upper bound on ω_I (0: none).
     #[arg(long)]
     pub omega_max: Option<f32>,
+    /// Policy-gradient scale κ / mean|Q1| against the imitation term
+    /// (TD3+BC's normalisation; 2.5 there; 0: Eq. 10 as printed).
+    #[arg(long)]
+    pub q_norm: Option<f32>,
     /// Demonstration episodes.
     #[arg(long)]
     pub demo_episodes: Option<u32>,
@@ -278,6 +282,7 @@ impl TrainArgs {
         set!(g.lambda, self.lambda);
         set!(g.fixed_weight, self.fixed_weight);
         set!(g.omega_max, self.omega_max);
+        set!(g.q_norm, self.q_norm);
         let i = &mut c.imitation;
         set!(i.demo_episodes, self.demo_episodes);
         set!(i.demo_noise, self.demo_noise);

@@ -70,6 +70,20 @@ fn td3_actor_loss_is_minus_mean_q1() {
 }
 
 #[test]
+fn q_normalisation_scales_the_policy_gradient_by_kappa_over_mean_abs_q() {
+    // Q1(s, μ) = [2, 1, 3], mean|Q| = 2; κ = 2.5 → the −Q term × 1.25:
+    // TD3: L = −1.25·2 = −2.5; IA-RL: (3·0.17 − 1.25·1)/3.
+    let mut agent = tiny(Method::Td3);
+    agent.guidance.q_norm = 2.5;
+    let (l, _) = agent.actor_loss_of(&batch(), 0).expect("loss");
+    assert!(close(l, -2.5), "{l}");
+    let mut agent = tiny(Method::IaRl);
+    agent.guidance.q_norm = 2.5;
+    let (l, _) = agent.actor_loss_of(&batch(), 0).expect("loss");
+    assert!(close(l, (3.0 * 0.17 - 1.25) / 3.0), "{l}");
+}
+
+#[test]
 fn ia_rl_masks_the_policy_gradient_on_human_samples() {
     // pg = [0, 1, 0], imitation 3·I: L = (3·0.4² − 1 + 3·0.1²)/3 = −0.49/3.
     let (l, w) = tiny(Method::IaRl).actor_loss_of(&batch(), 0).expect("loss");
