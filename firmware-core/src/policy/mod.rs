@@ -20,7 +20,12 @@
 //!   cannot fail except for an input of the wrong length or a non-finite
 //!   input, which [`Policy::infer`] reports.
 //! * No allocation: the caller owns a [`Scratch<N>`] (two `N`-byte
-//!   activation buffers). Weights are read in place from the blob.
+//!   activation buffers and 4 KiB of work space). Weights are read in place
+//!   from the blob.
+//! * Two plans ([`Kernel`]) with the same results bit for bit: the TFLite
+//!   reference kernels layer by layer, and the blocked plan of [`fast`]
+//!   (SMLAD micro-kernels, convolution fused with 2×2 pooling), the ECU's
+//!   default.
 
 pub mod fast;
 pub mod format;
