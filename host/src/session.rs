@@ -357,6 +357,44 @@ impl HumanInput for LiveWheel {
     }
 }
 
+/// A log record's time stamp, µs.
+#[must_use]
+pub fn record_us(r: &Record) -> u64 {
+    r.timestamp.secs.saturating_mul(1_000_000) + u64::from(r.timestamp.nanos / 1000)
+}
+
+/// An E2E receiver for frames read from a log: one that heard nothing for
+/// its message's time-out re-initialises (a new episode, a pause in the
+/// recording), so the next frame starts a new sequence instead of counting
+/// as repeated or jumped.
+#[derive(Debug)]
+pub struct LogReceiver {
+    rx: firmware_core::e2e::Receiver,
+    timeout_us: u64,
+    last_us: Option<u64>,
+}
+
+impl LogReceiver {
+    /// A receiver for `spec`'s frames.
+    #[must_use]
+    pub fn new(spec: &firmware_core::wire::MessageSpec) -> Self {
+        Self {
+            rx: firmware_core::e2e::Receiver::new(spec.receiver_config()),
+            timeout_us: u64::from(spec.timeout_cycles) * u64::from(spec.period_us),
+            last_us: None,
+        }
+    }
+
+    /// Checks the frame `data` logged at `t_us` (frames in time order).
+    pub fn check(&mut self, t_us: u64, data: &[u8]) -> firmware_core::e2e::E2eStatus {
+        if self.last_us.is_some_and(|l| t_us.saturating_sub(l) > self.timeout_us) {
+            self.rx.reset();
+        }
+        self.last_us = Some(t_us);
+        self.rx.check(Some(data))
+    }
+}
+
 /// A handwheel replayed from a candump log: the STEERING frames of a
 /// recorded wheel (a rig, a car, an earlier session), decoded and E2E-checked
 /// as a receiver on the bus would (a receiver that heard nothing for its
@@ -396,7 +434,6 @@ impl LoggedWheel {
     /// Unreadable files, or a log without one usable STEERING frame.
     pub fn open(path: &Path, steering_id: u16, control_hz: f64) -> anyhow::Result<Self> {
         use can_bridge::candump::{OnError, Reader};
-        use firmware_core::e2e::Receiver;
         let (log, manifest) = if path.is_dir() {
             (path.join("session.log"), Some(Manifest::load(&path.join("manifest.toml"))?))
         } else {
@@ -407,24 +444,19 @@ impl LoggedWheel {
         let mut frames: Vec<(u64, Vec<u8>)> = Vec::new();
         for item in Reader::new(text.as_bytes(), OnError::Skip) {
             let (_, r) = item?;
+            let t = record_us(&r);
             if let LogFrame::Data { id: CanId::Standard(i), data, .. } = r.frame {
                 if i == id {
-                    let t = r.timestamp.secs * 1_000_000 + u64::from(r.timestamp.nanos) / 1000;
                     frames.push((t, data));
                 }
             }
         }
         frames.sort_by_key(|f| f.0);
-        let timeout_us = u64::from(STEERING.timeout_cycles) * u64::from(STEERING.period_us);
-        let mut rx = Receiver::new(STEERING.receiver_config());
-        let (mut samples, mut counts, mut last) = (Vec::new(), (0_u64, 0_u64), None::<u64>);
+        let mut rx = LogReceiver::new(&STEERING);
+        let (mut samples, mut counts) = (Vec::new(), (0_u64, 0_u64));
         for (t, data) in frames {
-            if last.is_some_and(|l| t.saturating_sub(l) > timeout_us) {
-                rx.reset();
-            }
-            last = Some(t);
             let reading = rx
-                .check(Some(&data))
+                .check(t, &data)
                 .is_usable()
                 .then(|| Steering::new_checked(&data[..]).ok().and_then(|v| SteeringRepr::parse(&v).ok()))
                 .flatten()

@@ -90,6 +90,17 @@ impl Run {
     }
 }
 
+/// `dir/weights.bin`: the weight partition's image (u32 LE length, then the
+/// blob), which QEMU's loader places at the WEIGHTS region.
+fn write_partition(dir: &Path, blob: &[u8]) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let mut part = u32::try_from(blob.len())?.to_le_bytes().to_vec();
+    part.extend_from_slice(blob);
+    anyhow::ensure!(part.len() <= 1 << 20, "{} bytes exceed the 1 MiB weight partition", part.len());
+    std::fs::write(dir.join("weights.bin"), &part)?;
+    Ok(())
+}
+
 /// Writes `blob` into the weight partition and `inputs` over semihosting,
 /// boots `image` in QEMU (with `-icount shift=0` when `icount`), and reads
 /// the records back.
@@ -97,11 +108,7 @@ impl Run {
 /// # Errors
 /// I/O errors, or QEMU missing (`scripts/setup.sh` installs it).
 pub fn run(image: &Path, dir: &Path, blob: &[u8], inputs: &[Vec<f32>], icount: bool) -> anyhow::Result<Run> {
-    std::fs::create_dir_all(dir)?;
-    let mut part = u32::try_from(blob.len())?.to_le_bytes().to_vec();
-    part.extend_from_slice(blob);
-    anyhow::ensure!(part.len() <= 1 << 20, "{} bytes exceed the 1 MiB weight partition", part.len());
-    std::fs::write(dir.join("weights.bin"), &part)?;
+    write_partition(dir, blob)?;
     let raw: Vec<u8> = inputs.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
     std::fs::write(dir.join("inputs.bin"), raw)?;
     let _ = std::fs::remove_file(dir.join("outputs.bin"));
@@ -172,10 +179,7 @@ pub fn section_sizes(image: &Path) -> anyhow::Result<(u64, u64, u64)> {
 pub fn profile(image: &Path, dir: &Path, blob: &[u8], input: &[f32]) -> anyhow::Result<Vec<(String, u64)>> {
     use std::collections::HashMap;
     use std::io::BufRead;
-    std::fs::create_dir_all(dir)?;
-    let mut part = u32::try_from(blob.len())?.to_le_bytes().to_vec();
-    part.extend_from_slice(blob);
-    std::fs::write(dir.join("weights.bin"), &part)?;
+    write_partition(dir, blob)?;
     std::fs::write(dir.join("inputs.bin"), input.iter().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>())?;
     let trace = dir.join("trace.log");
     let status = Command::new("qemu-system-arm")

@@ -13,7 +13,7 @@
 //!   rounding shifts, zero point, clamp, fused ReLU) is monotone
 //!   non-decreasing in the accumulator, so `max(requant(aᵢ)) =
 //!   requant(max(aᵢ))`; the bias is added before it in both, and
-//!   [`Fusable`] admits a layer only when `accumulator + bias` cannot
+//!   [`fusable`] admits a layer only when `accumulator + bias` cannot
 //!   wrap. Pixels the floor-sized pooling would drop are never computed.
 //!
 //! A convolution that cannot be fused (no 2×2 pooling after it, a filter
@@ -36,36 +36,23 @@ fn max_accumulator(len: usize) -> i64 {
     i64::try_from(len).unwrap_or(i64::MAX).saturating_mul(128 * 255)
 }
 
-/// Whether a convolution can run fused with the 2×2 pooling after it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Fusable;
-
-impl Fusable {
-    /// Checks filter length, work space (four extended patches in the work
-    /// area, the extended weights in `spare_words`) and bias headroom
-    /// (accumulator + bias stays inside i32 for every channel, so taking
-    /// the maximum before adding the bias is exact).
-    #[must_use]
-    pub fn check(filter_len: usize, out_channels: usize, bias: &[u8], spare_words: usize) -> Option<Self> {
-        if filter_len == 0
-            || filter_len & 3 != 0
-            || filter_len.saturating_mul(2) > WORK_WORDS
-            || (filter_len >> 1).saturating_mul(out_channels) > spare_words
-        {
-            return None;
-        }
-        let limit = i64::from(i32::MAX).saturating_sub(max_accumulator(filter_len));
-        let ok = bias.chunks_exact(4).all(|b| {
-            let v = i64::from(i32::from_le_bytes([
-                b.first().copied().unwrap_or(0),
-                b.get(1).copied().unwrap_or(0),
-                b.get(2).copied().unwrap_or(0),
-                b.get(3).copied().unwrap_or(0),
-            ]));
-            v.saturating_abs() <= limit
-        });
-        ok.then_some(Self)
+/// Whether a convolution can run fused with the 2×2 pooling after it:
+/// its filter length is a multiple of 4, four extended patches fit the work
+/// area and the extended weights `spare_words`, and every bias leaves
+/// headroom (accumulator + bias stays inside i32, so taking the maximum
+/// before adding the bias is exact).
+#[must_use]
+pub fn fusable(filter_len: usize, out_channels: usize, bias: &[u8], spare_words: usize) -> bool {
+    if filter_len == 0
+        || filter_len & 3 != 0
+        || filter_len.saturating_mul(2) > WORK_WORDS
+        || (filter_len >> 1).saturating_mul(out_channels) > spare_words
+    {
+        return false;
     }
+    let limit = i64::from(i32::MAX).saturating_sub(max_accumulator(filter_len));
+    let (words, _) = bias.as_chunks::<4>();
+    words.iter().all(|b| i64::from(i32::from_le_bytes(*b)).saturating_abs() <= limit)
 }
 
 /// The word-aligned middle of a byte buffer, as words (its unused end lends
@@ -147,7 +134,7 @@ pub fn dense(
 /// the 2×2 max pooling after it, writing the pooled tensor (⌊oh/2⌋ ×
 /// ⌊ow/2⌋ × out_channels) at the start of `dst`. The rest of `dst` holds
 /// the filters' extended weights and the requantisation table. Returns
-/// `false`, writing nothing, when [`Fusable::check`] refuses the layer (the
+/// `false`, writing nothing, when [`fusable`] refuses the layer (the
 /// caller then runs the convolution and the pooling apart).
 pub fn conv_pool2(
     x: &[i8],
@@ -169,7 +156,7 @@ pub fn conv_pool2(
     let pooled = ph.saturating_mul(pw).saturating_mul(g.out_channels);
     let Some((out, rest)) = dst.split_at_mut_checked(pooled) else { return false };
     let spare = words(rest);
-    if Fusable::check(filter_len, g.out_channels, rq.bias, spare.len()).is_none() {
+    if !fusable(filter_len, g.out_channels, rq.bias, spare.len()) {
         return false;
     }
     let Some(work) = work.get_mut(..groups.saturating_mul(8)) else { return false };

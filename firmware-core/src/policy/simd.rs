@@ -103,6 +103,38 @@ pub fn extend(src: &[i8], off: u32, dst: &mut [u32], stride: usize) {
     }
 }
 
+/// One group of four inputs in [`mac_2x1`]: the input's pair, then per row
+/// a word of weights extended and multiplied in.
+#[cfg(hugdrl_dsp)]
+macro_rules! pair_group {
+    () => {
+        "ldrd {a}, {b}, [{px}], #8
+        ldr {w}, [{p0}], #4
+        sxtb16 {t}, {w}, ror #8
+        sxtb16 {w}, {w}
+        smlad {a0}, {w}, {a}, {a0}
+        smlad {a0}, {t}, {b}, {a0}
+        ldr {w}, [{p1}], #4
+        sxtb16 {t}, {w}, ror #8
+        sxtb16 {w}, {w}
+        smlad {a1}, {w}, {a}, {a1}
+        smlad {a1}, {t}, {b}, {a1}"
+    };
+}
+
+/// One group of four int8 inputs extended into a pixel's slot: load, the
+/// two `SXTAB16`s with the offset, one `STRD` that steps to the next group
+/// of the interleaved layout (8 words on).
+#[cfg(hugdrl_dsp)]
+macro_rules! extend_group {
+    () => {
+        "ldr {v}, [{s}], #4
+        sxtab16 {e}, {off}, {v}
+        sxtab16 {v}, {off}, {v}, ror #8
+        strd {e}, {v}, [{d}], #32"
+    };
+}
+
 /// How the four pixels of a 2×2 pooling window have their convolution
 /// patches extended into the interleaved layout ([`max_mac_1x4`]), checked
 /// once per layer so that each window costs a few compares.
@@ -251,22 +283,13 @@ unsafe fn rows1(s: *const i8, d: *mut u32, rows: usize, gpr: usize, skip: usize,
             // An odd group first, then two per iteration.
             "lsrs {c}, {gpr}, #1",
             "bcc 2f",
-            "ldr {v}, [{s}], #4",
-            "sxtab16 {e}, {off}, {v}",
-            "sxtab16 {v}, {off}, {v}, ror #8",
-            "strd {e}, {v}, [{d}], #32",
+            extend_group!(),
             "2:",
             "cmp {c}, #0",
             "beq 4f",
             "3:",
-            "ldr {v}, [{s}], #4",
-            "sxtab16 {e}, {off}, {v}",
-            "sxtab16 {v}, {off}, {v}, ror #8",
-            "strd {e}, {v}, [{d}], #32",
-            "ldr {v}, [{s}], #4",
-            "sxtab16 {e}, {off}, {v}",
-            "sxtab16 {v}, {off}, {v}, ror #8",
-            "strd {e}, {v}, [{d}], #32",
+            extend_group!(),
+            extend_group!(),
             "subs {c}, {c}, #1",
             "bne 3b",
             "4:",
@@ -299,10 +322,7 @@ unsafe fn rows2_q1(s: *const i8, d: *mut u32, pairs: usize, stride: usize, off: 
     unsafe {
         core::arch::asm!(
             "1:",
-            "ldr {v}, [{s}], #4",
-            "sxtab16 {e}, {off}, {v}",
-            "sxtab16 {v}, {off}, {v}, ror #8",
-            "strd {e}, {v}, [{d}], #32",
+            extend_group!(),
             "ldrh {v}, [{s}]",
             "add {s}, {s}, {skip1}",
             "ldrh {e}, [{s}], #2",
@@ -310,10 +330,7 @@ unsafe fn rows2_q1(s: *const i8, d: *mut u32, pairs: usize, stride: usize, off: 
             "sxtab16 {e}, {off}, {v}",
             "sxtab16 {v}, {off}, {v}, ror #8",
             "strd {e}, {v}, [{d}], #32",
-            "ldr {v}, [{s}], #4",
-            "sxtab16 {e}, {off}, {v}",
-            "sxtab16 {v}, {off}, {v}, ror #8",
-            "strd {e}, {v}, [{d}], #32",
+            extend_group!(),
             "add {s}, {s}, {skip2}",
             "subs {pairs}, {pairs}, #1",
             "bne 1b",
@@ -346,10 +363,7 @@ unsafe fn rows2(s: *const i8, d: *mut u32, pairs: usize, q: usize, stride: usize
             "1:",
             "mov {c}, {q}",
             "2:",
-            "ldr {v}, [{s}], #4",
-            "sxtab16 {e}, {off}, {v}",
-            "sxtab16 {v}, {off}, {v}, ror #8",
-            "strd {e}, {v}, [{d}], #32",
+            extend_group!(),
             "subs {c}, {c}, #1",
             "bne 2b",
             // The straddling group: row 0's last two, row 1's first two.
@@ -362,10 +376,7 @@ unsafe fn rows2(s: *const i8, d: *mut u32, pairs: usize, q: usize, stride: usize
             "strd {e}, {v}, [{d}], #32",
             "mov {c}, {q}",
             "3:",
-            "ldr {v}, [{s}], #4",
-            "sxtab16 {e}, {off}, {v}",
-            "sxtab16 {v}, {off}, {v}, ror #8",
-            "strd {e}, {v}, [{d}], #32",
+            extend_group!(),
             "subs {c}, {c}, #1",
             "bne 3b",
             "add {s}, {s}, {skip2}",
@@ -420,6 +431,56 @@ pub fn extend_weights(w: &[u8], dst: &mut [u32]) {
     }
 }
 
+/// One group of four inputs in `hugdrl_max_mac_1x4`: the filter's two
+/// extended words (r8, r9), the four pixels' pairs in two `LDM`s (r10–lr),
+/// four accumulators (r4–r7).
+#[cfg(hugdrl_dsp)]
+macro_rules! filter_group {
+    () => {
+        "    ldrd r8, r9, [r0], #8
+    ldm r1!, {{r10, r11, r12, lr}}
+    smlad r4, r8, r10, r4
+    smlad r4, r9, r11, r4
+    smlad r5, r8, r12, r5
+    smlad r5, r9, lr, r5
+    ldm r1!, {{r10, r11, r12, lr}}
+    smlad r6, r8, r10, r6
+    smlad r6, r9, r11, r6
+    smlad r7, r8, r12, r7
+    smlad r7, r9, lr, r7"
+    };
+}
+
+/// One group of four inputs in `hugdrl_mac_4x1`: the input's pair (r4,
+/// r5), then per row (at r0, r0 + r1, r0 + 2·r1, r0 + r12 = r0 + 3·r1) a
+/// word of weights extended in lr and r6 into accumulators r8–r11.
+#[cfg(hugdrl_dsp)]
+macro_rules! dense_group {
+    () => {
+        "    ldrd r4, r5, [r2], #8
+    ldr lr, [r0, r1]
+    sxtb16 r6, lr, ror #8
+    sxtb16 lr, lr
+    smlad r9, lr, r4, r9
+    smlad r9, r6, r5, r9
+    ldr lr, [r0, r1, lsl #1]
+    sxtb16 r6, lr, ror #8
+    sxtb16 lr, lr
+    smlad r10, lr, r4, r10
+    smlad r10, r6, r5, r10
+    ldr lr, [r0, r12]
+    sxtb16 r6, lr, ror #8
+    sxtb16 lr, lr
+    smlad r11, lr, r4, r11
+    smlad r11, r6, r5, r11
+    ldr lr, [r0], #4
+    sxtb16 r6, lr, ror #8
+    sxtb16 lr, lr
+    smlad r8, lr, r4, r8
+    smlad r8, r6, r5, r8"
+    };
+}
+
 // The two loops that do nearly all of the paper CNN's MACs are whole
 // functions (AAPCS: r0–r3 arguments, r4–r11 saved), so that they may use all
 // fourteen general registers: with four words loaded per `LDM` the filter
@@ -443,43 +504,13 @@ core::arch::global_asm!(
     "    movs r7, #0",
     "    lsrs r2, r2, #1",
     "    bcc 2f",
-    "    ldrd r8, r9, [r0], #8",
-    "    ldm r1!, {{r10, r11, r12, lr}}",
-    "    smlad r4, r8, r10, r4",
-    "    smlad r4, r9, r11, r4",
-    "    smlad r5, r8, r12, r5",
-    "    smlad r5, r9, lr, r5",
-    "    ldm r1!, {{r10, r11, r12, lr}}",
-    "    smlad r6, r8, r10, r6",
-    "    smlad r6, r9, r11, r6",
-    "    smlad r7, r8, r12, r7",
-    "    smlad r7, r9, lr, r7",
+    filter_group!(),
     "2:",
     "    cmp r2, #0",
     "    beq 4f",
     "3:",
-    "    ldrd r8, r9, [r0], #8",
-    "    ldm r1!, {{r10, r11, r12, lr}}",
-    "    smlad r4, r8, r10, r4",
-    "    smlad r4, r9, r11, r4",
-    "    smlad r5, r8, r12, r5",
-    "    smlad r5, r9, lr, r5",
-    "    ldm r1!, {{r10, r11, r12, lr}}",
-    "    smlad r6, r8, r10, r6",
-    "    smlad r6, r9, r11, r6",
-    "    smlad r7, r8, r12, r7",
-    "    smlad r7, r9, lr, r7",
-    "    ldrd r8, r9, [r0], #8",
-    "    ldm r1!, {{r10, r11, r12, lr}}",
-    "    smlad r4, r8, r10, r4",
-    "    smlad r4, r9, r11, r4",
-    "    smlad r5, r8, r12, r5",
-    "    smlad r5, r9, lr, r5",
-    "    ldm r1!, {{r10, r11, r12, lr}}",
-    "    smlad r6, r8, r10, r6",
-    "    smlad r6, r9, r11, r6",
-    "    smlad r7, r8, r12, r7",
-    "    smlad r7, r9, lr, r7",
+    filter_group!(),
+    filter_group!(),
     "    subs r2, r2, #1",
     "    bne 3b",
     "4:",
@@ -511,73 +542,13 @@ core::arch::global_asm!(
     "    movs r11, #0",
     "    lsrs r3, r3, #1",
     "    bcc 2f",
-    "    ldrd r4, r5, [r2], #8",
-    "    ldr lr, [r0, r1]",
-    "    sxtb16 r6, lr, ror #8",
-    "    sxtb16 lr, lr",
-    "    smlad r9, lr, r4, r9",
-    "    smlad r9, r6, r5, r9",
-    "    ldr lr, [r0, r1, lsl #1]",
-    "    sxtb16 r6, lr, ror #8",
-    "    sxtb16 lr, lr",
-    "    smlad r10, lr, r4, r10",
-    "    smlad r10, r6, r5, r10",
-    "    ldr lr, [r0, r12]",
-    "    sxtb16 r6, lr, ror #8",
-    "    sxtb16 lr, lr",
-    "    smlad r11, lr, r4, r11",
-    "    smlad r11, r6, r5, r11",
-    "    ldr lr, [r0], #4",
-    "    sxtb16 r6, lr, ror #8",
-    "    sxtb16 lr, lr",
-    "    smlad r8, lr, r4, r8",
-    "    smlad r8, r6, r5, r8",
+    dense_group!(),
     "2:",
     "    cmp r3, #0",
     "    beq 4f",
     "3:",
-    "    ldrd r4, r5, [r2], #8",
-    "    ldr lr, [r0, r1]",
-    "    sxtb16 r6, lr, ror #8",
-    "    sxtb16 lr, lr",
-    "    smlad r9, lr, r4, r9",
-    "    smlad r9, r6, r5, r9",
-    "    ldr lr, [r0, r1, lsl #1]",
-    "    sxtb16 r6, lr, ror #8",
-    "    sxtb16 lr, lr",
-    "    smlad r10, lr, r4, r10",
-    "    smlad r10, r6, r5, r10",
-    "    ldr lr, [r0, r12]",
-    "    sxtb16 r6, lr, ror #8",
-    "    sxtb16 lr, lr",
-    "    smlad r11, lr, r4, r11",
-    "    smlad r11, r6, r5, r11",
-    "    ldr lr, [r0], #4",
-    "    sxtb16 r6, lr, ror #8",
-    "    sxtb16 lr, lr",
-    "    smlad r8, lr, r4, r8",
-    "    smlad r8, r6, r5, r8",
-    "    ldrd r4, r5, [r2], #8",
-    "    ldr lr, [r0, r1]",
-    "    sxtb16 r6, lr, ror #8",
-    "    sxtb16 lr, lr",
-    "    smlad r9, lr, r4, r9",
-    "    smlad r9, r6, r5, r9",
-    "    ldr lr, [r0, r1, lsl #1]",
-    "    sxtb16 r6, lr, ror #8",
-    "    sxtb16 lr, lr",
-    "    smlad r10, lr, r4, r10",
-    "    smlad r10, r6, r5, r10",
-    "    ldr lr, [r0, r12]",
-    "    sxtb16 r6, lr, ror #8",
-    "    sxtb16 lr, lr",
-    "    smlad r11, lr, r4, r11",
-    "    smlad r11, r6, r5, r11",
-    "    ldr lr, [r0], #4",
-    "    sxtb16 r6, lr, ror #8",
-    "    sxtb16 lr, lr",
-    "    smlad r8, lr, r4, r8",
-    "    smlad r8, r6, r5, r8",
+    dense_group!(),
+    dense_group!(),
     "    subs r3, r3, #1",
     "    bne 3b",
     "4:",
@@ -691,43 +662,13 @@ pub fn mac_2x1(w0: &[u8], w1: &[u8], x: &[u32], groups: usize) -> [i32; 2] {
             core::arch::asm!(
                 "lsrs {n}, {n}, #1",
                 "bcc 2f",
-                "ldrd {a}, {b}, [{px}], #8",
-                "ldr {w}, [{p0}], #4",
-                "sxtb16 {t}, {w}, ror #8",
-                "sxtb16 {w}, {w}",
-                "smlad {a0}, {w}, {a}, {a0}",
-                "smlad {a0}, {t}, {b}, {a0}",
-                "ldr {w}, [{p1}], #4",
-                "sxtb16 {t}, {w}, ror #8",
-                "sxtb16 {w}, {w}",
-                "smlad {a1}, {w}, {a}, {a1}",
-                "smlad {a1}, {t}, {b}, {a1}",
+                pair_group!(),
                 "2:",
                 "cmp {n}, #0",
                 "beq 4f",
                 "3:",
-                "ldrd {a}, {b}, [{px}], #8",
-                "ldr {w}, [{p0}], #4",
-                "sxtb16 {t}, {w}, ror #8",
-                "sxtb16 {w}, {w}",
-                "smlad {a0}, {w}, {a}, {a0}",
-                "smlad {a0}, {t}, {b}, {a0}",
-                "ldr {w}, [{p1}], #4",
-                "sxtb16 {t}, {w}, ror #8",
-                "sxtb16 {w}, {w}",
-                "smlad {a1}, {w}, {a}, {a1}",
-                "smlad {a1}, {t}, {b}, {a1}",
-                "ldrd {a}, {b}, [{px}], #8",
-                "ldr {w}, [{p0}], #4",
-                "sxtb16 {t}, {w}, ror #8",
-                "sxtb16 {w}, {w}",
-                "smlad {a0}, {w}, {a}, {a0}",
-                "smlad {a0}, {t}, {b}, {a0}",
-                "ldr {w}, [{p1}], #4",
-                "sxtb16 {t}, {w}, ror #8",
-                "sxtb16 {w}, {w}",
-                "smlad {a1}, {w}, {a}, {a1}",
-                "smlad {a1}, {t}, {b}, {a1}",
+                pair_group!(),
+                pair_group!(),
                 "subs {n}, {n}, #1",
                 "bne 3b",
                 "4:",

@@ -140,6 +140,25 @@ fn semantic_checks_name_the_problem() {
     assert_eq!(std::format!("{e}"), "weight blob: layer 0: multiplier outside [2^30, 2^31) or shift outside -31..=30");
 }
 
+/// A CNN on a one-channel image of `shape` in [0, 1] (scale 1/255, zp −128).
+fn image_model(shape: [u16; 3], layers: LayerTable<'_>, weights_id: u32) -> Model<'_> {
+    Model {
+        magic: MAGIC,
+        format_version: FORMAT_VERSION,
+        kind: ModelKind::Cnn,
+        provenance: Provenance { algorithm: "test", seed: 0, steps: 0, weights_id },
+        input: InputSpec {
+            shape,
+            layout_id: 0,
+            norm_offset: &[],
+            norm_scale: &[],
+            quant: QParams { scale: 1.0 / 255.0, zero_point: -128 },
+        },
+        layers,
+        action: ActionMap { alpha_scale: 0.5, alpha_offset: 0.5, handwheel_range_deg: 135.0 },
+    }
+}
+
 #[test]
 #[allow(clippy::needless_range_loop)] // the reference spells its indices out
 fn conv_and_pool_match_a_naive_reference() {
@@ -188,21 +207,7 @@ fn conv_and_pool_match_a_naive_reference() {
             relu: false,
         })
         .unwrap();
-    let m = Model {
-        magic: MAGIC,
-        format_version: FORMAT_VERSION,
-        kind: ModelKind::Cnn,
-        provenance: Provenance { algorithm: "test", seed: 0, steps: 0, weights_id: 1 },
-        input: InputSpec {
-            shape: [1, 6, 6],
-            layout_id: 0,
-            norm_offset: &[],
-            norm_scale: &[],
-            quant: QParams { scale: 1.0 / 255.0, zero_point: -128 },
-        },
-        layers,
-        action: ActionMap { alpha_scale: 0.5, alpha_offset: 0.5, handwheel_range_deg: 135.0 },
-    };
+    let m = image_model([1, 6, 6], layers, 1);
     let blob = seal(&m);
     let p = Policy::<72>::from_bytes(&blob).unwrap();
     assert_eq!(p.macs(), 4 * 4 * 2 * 9 + 8);
@@ -317,8 +322,8 @@ fn blocked_plan_matches_the_reference_bit_for_bit() {
         let mut c1 = rand_layer(&mut next, 4 * 36, 4, 3000, 60.0);
         if huge {
             c1.bias[..4].copy_from_slice(&(i32::MAX - 1000).to_le_bytes());
-            assert!(fast::Fusable::check(36, 4, &c1.bias, 1000).is_none());
-            assert!(fast::Fusable::check(36, 4, &c1.bias[4..], 1000).is_some());
+            assert!(!fast::fusable(36, 4, &c1.bias, 1000));
+            assert!(fast::fusable(36, 4, &c1.bias[4..], 1000));
         }
         let c2 = rand_layer(&mut next, 3 * 16, 3, 3000, 60.0);
         let flat = if pool2 { 12 } else { 60 };
@@ -358,21 +363,7 @@ fn blocked_plan_matches_the_reference_bit_for_bit() {
         layers.push(Layer::Flatten).unwrap();
         layers.push(dense(&d1, flat as u16, 7, 11, true)).unwrap();
         layers.push(dense(&d2, 7, 1, -3, false)).unwrap();
-        let m = Model {
-            magic: MAGIC,
-            format_version: FORMAT_VERSION,
-            kind: ModelKind::Cnn,
-            provenance: Provenance { algorithm: "test", seed: 0, steps: 0, weights_id: 2 },
-            input: InputSpec {
-                shape: [1, 15, 17],
-                layout_id: 0,
-                norm_offset: &[],
-                norm_scale: &[],
-                quant: QParams { scale: 1.0 / 255.0, zero_point: -128 },
-            },
-            layers,
-            action: ActionMap { alpha_scale: 0.5, alpha_offset: 0.5, handwheel_range_deg: 135.0 },
-        };
+        let m = image_model([1, 15, 17], layers, 2);
         let blob = seal(&m);
         let p = Policy::<480>::from_bytes(&blob).unwrap();
         let mut s = Scratch::<480>::new();

@@ -32,13 +32,12 @@ use super::env::{episode_seed, observe_env, Observation, RlEnv};
 use super::replay::{Batch, Replay, Transition};
 use super::td3::Method;
 use super::train::{build_env, load_checkpoint, Trainer};
-use crate::session::{self, Manifest};
+use crate::session::{self, record_us, LogReceiver, Manifest};
 use crate::sim::scenario::Scenario;
 use crate::sim::{Env, SimConfig};
 use anyhow::Context as _;
 use can_bridge::candump::{CanId, LogFrame, OnError, Reader, Record};
 use firmware_core::detector::HandwheelSample;
-use firmware_core::e2e::Receiver;
 use firmware_core::units::alpha_from_angle_deg;
 use firmware_core::wire::guidance::{Guidance, GuidanceRepr};
 use firmware_core::wire::observation::{Observation as ObsView, ObservationRepr};
@@ -131,10 +130,6 @@ pub struct RebuiltEpisode {
     pub complete: bool,
 }
 
-fn ts_us(r: &Record) -> u64 {
-    r.timestamp.secs.saturating_mul(1_000_000) + u64::from(r.timestamp.nanos / 1000)
-}
-
 /// A CRC-good STEERING frame.
 #[derive(Clone, Copy, Debug)]
 struct SteeringFrame {
@@ -164,7 +159,7 @@ fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> anyhow::Result
     let mut last = 0;
     for item in reader.by_ref() {
         let (_, r) = item?;
-        let t = ts_us(&r);
+        let t = record_us(&r);
         if t < last {
             issues.out_of_order += 1;
         }
@@ -174,12 +169,11 @@ fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> anyhow::Result
     issues.skipped = reader.skipped().iter().map(|(l, e)| (*l, e.to_string())).collect();
     issues.lines = recs.len() + issues.skipped.len();
     anyhow::ensure!(!recs.is_empty(), "{}: no readable frame in {} lines", path.display(), issues.lines);
-    recs.sort_by_key(ts_us);
-    let mut rx_s = Receiver::new(STEERING.receiver_config());
-    let mut rx_o = Receiver::new(OBSERVATION.receiver_config());
-    let mut rx_g = Receiver::new(GUIDANCE.receiver_config());
+    recs.sort_by_key(record_us);
+    let mut rx_s = LogReceiver::new(&STEERING);
+    let mut rx_o = LogReceiver::new(&OBSERVATION);
+    let mut rx_g = LogReceiver::new(&GUIDANCE);
     let mut f = Frames::default();
-    let mut last_seen: [Option<u64>; 3] = [None; 3];
     for r in &recs {
         let (id, data) = match &r.frame {
             LogFrame::Data { id: CanId::Standard(id), data, .. }
@@ -200,18 +194,8 @@ fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> anyhow::Result
             continue;
         };
         use firmware_core::e2e::E2eStatus as S;
-        // A receiver that heard nothing for its time-out re-initialises (a
-        // new episode, a pause in the recording): the next frame starts a
-        // new sequence instead of counting as repeated or jumped.
-        let t = ts_us(r);
-        let slot = usize::from(id == m.frames.observation) + 2 * usize::from(id == m.frames.guidance);
-        let spec = [&STEERING, &OBSERVATION, &GUIDANCE][slot];
-        let timeout_us = u64::from(spec.timeout_cycles) * u64::from(spec.period_us);
-        if last_seen[slot].is_some_and(|l: u64| t.saturating_sub(l) > timeout_us) {
-            rx.reset();
-        }
-        last_seen[slot] = Some(t);
-        let status = rx.check(Some(data));
+        let t = record_us(r);
+        let status = rx.check(t, data);
         match status {
             S::Error(_) => {
                 issues.crc_errors += 1;
