@@ -49,6 +49,11 @@ pub const EDGE_HORIZON_FRACTION: f64 = 0.5;
 pub const TURN_PREDICTION_S: f64 = 0.5;
 /// Shortest preview distance of the path controller, m.
 pub const MIN_PREVIEW_M: f64 = 8.0;
+/// Time step of the participant's imagined manoeuvre, s.
+pub const MANOEUVRE_DT_S: f64 = 0.1;
+/// How much later the other lane's manoeuvre must meet an obstacle before
+/// the participant prefers it to the lane it would otherwise take, s.
+pub const MANOEUVRE_MARGIN_S: f64 = 0.5;
 /// Angle-sensor noise, degrees (uniform ±).
 pub const SENSOR_NOISE_DEG: f64 = 0.1;
 /// Angle-sensor resolution, degrees per bit.
@@ -462,11 +467,78 @@ impl SimulatedParticipant {
         let right = Self::lane_free_m(env, Lane::Right, c);
         let left = Self::lane_free_m(env, Lane::Left, c);
         let need = env.world().ego.speed_mps * (self.params.horizon_s + 1.0);
-        if right >= need || right >= left {
-            Lane::Right
+        let preferred = if right >= need || right >= left { Lane::Right } else { Lane::Left };
+        // Anticipation: a driver does not swerve into the path of someone
+        // crossing. Imagine driving to each lane over the horizon; if the
+        // preferred manoeuvre meets an obstacle before the other does, take
+        // the other.
+        let other = match preferred {
+            Lane::Right => Lane::Left,
+            Lane::Left => Lane::Right,
+        };
+        let t_pref = self.manoeuvre_conflict_s(env, preferred);
+        if t_pref.is_finite() && self.manoeuvre_conflict_s(env, other) > t_pref + MANOEUVRE_MARGIN_S {
+            other
         } else {
-            Lane::Left
+            preferred
         }
+    }
+
+    /// When driving to `lane` with this participant's controller would first
+    /// meet an obstacle or a road edge (s from now, `INFINITY` if not within
+    /// the horizon). A kinematic rollout: vehicles at their speeds, walking
+    /// pedestrians at theirs, waiting pedestrians where they stand.
+    fn manoeuvre_conflict_s(&self, env: &Env, lane: Lane) -> f64 {
+        let w = env.world();
+        let p = env.config().vehicle;
+        let mut e = w.ego;
+        let margin = self.params.clearance_m;
+        let d = (e.speed_mps * self.params.preview_s).max(MIN_PREVIEW_M);
+        let y_t = lane.centre_y_m() + self.params.bias_m;
+        let lim = self.params.max_bearing_deg.to_radians();
+        let mut t = 0.0;
+        while t <= self.params.horizon_s {
+            let ego = Obb {
+                x_m: e.x_m,
+                y_m: e.y_m,
+                heading_rad: e.heading_rad,
+                half_length_m: p.length_m / 2.0,
+                half_width_m: p.width_m / 2.0 + margin,
+            };
+            let (lo, hi) = ego.y_extent();
+            if lo < -ROAD_HALF_WIDTH_M || hi > ROAD_HALF_WIDTH_M {
+                return t;
+            }
+            for v in &w.vehicles {
+                let mut b = v.body;
+                b.x_m += v.speed_mps * t;
+                if b.intersects(&ego) {
+                    return t;
+                }
+            }
+            for ped in &w.pedestrians {
+                if ped.phase == PedPhase::Gone {
+                    continue;
+                }
+                let mut b = ped.body;
+                if ped.phase == PedPhase::Walking {
+                    b.y_m += ped.vy_mps * t;
+                }
+                b.half_width_m += 0.3;
+                b.half_length_m += 0.3;
+                if b.intersects(&ego) {
+                    return t;
+                }
+            }
+            let bearing = (y_t - e.y_m).atan2(d).clamp(-lim, lim);
+            let delta = (2.0 * p.wheelbase_m * (bearing - e.heading_rad).sin() / d).atan();
+            let yaw_rate = e.speed_mps * delta.tan() / p.wheelbase_m;
+            e.x_m += e.speed_mps * MANOEUVRE_DT_S * e.heading_rad.cos();
+            e.y_m += e.speed_mps * MANOEUVRE_DT_S * e.heading_rad.sin();
+            e.heading_rad += yaw_rate * MANOEUVRE_DT_S;
+            t += MANOEUVRE_DT_S;
+        }
+        f64::INFINITY
     }
 
     /// Handwheel angle of a pure-pursuit controller aiming at the target

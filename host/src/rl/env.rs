@@ -171,6 +171,62 @@ pub fn observe_env(env: &Env, observation: Observation, norm: &Normaliser, out: 
     norm.apply(out);
 }
 
+/// Spawn augmentation of a training scenario: the paper trains on scenario 0
+/// alone, whose vehicles are parked and whose ego always drives at 5 m/s, so
+/// a policy on the compact vector (which carries the ego's speed and the
+/// obstacles' relative speeds) never sees the speeds of scenarios 1–5.
+/// All zero: the scenario as written (the paper's protocol).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SpawnAugment {
+    /// Probability of removing each obstacle vehicle.
+    pub obstacle_dropout: f64,
+    /// The ego's speed is drawn uniformly within ± this of the scenario's, m/s
+    /// (at least [`MIN_AUGMENTED_SPEED_MPS`]).
+    pub ego_speed_jitter_mps: f64,
+    /// Each vehicle's speed gets a uniform draw in [0, this) added, m/s, kept
+    /// at least [`MIN_OVERTAKE_SPEED_MPS`] below the ego's.
+    pub traffic_speed_mps: f64,
+}
+
+/// Lowest ego speed an augmented spawn draws, m/s.
+pub const MIN_AUGMENTED_SPEED_MPS: f64 = 3.0;
+/// An augmented vehicle stays this much slower than the ego, m/s (the ego
+/// must be able to pass it within the time limit).
+pub const MIN_OVERTAKE_SPEED_MPS: f64 = 2.0;
+
+impl SpawnAugment {
+    /// Whether it changes anything.
+    #[must_use]
+    pub fn is_active(&self) -> bool {
+        self.obstacle_dropout > 0.0 || self.ego_speed_jitter_mps > 0.0 || self.traffic_speed_mps > 0.0
+    }
+
+    /// Applies the augmentation to a freshly reset `env` (deterministic in
+    /// `seed`).
+    pub fn apply(&self, env: &mut Env, seed: u64) {
+        if !self.is_active() {
+            return;
+        }
+        let mut rng = Rng::substream(seed, 0x4452_4f50);
+        let mut w = env.world().clone();
+        let p = self.obstacle_dropout.clamp(0.0, 1.0);
+        if p > 0.0 {
+            w.vehicles.retain(|_| !rng.chance(p));
+        }
+        if self.ego_speed_jitter_mps > 0.0 {
+            let j = self.ego_speed_jitter_mps;
+            w.ego.speed_mps = (w.ego.speed_mps + rng.range(-j, j)).max(MIN_AUGMENTED_SPEED_MPS);
+        }
+        if self.traffic_speed_mps > 0.0 {
+            let cap = (w.ego.speed_mps - MIN_OVERTAKE_SPEED_MPS).max(0.0);
+            for v in &mut w.vehicles {
+                v.speed_mps = (v.speed_mps + rng.range(0.0, self.traffic_speed_mps)).min(cap).max(0.0);
+            }
+        }
+        env.set_world(w);
+    }
+}
+
 /// The driving chain as an [`RlEnv`].
 #[derive(Clone, Debug)]
 pub struct DrivingEnv {
@@ -180,16 +236,14 @@ pub struct DrivingEnv {
     human_steps: u32,
     takeovers: u32,
     last_human: bool,
-    dropout: f64,
+    augment: SpawnAugment,
 }
 
 impl DrivingEnv {
-    /// Removes each obstacle vehicle with probability `p` at every reset
-    /// (spawn augmentation: the training scenario then also shows empty
-    /// road and single obstacles). 0 keeps the scenario as written.
+    /// Augments every spawn ([`SpawnAugment`]).
     #[must_use]
-    pub fn with_obstacle_dropout(mut self, p: f64) -> Self {
-        self.dropout = p.clamp(0.0, 1.0);
+    pub fn with_augment(mut self, augment: SpawnAugment) -> Self {
+        self.augment = augment;
         self
     }
 
@@ -205,7 +259,7 @@ impl DrivingEnv {
             human_steps: 0,
             takeovers: 0,
             last_human: false,
-            dropout: 0.0,
+            augment: SpawnAugment::default(),
         })
     }
 
@@ -252,12 +306,10 @@ impl RlEnv for DrivingEnv {
         self.takeovers = 0;
         self.last_human = false;
         self.guided.reset(episode, seed)?;
-        if self.dropout > 0.0 {
-            let mut rng = Rng::substream(seed, 0x4452_4f50);
-            let mut w = self.guided.env().world().clone();
-            let p = self.dropout;
-            w.vehicles.retain(|_| !rng.chance(p));
-            self.guided.set_world(w);
+        if self.augment.is_active() {
+            let mut env = self.guided.env().clone();
+            self.augment.apply(&mut env, seed);
+            self.guided.set_world(env.world().clone());
         }
         Ok(())
     }
@@ -430,6 +482,34 @@ pub fn episode_seed(seed: u64, k: u64) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn spawn_augment_draws_speeds_within_bounds_deterministically() {
+        let sc = crate::sim::scenario::Scenario::built_in(0).unwrap();
+        let mut env = Env::new(sc, crate::sim::SimConfig::default()).unwrap();
+        let aug = SpawnAugment { obstacle_dropout: 0.0, ego_speed_jitter_mps: 5.0, traffic_speed_mps: 8.0 };
+        let mut speeds = Vec::new();
+        for seed in 0..50 {
+            env.reset(seed);
+            aug.apply(&mut env, seed);
+            let w = env.world().clone();
+            assert!((MIN_AUGMENTED_SPEED_MPS..=10.0).contains(&w.ego.speed_mps), "{}", w.ego.speed_mps);
+            for v in &w.vehicles {
+                assert!(v.speed_mps >= 0.0 && v.speed_mps <= w.ego.speed_mps - MIN_OVERTAKE_SPEED_MPS + 1e-12);
+            }
+            env.reset(seed);
+            aug.apply(&mut env, seed);
+            assert_eq!(env.world(), &w, "same seed, same spawn");
+            speeds.push(w.ego.speed_mps);
+        }
+        let (lo, hi) = speeds.iter().fold((f64::MAX, f64::MIN), |(a, b), &s| (a.min(s), b.max(s)));
+        assert!(lo < 4.0 && hi > 9.0, "the draws cover the range: {lo}..{hi}");
+        // Nothing set: the scenario as written.
+        env.reset(7);
+        let before = env.world().clone();
+        SpawnAugment::default().apply(&mut env, 7);
+        assert_eq!(env.world(), &before);
+    }
 
     #[test]
     fn pendulum_matches_gymnasium_dynamics() {

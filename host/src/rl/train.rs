@@ -12,7 +12,9 @@
 //! the log. A run resumed from a checkpoint therefore takes exactly the
 //! steps the uninterrupted run would have taken.
 
-use super::env::{observe_env, DrivingEnv, EpisodeMetrics, Human, Normaliser, Observation, Pendulum, RlEnv};
+use super::env::{
+    observe_env, DrivingEnv, EpisodeMetrics, Human, Normaliser, Observation, Pendulum, RlEnv, SpawnAugment,
+};
 use super::replay::{Batch, Replay, Transition};
 use super::td3::{Agent, AgentState, GuidanceConfig, Method, ObsShape, Td3Config, UpdateStats};
 use crate::human::{GuidanceMode, ParticipantParams, Proficiency, Qualification, SimulatedParticipant};
@@ -87,6 +89,12 @@ pub struct TrainConfig {
     /// scenario per episode (spawn augmentation; 0: the scenario as written,
     /// the paper's protocol).
     pub obstacle_dropout: f64,
+    /// Spawn augmentation: the ego's speed uniform within ± this of the
+    /// training scenario's, m/s (0: as written).
+    pub ego_speed_jitter_mps: f64,
+    /// Spawn augmentation: each vehicle's speed plus a uniform draw in
+    /// [0, this), m/s, kept 2 m/s below the ego's (0: as written).
+    pub traffic_speed_mps: f64,
     /// Episode limit.
     pub episodes: u64,
     /// Environment-step limit (Supp. Table 1 "maximum steps": 50 000).
@@ -118,6 +126,8 @@ impl Default for TrainConfig {
             guidance_mode: GuidanceMode::Intermittent,
             reward: training_reward(),
             obstacle_dropout: 0.0,
+            ego_speed_jitter_mps: 0.0,
+            traffic_speed_mps: 0.0,
             episodes: 400,
             max_steps: 50_000,
             seed: 1,
@@ -318,6 +328,16 @@ pub fn driving_normaliser(observation: Observation, seed: u64) -> Normaliser {
     }
 }
 
+/// The spawn augmentation of a run's training episodes and demonstrations.
+#[must_use]
+pub fn spawn_augment(c: &TrainConfig) -> SpawnAugment {
+    SpawnAugment {
+        obstacle_dropout: c.obstacle_dropout,
+        ego_speed_jitter_mps: c.ego_speed_jitter_mps,
+        traffic_speed_mps: c.traffic_speed_mps,
+    }
+}
+
 /// The participant of a run.
 #[must_use]
 pub fn participant(c: &TrainConfig) -> Human {
@@ -357,10 +377,7 @@ pub fn build_env(c: &TrainConfig, norm: &Normaliser) -> anyhow::Result<Box<dyn R
             let scenario = Scenario::built_in(c.scenario).with_context(|| format!("scenario {}", c.scenario))?;
             let sim = SimConfig { reward: c.reward, ..SimConfig::default() };
             let env = Env::new(scenario, sim)?;
-            Box::new(
-                DrivingEnv::new(env, participant(c), c.observation, norm.clone())?
-                    .with_obstacle_dropout(c.obstacle_dropout),
-            )
+            Box::new(DrivingEnv::new(env, participant(c), c.observation, norm.clone())?.with_augment(spawn_augment(c)))
         }
     })
 }
@@ -511,6 +528,7 @@ impl Trainer {
         for k in 0..u64::from(c.imitation.demo_episodes) {
             let seed = episode_seed(c.seed ^ 0x4445_4d4f, k);
             demo.reset(seed);
+            spawn_augment(&c).apply(&mut demo, seed);
             crate::human::HumanInput::begin_episode(&mut person, k, seed);
             loop {
                 let label = firmware_core::units::alpha_from_angle_deg(person.demonstrate_deg(&demo) as f32);

@@ -17,6 +17,7 @@ pub mod batch;
 pub mod geometry;
 pub mod ngu;
 pub mod observe;
+pub mod oracle;
 pub mod reward;
 pub mod scenario;
 pub mod topview;

@@ -210,6 +210,27 @@ enum SimCommand {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Check that a scenario can be passed at all: an oracle searches lane
+    /// plans on randomised spawns (the ego's speed is constant, so a layout
+    /// of vehicles and pedestrians can make a spawn unsolvable).
+    ///
+    /// Example: hugdrl sim check                                # built-in scenarios 0–5
+    ///          hugdrl sim check --scenario-file my-scenario.toml
+    #[command(verbatim_doc_comment)]
+    Check {
+        /// A scenario file instead of the built-in scenarios.
+        #[arg(long)]
+        scenario_file: Option<PathBuf>,
+        /// Randomised spawns per scenario.
+        #[arg(long, default_value_t = 50)]
+        spawns: u32,
+        /// First spawn seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Plan segments the oracle may simulate per spawn.
+        #[arg(long, default_value_t = host::sim::oracle::DEFAULT_BUDGET)]
+        budget: u32,
+    },
     /// Print a built-in scenario file (to copy and edit).
     ///
     /// Example: hugdrl sim scenario 2 > my-scenario.toml
@@ -471,6 +492,9 @@ fn main() -> Result<()> {
             println!("wrote {} files to {} (topview.svg, view.gif, frame_*.png)", files.len(), out.display());
         }
         Command::Sim(SimCommand::Guide { run, episodes, seed }) => guide(&run, episodes, seed)?,
+        Command::Sim(SimCommand::Check { scenario_file, spawns, seed, budget }) => {
+            check_scenarios(scenario_file.as_deref(), spawns, seed, budget)?;
+        }
         Command::Bench(BenchCommand::Sim { seconds, repetitions, write }) => bench_sim(seconds, repetitions, write)?,
         Command::Bench(BenchCommand::Td3 { updates, cnn_updates, python, write }) => {
             bench_td3(updates, cnn_updates, &python, write)?;
@@ -489,6 +513,27 @@ fn main() -> Result<()> {
             train_cli::eval(&policy, &cfg)?;
         }
         Command::Export { checkpoint, out } => train_cli::export(&checkpoint, &out)?,
+    }
+    Ok(())
+}
+
+fn check_scenarios(file: Option<&std::path::Path>, spawns: u32, seed: u64, budget: u32) -> Result<()> {
+    let scenarios: Vec<Scenario> = match file {
+        Some(f) => vec![Scenario::load(f)?],
+        None => (0..6).map(Scenario::built_in).collect::<Result<_, _>>()?,
+    };
+    println!("| scenario | spawns | solvable | unsolvable | undecided (budget) |");
+    println!("|---|---|---|---|---|");
+    let mut bad = 0;
+    for sc in scenarios {
+        let name = sc.name.clone();
+        let mut env = host::sim::Env::new(sc, host::sim::SimConfig::default())?;
+        let f = host::sim::oracle::feasibility(&mut env, seed, spawns, budget)?;
+        println!("| {name} | {} | {} | {} | {} |", f.spawns, f.solved, f.unsolvable, f.unknown);
+        bad += f.spawns - f.solved;
+    }
+    if bad > 0 {
+        bail!("{bad} spawns without a solution: move the obstacles or pedestrians apart in time (docs/simulator.md)");
     }
     Ok(())
 }

@@ -102,6 +102,14 @@ pub struct TrainArgs {
     /// Probability of removing each obstacle vehicle per training episode.
     #[arg(long)]
     pub obstacle_dropout: Option<f64>,
+    /// Ego speed of each training episode uniform within ± this of the
+    /// scenario's, m/s (spawn augmentation).
+    #[arg(long)]
+    pub ego_speed_jitter: Option<f64>,
+    /// Each vehicle's speed plus a uniform draw in [0, this), m/s, kept 2 m/s
+    /// below the ego's (spawn augmentation).
+    #[arg(long)]
+    pub traffic_speed: Option<f64>,
     /// Episode limit.
     #[arg(long)]
     pub episodes: Option<u64>,
@@ -255,6 +263,8 @@ impl TrainArgs {
         set!(c.reward.tau_fail, self.tau_fail);
         set!(c.reward.theta_front_per_m, self.theta_front);
         set!(c.obstacle_dropout, self.obstacle_dropout);
+        set!(c.ego_speed_jitter_mps, self.ego_speed_jitter);
+        set!(c.traffic_speed_mps, self.traffic_speed);
         set!(c.episodes, self.episodes);
         set!(c.max_steps, self.max_steps);
         set!(c.seed, self.seed);
