@@ -109,6 +109,7 @@ pub fn td3_update_ms(obs: crate::rl::td3::ObsShape, updates: usize) -> anyhow::R
             done: rng.chance(0.05),
             next_obs: &s2,
             human: rng.chance(0.3),
+            steps: 1,
         });
     }
     let mut b = Batch::default();

@@ -139,7 +139,11 @@ impl FloatNet {
     /// every feature the full 8 bits; a z-score would let one heavy-tailed
     /// feature coarsen all the others.
     pub fn fit_normalisation(&mut self, data: &[Vec<f32>]) {
-        let n = crate::rl::env::Normaliser::fit(data, self.input_len());
+        let n = if self.kind == ModelKind::Mlp && self.input_len() == OBS_DIM {
+            crate::rl::env::Normaliser::fit_compact(data)
+        } else {
+            crate::rl::env::Normaliser::fit(data, self.input_len())
+        };
         self.norm_offset = n.offset;
         self.norm_scale = n.scale;
     }

@@ -91,6 +91,31 @@ impl Normaliser {
     /// gets the full int8 range); constant features keep scale 1.
     #[must_use]
     pub fn fit(data: &[Vec<f32>], n: usize) -> Self {
+        let (lo, hi) = Self::ranges(data, n);
+        Self::from_ranges(&lo, &hi)
+    }
+
+    /// [`Normaliser::fit`] for the compact vector: the four obstacle slots
+    /// share one range per feature (a Δy is a Δy whichever slot it lands
+    /// in), so a value that the calibration set showed only in slot 0 is not
+    /// clipped when it turns up in slot 2 (what int8 inputs would do).
+    #[must_use]
+    pub fn fit_compact(data: &[Vec<f32>]) -> Self {
+        use crate::sim::observe::{OBS_OBSTACLES, OBS_SLOT_START, OBS_SLOT_WIDTH};
+        let (mut lo, mut hi) = Self::ranges(data, OBS_DIM);
+        for j in 0..OBS_SLOT_WIDTH {
+            let idx = (0..OBS_OBSTACLES).map(|k| OBS_SLOT_START + k * OBS_SLOT_WIDTH + j);
+            let l = idx.clone().map(|i| lo[i]).fold(f32::INFINITY, f32::min);
+            let h = idx.clone().map(|i| hi[i]).fold(f32::NEG_INFINITY, f32::max);
+            for i in idx {
+                lo[i] = l;
+                hi[i] = h;
+            }
+        }
+        Self::from_ranges(&lo, &hi)
+    }
+
+    fn ranges(data: &[Vec<f32>], n: usize) -> (Vec<f32>, Vec<f32>) {
         let mut lo = vec![f32::INFINITY; n];
         let mut hi = vec![f32::NEG_INFINITY; n];
         for x in data {
@@ -99,9 +124,13 @@ impl Normaliser {
                 hi[i] = hi[i].max(v);
             }
         }
+        (lo, hi)
+    }
+
+    fn from_ranges(lo: &[f32], hi: &[f32]) -> Self {
         Self {
-            offset: lo.iter().zip(&hi).map(|(l, h)| if l.is_finite() { 0.5 * (l + h) } else { 0.0 }).collect(),
-            scale: lo.iter().zip(&hi).map(|(l, h)| if h - l > 1e-6 { 2.0 / (h - l) } else { 1.0 }).collect(),
+            offset: lo.iter().zip(hi).map(|(l, h)| if l.is_finite() { 0.5 * (l + h) } else { 0.0 }).collect(),
+            scale: lo.iter().zip(hi).map(|(l, h)| if h - l > 1e-6 { 2.0 / (h - l) } else { 1.0 }).collect(),
         }
     }
 
@@ -186,6 +215,8 @@ pub struct SpawnAugment {
     /// Each vehicle's speed gets a uniform draw in [0, this) added, m/s, kept
     /// at least [`MIN_OVERTAKE_SPEED_MPS`] below the ego's.
     pub traffic_speed_mps: f64,
+    /// Probability of moving each vehicle to the other lane.
+    pub lane_flip: f64,
 }
 
 /// Lowest ego speed an augmented spawn draws, m/s.
@@ -198,7 +229,10 @@ impl SpawnAugment {
     /// Whether it changes anything.
     #[must_use]
     pub fn is_active(&self) -> bool {
-        self.obstacle_dropout > 0.0 || self.ego_speed_jitter_mps > 0.0 || self.traffic_speed_mps > 0.0
+        self.obstacle_dropout > 0.0
+            || self.ego_speed_jitter_mps > 0.0
+            || self.traffic_speed_mps > 0.0
+            || self.lane_flip > 0.0
     }
 
     /// Applies the augmentation to a freshly reset `env` (deterministic in
@@ -221,6 +255,13 @@ impl SpawnAugment {
             let cap = (w.ego.speed_mps - MIN_OVERTAKE_SPEED_MPS).max(0.0);
             for v in &mut w.vehicles {
                 v.speed_mps = (v.speed_mps + rng.range(0.0, self.traffic_speed_mps)).min(cap).max(0.0);
+            }
+        }
+        if self.lane_flip > 0.0 {
+            for v in &mut w.vehicles {
+                if rng.chance(self.lane_flip.clamp(0.0, 1.0)) {
+                    v.body.y_m = -v.body.y_m;
+                }
             }
         }
         env.set_world(w);
@@ -487,7 +528,7 @@ mod tests {
     fn spawn_augment_draws_speeds_within_bounds_deterministically() {
         let sc = crate::sim::scenario::Scenario::built_in(0).unwrap();
         let mut env = Env::new(sc, crate::sim::SimConfig::default()).unwrap();
-        let aug = SpawnAugment { obstacle_dropout: 0.0, ego_speed_jitter_mps: 5.0, traffic_speed_mps: 8.0 };
+        let aug = SpawnAugment { ego_speed_jitter_mps: 5.0, traffic_speed_mps: 8.0, ..SpawnAugment::default() };
         let mut speeds = Vec::new();
         for seed in 0..50 {
             env.reset(seed);
@@ -504,6 +545,19 @@ mod tests {
         }
         let (lo, hi) = speeds.iter().fold((f64::MAX, f64::MIN), |(a, b), &s| (a.min(s), b.max(s)));
         assert!(lo < 4.0 && hi > 9.0, "the draws cover the range: {lo}..{hi}");
+        // Lane flips move vehicles across the centre line, some and not all.
+        let flip = SpawnAugment { lane_flip: 0.5, ..SpawnAugment::default() };
+        let mut flipped = 0;
+        for seed in 0..20 {
+            env.reset(seed);
+            let before = env.world().clone();
+            flip.apply(&mut env, seed);
+            for (a, b) in before.vehicles.iter().zip(&env.world().vehicles) {
+                assert!(b.body.y_m == a.body.y_m || b.body.y_m == -a.body.y_m);
+                flipped += usize::from(b.body.y_m != a.body.y_m);
+            }
+        }
+        assert!((10..50).contains(&flipped), "{flipped} of 60 vehicles flipped");
         // Nothing set: the scenario as written.
         env.reset(7);
         let before = env.world().clone();

@@ -478,6 +478,7 @@ pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> anyhow::R
                 done: s.done,
                 next_obs: &s.next_obs,
                 human: s.human,
+                steps: 1,
             });
             transitions += 1;
         }

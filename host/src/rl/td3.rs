@@ -82,6 +82,9 @@ pub struct Td3Config {
     pub noise_clip: f32,
     /// Actor and target updates every d critic updates (Table 1: 2).
     pub policy_delay: u32,
+    /// Steps n of the stored returns (the paper: 1; see
+    /// [`crate::rl::replay::NStepWindow`]).
+    pub n_step: usize,
     /// Exploration noise σ at the start, α units (the authors' code: 0.5 in
     /// [−1, 1] units = 0.25 in α; hugdrl: 0.1, 27° of handwheel, since 0.25
     /// made every early step cost more in smoothness than it taught).
@@ -115,6 +118,7 @@ impl Default for Td3Config {
             policy_noise: 0.2,
             noise_clip: 0.5,
             policy_delay: 2,
+            n_step: 1,
             explore_sd_start: 0.1,
             explore_sd_end: 0.02,
             explore_decay: 0.99992,
@@ -390,6 +394,22 @@ impl Agent {
         Ok((r + (not_done * q_next)?.affine(f64::from(self.config.gamma), 0.0)?)?.detach())
     }
 
+    /// (1 − done)·γ^(k−1) per row, k the steps the row spans: the target's
+    /// γ·min Q′ term is scaled by it, so a k-step row bootstraps with γ^k
+    /// (and a one-step row exactly as Eq. 4).
+    fn bootstrap_weights(&self, b: &Batch) -> Vec<f32> {
+        let g = self.config.gamma;
+        b.done
+            .iter()
+            .enumerate()
+            .map(|(i, d)| {
+                let k = b.steps.get(i).copied().unwrap_or(1.0);
+                let extra = if k > 1.0 { g.powi(k as i32 - 1) } else { 1.0 };
+                (1.0 - d) * extra
+            })
+            .collect()
+    }
+
     /// The critic target of Eq. 3–4 for a batch and given (already clipped) smoothing
     /// noise: the y of every row.
     ///
@@ -401,8 +421,7 @@ impl Agent {
         let s2 = self.obs_tensor(n, &b.next_obs)?;
         let s2_flat = Tensor::from_slice(&b.next_obs, (n, self.obs.len()), dev)?;
         let r = Tensor::from_slice(&b.reward, (n, 1), dev)?;
-        let not_done: Vec<f32> = b.done.iter().map(|d| 1.0 - d).collect();
-        let not_done = Tensor::from_slice(&not_done, (n, 1), dev)?;
+        let not_done = Tensor::from_slice(&self.bootstrap_weights(b), (n, 1), dev)?;
         Ok(self.target(&s2, &s2_flat, &r, &not_done, eps)?.flatten_all()?.to_vec1::<f32>()?)
     }
 
@@ -436,8 +455,7 @@ impl Agent {
         let s2_flat = Tensor::from_slice(&b.next_obs, (n, self.obs.len()), dev)?;
         let a = Tensor::from_slice(&b.action, (n, 1), dev)?;
         let r = Tensor::from_slice(&b.reward, (n, 1), dev)?;
-        let not_done: Vec<f32> = b.done.iter().map(|d| 1.0 - d).collect();
-        let not_done = Tensor::from_slice(&not_done, (n, 1), dev)?;
+        let not_done = Tensor::from_slice(&self.bootstrap_weights(b), (n, 1), dev)?;
         let c = &self.config;
 
         // Target policy smoothing (Eq. 2b, 3): ε ~ N(0, σ) clipped to ±c,

@@ -15,7 +15,7 @@
 use super::env::{
     observe_env, DrivingEnv, EpisodeMetrics, Human, Normaliser, Observation, Pendulum, RlEnv, SpawnAugment,
 };
-use super::replay::{Batch, Replay, Transition};
+use super::replay::{Batch, NStepWindow, Replay, Transition};
 use super::td3::{Agent, AgentState, GuidanceConfig, Method, ObsShape, Td3Config, UpdateStats};
 use crate::human::{GuidanceMode, ParticipantParams, Proficiency, Qualification, SimulatedParticipant};
 use crate::policy::{calibration_set, FloatNet, ObsKind};
@@ -95,6 +95,9 @@ pub struct TrainConfig {
     /// Spawn augmentation: each vehicle's speed plus a uniform draw in
     /// [0, this), m/s, kept 2 m/s below the ego's (0: as written).
     pub traffic_speed_mps: f64,
+    /// Spawn augmentation: probability of moving each vehicle to the other
+    /// lane (0: as written).
+    pub lane_flip: f64,
     /// Episode limit.
     pub episodes: u64,
     /// Environment-step limit (Supp. Table 1 "maximum steps": 50 000).
@@ -128,6 +131,7 @@ impl Default for TrainConfig {
             obstacle_dropout: 0.0,
             ego_speed_jitter_mps: 0.0,
             traffic_speed_mps: 0.0,
+            lane_flip: 0.0,
             episodes: 400,
             max_steps: 50_000,
             seed: 1,
@@ -247,7 +251,7 @@ takeovers,intervention_rate,omega_mean,omega_max,critic_loss,actor_loss,explore_
 
 /// Checkpoint file magic: "HGDLCKP" and the format version digit. Bump the
 /// digit whenever `TrainState` changes (postcard is not self-describing).
-const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKP2";
+const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKP3";
 
 /// Everything a resumed run needs.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -322,7 +326,7 @@ pub use super::env::episode_seed;
 #[must_use]
 pub fn driving_normaliser(observation: Observation, seed: u64) -> Normaliser {
     match observation {
-        Observation::Compact => Normaliser::fit(&calibration_set(ObsKind::Vector, 3000, 3, seed), crate::sim::OBS_DIM),
+        Observation::Compact => Normaliser::fit_compact(&calibration_set(ObsKind::Vector, 3000, 3, seed)),
         // Image pixels are category values in [0, 1] already.
         Observation::Image => Normaliser::default(),
     }
@@ -335,6 +339,7 @@ pub fn spawn_augment(c: &TrainConfig) -> SpawnAugment {
         obstacle_dropout: c.obstacle_dropout,
         ego_speed_jitter_mps: c.ego_speed_jitter_mps,
         traffic_speed_mps: c.traffic_speed_mps,
+        lane_flip: c.lane_flip,
     }
 }
 
@@ -568,6 +573,7 @@ impl Trainer {
                     done: false,
                     next_obs: o,
                     human: true,
+                    steps: 1,
                 });
             }
         }
@@ -595,6 +601,7 @@ impl Trainer {
         let mut next = Vec::new();
         env.observe(&mut obs);
         let mut batch = Batch::default();
+        let mut window = NStepWindow::new(c.td3.n_step, c.td3.gamma);
         let (mut closs, mut aloss, mut om, mut om_max, mut n_c, mut n_a) = (0.0, 0.0, 0.0, 0.0_f32, 0u32, 0u32);
         loop {
             let st = &mut self.state;
@@ -623,17 +630,21 @@ impl Trainer {
                         done: false,
                         next_obs: &obs,
                         human: true,
+                        steps: 1,
                     });
                 }
             } else {
-                st.replay.push(Transition {
+                let over = step.terminated || step.truncated || st.steps >= c.max_steps;
+                let t = Transition {
                     obs: &obs,
                     action: step.applied,
                     reward: step.reward,
                     done: step.terminated,
                     next_obs: &next,
                     human: step.human,
-                });
+                    steps: 1,
+                };
+                window.push(&mut st.replay, t, over);
                 if st.replay.len() >= c.td3.learning_starts.max(1) {
                     for _ in 0..c.td3.updates_per_step {
                         st.replay.sample_into(c.td3.batch, &mut st.rng_update, &mut batch);

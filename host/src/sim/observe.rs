@@ -1,6 +1,6 @@
 //! Observations: the compact vector and the paper's 45×80 semantic image.
 //!
-//! ## Compact vector (layout id [`OBS_LAYOUT_ID`] = 1, [`OBS_DIM`] = 27)
+//! ## Compact vector (layout id [`OBS_LAYOUT_ID`] = 2, [`OBS_DIM`] = 27)
 //!
 //! | index | feature | unit |
 //! |---|---|---|
@@ -15,6 +15,11 @@
 //!
 //! Obstacles are vehicles and pedestrians that are walking or waiting at a
 //! kerb, within [`SENSOR_RANGE_M`] ahead and [`SENSOR_BEHIND_M`] behind.
+//! A slot without an obstacle reads [`ABSENT_SLOT`]: present 0 and Δx at the
+//! sensor range, i.e. "free as far as the sensor sees". (Layout 1 filled it
+//! with zeros, Δx = Δy = 0, which reads as an obstacle on top of the ego:
+//! policies trained on scenario 0, where some obstacle is almost always in
+//! view, drove off the empty road of scenario 1.)
 //! Every feature stays inside ±128, so the vector fits one OBSERVATION frame
 //! (Q7.8) unchanged.
 //!
@@ -34,13 +39,20 @@ use crate::sim::geometry::Obb;
 /// Compact vector length.
 pub const OBS_DIM: usize = 27;
 /// Feature-layout id carried in OBSERVATION frames.
-pub const OBS_LAYOUT_ID: u8 = 1;
+pub const OBS_LAYOUT_ID: u8 = 2;
 /// Obstacles in the vector.
 pub const OBS_OBSTACLES: usize = 4;
+/// Index of the first obstacle slot's first feature.
+pub const OBS_SLOT_START: usize = 7;
+/// Features per obstacle slot.
+pub const OBS_SLOT_WIDTH: usize = 5;
 /// Obstacles further ahead than this are not seen, m.
 pub const SENSOR_RANGE_M: f64 = 60.0;
 /// Obstacles further behind than this are not seen, m.
 pub const SENSOR_BEHIND_M: f64 = 8.0;
+/// The features of an empty obstacle slot: present 0, Δx = the sensor
+/// range, Δy = Δvx = Δvy = 0.
+pub const ABSENT_SLOT: [f32; 5] = [0.0, SENSOR_RANGE_M as f32, 0.0, 0.0, 0.0];
 
 /// Image rows.
 pub const IMAGE_ROWS: usize = 45;
@@ -89,7 +101,7 @@ impl Env {
         out[5] = (ROAD_HALF_WIDTH_M - yhi) as f32;
         out[6] = (ylo + ROAD_HALF_WIDTH_M) as f32;
         // Nearest obstacles by Δx, insertion into a fixed array.
-        let mut near: [(f64, [f32; 5]); OBS_OBSTACLES] = [(f64::INFINITY, [0.0; 5]); OBS_OBSTACLES];
+        let mut near: [(f64, [f32; 5]); OBS_OBSTACLES] = [(f64::INFINITY, ABSENT_SLOT); OBS_OBSTACLES];
         let mut consider = |b: &Obb, vx: f64, vy: f64| {
             let dx = b.x_m - e.x_m;
             if !(-SENSOR_BEHIND_M..=SENSOR_RANGE_M).contains(&dx) {
@@ -121,7 +133,8 @@ impl Env {
             }
         }
         for (k, (_, f)) in near.iter().enumerate() {
-            out[7 + 5 * k..12 + 5 * k].copy_from_slice(f);
+            let at = OBS_SLOT_START + OBS_SLOT_WIDTH * k;
+            out[at..at + OBS_SLOT_WIDTH].copy_from_slice(f);
         }
     }
 

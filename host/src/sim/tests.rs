@@ -144,7 +144,10 @@ fn vector_observation_sees_the_obstacles() {
     assert!((v[8] - 30.0).abs() < 1e-5 && v[9].abs() < 1e-5, "car 0 straight ahead at 30 m");
     assert!((v[10] + 5.0).abs() < 1e-5, "closing at 5 m/s");
     // Car 1 (70 m, left lane) is beyond the 60 m sensor range at the start.
-    assert!(v[12..].iter().all(|&x| x == 0.0) || v[13] < 60.0);
+    for slot in v[12..].chunks(5) {
+        let absent = slot == crate::sim::observe::ABSENT_SLOT;
+        assert!(absent || (slot[0] == 1.0 && slot[1] < 60.0), "{slot:?}");
+    }
     for _ in 0..60 {
         e.step(0.5).unwrap();
     } // x = 15 m

@@ -110,6 +110,10 @@ pub struct TrainArgs {
     /// below the ego's (spawn augmentation).
     #[arg(long)]
     pub traffic_speed: Option<f64>,
+    /// Probability of moving each vehicle to the other lane per training
+    /// episode (spawn augmentation).
+    #[arg(long)]
+    pub lane_flip: Option<f64>,
     /// Episode limit.
     #[arg(long)]
     pub episodes: Option<u64>,
@@ -152,6 +156,9 @@ pub struct TrainArgs {
     /// Actor update delay d.
     #[arg(long)]
     pub policy_delay: Option<u32>,
+    /// Steps n of the stored returns (n-step TD targets; the paper: 1).
+    #[arg(long)]
+    pub n_step: Option<usize>,
     /// Initial exploration σ (α units).
     #[arg(long)]
     pub explore_sd_start: Option<f32>,
@@ -265,6 +272,7 @@ impl TrainArgs {
         set!(c.obstacle_dropout, self.obstacle_dropout);
         set!(c.ego_speed_jitter_mps, self.ego_speed_jitter);
         set!(c.traffic_speed_mps, self.traffic_speed);
+        set!(c.lane_flip, self.lane_flip);
         set!(c.episodes, self.episodes);
         set!(c.max_steps, self.max_steps);
         set!(c.seed, self.seed);
@@ -280,6 +288,7 @@ impl TrainArgs {
         set!(t.policy_noise, self.policy_noise);
         set!(t.noise_clip, self.noise_clip);
         set!(t.policy_delay, self.policy_delay);
+        set!(t.n_step, self.n_step);
         set!(t.explore_sd_start, self.explore_sd_start);
         set!(t.explore_sd_end, self.explore_sd_end);
         set!(t.explore_decay, self.explore_decay);

@@ -35,6 +35,7 @@ fn batch() -> Batch {
         done: vec![0.0, 1.0, 0.0],
         next_obs: vec![1.0, 0.0, 2.0],
         human: vec![1.0, 0.0, 1.0],
+        steps: vec![1.0; 3],
     }
 }
 
@@ -56,6 +57,17 @@ fn critic_target_uses_clipped_noise_min_q_and_done_mask() {
     let y_neg = agent.critic_target(&batch(), &[-0.4, 0.0, 0.0]).expect("target");
     // Row 0: a′ = 0.1: Q1′ = 1.4, Q2′ = 1.6 → y = 1 + 0.95·1.4 = 2.33.
     assert!(close(y_neg[0], 2.33), "{y_neg:?}");
+}
+
+#[test]
+fn a_k_step_row_bootstraps_with_gamma_to_the_k() {
+    let agent = tiny(Method::Td3);
+    let mut b = batch();
+    // Row 0 spans 3 steps: y = 1 + 0.95³·2.1 = 2.8004975; row 1 is still
+    // terminal (no bootstrap whatever k); row 2 spans 2: y = −1 + 0.95²·3.5.
+    b.steps = vec![3.0, 4.0, 2.0];
+    let y = agent.critic_target(&b, &[0.1, -0.2, 0.7]).expect("target");
+    assert!(close(y[0], 1.0 + 0.857_375 * 2.1) && close(y[1], 0.5) && close(y[2], -1.0 + 0.9025 * 3.5), "{y:?}");
 }
 
 #[test]
@@ -174,6 +186,7 @@ fn td3_learns_a_one_step_bandit() {
             done: true,
             next_obs: &[1.0],
             human: false,
+            steps: 1,
         });
     }
     for _ in 0..4000 {
