@@ -65,6 +65,14 @@ impl Default for ImitationConfig {
     }
 }
 
+/// Steps of the stored returns for the driving task (1 s at 20 Hz). The
+/// paper's one-step targets bootstrap a human sample with the agent's own μ′,
+/// so the value of the human's whole lane change never reaches Q(s, a_h):
+/// measured on scenario 0 (seed 1, 50 000 steps), n = 1 never succeeded
+/// without the participant, n = 20 did in 30–50 % of the unguided episodes
+/// (docs/training.md). `--n-step 1` restores the paper's targets.
+pub const DRIVING_N_STEP: usize = 20;
+
 /// One training run's settings. Every `hugdrl train` flag maps to one field.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -137,7 +145,8 @@ impl Default for TrainConfig {
             seed: 1,
             pretrain: false,
             checkpoint_every: 10,
-            td3: Td3Config::default(),
+            // 20-step returns: see [`DRIVING_N_STEP`].
+            td3: Td3Config { n_step: DRIVING_N_STEP, ..Td3Config::default() },
             guidance: GuidanceConfig::default(),
             imitation: ImitationConfig::default(),
         }
