@@ -36,7 +36,7 @@
 use crate::rng::Rng;
 use crate::sim::geometry::Obb;
 use crate::sim::scenario::{Lane, LANE_WIDTH_M};
-use crate::sim::{Env, PedPhase, ROAD_HALF_WIDTH_M};
+use crate::sim::{Env, PedPhase, World, ROAD_HALF_WIDTH_M};
 use serde::{Deserialize, Serialize};
 
 /// How often a participant re-assesses the scene, s (human decisions at ~10 Hz).
@@ -49,6 +49,8 @@ pub const EDGE_HORIZON_FRACTION: f64 = 0.5;
 pub const TURN_PREDICTION_S: f64 = 0.5;
 /// Shortest preview distance of the path controller, m.
 pub const MIN_PREVIEW_M: f64 = 8.0;
+/// Room a participant leaves around a pedestrian when predicting conflicts, m.
+pub const PEDESTRIAN_MARGIN_M: f64 = 0.3;
 /// Time step of the participant's imagined manoeuvre, s.
 pub const MANOEUVRE_DT_S: f64 = 0.1;
 /// How much later the other lane's manoeuvre must meet an obstacle before
@@ -399,30 +401,33 @@ impl SimulatedParticipant {
             if t <= EDGE_HORIZON_FRACTION * horizon_s && (lo < -edge || hi > edge) {
                 return true;
             }
-            for v in &w.vehicles {
-                let mut b = v.body;
-                b.x_m += v.speed_mps * t;
-                if b.intersects(&ego) {
-                    return true;
-                }
-            }
-            for ped in &w.pedestrians {
-                if ped.phase == PedPhase::Gone {
-                    continue;
-                }
-                let mut b = ped.body;
-                if ped.phase == PedPhase::Walking {
-                    b.y_m += ped.vy_mps * t;
-                }
-                b.half_width_m += 0.3;
-                b.half_length_m += 0.3;
-                if b.intersects(&ego) {
-                    return true;
-                }
+            if Self::meets_obstacle(w, &ego, t) {
+                return true;
             }
             t += 0.1;
         }
         false
+    }
+
+    /// Whether `ego` (a footprint `t` s from now) meets a vehicle moving on
+    /// at its speed or a pedestrian (walking on, or waiting), each
+    /// pedestrian with [`PEDESTRIAN_MARGIN_M`] around it.
+    fn meets_obstacle(w: &World, ego: &Obb, t: f64) -> bool {
+        let vehicle = w.vehicles.iter().any(|v| {
+            let mut b = v.body;
+            b.x_m += v.speed_mps * t;
+            b.intersects(ego)
+        });
+        vehicle
+            || w.pedestrians.iter().filter(|ped| ped.phase != PedPhase::Gone).any(|ped| {
+                let mut b = ped.body;
+                if ped.phase == PedPhase::Walking {
+                    b.y_m += ped.vy_mps * t;
+                }
+                b.half_width_m += PEDESTRIAN_MARGIN_M;
+                b.half_length_m += PEDESTRIAN_MARGIN_M;
+                b.intersects(ego)
+            })
     }
 
     /// Free distance ahead in a lane (to the first vehicle or crossing
@@ -509,29 +514,10 @@ impl SimulatedParticipant {
             if lo < -ROAD_HALF_WIDTH_M || hi > ROAD_HALF_WIDTH_M {
                 return t;
             }
-            for v in &w.vehicles {
-                let mut b = v.body;
-                b.x_m += v.speed_mps * t;
-                if b.intersects(&ego) {
-                    return t;
-                }
+            if Self::meets_obstacle(w, &ego, t) {
+                return t;
             }
-            for ped in &w.pedestrians {
-                if ped.phase == PedPhase::Gone {
-                    continue;
-                }
-                let mut b = ped.body;
-                if ped.phase == PedPhase::Walking {
-                    b.y_m += ped.vy_mps * t;
-                }
-                b.half_width_m += 0.3;
-                b.half_length_m += 0.3;
-                if b.intersects(&ego) {
-                    return t;
-                }
-            }
-            let bearing = (y_t - e.y_m).atan2(d).clamp(-lim, lim);
-            let delta = (2.0 * p.wheelbase_m * (bearing - e.heading_rad).sin() / d).atan();
+            let delta = p.pursuit_wheel_angle_rad(&e, y_t, d, lim);
             let yaw_rate = e.speed_mps * delta.tan() / p.wheelbase_m;
             e.x_m += e.speed_mps * MANOEUVRE_DT_S * e.heading_rad.cos();
             e.y_m += e.speed_mps * MANOEUVRE_DT_S * e.heading_rad.sin();
@@ -550,11 +536,7 @@ impl SimulatedParticipant {
         let y_t = self.target.centre_y_m() + self.params.bias_m;
         // Bearing of the preview point, limited: people change lanes at a
         // moderate angle rather than aiming straight at the other lane.
-        let bearing = (y_t - e.y_m)
-            .atan2(d)
-            .clamp(-self.params.max_bearing_deg.to_radians(), self.params.max_bearing_deg.to_radians());
-        let eta = bearing - e.heading_rad;
-        let delta = (2.0 * p.wheelbase_m * eta.sin() / d).atan();
+        let delta = p.pursuit_wheel_angle_rad(&e, y_t, d, self.params.max_bearing_deg.to_radians());
         (self.params.gain * delta.to_degrees() * p.steering_ratio).clamp(-135.0, 135.0)
     }
 

@@ -5,7 +5,7 @@
 use crate::guided::GuidedEnv;
 use crate::human::{HumanInput, HumanView, NoHuman, SimulatedParticipant};
 use crate::rng::Rng;
-use crate::sim::{Env, Outcome, IMAGE_COLS, IMAGE_LEN, IMAGE_ROWS, OBS_DIM};
+use crate::sim::{Env, Outcome, World, IMAGE_COLS, IMAGE_LEN, IMAGE_ROWS, OBS_DIM};
 use firmware_core::{DetectorConfig, SwitchConfig};
 use serde::{Deserialize, Serialize};
 
@@ -235,14 +235,13 @@ impl SpawnAugment {
             || self.lane_flip > 0.0
     }
 
-    /// Applies the augmentation to a freshly reset `env` (deterministic in
-    /// `seed`).
-    pub fn apply(&self, env: &mut Env, seed: u64) {
+    /// Applies the augmentation to the world of a freshly reset episode
+    /// (deterministic in `seed`).
+    pub fn apply(&self, w: &mut World, seed: u64) {
         if !self.is_active() {
             return;
         }
         let mut rng = Rng::substream(seed, 0x4452_4f50);
-        let mut w = env.world().clone();
         let p = self.obstacle_dropout.clamp(0.0, 1.0);
         if p > 0.0 {
             w.vehicles.retain(|_| !rng.chance(p));
@@ -264,7 +263,6 @@ impl SpawnAugment {
                 }
             }
         }
-        env.set_world(w);
     }
 }
 
@@ -348,9 +346,9 @@ impl RlEnv for DrivingEnv {
         self.last_human = false;
         self.guided.reset(episode, seed)?;
         if self.augment.is_active() {
-            let mut env = self.guided.env().clone();
-            self.augment.apply(&mut env, seed);
-            self.guided.set_world(env.world().clone());
+            let mut w = self.guided.env().world().clone();
+            self.augment.apply(&mut w, seed);
+            self.guided.set_world(w);
         }
         Ok(())
     }
@@ -532,15 +530,16 @@ mod tests {
         let mut speeds = Vec::new();
         for seed in 0..50 {
             env.reset(seed);
-            aug.apply(&mut env, seed);
-            let w = env.world().clone();
+            let mut w = env.world().clone();
+            aug.apply(&mut w, seed);
             assert!((MIN_AUGMENTED_SPEED_MPS..=10.0).contains(&w.ego.speed_mps), "{}", w.ego.speed_mps);
             for v in &w.vehicles {
                 assert!(v.speed_mps >= 0.0 && v.speed_mps <= w.ego.speed_mps - MIN_OVERTAKE_SPEED_MPS + 1e-12);
             }
             env.reset(seed);
-            aug.apply(&mut env, seed);
-            assert_eq!(env.world(), &w, "same seed, same spawn");
+            let mut again = env.world().clone();
+            aug.apply(&mut again, seed);
+            assert_eq!(again, w, "same seed, same spawn");
             speeds.push(w.ego.speed_mps);
         }
         let (lo, hi) = speeds.iter().fold((f64::MAX, f64::MIN), |(a, b), &s| (a.min(s), b.max(s)));
@@ -551,8 +550,9 @@ mod tests {
         for seed in 0..20 {
             env.reset(seed);
             let before = env.world().clone();
-            flip.apply(&mut env, seed);
-            for (a, b) in before.vehicles.iter().zip(&env.world().vehicles) {
+            let mut after = before.clone();
+            flip.apply(&mut after, seed);
+            for (a, b) in before.vehicles.iter().zip(&after.vehicles) {
                 assert!(b.body.y_m == a.body.y_m || b.body.y_m == -a.body.y_m);
                 flipped += usize::from(b.body.y_m != a.body.y_m);
             }
@@ -561,8 +561,9 @@ mod tests {
         // Nothing set: the scenario as written.
         env.reset(7);
         let before = env.world().clone();
-        SpawnAugment::default().apply(&mut env, 7);
-        assert_eq!(env.world(), &before);
+        let mut after = before.clone();
+        SpawnAugment::default().apply(&mut after, 7);
+        assert_eq!(after, before);
     }
 
     #[test]

@@ -536,13 +536,18 @@ impl Trainer {
             Human::Nobody(_) => return Ok(()),
         };
         let mut rng = Rng::substream(c.seed, 0x4445_4d4f);
+        let augment = spawn_augment(&c);
         let mut obs = Vec::new();
         let mut data: Vec<f32> = Vec::new();
         let mut labels: Vec<f32> = Vec::new();
         for k in 0..u64::from(c.imitation.demo_episodes) {
             let seed = episode_seed(c.seed ^ 0x4445_4d4f, k);
             demo.reset(seed);
-            spawn_augment(&c).apply(&mut demo, seed);
+            if augment.is_active() {
+                let mut w = demo.world().clone();
+                augment.apply(&mut w, seed);
+                demo.set_world(w);
+            }
             crate::human::HumanInput::begin_episode(&mut person, k, seed);
             loop {
                 let label = firmware_core::units::alpha_from_angle_deg(person.demonstrate_deg(&demo) as f32);

@@ -47,10 +47,7 @@ pub fn lane_angle_deg(env: &Env, lane: Lane) -> f64 {
     let e = env.world().ego;
     let p = env.config().vehicle;
     let d = (e.speed_mps * PREVIEW_S).max(MIN_PREVIEW_M);
-    let lim = MAX_BEARING_DEG.to_radians();
-    let bearing = (lane.centre_y_m() - e.y_m).atan2(d).clamp(-lim, lim);
-    let eta = bearing - e.heading_rad;
-    let delta = (2.0 * p.wheelbase_m * eta.sin() / d).atan();
+    let delta = p.pursuit_wheel_angle_rad(&e, lane.centre_y_m(), d, MAX_BEARING_DEG.to_radians());
     (delta.to_degrees() * p.steering_ratio).clamp(-135.0, 135.0)
 }
 

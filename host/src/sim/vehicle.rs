@@ -22,6 +22,25 @@ pub struct VehicleParams {
     pub width_m: f64,
 }
 
+impl VehicleParams {
+    /// Road-wheel angle (rad, positive left) of a pure-pursuit controller
+    /// aiming at the point `preview_m` ahead on the line y = `target_y_m`,
+    /// with the bearing of that point limited to ± `max_bearing_rad`:
+    /// δ = atan(2L·sin(η)/d), η the bearing relative to the heading.
+    #[must_use]
+    pub fn pursuit_wheel_angle_rad(
+        &self,
+        ego: &EgoState,
+        target_y_m: f64,
+        preview_m: f64,
+        max_bearing_rad: f64,
+    ) -> f64 {
+        let bearing = (target_y_m - ego.y_m).atan2(preview_m).clamp(-max_bearing_rad, max_bearing_rad);
+        let eta = bearing - ego.heading_rad;
+        (2.0 * self.wheelbase_m * eta.sin() / preview_m).atan()
+    }
+}
+
 impl Default for VehicleParams {
     fn default() -> Self {
         Self { wheelbase_m: 2.875, steering_ratio: 13.5, length_m: 4.7, width_m: 1.9 }
