@@ -1,5 +1,10 @@
 //! CRC routines, table driven, `const`-built, panic free.
 //!
+//! CRC-8 uses a 256-entry table (one lookup per byte: it runs on every
+//! frame); CRC-32 a 16-entry one (two lookups per byte, 64 bytes of flash
+//! instead of 1 KiB: it runs once per boot over the weight blob, where an
+//! ECU image's flash is what counts).
+//!
 //! * [`crc8_h2f`]: AUTOSAR CRC-8H2F, the CRC of E2E Profile 2
 //!   (AUTOSAR SWS CRC Library, `Crc_CalculateCRC8H2F`): polynomial 0x2F,
 //!   initial value 0xFF, final XOR 0xFF, no reflection, check value
@@ -39,14 +44,14 @@ const fn crc8_table(poly: u8) -> [u8; 256] {
 // Evaluated at compile time only (the tables are statics): a panic here
 // would be a build error, never a run-time one.
 #[allow(clippy::indexing_slicing, clippy::arithmetic_side_effects)]
-const fn crc32_table() -> [u32; 256] {
-    let mut table = [0_u32; 256];
+const fn crc32_nibble_table() -> [u32; 16] {
+    let mut table = [0_u32; 16];
     let mut i = 0_usize;
-    while i < 256 {
+    while i < 16 {
         #[allow(clippy::cast_possible_truncation)]
         let mut c = i as u32;
         let mut bit = 0;
-        while bit < 8 {
+        while bit < 4 {
             c = if c & 1 != 0 { (c >> 1) ^ 0xEDB8_8320 } else { c >> 1 };
             bit += 1;
         }
@@ -57,7 +62,8 @@ const fn crc32_table() -> [u32; 256] {
 }
 
 static CRC8_H2F_TABLE: [u8; 256] = crc8_table(CRC8_H2F_POLY);
-static CRC32_TABLE: [u32; 256] = crc32_table();
+/// CRC-32 of each 4-bit value (reflected, so the low nibble goes first).
+static CRC32_NIBBLE: [u32; 16] = crc32_nibble_table();
 
 /// Running CRC-8H2F state (the value *before* the final XOR).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -120,9 +126,9 @@ impl Crc32 {
     #[must_use]
     pub fn update(self, data: &[u8]) -> Self {
         let mut c = self.0;
+        let step = |c: u32| CRC32_NIBBLE.get((c & 0xF) as usize).copied().unwrap_or(0) ^ (c >> 4);
         for &b in data {
-            let idx = usize::from((c as u8) ^ b);
-            c = CRC32_TABLE.get(idx).copied().unwrap_or(0) ^ (c >> 8);
+            c = step(step(c ^ u32::from(b)));
         }
         Self(c)
     }
@@ -186,5 +192,27 @@ mod tests {
             assert_eq!(crc32(data), want, "CRC-32 of {data:02X?}");
         }
         assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+    }
+
+    /// The nibble table against the bit-at-a-time definition, over every
+    /// byte value at every running state the data drives it through.
+    #[test]
+    fn crc32_nibble_table_equals_bitwise_definition() {
+        fn bitwise(data: &[u8]) -> u32 {
+            let mut c = 0xFFFF_FFFF_u32;
+            for &b in data {
+                c ^= u32::from(b);
+                for _ in 0..8 {
+                    c = if c & 1 != 0 { (c >> 1) ^ 0xEDB8_8320 } else { c >> 1 };
+                }
+            }
+            c ^ 0xFFFF_FFFF
+        }
+        let data: [u8; 1031] = core::array::from_fn(|i| (i.wrapping_mul(193) ^ (i >> 3)) as u8);
+        for len in [0, 1, 2, 3, 255, 256, 1031] {
+            assert_eq!(crc32(&data[..len]), bitwise(&data[..len]), "length {len}");
+        }
+        let split = Crc32::new().update(&data[..500]).update(&data[500..]).finish();
+        assert_eq!(split, bitwise(&data));
     }
 }

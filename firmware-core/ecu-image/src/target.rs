@@ -92,7 +92,23 @@ impl Io for Semihosting {
     }
 }
 
+/// Device interrupts in the vector table: the S32K144's 123 (its header
+/// `S32K144.h`: `NUMBER_OF_INT_VECTORS 139u`, 16 core exceptions + 123), the
+/// smallest target part. cortex-m-rt's generic table has 240 (960 bytes of
+/// flash; this one 492). None is enabled: every entry is cortex-m-rt's
+/// `DefaultHandler`.
+const DEVICE_INTERRUPTS: usize = 123;
+
+/// The device part of the vector table (cortex-m-rt's `device` feature takes
+/// it from the application, as it would from a PAC).
+#[link_section = ".vector_table.interrupts"]
+#[no_mangle]
+#[used]
+static __INTERRUPTS: [unsafe extern "C" fn(); DEVICE_INTERRUPTS] = [DefaultHandler; DEVICE_INTERRUPTS];
+
 extern "C" {
+    /// cortex-m-rt's handler for every exception nobody claims.
+    fn DefaultHandler();
     static __weights_start: u8;
     static __weights_length: u8;
     /// End of .bss/.uninit: the lowest address the stack may grow to (cortex-m-rt).

@@ -68,8 +68,9 @@ pub fn words(buf: &mut [i8]) -> &mut [u32] {
 }
 
 /// Fully connected layer on the blocked kernels. `x` has `in_features`
-/// values; `work` holds at least `2·⌈in_features/4⌉` words or the
-/// reference kernel runs.
+/// values; `work` holds at least `2·⌊in_features/4⌋` words or the
+/// reference kernel runs (and 4·out_features more for the decoded
+/// requantisation, or each output decodes its own).
 pub fn dense(
     x: &[i8],
     in_zp: i8,
@@ -83,10 +84,15 @@ pub fn dense(
     let groups = n >> 2;
     let head = groups << 2;
     let xb = x.get(..n).unwrap_or(&[]);
-    let Some(ext) = work.get_mut(..groups.saturating_mul(2)) else {
+    let Some((ext, spare)) = work.split_at_mut_checked(groups.saturating_mul(2)) else {
         super::kernels::dense(x, in_zp, in_features, weights, rq, out);
         return;
     };
+    // The requantisation decoded once into the rest of the work area when
+    // it fits (4 words per output), so each output costs a table row.
+    let table = requant_table(rq, spare);
+    let mut trows = table.unwrap_or(&[]).as_chunks::<4>().0.iter();
+    let lo = if rq.relu { i32::from(rq.out_zp) } else { -128 };
     let (xh, xt) = xb.split_at(head.min(xb.len()));
     simd::extend(xh, simd::offset2(in_zp), ext, 2);
     let ext = &*ext;
@@ -98,35 +104,39 @@ pub fn dense(
     };
     let mut rows = weights.chunks_exact(n);
     let mut channels = rq.channels();
-    // Four rows at a time, then pairs.
-    let (quads, rest) = out.as_chunks_mut::<4>();
-    for (q, quad) in quads.iter_mut().enumerate() {
-        let first = weights.get(q.saturating_mul(4).saturating_mul(n)..).unwrap_or(&[]);
-        let acc = simd::mac_4x1(first, n, ext, groups);
-        for (y, a) in quad.iter_mut().zip(acc) {
-            let (Some(r), Some(c)) = (rows.next(), channels.next()) else { return };
-            *y = rq.apply(c, a.wrapping_add(tail(r)));
-        }
-    }
-    for pair in rest.chunks_mut(2) {
-        match pair {
-            [y0, y1] => {
-                let (Some(r0), Some(r1), Some(c0), Some(c1)) =
-                    (rows.next(), rows.next(), channels.next(), channels.next())
-                else {
-                    return;
-                };
+    let mut left = out.len();
+    let mut outs = out.iter_mut();
+    // Four rows at a time, then a pair, then one; one epilogue for all
+    // (the tail of inputs past the last group of four, the requantisation).
+    let mut first_row = 0_usize;
+    while left > 0 {
+        let block = if left >= 4 { 4 } else { left.min(2) };
+        let r0 = weights.get(first_row.saturating_mul(n)..).unwrap_or(&[]);
+        let acc = match block {
+            4 => simd::mac_4x1(r0, n, ext, groups),
+            2 => {
+                let r1 = r0.get(n..).unwrap_or(&[]);
                 let [a0, a1] = simd::mac_2x1(r0, r1, ext, groups);
-                *y0 = rq.apply(c0, a0.wrapping_add(tail(r0)));
-                *y1 = rq.apply(c1, a1.wrapping_add(tail(r1)));
+                [a0, a1, 0, 0]
             }
-            [y0] => {
-                let (Some(r0), Some(c0)) = (rows.next(), channels.next()) else { return };
+            _ => {
                 let [a0, _] = simd::mac_2x1(r0, r0, ext, groups);
-                *y0 = rq.apply(c0, a0.wrapping_add(tail(r0)));
+                [a0, 0, 0, 0]
             }
-            _ => {}
+        };
+        for &a in acc.iter().take(block) {
+            let (Some(r), Some(y)) = (rows.next(), outs.next()) else { return };
+            let a = a.wrapping_add(tail(r));
+            *y = if let Some(t) = trows.next() {
+                requant_row(t, a, rq.out_zp, lo)
+            } else if let Some(c) = channels.next() {
+                rq.apply(c, a)
+            } else {
+                return;
+            };
         }
+        left = left.saturating_sub(block);
+        first_row = first_row.saturating_add(block);
     }
 }
 

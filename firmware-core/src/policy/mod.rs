@@ -153,12 +153,23 @@ pub struct Inference {
 /// A validated policy borrowing its blob.
 #[derive(Clone, Copy, Debug)]
 pub struct Policy<'a, const N: usize> {
+    checked: Checked<'a>,
+}
+
+/// What validation establishes, independent of the scratch capacity: the
+/// decoded model and each tensor's shape and zero point. The work happens
+/// here, in code that is not generic over `N` (compiled once, with this
+/// crate's optimisation settings, whichever crate instantiates `Policy`).
+#[derive(Clone, Copy, Debug)]
+struct Checked<'a> {
     model: Model<'a>,
     crc: u32,
     shapes: [Shape; MAX_LAYERS + 1],
     zps: [i8; MAX_LAYERS + 1],
     macs: u64,
     inv_in_scale: f32,
+    /// Bytes of the largest tensor (per scratch buffer).
+    needed: usize,
 }
 
 #[inline]
@@ -221,12 +232,13 @@ fn round_half_away(v: f32) -> i32 {
 /// Largest accumulator magnitude allowed: 2^31 / (127·255) terms keep i32 exact.
 const MAX_DOT_LEN: usize = 65_000;
 
-impl<'a, const N: usize> Policy<'a, N> {
-    /// Validates `bytes` and borrows it.
-    ///
-    /// # Errors
-    /// [`BlobError`] naming the first failed check.
-    pub fn from_bytes(bytes: &'a [u8]) -> Result<Self, BlobError> {
+impl<'a> Checked<'a> {
+    /// Every check of [`Policy::from_bytes`] but the scratch capacity.
+    /// Inlined into the generic caller: validation runs once per boot, so it
+    /// takes the optimisation settings of the image that instantiates
+    /// `Policy` (the ECU image builds for size).
+    #[inline(always)]
+    fn from_bytes(bytes: &'a [u8]) -> Result<Self, BlobError> {
         let body_len = bytes.len().checked_sub(4).filter(|&n| n >= 8).ok_or(BlobError::TooShort(bytes.len()))?;
         let (body, trailer) = bytes.split_at_checked(body_len).ok_or(BlobError::TooShort(bytes.len()))?;
         let mut t = [0_u8; 4];
@@ -352,54 +364,16 @@ impl<'a, const N: usize> Policy<'a, N> {
         if shape.len() != 1 {
             return Err(BlobError::Output(shape.len()));
         }
-        if needed > N {
-            return Err(BlobError::Scratch { needed, capacity: N });
-        }
-        Ok(Self { model, crc: stored, shapes, zps, macs, inv_in_scale: 1.0 / inp.quant.scale })
+        Ok(Self { model, crc: stored, shapes, zps, macs, inv_in_scale: 1.0 / inp.quant.scale, needed })
     }
 
-    /// The decoded model header (layers, quantisation, provenance).
-    #[must_use]
-    pub const fn model(&self) -> &Model<'a> {
-        &self.model
-    }
-
-    /// Which network.
-    #[must_use]
-    pub const fn kind(&self) -> ModelKind {
-        self.model.kind
-    }
-
-    /// Provenance.
-    #[must_use]
-    pub const fn provenance(&self) -> &Provenance<'a> {
-        &self.model.provenance
-    }
-
-    /// The blob's CRC-32 (POLICY_STATUS `WeightsCrc`).
-    #[must_use]
-    pub const fn blob_crc(&self) -> u32 {
-        self.crc
-    }
-
-    /// Number of input values.
-    #[must_use]
-    pub fn input_len(&self) -> usize {
+    fn input_len(&self) -> usize {
         self.shapes[0].len()
     }
 
-    /// Multiply-accumulates per inference.
-    #[must_use]
-    pub const fn macs(&self) -> u64 {
-        self.macs
-    }
-
-    /// Normalises and quantises an observation into `out` (length
-    /// [`Policy::input_len`]), as inference does.
-    ///
-    /// # Errors
-    /// [`InputError`].
-    pub fn quantize_input(&self, input: &[f32], out: &mut [i8]) -> Result<(), InputError> {
+    /// [`Policy::quantize_input`].
+    #[inline(never)]
+    fn quantize_input(&self, input: &[f32], out: &mut [i8]) -> Result<(), InputError> {
         let n = self.input_len();
         if input.len() != n || out.len() < n {
             return Err(InputError::Length { expected: n, found: input.len() });
@@ -429,46 +403,17 @@ impl<'a, const N: usize> Policy<'a, N> {
         Ok(())
     }
 
-    /// One decision for an observation.
-    ///
-    /// # Errors
-    /// [`InputError`] for a wrong length or a non-finite value.
-    pub fn infer(&self, input: &[f32], scratch: &mut Scratch<N>) -> Result<Inference, InputError> {
-        let n = self.input_len();
-        self.quantize_input(input, scratch.a.get_mut(..n).unwrap_or(&mut []))?;
-        Ok(self.run(scratch, Kernel::DEFAULT))
-    }
-
-    /// [`Policy::infer`] with a chosen kernel (to compare or measure them;
-    /// `Kernel::Dsp` runs the portable kernel where it is not available).
-    ///
-    /// # Errors
-    /// [`InputError`].
-    pub fn infer_with(&self, input: &[f32], scratch: &mut Scratch<N>, kernel: Kernel) -> Result<Inference, InputError> {
-        let n = self.input_len();
-        self.quantize_input(input, scratch.a.get_mut(..n).unwrap_or(&mut []))?;
-        Ok(self.run(scratch, kernel))
-    }
-
-    /// One decision for an already quantised input (length
-    /// [`Policy::input_len`]; shorter inputs are zero-padded).
-    pub fn infer_quantized(&self, input_q: &[i8], scratch: &mut Scratch<N>) -> Inference {
-        let n = self.input_len();
-        for (d, s) in scratch.a.iter_mut().take(n).zip(input_q.iter().chain(core::iter::repeat(&0))) {
-            *d = *s;
-        }
-        self.run(scratch, Kernel::DEFAULT)
-    }
-
-    fn run(&self, scratch: &mut Scratch<N>, kernel: Kernel) -> Inference {
+    /// Runs the layers on the quantised input at the start of `a`,
+    /// ping-ponging between `a` and `b` (each at least `needed` bytes).
+    #[inline(never)]
+    fn run(&self, a: &mut [i8], b: &mut [i8], work: &mut [u32], kernel: Kernel) -> Inference {
         let mut src_is_a = true;
         let blocked = kernel == Kernel::Dsp;
         let mut layers = self.model.layers.iter().enumerate().peekable();
         while let Some((index, layer)) = layers.next() {
             let input = self.shapes.get(index).copied().unwrap_or_default();
             let in_zp = self.zps.get(index).copied().unwrap_or(0);
-            let Scratch { a, b, work } = scratch;
-            let (src, dst) = if src_is_a { (&a[..], &mut b[..]) } else { (&b[..], &mut a[..]) };
+            let (src, dst) = if src_is_a { (&*a, &mut *b) } else { (&*b, &mut *a) };
             let x = src.get(..input.len()).unwrap_or(&[]);
             let out_len = self.shapes.get(index.saturating_add(1)).map_or(0, Shape::len);
             // A convolution fused with the 2×2 pooling after it writes the
@@ -511,15 +456,16 @@ impl<'a, const N: usize> Policy<'a, N> {
                 Layer::MaxPool2d { size } => kernels::max_pool(x, input, usize::from(size), y),
                 Layer::Flatten => {
                     // HWC order is already the flat order: copy through.
-                    for (d, s) in y.iter_mut().zip(x) {
-                        *d = *s;
+                    let n = y.len().min(x.len());
+                    if let (Some(d), Some(s)) = (y.get_mut(..n), x.get(..n)) {
+                        d.copy_from_slice(s);
                     }
                 }
                 Layer::Lut { table, .. } => kernels::lut(x, table, y),
             }
             src_is_a = !src_is_a;
         }
-        let out = if src_is_a { scratch.a.first() } else { scratch.b.first() };
+        let out = if src_is_a { a.first() } else { b.first() };
         let q = out.copied().unwrap_or(0);
         let last = self.model.layers.iter().last();
         let oq = match last {
@@ -530,6 +476,101 @@ impl<'a, const N: usize> Policy<'a, N> {
         let a = self.model.action;
         let alpha = crate::units::clamp_finite(a.alpha_scale * y + a.alpha_offset, 0.0, 1.0);
         Inference { output_q: q, y, alpha, angle_deg: (0.5 - alpha) * 2.0 * a.handwheel_range_deg }
+    }
+}
+
+impl<'a, const N: usize> Policy<'a, N> {
+    /// Validates `bytes` and borrows it.
+    ///
+    /// # Errors
+    /// [`BlobError`] naming the first failed check.
+    pub fn from_bytes(bytes: &'a [u8]) -> Result<Self, BlobError> {
+        let checked = Checked::from_bytes(bytes)?;
+        if checked.needed > N {
+            return Err(BlobError::Scratch { needed: checked.needed, capacity: N });
+        }
+        Ok(Self { checked })
+    }
+
+    /// The decoded model header (layers, quantisation, provenance).
+    #[must_use]
+    pub const fn model(&self) -> &Model<'a> {
+        &self.checked.model
+    }
+
+    /// Which network.
+    #[must_use]
+    pub const fn kind(&self) -> ModelKind {
+        self.checked.model.kind
+    }
+
+    /// Provenance.
+    #[must_use]
+    pub const fn provenance(&self) -> &Provenance<'a> {
+        &self.checked.model.provenance
+    }
+
+    /// The blob's CRC-32 (POLICY_STATUS `WeightsCrc`).
+    #[must_use]
+    pub const fn blob_crc(&self) -> u32 {
+        self.checked.crc
+    }
+
+    /// Number of input values.
+    #[must_use]
+    pub fn input_len(&self) -> usize {
+        self.checked.input_len()
+    }
+
+    /// Multiply-accumulates per inference.
+    #[must_use]
+    pub const fn macs(&self) -> u64 {
+        self.checked.macs
+    }
+
+    /// Normalises and quantises an observation into `out` (length
+    /// [`Policy::input_len`]), as inference does.
+    ///
+    /// # Errors
+    /// [`InputError`].
+    pub fn quantize_input(&self, input: &[f32], out: &mut [i8]) -> Result<(), InputError> {
+        self.checked.quantize_input(input, out)
+    }
+
+    /// One decision for an observation.
+    ///
+    /// # Errors
+    /// [`InputError`] for a wrong length or a non-finite value.
+    pub fn infer(&self, input: &[f32], scratch: &mut Scratch<N>) -> Result<Inference, InputError> {
+        let n = self.input_len();
+        self.checked.quantize_input(input, scratch.a.get_mut(..n).unwrap_or(&mut []))?;
+        Ok(self.run(scratch, Kernel::DEFAULT))
+    }
+
+    /// [`Policy::infer`] with a chosen kernel (to compare or measure them;
+    /// `Kernel::Dsp` runs the portable kernel where it is not available).
+    ///
+    /// # Errors
+    /// [`InputError`].
+    pub fn infer_with(&self, input: &[f32], scratch: &mut Scratch<N>, kernel: Kernel) -> Result<Inference, InputError> {
+        let n = self.input_len();
+        self.checked.quantize_input(input, scratch.a.get_mut(..n).unwrap_or(&mut []))?;
+        Ok(self.run(scratch, kernel))
+    }
+
+    /// One decision for an already quantised input (length
+    /// [`Policy::input_len`]; shorter inputs are zero-padded).
+    pub fn infer_quantized(&self, input_q: &[i8], scratch: &mut Scratch<N>) -> Inference {
+        let n = self.input_len();
+        for (d, s) in scratch.a.iter_mut().take(n).zip(input_q.iter().chain(core::iter::repeat(&0))) {
+            *d = *s;
+        }
+        self.run(scratch, Kernel::DEFAULT)
+    }
+
+    fn run(&self, scratch: &mut Scratch<N>, kernel: Kernel) -> Inference {
+        let Scratch { a, b, work } = scratch;
+        self.checked.run(a, b, work, kernel)
     }
 }
 
