@@ -146,11 +146,14 @@ pub fn atomic_hop(n: usize) -> Percentiles {
 }
 
 /// Round trips through a running bridge (with `raw_rx`) and an echoing peer
-/// (`canfdtest` DUT): sends id `0x77` and waits for id `0x78`.
+/// (`canfdtest` DUT): sends id `0x77` and waits for id `0x78`. `poll`: spin
+/// on the subscriber and notify nobody (for a bridge in `Latency::Poll`,
+/// which spins on the tx service); otherwise wake the bridge with the tx
+/// event and block on the rx event.
 ///
 /// # Errors
 /// iceoryx2 failures or a lost echo.
-pub fn bridge_rtt(prefix: &str, n: usize) -> anyhow::Result<Percentiles> {
+pub fn bridge_rtt(prefix: &str, n: usize, poll: bool) -> anyhow::Result<Percentiles> {
     let node = shm::node("bench-rtt")?;
     let names = shm::Names { prefix: prefix.into() };
     let publ = shm::publisher::<RawFrame>(&node, &names.of(service::RAW_TX))?;
@@ -164,10 +167,16 @@ pub fn bridge_rtt(prefix: &str, n: usize) -> anyhow::Result<Percentiles> {
         f.data[..8].copy_from_slice(&(i as u64).to_le_bytes());
         let t0 = Instant::now();
         publ.send_copy(f).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        let _ = tx_ev.notify();
+        if !poll {
+            let _ = tx_ev.notify();
+        }
         let deadline = t0 + Duration::from_secs(2);
         'wait: loop {
-            let _ = rx_ev.timed_wait(|_| {}, Duration::from_millis(50));
+            if poll {
+                std::hint::spin_loop();
+            } else {
+                let _ = rx_ev.timed_wait(|_| {}, Duration::from_millis(50));
+            }
             while let Ok(Some(s)) = sub.receive() {
                 if s.payload().can_id == 0x78 {
                     break 'wait;
@@ -177,6 +186,10 @@ pub fn bridge_rtt(prefix: &str, n: usize) -> anyhow::Result<Percentiles> {
         }
         if i >= 100 {
             rtts.push(t0.elapsed().as_nanos() as f64);
+        }
+        if poll {
+            // The bridge's wake-ups, unread while spinning (outside the timing).
+            let _ = rx_ev.try_wait(|_| {});
         }
     }
     Ok(percentiles(&mut rtts))

@@ -41,7 +41,15 @@ if [ "${2:-}" = bench ]; then
     can-bridge run --interface vcan0 --raw-rx > $B/rtt_bridge.out 2>&1 & BR=$!
     sleep 0.5
     can-bridge bench rtt --n ${RTT_N:-5000} > $B/rtt.txt 2>/dev/null
+    kill $BR; wait $BR
+    # The bridge's latency mode: it and the client spin instead of blocking.
+    can-bridge run --interface vcan0 --raw-rx --latency poll > $B/rtt_poll_bridge.out 2>&1 & BR=$!
+    bridge_up $B/rtt_poll_bridge.out
+    sleep 0.5
+    can-bridge bench rtt --wait poll --n ${RTT_N:-5000} > $B/rtt_poll.txt 2>/dev/null
     kill $BR; wait $BR; kill $DUT; wait $DUT 2>/dev/null
+    # "bench rtt": the round trips only.
+    [ "${3:-}" = rtt ] && exit 0
     load() { # name seconds cangen-args...
         name=$1; secs=$2; shift 2
         can-bridge run --interface vcan0 --record /tmp/$name.log > $B/$name.bridge.out 2>&1 & BR=$!

@@ -2,7 +2,7 @@
 
 use anyhow::Context as _;
 use can_bridge::bridge::{install_stop_handler, Bridge, STOP};
-use can_bridge::config::{BridgeConfig, Flush, RecordConfig};
+use can_bridge::config::{BridgeConfig, Flush, Latency, RecordConfig};
 use can_bridge::port::{self, CanPort};
 use can_bridge::replay::{parse_map, replay, ReplayConfig};
 use can_bridge::shm;
@@ -54,6 +54,10 @@ enum Cmd {
         /// iceoryx2 service prefix.
         #[arg(long)]
         prefix: Option<String>,
+        /// How the event loop waits: `event` (block on the socket and the
+        /// tx event) or `poll` (spin: lowest latency, one core busy).
+        #[arg(long, value_parser = parse_latency)]
+        latency: Option<Latency>,
     },
     /// Replay a candump log with its timing (like canplayer).
     Replay {
@@ -105,13 +109,26 @@ enum Cmd {
         /// iceoryx2 service prefix (rtt).
         #[arg(long, default_value = "hugdrl")]
         prefix: String,
+        /// How the rtt client waits for the echo: `event` (blocks on the
+        /// bridge's rx event) or `poll` (spins on the subscriber; pair it
+        /// with a bridge run with `--latency poll`).
+        #[arg(long, value_parser = parse_latency, default_value = "event")]
+        wait: Latency,
     },
+}
+
+fn parse_latency(s: &str) -> Result<Latency, String> {
+    match s {
+        "event" => Ok(Latency::Event),
+        "poll" => Ok(Latency::Poll),
+        other => Err(format!("{other:?}: expected event or poll")),
+    }
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
-        Cmd::Run { config, interface, record, max_bytes, record_foreign, raw_rx, ecu_side, prefix } => {
+        Cmd::Run { config, interface, record, max_bytes, record_foreign, raw_rx, ecu_side, prefix, latency } => {
             let mut cfg = match &config {
                 Some(p) => BridgeConfig::load(p)?,
                 None => {
@@ -133,6 +150,9 @@ fn main() -> anyhow::Result<()> {
             cfg.raw_rx |= raw_rx;
             if let Some(p) = prefix {
                 cfg.service_prefix = p;
+            }
+            if let Some(l) = latency {
+                cfg.latency = l;
             }
             if ecu_side {
                 use can_bridge::config::MessageKind as K;
@@ -196,7 +216,7 @@ fn main() -> anyhow::Result<()> {
             "down" => port::set_link(&name, false),
             other => anyhow::bail!("link state {other:?}: expected up or down"),
         },
-        Cmd::Bench { what, n, prefix } => {
+        Cmd::Bench { what, n, prefix, wait } => {
             use can_bridge::bench::{bridge_rtt, hop_latency};
             use can_bridge::shm::{GuidanceMsg, ObservationMsg, RawFrame, SteeringSample};
             match what.as_str() {
@@ -217,8 +237,9 @@ fn main() -> anyhow::Result<()> {
                     }
                 }
                 "rtt" => {
-                    let p = bridge_rtt(&prefix, n)?;
-                    println!("rtt bridge {:.0} {:.0} {:.0} {}", p.median_ns, p.p99_ns, p.mean_ns, p.n);
+                    let p = bridge_rtt(&prefix, n, wait == Latency::Poll)?;
+                    let mode = if wait == Latency::Poll { "poll" } else { "event" };
+                    println!("rtt bridge {:.0} {:.0} {:.0} {} {mode}", p.median_ns, p.p99_ns, p.mean_ns, p.n);
                 }
                 other => anyhow::bail!("bench {other:?}: expected shm or rtt"),
             }

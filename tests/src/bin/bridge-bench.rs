@@ -51,11 +51,14 @@ fn main() -> Result<()> {
     let read = |p: &str| std::fs::read_to_string(b.join(p)).with_context(|| format!("{}/{p}", b.display()));
     let vm_hops = hops(&read("shm.txt")?);
     let canfdtest_s = real_s(&read("canfdtest_time.txt")?).context("canfdtest time")?;
-    let rtt: Vec<f64> =
-        read("rtt.txt")?.split_whitespace().skip(2).take(4).map(|v| v.parse().unwrap_or(f64::NAN)).collect();
+    // "rtt bridge MEDIAN_NS P99_NS MEAN_NS N MODE"
+    let rtt_of = |file: &str| -> Result<Vec<f64>> {
+        Ok(read(file)?.split_whitespace().skip(2).take(4).map(|v| v.parse().unwrap_or(f64::NAN)).collect())
+    };
+    let rtt = rtt_of("rtt.txt")?;
+    let rtt_poll = rtt_of("rtt_poll.txt")?;
     let n_rtt = rtt.get(3).copied().unwrap_or(0.0);
     let canfdtest_us = canfdtest_s * 1e6 / n_rtt.max(1.0);
-    let bridge_mean_us = rtt.get(2).copied().unwrap_or(f64::NAN) / 1e3;
 
     let mut body = String::new();
     let _ = writeln!(body, "Measured by `cargo run --release -p hugdrl-tests --bin bridge-bench`.\n");
@@ -78,11 +81,24 @@ fn main() -> Result<()> {
     let _ = writeln!(body, "\n`atomic-baseline` is two threads handing one atomic back and forth: the machine's floor for a cross-core hand-off in the same run.\n");
     let _ = writeln!(
         body,
-        "**Round trip through the bridge** in the VM (TCG, 2 vCPUs): a frame published on `hugdrl/can/tx`, sent by the bridge, echoed by `canfdtest`'s DUT, received by the bridge and published on `hugdrl/can/rx`: mean {bridge_mean_us:.0} µs (median {:.0} µs, p99 {:.0} µs, {n_rtt:.0} round trips). `canfdtest -g -f 1` doing the same round trip alone: {canfdtest_us:.0} µs mean. **Ratio {:.2}×** (target ≤ 1.2×).\n",
-        rtt.first().copied().unwrap_or(f64::NAN) / 1e3,
-        rtt.get(1).copied().unwrap_or(f64::NAN) / 1e3,
-        bridge_mean_us / canfdtest_us
+        "**Round trip through the bridge** in the VM (TCG, 2 vCPUs): a frame published on `hugdrl/can/tx`, sent by the bridge, echoed by `canfdtest`'s DUT, received by the bridge and published on `hugdrl/can/rx`, {n_rtt:.0} round trips per mode, against `canfdtest -g -f 1` doing the same round trip alone in the same VM: {canfdtest_us:.0} µs mean. Target: ratio ≤ 1.2×.\n"
     );
+    let _ = writeln!(body, "| bridge and client wait | mean | median | p99 | ratio to canfdtest | target ≤ 1.2× |\n|---|---|---|---|---|---|");
+    for (label, r) in [
+        ("`event` (block on the socket and iceoryx2 events; the default)", &rtt),
+        ("`poll` (`--latency poll`: bridge and client spin)", &rtt_poll),
+    ] {
+        let mean_us = r.get(2).copied().unwrap_or(f64::NAN) / 1e3;
+        let ratio = mean_us / canfdtest_us;
+        let _ = writeln!(
+            body,
+            "| {label} | {mean_us:.0} µs | {:.0} µs | {:.0} µs | {ratio:.2}× | {} |",
+            r.first().copied().unwrap_or(f64::NAN) / 1e3,
+            r.get(1).copied().unwrap_or(f64::NAN) / 1e3,
+            if ratio <= 1.2 { "met" } else { "**not met**" }
+        );
+    }
+    let _ = writeln!(body, "\n`canfdtest` blocks in `read(2)`; in `poll` mode the bridge and the client each keep a vCPU busy instead, so that row is the bridge's lowest latency at the price of two cores, not an equal-CPU comparison. In `event` mode each of the two iceoryx2 wake-ups costs a scheduler wake-up, a VM `event` hop in the table above.\n");
     let _ = writeln!(
         body,
         "**Sustained load** (cangen → vcan0, the bridge recording every frame, candump -L alongside):\n"
