@@ -31,7 +31,9 @@ fn fixture() -> &'static (PathBuf, PathBuf) {
     static F: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
     F.get_or_init(|| {
         let dir = tmp("base");
-        let cfg = TrainConfig { max_steps: 800, episodes: 4, seed: 5, ..TrainConfig::default() };
+        // The step budget, not the episode count, ends it (as a real base
+        // run ends): the fine-tune must lift it for its online stage.
+        let cfg = TrainConfig { max_steps: 300, episodes: 50, seed: 5, ..TrainConfig::default() };
         let mut t = Trainer::new(cfg, &candle_core::Device::Cpu).expect("trainer");
         t.set_checkpoint(dir.join("checkpoint.bin"));
         t.run(&mut |_| {}).expect("base run");
@@ -55,6 +57,7 @@ fn config(out: &Path) -> FinetuneConfig {
         out: out.to_path_buf(),
         method: Method::HugDrl,
         updates_per_transition: 1,
+        fresh_replay: false,
         online_episodes: 1,
         eval_episodes: 1,
         seed: 4,
@@ -91,6 +94,10 @@ fn the_same_log_and_seed_give_identical_weights() {
         assert!(a.join(f).exists(), "{f} written");
     }
     assert!(ra.transitions > 0);
+    // The base run ended at its step budget (300); the online stage still
+    // drives whole episodes (no crash is possible within one 50 ms step).
+    let online: Vec<_> = ra.rows.iter().filter(|r| r.stage == "online").collect();
+    assert!(!online.is_empty() && online.iter().all(|r| r.length > 1), "online episodes: {online:?}");
 }
 
 #[test]

@@ -19,8 +19,9 @@
 //!    (mismatches are reported with their times; replay stores the logged I,
 //!    what the vehicle actually did). An episode whose GUIDANCE for a step is
 //!    missing is rebuilt up to that step and the gap reported.
-//! 4. **Fine-tune**: the base checkpoint's agent, a replay buffer of the
-//!    session's transitions, `updates_per_transition` updates per transition
+//! 4. **Fine-tune**: the base checkpoint's agent and replay buffer with the
+//!    session's transitions added (n-step, as the base run stored its own;
+//!    `fresh_replay`: the session's alone), `updates_per_transition` updates per transition
 //!    (Hug-DRL's loss on the human samples, ω_I with k = the fine-tuning
 //!    episode), then `online_episodes` episodes without guidance, online.
 //! 5. **Report**: `finetune.csv`, `finetune.png` (reward during the guided
@@ -29,7 +30,7 @@
 //!    `policy.bin` and `checkpoint.bin`.
 
 use super::env::{episode_seed, observe_env, Observation, RlEnv};
-use super::replay::{Batch, Replay, Transition};
+use super::replay::{Batch, NStepWindow, Replay, Transition};
 use super::td3::Method;
 use super::train::{build_env, load_checkpoint, Trainer};
 use crate::session::{self, record_us, LogReceiver, Manifest};
@@ -67,6 +68,12 @@ pub struct FinetuneConfig {
     pub eval_episodes: u64,
     /// Seed of the online and evaluation episodes.
     pub seed: u64,
+    /// Fine-tune on the session's transitions alone. By default they join
+    /// the base run's replay buffer (restored from its checkpoint), so the
+    /// critic keeps the states it learned from: on the session's few
+    /// thousand transitions alone it over-fits them and the policy lost
+    /// what it knew (docs/finetune.md).
+    pub fresh_replay: bool,
 }
 
 /// Everything unusual found in a log.
@@ -465,13 +472,18 @@ pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> anyhow::R
     let mut env = build_env(&alone, &t.state.norm)?;
     let mut rows = evaluate(&t, env.as_mut(), cfg.seed, cfg.eval_episodes, "base-eval")?;
     let base_level = mean(rows.iter().map(|r| r.reward));
-    // The session's transitions in a fresh buffer.
-    let dim = t.agent.obs_shape().len();
-    t.state.replay = Replay::new(c.td3.buffer, dim);
+    // The session's transitions join the base run's buffer (or a fresh
+    // one), with the base run's n-step returns.
+    if cfg.fresh_replay {
+        let dim = t.agent.obs_shape().len();
+        t.state.replay = Replay::new(c.td3.buffer, dim);
+    }
+    let mut window = NStepWindow::new(c.td3.n_step, c.td3.gamma);
     let mut transitions = 0;
     for (k, e) in episodes.iter().enumerate() {
-        for s in &e.steps {
-            t.state.replay.push(Transition {
+        let last = e.steps.len().saturating_sub(1);
+        for (i, s) in e.steps.iter().enumerate() {
+            let t1 = Transition {
                 obs: &s.obs,
                 action: s.action,
                 reward: s.reward,
@@ -479,7 +491,8 @@ pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> anyhow::R
                 next_obs: &s.next_obs,
                 human: s.human,
                 steps: 1,
-            });
+            };
+            window.push(&mut t.state.replay, t1, i == last || s.done);
             transitions += 1;
         }
         rows.push(ReportRow {
@@ -499,7 +512,10 @@ pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> anyhow::R
             t.agent.update(&batch, k as u64, &mut t.state.rng_update)?;
         }
     }
-    // Online, without guidance.
+    // Online, without guidance. The base run stopped at its step budget;
+    // the online stage is counted in episodes, so the budget must not end
+    // each of them after its first step.
+    t.state.config.max_steps = u64::MAX;
     t.state.episode = episodes.len() as u64;
     for k in 0..cfg.online_episodes {
         let log = t.run_episode(env.as_mut())?;

@@ -145,6 +145,10 @@ enum Command {
         /// Gradient updates per session transition.
         #[arg(long, default_value_t = 1)]
         updates_per_transition: usize,
+        /// Fine-tune on the session's transitions alone instead of adding
+        /// them to the base run's replay buffer.
+        #[arg(long)]
+        fresh_replay: bool,
         /// Episodes without guidance after the guided stage (paper: 20).
         #[arg(long, default_value_t = 20)]
         online_episodes: u64,
@@ -426,6 +430,7 @@ fn main() -> Result<()> {
             out,
             method,
             updates_per_transition,
+            fresh_replay,
             online_episodes,
             eval_episodes,
             seed,
@@ -436,6 +441,7 @@ fn main() -> Result<()> {
                 out: out.clone(),
                 method,
                 updates_per_transition,
+                fresh_replay,
                 online_episodes,
                 eval_episodes,
                 seed,
