@@ -68,6 +68,19 @@ pub enum Latency {
     Poll,
 }
 
+impl std::str::FromStr for Latency {
+    type Err = String;
+
+    /// The configuration file's spelling: `event` or `poll`.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "event" => Ok(Self::Event),
+            "poll" => Ok(Self::Poll),
+            other => Err(format!("{other:?}: expected event or poll")),
+        }
+    }
+}
+
 /// When the log is handed to the kernel.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]

@@ -56,7 +56,7 @@ enum Cmd {
         prefix: Option<String>,
         /// How the event loop waits: `event` (block on the socket and the
         /// tx event) or `poll` (spin: lowest latency, one core busy).
-        #[arg(long, value_parser = parse_latency)]
+        #[arg(long)]
         latency: Option<Latency>,
     },
     /// Replay a candump log with its timing (like canplayer).
@@ -112,17 +112,9 @@ enum Cmd {
         /// How the rtt client waits for the echo: `event` (blocks on the
         /// bridge's rx event) or `poll` (spins on the subscriber; pair it
         /// with a bridge run with `--latency poll`).
-        #[arg(long, value_parser = parse_latency, default_value = "event")]
+        #[arg(long, default_value = "event")]
         wait: Latency,
     },
-}
-
-fn parse_latency(s: &str) -> Result<Latency, String> {
-    match s {
-        "event" => Ok(Latency::Event),
-        "poll" => Ok(Latency::Poll),
-        other => Err(format!("{other:?}: expected event or poll")),
-    }
 }
 
 fn main() -> anyhow::Result<()> {

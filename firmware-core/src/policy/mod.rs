@@ -157,7 +157,7 @@ pub struct Policy<'a, const N: usize> {
 }
 
 /// What validation establishes, independent of the scratch capacity: the
-/// decoded model and each tensor's shape and zero point. The work happens
+/// decoded model and each tensor's shape and zero point. Inference runs
 /// here, in code that is not generic over `N` (compiled once, with this
 /// crate's optimisation settings, whichever crate instantiates `Policy`).
 #[derive(Clone, Copy, Debug)]
@@ -542,9 +542,7 @@ impl<'a, const N: usize> Policy<'a, N> {
     /// # Errors
     /// [`InputError`] for a wrong length or a non-finite value.
     pub fn infer(&self, input: &[f32], scratch: &mut Scratch<N>) -> Result<Inference, InputError> {
-        let n = self.input_len();
-        self.checked.quantize_input(input, scratch.a.get_mut(..n).unwrap_or(&mut []))?;
-        Ok(self.run(scratch, Kernel::DEFAULT))
+        self.infer_with(input, scratch, Kernel::DEFAULT)
     }
 
     /// [`Policy::infer`] with a chosen kernel (to compare or measure them;

@@ -492,7 +492,7 @@ pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> anyhow::R
                 human: s.human,
                 steps: 1,
             };
-            window.push(&mut t.state.replay, t1, i == last || s.done);
+            window.push(&mut t.state.replay, t1, i == last);
             transitions += 1;
         }
         rows.push(ReportRow {
