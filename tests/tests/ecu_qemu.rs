@@ -31,6 +31,9 @@ fn run_case(name: &str, blob: &[u8], inputs: &[Vec<f32>]) {
     let run = ecu::run(&image, &dir, blob, inputs, false).unwrap();
     println!("{name}: QEMU ran {:.1} s\n{}", run.wall_s, run.console);
     assert_eq!(run.status, Some(0), "{name}: ECU image failed\n{}", run.console);
+    let dense_only = p.model().layers.iter().all(|l| !matches!(l, firmware_core::policy::format::Layer::Conv2d { .. }));
+    let line = if dense_only { "ecu: prepared plan yes" } else { "ecu: prepared plan no" };
+    assert!(run.console.contains(line), "{name}: expected \"{line}\"\n{}", run.console);
     assert_eq!(run.records.len(), inputs.len(), "{name}: one record per input");
     let got: Vec<(i8, u32, u32)> = run.records.iter().map(|r| (r.output_q, r.alpha_bits, r.angle_bits)).collect();
     let mismatches = got.iter().zip(&want).filter(|(g, w)| g != w).count();
@@ -172,6 +175,56 @@ fn every_blocked_plan_path_is_bit_exact_on_the_emulated_cortex_m4() {
         // The outputs must vary, or equality would prove little.
         let p = Policy::<SCRATCH>::from_bytes(&blob).unwrap();
         let mut s = Box::new(Scratch::<SCRATCH>::new());
+        let distinct: std::collections::BTreeSet<i8> =
+            inputs.iter().map(|x| p.infer(x, &mut s).unwrap().output_q).collect();
+        assert!(distinct.len() > 10, "{name}: outputs barely vary ({distinct:?})");
+        run_case(name, &blob, &inputs);
+    }
+}
+
+/// Every kernel of the ECU's prepared plan (a dense network's weights
+/// extended into RAM at start-up) against the host's reference kernels, on
+/// dense networks whose widths give each layer's input count every residue
+/// of ⌈in/4⌉ mod 4 (a leading group of four or not, an odd group of eight
+/// or not), for the layers that write the next layer's input and for the
+/// last layer, with odd output counts (a phantom row):
+///
+/// * 27 → 13 → 8 → 20 → 6 → 1 (⌈in/4⌉ = 7, 4, 2, 5, then 2 for the last);
+/// * 3 → 17 → 1 (1, then 5); 16 → 12 → 1 (4, then 3); 32 → 1 (8).
+#[test]
+fn every_prepared_kernel_is_bit_exact_on_the_emulated_cortex_m4() {
+    let mut r = XorShift(0x0bad_5eed_1234_5678);
+    let nets: [(&str, &[usize]); 4] = [
+        ("dense-a", &[27, 13, 8, 20, 6, 1]),
+        ("dense-b", &[3, 17, 1]),
+        ("dense-c", &[16, 12, 1]),
+        ("dense-d", &[32, 1]),
+    ];
+    for (name, widths) in nets {
+        let n = widths[0];
+        let mut layers: Vec<FloatLayer> =
+            widths.windows(2).enumerate().map(|(k, w)| dense(&mut r, w[0], w[1], k + 2 < widths.len())).collect();
+        layers.push(FloatLayer::Tanh);
+        let mut net = FloatNet {
+            kind: firmware_core::policy::format::ModelKind::Mlp,
+            input_shape: [n, 1, 1],
+            norm_offset: Vec::new(),
+            norm_scale: Vec::new(),
+            layers,
+        };
+        // Inputs of different ranges per element, as observations have.
+        let mut sample = |k: usize| -> Vec<Vec<f32>> {
+            (0..k)
+                .map(|_| (0..n).map(|i| (r.next() * 2.0 - 1.0) * (1.0 + i as f32 * 0.7) + 0.3 * i as f32).collect())
+                .collect()
+        };
+        let calib = sample(500);
+        let inputs = sample(400);
+        net.fit_normalisation(&calib);
+        let blob = quantize(&net, &calib).to_blob();
+        let p = Policy::<SCRATCH>::from_bytes(&blob).unwrap();
+        let mut s = Box::new(Scratch::<SCRATCH>::new());
+        assert!(p.prepare(&mut s).is_prepared(), "{name}: the prepared plan declined the network");
         let distinct: std::collections::BTreeSet<i8> =
             inputs.iter().map(|x| p.infer(x, &mut s).unwrap().output_q).collect();
         assert!(distinct.len() > 10, "{name}: outputs barely vary ({distinct:?})");

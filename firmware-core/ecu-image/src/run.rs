@@ -116,6 +116,21 @@ pub fn run(io: &mut impl Io, partition: &[u8], scratch: &mut Scratch<SCRATCH>, i
         say(io, format_args!("ecu: input of {n} values exceeds {MAX_INPUT}"));
         return 3;
     };
+    // A dense network's weights are extended into the scratch's unused part
+    // once, here (the prepared plan); the `deploy` build is the paper CNN's
+    // production image, which the prepared plan does not take, so it leaves
+    // that code out.
+    #[cfg(not(feature = "deploy"))]
+    let mut prep = {
+        io.start_ticks();
+        let p = policy.prepare(scratch);
+        let t = io.ticks();
+        say(
+            io,
+            format_args!("ecu: prepared plan {}, {t} ticks to prepare", if p.is_prepared() { "yes" } else { "no" }),
+        );
+        p
+    };
     let mut raw = [0_u8; 4 * 64];
     let mut count = 0_u32;
     let mut min_t = u32::MAX;
@@ -149,7 +164,11 @@ pub fn run(io: &mut impl Io, partition: &[u8], scratch: &mut Scratch<SCRATCH>, i
             filled += take;
         }
         io.start_ticks();
-        let r = match policy.infer_with(x, scratch, Kernel::DEFAULT) {
+        #[cfg(not(feature = "deploy"))]
+        let decided = prep.infer_with(x, Kernel::DEFAULT);
+        #[cfg(feature = "deploy")]
+        let decided = policy.infer_with(x, scratch, Kernel::DEFAULT);
+        let r = match decided {
             Ok(r) => r,
             Err(e) => {
                 say(io, format_args!("ecu: input {count}: {e}"));
@@ -160,6 +179,9 @@ pub fn run(io: &mut impl Io, partition: &[u8], scratch: &mut Scratch<SCRATCH>, i
         let mut t_portable = 0_u32;
         if cfg!(not(feature = "deploy")) && count < KERNEL_CHECK && Kernel::DEFAULT != Kernel::Portable {
             io.start_ticks();
+            #[cfg(not(feature = "deploy"))]
+            let p = prep.infer_with(x, Kernel::Portable);
+            #[cfg(feature = "deploy")]
             let p = policy.infer_with(x, scratch, Kernel::Portable);
             t_portable = io.ticks();
             if p != Ok(r) {

@@ -274,7 +274,8 @@ fn control(m: &mut Mix) {
 
 /// Opaque blob bytes: a small valid model is not needed to prove the
 /// validation and inference paths panic-free; the bytes below reach the
-/// parser, and `infer`/`infer_quantized` run on whatever validates.
+/// parser, and `infer`/`infer_quantized` and the prepared plan run on
+/// whatever validates.
 static BLOB: [u8; 96] = [0; 96];
 
 fn policy(m: &mut Mix) {
@@ -298,6 +299,15 @@ fn policy(m: &mut Mix) {
             m.flag(p.quantize_input(&f[..], &mut q).is_ok());
             m.f(p.infer_quantized(&q, &mut s).angle_deg);
             m.add(p.model().layers.len() as u32 ^ p.kind() as u32);
+            // The prepared plan: preparation and both of its kernels' paths.
+            let mut prep = p.prepare(&mut s);
+            m.flag(prep.is_prepared());
+            if let Ok(r) = prep.infer(&f[..]) {
+                m.f(r.alpha);
+            }
+            if let Ok(r) = prep.infer_with(&f[..], firmware_core::policy::Kernel::Portable) {
+                m.f(r.angle_deg);
+            }
         }
         Err(e) => m.flag(matches!(e, firmware_core::policy::BlobError::Crc { .. })),
     }

@@ -22,14 +22,17 @@
 //! * No allocation: the caller owns a [`Scratch<N>`] (two `N`-byte
 //!   activation buffers and 4 KiB of work space). Weights are read in place
 //!   from the blob.
-//! * Two plans ([`Kernel`]) with the same results bit for bit: the TFLite
-//!   reference kernels layer by layer, and the blocked plan of [`fast`]
-//!   (SMLAD micro-kernels, convolution fused with 2×2 pooling), the ECU's
-//!   default.
+//! * Three plans with the same results bit for bit: the TFLite reference
+//!   kernels layer by layer (`Kernel::Portable`), the blocked plan of
+//!   [`fast`] (`Kernel::Dsp`: SMLAD micro-kernels, convolution fused with
+//!   2×2 pooling, weights read from the blob), and for a dense network the
+//!   [`prepared`] plan ([`Policy::prepare`]: weights extended into the
+//!   scratch once, the fastest on the ECU).
 
 pub mod fast;
 pub mod format;
 pub mod kernels;
+pub mod prepared;
 pub mod quant;
 pub mod simd;
 
@@ -214,19 +217,26 @@ fn check_requant(index: usize, out: usize, bias: &[u8], mult: &[u8], shift: &[u8
     Ok(())
 }
 
-/// `roundf` (half away from zero) of `v` as a saturated i32: truncation by
-/// the FPU's conversion, then the exact remainder decides (cheaper than
-/// libm's `roundf` on an M4F; the same result).
-#[inline]
-fn round_half_away(v: f32) -> i32 {
-    // The cast truncates toward zero, saturating outside the i32 range (one
-    // VCVT); the remainder is exact below 2^24, and above it v is an
-    // integer and the remainder 0 (or, beyond i32, large and saturated).
-    #[allow(clippy::cast_possible_truncation)]
-    let t = v as i32;
-    #[allow(clippy::cast_precision_loss)]
-    let r = v - t as f32;
-    t.saturating_add(i32::from(r >= 0.5)).saturating_sub(i32::from(r <= -0.5))
+/// TFLite's quantisation of one value: `v` rounded half away from zero
+/// (`roundf`), plus `zp`, clamped to int8 ([`quantize_doubled`] of `2v`,
+/// which is exact in f32).
+#[inline(always)]
+fn quantize_value(v: f32, zp: i32) -> i8 {
+    quantize_doubled(v * 2.0, zp)
+}
+
+/// [`quantize_value`] of `v2 / 2`: the truncation `k` of `v2` (one
+/// `VCVT`, saturating) decides the rounding, `(k + sign(k))/2` truncated
+/// toward zero. `k` is clamped first (one `SSAT`) so that nothing wraps;
+/// beyond ±2^15 the int8 clamp saturates anyway. NaN gives `zp`, as
+/// `roundf` cast with saturation does.
+#[inline(always)]
+fn quantize_doubled(v2: f32, zp: i32) -> i8 {
+    #[allow(clippy::cast_possible_truncation)] // the saturating float → int cast
+    let k = (v2 as i32).clamp(-65_536, 65_535);
+    let t = k.wrapping_add((k >> 31) | 1);
+    let r = t.wrapping_add(i32::from(t < 0)) >> 1;
+    i8::try_from(r.wrapping_add(zp).clamp(-128, 127)).unwrap_or(0)
 }
 
 /// Largest accumulator magnitude allowed: 2^31 / (127·255) terms keep i32 exact.
@@ -382,7 +392,7 @@ impl<'a> Checked<'a> {
         let zp = i32::from(inp.quant.zero_point);
         let inv = self.inv_in_scale;
         // round(xn / scale) + zp clamped to int8.
-        let q8 = |xn: f32| i8::try_from(round_half_away(xn * inv).saturating_add(zp).clamp(-128, 127)).unwrap_or(0);
+        let q8 = |xn: f32| quantize_value(xn * inv, zp);
         if inp.norm_scale.is_empty() {
             for (i, (&x, q)) in input.iter().zip(out.iter_mut()).enumerate() {
                 if !x.is_finite() {
@@ -466,7 +476,12 @@ impl<'a> Checked<'a> {
             src_is_a = !src_is_a;
         }
         let out = if src_is_a { a.first() } else { b.first() };
-        let q = out.copied().unwrap_or(0);
+        self.finish(out.copied().unwrap_or(0))
+    }
+
+    /// The decision for the network's int8 output `q`: dequantised, mapped
+    /// to α and the handwheel angle by the blob's action mapping.
+    fn finish(&self, q: i8) -> Inference {
         let last = self.model.layers.iter().last();
         let oq = match last {
             Some(Layer::Dense { output, .. } | Layer::Conv2d { output, .. } | Layer::Lut { output, .. }) => *output,
@@ -569,6 +584,66 @@ impl<'a, const N: usize> Policy<'a, N> {
     fn run(&self, scratch: &mut Scratch<N>, kernel: Kernel) -> Inference {
         let Scratch { a, b, work } = scratch;
         self.checked.run(a, b, work, kernel)
+    }
+
+    /// Lends `scratch` to this policy for good and prepares it: for a dense
+    /// network whose weights fit the scratch's unused part, they are
+    /// extended once into 16-bit pairs there ([`prepared`]), so that each
+    /// decision costs fewer instructions. Call it at start-up: it costs
+    /// about as much as a few decisions, and a decision never does.
+    pub fn prepare<'s>(&self, scratch: &'s mut Scratch<N>) -> Prepared<'s, 'a, N> {
+        let region = fast::words(scratch.a.get_mut(self.checked.needed..).unwrap_or(&mut []));
+        let plan = prepared::prepare(&self.checked, region);
+        Prepared { policy: *self, scratch, plan }
+    }
+}
+
+/// A [`Policy`] with a [`Scratch`] lent to it by [`Policy::prepare`]: the
+/// prepared plan where the network allows it, the blocked plan otherwise;
+/// the same results as [`Policy::infer_with`] bit for bit either way.
+#[derive(Debug)]
+pub struct Prepared<'s, 'a, const N: usize> {
+    policy: Policy<'a, N>,
+    scratch: &'s mut Scratch<N>,
+    plan: Option<prepared::Plan>,
+}
+
+impl<'a, const N: usize> Prepared<'_, 'a, N> {
+    /// Whether the prepared plan runs (a dense network that fits, see
+    /// [`prepared`]); otherwise `Kernel::Dsp` runs the blocked plan.
+    #[must_use]
+    pub const fn is_prepared(&self) -> bool {
+        self.plan.is_some()
+    }
+
+    /// The policy.
+    #[must_use]
+    pub const fn policy(&self) -> &Policy<'a, N> {
+        &self.policy
+    }
+
+    /// One decision for an observation on the fastest plan.
+    ///
+    /// # Errors
+    /// [`InputError`] for a wrong length or a non-finite value.
+    pub fn infer(&mut self, input: &[f32]) -> Result<Inference, InputError> {
+        self.infer_with(input, Kernel::DEFAULT)
+    }
+
+    /// One decision with a chosen kernel: `Kernel::Dsp` is the prepared
+    /// plan where there is one, `Kernel::Portable` the TFLite reference.
+    ///
+    /// # Errors
+    /// [`InputError`].
+    pub fn infer_with(&mut self, input: &[f32], kernel: Kernel) -> Result<Inference, InputError> {
+        match (&self.plan, kernel) {
+            (Some(plan), Kernel::Dsp) => {
+                let Scratch { a, work, .. } = &mut *self.scratch;
+                let region = fast::words(a.get_mut(self.policy.checked.needed..).unwrap_or(&mut []));
+                prepared::run(&self.policy.checked, plan, region, work, input)
+            }
+            _ => self.policy.infer_with(input, self.scratch, kernel),
+        }
     }
 }
 

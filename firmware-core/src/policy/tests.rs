@@ -382,16 +382,225 @@ fn blocked_plan_matches_the_reference_bit_for_bit() {
 
 #[test]
 fn input_rounding_is_roundf() {
+    let reference = |x: f32, zp: i32| ((libm::roundf(x) as i32).saturating_add(zp)).clamp(-128, 127) as i8;
     let mut v = -600.0_f32;
     while v < 600.0 {
         for x in [v, v + 0.5, v - 0.5, f32::from_bits((v + 0.5).to_bits() + 1), f32::from_bits((v + 0.5).to_bits() - 1)]
         {
-            let want = libm::roundf(x) as i32;
-            assert_eq!(round_half_away(x), want, "{x}");
+            for zp in [-128, -7, 0, 3, 127] {
+                assert_eq!(quantize_value(x, zp), reference(x, zp), "{x} {zp}");
+            }
         }
         v += 0.173;
     }
-    for x in [1e9_f32, -1e9, 3e9, -3e9, f32::MAX, f32::MIN, 16_777_217.0, -16_777_217.0] {
-        assert_eq!(round_half_away(x), libm::roundf(x) as i32, "{x}");
+    for x in [1e9_f32, -1e9, 3e9, -3e9, f32::MAX, f32::MIN, 16_777_217.0, -16_777_217.0, 32_767.5, -32_768.5, 65_536.5]
+        .into_iter()
+        .chain([
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            0.0,
+            -0.0,
+            f32::MIN_POSITIVE,
+            -f32::MIN_POSITIVE,
+            0.499_999_97,
+            -0.499_999_97,
+        ])
+    {
+        for zp in [-128, -1, 0, 127] {
+            assert_eq!(quantize_value(x, zp), reference(x, zp), "{x} {zp}");
+        }
     }
+    // NaN: roundf(NaN) cast with saturation is 0.
+    assert_eq!(quantize_value(f32::NAN, 9), 9);
+    // Random bit patterns over the whole f32 range.
+    let mut r = 0x1234_5678_u32;
+    for _ in 0..200_000 {
+        r ^= r << 13;
+        r ^= r >> 17;
+        r ^= r << 5;
+        let x = f32::from_bits(r);
+        if x.is_finite() {
+            let zp = (r >> 24) as i8;
+            assert_eq!(quantize_value(x, i32::from(zp)), reference(x, i32::from(zp)), "{x} {zp}");
+        }
+    }
+}
+
+/// An MLP of random layers (`widths[0]` inputs), ReLU layers at zero point
+/// −128 and a tanh-like table at the end, with or without normalisation.
+fn dense_net(
+    next: &mut impl FnMut() -> u32,
+    widths: &[usize],
+    norm: bool,
+    hidden_zp: i8,
+) -> (Vec<RandLayer>, Vec<u8>, Vec<u8>, Vec<u8>) {
+    let layers: Vec<RandLayer> = widths.windows(2).map(|w| rand_layer(next, w[0] * w[1], w[1], 3000, 150.0)).collect();
+    let n = widths[0];
+    let (off, sc) = if norm {
+        (
+            (0..n).flat_map(|i| (i as f32 * 0.37 - 3.0).to_le_bytes()).collect(),
+            (0..n).flat_map(|i| (0.2 + i as f32 * 0.013).to_le_bytes()).collect(),
+        )
+    } else {
+        (Vec::new(), Vec::new())
+    };
+    let table: Vec<u8> = (0..256).map(|i| ((i - 128) / 2) as i8 as u8).collect();
+    let _ = hidden_zp;
+    (layers, off, sc, table)
+}
+
+fn dense_model<'a>(
+    widths: &[usize],
+    layers: &'a [RandLayer],
+    off: &'a [u8],
+    sc: &'a [u8],
+    table: &'a [u8],
+    hidden_zp: i8,
+) -> Model<'a> {
+    let mut t = LayerTable::new();
+    let last = layers.len() - 1;
+    for (k, (l, w)) in layers.iter().zip(widths.windows(2)).enumerate() {
+        t.push(Layer::Dense {
+            in_features: w[0] as u16,
+            out_features: w[1] as u16,
+            weights: &l.w,
+            bias: &l.bias,
+            multiplier: &l.mult,
+            shift: &l.shift,
+            output: QParams { scale: 0.05, zero_point: if k == last { 3 } else { hidden_zp } },
+            relu: k != last,
+        })
+        .unwrap();
+        if k == 0 {
+            t.push(Layer::Flatten).unwrap();
+        }
+    }
+    t.push(Layer::Lut { table, output: QParams { scale: 1.0 / 64.0, zero_point: 0 }, function: LutFunction::Tanh })
+        .unwrap();
+    Model {
+        magic: MAGIC,
+        format_version: FORMAT_VERSION,
+        kind: ModelKind::Mlp,
+        provenance: Provenance { algorithm: "test", seed: 1, steps: 1, weights_id: 3 },
+        input: InputSpec {
+            shape: [widths[0] as u16, 1, 1],
+            layout_id: 2,
+            norm_offset: off,
+            norm_scale: sc,
+            quant: QParams { scale: 0.03, zero_point: -9 },
+        },
+        layers: t,
+        action: ActionMap { alpha_scale: 0.5, alpha_offset: 0.5, handwheel_range_deg: 135.0 },
+    }
+}
+
+/// The prepared plan gives the reference kernels' outputs bit for bit, for
+/// input counts with and without a leading group of four and with odd
+/// counts, odd and even layer widths, with and without normalisation; and
+/// declines the networks it cannot take, which then run the blocked plan.
+#[test]
+fn prepared_plan_matches_the_reference_bit_for_bit() {
+    let mut rng = 0x2545_f491_u32;
+    let mut next = move || {
+        rng ^= rng << 13;
+        rng ^= rng >> 17;
+        rng ^= rng << 5;
+        rng
+    };
+    let shapes: [&[usize]; 8] =
+        [&[27, 64, 64, 1], &[1, 1], &[2, 3, 1], &[5, 7, 1], &[8, 16, 1], &[12, 9, 4, 1], &[33, 17, 1], &[64, 1]];
+    for (si, widths) in shapes.iter().enumerate() {
+        for norm in [false, true] {
+            let (layers, off, sc, table) = dense_net(&mut next, widths, norm, -128);
+            let m = dense_model(widths, &layers, &off, &sc, &table, -128);
+            let blob = seal(&m);
+            let p = Policy::<16_384>::from_bytes(&blob).unwrap();
+            let mut s1 = Scratch::<16_384>::new();
+            let mut s2 = Scratch::<16_384>::new();
+            let mut prep = p.prepare(&mut s2);
+            assert!(prep.is_prepared(), "shape {widths:?}");
+            let mut distinct = std::collections::BTreeSet::new();
+            let n = widths[0];
+            for _ in 0..400 {
+                let x: Vec<f32> =
+                    (0..n).map(|i| ((next() % 4001) as f32 / 1000.0 - 2.0) * 3.0 + i as f32 * 0.1).collect();
+                let want = p.infer_with(&x, &mut s1, Kernel::Portable).unwrap();
+                assert_eq!(prep.infer_with(&x, Kernel::Dsp).unwrap(), want, "shape {si} {widths:?} norm {norm}");
+                assert_eq!(prep.infer_with(&x, Kernel::Portable).unwrap(), want);
+                distinct.insert(want.output_q);
+            }
+            if n > 2 {
+                assert!(distinct.len() > 10, "outputs barely vary for {widths:?}: {distinct:?}");
+            }
+            // Errors as the policy reports them.
+            let mut bad = vec![0.5_f32; n];
+            bad[n - 1] = f32::NAN;
+            assert_eq!(prep.infer(&bad), Err(InputError::NonFinite { index: n - 1 }));
+            assert_eq!(prep.infer(&bad[..n - 1]), Err(InputError::Length { expected: n, found: n - 1 }));
+        }
+    }
+    // A ReLU whose zero point is not −128: declined, the blocked plan runs.
+    let widths = [6_usize, 5, 1];
+    let (layers, off, sc, table) = dense_net(&mut next, &widths, false, -100);
+    let m = dense_model(&widths, &layers, &off, &sc, &table, -100);
+    let blob = seal(&m);
+    let p = Policy::<4096>::from_bytes(&blob).unwrap();
+    let mut s = Scratch::<4096>::new();
+    let mut s1 = Scratch::<4096>::new();
+    let mut prep = p.prepare(&mut s);
+    assert!(!prep.is_prepared());
+    let x = [0.3_f32, -1.0, 2.0, 0.0, 4.0, -0.7];
+    assert_eq!(prep.infer_with(&x, Kernel::Dsp), p.infer_with(&x, &mut s1, Kernel::Portable));
+    // Too little scratch for the weights: declined.
+    let widths = [27_usize, 64, 64, 1];
+    let (layers, off, sc, table) = dense_net(&mut next, &widths, true, -128);
+    let m = dense_model(&widths, &layers, &off, &sc, &table, -128);
+    let blob = seal(&m);
+    let p = Policy::<2048>::from_bytes(&blob).unwrap();
+    let mut s = Scratch::<2048>::new();
+    assert!(!p.prepare(&mut s).is_prepared());
+    // The hand-computed 2 → 1 net is dense and runs prepared.
+    let o = owned();
+    let blob = seal(&model(&o));
+    let p = Policy::<128>::from_bytes(&blob).unwrap();
+    let mut s = Scratch::<128>::new();
+    let mut s1 = Scratch::<128>::new();
+    let mut prep = p.prepare(&mut s);
+    assert!(prep.is_prepared());
+    for x in [[0.0_f32, 0.0], [3.0, -2.0], [-7.5, 1.25]] {
+        assert_eq!(prep.infer(&x), p.infer_with(&x, &mut s1, Kernel::Portable));
+    }
+    // A convolution: declined.
+    let c = rand_layer(&mut next, 4, 1, 100, 10.0);
+    let d = rand_layer(&mut next, 9, 1, 100, 10.0);
+    let mut layers = LayerTable::new();
+    layers
+        .push(Layer::Conv2d {
+            out_channels: 1,
+            kernel: 2,
+            weights: &c.w,
+            bias: &c.bias,
+            multiplier: &c.mult,
+            shift: &c.shift,
+            output: QParams { scale: 0.05, zero_point: -128 },
+            relu: true,
+        })
+        .unwrap();
+    layers.push(Layer::Flatten).unwrap();
+    layers
+        .push(Layer::Dense {
+            in_features: 9,
+            out_features: 1,
+            weights: &d.w,
+            bias: &d.bias,
+            multiplier: &d.mult,
+            shift: &d.shift,
+            output: QParams { scale: 0.05, zero_point: 0 },
+            relu: false,
+        })
+        .unwrap();
+    let blob = seal(&image_model([1, 4, 4], layers, 5));
+    let p = Policy::<4096>::from_bytes(&blob).unwrap();
+    let mut s = Scratch::<4096>::new();
+    assert!(!p.prepare(&mut s).is_prepared());
 }

@@ -53,6 +53,29 @@ fn kernel_macs(blob: &[u8]) -> Result<(u64, u64)> {
     Ok((conv, dense))
 }
 
+/// MAC slots the prepared plan's kernels compute for a dense network (each
+/// layer's pairs of rows, a phantom row for an odd count, against its input
+/// rounded up to whole groups of four) and the bytes of RAM its weight
+/// streams take; `None` for a network with a convolution.
+fn prepared_macs(blob: &[u8]) -> Result<Option<(u64, u64)>> {
+    use firmware_core::policy::format::Layer;
+    let p = firmware_core::policy::Policy::<18_000>::from_bytes(blob).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (mut macs, mut words) = (0, 2 * p.input_len() as u64);
+    for l in p.model().layers.iter() {
+        match *l {
+            Layer::Dense { in_features, out_features, .. } => {
+                let in4 = u64::from(in_features).div_ceil(4);
+                let pairs = u64::from(out_features).div_ceil(2);
+                macs += pairs * 2 * in4 * 4;
+                words += pairs * (2 + 4 * (in4 & 1) + 8 * (in4 / 2) + 8);
+            }
+            Layer::Conv2d { .. } | Layer::MaxPool2d { .. } => return Ok(None),
+            Layer::Flatten | Layer::Lut { .. } => {}
+        }
+    }
+    Ok(Some((macs, 4 * words)))
+}
+
 /// Bytes of int8 weights in a blob.
 fn weight_bytes(blob: &[u8]) -> Result<usize> {
     use firmware_core::policy::format::Layer;
@@ -149,13 +172,31 @@ fn main() -> Result<()> {
             }
         }
         let spent = |sym: &str| prof.iter().find(|(s, _)| s == sym).map_or(0, |(_, n)| *n);
+        if let Some((m, ram)) = prepared_macs(&blob)? {
+            let n: u64 = prof.iter().filter(|(s, _)| s.starts_with("hugdrl_dense_")).map(|(_, n)| *n).sum();
+            let prep_ticks: f64 = run
+                .console
+                .lines()
+                .find_map(|l| {
+                    l.strip_prefix("ecu: prepared plan yes, ")?.strip_suffix(" ticks to prepare")?.parse().ok()
+                })
+                .context("the ECU image did not prepare the dense network")?;
+            verdicts.push(format!(
+                "{name}: prepared plan, kernels `hugdrl_dense_*`: {n} instructions for the {m} MAC slots they compute \
+                 (inputs rounded up to groups of four, a phantom row for an odd count), {:.2} per slot; the weight \
+                 streams take {ram} bytes of the scratch's unused part; preparing them at start-up took {:.0} \
+                 instructions, once",
+                n as f64 / m as f64,
+                prep_ticks * per_tick
+            ));
+        }
         let (conv_macs, dense_macs) = kernel_macs(&blob)?;
         for (sym, kind, m) in [
             ("hugdrl_max_mac_1x4", "filter loop (fused convolution)", conv_macs),
             ("hugdrl_mac_4x1", "dense loop (4 rows)", dense_macs),
         ] {
-            if m > 0 {
-                let n = spent(sym);
+            let n = spent(sym);
+            if m > 0 && n > 0 {
                 verdicts.push(format!(
                     "{name}: {kind} `{sym}`: {n} instructions for the {m} MACs it does, {:.2} per MAC",
                     n as f64 / m as f64
@@ -173,11 +214,14 @@ fn main() -> Result<()> {
     let body = format!(
         "| policy | MACs | blob (bytes) | instructions, DSP kernel | per MAC | instructions, portable kernel | per MAC | stack high-water (bytes) |\n\
          |---|---|---|---|---|---|---|---|\n{}\n\n{}\n\n\
-         Why the compact MLP stays above 1.2: a dense layer uses each int8 weight once, and on the M4 a word of \
-         four weights costs a load, two `SXTB16` and two `SMLAD`s, 1.25 instructions per MAC before any loop or \
-         input load; a network of 5 888 MACs also spends about as much again on per-output work (129 \
-         requantisations, quantising the input). Weight reuse is what gets below 1.2: the fused convolution's filter \
-         loop meets each extended filter word in four pixels.\n\n\
+         Two plans: a dense network whose weights fit the scratch's unused part runs the **prepared plan** \
+         (`Policy::prepare` at start-up extends every int8 weight once into 16-bit pairs in RAM and folds the zero \
+         points into the biases; per pair of rows and group of eight inputs one `LDM` of the input, two of the \
+         weights and eight `SMLAD`s, 11 instructions for 16 MACs, and TFLite's two roundings merged into one \
+         64-bit multiply-add, 5 instructions per output). The paper CNN's weights do not fit the RAM, so it runs \
+         the **blocked plan** (weights extended on the fly with `SXTB16`, convolution fused with pooling: the \
+         filter loop meets each extended filter word in four pixels). Both are bit-exact with the TFLite \
+         reference kernels.\n\n\
          ECU image (test build, with the portable plan and a formatted console): .vector_table + .text {text} \
          bytes, .rodata {rodata} bytes (code partition limit 512 KiB), \
          .data + .bss {ram} bytes (scratch 2 × 18 000 + 4 096 of work space, input 14 400; RAM limit 64 KiB).\n\n\
