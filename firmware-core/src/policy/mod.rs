@@ -43,7 +43,9 @@ use kernels::{Requant, Shape};
 
 /// Buffers for inference: two activation buffers of `N` bytes (ping-pong)
 /// and the blocked plan's [`fast::WORK_WORDS`] words of 16-bit-pair work
-/// space (word-aligned).
+/// space (word-aligned). Lent to [`Policy::prepare`], the part of the first
+/// buffer that the network's tensors leave unused holds the prepared
+/// weights.
 #[derive(Clone, Debug)]
 pub struct Scratch<const N: usize> {
     a: [i8; N],
@@ -589,8 +591,9 @@ impl<'a, const N: usize> Policy<'a, N> {
     /// Lends `scratch` to this policy for good and prepares it: for a dense
     /// network whose weights fit the scratch's unused part, they are
     /// extended once into 16-bit pairs there ([`prepared`]), so that each
-    /// decision costs fewer instructions. Call it at start-up: it costs
-    /// about as much as a few decisions, and a decision never does.
+    /// decision costs fewer instructions. Call it at start-up: for the
+    /// compact MLP it costs about 332 000 instructions on the Cortex-M4
+    /// (some 50 decisions, once; `docs/benchmarks.md`).
     pub fn prepare<'s>(&self, scratch: &'s mut Scratch<N>) -> Prepared<'s, 'a, N> {
         let region = fast::words(scratch.a.get_mut(self.checked.needed..).unwrap_or(&mut []));
         let plan = prepared::prepare(&self.checked, region);
@@ -601,11 +604,16 @@ impl<'a, const N: usize> Policy<'a, N> {
 /// A [`Policy`] with a [`Scratch`] lent to it by [`Policy::prepare`]: the
 /// prepared plan where the network allows it, the blocked plan otherwise;
 /// the same results as [`Policy::infer_with`] bit for bit either way.
-#[derive(Debug)]
 pub struct Prepared<'s, 'a, const N: usize> {
     policy: Policy<'a, N>,
     scratch: &'s mut Scratch<N>,
     plan: Option<prepared::Plan>,
+}
+
+impl<const N: usize> core::fmt::Debug for Prepared<'_, '_, N> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Prepared").field("policy", &self.policy).field("prepared", &self.plan.is_some()).finish()
+    }
 }
 
 impl<'a, const N: usize> Prepared<'_, 'a, N> {
