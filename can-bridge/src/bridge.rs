@@ -108,6 +108,8 @@ pub struct Bridge {
     prot: [Protector; 4],
     stats: BridgeStats,
     last_reopen: Instant,
+    /// The frames of one receive call (kept to reuse its allocation).
+    rx_batch: Vec<RawFrame>,
 }
 
 impl std::fmt::Debug for Bridge {
@@ -201,7 +203,7 @@ impl Bridge {
         let m = cfg.messages;
         let rx = KINDS.map(|k| Receiver::new(m.get(k).receiver(k.spec().len)));
         let prot = KINDS.map(|k| Protector::new(m.get(k).data_ids()));
-        let port = CanPort::open(&cfg.interface).ok();
+        let port = open_port(&cfg);
         Ok(Self {
             cfg,
             _node: node,
@@ -212,6 +214,7 @@ impl Bridge {
             prot,
             stats: BridgeStats::default(),
             last_reopen: Instant::now(),
+            rx_batch: Vec::with_capacity(crate::port::RX_BATCH),
         })
     }
 
@@ -235,6 +238,36 @@ impl Bridge {
         }
     }
 
+    /// Logs the frames of one receive batch (one write): every frame of a
+    /// configured id and every error frame; foreign ids only when asked.
+    fn log_received(&mut self, batch: &[RawFrame]) {
+        if self.recorder.is_none() {
+            return;
+        }
+        let foreign_too = self.cfg.record.as_ref().is_some_and(|r| r.foreign);
+        let messages = &self.cfg.messages;
+        let loggable = |raw: &&RawFrame| {
+            foreign_too || messages.by_id(raw.can_id).is_some() || raw.can_id & crate::candump::CAN_ERR_FLAG != 0
+        };
+        if let Some(r) = &mut self.recorder {
+            if let Ok(n) = r.log_frames(&self.cfg.interface, batch.iter().filter(loggable)) {
+                self.stats.logged += n;
+            }
+        }
+    }
+
+    /// One batch of received frames: logged (one write), then each counted,
+    /// decoded and published. Returns whether anything was published.
+    fn receive(&mut self, batch: &[RawFrame]) -> bool {
+        self.log_received(batch);
+        let mut published = false;
+        for raw in batch {
+            published |= self.handle_rx(raw);
+        }
+        published
+    }
+
+    /// Counts, decodes and publishes one received frame (logged already).
     fn handle_rx(&mut self, raw: &RawFrame) -> bool {
         self.stats.rx += 1;
         let kind = self.cfg.messages.by_id(raw.can_id);
@@ -245,12 +278,8 @@ impl Bridge {
                 self.stats.bus_off += 1;
             }
         }
-        let foreign = kind.is_none() && !is_error;
-        if foreign {
+        if kind.is_none() && !is_error {
             self.stats.foreign += 1;
-        }
-        if !foreign || self.cfg.record.as_ref().is_some_and(|r| r.foreign) {
-            self.log(raw);
         }
         let mut published = false;
         if let Some(p) = &self.ports.raw_rx {
@@ -319,14 +348,18 @@ impl Bridge {
         }
     }
 
-    /// Reads every waiting frame. Returns whether anything was published.
+    /// Reads every waiting frame (up to 4096 per pass), a batch of up to
+    /// [`crate::port::RX_BATCH`] per system call, each batch logged before
+    /// any of it is published. Returns whether anything was published.
     fn drain_can(&mut self) -> bool {
         let mut published = false;
-        for _ in 0..4096 {
-            let Some(port) = &self.port else { break };
-            match port.recv() {
-                Ok(Some(raw)) => published |= self.handle_rx(&raw),
-                Ok(None) => break,
+        let mut batch = std::mem::take(&mut self.rx_batch);
+        for _ in 0..4096 / crate::port::RX_BATCH {
+            batch.clear();
+            let Some(port) = self.port.as_mut() else { break };
+            match port.recv_batch(&mut batch) {
+                Ok(0) => break,
+                Ok(_) => published |= self.receive(&batch),
                 Err(e) => {
                     if e.raw_os_error() == Some(libc::ENETDOWN) {
                         self.stats.link_down += 1;
@@ -337,6 +370,7 @@ impl Bridge {
                 }
             }
         }
+        self.rx_batch = batch;
         published
     }
 
@@ -374,7 +408,7 @@ impl Bridge {
         }
         if self.port.is_none() && self.last_reopen.elapsed() >= Duration::from_millis(100) {
             self.last_reopen = Instant::now();
-            if let Ok(p) = CanPort::open(&self.cfg.interface) {
+            if let Some(p) = open_port(&self.cfg) {
                 self.port = Some(p);
                 self.stats.reopened += 1;
             }
@@ -448,6 +482,16 @@ impl Bridge {
     }
 }
 
+/// Opens the configured interface with its receive queue; `None` while it
+/// does not exist (retried by the bridge).
+fn open_port(cfg: &BridgeConfig) -> Option<CanPort> {
+    let p = CanPort::open(&cfg.interface).ok()?;
+    if let Err(e) = p.set_rx_buffer(cfg.rx_buffer_bytes) {
+        eprintln!("can-bridge: {}: receive queue of {} bytes: {e}", cfg.interface, cfg.rx_buffer_bytes);
+    }
+    Some(p)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -478,16 +522,18 @@ mod tests {
             .expect("subscriber");
         let cfg = MessageConfig::default_for(MessageKind::Steering);
         let mut prot = Protector::new(cfg.data_ids());
+        let mut batch = Vec::new();
         for k in 0..3 {
             let s = SteeringSample { angle_deg: 10.0 + k as f32, angle_valid: 1, ..SteeringSample::default() };
             let mut raw = codec::encode_steering(&s, &mut prot, &cfg).expect("encodes");
             raw.time_ns = 1_000_000_000 * (k + 1);
-            b.handle_rx(&raw);
+            batch.push(raw);
         }
+        // The first two in one batch, the rest in another.
+        assert!(b.receive(&batch[..2]));
         let foreign = RawFrame { can_id: 0x123, len: 2, ..RawFrame::default() };
-        b.handle_rx(&foreign);
         let busoff = RawFrame { can_id: crate::candump::CAN_ERR_FLAG | CAN_ERR_BUSOFF, len: 8, ..RawFrame::default() };
-        b.handle_rx(&busoff);
+        assert!(b.receive(&[batch[2], foreign, busoff]));
         let got: Vec<SteeringSample> =
             std::iter::from_fn(|| sub.receive().ok().flatten().map(|s| *s.payload())).collect();
         assert_eq!(got.len(), 3);

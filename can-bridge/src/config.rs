@@ -8,11 +8,12 @@
 //! raw_rx = false               # publish every received frame on hugdrl/can/rx
 //! raw_tx = true                # send frames published on hugdrl/can/tx
 //! latency = "event"            # "event": block on iceoryx2 events; "poll": spin
+//! rx_buffer_bytes = 8388608    # the socket's receive queue (SO_RCVBUF), bytes
 //!
 //! [record]                     # candump -L log of every frame the bridge sees
 //! path = "bridge.log"
 //! max_bytes = 104857600        # rotate to bridge.1.log, bridge.2.log, ... beyond this
-//! flush = "frame"              # "frame": one write(2) per frame; "batch": per wake-up
+//! flush = "frame"              # "frame": a write(2) per receive batch, before publishing; "batch": per wake-up
 //! foreign = false              # also log frames whose id is not configured
 //!
 //! [messages.steering]          # any of steering, guidance, observation, policy_status
@@ -238,6 +239,13 @@ pub struct BridgeConfig {
     /// Wait strategy.
     #[serde(default)]
     pub latency: Latency,
+    /// The socket's receive queue, bytes (`SO_RCVBUFFORCE`, or `SO_RCVBUF`
+    /// capped by `net.core.rmem_max` without `CAP_NET_ADMIN`; the kernel
+    /// doubles the value for its bookkeeping): what absorbs a stall of the
+    /// bridge at bus saturation. 0 keeps the kernel's default (about 200
+    /// frames), as `candump -r` does.
+    #[serde(default = "default_rx_buffer")]
+    pub rx_buffer_bytes: u32,
     /// Recording (none: no log).
     #[serde(default)]
     pub record: Option<RecordConfig>,
@@ -246,6 +254,14 @@ pub struct BridgeConfig {
     pub messages: Messages,
 }
 
+/// 8 MiB: about 10 000 queued CAN FD frames (a socket buffer holds each
+/// frame with its `sk_buff`, some 800 bytes), 1.2 s of a saturated 1 Mbit/s
+/// classic bus.
+pub const DEFAULT_RX_BUFFER_BYTES: u32 = 8 << 20;
+
+fn default_rx_buffer() -> u32 {
+    DEFAULT_RX_BUFFER_BYTES
+}
 fn default_prefix() -> String {
     "hugdrl".into()
 }
@@ -275,6 +291,7 @@ impl BridgeConfig {
             raw_rx: false,
             raw_tx: true,
             latency: Latency::Event,
+            rx_buffer_bytes: DEFAULT_RX_BUFFER_BYTES,
             record: None,
             messages: Messages::default(),
         }

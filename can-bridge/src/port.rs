@@ -14,11 +14,36 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 /// `CAN_RTR_FLAG`: remote transmission request.
 pub const CAN_RTR_FLAG: u32 = 0x4000_0000;
 
+/// Frames one [`CanPort::recv_batch`] takes from the socket with one
+/// `recvmmsg(2)`.
+pub const RX_BATCH: usize = 64;
+
+/// `CANFD_MTU`: the bytes of a `struct canfd_frame`.
+const CANFD_MTU: usize = 72;
+/// `CAN_MTU`: the bytes of a classic `struct can_frame`.
+const CAN_MTU: usize = 16;
+/// Control-message space per frame: one `SCM_TIMESTAMPNS` (a 16-byte
+/// header and a 16-byte `timespec` on 64-bit Linux), with room to spare.
+const CTRL_BYTES: usize = 64;
+
+/// The buffers of one `recvmmsg` (allocated once per port).
+struct RxBuffers {
+    frames: Box<[[u8; CANFD_MTU]; RX_BATCH]>,
+    ctrl: Box<[[u64; CTRL_BYTES / 8]; RX_BATCH]>,
+}
+
+impl std::fmt::Debug for RxBuffers {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RxBuffers").field("frames", &RX_BATCH).finish()
+    }
+}
+
 /// An open CAN interface.
 #[derive(Debug)]
 pub struct CanPort {
     name: String,
     sock: CanFdSocket,
+    rx: RxBuffers,
 }
 
 impl CanPort {
@@ -34,7 +59,9 @@ impl CanPort {
         sock.set_nonblocking(true)?;
         sock.set_recv_timestamp(true)?;
         sock.set_error_filter_accept_all()?;
-        Ok(Self { name: ifname.to_owned(), sock })
+        let rx =
+            RxBuffers { frames: Box::new([[0; CANFD_MTU]; RX_BATCH]), ctrl: Box::new([[0; CTRL_BYTES / 8]; RX_BATCH]) };
+        Ok(Self { name: ifname.to_owned(), sock, rx })
     }
 
     /// The interface name.
@@ -88,6 +115,88 @@ impl CanPort {
             Err(e) if e.kind() == io::ErrorKind::WouldBlock => Ok(None),
             Err(e) => Err(e),
         }
+    }
+
+    /// Appends the frames waiting in the socket, up to [`RX_BATCH`], to
+    /// `out` with one `recvmmsg(2)` (what `recv` does for one frame, without
+    /// a system call per frame); returns how many. Each frame carries its
+    /// kernel receive timestamp.
+    ///
+    /// # Errors
+    /// The socket failed (`ENETDOWN` while the interface is down).
+    pub fn recv_batch(&mut self, out: &mut Vec<RawFrame>) -> io::Result<usize> {
+        // SAFETY: all-zero is a valid value of these plain C structs.
+        let mut iov: [libc::iovec; RX_BATCH] = unsafe { std::mem::zeroed() };
+        // SAFETY: as above.
+        let mut hdrs: [libc::mmsghdr; RX_BATCH] = unsafe { std::mem::zeroed() };
+        for (((h, v), f), c) in
+            hdrs.iter_mut().zip(iov.iter_mut()).zip(self.rx.frames.iter_mut()).zip(self.rx.ctrl.iter_mut())
+        {
+            v.iov_base = f.as_mut_ptr().cast();
+            v.iov_len = CANFD_MTU;
+            h.msg_hdr.msg_iov = std::ptr::from_mut(v);
+            h.msg_hdr.msg_iovlen = 1;
+            h.msg_hdr.msg_control = c.as_mut_ptr().cast();
+            h.msg_hdr.msg_controllen = CTRL_BYTES as _;
+        }
+        // SAFETY: RX_BATCH headers, each pointing at one iovec over a
+        // CANFD_MTU buffer and at CTRL_BYTES of 8-aligned control space, all
+        // alive for the call; non-blocking, no timeout.
+        let n = unsafe {
+            libc::recvmmsg(
+                self.sock.as_raw_fd(),
+                hdrs.as_mut_ptr(),
+                RX_BATCH as _,
+                libc::MSG_DONTWAIT as _,
+                std::ptr::null_mut(),
+            )
+        };
+        if n < 0 {
+            let e = io::Error::last_os_error();
+            return match e.kind() {
+                io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted => Ok(0),
+                _ => Err(e),
+            };
+        }
+        let n = usize::try_from(n).unwrap_or(0).min(RX_BATCH);
+        for (h, f) in hdrs.iter().zip(self.rx.frames.iter()).take(n) {
+            let mut raw = frame_from_bytes(f, h.msg_len as usize);
+            raw.time_ns = timestamp_ns(&h.msg_hdr).unwrap_or_else(now_ns);
+            out.push(raw);
+        }
+        Ok(n)
+    }
+
+    /// Sets the socket's receive queue to `bytes` (`SO_RCVBUFFORCE`, which
+    /// needs `CAP_NET_ADMIN`, else `SO_RCVBUF`, capped by
+    /// `net.core.rmem_max`); returns the size the kernel reports (twice the
+    /// request, for its bookkeeping). 0 leaves the default.
+    ///
+    /// # Errors
+    /// setsockopt failed.
+    pub fn set_rx_buffer(&self, bytes: u32) -> io::Result<u32> {
+        let fd = self.sock.as_raw_fd();
+        if bytes > 0 {
+            let v = libc::c_int::try_from(bytes).unwrap_or(libc::c_int::MAX);
+            let len = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
+            // SAFETY: a valid socket and a c_int option value of `len` bytes.
+            let forced =
+                unsafe { libc::setsockopt(fd, libc::SOL_SOCKET, libc::SO_RCVBUFFORCE, (&raw const v).cast(), len) };
+            // SAFETY: as above.
+            if forced != 0
+                && unsafe { libc::setsockopt(fd, libc::SOL_SOCKET, libc::SO_RCVBUF, (&raw const v).cast(), len) } != 0
+            {
+                return Err(io::Error::last_os_error());
+            }
+        }
+        let mut got: libc::c_int = 0;
+        let mut len = std::mem::size_of::<libc::c_int>() as libc::socklen_t;
+        // SAFETY: a valid socket, a c_int out-value and its length.
+        if unsafe { libc::getsockopt(fd, libc::SOL_SOCKET, libc::SO_RCVBUF, (&raw mut got).cast(), &raw mut len) } != 0
+        {
+            return Err(io::Error::last_os_error());
+        }
+        Ok(u32::try_from(got).unwrap_or(0))
     }
 
     /// Waits up to `timeout` for the socket to become readable.
@@ -175,6 +284,50 @@ pub fn now_ns() -> u64 {
     system_ns(SystemTime::now())
 }
 
+/// The `SCM_TIMESTAMPNS` of a received message, ns since the epoch.
+fn timestamp_ns(msg: &libc::msghdr) -> Option<u64> {
+    // SAFETY: `msg` was filled by recvmmsg: its control pointer and length
+    // describe the control messages the kernel wrote (CMSG_* walk them
+    // within msg_controllen).
+    unsafe {
+        let mut c = libc::CMSG_FIRSTHDR(msg);
+        while !c.is_null() {
+            if (*c).cmsg_level == libc::SOL_SOCKET && (*c).cmsg_type == libc::SCM_TIMESTAMPNS {
+                let ts: libc::timespec = std::ptr::read_unaligned(libc::CMSG_DATA(c).cast());
+                let secs = u64::try_from(ts.tv_sec).ok()?;
+                let nanos = u64::try_from(ts.tv_nsec).ok()?;
+                return Some(secs.saturating_mul(1_000_000_000).saturating_add(nanos));
+            }
+            c = libc::CMSG_NXTHDR(msg, c);
+        }
+    }
+    None
+}
+
+/// A frame from the bytes `read` returns on a CAN FD socket: a 16-byte
+/// `struct can_frame` (`CAN_MTU`) or a 72-byte `struct canfd_frame`
+/// (`CANFD_MTU`), as [`from_socketcan`] converts the crate's frames.
+fn frame_from_bytes(b: &[u8; CANFD_MTU], len: usize) -> RawFrame {
+    let can_id = u32::from_ne_bytes([b[0], b[1], b[2], b[3]]);
+    let mut raw = RawFrame { can_id, ..RawFrame::default() };
+    if len >= CANFD_MTU {
+        let n = usize::from(b[4]).min(64);
+        raw.len = n as u8;
+        raw.data[..n].copy_from_slice(&b[8..8 + n]);
+        raw.flags = raw_flags::FDF | (b[5] & (raw_flags::BRS | raw_flags::ESI));
+    } else if len >= CAN_MTU {
+        let dlc = usize::from(b[4]).min(8);
+        raw.len = dlc as u8;
+        if can_id & CAN_RTR_FLAG == 0 || can_id & CAN_ERR_FLAG != 0 {
+            raw.data[..dlc].copy_from_slice(&b[8..8 + dlc]);
+        }
+        if can_id & (CAN_RTR_FLAG | CAN_ERR_FLAG) == 0 && dlc == 8 && (9..=15).contains(&b[7]) {
+            raw.len8_dlc = b[7];
+        }
+    }
+    raw
+}
+
 fn from_socketcan(frame: &CanAnyFrame) -> RawFrame {
     let mut raw = RawFrame { can_id: frame.id_word(), ..RawFrame::default() };
     match frame {
@@ -235,6 +388,84 @@ fn to_socketcan(raw: &RawFrame) -> io::Result<CanAnyFrame> {
         }
         Ok(CanAnyFrame::from(f))
     }
+}
+
+const HEX: &[u8; 16] = b"0123456789ABCDEF";
+
+fn push_hex_digits(buf: &mut Vec<u8>, v: u32, digits: u32) {
+    for k in (0..digits).rev() {
+        buf.push(HEX[((v >> (4 * k)) & 0xF) as usize]);
+    }
+}
+
+fn push_decimal(buf: &mut Vec<u8>, mut v: u64, min_digits: usize) {
+    let mut tmp = [0_u8; 20];
+    let mut n = 0;
+    while v > 0 || n < min_digits {
+        tmp[n] = b'0' + (v % 10) as u8;
+        v /= 10;
+        n += 1;
+    }
+    buf.extend(tmp[..n].iter().rev());
+}
+
+/// Appends the `candump -L` line of a received frame and a newline to
+/// `buf`, without allocating: byte for byte `format_record(&record(interface,
+/// raw))` (the test compares them), at the cost of a few instructions per
+/// byte, which is what lets the bridge log a saturated bus in a slow VM.
+pub fn append_log_line(buf: &mut Vec<u8>, interface: &str, raw: &RawFrame) {
+    buf.push(b'(');
+    push_decimal(buf, raw.time_ns / 1_000_000_000, 1);
+    buf.push(b'.');
+    push_decimal(buf, raw.time_ns % 1_000_000_000 / 1000, 6);
+    buf.extend_from_slice(b") ");
+    buf.extend_from_slice(interface.as_bytes());
+    buf.push(b' ');
+    let len = usize::from(raw.len).min(64);
+    let id = |buf: &mut Vec<u8>| {
+        if raw.can_id & CAN_EFF_FLAG != 0 {
+            push_hex_digits(buf, raw.can_id & CAN_EFF_MASK, 8);
+        } else {
+            push_hex_digits(buf, raw.can_id & CAN_SFF_MASK, 3);
+        }
+        buf.push(b'#');
+    };
+    let data = |buf: &mut Vec<u8>, n: usize| {
+        for &b in &raw.data[..n] {
+            buf.push(HEX[usize::from(b >> 4)]);
+            buf.push(HEX[usize::from(b & 0xF)]);
+        }
+    };
+    let len8 = |buf: &mut Vec<u8>| {
+        if raw.len8_dlc >= 9 {
+            buf.push(b'_');
+            push_hex_digits(buf, u32::from(raw.len8_dlc), if raw.len8_dlc > 15 { 2 } else { 1 });
+        }
+    };
+    if raw.can_id & CAN_ERR_FLAG != 0 {
+        push_hex_digits(buf, (raw.can_id & CAN_EFF_MASK) | CAN_ERR_FLAG, 8);
+        buf.push(b'#');
+        data(buf, len.min(8));
+    } else if raw.flags & raw_flags::FDF != 0 {
+        id(buf);
+        buf.push(b'#');
+        let flags = raw.flags & (raw_flags::BRS | raw_flags::ESI | raw_flags::FDF);
+        push_hex_digits(buf, u32::from(flags), if flags > 15 { 2 } else { 1 });
+        data(buf, len);
+    } else if raw.can_id & CAN_RTR_FLAG != 0 {
+        id(buf);
+        buf.push(b'R');
+        let n = raw.len.min(8);
+        if n > 0 {
+            push_decimal(buf, u64::from(n), 1);
+        }
+        len8(buf);
+    } else {
+        id(buf);
+        data(buf, len.min(8));
+        len8(buf);
+    }
+    buf.push(b'\n');
 }
 
 /// The candump form of a frame.
@@ -380,5 +611,138 @@ mod tests {
         }
         let bad = RawFrame { can_id: 0x10, len: 9, ..RawFrame::default() };
         assert!(to_socketcan(&bad).is_err());
+    }
+
+    /// The allocation-free log line is `format_record` of `record`, byte for
+    /// byte, for every kind of frame, length, flag and timestamp.
+    #[test]
+    fn fast_log_lines_equal_the_formatter() {
+        let mut r = 0x9E37_79B9_7F4A_7C15_u64;
+        let mut next = move || {
+            r ^= r << 13;
+            r ^= r >> 7;
+            r ^= r << 17;
+            r
+        };
+        let mut buf = Vec::new();
+        for i in 0..20_000 {
+            let v = next();
+            let kind = i % 5;
+            let mut raw = RawFrame {
+                time_ns: if i % 7 == 0 { v % 1_000_000_000 } else { v >> 4 },
+                can_id: (v >> 32) as u32 & CAN_EFF_MASK,
+                ..RawFrame::default()
+            };
+            if v & 1 == 0 {
+                raw.can_id &= CAN_SFF_MASK;
+            } else {
+                raw.can_id |= CAN_EFF_FLAG;
+            }
+            for d in &mut raw.data {
+                *d = next() as u8;
+            }
+            match kind {
+                0 => raw.len = (v >> 8) as u8 % 9,
+                1 => {
+                    raw.len = 8;
+                    raw.len8_dlc = 9 + (v >> 9) as u8 % 7;
+                }
+                2 => {
+                    raw.can_id |= CAN_RTR_FLAG;
+                    raw.len = (v >> 8) as u8 % 9;
+                    raw.len8_dlc = if raw.len == 8 && v & 2 != 0 { 12 } else { 0 };
+                }
+                3 => {
+                    raw.flags = raw_flags::FDF | ((v >> 10) as u8 & 3);
+                    raw.len = crate::candump::FD_LENGTHS[(v >> 12) as usize % crate::candump::FD_LENGTHS.len()] as u8;
+                }
+                _ => {
+                    raw.can_id = CAN_ERR_FLAG | ((v >> 20) as u32 & 0x1FF);
+                    raw.len = 8;
+                }
+            }
+            // Payload bytes at and above len are 0 (RawFrame's invariant).
+            let keep = if kind == 2 { 0 } else { usize::from(raw.len) };
+            for d in &mut raw.data[keep..] {
+                *d = 0;
+            }
+            buf.clear();
+            append_log_line(&mut buf, "vcan0", &raw);
+            let want = crate::candump::format_record(&record("vcan0", &raw)) + "\n";
+            assert_eq!(String::from_utf8(buf.clone()).unwrap(), want, "{raw:?}");
+        }
+    }
+
+    /// The bytes of a frame as `read` on a CAN FD socket returns them.
+    fn wire_bytes(f: &CanAnyFrame) -> ([u8; CANFD_MTU], usize) {
+        let mut b = [0_u8; CANFD_MTU];
+        let len = match f {
+            CanAnyFrame::Fd(fd) => {
+                let c: &libc::canfd_frame = fd.as_ref();
+                b[..4].copy_from_slice(&c.can_id.to_ne_bytes());
+                b[4] = c.len;
+                b[5] = c.flags;
+                b[8..].copy_from_slice(&c.data);
+                CANFD_MTU
+            }
+            CanAnyFrame::Normal(x) => classic(&mut b, x.as_ref()),
+            CanAnyFrame::Remote(x) => classic(&mut b, x.as_ref()),
+            CanAnyFrame::Error(x) => classic(&mut b, x.as_ref()),
+        };
+        (b, len)
+    }
+
+    fn classic(b: &mut [u8; CANFD_MTU], c: &libc::can_frame) -> usize {
+        b[..4].copy_from_slice(&c.can_id.to_ne_bytes());
+        b[4] = c.can_dlc;
+        b[7] = c.len8_dlc;
+        b[8..16].copy_from_slice(&c.data);
+        CAN_MTU
+    }
+
+    /// `recv_batch` decodes the kernel's bytes exactly as `recv` converts
+    /// the socketcan crate's frames: every kind, id width, length, the raw
+    /// DLC of a classic 8-byte frame, BRS/ESI.
+    #[test]
+    fn batched_and_single_reads_decode_frames_alike() {
+        let mut frames = Vec::new();
+        for len in 0..=8_u8 {
+            let mut c = can_frame_default();
+            c.can_id = 0x100 + u32::from(len);
+            c.can_dlc = len;
+            for (i, d) in c.data.iter_mut().enumerate().take(usize::from(len)) {
+                *d = 0x10 * len + i as u8;
+            }
+            frames.push(CanAnyFrame::from(c));
+        }
+        let mut c = can_frame_default();
+        c.can_id = 0x1ABC_DEF0 | CAN_EFF_FLAG;
+        c.can_dlc = 8;
+        c.len8_dlc = 13;
+        c.data = [1, 2, 3, 4, 5, 6, 7, 8];
+        frames.push(CanAnyFrame::from(c));
+        let mut c = can_frame_default();
+        c.can_id = 0x7FF | CAN_RTR_FLAG;
+        c.can_dlc = 5;
+        frames.push(CanAnyFrame::from(c));
+        let mut c = can_frame_default();
+        c.can_id = CAN_ERR_FLAG | 0x40;
+        c.can_dlc = 8;
+        c.data = [0, 4, 0, 0, 0, 0, 9, 1];
+        frames.push(CanAnyFrame::from(c));
+        for (len, flags) in [(0_u8, 0_u8), (12, 1), (64, 3), (20, 2), (8, 0)] {
+            let mut f = canfd_frame_default();
+            f.can_id = 0x3A0 | if flags == 3 { CAN_EFF_FLAG } else { 0 };
+            f.len = len;
+            f.flags = flags;
+            for (i, d) in f.data.iter_mut().enumerate().take(usize::from(len)) {
+                *d = i as u8 ^ 0x5A;
+            }
+            frames.push(CanAnyFrame::from(f));
+        }
+        for f in &frames {
+            let (b, len) = wire_bytes(f);
+            assert_eq!(frame_from_bytes(&b, len), from_socketcan(f), "{f:?}");
+        }
     }
 }

@@ -1,10 +1,12 @@
 //! The bridge's candump log: every frame it sees, one `candump -L` line each,
 //! rotated by size.
 //!
-//! **Flush policy.** With [`Flush::Frame`] each line goes to the kernel in
-//! its own `write(2)` *before* the frame is acted on or published, so a
-//! bridge killed at any instant (even with SIGKILL) has logged every frame it
-//! published: the kernel owns the bytes once `write` returns. With
+//! **Flush policy.** With [`Flush::Frame`] the lines of the frames one
+//! receive call returns (up to [`crate::port::RX_BATCH`], one
+//! `recvmmsg(2)`) go to the kernel in one `write(2)` *before* any of them is
+//! acted on or published, and a sent frame's line right after its send, so
+//! a bridge killed at any instant (even with SIGKILL) has logged every frame
+//! it published: the kernel owns the bytes once `write` returns. With
 //! [`Flush::Batch`] the lines of one wake-up are written together at its end.
 //! Neither calls `fsync`: a power loss can still lose the page cache.
 //!
@@ -102,6 +104,78 @@ impl Recorder {
         Ok(())
     }
 
+    /// Logs several records: with [`Flush::Frame`] in one `write(2)` (one
+    /// per file where the batch crosses a rotation), before the call
+    /// returns. Returns how many were logged.
+    ///
+    /// # Errors
+    /// Writing failed.
+    pub fn log_all<'r>(&mut self, records: impl IntoIterator<Item = &'r Record>) -> std::io::Result<u64> {
+        self.log_lines(records, |buf, r| {
+            buf.extend_from_slice(format_record(r).as_bytes());
+            buf.push(b'\n');
+        })
+    }
+
+    /// [`Recorder::log_all`] for frames received on `interface`, formatted
+    /// without allocating ([`crate::port::append_log_line`]).
+    ///
+    /// # Errors
+    /// Writing failed.
+    pub fn log_frames<'r>(
+        &mut self,
+        interface: &str,
+        frames: impl IntoIterator<Item = &'r crate::shm::RawFrame>,
+    ) -> std::io::Result<u64> {
+        self.log_lines(frames, |buf, raw| crate::port::append_log_line(buf, interface, raw))
+    }
+
+    /// Appends each item's line (with its newline) to one buffer, rotating
+    /// between lines, and writes it ([`Flush::Frame`]) or keeps it pending
+    /// ([`Flush::Batch`]).
+    fn log_lines<T>(
+        &mut self,
+        items: impl IntoIterator<Item = T>,
+        line: impl Fn(&mut Vec<u8>, T),
+    ) -> std::io::Result<u64> {
+        let mut n = 0;
+        let mut buf = std::mem::take(&mut self.pending);
+        let mut result = Ok(());
+        for item in items {
+            let start = buf.len();
+            line(&mut buf, item);
+            let len = (buf.len() - start) as u64;
+            if self.max_bytes > 0 && self.written + buf.len() as u64 > self.max_bytes && self.written + start as u64 > 0
+            {
+                // This line starts the next file: write what fits this one.
+                let tail = buf.split_off(start);
+                if let Err(e) = self.write_now(&buf).and_then(|()| self.rotate_for(len)) {
+                    result = Err(e);
+                    buf.clear();
+                    break;
+                }
+                buf = tail;
+            }
+            n += 1;
+        }
+        if result.is_ok() && self.flush == Flush::Frame {
+            result = self.write_now(&buf);
+            buf.clear();
+        }
+        self.pending = buf;
+        result?;
+        self.lines += n;
+        Ok(n)
+    }
+
+    fn write_now(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        if !bytes.is_empty() {
+            self.file.write_all(bytes)?;
+            self.written += bytes.len() as u64;
+        }
+        Ok(())
+    }
+
     /// Writes pending lines ([`Flush::Batch`]).
     ///
     /// # Errors
@@ -167,9 +241,14 @@ mod tests {
             let _ = std::fs::remove_dir_all(&dir);
             let base = dir.join("bridge.log");
             let mut r = Recorder::open(&base, 200, flush).expect("open");
-            for i in 0..50 {
+            for i in 0..20 {
                 r.log(&rec(i)).expect("log");
             }
+            // Batches too, crossing rotations.
+            let batch: Vec<Record> = (20..50).map(rec).collect();
+            assert_eq!(r.log_all(&batch[..13]).expect("log"), 13);
+            assert_eq!(r.log_all(&batch[13..]).expect("log"), 17);
+            assert_eq!(r.lines(), 50);
             drop(r);
             assert!(rotated_path(&base, 3).exists(), "{flush:?}: rotated");
             for idx in 0..4 {
@@ -193,6 +272,9 @@ mod tests {
         // Without dropping or flushing: the line is already in the file.
         let text = std::fs::read_to_string(&base).expect("read");
         assert_eq!(text.lines().count(), 1);
+        r.log_all(&[rec(2), rec(3), rec(4)]).expect("log");
+        let text = std::fs::read_to_string(&base).expect("read");
+        assert_eq!(text.lines().count(), 4);
         std::mem::forget(r);
         let _ = std::fs::remove_dir_all(&dir);
     }

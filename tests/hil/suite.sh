@@ -32,6 +32,8 @@ cat /sys/class/net/vcan0/mtu
 if [ "${2:-}" = bench ]; then
     # Benchmarks (tests/src/bin/bridge-bench.rs reads these), not tests.
     B=$R/bench; mkdir -p $B
+    # "bench load [SECONDS]": the sustained-load rows only (SECONDS each).
+    if [ "${3:-}" = load ]; then LOAD_S=${4:-60}; MAX_S=${4:-25}; else
     step "bench: iceoryx2 hops in the VM"
     can-bridge bench shm --n 20000 > $B/shm.txt 2>/dev/null
     step "bench: round trips, canfdtest alone and through the bridge"
@@ -50,10 +52,13 @@ if [ "${2:-}" = bench ]; then
     kill $BR; wait $BR; kill $DUT; wait $DUT 2>/dev/null
     # "bench rtt": the round trips only.
     [ "${3:-}" = rtt ] && exit 0
+    fi
     load() { # name seconds cangen-args...
         name=$1; secs=$2; shift 2
         can-bridge run --interface vcan0 --record /tmp/$name.log > $B/$name.bridge.out 2>&1 & BR=$!
-        candump -L vcan0 > /tmp/$name.candump & CD=$!
+        # candump with a receive queue as large as the bridge's, so that the
+        # reference itself loses nothing.
+        candump -r 16777216 -L vcan0 > /tmp/$name.candump & CD=$!
         sleep 0.5
         ( time timeout $((secs + 5)) cangen vcan0 "$@" ) 2> $B/$name.time.txt
         sleep 1
@@ -64,10 +69,20 @@ if [ "${2:-}" = bench ]; then
         if cmp -s /tmp/a /tmp/b; then echo identical >> $B/$name.counts.txt; else echo differ >> $B/$name.counts.txt; fi
         rm -f /tmp/$name.log /tmp/$name.candump /tmp/a /tmp/b
     }
+    # Saturation rates in bursts: under TCG each of cangen's sleeps lasts
+    # some 3 ms longer than asked and a frame takes ~70 µs to send, so
+    # single frames 125 µs apart come out at ~1 400 frames/s; 240 frames per
+    # 1 ms sleep (60 for CAN FD) reach the bus's rate or more (-n stops at
+    # the target count, so the average rate is measured).
     step "bench: classic CAN at 1 Mbit/s saturation"
-    load classic ${LOAD_S:-60} -g 0.125 -I 0C1 -L 8 -D i -n $(( ${LOAD_S:-60} * 8000 ))
+    load classic ${LOAD_S:-60} -g 1 -c 240 -I 0C1 -L 8 -D i -n $(( ${LOAD_S:-60} * 8000 ))
     step "bench: CAN FD 64 bytes, BRS"
-    load fd ${LOAD_S:-60} -f -b -g 0.15 -I 3A0 -L 64 -D i -n $(( ${LOAD_S:-60} * 6600 ))
+    load fd ${LOAD_S:-60} -f -b -g 1 -c 60 -I 3A0 -L 64 -D i -n $(( ${LOAD_S:-60} * 6600 ))
+    # As fast as cangen can send in the VM (no gap): what the bridge keeps up with.
+    step "bench: classic CAN at cangen's maximum rate"
+    load classic-max ${MAX_S:-25} -g 0 -I 0C1 -L 8 -D i -n $(( ${MAX_S:-25} * 4000 ))
+    step "bench: CAN FD 64 bytes, BRS, at cangen's maximum rate"
+    load fd-max ${MAX_S:-25} -f -b -g 0 -I 3A0 -L 64 -D i -n $(( ${MAX_S:-25} * 5000 ))
     exit 0
 fi
 

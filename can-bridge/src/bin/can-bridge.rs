@@ -58,6 +58,10 @@ enum Cmd {
         /// tx event) or `poll` (spin: lowest latency, one core busy).
         #[arg(long)]
         latency: Option<Latency>,
+        /// The socket's receive queue in bytes (`rx_buffer_bytes`; 0: the
+        /// kernel's default).
+        #[arg(long)]
+        rx_buffer_bytes: Option<u32>,
     },
     /// Replay a candump log with its timing (like canplayer).
     Replay {
@@ -120,7 +124,18 @@ enum Cmd {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
-        Cmd::Run { config, interface, record, max_bytes, record_foreign, raw_rx, ecu_side, prefix, latency } => {
+        Cmd::Run {
+            config,
+            interface,
+            record,
+            max_bytes,
+            record_foreign,
+            raw_rx,
+            ecu_side,
+            prefix,
+            latency,
+            rx_buffer_bytes,
+        } => {
             let mut cfg = match &config {
                 Some(p) => BridgeConfig::load(p)?,
                 None => {
@@ -145,6 +160,9 @@ fn main() -> anyhow::Result<()> {
             }
             if let Some(l) = latency {
                 cfg.latency = l;
+            }
+            if let Some(b) = rx_buffer_bytes {
+                cfg.rx_buffer_bytes = b;
             }
             if ecu_side {
                 use can_bridge::config::MessageKind as K;

@@ -101,12 +101,14 @@ fn main() -> Result<()> {
     let _ = writeln!(body, "\n`canfdtest` blocks in `read(2)`; in `poll` mode the bridge and the client each keep a vCPU busy instead, so that row is the bridge's lowest latency at the price of two cores, not an equal-CPU comparison. In `event` mode each of the two iceoryx2 wake-ups costs a scheduler wake-up, a VM `event` hop in the table above.\n");
     let _ = writeln!(
         body,
-        "**Sustained load** (cangen → vcan0, the bridge recording every frame, candump -L alongside):\n"
+        "**Sustained load** (cangen → vcan0, the bridge recording every frame with its default 8 MiB receive queue, `candump -r 16777216 -L` alongside as the reference):\n"
     );
     let _ = writeln!(body, "| traffic | frames (candump) | logged by the bridge | lost | duration | rate | logs identical |\n|---|---|---|---|---|---|---|");
     for (name, label) in [
-        ("classic", "classic 8-byte, target 8 000 frames/s (1 Mbit/s)"),
-        ("fd", "CAN FD 64-byte BRS, target 6 600 frames/s"),
+        ("classic", "classic 8-byte, target 8 000 frames/s (1 Mbit/s; `cangen -g 1 -c 240`)"),
+        ("fd", "CAN FD 64-byte BRS, target 6 600 frames/s (`cangen -g 1 -c 60`)"),
+        ("classic-max", "classic 8-byte, `cangen -g 0` (as fast as it sends: beyond a bus's rate)"),
+        ("fd-max", "CAN FD 64-byte BRS, `cangen -g 0`"),
     ] {
         let counts = read(&format!("{name}.counts.txt"))?;
         let nums: Vec<u64> = counts.split_whitespace().filter_map(|w| w.parse().ok()).collect();
@@ -128,7 +130,7 @@ fn main() -> Result<()> {
     if let Some(path) = write {
         let p = Path::new(&path);
         let doc = std::fs::read_to_string(p).unwrap_or_default();
-        std::fs::write(p, replace_section(&doc, "bridge-bench", &body))?;
+        host::io::write_atomic(p, replace_section(&doc, "bridge-bench", &body).as_bytes())?;
         println!("wrote {path}");
     }
     Ok(())
