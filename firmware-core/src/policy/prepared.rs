@@ -7,8 +7,9 @@
 //! network's tensors leave unused, interleaved with what each pair of output
 //! rows needs. A decision then costs, per pair of rows and group of 8
 //! inputs, one `LDM` of the input, two of the weights and eight `SMLAD`s
-//! (11 instructions for 16 MACs), and per output row 6 instructions of
-//! requantisation. The blocked plan of [`super::fast`] extends int8 weights
+//! (11 instructions for 16 MACs), and per output row 5 instructions of
+//! requantisation (two `SMLAL`s, a shift, an `SSAT`) and its share of a
+//! store. The blocked plan of [`super::fast`] extends int8 weights
 //! on the fly instead (two `SXTB16` per word), as it must for the paper CNN,
 //! whose weights do not fit the RAM.
 //!
@@ -29,8 +30,9 @@
 //!   `RoundingDivideByPOT(x, e) + zp = ⌊(x + 2^(e−1) − [x < 0] + zp·2^e)/2^e⌋`,
 //!   the nested floors merge into
 //!   `⌊(acc·m + K − [acc < 0]·2³¹) / 2^(31+e)⌋` with the per-channel constant
-//!   `K = 2³⁰ + (2^(e−1) + zp·2^e)·2³¹`: an `SMLAL` onto `K` and an
-//!   arithmetic shift of the high word by `e − 1`. (`[x < 0] = [acc < 0]`
+//!   `K = 2³⁰ + (2^(e−1) + zp·2^e)·2³¹`: two `SMLAL`s onto `K` (`acc·m`,
+//!   and `[acc < 0]·(−2³¹)`) and an arithmetic shift of the high word by
+//!   `e − 1`. (`[x < 0] = [acc < 0]`
 //!   because `m ≥ 2³⁰`; where they differ, `acc = −1` with `m = 2³⁰` or
 //!   `m = 0`, `x = 0` and both give `zp`.) The sum stays inside i64 for
 //!   `e ≤ 23`.
@@ -482,8 +484,9 @@ pub(super) fn run(
 // r1 the input, r2 the loop count, r3 the output, r4/r5 the two rows' sums,
 // r6–r9 input words, r10–r12/lr weight words. The frame holds (x, iters,
 // w_end) at sp, sp+4, sp+8. Per pair of rows and group of eight: 11
-// instructions for 16 MACs; per pair of outputs 11 instructions of
-// requantisation (two SMLALs each: acc·m and the `[acc < 0]·(−2³¹)` term).
+// instructions for 16 MACs; per pair of outputs 12 instructions of
+// requantisation (the table's LDM, the −2³¹ constant, and per output two
+// SMLALs, acc·m and [acc < 0]·(−2³¹), a shift and an SSAT), then the store.
 #[cfg(hugdrl_dsp)]
 core::arch::global_asm!(
     ".syntax unified",
