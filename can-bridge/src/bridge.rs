@@ -18,7 +18,7 @@
 
 use crate::codec;
 use crate::config::{BridgeConfig, Latency, MessageKind};
-use crate::port::{now_ns, payload, record, CanPort};
+use crate::port::{now_ns, payload, CanPort};
 use crate::recorder::Recorder;
 use crate::shm::{self, service, GuidanceMsg, Names, ObservationMsg, PolicyStatusMsg, RawFrame, SteeringSample};
 use firmware_core::e2e::{Protector, Receiver};
@@ -230,27 +230,15 @@ impl Bridge {
         self.port.is_some()
     }
 
-    fn log(&mut self, raw: &RawFrame) {
-        if let Some(r) = &mut self.recorder {
-            if r.log(&record(&self.cfg.interface, raw)).is_ok() {
-                self.stats.logged += 1;
-            }
-        }
-    }
-
-    /// Logs the frames of one receive batch (one write): every frame of a
-    /// configured id and every error frame; foreign ids only when asked.
-    fn log_received(&mut self, batch: &[RawFrame]) {
-        if self.recorder.is_none() {
-            return;
-        }
-        let foreign_too = self.cfg.record.as_ref().is_some_and(|r| r.foreign);
+    /// Logs frames (one write): every frame sent; of those `received`,
+    /// every frame of a configured id and every error frame, foreign ids
+    /// only when asked.
+    fn log<'r>(&mut self, frames: impl IntoIterator<Item = &'r RawFrame>, received: bool) {
+        let foreign_too = !received || self.cfg.record.as_ref().is_some_and(|r| r.foreign);
         let messages = &self.cfg.messages;
-        let loggable = |raw: &&RawFrame| {
-            foreign_too || messages.by_id(raw.can_id).is_some() || raw.can_id & crate::candump::CAN_ERR_FLAG != 0
-        };
         if let Some(r) = &mut self.recorder {
-            if let Ok(n) = r.log_frames(&self.cfg.interface, batch.iter().filter(loggable)) {
+            let loggable = frames.into_iter().filter(|raw| foreign_too || !is_foreign(messages, raw));
+            if let Ok(n) = r.log_frames(&self.cfg.interface, loggable) {
                 self.stats.logged += n;
             }
         }
@@ -259,7 +247,7 @@ impl Bridge {
     /// One batch of received frames: logged (one write), then each counted,
     /// decoded and published. Returns whether anything was published.
     fn receive(&mut self, batch: &[RawFrame]) -> bool {
-        self.log_received(batch);
+        self.log(batch, true);
         let mut published = false;
         for raw in batch {
             published |= self.handle_rx(raw);
@@ -278,7 +266,7 @@ impl Bridge {
                 self.stats.bus_off += 1;
             }
         }
-        if kind.is_none() && !is_error {
+        if is_foreign(&self.cfg.messages, raw) {
             self.stats.foreign += 1;
         }
         let mut published = false;
@@ -335,7 +323,7 @@ impl Bridge {
             Ok(()) => {
                 self.stats.tx += 1;
                 raw.time_ns = asked_ns;
-                self.log(&raw);
+                self.log([&raw], false);
             }
             Err(e) => {
                 self.stats.tx_failed += 1;
@@ -480,6 +468,12 @@ impl Bridge {
             }
         }
     }
+}
+
+/// A frame whose id is not configured (error frames are not foreign): it
+/// is counted, logged only when asked, never acted on.
+fn is_foreign(messages: &crate::config::Messages, raw: &RawFrame) -> bool {
+    messages.by_id(raw.can_id).is_none() && raw.can_id & crate::candump::CAN_ERR_FLAG == 0
 }
 
 /// Opens the configured interface with its receive queue; `None` while it

@@ -84,24 +84,7 @@ impl Recorder {
     /// # Errors
     /// Writing failed.
     pub fn log(&mut self, record: &Record) -> std::io::Result<()> {
-        let mut line = format_record(record);
-        line.push('\n');
-        match self.flush {
-            Flush::Frame => {
-                self.rotate_for(line.len() as u64)?;
-                self.file.write_all(line.as_bytes())?;
-                self.written += line.len() as u64;
-            }
-            Flush::Batch => {
-                if self.max_bytes > 0 && self.written + (self.pending.len() + line.len()) as u64 > self.max_bytes {
-                    self.flush()?;
-                    self.rotate_for(line.len() as u64)?;
-                }
-                self.pending.extend_from_slice(line.as_bytes());
-            }
-        }
-        self.lines += 1;
-        Ok(())
+        self.log_all(std::iter::once(record)).map(|_| ())
     }
 
     /// Logs several records: with [`Flush::Frame`] in one `write(2)` (one

@@ -82,8 +82,6 @@ struct Step {
     len: usize,
     /// `g8 << 1 | tail`, as the kernel takes it.
     ncode: usize,
-    /// Input words (2·in4).
-    x_words: usize,
 }
 
 /// A prepared network: where its layers' streams lie in the region.
@@ -110,6 +108,12 @@ const fn pair_words(ncode: usize) -> usize {
     let g8 = ncode >> 1;
     // 2 + 4·tail + 8·g8 + 8; ncode < 2^11 (in ≤ 1024), no overflow.
     g8.wrapping_mul(8).wrapping_add(tail.wrapping_mul(4)).wrapping_add(10)
+}
+
+/// Words of a layer's input, all of which each pair of rows reads: 2·in4
+/// (`ncode` is in4).
+const fn input_words(ncode: usize) -> usize {
+    ncode.wrapping_mul(2)
 }
 
 /// 16-bit pair word (low halfword first).
@@ -173,7 +177,6 @@ fn write_stream(
     ncode: usize,
     dst: &mut [u32],
 ) -> Option<()> {
-    let in4 = in_features.div_ceil(4);
     let tail = ncode & 1;
     let mut channels = rq.channels();
     let mut words = dst.iter_mut();
@@ -211,7 +214,7 @@ fn write_stream(
             }
             k = 2;
         }
-        while k < in4.saturating_mul(2) {
+        while k < input_words(ncode) {
             for &r in &rows {
                 for j in 0..4 {
                     put(w(r, k.saturating_add(j)))?;
@@ -268,20 +271,18 @@ pub(super) fn prepare(c: &Checked<'_>, region: &mut [u32]) -> Option<Plan> {
                 if i != width || relu && output.zero_point != -128 {
                     return None;
                 }
-                let in4 = i.div_ceil(4);
-                let x_words = in4.checked_mul(2)?;
-                if x_words > X_WORDS || o.div_ceil(2) > X_WORDS {
+                // g8 << 1 | tail is in4 itself.
+                let ncode = i.div_ceil(4);
+                if input_words(ncode) > X_WORDS || o.div_ceil(2) > X_WORDS {
                     return None;
                 }
-                // g8 << 1 | tail is in4 itself.
-                let ncode = in4;
                 let len = o.div_ceil(2).checked_mul(pair_words(ncode))?;
                 let end = cursor.checked_add(len)?;
                 let rq = Requant { bias, multiplier, shift, out_zp: output.zero_point, relu };
                 let in_zp = c.zps.get(index).copied().unwrap_or(0);
                 write_stream(weights, i, o, &rq, in_zp, ncode, region.get_mut(cursor..end)?)?;
                 let step = plan.steps.get_mut(plan.count)?;
-                *step = Step { start: cursor, len, ncode, x_words };
+                *step = Step { start: cursor, len, ncode };
                 plan.count = plan.count.saturating_add(1);
                 plan.after = index.saturating_add(1);
                 cursor = end;
@@ -343,7 +344,7 @@ fn pairs(stream: &[u32], x: &[u32], ncode: usize, mut emit: impl FnMut(i16, i16)
 fn dense_ext(stream: &[u32], x: &[u32], ncode: usize, out: &mut [u32]) {
     let pw = pair_words(ncode);
     let n = (stream.len().checked_div(pw).unwrap_or(0)).min(out.len());
-    let x_need = (ncode & 1).wrapping_mul(2).wrapping_add((ncode >> 1).wrapping_mul(4));
+    let x_need = input_words(ncode);
     let (Some(stream), Some(out)) = (stream.get(..n.wrapping_mul(pw)), out.get_mut(..n)) else { return };
     if n == 0 || x.len() < x_need {
         return;
@@ -372,7 +373,7 @@ fn dense_ext(stream: &[u32], x: &[u32], ncode: usize, out: &mut [u32]) {
 /// The last dense layer's single pair: its first row's int8 output.
 fn dense_last(stream: &[u32], x: &[u32], ncode: usize) -> i8 {
     let pw = pair_words(ncode);
-    let x_need = (ncode & 1).wrapping_mul(2).wrapping_add((ncode >> 1).wrapping_mul(4));
+    let x_need = input_words(ncode);
     let Some(stream) = stream.get(..pw) else { return 0 };
     if x.len() < x_need {
         return 0;
@@ -454,7 +455,7 @@ pub(super) fn run(
         region.get(..plan.norm_words).unwrap_or(&[]),
         plan.inv2,
         input,
-        xa.get_mut(..first.x_words).unwrap_or(&mut []),
+        xa.get_mut(..input_words(first.ncode)).unwrap_or(&mut []),
     )?;
     let mut q = 0_i8;
     let last = plan.count.saturating_sub(1);

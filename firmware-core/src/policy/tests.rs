@@ -2,6 +2,16 @@ use super::format::*;
 use super::*;
 use std::{vec, vec::Vec};
 
+/// Marsaglia's 32-bit xorshift from `seed` (not 0): the tests' inputs.
+fn xorshift32(mut rng: u32) -> impl FnMut() -> u32 {
+    move || {
+        rng ^= rng << 13;
+        rng ^= rng >> 17;
+        rng ^= rng << 5;
+        rng
+    }
+}
+
 fn le32(v: &[i32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
@@ -163,13 +173,7 @@ fn image_model(shape: [u16; 3], layers: LayerTable<'_>, weights_id: u32) -> Mode
 #[allow(clippy::needless_range_loop)] // the reference spells its indices out
 fn conv_and_pool_match_a_naive_reference() {
     // 1×6×6 input → conv 2@3×3 → 4×4×2 → pool 2 → 2×2×2 → flatten → dense 8→1.
-    let mut rng = 0x1234_5678_u32;
-    let mut next = || {
-        rng ^= rng << 13;
-        rng ^= rng >> 17;
-        rng ^= rng << 5;
-        rng
-    };
+    let mut next = xorshift32(0x1234_5678_u32);
     let cw: Vec<u8> = (0..2 * 9).map(|_| (next() % 255) as u8).collect();
     let (m1, s1) = quant::quantize_multiplier(0.003);
     let (m2, s2) = quant::quantize_multiplier(0.01);
@@ -308,13 +312,7 @@ fn rand_layer(next: &mut impl FnMut() -> u32, weights: usize, out: usize, bias_r
 /// too large to fuse.
 #[test]
 fn blocked_plan_matches_the_reference_bit_for_bit() {
-    let mut rng = 0x9e37_79b9_u32;
-    let mut next = move || {
-        rng ^= rng << 13;
-        rng ^= rng >> 17;
-        rng ^= rng << 5;
-        rng
-    };
+    let mut next = xorshift32(0x9e37_79b9_u32);
     // (pool after the second conv, one bias of conv 1 too large to fuse)
     for (pool2, huge) in [(true, false), (false, false), (true, true)] {
         // 1×15×17 → conv 4@6×6 → 10×12×4 → pool → 5×6×4 → conv 3@2×2 (filter 16)
@@ -426,13 +424,12 @@ fn input_rounding_is_roundf() {
     }
 }
 
-/// An MLP of random layers (`widths[0]` inputs), ReLU layers at zero point
-/// −128 and a tanh-like table at the end, with or without normalisation.
+/// The arrays of an MLP of random layers (`widths[0]` inputs) and a
+/// tanh-like table, with or without normalisation ([`dense_model`] builds it).
 fn dense_net(
     next: &mut impl FnMut() -> u32,
     widths: &[usize],
     norm: bool,
-    hidden_zp: i8,
 ) -> (Vec<RandLayer>, Vec<u8>, Vec<u8>, Vec<u8>) {
     let layers: Vec<RandLayer> = widths.windows(2).map(|w| rand_layer(next, w[0] * w[1], w[1], 3000, 150.0)).collect();
     let n = widths[0];
@@ -445,10 +442,11 @@ fn dense_net(
         (Vec::new(), Vec::new())
     };
     let table: Vec<u8> = (0..256).map(|i| ((i - 128) / 2) as i8 as u8).collect();
-    let _ = hidden_zp;
     (layers, off, sc, table)
 }
 
+/// The model over [`dense_net`]'s arrays: ReLU hidden layers at zero point
+/// `hidden_zp`, the last dense layer at 3, then the table.
 fn dense_model<'a>(
     widths: &[usize],
     layers: &'a [RandLayer],
@@ -500,18 +498,12 @@ fn dense_model<'a>(
 /// declines the networks it cannot take, which then run the blocked plan.
 #[test]
 fn prepared_plan_matches_the_reference_bit_for_bit() {
-    let mut rng = 0x2545_f491_u32;
-    let mut next = move || {
-        rng ^= rng << 13;
-        rng ^= rng >> 17;
-        rng ^= rng << 5;
-        rng
-    };
+    let mut next = xorshift32(0x2545_f491_u32);
     let shapes: [&[usize]; 8] =
         [&[27, 64, 64, 1], &[1, 1], &[2, 3, 1], &[5, 7, 1], &[8, 16, 1], &[12, 9, 4, 1], &[33, 17, 1], &[64, 1]];
     for (si, widths) in shapes.iter().enumerate() {
         for norm in [false, true] {
-            let (layers, off, sc, table) = dense_net(&mut next, widths, norm, -128);
+            let (layers, off, sc, table) = dense_net(&mut next, widths, norm);
             let m = dense_model(widths, &layers, &off, &sc, &table, -128);
             let blob = seal(&m);
             let p = Policy::<16_384>::from_bytes(&blob).unwrap();
@@ -541,7 +533,7 @@ fn prepared_plan_matches_the_reference_bit_for_bit() {
     }
     // A ReLU whose zero point is not −128: declined, the blocked plan runs.
     let widths = [6_usize, 5, 1];
-    let (layers, off, sc, table) = dense_net(&mut next, &widths, false, -100);
+    let (layers, off, sc, table) = dense_net(&mut next, &widths, false);
     let m = dense_model(&widths, &layers, &off, &sc, &table, -100);
     let blob = seal(&m);
     let p = Policy::<4096>::from_bytes(&blob).unwrap();
@@ -553,7 +545,7 @@ fn prepared_plan_matches_the_reference_bit_for_bit() {
     assert_eq!(prep.infer_with(&x, Kernel::Dsp), p.infer_with(&x, &mut s1, Kernel::Portable));
     // Too little scratch for the weights: declined.
     let widths = [27_usize, 64, 64, 1];
-    let (layers, off, sc, table) = dense_net(&mut next, &widths, true, -128);
+    let (layers, off, sc, table) = dense_net(&mut next, &widths, true);
     let m = dense_model(&widths, &layers, &off, &sc, &table, -128);
     let blob = seal(&m);
     let p = Policy::<2048>::from_bytes(&blob).unwrap();
