@@ -9,7 +9,11 @@ cd "$(dirname "$0")/.."
 
 FUZZ_SECONDS=${FUZZ_SECONDS:-10}
 export CARGO_TERM_COLOR=${CARGO_TERM_COLOR:-never}
+# A one-shot run gains nothing from incremental caches, and they are a third
+# of a test build's disk (a CI machine has run out of it).
+export CARGO_INCREMENTAL=${CARGO_INCREMENTAL:-0}
 
+df -h . 2>/dev/null | awk 'NR == 2 { print "disk: " $4 " free at the start" }'
 bash scripts/setup.sh || { echo "setup failed"; echo "checks: 0 passed, 1 failed"; exit 1; }
 export PYTHON="$PWD/target/py/bin/python"
 
@@ -82,6 +86,8 @@ check "panic-freedom proof" panic_proof
 check "fuzz smoke (${FUZZ_SECONDS}s per target)" fuzz_smoke
 
 echo
+# What the run left on disk, so that a machine with little of it can be sized.
+du -sh target firmware-core/fuzz/target 2>/dev/null | sed 's/^/disk: /'
 if [ "$failed" -gt 0 ]; then
     printf 'failed: %s\n' "${failures[@]}"
 fi
