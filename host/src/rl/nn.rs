@@ -7,11 +7,14 @@
 //! copies instead of dozens of small tensor ops per parameter, and makes a
 //! checkpoint a list of vectors.
 
+use super::engine::{NetOp, Plan, TapePool};
 use crate::policy::{FloatLayer, FloatNet};
 use crate::rng::Rng;
-use candle_core::{DType, Device, Tensor, Var};
+use candle_core::{DType, Device, Tensor, Var, D};
 use firmware_core::policy::format::ModelKind;
 use serde::{Deserialize, Serialize};
+use std::ops::Range;
+use std::sync::Arc;
 
 /// Errors of the network code.
 #[derive(Debug, thiserror::Error)]
@@ -19,6 +22,9 @@ pub enum NnError {
     /// candle failed.
     #[error("tensor operation: {0}")]
     Candle(#[from] candle_core::Error),
+    /// A layer does not fit its input.
+    #[error("network layout: {0}")]
+    Spec(String),
     /// A checkpointed parameter list does not fit the network.
     #[error("parameter {index}: {found} values, the network needs {expected}")]
     Shape {
@@ -74,15 +80,24 @@ pub enum Head {
 }
 
 /// A feed-forward network.
+///
+/// The parameters are one flat candle [`Var`] (per parametrised layer W,
+/// then b), mirrored on the host. On the CPU a pass is one
+/// [`engine`](super::engine) node; on another device it is candle's own
+/// ops on views of the flat parameters.
 #[derive(Debug)]
 pub struct Net {
     specs: Vec<LayerSpec>,
     head: Head,
     /// Input shape `[C, H, W]` (a vector: `[n, 1, 1]`).
     input_shape: [usize; 3],
-    vars: Vec<Var>,
-    host: Vec<Vec<f32>>,
-    shapes: Vec<Vec<usize>>,
+    theta: Var,
+    /// Host copy of `theta`.
+    host: Vec<f32>,
+    /// Each parameter tensor's range in `host` and its shape.
+    ranges: Vec<(Range<usize>, Vec<usize>)>,
+    plan: Arc<Plan>,
+    tapes: Arc<TapePool>,
 }
 
 impl Net {
@@ -91,7 +106,8 @@ impl Net {
     /// ±[`OUT_INIT`]; biases 0.
     ///
     /// # Errors
-    /// candle allocation failures.
+    /// [`NnError::Spec`] when a layer does not fit its input; candle
+    /// allocation failures.
     pub fn new(
         specs: &[LayerSpec],
         head: Head,
@@ -99,8 +115,9 @@ impl Net {
         rng: &mut Rng,
         device: &Device,
     ) -> Result<Self, NnError> {
-        let mut host = Vec::new();
-        let mut shapes = Vec::new();
+        let plan = Plan::new(specs, head, input_shape)?;
+        let mut host = Vec::with_capacity(plan.n_params());
+        let mut ranges = Vec::new();
         let last = specs.iter().rposition(|s| matches!(s, LayerSpec::Dense { .. }));
         for (k, s) in specs.iter().enumerate() {
             let (w_shape, fan_in, bias) = match *s {
@@ -111,24 +128,30 @@ impl Net {
                 LayerSpec::MaxPool { .. } | LayerSpec::Flatten => continue,
             };
             let n: usize = w_shape.iter().product();
+            let at = host.len();
             if Some(k) == last {
                 // The output layer: U(−3e-3, 3e-3) (Lillicrap et al. 2016), so
                 // the actor starts unsaturated near α = 0.5 and Q near 0.
-                host.push((0..n).map(|_| rng.range(-OUT_INIT, OUT_INIT) as f32).collect());
+                host.extend((0..n).map(|_| rng.range(-OUT_INIT, OUT_INIT) as f32));
             } else {
                 let sd = (2.0 / fan_in as f64).sqrt();
-                host.push((0..n).map(|_| (rng.normal() * sd) as f32).collect());
+                host.extend((0..n).map(|_| (rng.normal() * sd) as f32));
             }
-            shapes.push(w_shape);
-            host.push(vec![0.0; bias]);
-            shapes.push(vec![bias]);
+            ranges.push((at..at + n, w_shape));
+            host.extend(std::iter::repeat_n(0.0, bias));
+            ranges.push((at + n..at + n + bias, vec![bias]));
         }
-        let vars = host
-            .iter()
-            .zip(&shapes)
-            .map(|(h, s)| Var::from_slice(h, s.as_slice(), device))
-            .collect::<Result<Vec<_>, _>>()?;
-        Ok(Self { specs: specs.to_vec(), head, input_shape, vars, host, shapes })
+        let theta = Var::from_slice(&host, host.len(), device)?;
+        Ok(Self {
+            specs: specs.to_vec(),
+            head,
+            input_shape,
+            theta,
+            host,
+            ranges,
+            plan: Arc::new(plan),
+            tapes: Arc::default(),
+        })
     }
 
     /// A copy with its own tensors (a target network).
@@ -136,27 +159,22 @@ impl Net {
     /// # Errors
     /// candle allocation failures.
     pub fn duplicate(&self) -> Result<Self, NnError> {
-        let device = self.device();
-        let vars = self
-            .host
-            .iter()
-            .zip(&self.shapes)
-            .map(|(h, s)| Var::from_slice(h, s.as_slice(), &device))
-            .collect::<Result<Vec<_>, _>>()?;
         Ok(Self {
             specs: self.specs.clone(),
             head: self.head,
             input_shape: self.input_shape,
-            vars,
+            theta: Var::from_slice(&self.host, self.host.len(), &self.device())?,
             host: self.host.clone(),
-            shapes: self.shapes.clone(),
+            ranges: self.ranges.clone(),
+            plan: Arc::clone(&self.plan),
+            tapes: Arc::default(),
         })
     }
 
     /// The device the tensors live on.
     #[must_use]
     pub fn device(&self) -> Device {
-        self.vars.first().map_or(Device::Cpu, |v| v.device().clone())
+        self.theta.device().clone()
     }
 
     /// Input shape `[C, H, W]`.
@@ -165,46 +183,47 @@ impl Net {
         self.input_shape
     }
 
-    /// The parameter tensors (gradients are looked up with these).
+    /// The flat parameter tensor (gradients are looked up with it).
     #[must_use]
-    pub fn vars(&self) -> &[Var] {
-        &self.vars
+    pub fn theta(&self) -> &Var {
+        &self.theta
     }
 
-    /// The parameters' host copies, in layer order (W, b, W, b, …).
+    /// The parameters' host copies, one vector per tensor in layer order
+    /// (W, b, W, b, …).
     #[must_use]
-    pub fn params(&self) -> &[Vec<f32>] {
-        &self.host
+    pub fn params(&self) -> Vec<Vec<f32>> {
+        self.ranges.iter().map(|(r, _)| self.host[r.clone()].to_vec()).collect()
     }
 
     /// Number of parameters.
     #[must_use]
     pub fn param_count(&self) -> usize {
-        self.host.iter().map(Vec::len).sum()
+        self.host.len()
     }
 
-    /// Replaces every parameter (a checkpoint, a Polyak step, an Adam step).
+    /// Replaces every parameter (a checkpoint, a warm start), one vector
+    /// per tensor as [`params`](Self::params) gives them.
     ///
     /// # Errors
     /// [`NnError::Shape`] if the list does not fit.
     pub fn set_params(&mut self, params: Vec<Vec<f32>>) -> Result<(), NnError> {
-        if params.len() != self.host.len() {
-            return Err(NnError::Shape { index: params.len(), found: params.len(), expected: self.host.len() });
+        if params.len() != self.ranges.len() {
+            return Err(NnError::Shape { index: params.len(), found: params.len(), expected: self.ranges.len() });
         }
-        for (i, (p, h)) in params.iter().zip(&self.host).enumerate() {
-            if p.len() != h.len() {
-                return Err(NnError::Shape { index: i, found: p.len(), expected: h.len() });
+        for (i, (p, (r, _))) in params.iter().zip(&self.ranges).enumerate() {
+            if p.len() != r.len() {
+                return Err(NnError::Shape { index: i, found: p.len(), expected: r.len() });
             }
         }
-        self.host = params;
+        for (p, (r, _)) in params.iter().zip(&self.ranges) {
+            self.host[r.clone()].copy_from_slice(p);
+        }
         self.sync()
     }
 
     fn sync(&self) -> Result<(), NnError> {
-        let device = self.device();
-        for ((v, h), s) in self.vars.iter().zip(&self.host).zip(&self.shapes) {
-            v.set(&Tensor::from_slice(h, s.as_slice(), &device)?)?;
-        }
+        self.theta.set(&Tensor::from_slice(&self.host, self.host.len(), &self.device())?)?;
         Ok(())
     }
 
@@ -214,9 +233,7 @@ impl Net {
     /// candle failures.
     pub fn soft_update_from(&mut self, online: &Net, tau: f32) -> Result<(), NnError> {
         for (t, o) in self.host.iter_mut().zip(&online.host) {
-            for (t, o) in t.iter_mut().zip(o) {
-                *t += tau * (o - *t);
-            }
+            *t += tau * (o - *t);
         }
         self.sync()
     }
@@ -227,7 +244,7 @@ impl Net {
     /// # Errors
     /// Shape mismatches.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor, NnError> {
-        self.forward_with(x, false)
+        self.forward_with(&[x], false)
     }
 
     /// Forward pass with the parameters treated as constants: gradients
@@ -237,13 +254,45 @@ impl Net {
     /// # Errors
     /// Shape mismatches.
     pub fn forward_frozen(&self, x: &Tensor) -> Result<Tensor, NnError> {
-        self.forward_with(x, true)
+        self.forward_with(&[x], true)
     }
 
-    fn forward_with(&self, x: &Tensor, frozen: bool) -> Result<Tensor, NnError> {
-        let mut a = x.clone();
-        let params: Vec<Tensor> =
-            self.vars.iter().map(|v| if frozen { v.as_detached_tensor() } else { v.as_tensor().clone() }).collect();
+    /// Forward pass of the input rows `[s | a]` (a critic's `Q(s, a)`):
+    /// `s` is `[B, n]`, `a` `[B, m]`. With `frozen`, as
+    /// [`forward_frozen`](Self::forward_frozen).
+    ///
+    /// # Errors
+    /// Shape mismatches.
+    pub fn forward_pair(&self, s: &Tensor, a: &Tensor, frozen: bool) -> Result<Tensor, NnError> {
+        self.forward_with(&[s, a], frozen)
+    }
+
+    fn forward_with(&self, parts: &[&Tensor], frozen: bool) -> Result<Tensor, NnError> {
+        let theta = if frozen { self.theta.as_detached_tensor() } else { self.theta.as_tensor().clone() };
+        if self.theta.device().is_cpu() {
+            let op = NetOp::new(Arc::clone(&self.plan), Arc::clone(&self.tapes));
+            let rows = |t: &Tensor| -> Result<Tensor, NnError> { Ok(t.flatten_from(1)?.contiguous()?) };
+            return Ok(match parts {
+                [x] => rows(x)?.apply_op2(&theta, op)?,
+                [s, a] => rows(s)?.apply_op3(&rows(a)?, &theta, op)?,
+                _ => return Err(NnError::Spec(format!("{} input parts", parts.len()))),
+            });
+        }
+        self.candle_forward(parts, &theta)
+    }
+
+    /// The same pass in candle's ops (devices other than the CPU; the
+    /// engine's reference in tests).
+    fn candle_forward(&self, parts: &[&Tensor], theta: &Tensor) -> Result<Tensor, NnError> {
+        let mut a = match parts {
+            [x] => (*x).clone(),
+            _ => Tensor::cat(parts, D::Minus1)?,
+        };
+        let params = self
+            .ranges
+            .iter()
+            .map(|(r, shape)| theta.narrow(0, r.start, r.len())?.reshape(shape.as_slice()))
+            .collect::<Result<Vec<_>, _>>()?;
         let mut p = params.iter();
         for s in &self.specs {
             a = match *s {
@@ -261,7 +310,27 @@ impl Net {
                     let y = a.conv2d(w, 0, 1, 1, 1)?;
                     y.broadcast_add(&b.reshape((1, out_channels, 1, 1))?)?.relu()?
                 }
-                LayerSpec::MaxPool { size } => a.max_pool2d(size)?,
+                LayerSpec::MaxPool { size } => {
+                    // Not candle's max_pool2d: its gradient is the true one
+                    // times 1/size² (it multiplies by the window's mean of the
+                    // argmax mask instead of dividing by its count) and, where
+                    // a side is not a multiple of the window (the paper CNN's
+                    // 40×75 and 15×32), lands on the wrong pixels (it
+                    // upsamples the output to the input's size). Measured
+                    // against finite differences: conv1's kernel gradient
+                    // through both pools 5–30× off. The floor pooling never
+                    // reads the remainder, so cut it off, fold each window
+                    // into two axes and take their max (whose gradient goes
+                    // to the maximum).
+                    let (b, c, h, w) = a.dims4()?;
+                    let (oh, ow) = (h / size, w / size);
+                    a.narrow(2, 0, oh * size)?
+                        .narrow(3, 0, ow * size)?
+                        .contiguous()?
+                        .reshape((b, c, oh, size, ow, size))?
+                        .max(5)?
+                        .max(3)?
+                }
                 LayerSpec::Flatten => a.flatten_from(1)?,
             };
         }
@@ -278,7 +347,8 @@ impl Net {
     #[must_use]
     pub fn to_float_net(&self, kind: ModelKind, norm: (&[f32], &[f32])) -> FloatNet {
         let mut layers = Vec::new();
-        let mut p = self.host.iter();
+        let params = self.params();
+        let mut p = params.iter();
         let [mut c, mut h, mut w] = self.input_shape;
         // Pending permutation of a flattened CHW vector into HWC order.
         let mut chw: Option<(usize, usize, usize)> = None;
@@ -414,31 +484,33 @@ impl Adam {
     /// PyTorch's defaults (β 0.9/0.999, ε 1e-8) with learning rate `lr`.
     #[must_use]
     pub fn new(net: &Net, lr: f32) -> Self {
-        let zeros: Vec<Vec<f32>> = net.params().iter().map(|p| vec![0.0; p.len()]).collect();
+        let zeros: Vec<Vec<f32>> = net.ranges.iter().map(|(r, _)| vec![0.0; r.len()]).collect();
         Self { lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, t: 0, m: zeros.clone(), v: zeros }
     }
 
-    /// One step on `net` with the gradients in `grads` (parameters without
-    /// a gradient are left alone).
+    /// One step on `net` with its gradient in `grads` (a network without
+    /// one is left alone, the step count included).
     ///
     /// # Errors
     /// candle failures.
     pub fn step(&mut self, net: &mut Net, grads: &candle_core::backprop::GradStore) -> Result<(), NnError> {
+        let Some(g) = grads.get(net.theta.as_tensor()) else { return Ok(()) };
+        let g = g.flatten_all()?.to_dtype(DType::F32)?.to_vec1::<f32>()?;
+        if g.len() != net.host.len() {
+            return Err(NnError::Shape { index: 0, found: g.len(), expected: net.host.len() });
+        }
         self.t += 1;
         let t = self.t as i32;
         let bc1 = 1.0 - self.beta1.powi(t);
         let bc2 = 1.0 - self.beta2.powi(t);
         let step = self.lr / bc1;
-        for (i, var) in net.vars.iter().enumerate() {
-            let Some(g) = grads.get(var.as_tensor()) else { continue };
-            let g = g.flatten_all()?.to_dtype(DType::F32)?.to_vec1::<f32>()?;
-            let (Some(p), Some(m), Some(v)) = (net.host.get_mut(i), self.m.get_mut(i), self.v.get_mut(i)) else {
-                continue;
-            };
-            for (((p, m), v), g) in p.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(&g) {
-                *m = self.beta1 * *m + (1.0 - self.beta1) * g;
-                *v = self.beta2 * *v + (1.0 - self.beta2) * g * g;
-                *p -= step * *m / ((*v / bc2).sqrt() + self.eps);
+        let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
+        for (((r, _), m), v) in net.ranges.iter().zip(&mut self.m).zip(&mut self.v) {
+            let (p, g) = (&mut net.host[r.clone()], &g[r.clone()]);
+            for (((p, m), v), g) in p.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
+                *m = b1 * *m + (1.0 - b1) * g;
+                *v = b2 * *v + (1.0 - b2) * g * g;
+                *p -= step * *m / ((*v / bc2).sqrt() + eps);
             }
         }
         net.sync()
@@ -477,6 +549,68 @@ mod tests {
             let f = net.to_float_net(kind, (&[], &[]));
             let a = f.alpha(&x);
             assert!((a - y[0]).abs() < 1e-5, "{kind:?}: float net {a} vs candle {}", y[0]);
+        }
+    }
+
+    /// Relative closeness of two vectors (max |a − b| over max |b|).
+    fn close(what: &str, a: &[f32], b: &[f32], tol: f32) {
+        assert_eq!(a.len(), b.len(), "{what}: lengths");
+        let scale = b.iter().fold(1e-6_f32, |m, v| m.max(v.abs()));
+        let err = a.iter().zip(b).fold(0.0_f32, |m, (x, y)| m.max((x - y).abs()));
+        assert!(err <= tol * scale, "{what}: max error {err} at scale {scale}");
+    }
+
+    fn vec_of(t: &Tensor) -> Vec<f32> {
+        t.flatten_all().expect("flat").to_vec1::<f32>().expect("vec")
+    }
+
+    /// The engine's pass and candle's own ops give the same outputs and the
+    /// same gradients (parameters and tracked inputs), and the engine
+    /// computes no parameter gradient for a frozen network.
+    #[test]
+    fn the_engine_matches_candles_autograd() {
+        let dev = Device::Cpu;
+        let mut rng = Rng::seed_from_u64(11);
+        let cases: [(Vec<LayerSpec>, Head, [usize; 3], usize); 3] = [
+            (mlp_specs(27, &[64, 64], 1), Head::Alpha, [27, 1, 1], 0),
+            (mlp_specs(28, &[256, 256], 1), Head::Linear, [28, 1, 1], 1),
+            (paper_cnn_specs(), Head::Alpha, [1, 45, 80], 0),
+        ];
+        for (specs, head, shape, pair) in cases {
+            let net = Net::new(&specs, head, shape, &mut rng, &dev).expect("net");
+            let batch = 5;
+            let n: usize = shape.iter().product::<usize>() - pair;
+            let xs: Vec<f32> = (0..batch * n).map(|_| rng.uniform() as f32).collect();
+            let dims: Vec<usize> = if shape[1] > 1 { vec![batch, 1, shape[1], shape[2]] } else { vec![batch, n] };
+            // The input as a tracked variable, so that its gradient is compared too.
+            let x = Var::from_slice(&xs, dims.as_slice(), &dev).expect("x");
+            let a = Var::from_slice(&(0..batch).map(|_| rng.uniform() as f32).collect::<Vec<_>>(), (batch, 1), &dev)
+                .expect("a");
+            let r = Tensor::from_slice(&(0..batch).map(|_| rng.normal() as f32).collect::<Vec<_>>(), (batch, 1), &dev)
+                .expect("r");
+            let parts: Vec<&Tensor> = if pair == 1 { vec![x.as_tensor(), a.as_tensor()] } else { vec![x.as_tensor()] };
+            let theta = net.theta.as_tensor().clone();
+            let y_ref = net.candle_forward(&parts, &theta).expect("candle");
+            let y = net.forward_with(&parts, false).expect("engine");
+            close("output", &vec_of(&y), &vec_of(&y_ref), 1e-5);
+            // L = Σ r·y: dL/dy = r, every gradient of the pass is exercised.
+            let g_ref = (y_ref * &r).expect("mul").sum_all().expect("sum").backward().expect("bwd");
+            let g = (y * &r).expect("mul").sum_all().expect("sum").backward().expect("bwd");
+            let get = |g: &candle_core::backprop::GradStore, t: &Tensor| vec_of(g.get(t).expect("a gradient"));
+            let (dt, dt_ref) = (get(&g, &theta), get(&g_ref, &theta));
+            for (i, (r, _)) in net.ranges.iter().enumerate() {
+                close(&format!("dθ {head:?} {shape:?} tensor {i}"), &dt[r.clone()], &dt_ref[r.clone()], 1e-4);
+            }
+            close("dx", &get(&g, x.as_tensor()), &get(&g_ref, x.as_tensor()), 1e-4);
+            if pair == 1 {
+                close("da", &get(&g, a.as_tensor()), &get(&g_ref, a.as_tensor()), 1e-4);
+                // Frozen, with only the action tracked: the action's gradient alone.
+                let s = Tensor::from_slice(&xs, (batch, n), &dev).expect("s");
+                let y = net.forward_pair(&s, a.as_tensor(), true).expect("frozen");
+                let g = (y * &r).expect("mul").sum_all().expect("sum").backward().expect("bwd");
+                assert!(g.get(&theta).is_none(), "a frozen pass has no parameter gradient");
+                close("da (frozen)", &get(&g, a.as_tensor()), &get(&g_ref, a.as_tensor()), 1e-4);
+            }
         }
     }
 

@@ -10,7 +10,7 @@
 use super::nn::{mlp_specs, paper_cnn_specs, Adam, Head, LayerSpec, Net, NnError};
 use super::replay::Batch;
 use crate::rng::Rng;
-use candle_core::{Device, Tensor, D};
+use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 /// Which learning method (paper, Methods: Hug-DRL and baselines A–E).
@@ -370,12 +370,12 @@ impl Agent {
     }
 
     fn q(net: &Net, s_flat: &Tensor, a: &Tensor) -> Result<Tensor, NnError> {
-        net.forward(&Tensor::cat(&[s_flat, a], D::Minus1)?)
+        net.forward_pair(s_flat, a, false)
     }
 
     /// Q with the critic's weights as constants (no weight gradients).
     fn q_frozen(net: &Net, s_flat: &Tensor, a: &Tensor) -> Result<Tensor, NnError> {
-        net.forward_frozen(&Tensor::cat(&[s_flat, a], D::Minus1)?)
+        net.forward_pair(s_flat, a, true)
     }
 
     /// The critic target of Eq. 3–4, detached:
@@ -574,7 +574,7 @@ impl Agent {
     /// # Errors
     /// candle failures.
     pub fn sync_actor_target(&mut self) -> Result<(), NnError> {
-        self.actor_t.set_params(self.actor.params().to_vec())
+        self.actor_t.set_params(self.actor.params())
     }
 
     /// The agent's learnable state.
@@ -583,7 +583,7 @@ impl Agent {
         AgentState {
             nets: [&self.actor, &self.actor_t, &self.q1, &self.q2, &self.q1_t, &self.q2_t]
                 .iter()
-                .map(|n| n.params().to_vec())
+                .map(|n| n.params())
                 .collect(),
             opts: vec![self.opt_actor.clone(), self.opt_q1.clone(), self.opt_q2.clone()],
             updates: self.updates,
