@@ -264,9 +264,10 @@ impl Plan {
                     matmul(out, true, View::rm(x, batch, inputs), wt, threads);
                 }
                 Step::Conv { .. } => conv_forward(step, theta, x, out, threads),
-                Step::Pool { .. } => pool_forward(step, x, out, &mut tape.argmax[i]),
+                Step::Pool { .. } => pool_forward(step, x, out, &mut tape.argmax[i], threads),
             }
-            if step.relu() {
+            // (A convolution applies its ReLU itself.)
+            if step.relu() && !matches!(step, Step::Conv { .. }) {
                 out.iter_mut().for_each(|v| *v = v.max(0.0));
             }
         }
@@ -423,27 +424,139 @@ fn im2col(step: &Step, x: &[f32], cols: &mut [f32]) {
     }
 }
 
-/// Valid stride-1 convolution plus bias of a batch (ReLU is the caller's).
+/// Valid stride-1 convolution plus bias, then ReLU, of a batch,
+/// computed directly: im2col + gemm copies every input pixel k² times and
+/// gemm packs it again, which on the paper CNN's 6-channel layers cost
+/// more than the arithmetic. One batch slice per thread.
 fn conv_forward(step: &Step, theta: &[f32], x: &[f32], out: &mut [f32], threads: usize) {
-    let Step::Conv { cin, cout, k, oh, ow, wo, bo, .. } = *step else { return };
-    let (kk, p) = (cin * k * k, oh * ow);
+    let Step::Conv { cin, cout, k, wo, bo, .. } = *step else { return };
     let (il, ol) = (step.in_len(), step.out_len());
-    let wm = View::rm(&theta[wo..wo + cout * kk], cout, kk);
+    let wm = &theta[wo..wo + cout * cin * k * k];
     let bias = &theta[bo..bo + cout];
-    let batch = x.len() / il;
-    let c = chunk(batch, threads);
-    out.par_chunks_mut(c * ol).zip(x.par_chunks(c * il)).for_each_init(
-        || vec![0.0_f32; kk * p],
-        |cols, (o, x)| {
-            for (os, xs) in o.chunks_exact_mut(ol).zip(x.chunks_exact(il)) {
-                im2col(step, xs, cols);
-                for (row, b) in os.chunks_exact_mut(p).zip(bias) {
-                    row.fill(*b);
+    let c = chunk(x.len() / il.max(1), threads);
+    out.par_chunks_mut(c * ol).zip(x.par_chunks(c * il)).for_each(|(o, x)| {
+        for (os, xs) in o.chunks_exact_mut(ol).zip(x.chunks_exact(il)) {
+            conv_direct(step, wm, bias, xs, os);
+        }
+    });
+}
+
+/// One sample: `out[c][oy][ox] = b[c] + Σ W[c][ci][ky][kx]·x[ci][oy + ky][ox + kx]`.
+fn conv_direct(step: &Step, wm: &[f32], bias: &[f32], xs: &[f32], os: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F (checked on the line above).
+        unsafe { conv_direct_avx512(step, wm, bias, xs, os) };
+        return;
+    }
+    conv_direct_kernel::<false>(step, wm, bias, xs, os);
+}
+
+/// [`conv_direct_kernel`] compiled for AVX-512 (the crate's baseline is SSE2).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn conv_direct_avx512(step: &Step, wm: &[f32], bias: &[f32], xs: &[f32], os: &mut [f32]) {
+    conv_direct_kernel::<true>(step, wm, bias, xs, os);
+}
+
+/// `FUSED`: multiply-adds as FMA instructions.
+/// Tiles output rows into blocks of `CB` channels × `NB` columns, whose
+/// `CB·NB` accumulators stay in registers over all `cin·k²` taps (6 × 32
+/// = 12 AVX-512 vectors: enough independent FMA chains to hide their
+/// latency). Columns past the last full block are covered by one block
+/// ending at the row's end (it recomputes a few columns); channels past the
+/// last full block by one-channel blocks.
+#[inline(always)]
+fn conv_direct_kernel<const FUSED: bool>(step: &Step, wm: &[f32], bias: &[f32], xs: &[f32], os: &mut [f32]) {
+    let Step::Conv { cout, oh, ow, .. } = *step else { return };
+    for oy in 0..oh {
+        let mut c0 = 0;
+        while c0 < cout {
+            let cb = if cout - c0 >= 6 {
+                6
+            } else if cout - c0 >= 4 {
+                4
+            } else {
+                1
+            };
+            let mut x0 = 0;
+            while x0 < ow {
+                let (nb, at) = if ow - x0 >= 32 {
+                    (32, x0)
+                } else if ow >= 32 {
+                    (32, ow - 32)
+                } else if ow >= 16 {
+                    (16, (ow - 16).min(x0))
+                } else {
+                    (0, x0)
+                };
+                match (cb, nb) {
+                    (6, 32) => conv_block::<6, 32, FUSED>(step, wm, bias, xs, os, c0, oy, at),
+                    (4, 32) => conv_block::<4, 32, FUSED>(step, wm, bias, xs, os, c0, oy, at),
+                    (1, 32) => conv_block::<1, 32, FUSED>(step, wm, bias, xs, os, c0, oy, at),
+                    (6, 16) => conv_block::<6, 16, FUSED>(step, wm, bias, xs, os, c0, oy, at),
+                    (4, 16) => conv_block::<4, 16, FUSED>(step, wm, bias, xs, os, c0, oy, at),
+                    (1, 16) => conv_block::<1, 16, FUSED>(step, wm, bias, xs, os, c0, oy, at),
+                    _ => {
+                        // Rows narrower than 16: one column at a time.
+                        for c in c0..c0 + cb {
+                            for ox in 0..ow {
+                                conv_block::<1, 1, FUSED>(step, wm, bias, xs, os, c, oy, ox);
+                            }
+                        }
+                        break;
+                    }
                 }
-                matmul(os, true, wm, View::rm(cols, kk, p), 1);
+                x0 = at + nb;
             }
-        },
-    );
+            c0 += cb;
+        }
+    }
+}
+
+/// Channels `c0..c0 + CB`, row `oy`, columns `x0..x0 + NB` of one sample.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn conv_block<const CB: usize, const NB: usize, const FUSED: bool>(
+    step: &Step,
+    wm: &[f32],
+    bias: &[f32],
+    xs: &[f32],
+    os: &mut [f32],
+    c0: usize,
+    oy: usize,
+    x0: usize,
+) {
+    let Step::Conv { cin, k, h, w, oh, ow, .. } = *step else { return };
+    let taps = cin * k * k;
+    let mut acc = [[0.0_f32; NB]; CB];
+    for (j, a) in acc.iter_mut().enumerate() {
+        a.fill(bias[c0 + j]);
+    }
+    let wb = &wm[c0 * taps..(c0 + CB) * taps];
+    for ci in 0..cin {
+        for ky in 0..k {
+            let xrow = &xs[ci * h * w + (oy + ky) * w + x0..][..k - 1 + NB];
+            for kx in 0..k {
+                let t = (ci * k + ky) * k + kx;
+                let xv: &[f32; NB] = xrow[kx..kx + NB].try_into().unwrap_or(&[0.0; NB]);
+                for (j, a) in acc.iter_mut().enumerate() {
+                    let wv = wb[j * taps + t];
+                    for (a, x) in a.iter_mut().zip(xv) {
+                        // A fused multiply-add only where the CPU has one
+                        // (elsewhere mul_add is a libm call per element).
+                        *a = if FUSED { x.mul_add(wv, *a) } else { *a + x * wv };
+                    }
+                }
+            }
+        }
+    }
+    // The ReLU that follows every convolution, applied on the way out.
+    for (j, a) in acc.iter().enumerate() {
+        for (o, v) in os[((c0 + j) * oh + oy) * ow + x0..][..NB].iter_mut().zip(a) {
+            *o = v.max(0.0);
+        }
+    }
 }
 
 /// The convolution's weight and bias gradients (accumulated into
@@ -524,33 +637,54 @@ fn conv_backward(
 }
 
 /// Max pooling (window = stride, floor); the argmax of every output (the
-/// first maximum, as PyTorch) is kept for the backward pass.
-fn pool_forward(step: &Step, x: &[f32], out: &mut [f32], argmax: &mut Vec<u32>) {
+/// first maximum in row-major order, as PyTorch) is kept for the backward
+/// pass. One batch slice per thread.
+fn pool_forward(step: &Step, x: &[f32], out: &mut [f32], argmax: &mut Vec<u32>, threads: usize) {
     let Step::Pool { c, h, w, size, oh, ow } = *step else { return };
     let (il, ol) = (step.in_len(), step.out_len());
     argmax.resize(out.len(), 0);
-    for ((os, xs), am) in out.chunks_exact_mut(ol).zip(x.chunks_exact(il)).zip(argmax.chunks_exact_mut(ol)) {
-        for ch in 0..c {
-            for oy in 0..oh {
-                for ox in 0..ow {
-                    let mut best = f32::NEG_INFINITY;
-                    let mut at = 0;
-                    for dy in 0..size {
-                        for dx in 0..size {
-                            let j = ch * h * w + (oy * size + dy) * w + ox * size + dx;
-                            if xs[j] > best {
-                                best = xs[j];
-                                at = j;
+    let per = chunk(out.len() / ol.max(1), threads);
+    out.par_chunks_mut(per * ol).zip(x.par_chunks(per * il)).zip(argmax.par_chunks_mut(per * ol)).for_each(
+        |((o, x), am)| {
+            for ((os, xs), am) in o.chunks_exact_mut(ol).zip(x.chunks_exact(il)).zip(am.chunks_exact_mut(ol)) {
+                for ch in 0..c {
+                    for oy in 0..oh {
+                        let base = ch * h * w + oy * size * w;
+                        let (orow, arow) = (&mut os[(ch * oh + oy) * ow..][..ow], &mut am[(ch * oh + oy) * ow..][..ow]);
+                        if size == 2 {
+                            let (r0, r1) = (&xs[base..base + 2 * ow], &xs[base + w..base + w + 2 * ow]);
+                            for (ox, (o, a)) in orow.iter_mut().zip(arow.iter_mut()).enumerate() {
+                                // The first maximum of (r0[2x], r0[2x+1], r1[2x], r1[2x+1]).
+                                let (p, q) = (r0[2 * ox], r0[2 * ox + 1]);
+                                let (r, s) = (r1[2 * ox], r1[2 * ox + 1]);
+                                let (m1, i1) = if q > p { (q, 1) } else { (p, 0) };
+                                let (m2, i2) = if s > r { (s, w + 1) } else { (r, w) };
+                                let (m, i) = if m2 > m1 { (m2, i2) } else { (m1, i1) };
+                                *o = m;
+                                *a = (base + 2 * ox + i) as u32;
+                            }
+                        } else {
+                            for (ox, (o, a)) in orow.iter_mut().zip(arow.iter_mut()).enumerate() {
+                                let mut best = f32::NEG_INFINITY;
+                                let mut at = base + ox * size;
+                                for dy in 0..size {
+                                    let j0 = base + dy * w + ox * size;
+                                    for (dx, &v) in xs[j0..j0 + size].iter().enumerate() {
+                                        if v > best {
+                                            best = v;
+                                            at = j0 + dx;
+                                        }
+                                    }
+                                }
+                                *o = best;
+                                *a = at as u32;
                             }
                         }
                     }
-                    let o = (ch * oh + oy) * ow + ox;
-                    os[o] = best;
-                    am[o] = at as u32;
                 }
             }
-        }
-    }
+        },
+    );
 }
 
 /// The activations and gradient buffers of one forward/backward pair.

@@ -223,7 +223,12 @@ impl Net {
     }
 
     fn sync(&self) -> Result<(), NnError> {
-        self.theta.set(&Tensor::from_slice(&self.host, self.host.len(), &self.device())?)?;
+        if self.theta.device().is_cpu() {
+            // One copy into the tensor's own storage, no new allocation.
+            self.theta.inplace_op1(&CopyIn(&self.host))?;
+        } else {
+            self.theta.set(&Tensor::from_slice(&self.host, self.host.len(), &self.device())?)?;
+        }
         Ok(())
     }
 
@@ -495,25 +500,102 @@ impl Adam {
     /// candle failures.
     pub fn step(&mut self, net: &mut Net, grads: &candle_core::backprop::GradStore) -> Result<(), NnError> {
         let Some(g) = grads.get(net.theta.as_tensor()) else { return Ok(()) };
-        let g = g.flatten_all()?.to_dtype(DType::F32)?.to_vec1::<f32>()?;
-        if g.len() != net.host.len() {
-            return Err(NnError::Shape { index: 0, found: g.len(), expected: net.host.len() });
-        }
         self.t += 1;
         let t = self.t as i32;
-        let bc1 = 1.0 - self.beta1.powi(t);
-        let bc2 = 1.0 - self.beta2.powi(t);
-        let step = self.lr / bc1;
-        let (b1, b2, eps) = (self.beta1, self.beta2, self.eps);
-        for (((r, _), m), v) in net.ranges.iter().zip(&mut self.m).zip(&mut self.v) {
-            let (p, g) = (&mut net.host[r.clone()], &g[r.clone()]);
-            for (((p, m), v), g) in p.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
-                *m = b1 * *m + (1.0 - b1) * g;
-                *v = b2 * *v + (1.0 - b2) * g * g;
-                *p -= step * *m / ((*v / bc2).sqrt() + eps);
+        let k = AdamStep {
+            b1: self.beta1,
+            b2: self.beta2,
+            eps: self.eps,
+            step: self.lr / (1.0 - self.beta1.powi(t)),
+            inv_bc2: 1.0 / (1.0 - self.beta2.powi(t)),
+        };
+        let n = net.host.len();
+        let mut apply = |g: &[f32]| -> Result<(), NnError> {
+            if g.len() != n {
+                return Err(NnError::Shape { index: 0, found: g.len(), expected: n });
+            }
+            for (((r, _), m), v) in net.ranges.iter().zip(&mut self.m).zip(&mut self.v) {
+                k.apply(&mut net.host[r.clone()], m, v, &g[r.clone()]);
+            }
+            Ok(())
+        };
+        // The gradient is read where it lies (on the CPU) instead of copied out.
+        let (storage, layout) = g.storage_and_layout();
+        match (&*storage, layout.contiguous_offsets()) {
+            (candle_core::Storage::Cpu(c), Some((a, b))) if g.dtype() == DType::F32 => {
+                apply(c.as_slice::<f32>()?.get(a..b).unwrap_or_default())?;
+            }
+            _ => {
+                drop(storage);
+                apply(&g.flatten_all()?.to_dtype(DType::F32)?.to_vec1::<f32>()?)?;
             }
         }
         net.sync()
+    }
+}
+
+/// One Adam step's constants.
+#[derive(Clone, Copy)]
+struct AdamStep {
+    b1: f32,
+    b2: f32,
+    eps: f32,
+    /// lr / (1 − β1ᵗ).
+    step: f32,
+    /// 1 / (1 − β2ᵗ).
+    inv_bc2: f32,
+}
+
+impl AdamStep {
+    /// m ← β1 m + (1 − β1) g; v ← β2 v + (1 − β2) g²;
+    /// p ← p − step·m / (√(v / (1 − β2ᵗ)) + ε).
+    #[inline(always)]
+    fn kernel(self, p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32]) {
+        for (((p, m), v), g) in p.iter_mut().zip(m.iter_mut()).zip(v.iter_mut()).zip(g) {
+            *m = self.b1 * *m + (1.0 - self.b1) * g;
+            *v = self.b2 * *v + (1.0 - self.b2) * g * g;
+            *p -= self.step * *m / ((*v * self.inv_bc2).sqrt() + self.eps);
+        }
+    }
+
+    fn apply(self, p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (checked on the line above).
+            unsafe { self.apply_avx512(p, m, v, g) };
+            return;
+        }
+        self.kernel(p, m, v, g);
+    }
+
+    /// The same loop compiled for AVX-512 (16 lanes; the crate's baseline is
+    /// SSE2), chosen at run time.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn apply_avx512(self, p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32]) {
+        self.kernel(p, m, v, g);
+    }
+}
+
+/// Copies a host vector into a CPU tensor's storage in place.
+struct CopyIn<'a>(&'a [f32]);
+
+impl candle_core::InplaceOp1 for CopyIn<'_> {
+    fn name(&self) -> &'static str {
+        "copy-in"
+    }
+
+    fn cpu_fwd(&self, storage: &mut candle_core::CpuStorage, layout: &candle_core::Layout) -> candle_core::Result<()> {
+        let candle_core::CpuStorage::F32(data) = storage else {
+            return Err(candle_core::Error::Msg("copy-in: not an f32 tensor".into()));
+        };
+        match layout.contiguous_offsets() {
+            Some((a, b)) if b - a == self.0.len() => {
+                data[a..b].copy_from_slice(self.0);
+                Ok(())
+            }
+            _ => Err(candle_core::Error::Msg(format!("copy-in: {} values into {:?}", self.0.len(), layout.dims()))),
+        }
     }
 }
 

@@ -509,16 +509,19 @@ impl Agent {
         // The critic is a constant here: only the actor's weights get gradients.
         let q_mu = Self::q_frozen(&self.q1, s_flat, &mu)?;
         let vals = |t: Tensor| -> Result<Vec<f32>, NnError> { Ok(t.flatten_all()?.to_vec1::<f32>()?) };
-        let (q_a, q_mu_v, qt_a, qt_mu) = if self.method == Method::HugDrl {
-            let mu_d = mu.detach();
-            (
-                vals(Self::q_frozen(&self.q1, s_flat, a)?)?,
-                vals(q_mu.detach())?,
+        // Only the Q values the chosen ω_I variant reads (Eq. 9: the online
+        // critic; the authors' code: the target critic).
+        let (q_a, q_mu_v, qt_a, qt_mu) = match (self.method, self.guidance.omega) {
+            (Method::HugDrl, OmegaVariant::Paper) => {
+                (vals(Self::q_frozen(&self.q1, s_flat, a)?)?, vals(q_mu.detach())?, Vec::new(), Vec::new())
+            }
+            (Method::HugDrl, OmegaVariant::AuthorsCode) => (
+                Vec::new(),
+                Vec::new(),
                 vals(Self::q_frozen(&self.q1_t, s_flat, a)?)?,
-                vals(Self::q_frozen(&self.q1_t, s_flat, &mu_d)?)?,
-            )
-        } else {
-            Default::default()
+                vals(Self::q_frozen(&self.q1_t, s_flat, &mu.detach())?)?,
+            ),
+            _ => Default::default(),
         };
         let w = actor_weights(
             self.method,

@@ -257,6 +257,11 @@ enum BenchCommand {
         /// CNN updates to time.
         #[arg(long, default_value_t = 10)]
         cnn_updates: usize,
+        /// Rounds, each timing hugdrl and then PyTorch on every case; the
+        /// median round's ratio is reported (a burst of load on this
+        /// machine then hits one round, not one side).
+        #[arg(long, default_value_t = 3)]
+        rounds: usize,
         /// Python with torch installed (scripts/bench-setup.sh makes one).
         #[arg(long, default_value = "python3")]
         python: String,
@@ -502,8 +507,8 @@ fn main() -> Result<()> {
             check_scenarios(scenario_file.as_deref(), spawns, seed, budget)?;
         }
         Command::Bench(BenchCommand::Sim { seconds, repetitions, write }) => bench_sim(seconds, repetitions, write)?,
-        Command::Bench(BenchCommand::Td3 { updates, cnn_updates, python, write }) => {
-            bench_td3(updates, cnn_updates, &python, write)?;
+        Command::Bench(BenchCommand::Td3 { updates, cnn_updates, rounds, python, write }) => {
+            bench_td3(updates, cnn_updates, rounds, &python, write)?;
         }
         Command::Policy(PolicyCommand::Info { file }) => policy_info(&file)?,
         Command::Train(args) => train_cli::train(&args)?,
@@ -659,7 +664,7 @@ fn policy_info(file: &std::path::Path) -> Result<()> {
     Ok(())
 }
 
-fn bench_td3(updates: usize, cnn_updates: usize, python: &str, write: Option<PathBuf>) -> Result<()> {
+fn bench_td3(updates: usize, cnn_updates: usize, rounds: usize, python: &str, write: Option<PathBuf>) -> Result<()> {
     use host::rl::td3::ObsShape;
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/td3_pytorch.py");
     let torch = |case: &str, n: usize| -> Result<f64> {
@@ -682,25 +687,42 @@ fn bench_td3(updates: usize, cnn_updates: usize, python: &str, write: Option<Pat
         Ok(v)
     };
     let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
-    println!("TD3 update, batch 128, {cores} cores: hugdrl (candle) and PyTorch in this run");
-    // hugdrl's own thread choice per case (as `hugdrl train` makes it):
-    // one thread for the compact networks, every core for the CNN.
-    std::env::set_var("RAYON_NUM_THREADS", "1");
-    let mlp_h = host::bench::td3_update_ms(ObsShape::Vector(27), updates)?;
-    std::env::set_var("RAYON_NUM_THREADS", cores.to_string());
-    let mlp_t = torch("mlp", updates)?;
-    println!("MLP: hugdrl {mlp_h:.2} ms, PyTorch {mlp_t:.2} ms");
-    let cnn_h = host::bench::td3_update_ms(ObsShape::Image { rows: 45, cols: 80 }, cnn_updates)?;
-    let cnn_t = torch("cnn", cnn_updates)?;
-    println!("CNN: hugdrl {cnn_h:.1} ms, PyTorch {cnn_t:.1} ms");
+    let rounds = rounds.max(1);
+    println!("TD3 update, batch 128, {cores} cores: hugdrl (candle) and PyTorch in this run, {rounds} rounds");
+    // Per round and case: (hugdrl ms, PyTorch ms).
+    let mut mlp = Vec::new();
+    let mut cnn = Vec::new();
+    for round in 1..=rounds {
+        // hugdrl's own thread choice per case (as `hugdrl train` makes it):
+        // one thread for the compact networks, every core for the CNN.
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+        let h = host::bench::td3_update_ms(ObsShape::Vector(27), updates)?;
+        std::env::set_var("RAYON_NUM_THREADS", cores.to_string());
+        let t = torch("mlp", updates)?;
+        println!("round {round} MLP: hugdrl {h:.2} ms, PyTorch {t:.2} ms ({:.2}×)", t / h);
+        mlp.push((h, t));
+        let h = host::bench::td3_update_ms(ObsShape::Image { rows: 45, cols: 80 }, cnn_updates)?;
+        let t = torch("cnn", cnn_updates)?;
+        println!("round {round} CNN: hugdrl {h:.1} ms, PyTorch {t:.1} ms ({:.2}×)", t / h);
+        cnn.push((h, t));
+    }
+    // The round with the median ratio, and every round's ratio.
+    let median = |v: &mut Vec<(f64, f64)>| -> ((f64, f64), String) {
+        v.sort_by(|a, b| (a.1 / a.0).total_cmp(&(b.1 / b.0)));
+        let all = v.iter().map(|(h, t)| format!("{:.2}×", t / h)).collect::<Vec<_>>().join(", ");
+        (v[v.len() / 2], all)
+    };
+    let ((mlp_h, mlp_t), mlp_all) = median(&mut mlp);
+    let ((cnn_h, cnn_t), cnn_all) = median(&mut cnn);
     let verdict = |r: f64, target: f64| if r >= target { "met" } else { "not met" };
     let body = format!(
-        "| case | hugdrl (candle-core) ms/update | PyTorch ms/update | speed-up (PyTorch ÷ hugdrl) | target | verdict |\n|---|---|---|---|---|---|\n\
-         | compact MLP (actor 27-64-64-1, critics 28-256-256-1) | {mlp_h:.2} | {mlp_t:.2} | {:.2}× | ≥ 2× | {} |\n\
-         | paper CNN (actor conv 6/16, critics 3601-256-256-256-1) | {cnn_h:.1} | {cnn_t:.1} | {:.2}× | ≥ 1.25× | {} |\n\n\
+        "| case | hugdrl (candle-core) ms/update | PyTorch ms/update | speed-up (PyTorch ÷ hugdrl) | every round | target | verdict |\n|---|---|---|---|---|---|---|\n\
+         | compact MLP (actor 27-64-64-1, critics 28-256-256-1) | {mlp_h:.2} | {mlp_t:.2} | {:.2}× | {mlp_all} | ≥ 2× | {} |\n\
+         | paper CNN (actor conv 6/16, critics 3601-256-256-256-1) | {cnn_h:.1} | {cnn_t:.1} | {:.2}× | {cnn_all} | ≥ 1.25× | {} |\n\n\
          Measured with `cargo run --release -p host -- bench td3 --write docs/benchmarks.md` on {cores} cores, \
-         both implementations in the same run ({updates} MLP and {cnn_updates} CNN updates each, after warm-up; \
-         hugdrl on one thread for the MLP and {cores} for the CNN, PyTorch on its default of {cores}). \
+         both implementations in the same run: {rounds} rounds, each timing hugdrl and then PyTorch on both cases \
+         ({updates} MLP and {cnn_updates} CNN updates per side and round, after warm-up); the row is the round with \
+         the median ratio. hugdrl on one thread for the MLP and {cores} for the CNN, PyTorch on its default of {cores}. \
          An update is one critic step on both critics plus, every second update, the actor step and the \
          Polyak averaging, as in `host/src/rl/td3.rs`; the reference is `scripts/td3_pytorch.py`.\n",
         mlp_t / mlp_h,
