@@ -14,7 +14,8 @@
 //! parameters are tracked (not for a frozen critic or a target network),
 //! input gradients only for the input columns that are tracked. Matrix
 //! products go to `gemm`, the kernel candle's own CPU matmul calls;
-//! convolutions are im2col + gemm per sample, one batch slice per thread.
+//! convolutions are direct register-blocked loops (one batch slice per
+//! thread, built for AVX-512 where the CPU has it).
 //! The loss around the node stays candle's autograd.
 //!
 //! Layouts are [`Net`](super::nn::Net)'s: one flat parameter vector, per
@@ -407,27 +408,10 @@ fn chunk(batch: usize, threads: usize) -> usize {
     batch.div_ceil(threads.max(1)).max(1)
 }
 
-/// im2col of one sample: `cols[(ci·k + ky)·k + kx][oy·ow + ox] = x[ci][oy + ky][ox + kx]`.
-fn im2col(step: &Step, x: &[f32], cols: &mut [f32]) {
-    let Step::Conv { cin, k, h, w, oh, ow, .. } = *step else { return };
-    let p = oh * ow;
-    for ci in 0..cin {
-        for ky in 0..k {
-            for kx in 0..k {
-                let row = &mut cols[((ci * k + ky) * k + kx) * p..][..p];
-                for oy in 0..oh {
-                    let src = &x[ci * h * w + (oy + ky) * w + kx..][..ow];
-                    row[oy * ow..(oy + 1) * ow].copy_from_slice(src);
-                }
-            }
-        }
-    }
-}
-
-/// Valid stride-1 convolution plus bias, then ReLU, of a batch,
-/// computed directly: im2col + gemm copies every input pixel k² times and
-/// gemm packs it again, which on the paper CNN's 6-channel layers cost
-/// more than the arithmetic. One batch slice per thread.
+/// Valid stride-1 convolution plus bias, then ReLU, of a batch, computed
+/// directly (im2col + gemm copied every input pixel k² times and gemm
+/// packed it again: on the paper CNN's 6-channel layers that cost more than
+/// the arithmetic). One batch slice per thread.
 fn conv_forward(step: &Step, theta: &[f32], x: &[f32], out: &mut [f32], threads: usize) {
     let Step::Conv { cin, cout, k, wo, bo, .. } = *step else { return };
     let (il, ol) = (step.in_len(), step.out_len());
@@ -436,30 +420,38 @@ fn conv_forward(step: &Step, theta: &[f32], x: &[f32], out: &mut [f32], threads:
     let c = chunk(x.len() / il.max(1), threads);
     out.par_chunks_mut(c * ol).zip(x.par_chunks(c * il)).for_each(|(o, x)| {
         for (os, xs) in o.chunks_exact_mut(ol).zip(x.chunks_exact(il)) {
-            conv_direct(step, wm, bias, xs, os);
+            conv_direct(step, wm, bias, xs, os, true);
         }
     });
 }
 
 /// One sample: `out[c][oy][ox] = b[c] + Σ W[c][ci][ky][kx]·x[ci][oy + ky][ox + kx]`.
-fn conv_direct(step: &Step, wm: &[f32], bias: &[f32], xs: &[f32], os: &mut [f32]) {
+fn conv_direct(step: &Step, wm: &[f32], bias: &[f32], xs: &[f32], os: &mut [f32], relu: bool) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx512f") {
         // SAFETY: the CPU has AVX-512F (checked on the line above).
-        unsafe { conv_direct_avx512(step, wm, bias, xs, os) };
+        unsafe { conv_direct_avx512(step, wm, bias, xs, os, relu) };
         return;
     }
-    conv_direct_kernel::<false>(step, wm, bias, xs, os);
+    if relu {
+        conv_direct_kernel::<false, true>(step, wm, bias, xs, os);
+    } else {
+        conv_direct_kernel::<false, false>(step, wm, bias, xs, os);
+    }
 }
 
 /// [`conv_direct_kernel`] compiled for AVX-512 (the crate's baseline is SSE2).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn conv_direct_avx512(step: &Step, wm: &[f32], bias: &[f32], xs: &[f32], os: &mut [f32]) {
-    conv_direct_kernel::<true>(step, wm, bias, xs, os);
+fn conv_direct_avx512(step: &Step, wm: &[f32], bias: &[f32], xs: &[f32], os: &mut [f32], relu: bool) {
+    if relu {
+        conv_direct_kernel::<true, true>(step, wm, bias, xs, os);
+    } else {
+        conv_direct_kernel::<true, false>(step, wm, bias, xs, os);
+    }
 }
 
-/// `FUSED`: multiply-adds as FMA instructions.
+/// `FUSED`: multiply-adds as FMA instructions; `RELU`: max(0, ·) on the way out.
 /// Tiles output rows into blocks of `CB` channels × `NB` columns, whose
 /// `CB·NB` accumulators stay in registers over all `cin·k²` taps (6 × 32
 /// = 12 AVX-512 vectors: enough independent FMA chains to hide their
@@ -467,7 +459,13 @@ fn conv_direct_avx512(step: &Step, wm: &[f32], bias: &[f32], xs: &[f32], os: &mu
 /// ending at the row's end (it recomputes a few columns); channels past the
 /// last full block by one-channel blocks.
 #[inline(always)]
-fn conv_direct_kernel<const FUSED: bool>(step: &Step, wm: &[f32], bias: &[f32], xs: &[f32], os: &mut [f32]) {
+fn conv_direct_kernel<const FUSED: bool, const RELU: bool>(
+    step: &Step,
+    wm: &[f32],
+    bias: &[f32],
+    xs: &[f32],
+    os: &mut [f32],
+) {
     let Step::Conv { cout, oh, ow, .. } = *step else { return };
     for oy in 0..oh {
         let mut c0 = 0;
@@ -481,27 +479,32 @@ fn conv_direct_kernel<const FUSED: bool>(step: &Step, wm: &[f32], bias: &[f32], 
             };
             let mut x0 = 0;
             while x0 < ow {
-                let (nb, at) = if ow - x0 >= 32 {
+                // Whole 32-column blocks, then one block of 16 (or 32)
+                // columns ending at the row's end.
+                let left = ow - x0;
+                let (nb, at) = if left >= 32 {
                     (32, x0)
+                } else if left <= 16 && ow >= 16 {
+                    (16, ow - 16)
                 } else if ow >= 32 {
                     (32, ow - 32)
                 } else if ow >= 16 {
-                    (16, (ow - 16).min(x0))
+                    (16, ow - 16)
                 } else {
                     (0, x0)
                 };
                 match (cb, nb) {
-                    (6, 32) => conv_block::<6, 32, FUSED>(step, wm, bias, xs, os, c0, oy, at),
-                    (4, 32) => conv_block::<4, 32, FUSED>(step, wm, bias, xs, os, c0, oy, at),
-                    (1, 32) => conv_block::<1, 32, FUSED>(step, wm, bias, xs, os, c0, oy, at),
-                    (6, 16) => conv_block::<6, 16, FUSED>(step, wm, bias, xs, os, c0, oy, at),
-                    (4, 16) => conv_block::<4, 16, FUSED>(step, wm, bias, xs, os, c0, oy, at),
-                    (1, 16) => conv_block::<1, 16, FUSED>(step, wm, bias, xs, os, c0, oy, at),
+                    (6, 32) => conv_block::<6, 32, FUSED, RELU>(step, wm, bias, xs, os, c0, oy, at),
+                    (4, 32) => conv_block::<4, 32, FUSED, RELU>(step, wm, bias, xs, os, c0, oy, at),
+                    (1, 32) => conv_block::<1, 32, FUSED, RELU>(step, wm, bias, xs, os, c0, oy, at),
+                    (6, 16) => conv_block::<6, 16, FUSED, RELU>(step, wm, bias, xs, os, c0, oy, at),
+                    (4, 16) => conv_block::<4, 16, FUSED, RELU>(step, wm, bias, xs, os, c0, oy, at),
+                    (1, 16) => conv_block::<1, 16, FUSED, RELU>(step, wm, bias, xs, os, c0, oy, at),
                     _ => {
                         // Rows narrower than 16: one column at a time.
                         for c in c0..c0 + cb {
                             for ox in 0..ow {
-                                conv_block::<1, 1, FUSED>(step, wm, bias, xs, os, c, oy, ox);
+                                conv_block::<1, 1, FUSED, RELU>(step, wm, bias, xs, os, c, oy, ox);
                             }
                         }
                         break;
@@ -517,7 +520,7 @@ fn conv_direct_kernel<const FUSED: bool>(step: &Step, wm: &[f32], bias: &[f32], 
 /// Channels `c0..c0 + CB`, row `oy`, columns `x0..x0 + NB` of one sample.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn conv_block<const CB: usize, const NB: usize, const FUSED: bool>(
+fn conv_block<const CB: usize, const NB: usize, const FUSED: bool, const RELU: bool>(
     step: &Step,
     wm: &[f32],
     bias: &[f32],
@@ -554,14 +557,19 @@ fn conv_block<const CB: usize, const NB: usize, const FUSED: bool>(
     // The ReLU that follows every convolution, applied on the way out.
     for (j, a) in acc.iter().enumerate() {
         for (o, v) in os[((c0 + j) * oh + oy) * ow + x0..][..NB].iter_mut().zip(a) {
-            *o = v.max(0.0);
+            *o = if RELU { v.max(0.0) } else { *v };
         }
     }
 }
 
-/// The convolution's weight and bias gradients (accumulated into
-/// `dtheta`) and, if `need_in`, its input gradient `gin`, from the output
-/// gradient `g` (ReLU already applied).
+/// The convolution's weight and bias gradients (into `dtheta`) and, if
+/// `need_in`, its input gradient `gin`, from the output gradient `g` (ReLU
+/// already applied). One batch slice per thread, each with its own
+/// accumulators, summed at the end.
+///
+/// The input gradient is the full correlation of `g` with the flipped,
+/// channel-transposed kernel: a valid convolution of `g` zero-padded by
+/// k − 1 on every side, run by the forward kernel.
 #[allow(clippy::too_many_arguments)]
 fn conv_backward(
     step: &Step,
@@ -574,45 +582,57 @@ fn conv_backward(
     threads: usize,
 ) {
     let Step::Conv { cin, cout, k, h, w, oh, ow, wo, bo } = *step else { return };
-    let (kk, p) = (cin * k * k, oh * ow);
+    let taps = cin * k * k;
     let (il, ol) = (step.in_len(), step.out_len());
     let want_theta = dtheta.is_some();
-    let wm = View::rm(&theta[wo..wo + cout * kk], cout, kk);
-    let batch = x.len() / il;
+    let wm = &theta[wo..wo + cout * taps];
+    // W′[ci][c][ky][kx] = W[c][ci][k−1−ky][k−1−kx], and the padded-g step.
+    let (flip, full) = if need_in {
+        let mut f = vec![0.0_f32; cout * taps];
+        for c in 0..cout {
+            for ci in 0..cin {
+                for ky in 0..k {
+                    for kx in 0..k {
+                        f[((ci * cout + c) * k + ky) * k + kx] =
+                            wm[((c * cin + ci) * k + (k - 1 - ky)) * k + (k - 1 - kx)];
+                    }
+                }
+            }
+        }
+        let (ph, pw) = (oh + 2 * (k - 1), ow + 2 * (k - 1));
+        (f, Step::Conv { cin: cout, cout: cin, k, h: ph, w: pw, oh: h, ow: w, wo: 0, bo: 0 })
+    } else {
+        (Vec::new(), step.clone())
+    };
+    let zeros = vec![0.0_f32; cin];
+    let batch = x.len() / il.max(1);
     let c = chunk(batch, threads);
     let (dw, db) = gin
         .par_chunks_mut(c * il)
         .zip(x.par_chunks(c * il))
         .zip(g.par_chunks(c * ol))
         .map(|((gi, x), g)| {
-            let mut dw = vec![0.0_f32; if want_theta { cout * kk } else { 0 }];
+            let mut dw = vec![0.0_f32; if want_theta { cout * taps } else { 0 }];
             let mut db = vec![0.0_f32; if want_theta { cout } else { 0 }];
-            let mut cols = vec![0.0_f32; kk * p];
+            let mut pads = Pads::default();
             for ((gis, xs), gs) in gi.chunks_exact_mut(il).zip(x.chunks_exact(il)).zip(g.chunks_exact(ol)) {
-                let gv = View::rm(gs, cout, p);
                 if want_theta {
-                    im2col(step, xs, &mut cols);
-                    // dW[cout × K] += g[cout × P]·colsᵀ[P × K]; db = Σ_P g.
-                    matmul(&mut dw, true, gv, View::rm(&cols, kk, p).t(), 1);
-                    for (d, row) in db.iter_mut().zip(gs.chunks_exact(p)) {
+                    conv_weight_grad(step, xs, gs, &mut pads, &mut dw);
+                    for (d, row) in db.iter_mut().zip(gs.chunks_exact(oh * ow)) {
                         *d += row.iter().sum::<f32>();
                     }
                 }
                 if need_in {
-                    // dcols[K × P] = Wᵀ[K × cout]·g, then col2im.
-                    matmul(&mut cols, false, wm.t(), gv, 1);
-                    gis.fill(0.0);
-                    for ci in 0..cin {
-                        for ky in 0..k {
-                            for kx in 0..k {
-                                let row = &cols[((ci * k + ky) * k + kx) * p..][..p];
-                                for oy in 0..oh {
-                                    let dst = &mut gis[ci * h * w + (oy + ky) * w + kx..][..ow];
-                                    dst.iter_mut().zip(&row[oy * ow..(oy + 1) * ow]).for_each(|(d, v)| *d += v);
-                                }
-                            }
+                    let Step::Conv { h: ph, w: pw, .. } = full else { continue };
+                    pads.full.clear();
+                    pads.full.resize(cout * ph * pw, 0.0);
+                    for cc in 0..cout {
+                        for oy in 0..oh {
+                            let dst = &mut pads.full[(cc * ph + oy + k - 1) * pw + k - 1..][..ow];
+                            dst.copy_from_slice(&gs[(cc * oh + oy) * ow..][..ow]);
                         }
                     }
+                    conv_direct(&full, &flip, &zeros, &pads.full, gis, false);
                 }
             }
             (dw, db)
@@ -630,8 +650,198 @@ fn conv_backward(
         );
     if let Some(dt) = dtheta {
         if !dw.is_empty() {
-            dt[wo..wo + cout * kk].copy_from_slice(&dw);
+            dt[wo..wo + cout * taps].copy_from_slice(&dw);
             dt[bo..bo + cout].copy_from_slice(&db);
+        }
+    }
+}
+
+/// Zero-padded copies of one sample's input and output gradient (reused).
+#[derive(Default)]
+struct Pads {
+    x: Vec<f32>,
+    g: Vec<f32>,
+    full: Vec<f32>,
+}
+
+/// Lanes of one weight-gradient accumulator (an AVX-512 vector).
+const WG_LANES: usize = 16;
+
+/// One sample's `dW[c][ci][ky][kx] += Σ_oy,ox g[c][oy][ox]·x[ci][oy + ky][ox + kx]`.
+fn conv_weight_grad(step: &Step, xs: &[f32], gs: &[f32], pads: &mut Pads, dw: &mut [f32]) {
+    let Step::Conv { cin, k, h, w, oh, ow, .. } = *step else { return };
+    // Rows padded to whole vectors: g with zeros past ow (so the products
+    // past the row's end vanish), x wide enough for every shifted window.
+    let owp = ow.div_ceil(WG_LANES) * WG_LANES;
+    let wp = owp + k - 1;
+    let cout = gs.len() / (oh * ow).max(1);
+    pads.g.clear();
+    pads.g.resize(cout * oh * owp, 0.0);
+    for (dst, src) in pads.g.chunks_exact_mut(owp).zip(gs.chunks_exact(ow)) {
+        dst[..ow].copy_from_slice(src);
+    }
+    pads.x.clear();
+    pads.x.resize(cin * h * wp, 0.0);
+    for (dst, src) in pads.x.chunks_exact_mut(wp).zip(xs.chunks_exact(w)) {
+        dst[..w].copy_from_slice(src);
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F (checked on the line above).
+        unsafe { weight_grad_avx512(step, &pads.x, &pads.g, owp, wp, dw) };
+        return;
+    }
+    weight_grad_kernel::<false>(step, &pads.x, &pads.g, owp, wp, dw);
+}
+
+/// The weight gradient with AVX-512 intrinsics: blocks of 6 (or 4, or 1)
+/// channels × 2 taps, their 16-lane accumulators in registers over all rows.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn weight_grad_avx512(step: &Step, xp: &[f32], gp: &[f32], owp: usize, wp: usize, dw: &mut [f32]) {
+    let Step::Conv { cin, cout, k, h, oh, .. } = *step else { return };
+    let taps = cin * k * k;
+    // Every load below reads 16 floats at most `WG_LANES` before these ends.
+    assert!(xp.len() >= cin * h * wp && gp.len() >= cout * oh * owp && dw.len() >= cout * taps && owp + k - 1 <= wp);
+    let mut c0 = 0;
+    while c0 < cout {
+        let cb = if cout - c0 >= 6 {
+            6
+        } else if cout - c0 >= 4 {
+            4
+        } else {
+            1
+        };
+        for ci in 0..cin {
+            for ky in 0..k {
+                let mut kx = 0;
+                while kx < k {
+                    let two = kx + 1 < k;
+                    // SAFETY: the assertion above bounds every offset these
+                    // blocks load from (rows of xp up to kx + 1 + owp ≤ wp,
+                    // rows of gp up to owp) and store to (dw[c·taps + t]).
+                    unsafe {
+                        match cb {
+                            6 => wg_block_avx512::<6>(xp, gp, dw, (taps, k, h, oh, owp, wp), (c0, ci, ky, kx), two),
+                            4 => wg_block_avx512::<4>(xp, gp, dw, (taps, k, h, oh, owp, wp), (c0, ci, ky, kx), two),
+                            _ => wg_block_avx512::<1>(xp, gp, dw, (taps, k, h, oh, owp, wp), (c0, ci, ky, kx), two),
+                        }
+                    }
+                    kx += 2;
+                }
+            }
+        }
+        c0 += cb;
+    }
+}
+
+/// # Safety
+/// The caller has checked the extents ([`weight_grad_avx512`]) and the CPU has AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn wg_block_avx512<const CB: usize>(
+    xp: &[f32],
+    gp: &[f32],
+    dw: &mut [f32],
+    (taps, k, h, oh, owp, wp): (usize, usize, usize, usize, usize, usize),
+    (c0, ci, ky, kx): (usize, usize, usize, usize),
+    two: bool,
+) {
+    use std::arch::x86_64::{_mm512_fmadd_ps, _mm512_loadu_ps, _mm512_reduce_add_ps, _mm512_setzero_ps};
+    let mut a0 = [_mm512_setzero_ps(); CB];
+    let mut a1 = [_mm512_setzero_ps(); CB];
+    let (x, g) = (xp.as_ptr(), gp.as_ptr());
+    for oy in 0..oh {
+        let xrow = (ci * h + oy + ky) * wp + kx;
+        for xb in (0..owp).step_by(WG_LANES) {
+            // SAFETY (all loads): within xp and gp by the caller's check.
+            let x0 = unsafe { _mm512_loadu_ps(x.add(xrow + xb)) };
+            let x1 = unsafe { _mm512_loadu_ps(x.add(xrow + xb + usize::from(two))) };
+            for j in 0..CB {
+                let gv = unsafe { _mm512_loadu_ps(g.add(((c0 + j) * oh + oy) * owp + xb)) };
+                a0[j] = _mm512_fmadd_ps(gv, x0, a0[j]);
+                a1[j] = _mm512_fmadd_ps(gv, x1, a1[j]);
+            }
+        }
+    }
+    let t = (ci * k + ky) * k + kx;
+    for j in 0..CB {
+        dw[(c0 + j) * taps + t] += _mm512_reduce_add_ps(a0[j]);
+        if two {
+            dw[(c0 + j) * taps + t + 1] += _mm512_reduce_add_ps(a1[j]);
+        }
+    }
+}
+
+/// Blocks of `CB` channels × 2 neighbouring taps (kx, kx + 1): 2·CB
+/// vector accumulators over all rows, reduced once per block.
+#[inline(always)]
+fn weight_grad_kernel<const FUSED: bool>(step: &Step, xp: &[f32], gp: &[f32], owp: usize, wp: usize, dw: &mut [f32]) {
+    let Step::Conv { cin, cout, k, h, oh, .. } = *step else { return };
+    let dims = (cin, k, h, oh, owp, wp);
+    let mut c0 = 0;
+    while c0 < cout {
+        let cb = if cout - c0 >= 6 {
+            6
+        } else if cout - c0 >= 4 {
+            4
+        } else {
+            1
+        };
+        for ci in 0..cin {
+            for ky in 0..k {
+                let mut kx = 0;
+                while kx < k {
+                    let at = (c0, ci, ky, kx);
+                    match (cb, kx + 1 < k) {
+                        (6, true) => wg_block::<6, 2, FUSED>(xp, gp, dw, dims, at),
+                        (4, true) => wg_block::<4, 2, FUSED>(xp, gp, dw, dims, at),
+                        (_, true) => wg_block::<1, 2, FUSED>(xp, gp, dw, dims, at),
+                        (6, false) => wg_block::<6, 1, FUSED>(xp, gp, dw, dims, at),
+                        (4, false) => wg_block::<4, 1, FUSED>(xp, gp, dw, dims, at),
+                        (_, false) => wg_block::<1, 1, FUSED>(xp, gp, dw, dims, at),
+                    }
+                    kx += 2;
+                }
+            }
+        }
+        c0 += cb;
+    }
+}
+
+/// dW of channels `c0..c0 + CB` at the `TB` taps (ci, ky, kx..kx + TB).
+#[inline(always)]
+fn wg_block<const CB: usize, const TB: usize, const FUSED: bool>(
+    xp: &[f32],
+    gp: &[f32],
+    dw: &mut [f32],
+    (cin, k, h, oh, owp, wp): (usize, usize, usize, usize, usize, usize),
+    (c0, ci, ky, kx): (usize, usize, usize, usize),
+) {
+    const L: usize = WG_LANES;
+    let mut acc = [[[0.0_f32; L]; TB]; CB];
+    for oy in 0..oh {
+        let xrow = &xp[(ci * h + oy + ky) * wp..][..wp];
+        for xb in (0..owp).step_by(L) {
+            let mut xv = [[0.0_f32; L]; TB];
+            for (t, v) in xv.iter_mut().enumerate() {
+                v.copy_from_slice(&xrow[kx + t + xb..kx + t + xb + L]);
+            }
+            for (j, a) in acc.iter_mut().enumerate() {
+                let gv: &[f32; L] = gp[((c0 + j) * oh + oy) * owp + xb..][..L].try_into().unwrap_or(&[0.0; L]);
+                for (a, x) in a.iter_mut().zip(&xv) {
+                    for ((a, g), x) in a.iter_mut().zip(gv).zip(x) {
+                        *a = if FUSED { g.mul_add(*x, *a) } else { *a + g * x };
+                    }
+                }
+            }
+        }
+    }
+    let taps = cin * k * k;
+    for (j, a) in acc.iter().enumerate() {
+        for (t, a) in a.iter().enumerate() {
+            dw[(c0 + j) * taps + (ci * k + ky) * k + kx + t] += a.iter().sum::<f32>();
         }
     }
 }
