@@ -1055,9 +1055,15 @@ fn contiguous<'a>(s: &'a CpuStorage, l: &Layout) -> candle_core::Result<&'a [f32
     }
 }
 
-/// Threads for one pass: candle's setting (RAYON_NUM_THREADS, else the cores).
+/// Threads for one pass: candle's setting (RAYON_NUM_THREADS, else the
+/// cores), or one for a pass that already runs on a pool thread (the twin
+/// critics, side by side: see `Agent::update`).
 fn threads() -> usize {
-    candle_core::utils::get_num_threads()
+    if rayon::current_thread_index().is_some() {
+        1
+    } else {
+        candle_core::utils::get_num_threads()
+    }
 }
 
 impl CustomOp2 for NetOp {

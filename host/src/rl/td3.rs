@@ -256,6 +256,16 @@ pub struct UpdateStats {
 
 pub use super::env::ObsShape;
 
+/// `a` and `b` side by side on the rayon pool if it has more than one
+/// thread, else one after the other (no hand-off to a pool thread).
+fn both<RA: Send, RB: Send>(a: impl FnOnce() -> RA + Send, b: impl FnOnce() -> RB + Send) -> (RA, RB) {
+    if rayon::current_num_threads() > 1 {
+        rayon::join(a, b)
+    } else {
+        (a(), b())
+    }
+}
+
 /// The actor, twin critics, their targets and optimisers.
 #[derive(Debug)]
 pub struct Agent {
@@ -390,7 +400,9 @@ impl Agent {
     ) -> Result<Tensor, NnError> {
         let eps = Tensor::from_slice(eps, (eps.len(), 1), &self.device)?;
         let a2 = (self.actor_t.forward_frozen(s2)? + eps)?.clamp(0.0_f32, 1.0_f32)?;
-        let q_next = Self::q_frozen(&self.q1_t, s2_flat, &a2)?.minimum(&Self::q_frozen(&self.q2_t, s2_flat, &a2)?)?;
+        // The twin critics are independent: side by side, one thread each.
+        let (q1, q2) = both(|| Self::q_frozen(&self.q1_t, s2_flat, &a2), || Self::q_frozen(&self.q2_t, s2_flat, &a2));
+        let q_next = q1?.minimum(&q2?)?;
         Ok((r + (not_done * q_next)?.affine(f64::from(self.config.gamma), 0.0)?)?.detach())
     }
 
@@ -465,18 +477,19 @@ impl Agent {
         let y = self.target(&s2, &s2_flat, &r, &not_done, &eps)?;
 
         // Critic loss (Eq. 5/7): the stored a is the human's α when I = 1.
-        let q1 = Self::q(&self.q1, &s_flat, &a)?;
-        let q2 = Self::q(&self.q2, &s_flat, &a)?;
-        let critic_loss = ((&q1 - &y)?.sqr()?.mean_all()? + (&q2 - &y)?.sqr()?.mean_all()?)?;
-        let grads = critic_loss.backward()?;
-        self.opt_q1.step(&mut self.q1, &grads)?;
-        self.opt_q2.step(&mut self.q2, &grads)?;
-        self.updates += 1;
-        let mut stats = UpdateStats {
-            critic_loss: critic_loss.to_scalar::<f32>()?,
-            mean_q: q1.mean_all()?.to_scalar::<f32>()?,
-            ..UpdateStats::default()
+        // L = mean (Q1 − y)² + mean (Q2 − y)²: the two terms share no
+        // parameter, so each critic's forward, backward and Adam step run
+        // side by side, one thread each.
+        let step = |net: &mut Net, opt: &mut Adam| -> Result<(f32, f32), NnError> {
+            let q = Self::q(net, &s_flat, &a)?;
+            let loss = (&q - &y)?.sqr()?.mean_all()?;
+            opt.step(net, &loss.backward()?)?;
+            Ok((loss.to_scalar::<f32>()?, q.mean_all()?.to_scalar::<f32>()?))
         };
+        let (r1, r2) = both(|| step(&mut self.q1, &mut self.opt_q1), || step(&mut self.q2, &mut self.opt_q2));
+        let ((l1, mean_q1), (l2, _)) = (r1?, r2?);
+        self.updates += 1;
+        let mut stats = UpdateStats { critic_loss: l1 + l2, mean_q: mean_q1, ..UpdateStats::default() };
 
         // Delayed actor and target updates.
         if self.updates.is_multiple_of(u64::from(c.policy_delay.max(1))) {

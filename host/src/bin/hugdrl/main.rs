@@ -260,7 +260,7 @@ enum BenchCommand {
         /// Rounds, each timing hugdrl and then PyTorch on every case; the
         /// median round's ratio is reported (a burst of load on this
         /// machine then hits one round, not one side).
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 5)]
         rounds: usize,
         /// Python with torch installed (scripts/bench-setup.sh makes one).
         #[arg(long, default_value = "python3")]
@@ -692,16 +692,22 @@ fn bench_td3(updates: usize, cnn_updates: usize, rounds: usize, python: &str, wr
     // Per round and case: (hugdrl ms, PyTorch ms).
     let mut mlp = Vec::new();
     let mut cnn = Vec::new();
+    // hugdrl's own thread choice per case (as `hugdrl train` makes it): one
+    // thread for the compact networks, every core for the CNN. Each case
+    // runs in a pool of that size (the global pool is sized once, by
+    // whichever case touches it first).
+    let in_pool = |threads: usize, obs: ObsShape, n: usize| -> Result<f64> {
+        std::env::set_var("RAYON_NUM_THREADS", threads.to_string());
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("a rayon thread pool")?;
+        pool.install(|| host::bench::td3_update_ms(obs, n))
+    };
     for round in 1..=rounds {
-        // hugdrl's own thread choice per case (as `hugdrl train` makes it):
-        // one thread for the compact networks, every core for the CNN.
-        std::env::set_var("RAYON_NUM_THREADS", "1");
-        let h = host::bench::td3_update_ms(ObsShape::Vector(27), updates)?;
+        let h = in_pool(1, ObsShape::Vector(27), updates)?;
         std::env::set_var("RAYON_NUM_THREADS", cores.to_string());
         let t = torch("mlp", updates)?;
         println!("round {round} MLP: hugdrl {h:.2} ms, PyTorch {t:.2} ms ({:.2}×)", t / h);
         mlp.push((h, t));
-        let h = host::bench::td3_update_ms(ObsShape::Image { rows: 45, cols: 80 }, cnn_updates)?;
+        let h = in_pool(cores, ObsShape::Image { rows: 45, cols: 80 }, cnn_updates)?;
         let t = torch("cnn", cnn_updates)?;
         println!("round {round} CNN: hugdrl {h:.1} ms, PyTorch {t:.1} ms ({:.2}×)", t / h);
         cnn.push((h, t));
