@@ -470,13 +470,7 @@ fn conv_direct_kernel<const FUSED: bool, const RELU: bool>(
     for oy in 0..oh {
         let mut c0 = 0;
         while c0 < cout {
-            let cb = if cout - c0 >= 6 {
-                6
-            } else if cout - c0 >= 4 {
-                4
-            } else {
-                1
-            };
+            let cb = channel_block(cout - c0);
             let mut x0 = 0;
             while x0 < ow {
                 // Whole 32-column blocks, then one block of 16 (or 32)
@@ -664,6 +658,18 @@ struct Pads {
     full: Vec<f32>,
 }
 
+/// Channels per register block with `left` channels to go: 6 (or 4)
+/// keep enough independent FMA chains in flight; the rest one by one.
+fn channel_block(left: usize) -> usize {
+    if left >= 6 {
+        6
+    } else if left >= 4 {
+        4
+    } else {
+        1
+    }
+}
+
 /// Lanes of one weight-gradient accumulator (an AVX-512 vector).
 const WG_LANES: usize = 16;
 
@@ -691,7 +697,7 @@ fn conv_weight_grad(step: &Step, xs: &[f32], gs: &[f32], pads: &mut Pads, dw: &m
         unsafe { weight_grad_avx512(step, &pads.x, &pads.g, owp, wp, dw) };
         return;
     }
-    weight_grad_kernel::<false>(step, &pads.x, &pads.g, owp, wp, dw);
+    weight_grad_kernel(step, &pads.x, &pads.g, owp, wp, dw);
 }
 
 /// The weight gradient with AVX-512 intrinsics: blocks of 6 (or 4, or 1)
@@ -705,13 +711,7 @@ fn weight_grad_avx512(step: &Step, xp: &[f32], gp: &[f32], owp: usize, wp: usize
     assert!(xp.len() >= cin * h * wp && gp.len() >= cout * oh * owp && dw.len() >= cout * taps && owp + k - 1 <= wp);
     let mut c0 = 0;
     while c0 < cout {
-        let cb = if cout - c0 >= 6 {
-            6
-        } else if cout - c0 >= 4 {
-            4
-        } else {
-            1
-        };
+        let cb = channel_block(cout - c0);
         for ci in 0..cin {
             for ky in 0..k {
                 let mut kx = 0;
@@ -774,33 +774,27 @@ unsafe fn wg_block_avx512<const CB: usize>(
     }
 }
 
-/// Blocks of `CB` channels × 2 neighbouring taps (kx, kx + 1): 2·CB
-/// vector accumulators over all rows, reduced once per block.
-#[inline(always)]
-fn weight_grad_kernel<const FUSED: bool>(step: &Step, xp: &[f32], gp: &[f32], owp: usize, wp: usize, dw: &mut [f32]) {
+/// The portable weight gradient (CPUs without AVX-512), in the same blocks
+/// as [`weight_grad_avx512`]: `CB` channels × 2 neighbouring taps (kx,
+/// kx + 1), their accumulators over all rows reduced once per block.
+fn weight_grad_kernel(step: &Step, xp: &[f32], gp: &[f32], owp: usize, wp: usize, dw: &mut [f32]) {
     let Step::Conv { cin, cout, k, h, oh, .. } = *step else { return };
     let dims = (cin, k, h, oh, owp, wp);
     let mut c0 = 0;
     while c0 < cout {
-        let cb = if cout - c0 >= 6 {
-            6
-        } else if cout - c0 >= 4 {
-            4
-        } else {
-            1
-        };
+        let cb = channel_block(cout - c0);
         for ci in 0..cin {
             for ky in 0..k {
                 let mut kx = 0;
                 while kx < k {
                     let at = (c0, ci, ky, kx);
                     match (cb, kx + 1 < k) {
-                        (6, true) => wg_block::<6, 2, FUSED>(xp, gp, dw, dims, at),
-                        (4, true) => wg_block::<4, 2, FUSED>(xp, gp, dw, dims, at),
-                        (_, true) => wg_block::<1, 2, FUSED>(xp, gp, dw, dims, at),
-                        (6, false) => wg_block::<6, 1, FUSED>(xp, gp, dw, dims, at),
-                        (4, false) => wg_block::<4, 1, FUSED>(xp, gp, dw, dims, at),
-                        (_, false) => wg_block::<1, 1, FUSED>(xp, gp, dw, dims, at),
+                        (6, true) => wg_block::<6, 2>(xp, gp, dw, dims, at),
+                        (4, true) => wg_block::<4, 2>(xp, gp, dw, dims, at),
+                        (_, true) => wg_block::<1, 2>(xp, gp, dw, dims, at),
+                        (6, false) => wg_block::<6, 1>(xp, gp, dw, dims, at),
+                        (4, false) => wg_block::<4, 1>(xp, gp, dw, dims, at),
+                        (_, false) => wg_block::<1, 1>(xp, gp, dw, dims, at),
                     }
                     kx += 2;
                 }
@@ -812,7 +806,7 @@ fn weight_grad_kernel<const FUSED: bool>(step: &Step, xp: &[f32], gp: &[f32], ow
 
 /// dW of channels `c0..c0 + CB` at the `TB` taps (ci, ky, kx..kx + TB).
 #[inline(always)]
-fn wg_block<const CB: usize, const TB: usize, const FUSED: bool>(
+fn wg_block<const CB: usize, const TB: usize>(
     xp: &[f32],
     gp: &[f32],
     dw: &mut [f32],
@@ -832,7 +826,7 @@ fn wg_block<const CB: usize, const TB: usize, const FUSED: bool>(
                 let gv: &[f32; L] = gp[((c0 + j) * oh + oy) * owp + xb..][..L].try_into().unwrap_or(&[0.0; L]);
                 for (a, x) in a.iter_mut().zip(&xv) {
                     for ((a, g), x) in a.iter_mut().zip(gv).zip(x) {
-                        *a = if FUSED { g.mul_add(*x, *a) } else { *a + g * x };
+                        *a += g * x;
                     }
                 }
             }
