@@ -94,12 +94,18 @@ where
             let _ = ev_out.notify();
         }
         let deadline = t0 + Duration::from_secs(2);
+        // Spinning reads the clock only every 1024 empty polls, so that
+        // the echo is seen at the next poll and not after a clock read.
+        let mut polls = 0_u32;
         loop {
             if let Ok(Some(s)) = sub.receive() {
                 drop(s);
                 break;
             }
-            anyhow::ensure!(Instant::now() < deadline, "no echo within 2 s");
+            polls = polls.wrapping_add(1);
+            if event || polls.is_multiple_of(1024) {
+                anyhow::ensure!(Instant::now() < deadline, "no echo within 2 s");
+            }
             if event {
                 let _ = ev_in.timed_wait(|_| {}, Duration::from_millis(100));
             }

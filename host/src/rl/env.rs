@@ -5,6 +5,7 @@
 use crate::guided::GuidedEnv;
 use crate::human::{HumanInput, HumanView, NoHuman, SimulatedParticipant};
 use crate::rng::Rng;
+use crate::sim::scenario::Scenario;
 use crate::sim::{Env, Outcome, World, IMAGE_COLS, IMAGE_LEN, IMAGE_ROWS, OBS_DIM};
 use firmware_core::{DetectorConfig, SwitchConfig};
 use serde::{Deserialize, Serialize};
@@ -95,21 +96,25 @@ impl Normaliser {
         Self::from_ranges(&lo, &hi)
     }
 
-    /// [`Normaliser::fit`] for the compact vector: the four obstacle slots
-    /// share one range per feature (a Δy is a Δy whichever slot it lands
-    /// in), so a value that the calibration set showed only in slot 0 is not
-    /// clipped when it turns up in slot 2 (what int8 inputs would do).
+    /// [`Normaliser::fit`] for the compact vector: the two lanes share one
+    /// range per feature, and so do the pedestrian slots (a gap is a gap
+    /// whichever lane it is in), so a value that the calibration set showed
+    /// only in one lane is not clipped when it turns up in the other (what
+    /// int8 inputs would do).
     #[must_use]
     pub fn fit_compact(data: &[Vec<f32>]) -> Self {
-        use crate::sim::observe::{OBS_OBSTACLES, OBS_SLOT_START, OBS_SLOT_WIDTH};
+        use crate::sim::observe::{OBS_LANES, OBS_LANE_START, OBS_LANE_WIDTH, OBS_PEDS, OBS_PED_START, OBS_PED_WIDTH};
         let (mut lo, mut hi) = Self::ranges(data, OBS_DIM);
-        for j in 0..OBS_SLOT_WIDTH {
-            let idx = (0..OBS_OBSTACLES).map(|k| OBS_SLOT_START + k * OBS_SLOT_WIDTH + j);
-            let l = idx.clone().map(|i| lo[i]).fold(f32::INFINITY, f32::min);
-            let h = idx.clone().map(|i| hi[i]).fold(f32::NEG_INFINITY, f32::max);
-            for i in idx {
-                lo[i] = l;
-                hi[i] = h;
+        let groups = [(OBS_LANE_START, OBS_LANE_WIDTH, OBS_LANES), (OBS_PED_START, OBS_PED_WIDTH, OBS_PEDS)];
+        for (start, width, count) in groups {
+            for j in 0..width {
+                let idx = (0..count).map(|k| start + k * width + j);
+                let l = idx.clone().map(|i| lo[i]).fold(f32::INFINITY, f32::min);
+                let h = idx.clone().map(|i| hi[i]).fold(f32::NEG_INFINITY, f32::max);
+                for i in idx {
+                    lo[i] = l;
+                    hi[i] = h;
+                }
             }
         }
         Self::from_ranges(&lo, &hi)
@@ -209,8 +214,9 @@ pub fn observe_env(env: &Env, observation: Observation, norm: &Normaliser, out: 
 pub struct SpawnAugment {
     /// Probability of removing each obstacle vehicle.
     pub obstacle_dropout: f64,
-    /// The ego's speed is drawn uniformly within ± this of the scenario's, m/s
-    /// (at least [`MIN_AUGMENTED_SPEED_MPS`]).
+    /// The ego's speed is drawn uniformly within ± this of the scenario's, m/s,
+    /// and raised to the slowest that can still finish (at least
+    /// [`MIN_AUGMENTED_SPEED_MPS`]).
     pub ego_speed_jitter_mps: f64,
     /// Each vehicle's speed gets a uniform draw in [0, this) added, m/s, kept
     /// at least [`MIN_OVERTAKE_SPEED_MPS`] below the ego's.
@@ -221,9 +227,15 @@ pub struct SpawnAugment {
 
 /// Lowest ego speed an augmented spawn draws, m/s.
 pub const MIN_AUGMENTED_SPEED_MPS: f64 = 3.0;
-/// An augmented vehicle stays this much slower than the ego, m/s (the ego
-/// must be able to pass it within the time limit).
+/// An augmented vehicle stays this much slower than the ego, m/s.
 pub const MIN_OVERTAKE_SPEED_MPS: f64 = 2.0;
+/// Share of the scenario's time limit within which an augmented spawn must
+/// still let the ego reach the finish and pass every vehicle at its
+/// constant speed (the rest is left for lane changes and slack).
+pub const AUGMENT_TIME_SHARE: f64 = 0.75;
+/// Length the ego must gain on a vehicle to pass it, beyond the start
+/// distance of their centres: both bodies and a margin, m.
+const PASS_MARGIN_M: f64 = 12.0;
 
 impl SpawnAugment {
     /// Whether it changes anything.
@@ -235,12 +247,17 @@ impl SpawnAugment {
             || self.lane_flip > 0.0
     }
 
-    /// Applies the augmentation to the world of a freshly reset episode
-    /// (deterministic in `seed`).
-    pub fn apply(&self, w: &mut World, seed: u64) {
+    /// Applies the augmentation to the world of a freshly reset episode of
+    /// `scenario` (deterministic in `seed`). The draws keep the episode
+    /// passable: the ego stays fast enough to reach the finish, and each
+    /// vehicle slow enough to be passed, within [`AUGMENT_TIME_SHARE`] of
+    /// the time limit (an episode that cannot succeed teaches nothing about
+    /// succeeding, and a time limit is a truncation, not a failure).
+    pub fn apply(&self, w: &mut World, scenario: &Scenario, seed: u64) {
         if !self.is_active() {
             return;
         }
+        let t_s = AUGMENT_TIME_SHARE * scenario.episode.time_limit_s;
         let mut rng = Rng::substream(seed, 0x4452_4f50);
         let p = self.obstacle_dropout.clamp(0.0, 1.0);
         if p > 0.0 {
@@ -248,12 +265,18 @@ impl SpawnAugment {
         }
         if self.ego_speed_jitter_mps > 0.0 {
             let j = self.ego_speed_jitter_mps;
-            w.ego.speed_mps = (w.ego.speed_mps + rng.range(-j, j)).max(MIN_AUGMENTED_SPEED_MPS);
+            let to_finish_m = scenario.episode.finish_x_m - w.ego.x_m + PASS_MARGIN_M;
+            let slowest = (to_finish_m / t_s).max(MIN_AUGMENTED_SPEED_MPS);
+            w.ego.speed_mps = (w.ego.speed_mps + rng.range(-j, j)).max(slowest);
         }
         if self.traffic_speed_mps > 0.0 {
-            let cap = (w.ego.speed_mps - MIN_OVERTAKE_SPEED_MPS).max(0.0);
+            let v_ego = w.ego.speed_mps;
             for v in &mut w.vehicles {
-                v.speed_mps = (v.speed_mps + rng.range(0.0, self.traffic_speed_mps)).min(cap).max(0.0);
+                // Passing it must take at most t_s: v ≤ v_ego − gain / t_s.
+                let gain_m = (v.body.x_m - w.ego.x_m).max(0.0) + PASS_MARGIN_M;
+                let cap = (v_ego - MIN_OVERTAKE_SPEED_MPS).min(v_ego - gain_m / t_s).max(0.0);
+                let drawn = v.speed_mps + rng.range(0.0, self.traffic_speed_mps);
+                v.speed_mps = drawn.min(cap);
             }
         }
         if self.lane_flip > 0.0 {
@@ -347,7 +370,7 @@ impl RlEnv for DrivingEnv {
         self.guided.reset(episode, seed)?;
         if self.augment.is_active() {
             let mut w = self.guided.env().world().clone();
-            self.augment.apply(&mut w, seed);
+            self.augment.apply(&mut w, self.guided.env().scenario(), seed);
             self.guided.set_world(w);
         }
         Ok(())
@@ -525,25 +548,29 @@ mod tests {
     #[test]
     fn spawn_augment_draws_speeds_within_bounds_deterministically() {
         let sc = crate::sim::scenario::Scenario::built_in(0).unwrap();
-        let mut env = Env::new(sc, crate::sim::SimConfig::default()).unwrap();
+        let mut env = Env::new(sc.clone(), crate::sim::SimConfig::default()).unwrap();
         let aug = SpawnAugment { ego_speed_jitter_mps: 5.0, traffic_speed_mps: 8.0, ..SpawnAugment::default() };
         let mut speeds = Vec::new();
         for seed in 0..50 {
             env.reset(seed);
             let mut w = env.world().clone();
-            aug.apply(&mut w, seed);
-            assert!((MIN_AUGMENTED_SPEED_MPS..=10.0).contains(&w.ego.speed_mps), "{}", w.ego.speed_mps);
+            aug.apply(&mut w, &sc, seed);
+            // Fast enough to finish within 75 % of the 40 s limit:
+            // (130 m + 12 m) / 30 s = 4.73 m/s.
+            assert!((4.73..=10.0).contains(&w.ego.speed_mps), "{}", w.ego.speed_mps);
             for v in &w.vehicles {
                 assert!(v.speed_mps >= 0.0 && v.speed_mps <= w.ego.speed_mps - MIN_OVERTAKE_SPEED_MPS + 1e-12);
+                let pass_s = (v.body.x_m - w.ego.x_m + 12.0) / (w.ego.speed_mps - v.speed_mps);
+                assert!(pass_s <= 30.0 + 1e-9, "passing the vehicle at {} m takes {pass_s} s", v.body.x_m);
             }
             env.reset(seed);
             let mut again = env.world().clone();
-            aug.apply(&mut again, seed);
+            aug.apply(&mut again, &sc, seed);
             assert_eq!(again, w, "same seed, same spawn");
             speeds.push(w.ego.speed_mps);
         }
         let (lo, hi) = speeds.iter().fold((f64::MAX, f64::MIN), |(a, b), &s| (a.min(s), b.max(s)));
-        assert!(lo < 4.0 && hi > 9.0, "the draws cover the range: {lo}..{hi}");
+        assert!(lo < 5.5 && hi > 9.0, "the draws cover the range: {lo}..{hi}");
         // Lane flips move vehicles across the centre line, some and not all.
         let flip = SpawnAugment { lane_flip: 0.5, ..SpawnAugment::default() };
         let mut flipped = 0;
@@ -551,7 +578,7 @@ mod tests {
             env.reset(seed);
             let before = env.world().clone();
             let mut after = before.clone();
-            flip.apply(&mut after, seed);
+            flip.apply(&mut after, &sc, seed);
             for (a, b) in before.vehicles.iter().zip(&after.vehicles) {
                 assert!(b.body.y_m == a.body.y_m || b.body.y_m == -a.body.y_m);
                 flipped += usize::from(b.body.y_m != a.body.y_m);
@@ -562,7 +589,7 @@ mod tests {
         env.reset(7);
         let before = env.world().clone();
         let mut after = before.clone();
-        SpawnAugment::default().apply(&mut after, 7);
+        SpawnAugment::default().apply(&mut after, &sc, 7);
         assert_eq!(after, before);
     }
 

@@ -73,6 +73,35 @@ impl Default for ImitationConfig {
 /// (docs/training.md). `--n-step 1` restores the paper's targets.
 pub const DRIVING_N_STEP: usize = 20;
 
+/// Discount for the driving task. The paper's γ = 0.95 per 0.05 s step is a
+/// horizon of about 1 s, shorter than one lane change: a crash 2 s ahead
+/// weighs 13 %. With γ = 0.99 (5 s) the policy passed scenario 0 in 85–100 %
+/// of its spawns after 50 000–100 000 steps where γ = 0.95 passed 55 %
+/// (docs/training.md). `--gamma 0.95` restores the paper's.
+pub const DRIVING_GAMMA: f32 = 0.99;
+
+/// Environment steps of the driving task's default run: three times the
+/// paper's 50 000 (Supp. Table 1 "maximum steps"), because the default run
+/// trains on augmented spawns ([`DRIVING_EGO_SPEED_JITTER_MPS`] and the two
+/// after it), which take longer to
+/// learn than scenario 0 as written (docs/training.md). About 10 minutes on
+/// 2 cores.
+pub const DRIVING_MAX_STEPS: u64 = 150_000;
+
+/// Spawn augmentation of the default run: the ego's speed within ± 5 m/s of
+/// scenario 0's 5 m/s (kept fast enough to finish). Scenario 0 as written
+/// shows one ego speed and parked cars only, and every policy trained on it
+/// alone failed the faster scenarios with moving traffic (2, 4, 5):
+/// docs/training.md. `--ego-speed-jitter 0 --traffic-speed 0 --lane-flip 0`
+/// trains on scenario 0 as written (the paper's protocol).
+pub const DRIVING_EGO_SPEED_JITTER_MPS: f64 = 5.0;
+/// Spawn augmentation of the default run: each vehicle's speed plus up to
+/// 4 m/s (kept slow enough to pass).
+pub const DRIVING_TRAFFIC_SPEED_MPS: f64 = 4.0;
+/// Spawn augmentation of the default run: each vehicle moves to the other
+/// lane with this probability.
+pub const DRIVING_LANE_FLIP: f64 = 0.3;
+
 /// One training run's settings. Every `hugdrl train` flag maps to one field.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -137,16 +166,16 @@ impl Default for TrainConfig {
             guidance_mode: GuidanceMode::Intermittent,
             reward: training_reward(),
             obstacle_dropout: 0.0,
-            ego_speed_jitter_mps: 0.0,
-            traffic_speed_mps: 0.0,
-            lane_flip: 0.0,
-            episodes: 400,
-            max_steps: 50_000,
+            ego_speed_jitter_mps: DRIVING_EGO_SPEED_JITTER_MPS,
+            traffic_speed_mps: DRIVING_TRAFFIC_SPEED_MPS,
+            lane_flip: DRIVING_LANE_FLIP,
+            episodes: 2000,
+            max_steps: DRIVING_MAX_STEPS,
             seed: 1,
             pretrain: false,
             checkpoint_every: 10,
             // 20-step returns: see [`DRIVING_N_STEP`].
-            td3: Td3Config { n_step: DRIVING_N_STEP, ..Td3Config::default() },
+            td3: Td3Config { n_step: DRIVING_N_STEP, gamma: DRIVING_GAMMA, ..Td3Config::default() },
             guidance: GuidanceConfig::default(),
             imitation: ImitationConfig::default(),
         }
@@ -190,7 +219,10 @@ impl TrainConfig {
 /// The trainer's reward: Eq. 14 with a survival reward of 1.0 per step, the
 /// front-distance cost starting at 25 m (θ_front = 0.15 /m), τ4 = 50 and
 /// τ3 = 1 (docs/training.md explains why Eq. 14 with the authors' weights
-/// makes crashing the better return under γ = 0.95).
+/// makes crashing the better return under γ = 0.95), the road-side cost an
+/// edge cost only (θ_side = 6 /m: 0.03 per step in a lane centre, where the
+/// authors' θ = 2 costs 0.67 there and 0.02 astride the centre line) and a
+/// lane-centre cost τ_lane = 0.3 ([`crate::sim::reward`]).
 #[must_use]
 pub fn training_reward() -> RewardConfig {
     RewardConfig {
@@ -198,6 +230,8 @@ pub fn training_reward() -> RewardConfig {
         theta_front_per_m: 0.15,
         tau_fail: 50.0,
         tau_smooth: 1.0,
+        theta_side_per_m: 6.0,
+        tau_lane: 0.3,
         ..RewardConfig::default()
     }
 }
@@ -260,7 +294,7 @@ takeovers,intervention_rate,omega_mean,omega_max,critic_loss,actor_loss,explore_
 
 /// Checkpoint file magic: "HGDLCKP" and the format version digit. Bump the
 /// digit whenever `TrainState` changes (postcard is not self-describing).
-const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKP3";
+const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKP4";
 
 /// Everything a resumed run needs.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -545,7 +579,7 @@ impl Trainer {
             demo.reset(seed);
             if augment.is_active() {
                 let mut w = demo.world().clone();
-                augment.apply(&mut w, seed);
+                augment.apply(&mut w, demo.scenario(), seed);
                 demo.set_world(w);
             }
             crate::human::HumanInput::begin_episode(&mut person, k, seed);

@@ -74,6 +74,13 @@ impl Obb {
         true
     }
 
+    /// Smallest and largest x over the corners, m.
+    #[must_use]
+    pub fn x_extent(&self) -> (f64, f64) {
+        let c = self.corners();
+        c.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &(x, _)| (lo.min(x), hi.max(x)))
+    }
+
     /// Smallest and largest y over the corners, m.
     #[must_use]
     pub fn y_extent(&self) -> (f64, f64) {

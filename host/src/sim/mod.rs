@@ -465,7 +465,17 @@ impl Env {
         let rc = self.config.reward;
         let mut terms = reward::terms(
             &rc,
-            &RewardInputs { d_left_m, d_right_m, d_front_m, alpha, prev_alpha, dt_s: self.dt_s(), failed, succeeded },
+            &RewardInputs {
+                d_left_m,
+                d_right_m,
+                d_front_m,
+                lane_offset_m: self.world.ego.y_m - Lane::nearest(self.world.ego.y_m).centre_y_m(),
+                alpha,
+                prev_alpha,
+                dt_s: self.dt_s(),
+                failed,
+                succeeded,
+            },
         );
         terms.shaping = match rc.shaping {
             Shaping::None => 0.0,
@@ -518,16 +528,22 @@ impl Env {
         }
     }
 
-    /// Bumper-to-bumper distance to the nearest vehicle or walking/waiting
-    /// pedestrian ahead whose footprint overlaps the ego's lane, m.
+    /// Bumper-to-bumper distance to the nearest vehicle or walking
+    /// pedestrian ahead whose footprint overlaps the ego's lanes (the lane of
+    /// its centre and every lane its footprint overlaps), m.
     #[must_use]
     pub fn front_distance(&self) -> Option<f64> {
         let e = &self.world.ego;
-        let lane = Lane::nearest(e.y_m);
-        let (lane_lo, lane_hi) = match lane {
+        // The ego's lanes: every lane its footprint overlaps (both while it
+        // changes lanes, so that driving astride the centre line does not
+        // hide the car ahead in either).
+        let (ylo, yhi) = self.ego_body().y_extent();
+        let lane_of = |y: f64| match Lane::nearest(y) {
             Lane::Right => (-ROAD_HALF_WIDTH_M, -ROAD_HALF_WIDTH_M + LANE_WIDTH_M),
             Lane::Left => (ROAD_HALF_WIDTH_M - LANE_WIDTH_M, ROAD_HALF_WIDTH_M),
         };
+        let lane_lo = lane_of(ylo).0.min(lane_of(e.y_m).0);
+        let lane_hi = lane_of(yhi).1.max(lane_of(e.y_m).1);
         let front = e.x_m + self.config.vehicle.length_m / 2.0;
         let candidates = self
             .world

@@ -1,6 +1,6 @@
 //! Observations: the compact vector and the paper's 45×80 semantic image.
 //!
-//! ## Compact vector (layout id [`OBS_LAYOUT_ID`] = 2, [`OBS_DIM`] = 27)
+//! ## Compact vector (layout id [`OBS_LAYOUT_ID`] = 3, [`OBS_DIM`] = 27)
 //!
 //! | index | feature | unit |
 //! |---|---|---|
@@ -11,15 +11,38 @@
 //! | 4 | last applied α − 0.5 | 1 |
 //! | 5 | distance to the left road edge | m |
 //! | 6 | distance to the right road edge | m |
-//! | 7 + 5k … 11 + 5k | obstacle k = 0‥3, nearest first by x: present (0/1), Δx, Δy (centre to centre, m), Δvx, Δvy (m/s) | |
+//! | 7 + 6ℓ … 12 + 6ℓ | lane ℓ = 0 (right), 1 (left): gap ahead, closing speed ahead, inverse time to contact ahead, gap to the second obstacle ahead, gap behind, closing speed from behind | m, m/s, 1/s, m, m, m/s |
+//! | 19 + 4k … 22 + 4k | pedestrian k = 0, 1, nearest first by Δx: present (0/1), Δx, Δy, vy | m, m, m/s |
 //!
-//! Obstacles are vehicles and pedestrians that are walking or waiting at a
-//! kerb, within [`SENSOR_RANGE_M`] ahead and [`SENSOR_BEHIND_M`] behind.
-//! A slot without an obstacle reads [`ABSENT_SLOT`]: present 0 and Δx at the
-//! sensor range, i.e. "free as far as the sensor sees". (Layout 1 filled it
-//! with zeros, Δx = Δy = 0, which reads as an obstacle on top of the ego:
-//! policies trained on scenario 0, where some obstacle is almost always in
-//! view, drove off the empty road of scenario 1.)
+//! The lane features describe the road as lanes, not as a list of
+//! obstacles: a parked car 30 m ahead in the right lane reads the same in
+//! every scenario, whatever else is around, and a slot never changes
+//! meaning when an obstacle is passed. (Layout 2 listed the four nearest
+//! obstacles by Δx in slots; which slot a car landed in depended on the
+//! others, and a policy trained on scenario 0 did not carry over to
+//! scenarios 1–5: [docs/training.md](../../../docs/training.md).)
+//!
+//! - An obstacle is *in* a lane when its footprint's y-extent overlaps the
+//!   lane's corridor: the band the ego's body would sweep driving in the
+//!   lane's centre, widened by [`CORRIDOR_MARGIN_M`] on each side (right
+//!   lane y ∈ [−3.0, −0.5] m, left lane [0.5, 3.0] m for the 1.9 m wide
+//!   ego). A walking pedestrian is in every lane whose corridor the band it
+//!   sweeps while the ego passes it (from the ego's front reaching it until
+//!   the ego's rear has passed, at the current speeds, widened by
+//!   [`PED_MARGIN_M`]) overlaps.
+//! - *Ahead*: obstacles the ego has not yet passed (their front ahead of the
+//!   ego's rear); the gap is from the ego's front to the obstacle's rear
+//!   (negative while alongside: the lane is blocked until it is passed), at most
+//!   [`SENSOR_RANGE_M`], which is also what an empty lane reads. Closing
+//!   speed = the ego's speed along the road − the obstacle's (positive:
+//!   closing), 0 when there is none. Inverse time to contact = closing speed
+//!   / max(gap, [`TTC_MIN_GAP_M`]), clamped to [0, [`INV_TTC_MAX_PER_S`]].
+//! - *Behind*: obstacles the ego has passed, up to [`SENSOR_BEHIND_M`]; the
+//!   gap is from the obstacle's front to the ego's rear, closing speed = the
+//!   obstacle's speed − the ego's.
+//! - Pedestrian slots list walking and waiting pedestrians within the sensor
+//!   range; an empty slot reads [`ABSENT_PED`] (present 0, Δx at the range).
+//!
 //! Every feature stays inside ±128, so the vector fits one OBSERVATION frame
 //! (Q7.8) unchanged.
 //!
@@ -39,20 +62,39 @@ use crate::sim::geometry::Obb;
 /// Compact vector length.
 pub const OBS_DIM: usize = 27;
 /// Feature-layout id carried in OBSERVATION frames.
-pub const OBS_LAYOUT_ID: u8 = 2;
-/// Obstacles in the vector.
-pub const OBS_OBSTACLES: usize = 4;
-/// Index of the first obstacle slot's first feature.
-pub const OBS_SLOT_START: usize = 7;
-/// Features per obstacle slot.
-pub const OBS_SLOT_WIDTH: usize = 5;
+pub const OBS_LAYOUT_ID: u8 = 3;
+/// Lanes described in the vector (right, left).
+pub const OBS_LANES: usize = 2;
+/// Index of the first lane's first feature.
+pub const OBS_LANE_START: usize = 7;
+/// Features per lane.
+pub const OBS_LANE_WIDTH: usize = 6;
+/// Pedestrian slots in the vector.
+pub const OBS_PEDS: usize = 2;
+/// Index of the first pedestrian slot's first feature.
+pub const OBS_PED_START: usize = OBS_LANE_START + OBS_LANES * OBS_LANE_WIDTH;
+/// Features per pedestrian slot.
+pub const OBS_PED_WIDTH: usize = 4;
 /// Obstacles further ahead than this are not seen, m.
 pub const SENSOR_RANGE_M: f64 = 60.0;
 /// Obstacles further behind than this are not seen, m.
 pub const SENSOR_BEHIND_M: f64 = 8.0;
-/// The features of an empty obstacle slot: present 0, Δx = the sensor
-/// range, Δy = Δvx = Δvy = 0.
-pub const ABSENT_SLOT: [f32; 5] = [0.0, SENSOR_RANGE_M as f32, 0.0, 0.0, 0.0];
+/// The smallest gap the inverse time to contact divides by, m (keeps it
+/// finite when a gap closes).
+pub const TTC_MIN_GAP_M: f64 = 0.5;
+/// The largest inverse time to contact reported, 1/s.
+pub const INV_TTC_MAX_PER_S: f64 = 10.0;
+/// Lateral safety margin added on each side of the band a walking
+/// pedestrian sweeps while the ego passes, beyond its own 0.25 m half size, m.
+pub const PED_MARGIN_M: f64 = 0.25;
+/// Lateral margin on each side of the ego's body in a lane's corridor, m
+/// (a car in the other lane's centre leaves 1.5 m; this is a fifth of it).
+pub const CORRIDOR_MARGIN_M: f64 = 0.3;
+/// Distance of either lane centre from the road centre, m.
+pub const LANE_CENTRE_M: f64 = ROAD_HALF_WIDTH_M / 2.0;
+/// The features of an empty pedestrian slot: present 0, Δx = the sensor
+/// range, Δy = vy = 0.
+pub const ABSENT_PED: [f32; OBS_PED_WIDTH] = [0.0, SENSOR_RANGE_M as f32, 0.0, 0.0];
 
 /// Image rows.
 pub const IMAGE_ROWS: usize = 45;
@@ -93,6 +135,8 @@ impl Env {
         let e = &w.ego;
         let body = self.ego_body();
         let (ylo, yhi) = body.y_extent();
+        let (xr, xf) = body.x_extent();
+        let v_ego = e.speed_mps * e.heading_rad.cos();
         out[0] = e.y_m as f32;
         out[1] = e.heading_rad as f32;
         out[2] = e.speed_mps as f32;
@@ -100,41 +144,67 @@ impl Env {
         out[4] = (w.alpha - 0.5) as f32;
         out[5] = (ROAD_HALF_WIDTH_M - yhi) as f32;
         out[6] = (ylo + ROAD_HALF_WIDTH_M) as f32;
-        // Nearest obstacles by Δx, insertion into a fixed array.
-        let mut near: [(f64, [f32; 5]); OBS_OBSTACLES] = [(f64::INFINITY, ABSENT_SLOT); OBS_OBSTACLES];
-        let mut consider = |b: &Obb, vx: f64, vy: f64| {
-            let dx = b.x_m - e.x_m;
-            if !(-SENSOR_BEHIND_M..=SENSOR_RANGE_M).contains(&dx) {
-                return;
-            }
-            let f = [
-                1.0,
-                dx as f32,
-                (b.y_m - e.y_m) as f32,
-                (vx - e.speed_mps * e.heading_rad.cos()) as f32,
-                (vy - e.speed_mps * e.heading_rad.sin()) as f32,
-            ];
-            let key = dx.abs();
-            let mut item = (key, f);
-            for slot in &mut near {
-                if item.0 < slot.0 {
-                    std::mem::swap(slot, &mut item);
+        let mut lanes = [LaneView::EMPTY; OBS_LANES];
+        // The corridor the ego's body sweeps when it drives in lane l's centre.
+        let corridor_half = body.half_width_m + CORRIDOR_MARGIN_M;
+        let lane_extent = |l: usize| {
+            let c = if l == 0 { -LANE_CENTRE_M } else { LANE_CENTRE_M };
+            (c - corridor_half, c + corridor_half)
+        };
+        let mut add = |(olo, ohi): (f64, f64), b: &Obb, vx: f64| {
+            let (or, of) = b.x_extent();
+            for (l, lane) in lanes.iter_mut().enumerate() {
+                let (llo, lhi) = lane_extent(l);
+                if ohi <= llo || olo >= lhi {
+                    continue;
+                }
+                // Not yet passed (its front ahead of the ego's rear): ahead,
+                // with a negative gap while alongside.
+                if of > xr {
+                    lane.ahead(or - xf, v_ego - vx);
+                } else {
+                    lane.behind(xr - of, vx - v_ego);
                 }
             }
         };
         for v in &w.vehicles {
-            consider(&v.body, v.speed_mps, 0.0);
+            add(v.body.y_extent(), &v.body, v.speed_mps);
         }
+        let mut peds = [(f64::INFINITY, ABSENT_PED); OBS_PEDS];
         for p in &w.pedestrians {
-            match p.phase {
-                PedPhase::Walking => consider(&p.body, 0.0, p.vy_mps),
-                PedPhase::Waiting => consider(&p.body, 0.0, 0.0),
-                PedPhase::Gone => {}
+            let b = &p.body;
+            let dx = b.x_m - e.x_m;
+            if p.phase == PedPhase::Gone || !(-SENSOR_BEHIND_M..=SENSOR_RANGE_M).contains(&dx) {
+                continue;
+            }
+            if p.phase == PedPhase::Walking {
+                // The band it sweeps from the ego's front reaching it to the
+                // ego's rear passing it.
+                let (pr, pf) = b.x_extent();
+                let v = v_ego.max(0.1);
+                let t0 = ((pr - xf) / v).max(0.0);
+                let t1 = ((pf - xr) / v).max(0.0);
+                let (y0, y1) = (b.y_m + p.vy_mps * t0, b.y_m + p.vy_mps * t1);
+                let half = b.half_width_m + PED_MARGIN_M;
+                if t1 > 0.0 {
+                    add((y0.min(y1) - half, y0.max(y1) + half), b, 0.0);
+                }
+            }
+            let vy = if p.phase == PedPhase::Walking { p.vy_mps } else { 0.0 };
+            let mut item = (dx.abs(), [1.0, dx as f32, (b.y_m - e.y_m) as f32, vy as f32]);
+            for slot in &mut peds {
+                if item.0 < slot.0 {
+                    std::mem::swap(slot, &mut item);
+                }
             }
         }
-        for (k, (_, f)) in near.iter().enumerate() {
-            let at = OBS_SLOT_START + OBS_SLOT_WIDTH * k;
-            out[at..at + OBS_SLOT_WIDTH].copy_from_slice(f);
+        for (l, lane) in lanes.iter().enumerate() {
+            let at = OBS_LANE_START + OBS_LANE_WIDTH * l;
+            out[at..at + OBS_LANE_WIDTH].copy_from_slice(&lane.features());
+        }
+        for (k, (_, f)) in peds.iter().enumerate() {
+            let at = OBS_PED_START + OBS_PED_WIDTH * k;
+            out[at..at + OBS_PED_WIDTH].copy_from_slice(f);
         }
     }
 
@@ -220,5 +290,44 @@ impl Env {
                 }
             }
         }
+    }
+}
+
+/// What the vector says about one lane (see the module docs).
+#[derive(Clone, Copy, Debug)]
+struct LaneView {
+    /// Gap to the nearest obstacle ahead and its closing speed, m, m/s.
+    ahead: (f64, f64),
+    /// Gap to the second obstacle ahead, m.
+    ahead2_m: f64,
+    /// Gap to the nearest obstacle behind and its closing speed, m, m/s.
+    behind: (f64, f64),
+}
+
+impl LaneView {
+    const EMPTY: Self = Self { ahead: (SENSOR_RANGE_M, 0.0), ahead2_m: SENSOR_RANGE_M, behind: (SENSOR_BEHIND_M, 0.0) };
+
+    fn ahead(&mut self, gap_m: f64, closing_mps: f64) {
+        if gap_m >= SENSOR_RANGE_M {
+            return;
+        }
+        if gap_m < self.ahead.0 {
+            self.ahead2_m = self.ahead.0;
+            self.ahead = (gap_m, closing_mps);
+        } else if gap_m < self.ahead2_m {
+            self.ahead2_m = gap_m;
+        }
+    }
+
+    fn behind(&mut self, gap_m: f64, closing_mps: f64) {
+        if gap_m <= SENSOR_BEHIND_M && gap_m < self.behind.0 {
+            self.behind = (gap_m, closing_mps);
+        }
+    }
+
+    fn features(&self) -> [f32; OBS_LANE_WIDTH] {
+        let (gap, closing) = self.ahead;
+        let inv_ttc = (closing.max(0.0) / gap.max(TTC_MIN_GAP_M)).min(INV_TTC_MAX_PER_S);
+        [gap as f32, closing as f32, inv_ttc as f32, self.ahead2_m as f32, self.behind.0 as f32, self.behind.1 as f32]
     }
 }

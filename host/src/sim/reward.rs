@@ -5,12 +5,23 @@
 //! * c_side = −|1 − f_sig(min(d_left, d_right); θ_side)| (Eq. 15), d the
 //!   distance from the ego's outermost point to each road edge, m;
 //! * c_front = −|1 − f_sig(d_front; θ_front)| if a vehicle or a pedestrian is
-//!   ahead in the ego's lane, else 0 (Eq. 16), d_front bumper to bumper, m;
+//!   ahead in the ego's lane, else 0 (Eq. 16), d_front bumper to bumper, m.
+//!   While the ego's footprint overlaps both lanes, both are its lanes
+//!   ([`super::Env::front_distance`]): otherwise driving astride the centre
+//!   line would hide the car ahead in the lane it is leaving;
 //! * c_smo = −(|dα/dt| + |α − 0.5|) (Eq. 17). The paper's signed sum would
 //!   reward steering one way; the magnitudes are what "smoothness" means.
 //!   dα/dt is the change of α per paper step (0.05 s), so its size does not
 //!   depend on the control rate;
-//! * c_fail = −1 on a collision or leaving the road (Eq. 18).
+//! * c_fail = −1 on a collision or leaving the road (Eq. 18);
+//! * c_lane = −|y − y_lane| / (W/2), the distance of the ego's centre from
+//!   the nearest lane centre as a share of half a lane width W, weighted by
+//!   [`RewardConfig::tau_lane`] (not in Eq. 14; 0 = the paper). With the
+//!   authors' θ_side = 2, Eq. 15 costs 0.67 per step in a lane centre
+//!   (0.8 m from the edge) and 0.02 on the centre line (2.55 m): it pays
+//!   the agent to drive astride the lanes. The trainer's defaults
+//!   ([`crate::rl::train::training_reward`]) make c_side an edge cost only
+//!   (θ_side = 6 /m) and pay for keeping to a lane with c_lane.
 //!
 //! f_sig(x; θ) = 2/(1 + e^(−θx)) − 1 maps a distance ≥ 0 into [0, 1), the
 //! "sigmoid-like normalisation" of the paper, with the authors' θ (2 for the
@@ -24,6 +35,7 @@
 //! from the spawn point. Scheme 2 (Eq. 21): NGU-style novelty, see
 //! [`super::ngu`].
 
+use super::scenario::LANE_WIDTH_M;
 use serde::{Deserialize, Serialize};
 
 /// Which shaping term is added to Eq. 14.
@@ -51,6 +63,8 @@ pub struct RewardConfig {
     pub tau_smooth: f64,
     /// τ4, failure cost weight.
     pub tau_fail: f64,
+    /// τ_lane, lane-centre cost weight (not in Eq. 14; 0 = the paper).
+    pub tau_lane: f64,
     /// Reward on success (not in Eq. 14; 0 = the paper).
     pub tau_success: f64,
     /// Reward for every step that does not fail (not in Eq. 14; 0 = the
@@ -85,6 +99,7 @@ impl Default for RewardConfig {
             tau_front: 1.0,
             tau_smooth: 3.0,
             tau_fail: 10.0,
+            tau_lane: 0.0,
             tau_success: 0.0,
             alive_per_step: 0.0,
             theta_side_per_m: 2.0,
@@ -110,6 +125,8 @@ pub struct RewardTerms {
     pub smooth: f64,
     /// c_fail (Eq. 18).
     pub fail: f64,
+    /// c_lane (not in Eq. 14).
+    pub lane: f64,
     /// Success bonus (if configured).
     pub success: f64,
     /// Survival bonus (if configured).
@@ -126,6 +143,7 @@ impl RewardTerms {
             + c.tau_front * self.front
             + c.tau_smooth * self.smooth
             + c.tau_fail * self.fail
+            + c.tau_lane * self.lane
             + self.success
             + self.alive
             + self.shaping
@@ -147,6 +165,8 @@ pub struct RewardInputs {
     pub d_right_m: f64,
     /// Bumper-to-bumper distance to the obstacle ahead in the ego's lane.
     pub d_front_m: Option<f64>,
+    /// Distance of the ego's centre from the nearest lane centre, m.
+    pub lane_offset_m: f64,
     /// α applied this step.
     pub alpha: f64,
     /// α applied the step before.
@@ -178,6 +198,7 @@ pub fn terms(c: &RewardConfig, i: &RewardInputs) -> RewardTerms {
         front,
         smooth,
         fail: if i.failed { -1.0 } else { 0.0 },
+        lane: -(i.lane_offset_m.abs() / (0.5 * LANE_WIDTH_M)).min(1.0),
         success: if i.succeeded { c.tau_success } else { 0.0 },
         alive: if i.failed { 0.0 } else { c.alive_per_step },
         shaping: 0.0,
@@ -195,6 +216,7 @@ mod tests {
             d_left_m: 4.3,
             d_right_m: 0.8,
             d_front_m: Some(3.0),
+            lane_offset_m: 0.7,
             alpha: 0.55,
             prev_alpha: 0.5,
             dt_s: 0.05,
@@ -207,6 +229,10 @@ mod tests {
         // f_sig(3; 1) = 0.905148
         assert!((t.front + (1.0 - 0.905_148_254)).abs() < 1e-6, "{}", t.front);
         assert!((t.smooth + 0.1).abs() < 1e-12);
+        assert!((t.lane + 0.4).abs() < 1e-12, "0.7 m of a 1.75 m half lane");
+        assert_eq!(terms(&c, &RewardInputs { lane_offset_m: -2.0, ..i }).lane, -1.0);
+        let with_lane = RewardConfig { tau_lane: 0.5, ..c };
+        assert!((t.total(&with_lane) - t.total(&c) + 0.2).abs() < 1e-12);
         // At 50 Hz the same change per 20 ms is a 2.5× faster rate.
         let t50 = terms(&c, &RewardInputs { dt_s: 0.02, ..i });
         assert!((t50.smooth + (0.05 * 2.5 + 0.05)).abs() < 1e-12);

@@ -133,35 +133,62 @@ fn pedestrians_cross_when_the_ego_approaches() {
 }
 
 #[test]
-fn vector_observation_sees_the_obstacles() {
+fn vector_observation_describes_the_lanes() {
+    use super::observe::{ABSENT_PED, OBS_PED_START};
     let mut e = env(0, SimConfig { randomise_spawn: false, ..SimConfig::default() });
     e.reset(0);
     let mut v = [0.0_f32; OBS_DIM];
     e.observe_vector(&mut v);
     assert!((v[0] + 1.75).abs() < 1e-6 && v[2] == 5.0);
     assert!((v[6] - 0.8).abs() < 1e-5, "right edge distance");
-    assert_eq!(v[7], 1.0);
-    assert!((v[8] - 30.0).abs() < 1e-5 && v[9].abs() < 1e-5, "car 0 straight ahead at 30 m");
-    assert!((v[10] + 5.0).abs() < 1e-5, "closing at 5 m/s");
-    // Car 1 (70 m, left lane) is beyond the 60 m sensor range at the start.
-    for slot in v[12..].chunks(5) {
-        let absent = slot == crate::sim::observe::ABSENT_SLOT;
-        assert!(absent || (slot[0] == 1.0 && slot[1] < 60.0), "{slot:?}");
-    }
+    // Right lane: car 0 at 30 m (front of the ego at 2.35 m, its rear at
+    // 27.6 m), closing at 5 m/s; car 2 at 110 m is out of range.
+    let near = |a: f32, b: f64| (f64::from(a) - b).abs() < 1e-4;
+    assert!(near(v[7], 25.25) && near(v[8], 5.0) && near(v[9], 5.0 / 25.25), "{:?}", &v[7..13]);
+    assert!(near(v[10], 60.0) && near(v[11], 8.0) && near(v[12], 0.0), "{:?}", &v[7..13]);
+    // Left lane: car 1 at 70 m is beyond the 60 m range at the start.
+    assert!(near(v[13], 60.0) && near(v[14], 0.0) && near(v[15], 0.0), "{:?}", &v[13..19]);
     for _ in 0..60 {
         e.step(0.5).unwrap();
     } // x = 15 m
     e.observe_vector(&mut v);
-    let slots: Vec<&[f32]> = (0..4).map(|k| &v[7 + 5 * k..12 + 5 * k]).collect();
-    assert!(
-        slots.iter().any(|s| s[0] == 1.0 && (s[1] - 55.0).abs() < 1e-4 && (s[2] - 3.5).abs() < 1e-5),
-        "car 1 in the left lane: {slots:?}"
-    );
-    assert!(
-        slots.windows(2).all(|w| w[0][0] == 0.0 || w[1][0] == 0.0 || w[0][1].abs() <= w[1][1].abs()),
-        "nearest first"
-    );
+    assert!(near(v[7], 10.25) && near(v[13], 50.25) && near(v[14], 5.0), "{v:?}");
+    for slot in v[OBS_PED_START..].chunks(4) {
+        assert!(slot == ABSENT_PED || (slot[0] == 1.0 && slot[1] <= 60.0), "{slot:?}");
+    }
     assert!(v.iter().all(|x| x.abs() < 128.0), "fits Q7.8");
+}
+
+#[test]
+fn a_walking_pedestrian_blocks_the_lanes_it_will_cross() {
+    use super::observe::OBS_PED_START;
+    let mut e = env(5, SimConfig { randomise_spawn: false, ..SimConfig::default() });
+    e.reset(3);
+    let mut v = [0.0_f32; OBS_DIM];
+    let mut seen = false;
+    for _ in 0..400 {
+        if e.step(keep_lane(e.world(), -1.75)).unwrap().terminated {
+            break;
+        }
+        let w = e.world();
+        let Some(p) = w.pedestrians.iter().find(|p| p.phase == PedPhase::Walking && p.body.x_m > w.ego.x_m + 3.0)
+        else {
+            continue;
+        };
+        e.observe_vector(&mut v);
+        // Where it will be while the ego passes it, at the current speeds.
+        let t = (p.body.x_m - w.ego.x_m) / w.ego.speed_mps;
+        let y = p.body.y_m + p.vy_mps * t;
+        let lane = usize::from(y > 0.0);
+        let gap = f64::from(v[7 + 6 * lane]);
+        let expect = p.body.x_m - PED_HALF_M - w.ego.x_m - 2.35;
+        if (y.abs() - 1.75).abs() < 1.0 && gap < 59.0 {
+            assert!(gap <= expect + 0.2, "lane {lane} gap {gap} for a pedestrian {expect} m ahead: {v:?}");
+            seen = true;
+        }
+        assert_eq!(v[OBS_PED_START], 1.0, "listed in a pedestrian slot");
+    }
+    assert!(seen, "no walking pedestrian ahead seen");
 }
 
 #[test]
@@ -260,4 +287,25 @@ fn vector_observation_fits_one_observation_frame() {
         }
     }
     assert!(rx.stats().ok > 100);
+}
+
+#[test]
+fn astride_the_centre_line_the_car_ahead_in_either_lane_counts() {
+    let mut e = env(0, SimConfig { randomise_spawn: false, ..SimConfig::default() });
+    e.reset(0);
+    // In the right lane only car 0 (30 m, right lane) is ahead in the lane.
+    let d0 = e.front_distance().unwrap();
+    assert!((d0 - (30.0 - 2.4 - 2.35)).abs() < 1e-6, "{d0}");
+    for _ in 0..100 {
+        if e.world().ego.y_m > 0.05 {
+            break;
+        }
+        e.step(keep_lane(e.world(), 1.75)).unwrap();
+    }
+    let w = e.world();
+    assert!(w.ego.y_m > 0.0 && w.ego.y_m < 0.5, "astride: y = {}", w.ego.y_m);
+    // The nearest lane is now the left one, but the ego's body still
+    // overlaps the right lane and car 0 in it.
+    let d = e.front_distance().unwrap();
+    assert!((d - (30.0 - 2.4 - w.ego.x_m - 2.35)).abs() < 1e-6, "{d} at x {}", w.ego.x_m);
 }

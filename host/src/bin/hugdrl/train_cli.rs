@@ -99,6 +99,13 @@ pub struct TrainArgs {
     /// θ of the front-distance normalisation, 1/m.
     #[arg(long)]
     pub theta_front: Option<f64>,
+    /// θ of the road-side distance normalisation, 1/m (Eq. 15; the
+    /// authors': 2).
+    #[arg(long)]
+    pub theta_side: Option<f64>,
+    /// τ_lane, weight of the lane-centre cost (not in Eq. 14; 0 = the paper).
+    #[arg(long)]
+    pub tau_lane: Option<f64>,
     /// Probability of removing each obstacle vehicle per training episode.
     #[arg(long)]
     pub obstacle_dropout: Option<f64>,
@@ -269,6 +276,8 @@ impl TrainArgs {
         set!(c.reward.tau_smooth, self.tau_smooth);
         set!(c.reward.tau_fail, self.tau_fail);
         set!(c.reward.theta_front_per_m, self.theta_front);
+        set!(c.reward.theta_side_per_m, self.theta_side);
+        set!(c.reward.tau_lane, self.tau_lane);
         set!(c.obstacle_dropout, self.obstacle_dropout);
         set!(c.ego_speed_jitter_mps, self.ego_speed_jitter);
         set!(c.traffic_speed_mps, self.traffic_speed);
