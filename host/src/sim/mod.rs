@@ -537,13 +537,11 @@ impl Env {
         // The ego's lanes: every lane its footprint overlaps (both while it
         // changes lanes, so that driving astride the centre line does not
         // hide the car ahead in either).
+        // The lanes of the footprint's two sides span them (the centre's lane
+        // lies between).
         let (ylo, yhi) = self.ego_body().y_extent();
-        let lane_of = |y: f64| match Lane::nearest(y) {
-            Lane::Right => (-ROAD_HALF_WIDTH_M, -ROAD_HALF_WIDTH_M + LANE_WIDTH_M),
-            Lane::Left => (ROAD_HALF_WIDTH_M - LANE_WIDTH_M, ROAD_HALF_WIDTH_M),
-        };
-        let lane_lo = lane_of(ylo).0.min(lane_of(e.y_m).0);
-        let lane_hi = lane_of(yhi).1.max(lane_of(e.y_m).1);
+        let lane_lo = Lane::nearest(ylo).centre_y_m() - LANE_WIDTH_M / 2.0;
+        let lane_hi = Lane::nearest(yhi).centre_y_m() + LANE_WIDTH_M / 2.0;
         let front = e.x_m + self.config.vehicle.length_m / 2.0;
         let candidates = self
             .world

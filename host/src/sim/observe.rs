@@ -56,6 +56,7 @@
 //! 3 m gap, 0.15 m wide; solid edge lines), ego 0.6, vehicle 0.8,
 //! pedestrian 1.0.
 
+use super::scenario::Lane;
 use super::{Env, PedPhase, ROAD_HALF_WIDTH_M};
 use crate::sim::geometry::Obb;
 
@@ -90,8 +91,6 @@ pub const PED_MARGIN_M: f64 = 0.25;
 /// Lateral margin on each side of the ego's body in a lane's corridor, m
 /// (a car in the other lane's centre leaves 1.5 m; this is a fifth of it).
 pub const CORRIDOR_MARGIN_M: f64 = 0.3;
-/// Distance of either lane centre from the road centre, m.
-pub const LANE_CENTRE_M: f64 = ROAD_HALF_WIDTH_M / 2.0;
 /// The features of an empty pedestrian slot: present 0, Δx = the sensor
 /// range, Δy = vy = 0.
 pub const ABSENT_PED: [f32; OBS_PED_WIDTH] = [0.0, SENSOR_RANGE_M as f32, 0.0, 0.0];
@@ -148,7 +147,7 @@ impl Env {
         // The corridor the ego's body sweeps when it drives in lane l's centre.
         let corridor_half = body.half_width_m + CORRIDOR_MARGIN_M;
         let lane_extent = |l: usize| {
-            let c = if l == 0 { -LANE_CENTRE_M } else { LANE_CENTRE_M };
+            let c = if l == 0 { Lane::Right } else { Lane::Left }.centre_y_m();
             (c - corridor_half, c + corridor_half)
         };
         let mut add = |(olo, ohi): (f64, f64), b: &Obb, vx: f64| {
