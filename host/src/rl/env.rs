@@ -5,8 +5,8 @@
 use crate::guided::GuidedEnv;
 use crate::human::{HumanInput, HumanView, NoHuman, SimulatedParticipant};
 use crate::rng::Rng;
-use crate::sim::scenario::Scenario;
-use crate::sim::{Env, Outcome, World, IMAGE_COLS, IMAGE_LEN, IMAGE_ROWS, OBS_DIM};
+use crate::sim::scenario::{Scenario, VehicleKind};
+use crate::sim::{oracle, Env, Outcome, SimError, World, IMAGE_COLS, IMAGE_LEN, IMAGE_ROWS, OBS_DIM};
 use firmware_core::{DetectorConfig, SwitchConfig};
 use serde::{Deserialize, Serialize};
 
@@ -223,6 +223,18 @@ pub struct SpawnAugment {
     pub traffic_speed_mps: f64,
     /// Probability of moving each vehicle to the other lane.
     pub lane_flip: f64,
+    /// Probability of turning each vehicle into a motorcycle or a bus (one
+    /// of the two, evenly), keeping its centre.
+    pub kind_swap: f64,
+    /// Each pedestrian's walking speed uniform within ± this of the
+    /// scenario's (at least [`MIN_PED_SPEED_MPS`]), m/s.
+    pub ped_speed_jitter_mps: f64,
+    /// Each pedestrian's trigger distance uniform within ± this of the
+    /// scenario's (at least [`MIN_PED_TRIGGER_M`]), m.
+    pub ped_trigger_jitter_m: f64,
+    /// Keep only spawns the lane-choice oracle ([`crate::sim::oracle`])
+    /// solves: up to [`AUGMENT_DRAWS`] draws, then the scenario as written.
+    pub solvable_only: bool,
 }
 
 /// Lowest ego speed an augmented spawn draws, m/s.
@@ -233,6 +245,19 @@ pub const MIN_OVERTAKE_SPEED_MPS: f64 = 2.0;
 /// still let the ego reach the finish and pass every vehicle at its
 /// constant speed (the rest is left for lane changes and slack).
 pub const AUGMENT_TIME_SHARE: f64 = 0.75;
+/// Slowest pedestrian an augmented spawn draws, m/s.
+pub const MIN_PED_SPEED_MPS: f64 = 0.5;
+/// Shortest pedestrian trigger distance an augmented spawn draws, m.
+pub const MIN_PED_TRIGGER_M: f64 = 10.0;
+/// Draws of an augmented spawn [`SpawnAugment::apply_env`] tries before it
+/// falls back to the scenario as written (which the oracle test proves
+/// solvable for every spawn). Measured on scenario 0 with the default
+/// augmentation (seed 1, 300 spawns): the oracle solved 71 % of single
+/// draws, so 8 draws leave the fallback about 10⁻⁴ of the episodes.
+pub const AUGMENT_DRAWS: u32 = 8;
+/// Oracle node budget per draw ([`crate::sim::oracle::solve`]); a draw whose
+/// search runs out of budget counts as unsolvable.
+pub const AUGMENT_ORACLE_BUDGET: u32 = 5_000;
 /// Length the ego must gain on a vehicle to pass it, beyond the start
 /// distance of their centres: both bodies and a margin, m.
 const PASS_MARGIN_M: f64 = 12.0;
@@ -241,10 +266,40 @@ impl SpawnAugment {
     /// Whether it changes anything.
     #[must_use]
     pub fn is_active(&self) -> bool {
-        self.obstacle_dropout > 0.0
+        self.kind_swap > 0.0
+            || self.ped_speed_jitter_mps > 0.0
+            || self.ped_trigger_jitter_m > 0.0
+            || self.obstacle_dropout > 0.0
             || self.ego_speed_jitter_mps > 0.0
             || self.traffic_speed_mps > 0.0
             || self.lane_flip > 0.0
+    }
+
+    /// Augments the episode `env` was just reset to (seed `seed`): draws
+    /// [`Self::apply`] until the oracle solves the spawn if
+    /// [`Self::solvable_only`] (an episode no steering can pass teaches the
+    /// critic that crashing is unavoidable; before this filter 29 % of the
+    /// default run's training spawns had no plan). Returns the draws used
+    /// (0: the scenario as written was kept).
+    ///
+    /// # Errors
+    /// A simulator error while the oracle steps its clones.
+    pub fn apply_env(&self, env: &mut Env, seed: u64) -> Result<u32, SimError> {
+        if !self.is_active() {
+            return Ok(0);
+        }
+        let written = env.world().clone();
+        let draws = if self.solvable_only { AUGMENT_DRAWS } else { 1 };
+        for d in 0..draws {
+            let mut w = written.clone();
+            self.apply(&mut w, env.scenario(), seed ^ u64::from(d).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            env.set_world(w);
+            if !self.solvable_only || matches!(oracle::solve(env, AUGMENT_ORACLE_BUDGET)?, oracle::Verdict::Solved(_)) {
+                return Ok(d + 1);
+            }
+        }
+        env.set_world(written);
+        Ok(0)
     }
 
     /// Applies the augmentation to the world of a freshly reset episode of
@@ -269,14 +324,40 @@ impl SpawnAugment {
             let slowest = (to_finish_m / t_s).max(MIN_AUGMENTED_SPEED_MPS);
             w.ego.speed_mps = (w.ego.speed_mps + rng.range(-j, j)).max(slowest);
         }
+        if self.kind_swap > 0.0 {
+            // A substream of its own (the draws above and below unchanged).
+            let mut krng = Rng::substream(seed, 0x4b49_4e44);
+            for v in &mut w.vehicles {
+                if krng.chance(self.kind_swap.clamp(0.0, 1.0)) {
+                    v.kind = if krng.chance(0.5) { VehicleKind::Motorcycle } else { VehicleKind::Bus };
+                    let (length_m, width_m) = v.kind.size_m();
+                    v.body.half_length_m = length_m / 2.0;
+                    v.body.half_width_m = width_m / 2.0;
+                }
+            }
+        }
         if self.traffic_speed_mps > 0.0 {
             let v_ego = w.ego.speed_mps;
+            let car_m = VehicleKind::Car.size_m().0;
             for v in &mut w.vehicles {
-                // Passing it must take at most t_s: v ≤ v_ego − gain / t_s.
-                let gain_m = (v.body.x_m - w.ego.x_m).max(0.0) + PASS_MARGIN_M;
+                // Passing it must take at most t_s: v ≤ v_ego − gain / t_s
+                // (a bus is longer to pass than the car the margin assumes).
+                let longer_m = (2.0 * v.body.half_length_m - car_m).max(0.0);
+                let gain_m = (v.body.x_m - w.ego.x_m).max(0.0) + PASS_MARGIN_M + longer_m;
                 let cap = (v_ego - MIN_OVERTAKE_SPEED_MPS).min(v_ego - gain_m / t_s).max(0.0);
                 let drawn = v.speed_mps + rng.range(0.0, self.traffic_speed_mps);
                 v.speed_mps = drawn.min(cap);
+            }
+        }
+        if self.ped_speed_jitter_mps > 0.0 || self.ped_trigger_jitter_m > 0.0 {
+            // A substream of its own: runs without pedestrian jitter draw the
+            // same vehicles as before it existed.
+            let mut prng = Rng::substream(seed, 0x5045_4453);
+            for p in &mut w.pedestrians {
+                let (j, t) = (self.ped_speed_jitter_mps, self.ped_trigger_jitter_m);
+                let speed = (p.vy_mps.abs() + prng.range(-j, j)).max(MIN_PED_SPEED_MPS);
+                p.vy_mps = speed.copysign(p.vy_mps);
+                p.trigger_distance_m = (p.trigger_distance_m + prng.range(-t, t)).max(MIN_PED_TRIGGER_M);
             }
         }
         if self.lane_flip > 0.0 {
@@ -369,9 +450,9 @@ impl RlEnv for DrivingEnv {
         self.last_human = false;
         self.guided.reset(episode, seed)?;
         if self.augment.is_active() {
-            let mut w = self.guided.env().world().clone();
-            self.augment.apply(&mut w, self.guided.env().scenario(), seed);
-            self.guided.set_world(w);
+            let mut env = self.guided.env().clone();
+            self.augment.apply_env(&mut env, seed)?;
+            self.guided.set_world(env.world().clone());
         }
         Ok(())
     }
@@ -585,12 +666,92 @@ mod tests {
             }
         }
         assert!((10..50).contains(&flipped), "{flipped} of 60 vehicles flipped");
+        // Kind swaps: motorcycles and buses of their own footprints, some
+        // vehicles and not all; a bus stays passable.
+        let swap = SpawnAugment {
+            kind_swap: 0.5,
+            ego_speed_jitter_mps: 5.0,
+            traffic_speed_mps: 8.0,
+            ..SpawnAugment::default()
+        };
+        let (mut motorcycles, mut buses) = (0, 0);
+        for seed in 0..20 {
+            env.reset(seed);
+            let mut w = env.world().clone();
+            swap.apply(&mut w, &sc, seed);
+            for v in &w.vehicles {
+                let (l, wd) = v.kind.size_m();
+                assert_eq!((2.0 * v.body.half_length_m, 2.0 * v.body.half_width_m), (l, wd));
+                motorcycles += usize::from(v.kind == VehicleKind::Motorcycle);
+                buses += usize::from(v.kind == VehicleKind::Bus);
+                let gain = v.body.x_m - w.ego.x_m + 12.0 + (l - 4.8).max(0.0);
+                assert!(gain / (w.ego.speed_mps - v.speed_mps) <= 30.0 + 1e-9, "{:?} at {} m", v.kind, v.body.x_m);
+            }
+        }
+        assert!(
+            motorcycles > 5 && buses > 5 && motorcycles + buses < 50,
+            "{motorcycles} motorcycles, {buses} buses of 60"
+        );
+        // Pedestrian jitter: speeds and triggers within their ranges, the
+        // walking direction kept.
+        let peds = SpawnAugment { ped_speed_jitter_mps: 1.2, ped_trigger_jitter_m: 7.0, ..SpawnAugment::default() };
+        let mut seen = 0;
+        for seed in 0..20 {
+            env.reset(seed);
+            let before = env.world().clone();
+            let mut after = before.clone();
+            peds.apply(&mut after, &sc, seed);
+            assert_eq!(after.vehicles, before.vehicles);
+            for (a, b) in before.pedestrians.iter().zip(&after.pedestrians) {
+                assert_eq!(a.vy_mps.signum(), b.vy_mps.signum());
+                assert!((0.5..=2.5).contains(&b.vy_mps.abs()), "{}", b.vy_mps);
+                assert!((15.0..=29.0).contains(&b.trigger_distance_m), "{}", b.trigger_distance_m);
+                seen += usize::from(b.vy_mps != a.vy_mps);
+            }
+        }
+        assert!(seen > 5, "{seen} pedestrians changed");
         // Nothing set: the scenario as written.
         env.reset(7);
         let before = env.world().clone();
         let mut after = before.clone();
         SpawnAugment::default().apply(&mut after, &sc, 7);
         assert_eq!(after, before);
+    }
+
+    #[test]
+    fn solvable_only_keeps_spawns_the_oracle_solves() {
+        let sc = Scenario::built_in(0).unwrap();
+        let mut env = Env::new(sc, crate::sim::SimConfig::default()).unwrap();
+        let any = SpawnAugment {
+            ego_speed_jitter_mps: 5.0,
+            traffic_speed_mps: 4.0,
+            lane_flip: 0.3,
+            ..SpawnAugment::default()
+        };
+        let solvable = SpawnAugment { solvable_only: true, ..any };
+        let (mut redrawn, mut unsolved_first) = (0, 0);
+        for seed in 0..30 {
+            env.reset(seed);
+            assert_eq!(any.apply_env(&mut env, seed).unwrap(), 1, "without the filter one draw");
+            let first = env.world().clone();
+            if !matches!(oracle::solve(&env, AUGMENT_ORACLE_BUDGET).unwrap(), oracle::Verdict::Solved(_)) {
+                unsolved_first += 1;
+            }
+            env.reset(seed);
+            let draws = solvable.apply_env(&mut env, seed).unwrap();
+            assert!(matches!(oracle::solve(&env, AUGMENT_ORACLE_BUDGET).unwrap(), oracle::Verdict::Solved(_)));
+            if draws == 1 {
+                assert_eq!(env.world(), &first, "a solvable first draw is kept as drawn");
+            } else {
+                redrawn += 1;
+            }
+            let kept = env.world().clone();
+            env.reset(seed);
+            solvable.apply_env(&mut env, seed).unwrap();
+            assert_eq!(env.world(), &kept, "same seed, same spawn");
+        }
+        // The filter acts: some first draws are unsolvable and were redrawn.
+        assert!(unsolved_first > 0 && redrawn == unsolved_first, "{unsolved_first} unsolved, {redrawn} redrawn");
     }
 
     #[test]

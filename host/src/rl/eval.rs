@@ -4,7 +4,7 @@
 //! |lateral acceleration|).
 
 use super::env::episode_seed;
-use super::env::{observe_env, Normaliser, Observation};
+use super::env::{observe_env, Normaliser, Observation, SpawnAugment};
 use crate::policy::FloatNet;
 use crate::sim::scenario::Scenario;
 use crate::sim::{Env, Outcome, SimConfig, TEST_HZ};
@@ -125,6 +125,21 @@ pub fn evaluate(
     observation: Observation,
     cfg: &EvalConfig,
 ) -> anyhow::Result<Vec<ScenarioResult>> {
+    evaluate_augmented(policy, observation, cfg, &SpawnAugment::default())
+}
+
+/// [`evaluate`] on spawns changed by `augment` after each reset (the
+/// trainer's validation: the training scenario with the training run's
+/// augmentation, on seeds no training episode uses).
+///
+/// # Errors
+/// Scenario loading or policy failures.
+pub fn evaluate_augmented(
+    policy: &mut dyn Steer,
+    observation: Observation,
+    cfg: &EvalConfig,
+    augment: &SpawnAugment,
+) -> anyhow::Result<Vec<ScenarioResult>> {
     let mut out = Vec::new();
     let mut obs = Vec::new();
     let none = Normaliser::default();
@@ -134,7 +149,9 @@ pub fn evaluate(
         let mut env = Env::new(scenario, sim)?;
         let mut r = ScenarioResult { scenario: sc, ..ScenarioResult::default() };
         for k in 0..u64::from(cfg.episodes) {
-            env.reset(episode_seed(cfg.seed ^ ((sc as u64) << 32), k));
+            let seed = episode_seed(cfg.seed ^ ((sc as u64) << 32), k);
+            env.reset(seed);
+            augment.apply_env(&mut env, seed)?;
             loop {
                 observe_env(&env, observation, &none, &mut obs);
                 let a = policy.alpha(&obs)?;

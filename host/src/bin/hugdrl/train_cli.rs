@@ -121,6 +121,22 @@ pub struct TrainArgs {
     /// episode (spawn augmentation).
     #[arg(long)]
     pub lane_flip: Option<f64>,
+    /// Probability of turning each vehicle into a motorcycle or a bus per
+    /// training episode (spawn augmentation).
+    #[arg(long)]
+    pub kind_swap: Option<f64>,
+    /// Each pedestrian's walking speed uniform within ± this of the
+    /// scenario's, m/s (spawn augmentation).
+    #[arg(long)]
+    pub ped_speed_jitter: Option<f64>,
+    /// Each pedestrian's trigger distance uniform within ± this of the
+    /// scenario's, m (spawn augmentation).
+    #[arg(long)]
+    pub ped_trigger_jitter: Option<f64>,
+    /// Keep only augmented spawns the lane-choice oracle solves (redraw the
+    /// others); `false` trains on every draw.
+    #[arg(long)]
+    pub solvable_spawns: Option<bool>,
     /// Episode limit.
     #[arg(long)]
     pub episodes: Option<u64>,
@@ -282,6 +298,10 @@ impl TrainArgs {
         set!(c.ego_speed_jitter_mps, self.ego_speed_jitter);
         set!(c.traffic_speed_mps, self.traffic_speed);
         set!(c.lane_flip, self.lane_flip);
+        set!(c.kind_swap, self.kind_swap);
+        set!(c.ped_speed_jitter_mps, self.ped_speed_jitter);
+        set!(c.ped_trigger_jitter_m, self.ped_trigger_jitter);
+        set!(c.solvable_spawns, self.solvable_spawns);
         set!(c.episodes, self.episodes);
         set!(c.max_steps, self.max_steps);
         set!(c.seed, self.seed);
