@@ -251,9 +251,10 @@ pub const MIN_PED_SPEED_MPS: f64 = 0.5;
 pub const MIN_PED_TRIGGER_M: f64 = 10.0;
 /// Draws of an augmented spawn [`SpawnAugment::apply_env`] tries before it
 /// falls back to the scenario as written (which the oracle test proves
-/// solvable for every spawn). Measured on scenario 0 with the default
-/// augmentation (seed 1, 300 spawns): the oracle solved 71 % of single
-/// draws, so 8 draws leave the fallback about 10⁻⁴ of the episodes.
+/// solvable for every spawn). Measured on scenario 0 with the augmentation
+/// of the defaults before pedestrian jitter (traffic + 4 m/s; seed 1, 300
+/// spawns): the oracle solved 71 % of single draws, so 8 draws leave the
+/// fallback about 10⁻⁴ of the episodes.
 pub const AUGMENT_DRAWS: u32 = 8;
 /// Oracle node budget per draw ([`crate::sim::oracle::solve`]); a draw whose
 /// search runs out of budget counts as unsolvable.
@@ -278,8 +279,9 @@ impl SpawnAugment {
     /// Augments the episode `env` was just reset to (seed `seed`): draws
     /// [`Self::apply`] until the oracle solves the spawn if
     /// [`Self::solvable_only`] (an episode no steering can pass teaches the
-    /// critic that crashing is unavoidable; before this filter 29 % of the
-    /// default run's training spawns had no plan). Returns the draws used
+    /// critic that crashing is unavoidable; with the augmentation of the
+    /// defaults before pedestrian jitter, 29 % of the training spawns had no
+    /// plan). Returns the draws used
     /// (0: the scenario as written was kept).
     ///
     /// # Errors
@@ -294,7 +296,7 @@ impl SpawnAugment {
             let mut w = written.clone();
             self.apply(&mut w, env.scenario(), seed ^ u64::from(d).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             env.set_world(w);
-            if !self.solvable_only || matches!(oracle::solve(env, AUGMENT_ORACLE_BUDGET)?, oracle::Verdict::Solved(_)) {
+            if !self.solvable_only || oracle::solve(env, AUGMENT_ORACLE_BUDGET)?.is_solved() {
                 return Ok(d + 1);
             }
         }
@@ -353,8 +355,8 @@ impl SpawnAugment {
             // A substream of its own: runs without pedestrian jitter draw the
             // same vehicles as before it existed.
             let mut prng = Rng::substream(seed, 0x5045_4453);
+            let (j, t) = (self.ped_speed_jitter_mps, self.ped_trigger_jitter_m);
             for p in &mut w.pedestrians {
-                let (j, t) = (self.ped_speed_jitter_mps, self.ped_trigger_jitter_m);
                 let speed = (p.vy_mps.abs() + prng.range(-j, j)).max(MIN_PED_SPEED_MPS);
                 p.vy_mps = speed.copysign(p.vy_mps);
                 p.trigger_distance_m = (p.trigger_distance_m + prng.range(-t, t)).max(MIN_PED_TRIGGER_M);
@@ -734,12 +736,12 @@ mod tests {
             env.reset(seed);
             assert_eq!(any.apply_env(&mut env, seed).unwrap(), 1, "without the filter one draw");
             let first = env.world().clone();
-            if !matches!(oracle::solve(&env, AUGMENT_ORACLE_BUDGET).unwrap(), oracle::Verdict::Solved(_)) {
+            if !oracle::solve(&env, AUGMENT_ORACLE_BUDGET).unwrap().is_solved() {
                 unsolved_first += 1;
             }
             env.reset(seed);
             let draws = solvable.apply_env(&mut env, seed).unwrap();
-            assert!(matches!(oracle::solve(&env, AUGMENT_ORACLE_BUDGET).unwrap(), oracle::Verdict::Solved(_)));
+            assert!(oracle::solve(&env, AUGMENT_ORACLE_BUDGET).unwrap().is_solved());
             if draws == 1 {
                 assert_eq!(env.world(), &first, "a solvable first draw is kept as drawn");
             } else {

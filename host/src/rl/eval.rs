@@ -128,9 +128,11 @@ pub fn evaluate(
     evaluate_augmented(policy, observation, cfg, &SpawnAugment::default())
 }
 
-/// [`evaluate`] on spawns changed by `augment` after each reset (the
-/// trainer's validation: the training scenario with the training run's
-/// augmentation, on seeds no training episode uses).
+/// [`evaluate`] on spawns changed by `augment` after each reset: a policy
+/// on the training scenario with its run's augmentation
+/// ([`crate::rl::train::spawn_augment`]), at the test rate and on the
+/// evaluation's seeds, measures how well it learned the training task
+/// itself (docs/training.md).
 ///
 /// # Errors
 /// Scenario loading or policy failures.

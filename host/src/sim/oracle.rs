@@ -40,6 +40,14 @@ pub enum Verdict {
     Unknown,
 }
 
+impl Verdict {
+    /// Whether a plan was found.
+    #[must_use]
+    pub fn is_solved(&self) -> bool {
+        matches!(self, Self::Solved(_))
+    }
+}
+
 /// Handwheel angle (degrees, positive left) of the oracle's pure-pursuit
 /// controller aimed at the centre of `lane`.
 #[must_use]
