@@ -7,6 +7,7 @@
 
 pub mod agents;
 pub mod bench;
+pub mod gptq;
 pub mod guided;
 pub mod human;
 pub mod io;

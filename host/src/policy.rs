@@ -4,7 +4,8 @@
 //! [`FloatNet`] is the float reference forward (the trainer's actor is
 //! converted into it); [`quantize`] calibrates activation ranges on
 //! observations from the simulator ([`calibration_set`]), quantises weights
-//! symmetrically per output channel, biases to int32, and builds the output
+//! symmetrically per output channel (an MLP's rounded by GPTQ with bias
+//! correction, [`crate::gptq`]), biases to int32, and builds the output
 //! table; [`QuantizedNet::to_blob`] writes the blob that
 //! `firmware_core::policy::Policy::from_bytes` reads; [`QuantReport`] states
 //! the float-vs-int8 error in degrees of handwheel angle.
@@ -158,14 +159,24 @@ impl FloatNet {
     /// Forward pass; returns the output and, if `trace`, every layer's output.
     #[must_use]
     pub fn forward_traced(&self, x: &[f32], trace: bool) -> (f32, Vec<Vec<f32>>) {
+        let mut outs = Vec::new();
+        let y = self.forward_hooked(x, &mut |_, a| {
+            if trace {
+                outs.push(a.clone());
+            }
+        });
+        (y, outs)
+    }
+
+    /// Forward pass that hands `hook` the normalised input (index 0) and
+    /// every layer's output (index i + 1 after layer i), which it may change
+    /// in place (fake quantisation); returns the first output element.
+    pub fn forward_hooked(&self, x: &[f32], hook: &mut dyn FnMut(usize, &mut Vec<f32>)) -> f32 {
         let [c, h, w] = self.input_shape;
         let mut shape = Shape3 { c, h, w };
         let mut a = self.normalise(x);
-        let mut outs = Vec::new();
-        if trace {
-            outs.push(a.clone());
-        }
-        for layer in &self.layers {
+        hook(0, &mut a);
+        for (i, layer) in self.layers.iter().enumerate() {
             a = match layer {
                 FloatLayer::Dense { in_features, out_features, weights, bias, relu } => {
                     let y: Vec<f32> = (0..*out_features)
@@ -233,11 +244,9 @@ impl FloatNet {
                 }
                 FloatLayer::Tanh => a.iter().map(|v| v.tanh()).collect(),
             };
-            if trace {
-                outs.push(a.clone());
-            }
+            hook(i + 1, &mut a);
         }
-        (a.first().copied().unwrap_or(0.0), outs)
+        a.first().copied().unwrap_or(0.0)
     }
 
     /// The action α = 0.5 + 0.5·y of an observation.
@@ -348,11 +357,10 @@ struct QChannels {
 }
 
 impl QChannels {
-    /// Quantises `w`/`b` with `out` output channels; the input has scale
-    /// `s_in`, the output the calibrated range [lo, hi].
-    fn new(w: &[f32], b: &[f32], out: usize, s_in: f32, (lo, hi): (f32, f32), relu: bool) -> Self {
-        let output = qparams(lo, hi);
-        let (weights, bias, multiplier, shift) = quantize_channels(w, b, out, s_in, output.scale);
+    /// Quantises `w`/`b` on the per-output-channel weight `scales`; the
+    /// input has scale `s_in`, the output the quantisation `output`.
+    fn new(w: &[f32], b: &[f32], scales: &[f32], s_in: f32, output: QParams, relu: bool) -> Self {
+        let (weights, bias, multiplier, shift) = quantize_channels(w, b, scales, s_in, output.scale);
         Self { weights, bias, multiplier, shift, output, relu }
     }
 }
@@ -385,14 +393,19 @@ fn le_f32(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
-/// Symmetric per-output-channel int8 weights, int32 biases, multipliers.
-fn quantize_channels(w: &[f32], b: &[f32], out: usize, s_in: f32, s_out: f32) -> (Vec<u8>, Vec<u8>, Vec<u8>, Vec<u8>) {
-    let per = w.len() / out.max(1);
+/// Symmetric per-output-channel int8 weights (scale `scales[o]`), int32
+/// biases, multipliers.
+fn quantize_channels(
+    w: &[f32],
+    b: &[f32],
+    scales: &[f32],
+    s_in: f32,
+    s_out: f32,
+) -> (Vec<u8>, Vec<u8>, Vec<u8>, Vec<u8>) {
+    let per = w.len() / scales.len().max(1);
     let (mut qw, mut qb, mut qm, mut qs) = (Vec::with_capacity(w.len()), Vec::new(), Vec::new(), Vec::new());
-    for o in 0..out {
+    for (o, &s_w) in scales.iter().enumerate() {
         let row = &w[o * per..(o + 1) * per];
-        let max = row.iter().fold(0.0_f32, |m, v| m.max(v.abs()));
-        let s_w = if max > 0.0 { max / 127.0 } else { 1.0 };
         qw.extend(row.iter().map(|v| ((v / s_w).round().clamp(-127.0, 127.0) as i8) as u8));
         let bias_scale = f64::from(s_in) * f64::from(s_w);
         let bq = (f64::from(b[o]) / bias_scale).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
@@ -404,59 +417,155 @@ fn quantize_channels(w: &[f32], b: &[f32], out: usize, s_in: f32, s_out: f32) ->
     (qw, qb, qm, qs)
 }
 
-/// Post-training quantisation of `net` with activation ranges from `calib`.
-///
-/// # Panics
-/// If `net` is malformed (shapes that do not chain); `FloatNet`s built here
-/// always chain.
-#[must_use]
-pub fn quantize(net: &FloatNet, calib: &[Vec<f32>]) -> QuantizedNet {
-    // Ranges of the input and of every layer's output.
+/// Per-tensor fake quantisation: what the int8 kernels hold for `v`, in
+/// float.
+fn fake_quant(v: f32, q: QParams) -> f32 {
+    let zp = f32::from(q.zero_point);
+    q.scale * (((v / q.scale).round() + zp).clamp(-128.0, 127.0) - zp)
+}
+
+/// The quantisation of the input (index 0) and of every layer's output
+/// (index i + 1), from the activation ranges over `calib`.
+fn activation_quant(net: &FloatNet, calib: &[Vec<f32>]) -> Vec<QParams> {
     let mut ranges: Vec<(f32, f32)> = vec![(f32::INFINITY, f32::NEG_INFINITY); net.layers.len() + 1];
     for x in calib {
-        let (_, outs) = net.forward_traced(x, true);
-        for (r, o) in ranges.iter_mut().zip(&outs) {
-            for &v in o {
+        net.forward_hooked(x, &mut |k, a| {
+            let r = &mut ranges[k];
+            for &v in a.iter() {
                 r.0 = r.0.min(v);
                 r.1 = r.1.max(v);
             }
-        }
+        });
     }
-    let input_q = qparams(ranges[0].0, ranges[0].1);
-    let mut prev = input_q;
-    let mut layers = Vec::new();
+    let mut acts = vec![qparams(ranges[0].0, ranges[0].1)];
     for (i, layer) in net.layers.iter().enumerate() {
+        let prev = acts[i];
         let (mut lo, mut hi) = ranges[i + 1];
         if matches!(net.layers.get(i + 1), Some(FloatLayer::Tanh)) {
             // tanh saturates: resolution beyond ±TANH_CLIP would be wasted.
             lo = lo.max(-TANH_CLIP);
             hi = hi.min(TANH_CLIP);
         }
+        acts.push(match layer {
+            FloatLayer::Dense { .. } | FloatLayer::Conv2d { .. } => qparams(lo, hi),
+            // TFLite's int8 tanh output: scale 1/128, zero point 0.
+            FloatLayer::Tanh => QParams { scale: 1.0 / 128.0, zero_point: 0 },
+            FloatLayer::MaxPool2d { .. } | FloatLayer::Flatten => prev,
+        });
+    }
+    acts
+}
+
+/// GPTQ rounding and bias correction ([`crate::gptq`]) of every Dense
+/// layer of `net`, first to last: each layer's calibration inputs are the
+/// ones the int8 network computes (the layers before it already rounded,
+/// every activation fake-quantised by `acts`). Returns `net` with its Dense
+/// weights on the int8 grid of `scales` and its biases corrected.
+fn calibrated_rounding(net: &FloatNet, calib: &[Vec<f32>], acts: &[QParams], scales: &[Vec<f32>]) -> FloatNet {
+    let mut out = net.clone();
+    for (li, layer) in net.layers.iter().enumerate() {
+        let FloatLayer::Dense { in_features, out_features, weights, bias, .. } = layer else { continue };
+        let (mut x_quant, mut x_float) = (Vec::with_capacity(calib.len()), Vec::with_capacity(calib.len()));
+        let mut h = crate::gptq::Hessian::new(*in_features);
+        for x in calib {
+            out.forward_hooked(x, &mut |k, a| {
+                for v in a.iter_mut() {
+                    *v = fake_quant(*v, acts[k]);
+                }
+                if k == li {
+                    h.add(a);
+                    x_quant.push(a.clone());
+                }
+            });
+            net.forward_hooked(x, &mut |k, a| {
+                if k == li {
+                    x_float.push(a.clone());
+                }
+            });
+        }
+        let wq = crate::gptq::gptq_round(weights, &scales[li], &h);
+        let corr = crate::gptq::bias_correction(weights, &wq, *out_features, &x_float, &x_quant);
+        if let Some(FloatLayer::Dense { weights, bias: b, .. }) = out.layers.get_mut(li) {
+            *weights = wq;
+            *b = bias.iter().zip(&corr).map(|(b, c)| b + c).collect();
+        }
+    }
+    out
+}
+
+/// Post-training quantisation of `net` with activation ranges from `calib`:
+/// per-tensor activations from their min–max ranges (TFLite's), symmetric
+/// per-output-channel int8 weights. An MLP's Dense weights are rounded by
+/// GPTQ with bias correction on `calib` ([`crate::gptq`]); on the main
+/// job's policy this cut the mean float-vs-int8 handwheel error from 3.1°
+/// to 2.3° (docs/weights.md has four policies). A CNN's weights are
+/// rounded to nearest (its float forward over the calibration set, once per
+/// layer, would cost minutes at export).
+///
+/// # Panics
+/// If `net` is malformed (shapes that do not chain); `FloatNet`s built here
+/// always chain.
+#[must_use]
+pub fn quantize(net: &FloatNet, calib: &[Vec<f32>]) -> QuantizedNet {
+    let rounding = if net.kind == ModelKind::Mlp { WeightRounding::Gptq } else { WeightRounding::Nearest };
+    quantize_with(net, calib, rounding)
+}
+
+/// How [`quantize_with`] rounds weights onto their int8 grid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WeightRounding {
+    /// Each weight to its nearest level.
+    Nearest,
+    /// Dense layers by GPTQ with bias correction ([`crate::gptq`]);
+    /// convolutions to nearest.
+    Gptq,
+}
+
+/// [`quantize`] with the weight rounding chosen.
+///
+/// # Panics
+/// As [`quantize`].
+#[must_use]
+pub fn quantize_with(net: &FloatNet, calib: &[Vec<f32>], rounding: WeightRounding) -> QuantizedNet {
+    let acts = activation_quant(net, calib);
+    // Weight scales from the float weights, before any rounding moves them.
+    let scales: Vec<Vec<f32>> = net
+        .layers
+        .iter()
+        .map(|l| match l {
+            FloatLayer::Dense { out_features: o, weights, .. }
+            | FloatLayer::Conv2d { out_channels: o, weights, .. } => crate::gptq::channel_scales(weights, *o),
+            _ => Vec::new(),
+        })
+        .collect();
+    let rounded = match rounding {
+        WeightRounding::Gptq => calibrated_rounding(net, calib, &acts, &scales),
+        WeightRounding::Nearest => net.clone(),
+    };
+    let input_q = acts[0];
+    let mut layers = Vec::new();
+    for (i, layer) in rounded.layers.iter().enumerate() {
+        let (prev, output) = (acts[i], acts[i + 1]);
         match layer {
             FloatLayer::Dense { in_features, out_features, weights, bias, relu } => {
-                let ch = QChannels::new(weights, bias, *out_features, prev.scale, (lo, hi), *relu);
-                prev = ch.output;
+                let ch = QChannels::new(weights, bias, &scales[i], prev.scale, output, *relu);
                 layers.push(QLayer::Dense { in_features: *in_features as u16, out_features: *out_features as u16, ch });
             }
             FloatLayer::Conv2d { out_channels, kernel, weights, bias, relu } => {
-                let ch = QChannels::new(weights, bias, *out_channels, prev.scale, (lo, hi), *relu);
-                prev = ch.output;
+                let ch = QChannels::new(weights, bias, &scales[i], prev.scale, output, *relu);
                 layers.push(QLayer::Conv2d { out_channels: *out_channels as u16, kernel: *kernel as u8, ch });
             }
             FloatLayer::MaxPool2d { size } => layers.push(QLayer::MaxPool2d { size: *size as u8 }),
             FloatLayer::Flatten => layers.push(QLayer::Flatten),
             FloatLayer::Tanh => {
-                // TFLite's int8 tanh output: scale 1/128, zero point 0.
-                let out_q = QParams { scale: 1.0 / 128.0, zero_point: 0 };
                 let table = (-128_i32..=127)
                     .map(|q| {
                         let x = prev.scale * (q - i32::from(prev.zero_point)) as f32;
-                        let y = (x.tanh() / out_q.scale).round() + f32::from(out_q.zero_point);
+                        let y = (x.tanh() / output.scale).round() + f32::from(output.zero_point);
                         (y.clamp(-128.0, 127.0) as i8) as u8
                     })
                     .collect();
-                layers.push(QLayer::Lut { table, output: out_q });
-                prev = out_q;
+                layers.push(QLayer::Lut { table, output });
             }
         }
     }
@@ -587,6 +696,13 @@ mod tests {
         let r = compare::<64>(&net, &blob, &test).unwrap();
         println!("MLP: {r:?}");
         assert!(r.mean_abs_deg < 1.0 && r.max_abs_deg < 8.0, "{r:?}");
+        // Calibration-aware rounding beats nearest rounding on held-out
+        // observations (on this untrained net 0.343° against 0.357°; on
+        // trained policies by 20–35 %, docs/weights.md).
+        let nearest =
+            compare::<64>(&net, &quantize_with(&net, &calib, WeightRounding::Nearest).to_blob(), &test).unwrap();
+        println!("MLP, nearest rounding: {nearest:?}");
+        assert!(r.mean_abs_deg < nearest.mean_abs_deg, "GPTQ {r:?} vs nearest {nearest:?}");
     }
 
     #[test]

@@ -5,8 +5,8 @@
 use crate::guided::GuidedEnv;
 use crate::human::{HumanInput, HumanView, NoHuman, SimulatedParticipant};
 use crate::rng::Rng;
-use crate::sim::scenario::{Scenario, VehicleKind};
-use crate::sim::{oracle, Env, Outcome, SimError, World, IMAGE_COLS, IMAGE_LEN, IMAGE_ROWS, OBS_DIM};
+use crate::sim::scenario::{Scenario, Side, VehicleKind};
+use crate::sim::{oracle, Env, Outcome, Pedestrian, SimError, World, IMAGE_COLS, IMAGE_LEN, IMAGE_ROWS, OBS_DIM};
 use firmware_core::{DetectorConfig, SwitchConfig};
 use serde::{Deserialize, Serialize};
 
@@ -232,6 +232,10 @@ pub struct SpawnAugment {
     /// Each pedestrian's trigger distance uniform within ± this of the
     /// scenario's (at least [`MIN_PED_TRIGGER_M`]), m.
     pub ped_trigger_jitter_m: f64,
+    /// Each of the scenario's pedestrians appears with at least this
+    /// probability (its own `probability` when higher), at a fresh draw of
+    /// its departure point and side; 0: as the reset drew them.
+    pub ped_presence: f64,
     /// Keep only spawns the lane-choice oracle ([`crate::sim::oracle`])
     /// solves: up to [`AUGMENT_DRAWS`] draws, then the scenario as written.
     pub solvable_only: bool,
@@ -268,6 +272,7 @@ impl SpawnAugment {
     #[must_use]
     pub fn is_active(&self) -> bool {
         self.kind_swap > 0.0
+            || self.ped_presence > 0.0
             || self.ped_speed_jitter_mps > 0.0
             || self.ped_trigger_jitter_m > 0.0
             || self.obstacle_dropout > 0.0
@@ -349,6 +354,25 @@ impl SpawnAugment {
                 let cap = (v_ego - MIN_OVERTAKE_SPEED_MPS).min(v_ego - gain_m / t_s).max(0.0);
                 let drawn = v.speed_mps + rng.range(0.0, self.traffic_speed_mps);
                 v.speed_mps = drawn.min(cap);
+            }
+        }
+        if self.ped_presence > 0.0 {
+            // A substream of its own, drawn before the jitter below so that
+            // a redrawn pedestrian is jittered like any other.
+            let mut arng = Rng::substream(seed, 0x5052_4553);
+            let floor = self.ped_presence.clamp(0.0, 1.0);
+            w.pedestrians.clear();
+            for spec in &scenario.pedestrians {
+                let present = arng.chance(spec.probability.max(floor));
+                let x_m = arng.range(spec.x_min_m, spec.x_max_m);
+                let from_left = match spec.side {
+                    Side::Left => true,
+                    Side::Right => false,
+                    Side::Random => arng.chance(0.5),
+                };
+                if present {
+                    w.pedestrians.push(Pedestrian::at_kerb(spec, x_m, from_left));
+                }
             }
         }
         if self.ped_speed_jitter_mps > 0.0 || self.ped_trigger_jitter_m > 0.0 {
@@ -712,6 +736,30 @@ mod tests {
             }
         }
         assert!(seen > 5, "{seen} pedestrians changed");
+        // Pedestrian presence 1: both of scenario 0's pedestrians (each
+        // present in half the spawns as written) in every spawn, inside
+        // their departure areas, with the scenario's speed and trigger.
+        let all = SpawnAugment { ped_presence: 1.0, ..SpawnAugment::default() };
+        let (mut written, mut moved) = (0, 0);
+        for seed in 0..20 {
+            env.reset(seed);
+            let before = env.world().clone();
+            written += before.pedestrians.len();
+            let mut after = before.clone();
+            all.apply(&mut after, &sc, seed);
+            assert_eq!(after.vehicles, before.vehicles);
+            assert_eq!(after.pedestrians.len(), sc.pedestrians.len(), "seed {seed}");
+            for (p, spec) in after.pedestrians.iter().zip(&sc.pedestrians) {
+                assert!((spec.x_min_m..=spec.x_max_m).contains(&p.body.x_m), "{}", p.body.x_m);
+                assert!((p.vy_mps.abs() - spec.speed_mps).abs() < 1e-12);
+                assert_eq!(p.trigger_distance_m, spec.trigger_distance_m);
+                assert_eq!(p.phase, crate::sim::PedPhase::Waiting);
+            }
+            moved += usize::from(
+                after.pedestrians.first().map(|p| p.body.x_m) != before.pedestrians.first().map(|p| p.body.x_m),
+            );
+        }
+        assert!(written < 30 && moved > 10, "{written} pedestrians as written in 20 spawns, {moved} redrawn");
         // Nothing set: the scenario as written.
         env.reset(7);
         let before = env.world().clone();

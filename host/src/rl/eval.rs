@@ -11,6 +11,14 @@ use crate::sim::{Env, Outcome, SimConfig, TEST_HZ};
 use anyhow::Context as _;
 use serde::Serialize;
 
+/// Randomised spawns per test scenario of the default evaluation. One
+/// episode takes a few milliseconds (100 spawns of five scenarios: under a
+/// second), so the estimate is cheap to make precise: with 20 spawns per
+/// scenario an 80 % success rate over the five has a binomial standard
+/// error of 4 points, with 100 of 1.8, and "int8 within 1 point of float"
+/// means within 5 episodes, not within 1.
+pub const EVAL_EPISODES: u32 = 100;
+
 /// Evaluation settings.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct EvalConfig {
@@ -26,7 +34,7 @@ pub struct EvalConfig {
 
 impl Default for EvalConfig {
     fn default() -> Self {
-        Self { scenarios: vec![1, 2, 3, 4, 5], episodes: 20, control_hz: TEST_HZ, seed: 0x4556_414c }
+        Self { scenarios: vec![1, 2, 3, 4, 5], episodes: EVAL_EPISODES, control_hz: TEST_HZ, seed: 0x4556_414c }
     }
 }
 

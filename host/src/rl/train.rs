@@ -158,6 +158,9 @@ pub struct TrainConfig {
     /// Spawn augmentation: each pedestrian's trigger distance uniform within
     /// ± this of the scenario's, m (0: as written).
     pub ped_trigger_jitter_m: f64,
+    /// Spawn augmentation: each pedestrian of the training scenario appears
+    /// with at least this probability (0: as written).
+    pub ped_presence: f64,
     /// Spawn augmentation: keep only augmented spawns the lane-choice oracle
     /// can solve, redrawing the others ([`SpawnAugment::solvable_only`]).
     pub solvable_spawns: bool,
@@ -198,6 +201,7 @@ impl Default for TrainConfig {
             kind_swap: 0.0,
             ped_speed_jitter_mps: DRIVING_PED_SPEED_JITTER_MPS,
             ped_trigger_jitter_m: DRIVING_PED_TRIGGER_JITTER_M,
+            ped_presence: 0.0,
             solvable_spawns: false,
             episodes: 2000,
             max_steps: DRIVING_MAX_STEPS,
@@ -324,7 +328,7 @@ takeovers,intervention_rate,omega_mean,omega_max,critic_loss,actor_loss,explore_
 
 /// Checkpoint file magic: "HGDLCKP" and the format version digit. Bump the
 /// digit whenever `TrainState` changes (postcard is not self-describing).
-const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKP6";
+const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKP7";
 
 /// Everything a resumed run needs.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -416,6 +420,7 @@ pub fn spawn_augment(c: &TrainConfig) -> SpawnAugment {
         kind_swap: c.kind_swap,
         ped_speed_jitter_mps: c.ped_speed_jitter_mps,
         ped_trigger_jitter_m: c.ped_trigger_jitter_m,
+        ped_presence: c.ped_presence,
         solvable_only: c.solvable_spawns,
     }
 }

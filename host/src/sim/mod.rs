@@ -26,7 +26,7 @@ pub mod vehicle;
 use crate::rng::Rng;
 use geometry::Obb;
 use reward::{RewardConfig, RewardInputs, RewardTerms, Shaping};
-use scenario::{Lane, Scenario, Side, VehicleKind, LANE_WIDTH_M, ROAD_WIDTH_M};
+use scenario::{Lane, PedestrianSpec, Scenario, Side, VehicleKind, LANE_WIDTH_M, ROAD_WIDTH_M};
 use serde::{Deserialize, Serialize};
 use vehicle::{EgoState, VehicleParams};
 
@@ -133,6 +133,21 @@ pub struct Pedestrian {
     pub trigger_distance_m: f64,
     /// Phase.
     pub phase: PedPhase,
+}
+
+impl Pedestrian {
+    /// `spec`'s pedestrian waiting at the kerb of its side (`from_left`: the
+    /// left one) at `x_m` along the road.
+    #[must_use]
+    pub fn at_kerb(spec: &PedestrianSpec, x_m: f64, from_left: bool) -> Self {
+        let y0 = if from_left { ROAD_HALF_WIDTH_M + PED_KERB_M } else { -(ROAD_HALF_WIDTH_M + PED_KERB_M) };
+        Self {
+            body: Obb { x_m, y_m: y0, heading_rad: 0.0, half_length_m: PED_HALF_M, half_width_m: PED_HALF_M },
+            vy_mps: if from_left { -spec.speed_mps } else { spec.speed_mps },
+            trigger_distance_m: spec.trigger_distance_m,
+            phase: PedPhase::Waiting,
+        }
+    }
 }
 
 /// Pedestrian half size, m.
@@ -370,16 +385,9 @@ impl Env {
                 Side::Right => false,
                 Side::Random => rng.chance(0.5),
             };
-            if !present {
-                continue;
+            if present {
+                pedestrians.push(Pedestrian::at_kerb(p, x, from_left));
             }
-            let y0 = if from_left { ROAD_HALF_WIDTH_M + PED_KERB_M } else { -(ROAD_HALF_WIDTH_M + PED_KERB_M) };
-            pedestrians.push(Pedestrian {
-                body: Obb { x_m: x, y_m: y0, heading_rad: 0.0, half_length_m: PED_HALF_M, half_width_m: PED_HALF_M },
-                vy_mps: if from_left { -p.speed_mps } else { p.speed_mps },
-                trigger_distance_m: p.trigger_distance_m,
-                phase: PedPhase::Waiting,
-            });
         }
         self.world = World { ego, spawn_x_m: 0.0, vehicles, pedestrians, time_s: 0.0, step: 0, alpha: 0.5, done: None };
         self.sums = (0.0, 0.0, 0.0, 0);

@@ -45,7 +45,7 @@ enum Command {
         /// checkpoint.bin or a .hgdl blob.
         policy: PathBuf,
         /// Randomised episodes per scenario.
-        #[arg(long, default_value_t = 20)]
+        #[arg(long, default_value_t = host::rl::eval::EVAL_EPISODES)]
         episodes: u32,
         /// Spawn seed base.
         #[arg(long, default_value_t = 0x4556_414c)]

@@ -52,7 +52,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
     /// Evaluation episodes per test scenario.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = host::rl::eval::EVAL_EPISODES)]
     pub eval_episodes: u32,
     /// Environment.
     #[arg(long, value_enum)]
@@ -133,6 +133,10 @@ pub struct TrainArgs {
     /// scenario's, m (spawn augmentation).
     #[arg(long)]
     pub ped_trigger_jitter: Option<f64>,
+    /// Each pedestrian of the training scenario appears with at least this
+    /// probability (spawn augmentation; 0: as the scenario says).
+    #[arg(long)]
+    pub ped_presence: Option<f64>,
     /// Keep only augmented spawns the lane-choice oracle solves (redraw the
     /// others); `false` trains on every draw.
     #[arg(long)]
@@ -301,6 +305,7 @@ impl TrainArgs {
         set!(c.kind_swap, self.kind_swap);
         set!(c.ped_speed_jitter_mps, self.ped_speed_jitter);
         set!(c.ped_trigger_jitter_m, self.ped_trigger_jitter);
+        set!(c.ped_presence, self.ped_presence);
         set!(c.solvable_spawns, self.solvable_spawns);
         set!(c.episodes, self.episodes);
         set!(c.max_steps, self.max_steps);
