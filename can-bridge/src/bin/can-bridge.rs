@@ -11,6 +11,11 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 
+/// How long `replay --to-shm` keeps its publisher after the last frame, ms:
+/// far longer than an event-driven bridge takes to wake and receive (tens
+/// of µs on the host, a few ms in the TCG VM, docs/benchmarks.md).
+const SHM_LINGER_MS: u64 = 500;
+
 #[derive(Parser, Debug)]
 #[command(name = "can-bridge", version, about = "hugdrl's SocketCAN <-> iceoryx2 bridge", after_help = EXAMPLES)]
 struct Cli {
@@ -83,6 +88,11 @@ enum Cmd {
         /// iceoryx2 service prefix.
         #[arg(long, default_value = "hugdrl")]
         prefix: String,
+        /// With `--to-shm`: keep the publisher this long after the last
+        /// frame, ms, so that subscribers receive it (iceoryx2 drops the
+        /// samples of a publisher that has gone before they were received).
+        #[arg(long, default_value_t = SHM_LINGER_MS)]
+        linger_ms: u64,
     },
     /// Create a vcan interface and bring it up (needs CAP_NET_ADMIN).
     Vcan {
@@ -179,7 +189,7 @@ fn main() -> anyhow::Result<()> {
             eprintln!("can-bridge: stopped: {}", bridge.stats());
             Ok(())
         }
-        Cmd::Replay { log, map, only_mapped, speed, to_shm, prefix } => {
+        Cmd::Replay { log, map, only_mapped, speed, to_shm, prefix, linger_ms } => {
             let cfg = ReplayConfig { map: parse_map(&map)?, only_mapped, speed };
             let file = std::io::BufReader::new(
                 std::fs::File::open(&log).with_context(|| format!("opening {}", log.display()))?,
@@ -190,11 +200,18 @@ fn main() -> anyhow::Result<()> {
                 let names = shm::Names { prefix };
                 let publisher = shm::publisher::<shm::RawFrame>(&node, &names.of(shm::service::RAW_TX))?;
                 let notifier = shm::notifier(&node, &names.of(shm::service::TX_EVENT))?;
-                replay(file, &cfg, |_, f| {
+                let stats = replay(file, &cfg, |_, f| {
                     let ok = publisher.send_copy(*f).is_ok();
                     let _ = notifier.notify();
                     ok && !STOP.load(Ordering::SeqCst)
-                })
+                });
+                // The publisher (and its samples) must outlive the
+                // subscribers' receive: iceoryx2 rejects the samples of a
+                // publisher that has gone (its PR #365), and a bridge
+                // starved of CPU may not have received them yet.
+                std::thread::sleep(std::time::Duration::from_millis(linger_ms));
+                drop(publisher);
+                stats
             } else {
                 let mut ports: HashMap<String, CanPort> = HashMap::new();
                 replay(file, &cfg, |iface, f| {
