@@ -5,7 +5,7 @@
 use crate::guided::GuidedEnv;
 use crate::human::{HumanInput, HumanView, NoHuman, SimulatedParticipant};
 use crate::rng::Rng;
-use crate::sim::scenario::{Scenario, Side, VehicleKind};
+use crate::sim::scenario::{Scenario, VehicleKind};
 use crate::sim::{oracle, Env, Outcome, Pedestrian, SimError, World, IMAGE_COLS, IMAGE_LEN, IMAGE_ROWS, OBS_DIM};
 use firmware_core::{DetectorConfig, SwitchConfig};
 use serde::{Deserialize, Serialize};
@@ -363,16 +363,7 @@ impl SpawnAugment {
             let floor = self.ped_presence.clamp(0.0, 1.0);
             w.pedestrians.clear();
             for spec in &scenario.pedestrians {
-                let present = arng.chance(spec.probability.max(floor));
-                let x_m = arng.range(spec.x_min_m, spec.x_max_m);
-                let from_left = match spec.side {
-                    Side::Left => true,
-                    Side::Right => false,
-                    Side::Random => arng.chance(0.5),
-                };
-                if present {
-                    w.pedestrians.push(Pedestrian::at_kerb(spec, x_m, from_left));
-                }
+                w.pedestrians.extend(Pedestrian::draw(spec, spec.probability.max(floor), true, &mut arng));
             }
         }
         if self.ped_speed_jitter_mps > 0.0 || self.ped_trigger_jitter_m > 0.0 {
@@ -678,14 +669,19 @@ mod tests {
         }
         let (lo, hi) = speeds.iter().fold((f64::MAX, f64::MIN), |(a, b), &s| (a.min(s), b.max(s)));
         assert!(lo < 5.5 && hi > 9.0, "the draws cover the range: {lo}..{hi}");
+        // A spawn as reset and as `aug` changes it.
+        let mut spawn = |aug: &SpawnAugment, seed: u64| {
+            env.reset(seed);
+            let before = env.world().clone();
+            let mut after = before.clone();
+            aug.apply(&mut after, &sc, seed);
+            (before, after)
+        };
         // Lane flips move vehicles across the centre line, some and not all.
         let flip = SpawnAugment { lane_flip: 0.5, ..SpawnAugment::default() };
         let mut flipped = 0;
         for seed in 0..20 {
-            env.reset(seed);
-            let before = env.world().clone();
-            let mut after = before.clone();
-            flip.apply(&mut after, &sc, seed);
+            let (before, after) = spawn(&flip, seed);
             for (a, b) in before.vehicles.iter().zip(&after.vehicles) {
                 assert!(b.body.y_m == a.body.y_m || b.body.y_m == -a.body.y_m);
                 flipped += usize::from(b.body.y_m != a.body.y_m);
@@ -702,9 +698,7 @@ mod tests {
         };
         let (mut motorcycles, mut buses) = (0, 0);
         for seed in 0..20 {
-            env.reset(seed);
-            let mut w = env.world().clone();
-            swap.apply(&mut w, &sc, seed);
+            let (_, w) = spawn(&swap, seed);
             for v in &w.vehicles {
                 let (l, wd) = v.kind.size_m();
                 assert_eq!((2.0 * v.body.half_length_m, 2.0 * v.body.half_width_m), (l, wd));
@@ -723,10 +717,7 @@ mod tests {
         let peds = SpawnAugment { ped_speed_jitter_mps: 1.2, ped_trigger_jitter_m: 7.0, ..SpawnAugment::default() };
         let mut seen = 0;
         for seed in 0..20 {
-            env.reset(seed);
-            let before = env.world().clone();
-            let mut after = before.clone();
-            peds.apply(&mut after, &sc, seed);
+            let (before, after) = spawn(&peds, seed);
             assert_eq!(after.vehicles, before.vehicles);
             for (a, b) in before.pedestrians.iter().zip(&after.pedestrians) {
                 assert_eq!(a.vy_mps.signum(), b.vy_mps.signum());
@@ -742,11 +733,8 @@ mod tests {
         let all = SpawnAugment { ped_presence: 1.0, ..SpawnAugment::default() };
         let (mut written, mut moved) = (0, 0);
         for seed in 0..20 {
-            env.reset(seed);
-            let before = env.world().clone();
+            let (before, after) = spawn(&all, seed);
             written += before.pedestrians.len();
-            let mut after = before.clone();
-            all.apply(&mut after, &sc, seed);
             assert_eq!(after.vehicles, before.vehicles);
             assert_eq!(after.pedestrians.len(), sc.pedestrians.len(), "seed {seed}");
             for (p, spec) in after.pedestrians.iter().zip(&sc.pedestrians) {
@@ -761,10 +749,7 @@ mod tests {
         }
         assert!(written < 30 && moved > 10, "{written} pedestrians as written in 20 spawns, {moved} redrawn");
         // Nothing set: the scenario as written.
-        env.reset(7);
-        let before = env.world().clone();
-        let mut after = before.clone();
-        SpawnAugment::default().apply(&mut after, &sc, 7);
+        let (before, after) = spawn(&SpawnAugment::default(), 7);
         assert_eq!(after, before);
     }
 

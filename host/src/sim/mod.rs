@@ -136,17 +136,25 @@ pub struct Pedestrian {
 }
 
 impl Pedestrian {
-    /// `spec`'s pedestrian waiting at the kerb of its side (`from_left`: the
-    /// left one) at `x_m` along the road.
-    #[must_use]
-    pub fn at_kerb(spec: &PedestrianSpec, x_m: f64, from_left: bool) -> Self {
+    /// Draws `spec`'s pedestrian from `rng`: present with `probability`, a
+    /// departure point within its area (its centre unless `randomise`) and
+    /// a side, in that order and always all three, so the stream stays the
+    /// same whatever is drawn; `None` when absent. It waits at the kerb.
+    pub fn draw(spec: &PedestrianSpec, probability: f64, randomise: bool, rng: &mut Rng) -> Option<Self> {
+        let present = rng.chance(probability);
+        let x_m = if randomise { rng.range(spec.x_min_m, spec.x_max_m) } else { 0.5 * (spec.x_min_m + spec.x_max_m) };
+        let from_left = match spec.side {
+            Side::Left => true,
+            Side::Right => false,
+            Side::Random => rng.chance(0.5),
+        };
         let y0 = if from_left { ROAD_HALF_WIDTH_M + PED_KERB_M } else { -(ROAD_HALF_WIDTH_M + PED_KERB_M) };
-        Self {
+        present.then(|| Self {
             body: Obb { x_m, y_m: y0, heading_rad: 0.0, half_length_m: PED_HALF_M, half_width_m: PED_HALF_M },
             vy_mps: if from_left { -spec.speed_mps } else { spec.speed_mps },
             trigger_distance_m: spec.trigger_distance_m,
             phase: PedPhase::Waiting,
-        }
+        })
     }
 }
 
@@ -377,17 +385,7 @@ impl Env {
             .collect();
         let mut pedestrians = Vec::new();
         for p in &s.pedestrians {
-            // Drawn even when randomisation is off, so the stream is stable.
-            let present = rng.chance(p.probability);
-            let x = if jit { rng.range(p.x_min_m, p.x_max_m) } else { 0.5 * (p.x_min_m + p.x_max_m) };
-            let from_left = match p.side {
-                Side::Left => true,
-                Side::Right => false,
-                Side::Random => rng.chance(0.5),
-            };
-            if present {
-                pedestrians.push(Pedestrian::at_kerb(p, x, from_left));
-            }
+            pedestrians.extend(Pedestrian::draw(p, p.probability, jit, &mut rng));
         }
         self.world = World { ego, spawn_x_m: 0.0, vehicles, pedestrians, time_s: 0.0, step: 0, alpha: 0.5, done: None };
         self.sums = (0.0, 0.0, 0.0, 0);
