@@ -9,6 +9,11 @@
 //! * [`bridge_rtt`]: a frame published on `can/tx`, sent by a running
 //!   bridge, echoed by a peer on the bus (can-utils' `canfdtest` DUT: id+1,
 //!   data+1), received by the bridge and published on `can/rx`.
+//! * [`socket_rtt`]: the same round trip from a plain SocketCAN client (no
+//!   bridge, no iceoryx2): the floor the bridge's round trip is compared
+//!   with. `canfdtest -g` cannot be that floor: its generator sleeps 1 ms
+//!   after every frame it sends (3 ms after every 33rd), so its time per
+//!   frame is mostly those sleeps.
 
 use crate::shm::{self, service, RawFrame};
 use iceoryx2::prelude::*;
@@ -196,6 +201,38 @@ pub fn bridge_rtt(prefix: &str, n: usize, poll: bool) -> anyhow::Result<Percenti
         if poll {
             // The bridge's wake-ups, unread while spinning (outside the timing).
             let _ = rx_ev.try_wait(|_| {});
+        }
+    }
+    Ok(percentiles(&mut rtts))
+}
+
+/// Round trips from a plain SocketCAN client on `interface` to an echoing
+/// peer (`canfdtest` DUT): sends id `0x77`, blocks in `poll(2)` until the
+/// socket is readable and reads until id `0x78` arrives. No bridge and no
+/// iceoryx2: two scheduler wake-ups per round trip (the DUT, this client).
+///
+/// # Errors
+/// The socket failed or an echo was lost.
+pub fn socket_rtt(interface: &str, n: usize) -> anyhow::Result<Percentiles> {
+    let port = crate::port::CanPort::open(interface).map_err(|e| anyhow::anyhow!("{interface}: {e}"))?;
+    let mut rtts = Vec::with_capacity(n);
+    for i in 0..n + 100 {
+        let mut f = RawFrame { can_id: 0x77, len: 8, ..RawFrame::default() };
+        f.data[..8].copy_from_slice(&(i as u64).to_le_bytes());
+        let t0 = Instant::now();
+        port.send(&f).map_err(|e| anyhow::anyhow!("{interface}: send: {e}"))?;
+        let deadline = t0 + Duration::from_secs(2);
+        'wait: loop {
+            port.wait_readable(Duration::from_millis(50)).map_err(|e| anyhow::anyhow!("{interface}: poll: {e}"))?;
+            while let Some(r) = port.recv().map_err(|e| anyhow::anyhow!("{interface}: recv: {e}"))? {
+                if r.can_id == 0x78 {
+                    break 'wait;
+                }
+            }
+            anyhow::ensure!(Instant::now() < deadline, "round trip {i}: no echo within 2 s");
+        }
+        if i >= 100 {
+            rtts.push(t0.elapsed().as_nanos() as f64);
         }
     }
     Ok(percentiles(&mut rtts))

@@ -1,7 +1,9 @@
 //! The bridge: one SocketCAN interface ↔ iceoryx2 services (see [`crate::shm`]).
 //!
 //! Each wake-up (an iceoryx2 `WaitSet` on the CAN socket, the `tx_event`
-//! listener and a 100 ms interval; or a spin in [`Latency::Poll`] mode):
+//! listener and a 100 ms interval, [`TX_SWEEP`]; or a spin in
+//! [`Latency::Poll`] mode), for what woke it (all of it after the interval
+//! and in poll mode):
 //!
 //! 1. every waiting frame is read with its kernel receive timestamp, logged
 //!    (before anything else, see [`crate::recorder`]), published on `can/rx`
@@ -110,7 +112,13 @@ pub struct Bridge {
     last_reopen: Instant,
     /// The frames of one receive call (kept to reuse its allocation).
     rx_batch: Vec<RawFrame>,
+    /// When the shared-memory services were last drained.
+    last_tx_drain: Instant,
 }
+
+/// The wait set's interval, and the longest a sample published without a
+/// `tx_event` notification waits to be sent.
+pub const TX_SWEEP: Duration = Duration::from_millis(100);
 
 impl std::fmt::Debug for Bridge {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -215,6 +223,7 @@ impl Bridge {
             stats: BridgeStats::default(),
             last_reopen: Instant::now(),
             rx_batch: Vec::with_capacity(crate::port::RX_BATCH),
+            last_tx_drain: Instant::now(),
         })
     }
 
@@ -347,7 +356,14 @@ impl Bridge {
             let Some(port) = self.port.as_mut() else { break };
             match port.recv_batch(&mut batch) {
                 Ok(0) => break,
-                Ok(_) => published |= self.receive(&batch),
+                Ok(got) => {
+                    published |= self.receive(&batch);
+                    // A short batch emptied the queue: another call would
+                    // only return EAGAIN (one system call saved per wake-up).
+                    if got < crate::port::RX_BATCH {
+                        break;
+                    }
+                }
                 Err(e) => {
                     if e.raw_os_error() == Some(libc::ENETDOWN) {
                         self.stats.link_down += 1;
@@ -362,9 +378,13 @@ impl Bridge {
         published
     }
 
-    /// Sends everything waiting in the shared-memory services.
-    fn drain_tx(&mut self) {
-        let _ = self.ports.tx_event.try_wait(|_| {});
+    /// Sends everything waiting in the shared-memory services (after taking
+    /// the `tx_event` notifications when `notified`).
+    fn drain_tx(&mut self, notified: bool) {
+        if notified {
+            let _ = self.ports.tx_event.try_wait(|_| {});
+        }
+        self.last_tx_drain = Instant::now();
         let m = self.cfg.messages;
         macro_rules! drain {
             ($sub:ident, $kind:expr, $enc:path) => {
@@ -408,7 +428,22 @@ impl Bridge {
         if self.drain_can() {
             let _ = self.ports.rx_event.notify();
         }
-        self.drain_tx();
+        self.drain_tx(true);
+        self.housekeeping();
+    }
+
+    /// One pass after a wake-up of the wait set: the socket is read only
+    /// when it is readable and the `tx_event` listener only when notified,
+    /// so that a round trip costs no system call that would return EAGAIN.
+    /// The services are still drained at least every [`TX_SWEEP`] for
+    /// clients that publish without notifying.
+    fn serve(&mut self, can_ready: bool, tx_ready: bool) {
+        if can_ready && self.drain_can() {
+            let _ = self.ports.rx_event.notify();
+        }
+        if tx_ready || self.last_tx_drain.elapsed() >= TX_SWEEP {
+            self.drain_tx(tx_ready);
+        }
         self.housekeeping();
     }
 
@@ -447,20 +482,33 @@ impl Bridge {
             })
             .ok_or_else(|| anyhow::anyhow!("tx_event listener has no file descriptor"))?,
         );
-        let _g1 = match &handle {
+        let g_can = match &handle {
             Some(h) => Some(waitset.attach_notification(h).map_err(|e| anyhow::anyhow!("attach CAN socket: {e:?}"))?),
             None => None,
         };
-        let _g2 = waitset.attach_notification(&listener_fd).map_err(|e| anyhow::anyhow!("attach tx_event: {e:?}"))?;
+        let g_tx = waitset.attach_notification(&listener_fd).map_err(|e| anyhow::anyhow!("attach tx_event: {e:?}"))?;
         loop {
             if STOP.load(Ordering::SeqCst) {
                 return Ok(());
             }
+            let (mut can_ready, mut tx_ready) = (false, false);
             waitset
-                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_millis(100))
+                .wait_and_process_once_with_timeout(
+                    |id| {
+                        can_ready |= g_can.as_ref().is_some_and(|g| id.has_event_from(g));
+                        tx_ready |= id.has_event_from(&g_tx);
+                        CallbackProgression::Continue
+                    },
+                    TX_SWEEP,
+                )
                 .map_err(|e| anyhow::anyhow!("iceoryx2 wait: {e:?}"))?;
             let was_open = self.port.as_ref().map(std::os::fd::AsRawFd::as_raw_fd);
-            self.poll_once();
+            if can_ready || tx_ready {
+                self.serve(can_ready, tx_ready);
+            } else {
+                // The interval: everything, as in poll mode.
+                self.poll_once();
+            }
             let now_open = self.port.as_ref().map(std::os::fd::AsRawFd::as_raw_fd);
             if was_open != now_open {
                 // The socket went away or came back: rebuild the wait set.

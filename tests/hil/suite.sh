@@ -37,19 +37,31 @@ if [ "${2:-}" = bench ]; then
     step "bench: iceoryx2 hops in the VM"
     can-bridge bench shm --n 20000 > $B/shm.txt 2>/dev/null
     step "bench: round trips, canfdtest alone and through the bridge"
+    # RTT_ROUNDS rounds, each timing canfdtest, a plain socket client, then
+    # the bridge in event mode, then in poll mode (RTT_N round trips each):
+    # the VM's speed drifts within a run, so each ratio compares neighbours
+    # in time.
     canfdtest vcan0 > /dev/null 2>&1 & DUT=$!
     sleep 0.5
-    ( time canfdtest -g -f 1 -l ${RTT_N:-5000} vcan0 > /dev/null ) 2> $B/canfdtest_time.txt
-    can-bridge run --interface vcan0 --raw-rx > $B/rtt_bridge.out 2>&1 & BR=$!
-    sleep 0.5
-    can-bridge bench rtt --n ${RTT_N:-5000} > $B/rtt.txt 2>/dev/null
-    kill $BR; wait $BR
-    # The bridge's latency mode: it and the client spin instead of blocking.
-    can-bridge run --interface vcan0 --raw-rx --latency poll > $B/rtt_poll_bridge.out 2>&1 & BR=$!
-    bridge_up $B/rtt_poll_bridge.out
-    sleep 0.5
-    can-bridge bench rtt --wait poll --n ${RTT_N:-5000} > $B/rtt_poll.txt 2>/dev/null
-    kill $BR; wait $BR; kill $DUT; wait $DUT 2>/dev/null
+    i=1
+    while [ $i -le ${RTT_ROUNDS:-5} ]; do
+        ( time canfdtest -g -f 1 -l ${RTT_N:-2000} vcan0 > /dev/null ) 2> $B/canfdtest_time.$i.txt
+        # The same round trip from a plain SocketCAN client (no bridge).
+        can-bridge bench rtt-socket --interface vcan0 --n ${RTT_N:-2000} > $B/rtt_socket.$i.txt 2>/dev/null
+        can-bridge run --interface vcan0 --raw-rx > $B/rtt_bridge.$i.out 2>&1 & BR=$!
+        bridge_up $B/rtt_bridge.$i.out
+        sleep 0.5
+        can-bridge bench rtt --n ${RTT_N:-2000} > $B/rtt.$i.txt 2>/dev/null
+        kill $BR; wait $BR
+        # The bridge's latency mode: it and the client spin instead of blocking.
+        can-bridge run --interface vcan0 --raw-rx --latency poll > $B/rtt_poll_bridge.$i.out 2>&1 & BR=$!
+        bridge_up $B/rtt_poll_bridge.$i.out
+        sleep 0.5
+        can-bridge bench rtt --wait poll --n ${RTT_N:-2000} > $B/rtt_poll.$i.txt 2>/dev/null
+        kill $BR; wait $BR
+        i=$((i+1))
+    done
+    kill $DUT; wait $DUT 2>/dev/null
     # "bench rtt": the round trips only.
     [ "${3:-}" = rtt ] && exit 0
     fi

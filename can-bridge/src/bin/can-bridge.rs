@@ -112,10 +112,11 @@ enum Cmd {
     /// Remove stale iceoryx2 resources of crashed processes.
     Clean,
     /// Latency figures: `shm` (one iceoryx2 hop per payload, poll and event
-    /// waits) or `rtt` (round trips through a running bridge and an echoing
-    /// canfdtest DUT).
+    /// waits), `rtt` (round trips through a running bridge and an echoing
+    /// canfdtest DUT) or `rtt-socket` (the same round trips from a plain
+    /// SocketCAN client on `--interface`, no bridge).
     Bench {
-        /// shm or rtt.
+        /// shm, rtt or rtt-socket.
         what: String,
         /// Samples.
         #[arg(long, default_value_t = 20_000)]
@@ -128,6 +129,9 @@ enum Cmd {
         /// with a bridge run with `--latency poll`).
         #[arg(long, default_value = "event")]
         wait: Latency,
+        /// CAN interface (rtt-socket).
+        #[arg(long, default_value = "vcan0")]
+        interface: String,
     },
 }
 
@@ -243,7 +247,7 @@ fn main() -> anyhow::Result<()> {
             "down" => port::set_link(&name, false),
             other => anyhow::bail!("link state {other:?}: expected up or down"),
         },
-        Cmd::Bench { what, n, prefix, wait } => {
+        Cmd::Bench { what, n, prefix, wait, interface } => {
             use can_bridge::bench::{bridge_rtt, hop_latency};
             use can_bridge::shm::{GuidanceMsg, ObservationMsg, RawFrame, SteeringSample};
             match what.as_str() {
@@ -268,7 +272,11 @@ fn main() -> anyhow::Result<()> {
                     let mode = if wait == Latency::Poll { "poll" } else { "event" };
                     println!("rtt bridge {:.0} {:.0} {:.0} {} {mode}", p.median_ns, p.p99_ns, p.mean_ns, p.n);
                 }
-                other => anyhow::bail!("bench {other:?}: expected shm or rtt"),
+                "rtt-socket" => {
+                    let p = can_bridge::bench::socket_rtt(&interface, n)?;
+                    println!("rtt socket {:.0} {:.0} {:.0} {} blocking", p.median_ns, p.p99_ns, p.mean_ns, p.n);
+                }
+                other => anyhow::bail!("bench {other:?}: expected shm, rtt or rtt-socket"),
             }
             Ok(())
         }

@@ -31,6 +31,16 @@ fn real_s(text: &str) -> Option<f64> {
     Some(m.parse::<f64>().ok()? * 60.0 + s.trim_end_matches('s').parse::<f64>().ok()?)
 }
 
+/// One round of the VM's round-trip bench: `canfdtest` alone, then the
+/// bridge's two modes (median, p99, mean in ns, and the count).
+struct RttRound {
+    canfdtest_us: f64,
+    socket: Vec<f64>,
+    event: Vec<f64>,
+    poll: Vec<f64>,
+    n: f64,
+}
+
 fn main() -> Result<()> {
     let write = std::env::args().skip_while(|a| a != "--write").nth(1);
     let repo = hugdrl_tests::ecu::repo();
@@ -50,15 +60,25 @@ fn main() -> Result<()> {
     let b = dir.join("bench");
     let read = |p: &str| std::fs::read_to_string(b.join(p)).with_context(|| format!("{}/{p}", b.display()));
     let vm_hops = hops(&read("shm.txt")?);
-    let canfdtest_s = real_s(&read("canfdtest_time.txt")?).context("canfdtest time")?;
-    // "rtt bridge MEDIAN_NS P99_NS MEAN_NS N MODE"
+    // One round: canfdtest, then the bridge in event and in poll mode, each
+    // "rtt bridge MEDIAN_NS P99_NS MEAN_NS N MODE".
     let rtt_of = |file: &str| -> Result<Vec<f64>> {
         Ok(read(file)?.split_whitespace().skip(2).take(4).map(|v| v.parse().unwrap_or(f64::NAN)).collect())
     };
-    let rtt = rtt_of("rtt.txt")?;
-    let rtt_poll = rtt_of("rtt_poll.txt")?;
-    let n_rtt = rtt.get(3).copied().unwrap_or(0.0);
-    let canfdtest_us = canfdtest_s * 1e6 / n_rtt.max(1.0);
+    let mut rounds = Vec::new();
+    for i in 1.. {
+        if !b.join(format!("rtt.{i}.txt")).exists() {
+            break;
+        }
+        let socket = rtt_of(&format!("rtt_socket.{i}.txt"))?;
+        let event = rtt_of(&format!("rtt.{i}.txt"))?;
+        let poll = rtt_of(&format!("rtt_poll.{i}.txt"))?;
+        let n = event.get(3).copied().unwrap_or(0.0);
+        let canfdtest_s =
+            real_s(&read(&format!("canfdtest_time.{i}.txt"))?).with_context(|| format!("canfdtest time, round {i}"))?;
+        rounds.push(RttRound { canfdtest_us: canfdtest_s * 1e6 / n.max(1.0), socket, event, poll, n });
+    }
+    anyhow::ensure!(!rounds.is_empty(), "no round-trip rounds in {}", b.display());
 
     let mut body = String::new();
     let _ = writeln!(body, "Measured by `cargo run --release -p hugdrl-tests --bin bridge-bench`.\n");
@@ -79,26 +99,61 @@ fn main() -> Result<()> {
         );
     }
     let _ = writeln!(body, "\n`atomic-baseline` is two threads handing one atomic back and forth: the machine's floor for a cross-core hand-off in the same run.\n");
+    let n_rtt = rounds[0].n;
     let _ = writeln!(
         body,
-        "**Round trip through the bridge** in the VM (TCG, 2 vCPUs): a frame published on `hugdrl/can/tx`, sent by the bridge, echoed by `canfdtest`'s DUT, received by the bridge and published on `hugdrl/can/rx`, {n_rtt:.0} round trips per mode, against `canfdtest -g -f 1` doing the same round trip alone in the same VM: {canfdtest_us:.0} µs mean. Target: ratio ≤ 1.2×.\n"
+        "**Round trip through the bridge** in the VM (TCG, 2 vCPUs): a frame published on `hugdrl/can/tx`, sent by the bridge, echoed by `canfdtest`'s DUT, received by the bridge and published on `hugdrl/can/rx`. {} rounds, each timing {n_rtt:.0} round trips of `canfdtest -g -f 1` alone, of a plain SocketCAN client (`can-bridge bench rtt-socket`: send, `poll(2)`, read; no bridge), then of the bridge in `event` mode and in `poll` mode, all against the same DUT; a ratio is a mean over another's mean in the same round, and each row is the round with its median ratio to `canfdtest`. Target: ratio to `canfdtest` ≤ 1.2×.\n",
+        rounds.len()
     );
-    let _ = writeln!(body, "| bridge and client wait | mean | median | p99 | ratio to canfdtest | target ≤ 1.2× |\n|---|---|---|---|---|---|");
-    for (label, r) in [
-        ("`event` (block on the socket and iceoryx2 events; the default)", &rtt),
-        ("`poll` (`--latency poll`: bridge and client spin)", &rtt_poll),
+    let _ = writeln!(
+        body,
+        "| client | mean | median | p99 | ratio to canfdtest | every round | target ≤ 1.2× | ratio to the socket client | every round |\n|---|---|---|---|---|---|---|---|---|"
+    );
+    let mean_of = |v: &[f64]| v.get(2).copied().unwrap_or(f64::NAN) / 1e3;
+    for (label, which) in [
+        ("plain SocketCAN client, no bridge", 0),
+        ("bridge, `event` (block on the socket and iceoryx2 events; the default)", 1),
+        ("bridge, `poll` (`--latency poll`: bridge and client spin)", 2),
     ] {
-        let mean_us = r.get(2).copied().unwrap_or(f64::NAN) / 1e3;
-        let ratio = mean_us / canfdtest_us;
+        let of = |r: &RttRound| match which {
+            0 => r.socket.clone(),
+            1 => r.event.clone(),
+            _ => r.poll.clone(),
+        };
+        let to_canfdtest = |r: &RttRound| mean_of(&of(r)) / r.canfdtest_us;
+        let to_socket = |r: &RttRound| mean_of(&of(r)) / mean_of(&r.socket);
+        let list = |f: &dyn Fn(&RttRound) -> f64| {
+            let mut v: Vec<f64> = rounds.iter().map(f).collect();
+            v.sort_by(f64::total_cmp);
+            v.iter().map(|x| format!("{x:.2}×")).collect::<Vec<_>>().join(", ")
+        };
+        let mut order: Vec<&RttRound> = rounds.iter().collect();
+        order.sort_by(|x, y| to_canfdtest(x).total_cmp(&to_canfdtest(y)));
+        let mid = order[order.len() / 2];
+        let r = of(mid);
+        let ratio = to_canfdtest(mid);
+        let (vs_socket, every_socket) = if which == 0 {
+            ("–".to_owned(), "–".to_owned())
+        } else {
+            (format!("{:.2}×", to_socket(mid)), list(&to_socket))
+        };
         let _ = writeln!(
             body,
-            "| {label} | {mean_us:.0} µs | {:.0} µs | {:.0} µs | {ratio:.2}× | {} |",
+            "| {label} | {:.0} µs | {:.0} µs | {:.0} µs | {ratio:.2}× | {} | {} | {vs_socket} | {every_socket} |",
+            mean_of(&r),
             r.first().copied().unwrap_or(f64::NAN) / 1e3,
             r.get(1).copied().unwrap_or(f64::NAN) / 1e3,
+            list(&to_canfdtest),
             if ratio <= 1.2 { "met" } else { "**not met**" }
         );
     }
-    let _ = writeln!(body, "\n`canfdtest` blocks in `read(2)`; in `poll` mode the bridge and the client each keep a vCPU busy instead, so that row is the bridge's lowest latency at the price of two cores, not an equal-CPU comparison. In `event` mode each of the two iceoryx2 wake-ups costs a scheduler wake-up, a VM `event` hop in the table above.\n");
+    let canfdtest: Vec<String> = rounds.iter().map(|r| format!("{:.0}", r.canfdtest_us)).collect();
+    let _ = writeln!(
+        body,
+        "\n`canfdtest` took {} µs per frame in the {} rounds. Its generator sleeps 1 ms after each frame it sends (3 ms after every 33rd, `millisleep` in can-utils' `canfdtest.c`) and reads its own frame back before the DUT's, so its time per frame is mostly sleep: the socket client is the stricter floor. In `poll` mode the bridge and the client each keep a vCPU busy, so that row is the bridge's lowest latency at the price of two cores, not an equal-CPU comparison. In `event` mode a round trip takes four scheduler wake-ups (bridge, DUT, bridge, client) where the socket client's takes two (DUT, client).\n",
+        canfdtest.join(", "),
+        rounds.len()
+    );
     let _ = writeln!(
         body,
         "**Sustained load** (cangen → vcan0, the bridge recording every frame with its default 8 MiB receive queue, `candump -r 16777216 -L` alongside as the reference):\n"
