@@ -104,6 +104,14 @@ pub struct Td3Config {
     /// Critic hidden widths for the vector observation (Fujimoto's 256, 256;
     /// the image critic uses the paper's 256, 256, 256).
     pub critic_hidden: Vec<usize>,
+    /// Weight λ_S of CAPS' spatial smoothness term in the actor loss,
+    /// λ_S·mean |μ(s) − μ(s̃)| with s̃ ~ N(s, σ_S) (Mysore et al. 2021,
+    /// "Regularizing action policies for smooth control with reinforcement
+    /// learning"; the paper: none). 0 turns it off.
+    pub smooth_weight: f32,
+    /// σ_S of that term, in normalised observation units (each feature
+    /// spans [−1, 1]).
+    pub smooth_sd: f32,
 }
 
 impl Default for Td3Config {
@@ -126,6 +134,8 @@ impl Default for Td3Config {
             updates_per_step: 1,
             actor_hidden: vec![64, 64],
             critic_hidden: vec![256, 256],
+            smooth_weight: 0.0,
+            smooth_sd: 0.05,
         }
     }
 }
@@ -493,7 +503,15 @@ impl Agent {
 
         // Delayed actor and target updates.
         if self.updates.is_multiple_of(u64::from(c.policy_delay.max(1))) {
-            let (actor_loss, w) = self.actor_loss(b, &s, &s_flat, &a, episode)?;
+            // CAPS' perturbed states s̃ = s + N(0, σ_S) (drawn only when the
+            // term is on, so that runs without it keep their random stream).
+            let perturbed = if c.smooth_weight > 0.0 {
+                let sd = c.smooth_sd;
+                Some(b.obs.iter().map(|v| v + sd * rng.normal() as f32).collect::<Vec<f32>>())
+            } else {
+                None
+            };
+            let (actor_loss, w) = self.actor_loss(b, &s, &s_flat, &a, episode, perturbed.as_deref())?;
             let grads = actor_loss.backward()?;
             self.opt_actor.step(&mut self.actor, &grads)?;
             stats.actor_loss = Some(actor_loss.to_scalar::<f32>()?);
@@ -508,7 +526,8 @@ impl Agent {
 
     /// The actor loss (Eq. 8/10 and the baselines' forms):
     /// L = mean_i [−pg_i·Q1(s_i, μ(s_i)) + imitation_i·(a_i − μ(s_i))²],
-    /// with the coefficients of [`actor_weights`].
+    /// with the coefficients of [`actor_weights`]; with `perturbed` states
+    /// s̃ (CAPS, [`Td3Config::smooth_weight`]) also + λ_S·mean_i |μ(s_i) − μ(s̃_i)|.
     fn actor_loss(
         &self,
         b: &Batch,
@@ -516,9 +535,23 @@ impl Agent {
         s_flat: &Tensor,
         a: &Tensor,
         episode: u64,
+        perturbed: Option<&[f32]>,
     ) -> Result<(Tensor, ActorWeights), NnError> {
         let n = b.len;
-        let mu = self.actor.forward(s)?;
+        // One pass over [s; s̃] when the smoothness term is on: the network
+        // keeps one tape, so μ(s) and μ(s̃) come from the same forward.
+        let (mu, smooth) = match perturbed {
+            Some(p) => {
+                let mut both_obs = b.obs.clone();
+                both_obs.extend_from_slice(p);
+                let out = self.actor.forward(&self.obs_tensor(2 * n, &both_obs)?)?;
+                let mu = out.narrow(0, 0, n)?;
+                let mu_tilde = out.narrow(0, n, n)?;
+                let term = (&mu - &mu_tilde)?.abs()?.mean_all()?.affine(f64::from(self.config.smooth_weight), 0.0)?;
+                (mu, Some(term))
+            }
+            None => (self.actor.forward(s)?, None),
+        };
         // The critic is a constant here: only the actor's weights get gradients.
         let q_mu = Self::q_frozen(&self.q1, s_flat, &mu)?;
         let vals = |t: Tensor| -> Result<Vec<f32>, NnError> { Ok(t.flatten_all()?.to_vec1::<f32>()?) };
@@ -552,7 +585,10 @@ impl Agent {
         }
         let pg = Tensor::from_slice(&pg_w, (n, 1), &self.device)?;
         let im = Tensor::from_slice(&w.imitation, (n, 1), &self.device)?;
-        let loss = ((im * (a - &mu)?.sqr()?)? - (pg * q_mu)?)?.mean_all()?;
+        let mut loss = ((im * (a - &mu)?.sqr()?)? - (pg * q_mu)?)?.mean_all()?;
+        if let Some(term) = smooth {
+            loss = (loss + term)?;
+        }
         Ok((loss, w))
     }
 
@@ -566,7 +602,7 @@ impl Agent {
         let s = self.obs_tensor(n, &b.obs)?;
         let s_flat = Tensor::from_slice(&b.obs, (n, self.obs.len()), &self.device)?;
         let a = Tensor::from_slice(&b.action, (n, 1), &self.device)?;
-        let (l, w) = self.actor_loss(b, &s, &s_flat, &a, episode)?;
+        let (l, w) = self.actor_loss(b, &s, &s_flat, &a, episode, None)?;
         Ok((l.to_scalar::<f32>()?, w))
     }
 

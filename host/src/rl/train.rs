@@ -328,7 +328,7 @@ takeovers,intervention_rate,omega_mean,omega_max,critic_loss,actor_loss,explore_
 
 /// Checkpoint file magic: "HGDLCKP" and the format version digit. Bump the
 /// digit whenever `TrainState` changes (postcard is not self-describing).
-const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKP7";
+const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKP8";
 
 /// Everything a resumed run needs.
 #[derive(Clone, Debug, Serialize, Deserialize)]

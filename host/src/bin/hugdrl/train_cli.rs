@@ -201,6 +201,12 @@ pub struct TrainArgs {
     /// Updates per environment step.
     #[arg(long)]
     pub updates_per_step: Option<u32>,
+    /// CAPS spatial smoothness weight λ_S in the actor loss (0: off).
+    #[arg(long)]
+    pub smooth_weight: Option<f32>,
+    /// CAPS σ_S: the perturbation of the normalised observation.
+    #[arg(long)]
+    pub smooth_sd: Option<f32>,
     /// Actor hidden widths, e.g. 64,64.
     #[arg(long, value_delimiter = ',')]
     pub actor_hidden: Option<Vec<usize>>,
@@ -328,6 +334,8 @@ impl TrainArgs {
         set!(t.explore_decay, self.explore_decay);
         set!(t.learning_starts, self.learning_starts);
         set!(t.updates_per_step, self.updates_per_step);
+        set!(t.smooth_weight, self.smooth_weight);
+        set!(t.smooth_sd, self.smooth_sd);
         set!(t.actor_hidden, self.actor_hidden);
         set!(t.critic_hidden, self.critic_hidden);
         let g = &mut c.guidance;

@@ -196,3 +196,24 @@ fn td3_learns_a_one_step_bandit() {
     let a = agent.act(&[1.0]).expect("act");
     assert!((a - 0.8).abs() < 0.05, "μ(s) = {a}");
 }
+
+#[test]
+fn caps_spatial_term_adds_lambda_times_the_mean_action_gap() {
+    // μ(s) = 0.5 + 0.5·tanh(s) (w = 1, b = 0); s = [1, 0, 2], s̃ = [1.1, 0, 1.5]:
+    // the term is λ_S·mean_i |μ(s_i) − μ(s̃_i)|, on top of the TD3 loss
+    // −mean Q1(s, μ(s)) = −mean(s + 2μ(s)).
+    let mut agent = tiny(Method::Td3);
+    agent.actor.set_params(vec![vec![1.0], vec![0.0]]).expect("actor");
+    agent.config.smooth_weight = 2.0;
+    let b = batch();
+    let s = agent.obs_tensor(3, &b.obs).expect("s");
+    let s_flat = Tensor::from_slice(&b.obs, (3, 1), &Device::Cpu).expect("s");
+    let a = Tensor::from_slice(&b.action, (3, 1), &Device::Cpu).expect("a");
+    let mu = |x: f32| 0.5 + 0.5 * x.tanh();
+    let base = -(b.obs.iter().map(|&x| x + 2.0 * mu(x)).sum::<f32>()) / 3.0;
+    let gap = ((mu(1.0) - mu(1.1)).abs() + (mu(2.0) - mu(1.5)).abs()) / 3.0;
+    let (l, _) = agent.actor_loss(&b, &s, &s_flat, &a, 0, Some(&[1.1, 0.0, 1.5])).expect("loss");
+    assert!(close(l.to_scalar::<f32>().expect("scalar"), base + 2.0 * gap), "{l} vs {}", base + 2.0 * gap);
+    let (l0, _) = agent.actor_loss(&b, &s, &s_flat, &a, 0, None).expect("loss");
+    assert!(close(l0.to_scalar::<f32>().expect("scalar"), base));
+}
