@@ -172,38 +172,35 @@ pub fn bridge_rtt(prefix: &str, n: usize, poll: bool) -> anyhow::Result<Percenti
     let sub = shm::subscriber::<RawFrame>(&node, &names.of(service::RAW_RX))?;
     let rx_ev = shm::listener(&node, &names.of(service::RX_EVENT))?;
     std::thread::sleep(Duration::from_millis(200));
-    let mut rtts = Vec::with_capacity(n);
-    for i in 0..n + 100 {
-        let mut f = RawFrame { can_id: 0x77, len: 8, ..RawFrame::default() };
-        f.data[..8].copy_from_slice(&(i as u64).to_le_bytes());
-        let t0 = Instant::now();
-        publ.send_copy(f).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-        if !poll {
-            let _ = tx_ev.notify();
-        }
-        let deadline = t0 + Duration::from_secs(2);
-        'wait: loop {
+    time_round_trips(
+        n,
+        |f| {
+            publ.send_copy(f).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            if !poll {
+                let _ = tx_ev.notify();
+            }
+            Ok(())
+        },
+        || {
             if poll {
                 std::hint::spin_loop();
             } else {
                 let _ = rx_ev.timed_wait(|_| {}, Duration::from_millis(50));
             }
             while let Ok(Some(s)) = sub.receive() {
-                if s.payload().can_id == 0x78 {
-                    break 'wait;
+                if s.payload().can_id == PONG_ID {
+                    return Ok(true);
                 }
             }
-            anyhow::ensure!(Instant::now() < deadline, "round trip {i}: no echo within 2 s");
-        }
-        if i >= 100 {
-            rtts.push(t0.elapsed().as_nanos() as f64);
-        }
-        if poll {
-            // The bridge's wake-ups, unread while spinning (outside the timing).
-            let _ = rx_ev.try_wait(|_| {});
-        }
-    }
-    Ok(percentiles(&mut rtts))
+            Ok(false)
+        },
+        || {
+            if poll {
+                // The bridge's wake-ups, unread while spinning (outside the timing).
+                let _ = rx_ev.try_wait(|_| {});
+            }
+        },
+    )
 }
 
 /// Round trips from a plain SocketCAN client on `interface` to an echoing
@@ -215,25 +212,54 @@ pub fn bridge_rtt(prefix: &str, n: usize, poll: bool) -> anyhow::Result<Percenti
 /// The socket failed or an echo was lost.
 pub fn socket_rtt(interface: &str, n: usize) -> anyhow::Result<Percentiles> {
     let port = crate::port::CanPort::open(interface).map_err(|e| anyhow::anyhow!("{interface}: {e}"))?;
-    let mut rtts = Vec::with_capacity(n);
-    for i in 0..n + 100 {
-        let mut f = RawFrame { can_id: 0x77, len: 8, ..RawFrame::default() };
-        f.data[..8].copy_from_slice(&(i as u64).to_le_bytes());
-        let t0 = Instant::now();
-        port.send(&f).map_err(|e| anyhow::anyhow!("{interface}: send: {e}"))?;
-        let deadline = t0 + Duration::from_secs(2);
-        'wait: loop {
+    time_round_trips(
+        n,
+        |f| port.send(&f).map_err(|e| anyhow::anyhow!("{interface}: send: {e}")),
+        || {
             port.wait_readable(Duration::from_millis(50)).map_err(|e| anyhow::anyhow!("{interface}: poll: {e}"))?;
             while let Some(r) = port.recv().map_err(|e| anyhow::anyhow!("{interface}: recv: {e}"))? {
-                if r.can_id == 0x78 {
-                    break 'wait;
+                if r.can_id == PONG_ID {
+                    return Ok(true);
                 }
             }
-            anyhow::ensure!(Instant::now() < deadline, "round trip {i}: no echo within 2 s");
+            Ok(false)
+        },
+        || {},
+    )
+}
+
+/// The id a round trip sends (`canfdtest`'s ping).
+const PING_ID: u32 = 0x77;
+/// The id its DUT echoes with (ping + 1).
+const PONG_ID: u32 = 0x78;
+/// Untimed round trips before the timed ones.
+const WARM_UP: usize = 100;
+/// How long an echo may take before the round trip counts as lost.
+const ECHO_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// Times `n` round trips after [`WARM_UP`] untimed ones: each `send`s a
+/// [`PING_ID`] frame carrying its index and calls `echoed` (one bounded
+/// wait and read) until it reports the [`PONG_ID`] echo; `between` runs
+/// after each, outside the timing.
+fn time_round_trips(
+    n: usize,
+    mut send: impl FnMut(RawFrame) -> anyhow::Result<()>,
+    mut echoed: impl FnMut() -> anyhow::Result<bool>,
+    mut between: impl FnMut(),
+) -> anyhow::Result<Percentiles> {
+    let mut rtts = Vec::with_capacity(n);
+    for i in 0..n + WARM_UP {
+        let mut f = RawFrame { can_id: PING_ID, len: 8, ..RawFrame::default() };
+        f.data[..8].copy_from_slice(&(i as u64).to_le_bytes());
+        let t0 = Instant::now();
+        send(f)?;
+        while !echoed()? {
+            anyhow::ensure!(t0.elapsed() < ECHO_TIMEOUT, "round trip {i}: no echo within {ECHO_TIMEOUT:?}");
         }
-        if i >= 100 {
+        if i >= WARM_UP {
             rtts.push(t0.elapsed().as_nanos() as f64);
         }
+        between();
     }
     Ok(percentiles(&mut rtts))
 }

@@ -425,11 +425,7 @@ impl Bridge {
 
     /// One pass without waiting: read, publish, send, housekeeping.
     pub fn poll_once(&mut self) {
-        if self.drain_can() {
-            let _ = self.ports.rx_event.notify();
-        }
-        self.drain_tx(true);
-        self.housekeeping();
+        self.serve(true, true);
     }
 
     /// One pass after a wake-up of the wait set: the socket is read only
@@ -503,12 +499,9 @@ impl Bridge {
                 )
                 .map_err(|e| anyhow::anyhow!("iceoryx2 wait: {e:?}"))?;
             let was_open = self.port.as_ref().map(std::os::fd::AsRawFd::as_raw_fd);
-            if can_ready || tx_ready {
-                self.serve(can_ready, tx_ready);
-            } else {
-                // The interval: everything, as in poll mode.
-                self.poll_once();
-            }
+            // After the interval (nothing woke it): everything, as in poll mode.
+            let interval = !can_ready && !tx_ready;
+            self.serve(can_ready || interval, tx_ready || interval);
             let now_open = self.port.as_ref().map(std::os::fd::AsRawFd::as_raw_fd);
             if was_open != now_open {
                 // The socket went away or came back: rebuild the wait set.

@@ -31,14 +31,27 @@ fn real_s(text: &str) -> Option<f64> {
     Some(m.parse::<f64>().ok()? * 60.0 + s.trim_end_matches('s').parse::<f64>().ok()?)
 }
 
-/// One round of the VM's round-trip bench: `canfdtest` alone, then the
-/// bridge's two modes (median, p99, mean in ns, and the count).
+/// One round of the VM's round-trip bench: `canfdtest` alone (µs per
+/// frame), then the plain socket client and the bridge's two modes
+/// (median, p99, mean in ns, and the count).
 struct RttRound {
     canfdtest_us: f64,
     socket: Vec<f64>,
     event: Vec<f64>,
     poll: Vec<f64>,
     n: f64,
+}
+
+impl RttRound {
+    /// The figures of client `which`: 0 the socket client, 1 the bridge in
+    /// `event` mode, 2 in `poll` mode.
+    fn client(&self, which: usize) -> &[f64] {
+        match which {
+            0 => &self.socket,
+            1 => &self.event,
+            _ => &self.poll,
+        }
+    }
 }
 
 fn main() -> Result<()> {
@@ -60,8 +73,8 @@ fn main() -> Result<()> {
     let b = dir.join("bench");
     let read = |p: &str| std::fs::read_to_string(b.join(p)).with_context(|| format!("{}/{p}", b.display()));
     let vm_hops = hops(&read("shm.txt")?);
-    // One round: canfdtest, then the bridge in event and in poll mode, each
-    // "rtt bridge MEDIAN_NS P99_NS MEAN_NS N MODE".
+    // One round: canfdtest, the socket client, then the bridge in event and
+    // in poll mode, each "rtt CLIENT MEDIAN_NS P99_NS MEAN_NS N MODE".
     let rtt_of = |file: &str| -> Result<Vec<f64>> {
         Ok(read(file)?.split_whitespace().skip(2).take(4).map(|v| v.parse().unwrap_or(f64::NAN)).collect())
     };
@@ -115,13 +128,8 @@ fn main() -> Result<()> {
         ("bridge, `event` (block on the socket and iceoryx2 events; the default)", 1),
         ("bridge, `poll` (`--latency poll`: bridge and client spin)", 2),
     ] {
-        let of = |r: &RttRound| match which {
-            0 => r.socket.clone(),
-            1 => r.event.clone(),
-            _ => r.poll.clone(),
-        };
-        let to_canfdtest = |r: &RttRound| mean_of(&of(r)) / r.canfdtest_us;
-        let to_socket = |r: &RttRound| mean_of(&of(r)) / mean_of(&r.socket);
+        let to_canfdtest = |r: &RttRound| mean_of(r.client(which)) / r.canfdtest_us;
+        let to_socket = |r: &RttRound| mean_of(r.client(which)) / mean_of(&r.socket);
         let list = |f: &dyn Fn(&RttRound) -> f64| {
             let mut v: Vec<f64> = rounds.iter().map(f).collect();
             v.sort_by(f64::total_cmp);
@@ -130,7 +138,7 @@ fn main() -> Result<()> {
         let mut order: Vec<&RttRound> = rounds.iter().collect();
         order.sort_by(|x, y| to_canfdtest(x).total_cmp(&to_canfdtest(y)));
         let mid = order[order.len() / 2];
-        let r = of(mid);
+        let r = mid.client(which);
         let ratio = to_canfdtest(mid);
         let (vs_socket, every_socket) = if which == 0 {
             ("–".to_owned(), "–".to_owned())
@@ -140,7 +148,7 @@ fn main() -> Result<()> {
         let _ = writeln!(
             body,
             "| {label} | {:.0} µs | {:.0} µs | {:.0} µs | {ratio:.2}× | {} | {} | {vs_socket} | {every_socket} |",
-            mean_of(&r),
+            mean_of(r),
             r.first().copied().unwrap_or(f64::NAN) / 1e3,
             r.get(1).copied().unwrap_or(f64::NAN) / 1e3,
             list(&to_canfdtest),
