@@ -236,11 +236,20 @@ pub struct SpawnAugment {
     /// probability (its own `probability` when higher), at a fresh draw of
     /// its departure point and side; 0: as the reset drew them.
     pub ped_presence: f64,
+    /// Each vehicle's position along the road moves by a uniform draw
+    /// within ± this, m, unless that would bring it within
+    /// [`MIN_SPAWN_GAP_M`] of the ego's start or of another vehicle in its
+    /// lane (then it stays where the scenario put it).
+    pub position_jitter_m: f64,
     /// Keep only spawns the lane-choice oracle ([`crate::sim::oracle`])
     /// solves: up to [`AUGMENT_DRAWS`] draws, then the scenario as written.
     pub solvable_only: bool,
 }
 
+/// The closest a jittered vehicle's centre comes to the ego's centre at the
+/// start, or to another vehicle's centre in the same lane, m: two car
+/// lengths and a gap, so that the first decision is not forced at once.
+pub const MIN_SPAWN_GAP_M: f64 = 15.0;
 /// Lowest ego speed an augmented spawn draws, m/s.
 pub const MIN_AUGMENTED_SPEED_MPS: f64 = 3.0;
 /// An augmented vehicle stays this much slower than the ego, m/s.
@@ -279,6 +288,7 @@ impl SpawnAugment {
             || self.ego_speed_jitter_mps > 0.0
             || self.traffic_speed_mps > 0.0
             || self.lane_flip > 0.0
+            || self.position_jitter_m > 0.0
     }
 
     /// Augments the episode `env` was just reset to (seed `seed`): draws
@@ -324,6 +334,23 @@ impl SpawnAugment {
         let p = self.obstacle_dropout.clamp(0.0, 1.0);
         if p > 0.0 {
             w.vehicles.retain(|_| !rng.chance(p));
+        }
+        if self.position_jitter_m > 0.0 {
+            // A substream of its own, drawn before the speeds below (whose
+            // passability cap depends on where each vehicle starts).
+            let mut xrng = Rng::substream(seed, 0x504f_5358);
+            let j = self.position_jitter_m;
+            for i in 0..w.vehicles.len() {
+                let x = w.vehicles[i].body.x_m + xrng.range(-j, j);
+                let y = w.vehicles[i].body.y_m;
+                let clear = (x - w.ego.x_m) >= MIN_SPAWN_GAP_M
+                    && w.vehicles.iter().enumerate().all(|(k, o)| {
+                        k == i || (o.body.y_m - y).abs() > 1.0 || (o.body.x_m - x).abs() >= MIN_SPAWN_GAP_M
+                    });
+                if clear {
+                    w.vehicles[i].body.x_m = x;
+                }
+            }
         }
         if self.ego_speed_jitter_mps > 0.0 {
             let j = self.ego_speed_jitter_mps;
@@ -727,6 +754,28 @@ mod tests {
             }
         }
         assert!(seen > 5, "{seen} pedestrians changed");
+        // Position jitter: along the road only, within the range, most
+        // vehicles moved, and none closer than the minimum gap to the ego's
+        // start or to another vehicle in its lane.
+        let shift = SpawnAugment { position_jitter_m: 10.0, ..SpawnAugment::default() };
+        let mut moved = 0;
+        for seed in 0..20 {
+            let (before, after) = spawn(&shift, seed);
+            assert_eq!(after.pedestrians, before.pedestrians);
+            for (a, b) in before.vehicles.iter().zip(&after.vehicles) {
+                assert_eq!((a.body.y_m, a.speed_mps), (b.body.y_m, b.speed_mps));
+                assert!((b.body.x_m - a.body.x_m).abs() <= 10.0);
+                assert!(b.body.x_m - after.ego.x_m >= MIN_SPAWN_GAP_M || b.body.x_m == a.body.x_m);
+                moved += usize::from(b.body.x_m != a.body.x_m);
+            }
+            for (i, a) in after.vehicles.iter().enumerate() {
+                for b in after.vehicles.iter().skip(i + 1) {
+                    let same_lane = (a.body.y_m - b.body.y_m).abs() <= 1.0;
+                    assert!(!same_lane || (a.body.x_m - b.body.x_m).abs() >= MIN_SPAWN_GAP_M, "seed {seed}");
+                }
+            }
+        }
+        assert!(moved > 40, "{moved} of 60 vehicles moved");
         // Pedestrian presence 1: both of scenario 0's pedestrians (each
         // present in half the spawns as written) in every spawn, inside
         // their departure areas, with the scenario's speed and trigger.

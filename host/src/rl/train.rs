@@ -161,6 +161,9 @@ pub struct TrainConfig {
     /// Spawn augmentation: each pedestrian of the training scenario appears
     /// with at least this probability (0: as written).
     pub ped_presence: f64,
+    /// Spawn augmentation: each vehicle's position along the road within ±
+    /// this of the scenario's, m (0: as written).
+    pub position_jitter_m: f64,
     /// Spawn augmentation: keep only augmented spawns the lane-choice oracle
     /// can solve, redrawing the others ([`SpawnAugment::solvable_only`]).
     pub solvable_spawns: bool,
@@ -202,6 +205,7 @@ impl Default for TrainConfig {
             ped_speed_jitter_mps: DRIVING_PED_SPEED_JITTER_MPS,
             ped_trigger_jitter_m: DRIVING_PED_TRIGGER_JITTER_M,
             ped_presence: 0.0,
+            position_jitter_m: 0.0,
             solvable_spawns: false,
             episodes: 2000,
             max_steps: DRIVING_MAX_STEPS,
@@ -328,7 +332,7 @@ takeovers,intervention_rate,omega_mean,omega_max,critic_loss,actor_loss,explore_
 
 /// Checkpoint file magic: "HGDLCKP" and the format version digit. Bump the
 /// digit whenever `TrainState` changes (postcard is not self-describing).
-const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKP8";
+const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKP9";
 
 /// Everything a resumed run needs.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -421,6 +425,7 @@ pub fn spawn_augment(c: &TrainConfig) -> SpawnAugment {
         ped_speed_jitter_mps: c.ped_speed_jitter_mps,
         ped_trigger_jitter_m: c.ped_trigger_jitter_m,
         ped_presence: c.ped_presence,
+        position_jitter_m: c.position_jitter_m,
         solvable_only: c.solvable_spawns,
     }
 }

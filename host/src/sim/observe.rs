@@ -1,18 +1,26 @@
 //! Observations: the compact vector and the paper's 45×80 semantic image.
 //!
-//! ## Compact vector (layout id [`OBS_LAYOUT_ID`] = 3, [`OBS_DIM`] = 27)
+//! ## Compact vector (layout id [`OBS_LAYOUT_ID`] = 4, [`OBS_DIM`] = 27)
 //!
 //! | index | feature | unit |
 //! |---|---|---|
 //! | 0 | lateral position y | m (left +) |
 //! | 1 | heading ψ | rad |
 //! | 2 | speed | m/s |
-//! | 3 | yaw rate | rad/s |
+//! | 3 | lateral speed v·sin ψ | m/s (left +) |
 //! | 4 | last applied α − 0.5 | 1 |
 //! | 5 | distance to the left road edge | m |
 //! | 6 | distance to the right road edge | m |
 //! | 7 + 6ℓ … 12 + 6ℓ | lane ℓ = 0 (right), 1 (left): gap ahead, closing speed ahead, inverse time to contact ahead, gap to the second obstacle ahead, gap behind, closing speed from behind | m, m/s, 1/s, m, m, m/s |
 //! | 19 + 4k … 22 + 4k | pedestrian k = 0, 1, nearest first by Δx: present (0/1), Δx, Δy, vy | m, m, m/s |
+//!
+//! Feature 3 was the yaw rate in layout 3. In the kinematic model the yaw
+//! rate is v·tan δ / L of the speed (2) and the applied α (4), so it told
+//! the policy nothing new, while the lateral speed, the product of two
+//! features a small ReLU network approximates poorly where training rarely
+//! goes (10 m/s), is what a counter-steer has to cancel. Measured
+//! (docs/training.md, six seeds of the main job): 80.4 % success on the
+//! test scenarios against layout 3's 73.9 %, within the seeds' noise.
 //!
 //! The lane features describe the road as lanes, not as a list of
 //! obstacles: a parked car 30 m ahead in the right lane reads the same in
@@ -63,7 +71,7 @@ use crate::sim::geometry::Obb;
 /// Compact vector length.
 pub const OBS_DIM: usize = 27;
 /// Feature-layout id carried in OBSERVATION frames.
-pub const OBS_LAYOUT_ID: u8 = 3;
+pub const OBS_LAYOUT_ID: u8 = 4;
 /// Lanes described in the vector (right, left).
 pub const OBS_LANES: usize = 2;
 /// Index of the first lane's first feature.
@@ -139,7 +147,7 @@ impl Env {
         out[0] = e.y_m as f32;
         out[1] = e.heading_rad as f32;
         out[2] = e.speed_mps as f32;
-        out[3] = e.yaw_rate_rps as f32;
+        out[3] = (e.speed_mps * e.heading_rad.sin()) as f32;
         out[4] = (w.alpha - 0.5) as f32;
         out[5] = (ROAD_HALF_WIDTH_M - yhi) as f32;
         out[6] = (ylo + ROAD_HALF_WIDTH_M) as f32;

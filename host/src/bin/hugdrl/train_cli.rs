@@ -137,6 +137,11 @@ pub struct TrainArgs {
     /// probability (spawn augmentation; 0: as the scenario says).
     #[arg(long)]
     pub ped_presence: Option<f64>,
+    /// Each vehicle's position along the road within ± this of the
+    /// scenario's, m, keeping 15 m from the ego's start and from other
+    /// vehicles in its lane (spawn augmentation).
+    #[arg(long)]
+    pub position_jitter: Option<f64>,
     /// Keep only augmented spawns the lane-choice oracle solves (redraw the
     /// others); `false` trains on every draw.
     #[arg(long)]
@@ -312,6 +317,7 @@ impl TrainArgs {
         set!(c.ped_speed_jitter_mps, self.ped_speed_jitter);
         set!(c.ped_trigger_jitter_m, self.ped_trigger_jitter);
         set!(c.ped_presence, self.ped_presence);
+        set!(c.position_jitter_m, self.position_jitter);
         set!(c.solvable_spawns, self.solvable_spawns);
         set!(c.episodes, self.episodes);
         set!(c.max_steps, self.max_steps);
