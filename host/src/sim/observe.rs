@@ -19,8 +19,8 @@
 //! the policy nothing new, while the lateral speed, the product of two
 //! features a small ReLU network approximates poorly where training rarely
 //! goes (10 m/s), is what a counter-steer has to cancel. Measured
-//! (docs/training.md, six seeds of the main job): 80.4 % success on the
-//! test scenarios against layout 3's 73.9 %, within the seeds' noise.
+//! (docs/training.md, eight seeds of the main job): 77.2 % success on the
+//! test scenarios against layout 3's 76.8 %, no gain beyond the noise.
 //!
 //! The lane features describe the road as lanes, not as a list of
 //! obstacles: a parked car 30 m ahead in the right lane reads the same in
