@@ -5,7 +5,7 @@
 use crate::guided::GuidedEnv;
 use crate::human::{HumanInput, HumanView, NoHuman, SimulatedParticipant};
 use crate::rng::Rng;
-use crate::sim::scenario::{Scenario, VehicleKind};
+use crate::sim::scenario::{Lane, Scenario, VehicleKind};
 use crate::sim::{oracle, Env, Outcome, Pedestrian, SimError, World, IMAGE_COLS, IMAGE_LEN, IMAGE_ROWS, OBS_DIM};
 use firmware_core::{DetectorConfig, SwitchConfig};
 use serde::{Deserialize, Serialize};
@@ -136,6 +136,13 @@ impl Normaliser {
         Self {
             offset: lo.iter().zip(hi).map(|(l, h)| if l.is_finite() { 0.5 * (l + h) } else { 0.0 }).collect(),
             scale: lo.iter().zip(hi).map(|(l, h)| if h - l > 1e-6 { 2.0 / (h - l) } else { 1.0 }).collect(),
+        }
+    }
+
+    /// Undoes [`Normaliser::apply`] in place (empty: identity).
+    pub fn unapply(&self, x: &mut [f32]) {
+        for ((v, o), s) in x.iter_mut().zip(&self.offset).zip(&self.scale) {
+            *v = *v / s + o;
         }
     }
 
@@ -345,7 +352,9 @@ impl SpawnAugment {
                 let y = w.vehicles[i].body.y_m;
                 let clear = (x - w.ego.x_m) >= MIN_SPAWN_GAP_M
                     && w.vehicles.iter().enumerate().all(|(k, o)| {
-                        k == i || (o.body.y_m - y).abs() > 1.0 || (o.body.x_m - x).abs() >= MIN_SPAWN_GAP_M
+                        k == i
+                            || Lane::nearest(o.body.y_m) != Lane::nearest(y)
+                            || (o.body.x_m - x).abs() >= MIN_SPAWN_GAP_M
                     });
                 if clear {
                     w.vehicles[i].body.x_m = x;

@@ -32,7 +32,7 @@
 use super::env::{episode_seed, observe_env, Observation, RlEnv};
 use super::replay::{Batch, NStepWindow, Replay, Transition};
 use super::td3::Method;
-use super::train::{build_env, load_checkpoint, Trainer};
+use super::train::{build_env, load_checkpoint, mirror_rows, Trainer};
 use crate::session::{self, record_us, LogReceiver, Manifest};
 use crate::sim::scenario::Scenario;
 use crate::sim::{Env, SimConfig};
@@ -509,6 +509,9 @@ pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> anyhow::R
     for (k, e) in episodes.iter().enumerate() {
         for _ in 0..e.steps.len() * cfg.updates_per_transition {
             t.state.replay.sample_into(c.td3.batch, &mut t.state.rng_update, &mut batch);
+            if c.mirror > 0.0 {
+                mirror_rows(&mut batch, c.observation, &t.state.norm, c.mirror, &mut t.state.rng_update);
+            }
             t.agent.update(&batch, k as u64, &mut t.state.rng_update)?;
         }
     }

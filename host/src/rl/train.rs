@@ -116,6 +116,13 @@ pub const DRIVING_PED_TRIGGER_JITTER_M: f64 = 7.0;
 /// lane with this probability.
 pub const DRIVING_LANE_FLIP: f64 = 0.3;
 
+/// Replay augmentation of the default run: each sampled transition is
+/// mirrored left to right with this probability ([`TrainConfig::mirror`]).
+/// Measured over eight seeds of the main job: 90.1 % success on the test
+/// scenarios against 77.2 % without, the worst seed 84.0 % against 59.8 %
+/// (docs/training.md).
+pub const DRIVING_MIRROR: f64 = 0.5;
+
 /// One training run's settings. Every `hugdrl train` flag maps to one field.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -167,6 +174,14 @@ pub struct TrainConfig {
     /// Spawn augmentation: keep only augmented spawns the lane-choice oracle
     /// can solve, redrawing the others ([`SpawnAugment::solvable_only`]).
     pub solvable_spawns: bool,
+    /// Replay augmentation: the probability of mirroring each sampled
+    /// transition left to right (observations, next observations and
+    /// α ↦ 1 − α; [`crate::sim::observe::mirror_vector`]) before an update
+    /// (0: off). The road, the reward and the kinematics are symmetric about
+    /// the centre line, so the mirror of a transition is one the simulator
+    /// produces; the ego starts in the right lane in every scenario, so
+    /// without it the policy rarely sees the mirror of its situations.
+    pub mirror: f64,
     /// Episode limit.
     pub episodes: u64,
     /// Environment-step limit (Supp. Table 1 "maximum steps": 50 000).
@@ -207,6 +222,7 @@ impl Default for TrainConfig {
             ped_presence: 0.0,
             position_jitter_m: 0.0,
             solvable_spawns: false,
+            mirror: DRIVING_MIRROR,
             episodes: 2000,
             max_steps: DRIVING_MAX_STEPS,
             seed: 1,
@@ -232,6 +248,7 @@ impl TrainConfig {
             episodes: 100,
             max_steps: 20_000,
             checkpoint_every: 20,
+            mirror: 0.0,
             td3: Td3Config {
                 buffer: 200_000,
                 batch: 128,
@@ -332,7 +349,7 @@ takeovers,intervention_rate,omega_mean,omega_max,critic_loss,actor_loss,explore_
 
 /// Checkpoint file magic: "HGDLCKP" and the format version digit. Bump the
 /// digit whenever `TrainState` changes (postcard is not self-describing).
-const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKP9";
+const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKPA";
 
 /// Everything a resumed run needs.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -410,6 +427,33 @@ pub fn driving_normaliser(observation: Observation, seed: u64) -> Normaliser {
         Observation::Compact => Normaliser::fit_compact(&calibration_set(ObsKind::Vector, 3000, 3, seed)),
         // Image pixels are category values in [0, 1] already.
         Observation::Image => Normaliser::default(),
+    }
+}
+
+/// Mirrors each row of `batch` left to right with probability `p`
+/// ([`TrainConfig::mirror`]): s and s′ through
+/// [`crate::sim::observe::mirror_vector`] (undoing and redoing the
+/// normalisation, whose ranges need not be symmetric) or
+/// [`crate::sim::observe::mirror_image`], and a ↦ 1 − a. Reward, done, I and
+/// the step count stay: the reward is symmetric, and a human's steering
+/// mirrored is still the human's. One draw from `rng` per row.
+pub fn mirror_rows(batch: &mut Batch, observation: Observation, norm: &Normaliser, p: f64, rng: &mut Rng) {
+    use crate::sim::observe::{mirror_image, mirror_vector};
+    let d = batch.obs.len().checked_div(batch.len).unwrap_or(0);
+    let flip = |x: &mut [f32]| match observation {
+        Observation::Compact => {
+            norm.unapply(x);
+            mirror_vector(x);
+            norm.apply(x);
+        }
+        Observation::Image => mirror_image(x),
+    };
+    for i in 0..batch.len {
+        if rng.uniform() < p {
+            flip(&mut batch.obs[i * d..(i + 1) * d]);
+            flip(&mut batch.next_obs[i * d..(i + 1) * d]);
+            batch.action[i] = 1.0 - batch.action[i];
+        }
     }
 }
 
@@ -505,6 +549,12 @@ impl Trainer {
     /// # Errors
     /// Network construction.
     pub fn new(config: TrainConfig, device: &Device) -> anyhow::Result<Self> {
+        if config.env == EnvKind::Pendulum && config.mirror > 0.0 {
+            anyhow::bail!("--mirror {}: the pendulum has no left-right mirror here; use --mirror 0", config.mirror);
+        }
+        if !(0.0..=1.0).contains(&config.mirror) {
+            anyhow::bail!("--mirror {}: a probability must lie in [0, 1]", config.mirror);
+        }
         let norm = match config.env {
             EnvKind::Driving => driving_normaliser(config.observation, config.seed),
             EnvKind::Pendulum => Normaliser::default(),
@@ -736,6 +786,9 @@ impl Trainer {
                 if st.replay.len() >= c.td3.learning_starts.max(1) {
                     for _ in 0..c.td3.updates_per_step {
                         st.replay.sample_into(c.td3.batch, &mut st.rng_update, &mut batch);
+                        if c.mirror > 0.0 {
+                            mirror_rows(&mut batch, c.observation, &st.norm, c.mirror, &mut st.rng_update);
+                        }
                         let u: UpdateStats = self.agent.update(&batch, k, &mut st.rng_update)?;
                         closs += u.critic_loss;
                         n_c += 1;
@@ -804,4 +857,60 @@ fn random_steps(c: &TrainConfig) -> usize {
 #[must_use]
 pub fn participant_available(c: &TrainConfig, k: u64) -> bool {
     c.method.uses_human() && SimulatedParticipant::active_in(guidance_mode(c), participant_seed(c), k)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::observe::OBS_DIM;
+    use crate::sim::scenario::Scenario;
+
+    /// A mirrored replay row is what the network would see in the mirrored
+    /// world, with its normalisation; mirroring twice gives the row back;
+    /// p = 0 leaves the batch alone.
+    #[test]
+    fn mirror_rows_matches_the_mirrored_world_under_normalisation() {
+        let norm = driving_normaliser(Observation::Compact, 1);
+        let mut env = Env::new(Scenario::built_in(0).unwrap(), SimConfig::default()).unwrap();
+        env.reset(5);
+        for _ in 0..60 {
+            env.step(0.35).unwrap();
+        }
+        let observe = |env: &Env| {
+            let mut v = [0.0; OBS_DIM];
+            env.observe_vector(&mut v);
+            let mut v = v.to_vec();
+            norm.apply(&mut v);
+            v
+        };
+        let s = observe(&env);
+        let mut mirror_env = env.clone();
+        mirror_env.set_world(env.world().mirrored());
+        let want = observe(&mirror_env);
+        assert!(s.iter().zip(&want).any(|(a, b)| (a - b).abs() > 0.1), "the state should not be symmetric");
+        let mut batch = Batch {
+            len: 1,
+            obs: s.clone(),
+            action: vec![0.3],
+            reward: vec![1.5],
+            done: vec![0.0],
+            next_obs: s.clone(),
+            human: vec![1.0],
+            steps: vec![20.0],
+        };
+        let mut rng = Rng::substream(1, 1);
+        mirror_rows(&mut batch, Observation::Compact, &norm, 0.0, &mut rng);
+        assert_eq!(batch.obs, s);
+        mirror_rows(&mut batch, Observation::Compact, &norm, 1.0, &mut rng);
+        for (j, (a, b)) in batch.obs.iter().zip(&want).enumerate() {
+            assert!((a - b).abs() < 1e-4, "feature {j}: {a} vs {b}");
+        }
+        assert_eq!(batch.next_obs, batch.obs);
+        assert!((batch.action[0] - 0.7).abs() < 1e-6);
+        assert_eq!((batch.reward[0], batch.human[0], batch.steps[0]), (1.5, 1.0, 20.0));
+        mirror_rows(&mut batch, Observation::Compact, &norm, 1.0, &mut rng);
+        for (a, b) in batch.obs.iter().zip(&s) {
+            assert!((a - b).abs() < 1e-4);
+        }
+    }
 }

@@ -263,6 +263,36 @@ pub struct World {
     pub done: Option<Outcome>,
 }
 
+impl World {
+    /// This world mirrored about the road's centre line (y ↦ −y): every
+    /// lateral position, heading, lateral velocity and yaw quantity changes
+    /// sign and the applied α becomes 1 − α. The road, the lanes, the reward
+    /// and the kinematics are symmetric about y = 0, so stepping the mirror
+    /// with 1 − α gives the mirror of stepping this world with α (tested).
+    #[must_use]
+    pub fn mirrored(&self) -> Self {
+        let mirror = |b: Obb| Obb { y_m: -b.y_m, heading_rad: -b.heading_rad, ..b };
+        let e = self.ego;
+        Self {
+            ego: EgoState {
+                y_m: -e.y_m,
+                heading_rad: -e.heading_rad,
+                yaw_rate_rps: -e.yaw_rate_rps,
+                lat_acc_mps2: -e.lat_acc_mps2,
+                ..e
+            },
+            vehicles: self.vehicles.iter().map(|v| Vehicle { body: mirror(v.body), ..*v }).collect(),
+            pedestrians: self
+                .pedestrians
+                .iter()
+                .map(|p| Pedestrian { body: mirror(p.body), vy_mps: -p.vy_mps, ..*p })
+                .collect(),
+            alpha: 1.0 - self.alpha,
+            ..self.clone()
+        }
+    }
+}
+
 /// One environment.
 #[derive(Clone, Debug)]
 pub struct Env {

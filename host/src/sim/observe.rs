@@ -132,6 +132,45 @@ pub mod category {
     pub const PEDESTRIAN: f32 = 1.0;
 }
 
+/// Mirrors a compact vector left to right in place: the vector the same
+/// world mirrored about the road's centre line ([`super::World::mirrored`])
+/// would read. Lateral quantities change sign (y, ψ, the lateral speed,
+/// α − 0.5, each pedestrian's Δy and vy), the edge distances and the two
+/// lanes' features swap, and everything measured along the road stays.
+/// The road, the lanes, the reward and the kinematics are symmetric about
+/// y = 0, so a transition mirrored this way (and its action α ↦ 1 − α) is
+/// one the simulator itself produces: the trainer's `--mirror` augmentation
+/// (docs/training.md).
+///
+/// # Panics
+/// If `v` is shorter than [`OBS_DIM`] (a caller bug).
+pub fn mirror_vector(v: &mut [f32]) {
+    for i in [0, 1, 3, 4] {
+        v[i] = -v[i];
+    }
+    v.swap(5, 6);
+    for j in 0..OBS_LANE_WIDTH {
+        v.swap(OBS_LANE_START + j, OBS_LANE_START + OBS_LANE_WIDTH + j);
+    }
+    for k in 0..OBS_PEDS {
+        let at = OBS_PED_START + OBS_PED_WIDTH * k;
+        v[at + 2] = -v[at + 2];
+        v[at + 3] = -v[at + 3];
+    }
+}
+
+/// Mirrors a semantic image left to right in place (the camera is centred
+/// on the ego: column c and column [`IMAGE_COLS`] − 1 − c sample points the
+/// same distance to either side).
+///
+/// # Panics
+/// If `img` is shorter than [`IMAGE_LEN`] (a caller bug).
+pub fn mirror_image(img: &mut [f32]) {
+    for row in img[..IMAGE_LEN].chunks_exact_mut(IMAGE_COLS) {
+        row.reverse();
+    }
+}
+
 const MARKING_HALF_M: f64 = 0.075;
 const DASH_M: f64 = 3.0;
 

@@ -309,3 +309,55 @@ fn astride_the_centre_line_the_car_ahead_in_either_lane_counts() {
     let d = e.front_distance().unwrap();
     assert!((d - (30.0 - 2.4 - w.ego.x_m - 2.35)).abs() < 1e-6, "{d} at x {}", w.ego.x_m);
 }
+
+/// The mirror image of an episode is an episode: stepping the mirrored world
+/// with 1 − α gives the mirrored world, the same reward and outcome, and the
+/// mirrored observations (what the trainer's `--mirror` augmentation relies
+/// on). Lane changes, both lanes' traffic and crossing pedestrians included.
+#[test]
+fn mirrored_world_steps_and_observes_as_the_mirror() {
+    use super::observe::{mirror_image, mirror_vector, IMAGE_LEN, OBS_DIM};
+    let close = |a: f64, b: f64| (a - b).abs() < 1e-9;
+    let mut checked_peds = 0;
+    for (k, seed) in [(0, 3), (0, 4), (2, 1), (5, 2), (5, 7)] {
+        let mut a = env(k, SimConfig::default());
+        let mut b = env(k, SimConfig::default());
+        a.reset(seed);
+        b.reset(seed);
+        b.set_world(a.world().mirrored());
+        for i in 0..400 {
+            // Weave between the lanes so both directions and both lanes occur.
+            let y_ref = if (i / 60) % 2 == 0 { 1.75 } else { -1.75 };
+            let alpha = keep_lane(a.world(), y_ref);
+            let sa = a.step(alpha).unwrap();
+            let sb = b.step(1.0 - alpha).unwrap();
+            assert!(close(sa.reward, sb.reward), "scenario {k} step {i}: reward {} vs {}", sa.reward, sb.reward);
+            assert_eq!(sa.info.outcome, sb.info.outcome, "scenario {k} step {i}");
+            let (wa, wb) = (a.world().mirrored(), b.world());
+            assert!(close(wa.ego.y_m, wb.ego.y_m) && close(wa.ego.heading_rad, wb.ego.heading_rad), "step {i}");
+            assert!(close(wa.ego.x_m, wb.ego.x_m) && close(wa.alpha, wb.alpha), "step {i}");
+            for (p, q) in wa.pedestrians.iter().zip(&wb.pedestrians) {
+                assert!(close(p.body.y_m, q.body.y_m) && p.phase == q.phase, "step {i}: pedestrian");
+                checked_peds += usize::from(p.phase == PedPhase::Walking);
+            }
+            let (mut va, mut vb) = ([0.0; OBS_DIM], [0.0; OBS_DIM]);
+            a.observe_vector(&mut va);
+            b.observe_vector(&mut vb);
+            mirror_vector(&mut va);
+            for (j, (x, y)) in va.iter().zip(&vb).enumerate() {
+                assert!((x - y).abs() < 1e-4, "scenario {k} step {i} feature {j}: {x} vs {y}");
+            }
+            let (mut ia, mut ib) = (Box::new([0.0; IMAGE_LEN]), Box::new([0.0; IMAGE_LEN]));
+            a.render_image(&mut ia);
+            b.render_image(&mut ib);
+            mirror_image(&mut ia[..]);
+            let differ = ia.iter().zip(ib.iter()).filter(|(x, y)| x != y).count();
+            // A pixel centre exactly on a boundary may round either way.
+            assert!(differ <= 8, "scenario {k} step {i}: {differ} pixels differ");
+            if sa.terminated || sa.truncated {
+                break;
+            }
+        }
+    }
+    assert!(checked_peds > 0, "no walking pedestrian was compared");
+}

@@ -138,14 +138,18 @@ pub struct TrainArgs {
     #[arg(long)]
     pub ped_presence: Option<f64>,
     /// Each vehicle's position along the road within ± this of the
-    /// scenario's, m, keeping 15 m from the ego's start and from other
-    /// vehicles in its lane (spawn augmentation).
+    /// scenario's, m, keeping `MIN_SPAWN_GAP_M` (15 m) from the ego's start
+    /// and from other vehicles in its lane (spawn augmentation).
     #[arg(long)]
     pub position_jitter: Option<f64>,
     /// Keep only augmented spawns the lane-choice oracle solves (redraw the
     /// others); `false` trains on every draw.
     #[arg(long)]
     pub solvable_spawns: Option<bool>,
+    /// Mirror each sampled replay transition left to right with this
+    /// probability before an update (observations, and α to 1 − α); 0: off.
+    #[arg(long)]
+    pub mirror: Option<f64>,
     /// Episode limit.
     #[arg(long)]
     pub episodes: Option<u64>,
@@ -319,6 +323,7 @@ impl TrainArgs {
         set!(c.ped_presence, self.ped_presence);
         set!(c.position_jitter_m, self.position_jitter);
         set!(c.solvable_spawns, self.solvable_spawns);
+        set!(c.mirror, self.mirror);
         set!(c.episodes, self.episodes);
         set!(c.max_steps, self.max_steps);
         set!(c.seed, self.seed);
