@@ -114,6 +114,14 @@ pub fn write_curves(dir: &Path, label: &str, runs: &[&[EpisodeLog]]) -> anyhow::
     Ok(())
 }
 
+/// Episodes per scenario 0–5 that the exported policy drives itself to
+/// add its own states to the calibration set (every third step). Measured
+/// on the eight seeds of the main job (docs/weights.md): with 10 instead of
+/// 3 the mean float-vs-int8 error stayed (1.81° against 1.78°), the largest
+/// fell from 14.8° to 11.0° on average, and the int8 success came within
+/// 0.6 points of float on all eight seeds (with 3: seven, seed 1 −1.2).
+pub const EXPORT_POLICY_EPISODES: u64 = 10;
+
 /// Quantises `net` with a calibration set from the simulator, writes the
 /// blob, and compares it with the float net on a separate set.
 ///
@@ -127,7 +135,7 @@ pub fn export(net: &FloatNet, state: &TrainState, path: &Path) -> anyhow::Result
     let mut calib = calibration_set(kind, n_cal, 3, state.config.seed ^ 0xCA11);
     // (Vector policies only: the float CNN forward is too slow for rollouts.)
     if kind == ObsKind::Vector {
-        calib.extend(policy_states(net, kind, 3, 3, state.config.seed ^ 0xCA12)?);
+        calib.extend(policy_states(net, kind, EXPORT_POLICY_EPISODES, 3, state.config.seed ^ 0xCA12)?);
     }
     let mut test = calibration_set(kind, n_test, 7, state.config.seed ^ 0x7E57);
     if kind == ObsKind::Vector {
