@@ -509,9 +509,7 @@ pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> anyhow::R
     for (k, e) in episodes.iter().enumerate() {
         for _ in 0..e.steps.len() * cfg.updates_per_transition {
             t.state.replay.sample_into(c.td3.batch, &mut t.state.rng_update, &mut batch);
-            if c.mirror > 0.0 {
-                mirror_rows(&mut batch, c.observation, &t.state.norm, c.mirror, &mut t.state.rng_update);
-            }
+            mirror_rows(&mut batch, c.observation, &t.state.norm, c.mirror, &mut t.state.rng_update);
             t.agent.update(&batch, k as u64, &mut t.state.rng_update)?;
         }
     }

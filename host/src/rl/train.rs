@@ -175,12 +175,7 @@ pub struct TrainConfig {
     /// can solve, redrawing the others ([`SpawnAugment::solvable_only`]).
     pub solvable_spawns: bool,
     /// Replay augmentation: the probability of mirroring each sampled
-    /// transition left to right (observations, next observations and
-    /// α ↦ 1 − α; [`crate::sim::observe::mirror_vector`]) before an update
-    /// (0: off). The road, the reward and the kinematics are symmetric about
-    /// the centre line, so the mirror of a transition is one the simulator
-    /// produces; the ego starts in the right lane in every scenario, so
-    /// without it the policy rarely sees the mirror of its situations.
+    /// transition left to right before an update ([`mirror_rows`]; 0: off).
     pub mirror: f64,
     /// Episode limit.
     pub episodes: u64,
@@ -436,8 +431,12 @@ pub fn driving_normaliser(observation: Observation, seed: u64) -> Normaliser {
 /// normalisation, whose ranges need not be symmetric) or
 /// [`crate::sim::observe::mirror_image`], and a ↦ 1 − a. Reward, done, I and
 /// the step count stay: the reward is symmetric, and a human's steering
-/// mirrored is still the human's. One draw from `rng` per row.
+/// mirrored is still the human's. One draw from `rng` per row when p > 0,
+/// none when p = 0 (so runs without the mirror keep their random streams).
 pub fn mirror_rows(batch: &mut Batch, observation: Observation, norm: &Normaliser, p: f64, rng: &mut Rng) {
+    if p <= 0.0 {
+        return;
+    }
     use crate::sim::observe::{mirror_image, mirror_vector};
     let d = batch.obs.len().checked_div(batch.len).unwrap_or(0);
     let flip = |x: &mut [f32]| match observation {
@@ -786,9 +785,7 @@ impl Trainer {
                 if st.replay.len() >= c.td3.learning_starts.max(1) {
                     for _ in 0..c.td3.updates_per_step {
                         st.replay.sample_into(c.td3.batch, &mut st.rng_update, &mut batch);
-                        if c.mirror > 0.0 {
-                            mirror_rows(&mut batch, c.observation, &st.norm, c.mirror, &mut st.rng_update);
-                        }
+                        mirror_rows(&mut batch, c.observation, &st.norm, c.mirror, &mut st.rng_update);
                         let u: UpdateStats = self.agent.update(&batch, k, &mut st.rng_update)?;
                         closs += u.critic_loss;
                         n_c += 1;
