@@ -5,7 +5,13 @@
 //!   measured as half a ping-pong round trip between two threads with their
 //!   own nodes and ports on `ipc` services (shared memory, as between
 //!   processes). `poll`: the receivers spin on `receive`; `event`: they
-//!   block on the event service, as the bridge does by default.
+//!   block on the event service, as the bridge does by default. Either
+//!   side publishes loan-ahead (as the bridge does) or with `send_copy`
+//!   ([`Publish`]).
+//! * [`hop_steps`]: the same hop's steps on one thread (loan, send,
+//!   receive, release, an empty poll): its code without the hand-off
+//!   between cores.
+//! * [`atomic_hop`]: the machine's floor for that hand-off.
 //! * [`bridge_rtt`]: a frame published on `can/tx`, sent by a running
 //!   bridge, echoed by a peer on the bus (can-utils' `canfdtest` DUT: id+1,
 //!   data+1), received by the bridge and published on `can/rx`.
@@ -45,12 +51,57 @@ pub fn percentiles(v: &mut [f64]) -> Percentiles {
     }
 }
 
+/// How a benchmark's sender publishes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Publish {
+    /// [`shm::LoanAhead`]: the sample loaned after the previous send, as
+    /// the bridge publishes (and iceoryx2's own benchmark).
+    LoanAhead,
+    /// `Publisher::send_copy`: a loan on every send, before the copy.
+    SendCopy,
+}
+
+impl Publish {
+    /// The name the benchmark prints.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::LoanAhead => "loan-ahead",
+            Self::SendCopy => "send_copy",
+        }
+    }
+}
+
+/// A publisher of either kind.
+enum Sender<T: std::fmt::Debug + ZeroCopySend + 'static> {
+    LoanAhead(shm::LoanAhead<T>),
+    SendCopy(iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>),
+}
+
+impl<T: Copy + std::fmt::Debug + ZeroCopySend + 'static> Sender<T> {
+    fn new(node: &Node<ipc::Service>, name: &str, how: Publish) -> anyhow::Result<Self> {
+        Ok(match how {
+            Publish::LoanAhead => Self::LoanAhead(shm::loan_ahead::<T>(node, name)?),
+            Publish::SendCopy => Self::SendCopy(shm::publisher::<T>(node, name)?),
+        })
+    }
+
+    fn send(&mut self, v: T) -> anyhow::Result<()> {
+        match self {
+            Self::LoanAhead(p) => p.send(v).map(|_| ())?,
+            Self::SendCopy(p) => p.send_copy(v).map(|_| ()).map_err(|e| anyhow::anyhow!("send_copy: {e:?}"))?,
+        }
+        Ok(())
+    }
+}
+
 /// One iceoryx2 hop for payload `T`: half the round trip of `n` ping-pongs
-/// after 1000 warm-up ones.
+/// after 1000 warm-up ones. Each side publishes as `how` says; the echo
+/// sends the payload it received before it releases the received sample.
 ///
 /// # Errors
 /// iceoryx2 failures.
-pub fn hop_latency<T>(tag: &str, n: usize, event: bool) -> anyhow::Result<Percentiles>
+pub fn hop_latency<T>(tag: &str, n: usize, event: bool, how: Publish) -> anyhow::Result<Percentiles>
 where
     T: Copy + Default + std::fmt::Debug + ZeroCopySend + Send + 'static,
 {
@@ -62,7 +113,7 @@ where
     let echo = std::thread::spawn(move || -> anyhow::Result<()> {
         let node = shm::node("bench-echo")?;
         let sub = shm::subscriber::<T>(&node, &p1)?;
-        let publ = shm::publisher::<T>(&node, &p2)?;
+        let mut publ = Sender::<T>::new(&node, &p2, how)?;
         let ev_in = shm::listener(&node, &format!("{p1}.ev"))?;
         let ev_out = shm::notifier(&node, &format!("{p2}.ev"))?;
         let _ = ready_tx.send(());
@@ -72,19 +123,18 @@ where
                 let _ = ev_in.timed_wait(|_| {}, Duration::from_millis(100));
             }
             while let Ok(Some(s)) = sub.receive() {
-                let v = *s.payload();
-                drop(s);
-                let _ = publ.send_copy(v);
+                publ.send(*s.payload())?;
                 if event {
                     let _ = ev_out.notify();
                 }
+                drop(s);
                 done += 1;
             }
         }
         Ok(())
     });
     let node = shm::node("bench-ping")?;
-    let publ = shm::publisher::<T>(&node, &ping)?;
+    let mut publ = Sender::<T>::new(&node, &ping, how)?;
     let sub = shm::subscriber::<T>(&node, &pong)?;
     let ev_out = shm::notifier(&node, &format!("{ping}.ev"))?;
     let ev_in = shm::listener(&node, &format!("{pong}.ev"))?;
@@ -94,7 +144,7 @@ where
     let mut hops = Vec::with_capacity(n);
     for i in 0..total {
         let t0 = Instant::now();
-        publ.send_copy(T::default()).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+        publ.send(T::default())?;
         if event {
             let _ = ev_out.notify();
         }
@@ -121,6 +171,78 @@ where
     }
     echo.join().map_err(|_| anyhow::anyhow!("echo thread panicked"))??;
     Ok(percentiles(&mut hops))
+}
+
+/// Mean time of each step of one hop on a single thread (no hand-off
+/// between cores), ns, with the cost of reading the clock taken out.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HopSteps {
+    /// `loan_uninit` and writing the payload into the loaned sample.
+    pub loan_ns: f64,
+    /// `send` of the loaned sample.
+    pub send_ns: f64,
+    /// `receive` of the sample by the subscriber.
+    pub receive_ns: f64,
+    /// Dropping the received sample (returning it to the publisher).
+    pub release_ns: f64,
+    /// One `receive` that finds nothing (what each poll of a spinning
+    /// subscriber costs).
+    pub empty_receive_ns: f64,
+    /// One `Instant::now`, taken out of each step above.
+    pub clock_ns: f64,
+}
+
+/// What the steps of a hop cost without the hand-off between cores: one
+/// publisher and one subscriber of one service on one thread, each step
+/// timed with a clock read around it, `n` iterations after 1000 warm-up
+/// ones, means with the clock read's own mean subtracted.
+///
+/// # Errors
+/// iceoryx2 failures, or a sample that did not arrive.
+pub fn hop_steps<T>(tag: &str, n: usize) -> anyhow::Result<HopSteps>
+where
+    T: Copy + Default + std::fmt::Debug + ZeroCopySend + Send + 'static,
+{
+    let name = format!("hugdrl-bench/{tag}/{}/steps", std::process::id());
+    let node = shm::node("bench-steps")?;
+    let publ = shm::publisher::<T>(&node, &name)?;
+    let sub = shm::subscriber::<T>(&node, &name)?;
+    let err = |e: &dyn std::fmt::Debug| anyhow::anyhow!("{e:?}");
+    let mut sum = [0_u128; 5];
+    for i in 0..n + 1000 {
+        let t0 = Instant::now();
+        let sample = publ.loan_uninit().map_err(|e| err(&e))?.write_payload(T::default());
+        let t1 = Instant::now();
+        sample.send().map_err(|e| err(&e))?;
+        let t2 = Instant::now();
+        let received = sub.receive().map_err(|e| err(&e))?;
+        let t3 = Instant::now();
+        anyhow::ensure!(received.is_some(), "the sample did not arrive");
+        drop(received);
+        let t4 = Instant::now();
+        let nothing = sub.receive().map_err(|e| err(&e))?;
+        let t5 = Instant::now();
+        anyhow::ensure!(nothing.is_none(), "a sample arrived twice");
+        if i >= 1000 {
+            for (s, (a, b)) in sum.iter_mut().zip([(t0, t1), (t1, t2), (t2, t3), (t3, t4), (t4, t5)]) {
+                *s += (b - a).as_nanos();
+            }
+        }
+    }
+    let t0 = Instant::now();
+    for _ in 0..n {
+        std::hint::black_box(Instant::now());
+    }
+    let clock_ns = t0.elapsed().as_nanos() as f64 / n.max(1) as f64;
+    let mean = |s: u128| s as f64 / n.max(1) as f64 - clock_ns;
+    Ok(HopSteps {
+        loan_ns: mean(sum[0]),
+        send_ns: mean(sum[1]),
+        receive_ns: mean(sum[2]),
+        release_ns: mean(sum[3]),
+        empty_receive_ns: mean(sum[4]),
+        clock_ns,
+    })
 }
 
 /// The same ping-pong over one shared atomic (two threads spinning): the

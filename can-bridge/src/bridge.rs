@@ -26,7 +26,6 @@ use crate::shm::{self, service, GuidanceMsg, Names, ObservationMsg, PolicyStatus
 use firmware_core::e2e::{Protector, Receiver};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -82,7 +81,7 @@ impl std::fmt::Display for BridgeStats {
 /// `CAN_ERR_BUSOFF` error class.
 pub const CAN_ERR_BUSOFF: u32 = 0x40;
 
-type Pub<T> = Publisher<ipc::Service, T, ()>;
+type Pub<T> = shm::LoanAhead<T>;
 type Sub<T> = Subscriber<ipc::Service, T, ()>;
 
 struct Ports {
@@ -189,11 +188,11 @@ impl Bridge {
             };
         }
         let ports = Ports {
-            steering: port!(dec(MessageKind::Steering), publisher, SteeringSample, service::STEERING),
-            guidance: port!(dec(MessageKind::Guidance), publisher, GuidanceMsg, service::GUIDANCE),
-            policy_status: port!(dec(MessageKind::PolicyStatus), publisher, PolicyStatusMsg, service::POLICY_STATUS),
-            observation_rx: port!(dec(MessageKind::Observation), publisher, ObservationMsg, service::OBSERVATION_RX),
-            raw_rx: port!(cfg.raw_rx, publisher, RawFrame, service::RAW_RX),
+            steering: port!(dec(MessageKind::Steering), loan_ahead, SteeringSample, service::STEERING),
+            guidance: port!(dec(MessageKind::Guidance), loan_ahead, GuidanceMsg, service::GUIDANCE),
+            policy_status: port!(dec(MessageKind::PolicyStatus), loan_ahead, PolicyStatusMsg, service::POLICY_STATUS),
+            observation_rx: port!(dec(MessageKind::Observation), loan_ahead, ObservationMsg, service::OBSERVATION_RX),
+            raw_rx: port!(cfg.raw_rx, loan_ahead, RawFrame, service::RAW_RX),
             observation_tx: port!(enc(MessageKind::Observation), subscriber, ObservationMsg, service::OBSERVATION),
             steering_tx: port!(enc(MessageKind::Steering), subscriber, SteeringSample, service::STEERING_TX),
             guidance_tx: port!(enc(MessageKind::Guidance), subscriber, GuidanceMsg, service::GUIDANCE_TX),
@@ -279,8 +278,8 @@ impl Bridge {
             self.stats.foreign += 1;
         }
         let mut published = false;
-        if let Some(p) = &self.ports.raw_rx {
-            published |= p.send_copy(*raw).is_ok();
+        if let Some(p) = &mut self.ports.raw_rx {
+            published |= p.send(*raw).is_ok();
         }
         let Some(kind) = kind.filter(|k| self.cfg.decode.contains(k)) else { return published };
         let p = payload(raw);
@@ -291,29 +290,29 @@ impl Bridge {
             MessageKind::Steering => {
                 let s = codec::decode_steering(p, rx, t);
                 self.stats.e2e_errors += u64::from(!ok(s.e2e));
-                if let Some(pb) = &self.ports.steering {
-                    published |= pb.send_copy(s).is_ok();
+                if let Some(pb) = &mut self.ports.steering {
+                    published |= pb.send(s).is_ok();
                 }
             }
             MessageKind::Guidance => {
                 let g = codec::decode_guidance(p, rx, t);
                 self.stats.e2e_errors += u64::from(!ok(g.e2e));
-                if let Some(pb) = &self.ports.guidance {
-                    published |= pb.send_copy(g).is_ok();
+                if let Some(pb) = &mut self.ports.guidance {
+                    published |= pb.send(g).is_ok();
                 }
             }
             MessageKind::PolicyStatus => {
                 let m = codec::decode_policy_status(p, rx, t);
                 self.stats.e2e_errors += u64::from(!ok(m.e2e));
-                if let Some(pb) = &self.ports.policy_status {
-                    published |= pb.send_copy(m).is_ok();
+                if let Some(pb) = &mut self.ports.policy_status {
+                    published |= pb.send(m).is_ok();
                 }
             }
             MessageKind::Observation => {
                 let (o, e2e) = codec::decode_observation(p, rx, t);
                 self.stats.e2e_errors += u64::from(!ok(e2e));
-                if let Some(pb) = &self.ports.observation_rx {
-                    published |= pb.send_copy(o).is_ok();
+                if let Some(pb) = &mut self.ports.observation_rx {
+                    published |= pb.send(o).is_ok();
                 }
             }
         }

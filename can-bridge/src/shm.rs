@@ -297,6 +297,87 @@ pub fn publisher<P: std::fmt::Debug + ZeroCopySend + 'static>(
         .map_err(|e| anyhow::anyhow!("publisher on {name}: {e:?}"))
 }
 
+/// Why [`LoanAhead::send`] failed.
+#[derive(Debug, thiserror::Error)]
+pub enum PublishError {
+    /// No sample could be loaned (every sample of the publisher's pool is
+    /// held by subscribers or loaned).
+    #[error("loaning a sample: {0:?}")]
+    Loan(iceoryx2::port::LoanError),
+    /// The loaned sample could not be delivered.
+    #[error("sending a sample: {0:?}")]
+    Send(iceoryx2::port::SendError),
+}
+
+/// A publisher that keeps its next sample loaned.
+///
+/// [`Self::send`] writes the value into the sample loaned beforehand, sends
+/// it, and only then loans the next one. The loan (taking back the samples
+/// subscribers have released and allocating a chunk) is the largest part of
+/// an iceoryx2 publish: on the benchmark machine 220–250 of the 560–650 ns
+/// that a loan, send, receive and release take on one thread (`can-bridge
+/// bench shm`, `docs/benchmarks.md`). With the loan done after the send, it
+/// falls in the time between two frames instead of between a frame's
+/// arrival and its delivery. This is the way iceoryx2's own
+/// publish-subscribe benchmark publishes. `Publisher::send_copy` loans
+/// first.
+///
+/// One sample of the publisher's pool stays loaned while this lives.
+pub struct LoanAhead<P: std::fmt::Debug + ZeroCopySend + 'static> {
+    /// The sample the next [`Self::send`] fills (`None` after a failed
+    /// loan: the next send loans first, as `send_copy` does).
+    next: Option<iceoryx2::sample_mut_uninit::SampleMutUninit<ipc::Service, std::mem::MaybeUninit<P>, ()>>,
+    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, P, ()>,
+}
+
+impl<P: std::fmt::Debug + ZeroCopySend + 'static> LoanAhead<P> {
+    /// Wraps `publisher` and loans its first sample.
+    #[must_use]
+    pub fn new(publisher: iceoryx2::port::publisher::Publisher<ipc::Service, P, ()>) -> Self {
+        let next = publisher.loan_uninit().ok();
+        Self { next, publisher }
+    }
+
+    /// Publishes `value`, then loans the sample for the next call. Returns
+    /// to how many subscribers it was delivered.
+    ///
+    /// # Errors
+    /// No sample to send (the pool is exhausted), or iceoryx2 failed to
+    /// deliver it.
+    pub fn send(&mut self, value: P) -> Result<usize, PublishError> {
+        let sample = match self.next.take() {
+            Some(s) => s,
+            None => self.publisher.loan_uninit().map_err(PublishError::Loan)?,
+        };
+        let delivered = sample.write_payload(value).send().map_err(PublishError::Send);
+        self.next = self.publisher.loan_uninit().ok();
+        delivered
+    }
+
+    /// The wrapped publisher.
+    #[must_use]
+    pub fn publisher(&self) -> &iceoryx2::port::publisher::Publisher<ipc::Service, P, ()> {
+        &self.publisher
+    }
+}
+
+impl<P: std::fmt::Debug + ZeroCopySend + 'static> std::fmt::Debug for LoanAhead<P> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LoanAhead").field("loaned", &self.next.is_some()).finish_non_exhaustive()
+    }
+}
+
+/// A [`LoanAhead`] publisher on the service `name` ([`publisher`]).
+///
+/// # Errors
+/// iceoryx2's, with the service name.
+pub fn loan_ahead<P: std::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    name: &str,
+) -> anyhow::Result<LoanAhead<P>> {
+    Ok(LoanAhead::new(publisher::<P>(node, name)?))
+}
+
 /// A subscriber on the publish-subscribe service `name` ([`open_pubsub`]).
 ///
 /// # Errors
@@ -370,6 +451,27 @@ pub fn node(name: &str) -> anyhow::Result<Node<ipc::Service>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn loan_ahead_delivers_every_value_in_order_and_keeps_its_next_sample_loaned() {
+        let node = node("test-loan-ahead").expect("node");
+        let name = format!("hugdrl-test/{}/loan-ahead", std::process::id());
+        // The first sample is loaned before the subscriber exists.
+        let mut publ = loan_ahead::<SteeringSample>(&node, &name).expect("publisher");
+        let sub = subscriber::<SteeringSample>(&node, &name).expect("subscriber");
+        let mut got = Vec::new();
+        // More sends than the pool holds: released samples are loaned again.
+        for k in 0..3 * QUEUE_DEPTH as u64 {
+            let delivered = publ.send(SteeringSample { time_ns: k, ..SteeringSample::default() }).expect("send");
+            assert_eq!(delivered, 1);
+            if k % 7 == 6 {
+                got.extend(std::iter::from_fn(|| sub.receive().ok().flatten().map(|s| s.payload().time_ns)));
+            }
+            assert!(format!("{publ:?}").contains("loaned: true"), "send {k} loaned no next sample");
+        }
+        got.extend(std::iter::from_fn(|| sub.receive().ok().flatten().map(|s| s.payload().time_ns)));
+        assert_eq!(got, (0..3 * QUEUE_DEPTH as u64).collect::<Vec<_>>());
+    }
 
     #[test]
     fn payload_layouts_are_the_documented_c_layouts() {

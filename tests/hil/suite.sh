@@ -67,34 +67,41 @@ if [ "${2:-}" = bench ]; then
     fi
     load() { # name seconds cangen-args...
         name=$1; secs=$2; shift 2
-        can-bridge run --interface vcan0 --record /tmp/$name.log > $B/$name.bridge.out 2>&1 & BR=$!
+        # A log limit above what the run writes (no rotation), so that one
+        # file holds every frame.
+        can-bridge run --interface vcan0 --record /tmp/$name.log --max-bytes 536870912 > $B/$name.bridge.out 2>&1 & BR=$!
         # candump with a receive queue as large as the bridge's, so that the
         # reference itself loses nothing.
         candump -r 16777216 -L vcan0 > /tmp/$name.candump & CD=$!
         sleep 0.5
-        ( time timeout $((secs + 5)) cangen vcan0 "$@" ) 2> $B/$name.time.txt
+        # For SECONDS of wall time (cangen stops cleanly on timeout's SIGTERM).
+        ( time timeout $secs cangen vcan0 "$@" ) 2> $B/$name.time.txt || true
         sleep 1
         kill $BR; wait $BR; kill $CD
         echo "candump $(wc -l < /tmp/$name.candump) bridge $(wc -l < /tmp/$name.log)" > $B/$name.counts.txt
-        # Gapless: the bridge's log is candump's, line for line (frames only).
-        cut -d' ' -f3- /tmp/$name.candump > /tmp/a; cut -d' ' -f3- /tmp/$name.log > /tmp/b
-        if cmp -s /tmp/a /tmp/b; then echo identical >> $B/$name.counts.txt; else echo differ >> $B/$name.counts.txt; fi
-        rm -f /tmp/$name.log /tmp/$name.candump /tmp/a /tmp/b
+        # Gapless: the bridge's log is candump's, line for line (frames only;
+        # compared by digest, without a second copy of either in the VM's RAM).
+        a=$(cut -d' ' -f3- /tmp/$name.candump | md5sum); b=$(cut -d' ' -f3- /tmp/$name.log | md5sum)
+        if [ "$a" = "$b" ]; then echo identical >> $B/$name.counts.txt; else echo differ >> $B/$name.counts.txt; fi
+        rm -f /tmp/$name.log /tmp/$name.candump
     }
     # Saturation rates in bursts: under TCG each of cangen's sleeps lasts
     # some 3 ms longer than asked and a frame takes ~70 µs to send, so
-    # single frames 125 µs apart come out at ~1 400 frames/s; 240 frames per
-    # 1 ms sleep (60 for CAN FD) reach the bus's rate or more (-n stops at
-    # the target count, so the average rate is measured).
+    # single frames 125 µs apart come out at ~1 400 frames/s. Sustained for
+    # 60 s, cangen, candump and the bridge on the VM's 2 vCPUs carry about
+    # 10 500 frames/s at most (the -g 0 rows), and bursts of 240 classic
+    # (60 CAN FD) frames per 1 ms sleep came out at 8 636 (6 205) frames/s:
+    # 400 (200) per sleep keep the rows above the bus's rate. Each row runs
+    # for its time, and the rate is measured.
     step "bench: classic CAN at 1 Mbit/s saturation"
-    load classic ${LOAD_S:-60} -g 1 -c 240 -I 0C1 -L 8 -D i -n $(( ${LOAD_S:-60} * 8000 ))
+    load classic ${LOAD_S:-60} -g 1 -c 400 -I 0C1 -L 8 -D i
     step "bench: CAN FD 64 bytes, BRS"
-    load fd ${LOAD_S:-60} -f -b -g 1 -c 60 -I 3A0 -L 64 -D i -n $(( ${LOAD_S:-60} * 6600 ))
+    load fd ${LOAD_S:-60} -f -b -g 1 -c 200 -I 3A0 -L 64 -D i
     # As fast as cangen can send in the VM (no gap): what the bridge keeps up with.
     step "bench: classic CAN at cangen's maximum rate"
-    load classic-max ${MAX_S:-25} -g 0 -I 0C1 -L 8 -D i -n $(( ${MAX_S:-25} * 4000 ))
+    load classic-max ${MAX_S:-25} -g 0 -I 0C1 -L 8 -D i
     step "bench: CAN FD 64 bytes, BRS, at cangen's maximum rate"
-    load fd-max ${MAX_S:-25} -f -b -g 0 -I 3A0 -L 64 -D i -n $(( ${MAX_S:-25} * 5000 ))
+    load fd-max ${MAX_S:-25} -f -b -g 0 -I 3A0 -L 64 -D i
     exit 0
 fi
 

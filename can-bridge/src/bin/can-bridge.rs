@@ -112,7 +112,8 @@ enum Cmd {
     /// Remove stale iceoryx2 resources of crashed processes.
     Clean,
     /// Latency figures: `shm` (one iceoryx2 hop per payload, poll and event
-    /// waits), `rtt` (round trips through a running bridge and an echoing
+    /// waits, each after the atomic baseline; loan-ahead against `send_copy`
+    /// in `--rounds`; a hop's steps on one thread), `rtt` (round trips through a running bridge and an echoing
     /// canfdtest DUT) or `rtt-socket` (the same round trips from a plain
     /// SocketCAN client on `--interface`, no bridge).
     Bench {
@@ -132,6 +133,11 @@ enum Cmd {
         /// CAN interface (rtt-socket).
         #[arg(long, default_value = "vcan0")]
         interface: String,
+        /// Rounds of the publish comparison (shm): each times the atomic
+        /// baseline, a `SteeringSample` hop published loan-ahead and one
+        /// published with `send_copy`, `--n` samples each.
+        #[arg(long, default_value_t = 5)]
+        rounds: usize,
     },
 }
 
@@ -202,10 +208,10 @@ fn main() -> anyhow::Result<()> {
             let stats = if to_shm {
                 let node = shm::node("can-replay")?;
                 let names = shm::Names { prefix };
-                let publisher = shm::publisher::<shm::RawFrame>(&node, &names.of(shm::service::RAW_TX))?;
+                let mut publisher = shm::loan_ahead::<shm::RawFrame>(&node, &names.of(shm::service::RAW_TX))?;
                 let notifier = shm::notifier(&node, &names.of(shm::service::TX_EVENT))?;
                 let stats = replay(file, &cfg, |_, f| {
-                    let ok = publisher.send_copy(*f).is_ok();
+                    let ok = publisher.send(*f).is_ok();
                     let _ = notifier.notify();
                     ok && !STOP.load(Ordering::SeqCst)
                 });
@@ -247,24 +253,60 @@ fn main() -> anyhow::Result<()> {
             "down" => port::set_link(&name, false),
             other => anyhow::bail!("link state {other:?}: expected up or down"),
         },
-        Cmd::Bench { what, n, prefix, wait, interface } => {
-            use can_bridge::bench::{bridge_rtt, hop_latency};
+        Cmd::Bench { what, n, prefix, wait, interface, rounds } => {
+            use can_bridge::bench::{atomic_hop, bridge_rtt, hop_latency, hop_steps, Publish};
             use can_bridge::shm::{GuidanceMsg, ObservationMsg, RawFrame, SteeringSample};
+            use iceoryx2::prelude::ZeroCopySend;
             match what.as_str() {
                 "shm" => {
-                    let p = can_bridge::bench::atomic_hop(n);
-                    println!("hop atomic-baseline poll {:.0} {:.0} {:.0} {}", p.median_ns, p.p99_ns, p.mean_ns, p.n);
-                    for event in [false, true] {
+                    // Each row after its own atomic baseline: the machine's
+                    // hand-off cost drifts within a run (docs/benchmarks.md).
+                    fn row<T>(name: &str, n: usize, event: bool, how: Publish) -> anyhow::Result<()>
+                    where
+                        T: Copy + Default + std::fmt::Debug + ZeroCopySend + Send + 'static,
+                    {
+                        let base = atomic_hop(n);
+                        let p = hop_latency::<T>(name, n, event, how)?;
                         let mode = if event { "event" } else { "poll" };
-                        let rows = [
-                            ("SteeringSample", hop_latency::<SteeringSample>("steering", n, event)?),
-                            ("GuidanceMsg", hop_latency::<GuidanceMsg>("guidance", n, event)?),
-                            ("ObservationMsg", hop_latency::<ObservationMsg>("observation", n, event)?),
-                            ("RawFrame", hop_latency::<RawFrame>("raw", n, event)?),
-                        ];
-                        for (name, p) in rows {
-                            println!("hop {name} {mode} {:.0} {:.0} {:.0} {}", p.median_ns, p.p99_ns, p.mean_ns, p.n);
-                        }
+                        println!(
+                            "hop {name} {mode} {} {:.0} {:.0} {:.0} {} {:.0}",
+                            how.name(),
+                            p.median_ns,
+                            p.p99_ns,
+                            p.mean_ns,
+                            p.n,
+                            base.median_ns
+                        );
+                        Ok(())
+                    }
+                    let p = atomic_hop(n);
+                    println!(
+                        "hop atomic-baseline poll - {:.0} {:.0} {:.0} {} {:.0}",
+                        p.median_ns, p.p99_ns, p.mean_ns, p.n, p.median_ns
+                    );
+                    let la = Publish::LoanAhead;
+                    for event in [false, true] {
+                        row::<SteeringSample>("SteeringSample", n, event, la)?;
+                        row::<GuidanceMsg>("GuidanceMsg", n, event, la)?;
+                        row::<ObservationMsg>("ObservationMsg", n, event, la)?;
+                        row::<RawFrame>("RawFrame", n, event, la)?;
+                    }
+                    row::<SteeringSample>("SteeringSample", n, false, Publish::SendCopy)?;
+                    // Neighbours in time: the two ways of publishing in turn.
+                    for r in 1..=rounds {
+                        let base = atomic_hop(n).median_ns;
+                        let ahead = hop_latency::<SteeringSample>("round-la", n, false, la)?.median_ns;
+                        let copy = hop_latency::<SteeringSample>("round-sc", n, false, Publish::SendCopy)?.median_ns;
+                        println!("round {r} baseline {base:.0} loan-ahead {ahead:.0} send_copy {copy:.0}");
+                    }
+                    for (name, s) in [
+                        ("SteeringSample", hop_steps::<SteeringSample>("SteeringSample", n)?),
+                        ("RawFrame", hop_steps::<RawFrame>("RawFrame", n)?),
+                    ] {
+                        println!(
+                            "steps {name} loan {:.0} send {:.0} receive {:.0} release {:.0} empty-receive {:.0} clock {:.0}",
+                            s.loan_ns, s.send_ns, s.receive_ns, s.release_ns, s.empty_receive_ns, s.clock_ns
+                        );
                     }
                 }
                 "rtt" => {

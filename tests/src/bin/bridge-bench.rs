@@ -12,15 +12,54 @@ use std::fmt::Write as _;
 use std::path::Path;
 use std::process::Command;
 
-fn hops(text: &str) -> Vec<(String, String, f64, f64)> {
+/// One `hop NAME WAIT PUBLISH MEDIAN P99 MEAN N BASELINE` line of
+/// `can-bridge bench shm` (ns; BASELINE: the atomic hop just before it).
+struct Hop {
+    name: String,
+    wait: String,
+    publish: String,
+    median: f64,
+    p99: f64,
+    baseline: f64,
+}
+
+fn hops(text: &str) -> Vec<Hop> {
+    let num = |f: Option<&&str>| f.and_then(|v| v.parse().ok()).unwrap_or(f64::NAN);
     text.lines()
         .filter_map(|l| {
             let f: Vec<&str> = l.split_whitespace().collect();
-            (f.first() == Some(&"hop") && f.len() >= 5).then(|| {
-                (f[1].to_owned(), f[2].to_owned(), f[3].parse().unwrap_or(f64::NAN), f[4].parse().unwrap_or(f64::NAN))
+            (f.first() == Some(&"hop") && f.len() >= 9).then(|| Hop {
+                name: f[1].to_owned(),
+                wait: f[2].to_owned(),
+                publish: f[3].to_owned(),
+                median: num(f.get(4)),
+                p99: num(f.get(5)),
+                baseline: num(f.get(8)),
             })
         })
         .collect()
+}
+
+/// The `round R baseline B loan-ahead L send_copy C` lines (ns).
+fn publish_rounds(text: &str) -> Vec<[f64; 3]> {
+    text.lines()
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            (f.first() == Some(&"round") && f.len() >= 8).then(|| [3, 5, 7].map(|i| f[i].parse().unwrap_or(f64::NAN)))
+        })
+        .collect()
+}
+
+/// The `steps NAME loan L send S receive R release D empty-receive E clock
+/// C` line of `name` as (step, ns) pairs.
+fn steps(text: &str, name: &str) -> Vec<(String, f64)> {
+    text.lines()
+        .find(|l| l.starts_with(&format!("steps {name} ")))
+        .map(|l| {
+            let f: Vec<&str> = l.split_whitespace().skip(2).collect();
+            f.chunks(2).filter_map(|c| Some((c.first()?.to_string(), c.get(1)?.parse().ok()?))).collect()
+        })
+        .unwrap_or_default()
 }
 
 /// busybox `time` output: `real\t0m 1.23s`.
@@ -63,7 +102,8 @@ fn main() -> Result<()> {
         .status()?;
     anyhow::ensure!(status.success(), "building can-bridge failed");
     let out = Command::new(repo.join("target/release/can-bridge")).args(["bench", "shm", "--n", "50000"]).output()?;
-    let host_hops = hops(&String::from_utf8_lossy(&out.stdout));
+    let host_text = String::from_utf8_lossy(&out.stdout).into_owned();
+    let host_hops = hops(&host_text);
     anyhow::ensure!(!host_hops.is_empty(), "no hop figures: {}", String::from_utf8_lossy(&out.stderr));
 
     let dir = repo.join("target/hil/bench");
@@ -95,23 +135,64 @@ fn main() -> Result<()> {
 
     let mut body = String::new();
     let _ = writeln!(body, "Measured by `cargo run --release -p hugdrl-tests --bin bridge-bench`.\n");
-    let _ = writeln!(body, "**One iceoryx2 hop** (publish → receive, half a ping-pong between two threads with their own nodes on `ipc` services; 50 000 samples on the host, 20 000 in the VM). Target: ≤ 1 µs median in `poll` mode.\n");
+    let _ = writeln!(body, "**One iceoryx2 hop** (publish → receive, half a ping-pong between two threads with their own nodes on `ipc` services; 50 000 samples a row on the host, 20 000 in the VM). Target: ≤ 1 µs median in `poll` mode. `loan-ahead` publishes as the bridge does (`shm::LoanAhead`: the sample for the next send is loaned right after a send); `send_copy` loans on every send. Each host row is preceded by the atomic baseline (two threads handing one atomic back and forth: the machine's floor for a cross-core hand-off), because that floor changes within a run.\n");
     let _ = writeln!(
         body,
-        "| payload | wait | host median | host p99 | VM (TCG) median | VM p99 |\n|---|---|---|---|---|---|"
+        "| payload | wait | publish | host median | host p99 | baseline before it | target ≤ 1 µs | VM (TCG) median | VM p99 |\n|---|---|---|---|---|---|---|---|---|"
     );
-    for (name, mode, med, p99) in &host_hops {
-        let vm = vm_hops.iter().find(|v| &v.0 == name && &v.1 == mode);
+    for h in &host_hops {
+        let vm = vm_hops.iter().find(|v| v.name == h.name && v.wait == h.wait && v.publish == h.publish);
+        let verdict = if h.wait != "poll" || h.name == "atomic-baseline" {
+            "–"
+        } else if h.median <= 1000.0 {
+            "met"
+        } else {
+            "**not met**"
+        };
         let _ = writeln!(
             body,
-            "| {name} | {mode} | {:.2} µs | {:.2} µs | {} | {} |",
-            med / 1e3,
-            p99 / 1e3,
-            vm.map_or("–".into(), |v| format!("{:.2} µs", v.2 / 1e3)),
-            vm.map_or("–".into(), |v| format!("{:.2} µs", v.3 / 1e3)),
+            "| {} | {} | {} | {:.2} µs | {:.2} µs | {:.0} ns | {verdict} | {} | {} |",
+            h.name,
+            h.wait,
+            h.publish,
+            h.median / 1e3,
+            h.p99 / 1e3,
+            h.baseline,
+            vm.map_or("–".into(), |v| format!("{:.2} µs", v.median / 1e3)),
+            vm.map_or("–".into(), |v| format!("{:.2} µs", v.p99 / 1e3)),
         );
     }
-    let _ = writeln!(body, "\n`atomic-baseline` is two threads handing one atomic back and forth: the machine's floor for a cross-core hand-off in the same run.\n");
+    let host_rounds = publish_rounds(&host_text);
+    if !host_rounds.is_empty() {
+        let _ = writeln!(
+            body,
+            "\n**Loan-ahead against `send_copy`** (`SteeringSample`, `poll`; {} rounds on the host, each the atomic baseline, then a hop of each kind, medians):\n",
+            host_rounds.len()
+        );
+        let _ = writeln!(
+            body,
+            "| round | baseline | loan-ahead | send_copy | loan-ahead ÷ send_copy |\n|---|---|---|---|---|"
+        );
+        for (i, [b, la, sc]) in host_rounds.iter().enumerate() {
+            let _ =
+                writeln!(body, "| {} | {b:.0} ns | {:.2} µs | {:.2} µs | {:.2} |", i + 1, la / 1e3, sc / 1e3, la / sc);
+        }
+    }
+    let st = steps(&host_text, "SteeringSample");
+    if !st.is_empty() {
+        let get = |k: &str| st.iter().find(|(n, _)| n == k).map_or(f64::NAN, |(_, v)| *v);
+        let _ = writeln!(
+            body,
+            "\n**One hop's steps on one thread** (`SteeringSample`, no hand-off between cores; means of 50 000 with the {:.0} ns of a clock read taken out): loan and write {:.0} ns, send {:.0} ns, receive {:.0} ns, release {:.0} ns; a `receive` that finds nothing (one poll of a spinning subscriber) {:.0} ns.",
+            get("clock"),
+            get("loan"),
+            get("send"),
+            get("receive"),
+            get("release"),
+            get("empty-receive"),
+        );
+    }
+    let _ = writeln!(body);
     let n_rtt = rounds[0].n;
     let _ = writeln!(
         body,
@@ -166,23 +247,26 @@ fn main() -> Result<()> {
         body,
         "**Sustained load** (cangen → vcan0, the bridge recording every frame with its default 8 MiB receive queue, `candump -r 16777216 -L` alongside as the reference):\n"
     );
-    let _ = writeln!(body, "| traffic | frames (candump) | logged by the bridge | lost | duration | rate | logs identical |\n|---|---|---|---|---|---|---|");
-    for (name, label) in [
-        ("classic", "classic 8-byte, target 8 000 frames/s (1 Mbit/s; `cangen -g 1 -c 240`)"),
-        ("fd", "CAN FD 64-byte BRS, target 6 600 frames/s (`cangen -g 1 -c 60`)"),
-        ("classic-max", "classic 8-byte, `cangen -g 0` (as fast as it sends: beyond a bus's rate)"),
-        ("fd-max", "CAN FD 64-byte BRS, `cangen -g 0`"),
+    let _ = writeln!(body, "| traffic | frames (candump) | logged by the bridge | lost | duration | rate | logs identical | target: no frame lost, at the bus's rate or above |\n|---|---|---|---|---|---|---|---|");
+    for (name, label, target_rate) in [
+        ("classic", "classic 8-byte for 60 s, target 8 000 frames/s (1 Mbit/s; `cangen -g 1 -c 400`)", 8000.0),
+        ("fd", "CAN FD 64-byte BRS for 60 s, target 6 600 frames/s (`cangen -g 1 -c 200`)", 6600.0),
+        ("classic-max", "classic 8-byte, `cangen -g 0` for 25 s (as fast as it sends)", 0.0),
+        ("fd-max", "CAN FD 64-byte BRS, `cangen -g 0` for 25 s", 0.0),
     ] {
         let counts = read(&format!("{name}.counts.txt"))?;
         let nums: Vec<u64> = counts.split_whitespace().filter_map(|w| w.parse().ok()).collect();
         let (dumped, logged) = (nums.first().copied().unwrap_or(0), nums.get(1).copied().unwrap_or(0));
         let secs = real_s(&read(&format!("{name}.time.txt"))?).unwrap_or(f64::NAN);
+        let rate = dumped as f64 / secs;
+        let identical = counts.contains("identical");
+        let met = identical && dumped > 0 && dumped == logged && rate >= target_rate;
         let _ = writeln!(
             body,
-            "| {label} | {dumped} | {logged} | {} | {secs:.1} s | {:.0} frames/s | {} |",
+            "| {label} | {dumped} | {logged} | {} | {secs:.1} s | {rate:.0} frames/s | {} | {} |",
             dumped.saturating_sub(logged),
-            dumped as f64 / secs,
-            if counts.contains("identical") { "yes" } else { "no" }
+            if identical { "yes" } else { "no" },
+            if met { "met" } else { "**not met**" }
         );
     }
     let _ = writeln!(
