@@ -163,7 +163,7 @@ awk '{ t = substr($1, 2, 17) + 0; if (t < 1700000003.0 || t >= 1700000004.0) pri
 run_loop faults /tmp/gap.log 300
 cat $R/faults/sim.out
 
-# 4. The interface goes down and up under the bridge ------------------------
+# 4. The interface goes down and up under the bridge, then bus-off ----------
 step "link down/up"
 D=$R/updown; mkdir -p $D
 can-bridge run --interface vcan0 --record $D/bridge.log > $D/bridge.out 2>&1 & BR=$!
@@ -177,6 +177,10 @@ cansend vcan0 0C1#FFFFFFFFFFFFFFFF 2>/dev/null && echo "sent while down?!"
 must can-bridge link vcan0 up
 sleep 0.3
 while [ $i -lt 40 ]; do cansend vcan0 $(printf '0C1#%016X' $i); i=$((i+1)); done
+# Bus-off: vcan has no controller, so the error frame a controller's driver
+# would raise (CAN_ERR_FLAG | CAN_ERR_BUSOFF) is injected; then traffic goes on.
+must cansend vcan0 20000040#0000000000000000
+while [ $i -lt 50 ]; do cansend vcan0 $(printf '0C1#%016X' $i); i=$((i+1)); done
 sleep 0.5
 if kill -0 $BR; then echo "bridge alive after down/up"; else echo "bridge died"; fail=1; fi
 kill $BR; wait $BR; echo "bridge exit $?" >> $D/bridge.out

@@ -85,19 +85,22 @@ fn ecu_reaches_the_documented_state_on_faults_and_recovers() {
 }
 
 #[test]
-fn bridge_survives_the_interface_going_down_and_up() {
+fn bridge_survives_the_interface_going_down_and_up_and_a_bus_off() {
     let d = results().join("updown");
     let logged = frames(&d.join("bridge.log"));
-    let want: Vec<LogFrame> = (0_u64..40)
-        .map(|i| LogFrame::Data {
-            id: can_bridge::candump::CanId::Standard(0x0C1),
-            data: i.to_be_bytes().to_vec(),
-            len8_dlc: None,
-        })
-        .collect();
-    assert_eq!(logged, want, "every frame sent while up is logged, in order");
+    let data = |i: u64| LogFrame::Data {
+        id: can_bridge::candump::CanId::Standard(0x0C1),
+        data: i.to_be_bytes().to_vec(),
+        len8_dlc: None,
+    };
+    let busoff = LogFrame::Error { class: can_bridge::bridge::CAN_ERR_BUSOFF, data: vec![0; 8] };
+    let want: Vec<LogFrame> = (0_u64..40).map(data).chain([busoff]).chain((40..50).map(data)).collect();
+    assert_eq!(logged, want, "every frame sent while up is logged, in order, the bus-off error frame with them");
     let out = text(&d.join("bridge.out"));
     assert!(out.contains("bridge exit 0"), "{out}");
+    // The bus-off counted, and every frame received (40 + 1 + 10).
+    assert!(out.contains("error_frames 1 bus_off 1"), "{out}");
+    assert!(out.contains("rx 51 "), "{out}");
 }
 
 #[test]
