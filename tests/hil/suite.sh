@@ -185,7 +185,30 @@ sleep 0.5
 if kill -0 $BR; then echo "bridge alive after down/up"; else echo "bridge died"; fail=1; fi
 kill $BR; wait $BR; echo "bridge exit $?" >> $D/bridge.out
 
-# 5. kill -9 under load: the log misses nothing it acted on ----------------
+# 5. A shared-memory client killed with SIGKILL while the bridge runs -------
+step "client killed -9"
+D=$R/client; mkdir -p $D
+can-bridge run --interface vcan0 --record $D/bridge.log --raw-rx > $D/bridge.out 2>&1 & BR=$!
+bridge_up $D/bridge.out
+can-bridge listen > $D/a.log 2> $D/a.err & A=$!
+wait_for $D/a.err 'stdout'
+i=0
+while [ $i -lt 10 ]; do cansend vcan0 $(printf '0C1#%016X' $i); i=$((i+1)); done
+wait_lines $D/a.log 10
+kill -9 $A; wait $A 2>/dev/null
+# Published while the dead client's connection is still there.
+while [ $i -lt 20 ]; do cansend vcan0 $(printf '0C1#%016X' $i); i=$((i+1)); done
+sleep 0.3
+# A new client on the same services (it cleans the dead one's node first).
+can-bridge listen --count 10 > $D/b.log 2> $D/b.err & B=$!
+wait_for $D/b.err 'stdout'
+sleep 0.3
+while [ $i -lt 30 ]; do cansend vcan0 $(printf '0C1#%016X' $i); i=$((i+1)); done
+wait $B; echo "client exit $?" >> $D/b.err
+if kill -0 $BR; then echo "bridge alive after the client's crash"; else echo "bridge died"; fail=1; fi
+kill $BR; wait $BR; echo "bridge exit $?" >> $D/bridge.out
+
+# 6. kill -9 under load: the log misses nothing it acted on ----------------
 step "kill -9 under load"
 D=$R/kill; mkdir -p $D
 candump -L vcan0 > $D/candump.log & CD=$!

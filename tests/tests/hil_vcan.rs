@@ -104,6 +104,29 @@ fn bridge_survives_the_interface_going_down_and_up_and_a_bus_off() {
 }
 
 #[test]
+fn the_bridge_outlives_a_shared_memory_client_killed_with_sigkill() {
+    let d = results().join("client");
+    let data = |i: u64| LogFrame::Data {
+        id: can_bridge::candump::CanId::Standard(0x0C1),
+        data: i.to_be_bytes().to_vec(),
+        len8_dlc: None,
+    };
+    let range = |r: std::ops::Range<u64>| r.map(data).collect::<Vec<_>>();
+    // The killed client had printed what it received before the kill.
+    assert_eq!(frames(&d.join("a.log")), range(0..10));
+    // Its successor found its node dead, cleaned it, and received every
+    // frame sent after it subscribed (no history: none from before).
+    let b_err = text(&d.join("b.err"));
+    assert!(b_err.contains("cleaned 1 dead iceoryx2 nodes"), "{b_err}");
+    assert!(b_err.contains("client exit 0"), "{b_err}");
+    assert_eq!(frames(&d.join("b.log")), range(20..30));
+    // The bridge kept publishing and logging throughout.
+    assert_eq!(frames(&d.join("bridge.log")), range(0..30));
+    let out = text(&d.join("bridge.out"));
+    assert!(out.contains("bridge exit 0") && out.contains("rx 30 "), "{out}");
+}
+
+#[test]
 fn a_killed_bridge_has_logged_a_gapless_run_of_frames() {
     let d = results().join("kill");
     let dumped = frames(&d.join("candump.log"));

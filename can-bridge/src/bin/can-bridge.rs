@@ -27,6 +27,7 @@ const EXAMPLES: &str = "Examples:
   can-bridge run --interface vcan0 --record logs/session.log
   can-bridge run --config bridge.toml
   can-bridge replay logs/session.log --map vcan0=can0 --speed 1
+  can-bridge listen --count 100            # what a running bridge publishes on hugdrl/can/rx
   can-bridge vcan vcan0 --fd
   can-bridge link vcan0 down";
 
@@ -93,6 +94,22 @@ enum Cmd {
         /// samples of a publisher that has gone before they were received).
         #[arg(long, default_value_t = SHM_LINGER_MS)]
         linger_ms: u64,
+    },
+    /// Print the frames a running bridge publishes on `<prefix>/can/rx`
+    /// (`raw_rx = true`) as candump `-L` lines, like candump reading shared
+    /// memory instead of a socket; blocks on the bridge's `rx_event`. Stops
+    /// after `--count` frames or on SIGINT/SIGTERM.
+    Listen {
+        /// iceoryx2 service prefix.
+        #[arg(long, default_value = "hugdrl")]
+        prefix: String,
+        /// The interface name written into each line (the payload carries
+        /// none).
+        #[arg(long, default_value = "vcan0")]
+        interface: String,
+        /// Stop after this many frames (0: until stopped).
+        #[arg(long, default_value_t = 0)]
+        count: u64,
     },
     /// Create a vcan interface and bring it up (needs CAP_NET_ADMIN).
     Vcan {
@@ -247,6 +264,7 @@ fn main() -> anyhow::Result<()> {
             anyhow::ensure!(stats.failed == 0, "{} frames could not be sent", stats.failed);
             Ok(())
         }
+        Cmd::Listen { prefix, interface, count } => listen(&prefix, &interface, count),
         Cmd::Vcan { name, fd } => port::create_vcan(&name, fd),
         Cmd::Link { name, state } => match state.as_str() {
             "up" => port::set_link(&name, true),
@@ -328,4 +346,42 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+/// `can-bridge listen`: every frame of `<prefix>/can/rx` to stdout as a
+/// candump line, written (and so safe from a kill) once per wake-up.
+fn listen(prefix: &str, interface: &str, count: u64) -> anyhow::Result<()> {
+    use std::io::Write as _;
+    install_stop_handler();
+    // A client that crashed before this one left its node behind: say so.
+    let cleaned = shm::clean_stale_nodes()?;
+    if cleaned > 0 {
+        eprintln!("can-bridge listen: cleaned {cleaned} dead iceoryx2 nodes");
+    }
+    let node = shm::node("can-listen")?;
+    let names = shm::Names { prefix: prefix.into() };
+    let sub = shm::subscriber::<shm::RawFrame>(&node, &names.of(shm::service::RAW_RX))?;
+    let rx_event = shm::listener(&node, &names.of(shm::service::RX_EVENT))?;
+    eprintln!("can-bridge listen: {prefix}/{} -> stdout", shm::service::RAW_RX);
+    let mut out = std::io::stdout().lock();
+    let mut line = Vec::with_capacity(256);
+    let mut seen = 0_u64;
+    while !STOP.load(Ordering::SeqCst) && (count == 0 || seen < count) {
+        // Woken by the bridge after it publishes; the timeout bounds how
+        // long a stop request waits.
+        let _ = rx_event.timed_wait(|_| {}, std::time::Duration::from_millis(100));
+        line.clear();
+        while count == 0 || seen < count {
+            match sub.receive() {
+                Ok(Some(sample)) => {
+                    port::append_log_line(&mut line, interface, sample.payload());
+                    seen += 1;
+                }
+                Ok(None) => break,
+                Err(e) => anyhow::bail!("receiving on {prefix}/{}: {e:?}", shm::service::RAW_RX),
+            }
+        }
+        out.write_all(&line).and_then(|()| out.flush()).context("writing to stdout")?;
+    }
+    Ok(())
 }
