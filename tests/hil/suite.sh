@@ -87,11 +87,11 @@ if [ "${2:-}" = bench ]; then
     }
     # Saturation rates in bursts: under TCG each of cangen's sleeps lasts
     # some 3 ms longer than asked and a frame takes ~70 µs to send, so
-    # single frames 125 µs apart come out at ~1 400 frames/s. Sustained for
-    # 60 s, cangen, candump and the bridge on the VM's 2 vCPUs carry about
-    # 10 500 frames/s at most (the -g 0 rows), and bursts of 240 classic
-    # (60 CAN FD) frames per 1 ms sleep came out at 8 636 (6 205) frames/s:
-    # 400 (200) per sleep keep the rows above the bus's rate. Each row runs
+    # single frames 125 µs apart come out at ~1 400 frames/s. Sustained,
+    # cangen, candump and the bridge on the VM's 2 vCPUs carry 10 400-12 900
+    # frames/s at most (the -g 0 rows), and held for 60 s bursts of 240
+    # classic (60 CAN FD) frames per 1 ms sleep came out at 8 636 (6 205)
+    # frames/s: 400 (200) per sleep keep the rows above the bus's rate. Each row runs
     # for its time, and the rate is measured.
     step "bench: classic CAN at 1 Mbit/s saturation"
     load classic ${LOAD_S:-60} -g 1 -c 400 -I 0C1 -L 8 -D i
