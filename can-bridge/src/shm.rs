@@ -439,13 +439,23 @@ pub fn clean_stale_nodes() -> anyhow::Result<usize> {
 /// # Errors
 /// iceoryx2's.
 pub fn node(name: &str) -> anyhow::Result<Node<ipc::Service>> {
-    let _ = clean_stale_nodes();
+    Ok(node_after_cleanup(name)?.0)
+}
+
+/// [`node`], also returning how many dead nodes it cleaned first (0 when
+/// they could not be listed).
+///
+/// # Errors
+/// iceoryx2's.
+pub fn node_after_cleanup(name: &str) -> anyhow::Result<(Node<ipc::Service>, usize)> {
+    let cleaned = clean_stale_nodes().unwrap_or(0);
     let nname: NodeName = name.try_into().map_err(|e| anyhow::anyhow!("node name {name}: {e:?}"))?;
-    NodeBuilder::new()
+    let node = NodeBuilder::new()
         .name(&nname)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("iceoryx2 node {name}: {e:?}"))
+        .map_err(|e| anyhow::anyhow!("iceoryx2 node {name}: {e:?}"))?;
+    Ok((node, cleaned))
 }
 
 #[cfg(test)]
@@ -467,7 +477,7 @@ mod tests {
             if k % 7 == 6 {
                 got.extend(std::iter::from_fn(|| sub.receive().ok().flatten().map(|s| s.payload().time_ns)));
             }
-            assert!(format!("{publ:?}").contains("loaned: true"), "send {k} loaned no next sample");
+            assert!(publ.next.is_some(), "send {k} loaned no next sample");
         }
         got.extend(std::iter::from_fn(|| sub.receive().ok().flatten().map(|s| s.payload().time_ns)));
         assert_eq!(got, (0..3 * QUEUE_DEPTH as u64).collect::<Vec<_>>());

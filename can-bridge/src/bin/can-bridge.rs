@@ -130,9 +130,10 @@ enum Cmd {
     Clean,
     /// Latency figures: `shm` (one iceoryx2 hop per payload, poll and event
     /// waits, each after the atomic baseline; loan-ahead against `send_copy`
-    /// in `--rounds`; a hop's steps on one thread), `rtt` (round trips through a running bridge and an echoing
-    /// canfdtest DUT) or `rtt-socket` (the same round trips from a plain
-    /// SocketCAN client on `--interface`, no bridge).
+    /// in `--rounds`; a hop's steps on one thread), `rtt` (round trips
+    /// through a running bridge and an echoing canfdtest DUT) or
+    /// `rtt-socket` (the same round trips from a plain SocketCAN client on
+    /// `--interface`, no bridge).
     Bench {
         /// shm, rtt or rtt-socket.
         what: String,
@@ -354,11 +355,10 @@ fn listen(prefix: &str, interface: &str, count: u64) -> anyhow::Result<()> {
     use std::io::Write as _;
     install_stop_handler();
     // A client that crashed before this one left its node behind: say so.
-    let cleaned = shm::clean_stale_nodes()?;
+    let (node, cleaned) = shm::node_after_cleanup("can-listen")?;
     if cleaned > 0 {
         eprintln!("can-bridge listen: cleaned {cleaned} dead iceoryx2 nodes");
     }
-    let node = shm::node("can-listen")?;
     let names = shm::Names { prefix: prefix.into() };
     let sub = shm::subscriber::<shm::RawFrame>(&node, &names.of(shm::service::RAW_RX))?;
     let rx_event = shm::listener(&node, &names.of(shm::service::RX_EVENT))?;
