@@ -12,6 +12,10 @@
 //!   receive, release, an empty poll): its code without the hand-off
 //!   between cores.
 //! * [`atomic_hop`]: the machine's floor for that hand-off.
+//! * [`iceoryx2_reference_hop`]: iceoryx2's own publish-subscribe
+//!   benchmark, run in the same process: what iceoryx2 itself achieves on
+//!   this machine at this moment, the reference of the hop target
+//!   ([`HOP_TARGET_NS`], [`HOP_REFERENCE_RATIO_TARGET`]).
 //! * [`bridge_rtt`]: a frame published on `can/tx`, sent by a running
 //!   bridge, echoed by a peer on the bus (can-utils' `canfdtest` DUT: id+1,
 //!   data+1), received by the bridge and published on `can/rx`.
@@ -24,6 +28,16 @@
 use crate::shm::{self, service, RawFrame};
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
+
+/// The issue's hop target: median ≤ 1 µs in `poll` mode, ns.
+pub const HOP_TARGET_NS: f64 = 1000.0;
+
+/// The same target as a ratio to iceoryx2's own benchmark in the same run
+/// (the guide's form of a speed target): the issue sets 1 µs against
+/// iceoryx2's published 0.1–0.2 µs per hop, and 1 µs ÷ 0.2 µs = 5 is the
+/// stricter of the two ratios. Compared like for like: the hop's mean over
+/// [`iceoryx2_reference_hop`]'s mean (it has no other figure).
+pub const HOP_REFERENCE_RATIO_TARGET: f64 = 5.0;
 
 /// Median and 99th percentile, ns.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -171,6 +185,116 @@ where
     }
     echo.join().map_err(|_| anyhow::anyhow!("echo thread panicked"))??;
     Ok(percentiles(&mut hops))
+}
+
+/// Payload of [`iceoryx2_reference_hop`], bytes: iceoryx2's benchmark's
+/// default (`--payload-size 8192`).
+pub const REFERENCE_PAYLOAD_BYTES: usize = 8192;
+
+/// iceoryx2's own publish-subscribe benchmark (`benchmarks/publish-subscribe`
+/// in the iceoryx2 repository, its `ipc::Service` run), rebuilt here so that
+/// it runs in the same process, on the same cores and in the same minute as
+/// the bridge's hops: the reference the issue's "iceoryx2 publishes
+/// 0.1–0.2 µs per hop" comes from, measured on this machine. As upstream:
+/// services `a2b` and `b2a` with one publisher, one subscriber, buffer 1,
+/// no history and safe overflow; a `payload_bytes` slice that neither side
+/// ever writes or reads (so no payload cache line moves); participant 1
+/// pinned to CPU 0 and participant 2 to CPU 1; 1 sends its sample, loans the
+/// next, spins on `receive`; 2 loans, spins on `receive` (dropping the
+/// sample at once), sends; `n` round trips, no clock read inside the loop,
+/// the result the mean `elapsed / (2 n)`. Not taken from upstream: its
+/// thread priority 255 (needs a real-time scheduler this benchmark does not
+/// ask for) and its service names (per-process names here, so that runs do
+/// not meet).
+///
+/// # Errors
+/// iceoryx2 failures.
+pub fn iceoryx2_reference_hop(n: usize, payload_bytes: usize) -> anyhow::Result<f64> {
+    use core::mem::MaybeUninit;
+    use std::sync::Barrier;
+    type Bytes = [MaybeUninit<u8>];
+    let err = |e: &dyn std::fmt::Debug| anyhow::anyhow!("iceoryx2 reference benchmark: {e:?}");
+    let node = shm::node("bench-reference")?;
+    let service = |dir: &str| -> anyhow::Result<_> {
+        let name = format!("hugdrl-bench/reference/{}/{dir}", std::process::id());
+        let sname: ServiceName = name.as_str().try_into().map_err(|e| err(&e))?;
+        node.service_builder(&sname)
+            .publish_subscribe::<Bytes>()
+            .max_publishers(1)
+            .max_subscribers(1)
+            .history_size(0)
+            .subscriber_max_buffer_size(1)
+            .enable_safe_overflow(true)
+            .create()
+            .map_err(|e| err(&e))
+    };
+    let (a2b, b2a) = (service("a2b")?, service("b2a")?);
+    let cpus = std::thread::available_parallelism().map_or(1, usize::from);
+    let ready = Barrier::new(3);
+    let go = Barrier::new(3);
+    // A participant that failed still reaches both barriers, so that no
+    // thread waits for it forever; its error is reported after the run.
+    let participant = |first: bool| -> anyhow::Result<()> {
+        if cpus >= 2 {
+            pin_to_cpu(usize::from(!first));
+        }
+        let (out, inp) = if first { (&a2b, &b2a) } else { (&b2a, &a2b) };
+        let ports = out
+            .publisher_builder()
+            .initial_max_slice_len(payload_bytes)
+            .create()
+            .map_err(|e| err(&e))
+            .and_then(|p| Ok((p, inp.subscriber_builder().create().map_err(|e| err(&e))?)));
+        ready.wait();
+        go.wait();
+        let (publ, sub) = ports?;
+        // SAFETY: the elements are `MaybeUninit<u8>`, for which every byte
+        // (initialised or not) is a valid value; nothing reads them.
+        let loan = || publ.loan_slice_uninit(payload_bytes).map(|s| unsafe { s.assume_init() }).map_err(|e| err(&e));
+        let wait = || -> anyhow::Result<()> {
+            while sub.receive().map_err(|e| err(&e))?.is_none() {}
+            Ok(())
+        };
+        if first {
+            let mut sample = loan()?;
+            for _ in 0..n {
+                sample.send().map_err(|e| err(&e))?;
+                sample = loan()?;
+                wait()?;
+            }
+        } else {
+            for _ in 0..n {
+                let sample = loan()?;
+                wait()?;
+                sample.send().map_err(|e| err(&e))?;
+            }
+        }
+        Ok(())
+    };
+    std::thread::scope(|scope| {
+        let one = scope.spawn(|| participant(true));
+        let two = scope.spawn(|| participant(false));
+        ready.wait();
+        let start = Instant::now();
+        go.wait();
+        let r1 = one.join().map_err(|_| anyhow::anyhow!("participant 1 panicked"))?;
+        let r2 = two.join().map_err(|_| anyhow::anyhow!("participant 2 panicked"))?;
+        let elapsed = start.elapsed();
+        r1?;
+        r2?;
+        Ok(elapsed.as_nanos() as f64 / (2.0 * n.max(1) as f64))
+    })
+}
+
+/// Restricts the calling thread to one CPU (`sched_setaffinity`); a
+/// failure leaves it where it was.
+fn pin_to_cpu(cpu: usize) {
+    // SAFETY: `set` is a plain bit set owned by this frame, sized as passed.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        let _ = libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
 }
 
 /// Mean time of each step of one hop on a single thread (no hand-off
@@ -384,4 +508,24 @@ fn time_round_trips(
         between();
     }
     Ok(percentiles(&mut rtts))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn iceoryx2_reference_benchmark_completes_its_round_trips_and_reports_a_mean_per_hop() {
+        // Few round trips: under a loaded test run the two spinning
+        // participants may share a CPU and wait out time slices.
+        let mean_ns = iceoryx2_reference_hop(500, 64).expect("reference benchmark");
+        assert!(mean_ns.is_finite() && mean_ns > 1.0, "{mean_ns} ns");
+    }
+
+    #[test]
+    fn percentiles_of_a_known_set() {
+        let mut v: Vec<f64> = (1..=101).rev().map(f64::from).collect();
+        let p = percentiles(&mut v);
+        assert_eq!((p.median_ns, p.p99_ns, p.mean_ns, p.n), (51.0, 100.0, 51.0, 101));
+    }
 }

@@ -129,8 +129,9 @@ enum Cmd {
     /// Remove stale iceoryx2 resources of crashed processes.
     Clean,
     /// Latency figures: `shm` (one iceoryx2 hop per payload, poll and event
-    /// waits, each after the atomic baseline; loan-ahead against `send_copy`
-    /// in `--rounds`; a hop's steps on one thread), `rtt` (round trips
+    /// waits, each after the atomic baseline and iceoryx2's own benchmark;
+    /// loan-ahead against `send_copy` in `--rounds`; a hop's steps on one
+    /// thread), `rtt` (round trips
     /// through a running bridge and an echoing canfdtest DUT) or
     /// `rtt-socket` (the same round trips from a plain SocketCAN client on
     /// `--interface`, no bridge).
@@ -152,8 +153,9 @@ enum Cmd {
         #[arg(long, default_value = "vcan0")]
         interface: String,
         /// Rounds of the publish comparison (shm): each times the atomic
-        /// baseline, a `SteeringSample` hop published loan-ahead and one
-        /// published with `send_copy`, `--n` samples each.
+        /// baseline, iceoryx2's own benchmark, a `SteeringSample` hop
+        /// published loan-ahead and one published with `send_copy`, `--n`
+        /// samples each.
         #[arg(long, default_value_t = 5)]
         rounds: usize,
     },
@@ -278,31 +280,45 @@ fn main() -> anyhow::Result<()> {
             use iceoryx2::prelude::ZeroCopySend;
             match what.as_str() {
                 "shm" => {
-                    // Each row after its own atomic baseline: the machine's
-                    // hand-off cost drifts within a run (docs/benchmarks.md).
+                    use can_bridge::bench::{iceoryx2_reference_hop, Percentiles, REFERENCE_PAYLOAD_BYTES};
+                    /// One `hop NAME WAIT PUBLISH MEDIAN P99 MEAN N BASELINE
+                    /// REFERENCE` line (ns; `-` where a figure does not exist).
+                    fn print_hop(name: &str, mode: &str, how: &str, p: &Percentiles, base: f64, reference: f64) {
+                        let ns = |v: f64| if v.is_nan() { "-".to_owned() } else { format!("{v:.0}") };
+                        println!(
+                            "hop {name} {mode} {how} {} {} {} {} {} {}",
+                            ns(p.median_ns),
+                            ns(p.p99_ns),
+                            ns(p.mean_ns),
+                            p.n,
+                            ns(base),
+                            ns(reference)
+                        );
+                    }
+                    /// The two floors timed right before a row: the atomic
+                    /// baseline and iceoryx2's own benchmark, because the
+                    /// machine's hand-off cost drifts within a run
+                    /// (docs/benchmarks.md).
+                    fn floors(n: usize) -> anyhow::Result<(f64, f64)> {
+                        let base = atomic_hop(n).median_ns;
+                        Ok((base, iceoryx2_reference_hop(n, REFERENCE_PAYLOAD_BYTES)?))
+                    }
                     fn row<T>(name: &str, n: usize, event: bool, how: Publish) -> anyhow::Result<()>
                     where
                         T: Copy + Default + std::fmt::Debug + ZeroCopySend + Send + 'static,
                     {
-                        let base = atomic_hop(n);
+                        let (base, reference) = floors(n)?;
                         let p = hop_latency::<T>(name, n, event, how)?;
-                        let mode = if event { "event" } else { "poll" };
-                        println!(
-                            "hop {name} {mode} {} {:.0} {:.0} {:.0} {} {:.0}",
-                            how.name(),
-                            p.median_ns,
-                            p.p99_ns,
-                            p.mean_ns,
-                            p.n,
-                            base.median_ns
-                        );
+                        print_hop(name, if event { "event" } else { "poll" }, how.name(), &p, base, reference);
                         Ok(())
                     }
-                    let p = atomic_hop(n);
-                    println!(
-                        "hop atomic-baseline poll - {:.0} {:.0} {:.0} {} {:.0}",
-                        p.median_ns, p.p99_ns, p.mean_ns, p.n, p.median_ns
-                    );
+                    let (base, reference) = floors(n)?;
+                    print_hop("atomic-baseline", "poll", "-", &atomic_hop(n), base, reference);
+                    // iceoryx2's benchmark has a mean only (no clock read
+                    // inside its loop).
+                    let (base, reference) = floors(n)?;
+                    let own = Percentiles { median_ns: f64::NAN, p99_ns: f64::NAN, mean_ns: reference, n };
+                    print_hop("iceoryx2-benchmark", "poll", "loan-ahead", &own, base, reference);
                     let la = Publish::LoanAhead;
                     for event in [false, true] {
                         row::<SteeringSample>("SteeringSample", n, event, la)?;
@@ -313,10 +329,12 @@ fn main() -> anyhow::Result<()> {
                     row::<SteeringSample>("SteeringSample", n, false, Publish::SendCopy)?;
                     // Neighbours in time: the two ways of publishing in turn.
                     for r in 1..=rounds {
-                        let base = atomic_hop(n).median_ns;
+                        let (base, reference) = floors(n)?;
                         let ahead = hop_latency::<SteeringSample>("round-la", n, false, la)?.median_ns;
                         let copy = hop_latency::<SteeringSample>("round-sc", n, false, Publish::SendCopy)?.median_ns;
-                        println!("round {r} baseline {base:.0} loan-ahead {ahead:.0} send_copy {copy:.0}");
+                        println!(
+                            "round {r} baseline {base:.0} reference {reference:.0} loan-ahead {ahead:.0} send_copy {copy:.0}"
+                        );
                     }
                     for (name, s) in [
                         ("SteeringSample", hop_steps::<SteeringSample>("SteeringSample", n)?),

@@ -7,20 +7,25 @@
 //! saturation with the frames counted on both sides.
 
 use anyhow::{Context, Result};
+use can_bridge::bench::{HOP_REFERENCE_RATIO_TARGET, HOP_TARGET_NS};
 use host::bench::replace_section;
 use std::fmt::Write as _;
 use std::path::Path;
 use std::process::Command;
 
-/// One `hop NAME WAIT PUBLISH MEDIAN P99 MEAN N BASELINE` line of
-/// `can-bridge bench shm` (ns; BASELINE: the atomic hop just before it).
+/// One `hop NAME WAIT PUBLISH MEDIAN P99 MEAN N BASELINE REFERENCE` line
+/// of `can-bridge bench shm` (ns; BASELINE: the atomic hop just before it;
+/// REFERENCE: iceoryx2's own benchmark just before it; `-`, read as NaN,
+/// where a figure does not exist).
 struct Hop {
     name: String,
     wait: String,
     publish: String,
     median: f64,
     p99: f64,
+    mean: f64,
     baseline: f64,
+    reference: f64,
 }
 
 fn hops(text: &str) -> Vec<Hop> {
@@ -34,20 +39,33 @@ fn hops(text: &str) -> Vec<Hop> {
                 publish: f[3].to_owned(),
                 median: num(f.get(4)),
                 p99: num(f.get(5)),
+                mean: num(f.get(6)),
                 baseline: num(f.get(8)),
+                reference: num(f.get(9)),
             })
         })
         .collect()
 }
 
-/// The `round R baseline B loan-ahead L send_copy C` lines (ns).
-fn publish_rounds(text: &str) -> Vec<[f64; 3]> {
+/// The `round R baseline B reference X loan-ahead L send_copy C` lines
+/// (ns).
+fn publish_rounds(text: &str) -> Vec<[f64; 4]> {
     text.lines()
         .filter_map(|l| {
             let f: Vec<&str> = l.split_whitespace().collect();
-            (f.first() == Some(&"round") && f.len() >= 8).then(|| [3, 5, 7].map(|i| f[i].parse().unwrap_or(f64::NAN)))
+            (f.first() == Some(&"round") && f.len() >= 10)
+                .then(|| [3, 5, 7, 9].map(|i| f[i].parse().unwrap_or(f64::NAN)))
         })
         .collect()
+}
+
+/// `v` ns as µs with two decimals, or `–` where it does not exist.
+fn us(v: f64) -> String {
+    if v.is_nan() {
+        "–".into()
+    } else {
+        format!("{:.2} µs", v / 1e3)
+    }
 }
 
 /// The `steps NAME loan L send S receive R release D empty-receive E clock
@@ -135,47 +153,68 @@ fn main() -> Result<()> {
 
     let mut body = String::new();
     let _ = writeln!(body, "Measured by `cargo run --release -p hugdrl-tests --bin bridge-bench`.\n");
-    let _ = writeln!(body, "**One iceoryx2 hop** (publish → receive, half a ping-pong between two threads with their own nodes on `ipc` services; 50 000 samples a row on the host, 20 000 in the VM). Target: ≤ 1 µs median in `poll` mode. `loan-ahead` publishes as the bridge does (`shm::LoanAhead`: the sample for the next send is loaned right after a send); `send_copy` loans on every send. Each host row is preceded by the atomic baseline (two threads handing one atomic back and forth: the machine's floor for a cross-core hand-off), because that floor changes within a run.\n");
     let _ = writeln!(
         body,
-        "| payload | wait | publish | host median | host p99 | baseline before it | target ≤ 1 µs | VM (TCG) median | VM p99 |\n|---|---|---|---|---|---|---|---|---|"
+        "**One iceoryx2 hop** (publish → receive, half a ping-pong between two threads with their own nodes on `ipc` services; 50 000 samples a row on the host, 20 000 in the VM). Targets, in `poll` mode: a median of at most {:.0} µs (the issue's), and a mean of at most {:.0}× that of iceoryx2's own benchmark run right before the row (the same target as a ratio to a baseline of the same run: the issue's 1 µs over iceoryx2's published 0.1–0.2 µs, the stricter end). `loan-ahead` publishes as the bridge does (`shm::LoanAhead`: the sample for the next send is loaned right after a send); `send_copy` loans on every send. Each host row is preceded by two floors, because this machine's cross-core hand-off cost changes within a run: the atomic baseline (two threads handing one atomic back and forth) and iceoryx2's publish-subscribe benchmark (`benchmarks/publish-subscribe` of the iceoryx2 repository, rebuilt in `can_bridge::bench::iceoryx2_reference_hop`: one publisher and one subscriber, buffer 1, threads pinned to CPUs 0 and 1, an {}-byte payload that is never touched, a mean over the whole run).\n",
+        HOP_TARGET_NS / 1e3,
+        HOP_REFERENCE_RATIO_TARGET,
+        can_bridge::bench::REFERENCE_PAYLOAD_BYTES,
+    );
+    let _ = writeln!(
+        body,
+        "| payload | wait | publish | host median | host p99 | host mean | atomic baseline before it | iceoryx2's benchmark before it | mean ÷ benchmark | target ≤ {:.0} µs median | target ≤ {:.0}× benchmark | VM (TCG) median | VM p99 |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        HOP_TARGET_NS / 1e3,
+        HOP_REFERENCE_RATIO_TARGET,
     );
     for h in &host_hops {
         let vm = vm_hops.iter().find(|v| v.name == h.name && v.wait == h.wait && v.publish == h.publish);
-        let verdict = if h.wait != "poll" || h.name == "atomic-baseline" {
-            "–"
-        } else if h.median <= 1000.0 {
-            "met"
-        } else {
-            "**not met**"
+        let judged = h.wait == "poll" && h.name != "atomic-baseline" && h.name != "iceoryx2-benchmark";
+        let ratio = h.mean / h.reference;
+        let verdict = |met: bool| {
+            if !judged {
+                "–"
+            } else if met {
+                "met"
+            } else {
+                "**not met**"
+            }
         };
         let _ = writeln!(
             body,
-            "| {} | {} | {} | {:.2} µs | {:.2} µs | {:.0} ns | {verdict} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {:.0} ns | {} | {} | {} | {} | {} | {} |",
             h.name,
             h.wait,
             h.publish,
-            h.median / 1e3,
-            h.p99 / 1e3,
+            us(h.median),
+            us(h.p99),
+            us(h.mean),
             h.baseline,
-            vm.map_or("–".into(), |v| format!("{:.2} µs", v.median / 1e3)),
-            vm.map_or("–".into(), |v| format!("{:.2} µs", v.p99 / 1e3)),
+            us(h.reference),
+            if h.name == "atomic-baseline" || h.name == "iceoryx2-benchmark" {
+                "–".into()
+            } else {
+                format!("{ratio:.2}")
+            },
+            verdict(h.median <= HOP_TARGET_NS),
+            verdict(ratio <= HOP_REFERENCE_RATIO_TARGET),
+            vm.map_or("–".into(), |v| us(v.median)),
+            vm.map_or("–".into(), |v| us(v.p99)),
         );
     }
     let host_rounds = publish_rounds(&host_text);
     if !host_rounds.is_empty() {
         let _ = writeln!(
             body,
-            "\n**Loan-ahead against `send_copy`** (`SteeringSample`, `poll`; {} rounds on the host, each the atomic baseline, then a hop of each kind, medians):\n",
+            "\n**Loan-ahead against `send_copy`** (`SteeringSample`, `poll`; {} rounds on the host, each the atomic baseline and iceoryx2's benchmark (a mean), then a hop of each kind, medians):\n",
             host_rounds.len()
         );
         let _ = writeln!(
             body,
-            "| round | baseline | loan-ahead | send_copy | loan-ahead ÷ send_copy |\n|---|---|---|---|---|"
+            "| round | atomic baseline | iceoryx2's benchmark | loan-ahead | send_copy | loan-ahead ÷ send_copy |\n|---|---|---|---|---|---|"
         );
-        for (i, [b, la, sc]) in host_rounds.iter().enumerate() {
+        for (i, [b, rf, la, sc]) in host_rounds.iter().enumerate() {
             let _ =
-                writeln!(body, "| {} | {b:.0} ns | {:.2} µs | {:.2} µs | {:.2} |", i + 1, la / 1e3, sc / 1e3, la / sc);
+                writeln!(body, "| {} | {b:.0} ns | {} | {} | {} | {:.2} |", i + 1, us(*rf), us(*la), us(*sc), la / sc);
         }
     }
     let st = steps(&host_text, "SteeringSample");
@@ -281,4 +320,27 @@ fn main() -> Result<()> {
         println!("wrote {path}");
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hop_lines_read_missing_figures_as_nan_and_rounds_read_the_reference() {
+        let text = "hop iceoryx2-benchmark poll loan-ahead - - 534 50000 70 534\n\
+                    hop SteeringSample poll loan-ahead 572 716 596 50000 70 501\n\
+                    hop short line\n\
+                    round 1 baseline 70 reference 502 loan-ahead 606 send_copy 746\n";
+        let h = hops(text);
+        assert_eq!(h.len(), 2);
+        assert!(h[0].median.is_nan() && h[0].p99.is_nan());
+        assert_eq!((h[0].mean, h[0].reference), (534.0, 534.0));
+        assert_eq!(
+            (h[1].name.as_str(), h[1].median, h[1].mean, h[1].baseline, h[1].reference),
+            ("SteeringSample", 572.0, 596.0, 70.0, 501.0)
+        );
+        assert_eq!(publish_rounds(text), vec![[70.0, 502.0, 606.0, 746.0]]);
+        assert_eq!((us(f64::NAN), us(1234.0)), ("–".to_owned(), "1.23 µs".to_owned()));
+    }
 }
