@@ -204,19 +204,23 @@ pub const REFERENCE_PAYLOAD_BYTES: usize = 8192;
 /// sample at once), sends; `n` round trips, no clock read inside the loop,
 /// the result the mean `elapsed / (2 n)`. Not taken from upstream: its
 /// thread priority 255 (needs a real-time scheduler this benchmark does not
-/// ask for) and its service names (per-process names here, so that runs do
-/// not meet).
+/// ask for) and its service names (names of each call's own here, so that
+/// runs do not meet).
 ///
 /// # Errors
 /// iceoryx2 failures.
 pub fn iceoryx2_reference_hop(n: usize, payload_bytes: usize) -> anyhow::Result<f64> {
     use core::mem::MaybeUninit;
+    use std::sync::atomic::{AtomicBool, Ordering};
     use std::sync::Barrier;
     type Bytes = [MaybeUninit<u8>];
     let err = |e: &dyn std::fmt::Debug| anyhow::anyhow!("iceoryx2 reference benchmark: {e:?}");
+    // Names of this call's own: per process, and per call within it.
+    static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let node = shm::node("bench-reference")?;
     let service = |dir: &str| -> anyhow::Result<_> {
-        let name = format!("hugdrl-bench/reference/{}/{dir}", std::process::id());
+        let name = format!("hugdrl-bench/reference/{}/{call}/{dir}", std::process::id());
         let sname: ServiceName = name.as_str().try_into().map_err(|e| err(&e))?;
         node.service_builder(&sname)
             .publish_subscribe::<Bytes>()
@@ -232,44 +236,69 @@ pub fn iceoryx2_reference_hop(n: usize, payload_bytes: usize) -> anyhow::Result<
     let cpus = std::thread::available_parallelism().map_or(1, usize::from);
     let ready = Barrier::new(3);
     let go = Barrier::new(3);
-    // A participant that failed still reaches both barriers, so that no
-    // thread waits for it forever; its error is reported after the run.
-    let participant = |first: bool| -> anyhow::Result<()> {
+    // A participant that failed still reaches both barriers and raises
+    // `failed`, so that the other one stops waiting for it (it leaves with
+    // `Ok`); the failure's own error is reported after the run. Polling a
+    // flag that nobody writes keeps its cache line in both cores: no cost
+    // the benchmark could see.
+    let failed = AtomicBool::new(false);
+    let participant_run = |first: bool| -> anyhow::Result<()> {
         if cpus >= 2 {
             pin_to_cpu(usize::from(!first));
         }
         let (out, inp) = if first { (&a2b, &b2a) } else { (&b2a, &a2b) };
-        let ports = out
-            .publisher_builder()
-            .initial_max_slice_len(payload_bytes)
-            .create()
-            .map_err(|e| err(&e))
-            .and_then(|p| Ok((p, inp.subscriber_builder().create().map_err(|e| err(&e))?)));
+        // iceoryx2 may panic on a payload it cannot size (an overflow):
+        // caught here, before the barriers, it is an error like the others.
+        let ports = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            out.publisher_builder()
+                .initial_max_slice_len(payload_bytes)
+                .create()
+                .map_err(|e| err(&e))
+                .and_then(|p| Ok((p, inp.subscriber_builder().create().map_err(|e| err(&e))?)))
+        }))
+        .unwrap_or_else(|_| Err(anyhow::anyhow!("iceoryx2 panicked creating the ports for {payload_bytes} bytes")));
         ready.wait();
         go.wait();
         let (publ, sub) = ports?;
         // SAFETY: the elements are `MaybeUninit<u8>`, for which every byte
         // (initialised or not) is a valid value; nothing reads them.
         let loan = || publ.loan_slice_uninit(payload_bytes).map(|s| unsafe { s.assume_init() }).map_err(|e| err(&e));
-        let wait = || -> anyhow::Result<()> {
-            while sub.receive().map_err(|e| err(&e))?.is_none() {}
-            Ok(())
+        // Whether the other participant's sample arrived (`false`: it failed).
+        let wait = || -> anyhow::Result<bool> {
+            while sub.receive().map_err(|e| err(&e))?.is_none() {
+                if failed.load(Ordering::Relaxed) {
+                    return Ok(false);
+                }
+            }
+            Ok(true)
         };
         if first {
             let mut sample = loan()?;
             for _ in 0..n {
                 sample.send().map_err(|e| err(&e))?;
                 sample = loan()?;
-                wait()?;
+                if !wait()? {
+                    break;
+                }
             }
         } else {
             for _ in 0..n {
                 let sample = loan()?;
-                wait()?;
+                if !wait()? {
+                    break;
+                }
                 sample.send().map_err(|e| err(&e))?;
             }
         }
         Ok(())
+    };
+    let participant = |first: bool| -> anyhow::Result<()> {
+        let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| participant_run(first)))
+            .unwrap_or_else(|_| Err(anyhow::anyhow!("participant {} panicked", 2 - usize::from(first))));
+        if run.is_err() {
+            failed.store(true, Ordering::Relaxed);
+        }
+        run
     };
     std::thread::scope(|scope| {
         let one = scope.spawn(|| participant(true));
@@ -520,6 +549,12 @@ mod tests {
         // participants may share a CPU and wait out time slices.
         let mean_ns = iceoryx2_reference_hop(500, 64).expect("reference benchmark");
         assert!(mean_ns.is_finite() && mean_ns > 1.0, "{mean_ns} ns");
+    }
+
+    #[test]
+    fn iceoryx2_reference_benchmark_that_cannot_size_its_payload_fails_instead_of_hanging() {
+        let e = iceoryx2_reference_hop(10, usize::MAX / 4).expect_err("no segment holds that payload");
+        assert!(e.to_string().contains("iceoryx2"), "{e}");
     }
 
     #[test]
