@@ -8,7 +8,7 @@
 //! raw_rx = false               # publish every received frame on hugdrl/can/rx
 //! raw_tx = true                # send frames published on hugdrl/can/tx
 //! latency = "event"            # "event": block on iceoryx2 events; "poll": spin
-//! rx_buffer_bytes = 8388608    # the socket's receive queue (SO_RCVBUF), bytes
+//! rx_buffer_bytes = 33554432   # the socket's receive queue (SO_RCVBUF), bytes
 //!
 //! [record]                     # candump -L log of every frame the bridge sees
 //! path = "bridge.log"
@@ -254,10 +254,14 @@ pub struct BridgeConfig {
     pub messages: Messages,
 }
 
-/// 8 MiB: about 10 000 queued CAN FD frames (a socket buffer holds each
-/// frame with its `sk_buff`, some 800 bytes), 1.2 s of a saturated 1 Mbit/s
-/// classic bus.
-pub const DEFAULT_RX_BUFFER_BYTES: u32 = 8 << 20;
+/// 32 MiB: about 40 000 queued frames (a socket buffer holds each frame with
+/// its `sk_buff`, some 800 bytes), 5 s of a saturated 1 Mbit/s classic bus:
+/// enough to ride out a stall of the log's storage or of the CPU. At 8 MiB
+/// (1.2 s) the bridge lost 2 179 of 507 852 frames in a 60 s benchmark row
+/// while the VM's 2 vCPUs, shared with the load generator and `candump`,
+/// fell behind (docs/benchmarks.md). The kernel takes memory for it only
+/// while frames wait.
+pub const DEFAULT_RX_BUFFER_BYTES: u32 = 32 << 20;
 
 fn default_rx_buffer() -> u32 {
     DEFAULT_RX_BUFFER_BYTES

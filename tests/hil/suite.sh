@@ -72,7 +72,7 @@ if [ "${2:-}" = bench ]; then
         can-bridge run --interface vcan0 --record /tmp/$name.log --max-bytes 536870912 > $B/$name.bridge.out 2>&1 & BR=$!
         # candump with a receive queue as large as the bridge's, so that the
         # reference itself loses nothing.
-        candump -r 16777216 -L vcan0 > /tmp/$name.candump & CD=$!
+        candump -r 33554432 -L vcan0 > /tmp/$name.candump & CD=$!
         sleep 0.5
         # For SECONDS of wall time (cangen stops cleanly on timeout's SIGTERM).
         ( time timeout $secs cangen vcan0 "$@" ) 2> $B/$name.time.txt || true
@@ -88,15 +88,16 @@ if [ "${2:-}" = bench ]; then
     # Saturation rates in bursts: under TCG each of cangen's sleeps lasts
     # some 3 ms longer than asked and a frame takes ~70 µs to send, so
     # single frames 125 µs apart come out at ~1 400 frames/s. Sustained,
-    # cangen, candump and the bridge on the VM's 2 vCPUs carry 10 400-12 900
-    # frames/s at most (the -g 0 rows), and held for 60 s bursts of 240
-    # classic (60 CAN FD) frames per 1 ms sleep came out at 8 636 (6 205)
-    # frames/s: 400 (200) per sleep keep the rows above the bus's rate. Each row runs
-    # for its time, and the rate is measured.
+    # cangen, candump and the bridge on the VM's 2 vCPUs carry 8 500-12 900
+    # frames/s at most (the -g 0 rows), and the VM's speed drifts: held for
+    # 60 s, bursts of 400 classic frames per 1 ms sleep came out at 7 717-
+    # 8 775 frames/s, under the bus's 8 000 in one run, so the rows send
+    # 1 000 classic (400 CAN FD) frames per sleep. Each row runs for its
+    # time, and the rate is measured.
     step "bench: classic CAN at 1 Mbit/s saturation"
-    load classic ${LOAD_S:-60} -g 1 -c 400 -I 0C1 -L 8 -D i
+    load classic ${LOAD_S:-60} -g 1 -c 1000 -I 0C1 -L 8 -D i
     step "bench: CAN FD 64 bytes, BRS"
-    load fd ${LOAD_S:-60} -f -b -g 1 -c 200 -I 3A0 -L 64 -D i
+    load fd ${LOAD_S:-60} -f -b -g 1 -c 400 -I 3A0 -L 64 -D i
     # As fast as cangen can send in the VM (no gap): what the bridge keeps up with.
     step "bench: classic CAN at cangen's maximum rate"
     load classic-max ${MAX_S:-25} -g 0 -I 0C1 -L 8 -D i
