@@ -39,6 +39,20 @@ pub const HOP_TARGET_NS: f64 = 1000.0;
 /// [`iceoryx2_reference_hop`]'s mean (it has no other figure).
 pub const HOP_REFERENCE_RATIO_TARGET: f64 = 5.0;
 
+/// Round trips ([`bridge_rtt`], [`socket_rtt`]), ns.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RoundTrips {
+    /// Send to echo received, by the client's clock.
+    pub round_trip: Percentiles,
+    /// The part of it after the echo reached the CAN interface: from the
+    /// echo's kernel receive timestamp (`SO_TIMESTAMPNS`, taken as the DUT's
+    /// frame enters vcan0) to the client holding it. For the bridge: its
+    /// wake-up, read, publish and notify, and the client's wake-up; for the
+    /// socket client its own wake-up and read. Both clocks are
+    /// `CLOCK_REALTIME`.
+    pub echo_to_client: Percentiles,
+}
+
 /// Median and 99th percentile, ns.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Percentiles {
@@ -439,7 +453,7 @@ pub fn atomic_hop(n: usize) -> Percentiles {
 ///
 /// # Errors
 /// iceoryx2 failures or a lost echo.
-pub fn bridge_rtt(prefix: &str, n: usize, poll: bool) -> anyhow::Result<Percentiles> {
+pub fn bridge_rtt(prefix: &str, n: usize, poll: bool) -> anyhow::Result<RoundTrips> {
     let node = shm::node("bench-rtt")?;
     let names = shm::Names { prefix: prefix.into() };
     let publ = shm::publisher::<RawFrame>(&node, &names.of(service::RAW_TX))?;
@@ -464,10 +478,10 @@ pub fn bridge_rtt(prefix: &str, n: usize, poll: bool) -> anyhow::Result<Percenti
             }
             while let Ok(Some(s)) = sub.receive() {
                 if s.payload().can_id == PONG_ID {
-                    return Ok(true);
+                    return Ok(Some(s.payload().time_ns));
                 }
             }
-            Ok(false)
+            Ok(None)
         },
         || {
             if poll {
@@ -485,7 +499,7 @@ pub fn bridge_rtt(prefix: &str, n: usize, poll: bool) -> anyhow::Result<Percenti
 ///
 /// # Errors
 /// The socket failed or an echo was lost.
-pub fn socket_rtt(interface: &str, n: usize) -> anyhow::Result<Percentiles> {
+pub fn socket_rtt(interface: &str, n: usize) -> anyhow::Result<RoundTrips> {
     let port = crate::port::CanPort::open(interface).map_err(|e| anyhow::anyhow!("{interface}: {e}"))?;
     time_round_trips(
         n,
@@ -494,10 +508,10 @@ pub fn socket_rtt(interface: &str, n: usize) -> anyhow::Result<Percentiles> {
             port.wait_readable(Duration::from_millis(50)).map_err(|e| anyhow::anyhow!("{interface}: poll: {e}"))?;
             while let Some(r) = port.recv().map_err(|e| anyhow::anyhow!("{interface}: recv: {e}"))? {
                 if r.can_id == PONG_ID {
-                    return Ok(true);
+                    return Ok(Some(r.time_ns));
                 }
             }
-            Ok(false)
+            Ok(None)
         },
         || {},
     )
@@ -519,24 +533,31 @@ const ECHO_TIMEOUT: Duration = Duration::from_secs(2);
 fn time_round_trips(
     n: usize,
     mut send: impl FnMut(RawFrame) -> anyhow::Result<()>,
-    mut echoed: impl FnMut() -> anyhow::Result<bool>,
+    mut echoed: impl FnMut() -> anyhow::Result<Option<u64>>,
     mut between: impl FnMut(),
-) -> anyhow::Result<Percentiles> {
+) -> anyhow::Result<RoundTrips> {
     let mut rtts = Vec::with_capacity(n);
+    let mut to_client = Vec::with_capacity(n);
     for i in 0..n + WARM_UP {
         let mut f = RawFrame { can_id: PING_ID, len: 8, ..RawFrame::default() };
         f.data[..8].copy_from_slice(&(i as u64).to_le_bytes());
         let t0 = Instant::now();
         send(f)?;
-        while !echoed()? {
+        let echo_ns = loop {
+            if let Some(t) = echoed()? {
+                break t;
+            }
             anyhow::ensure!(t0.elapsed() < ECHO_TIMEOUT, "round trip {i}: no echo within {ECHO_TIMEOUT:?}");
-        }
+        };
+        let rtt = t0.elapsed();
+        let now_ns = crate::port::now_ns();
         if i >= WARM_UP {
-            rtts.push(t0.elapsed().as_nanos() as f64);
+            rtts.push(rtt.as_nanos() as f64);
+            to_client.push(now_ns.saturating_sub(echo_ns) as f64);
         }
         between();
     }
-    Ok(percentiles(&mut rtts))
+    Ok(RoundTrips { round_trip: percentiles(&mut rtts), echo_to_client: percentiles(&mut to_client) })
 }
 
 #[cfg(test)]

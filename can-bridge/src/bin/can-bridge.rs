@@ -347,13 +347,23 @@ fn main() -> anyhow::Result<()> {
                     }
                 }
                 "rtt" => {
-                    let p = bridge_rtt(&prefix, n, wait == Latency::Poll)?;
+                    let r = bridge_rtt(&prefix, n, wait == Latency::Poll)?;
                     let mode = if wait == Latency::Poll { "poll" } else { "event" };
+                    let (p, e) = (r.round_trip, r.echo_to_client);
                     println!("rtt bridge {:.0} {:.0} {:.0} {} {mode}", p.median_ns, p.p99_ns, p.mean_ns, p.n);
+                    println!(
+                        "echo-to-client bridge {:.0} {:.0} {:.0} {} {mode}",
+                        e.median_ns, e.p99_ns, e.mean_ns, e.n
+                    );
                 }
                 "rtt-socket" => {
-                    let p = can_bridge::bench::socket_rtt(&interface, n)?;
+                    let r = can_bridge::bench::socket_rtt(&interface, n)?;
+                    let (p, e) = (r.round_trip, r.echo_to_client);
                     println!("rtt socket {:.0} {:.0} {:.0} {} blocking", p.median_ns, p.p99_ns, p.mean_ns, p.n);
+                    println!(
+                        "echo-to-client socket {:.0} {:.0} {:.0} {} blocking",
+                        e.median_ns, e.p99_ns, e.mean_ns, e.n
+                    );
                 }
                 other => anyhow::bail!("bench {other:?}: expected shm, rtt or rtt-socket"),
             }

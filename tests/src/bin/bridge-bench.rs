@@ -80,6 +80,15 @@ fn steps(text: &str, name: &str) -> Vec<(String, f64)> {
         .unwrap_or_default()
 }
 
+/// The MEDIAN P99 MEAN N (ns) of the first `KIND CLIENT MEDIAN P99 MEAN N
+/// MODE` line of `text` (`rtt`, `echo-to-client`); empty without one.
+fn figures(text: &str, kind: &str) -> Vec<f64> {
+    text.lines()
+        .find(|l| l.split_whitespace().next() == Some(kind))
+        .map(|l| l.split_whitespace().skip(2).take(4).map(|v| v.parse().unwrap_or(f64::NAN)).collect())
+        .unwrap_or_default()
+}
+
 /// busybox `time` output: `real\t0m 1.23s`.
 fn real_s(text: &str) -> Option<f64> {
     let l = text.lines().find(|l| l.trim_start().starts_with("real"))?;
@@ -96,6 +105,8 @@ struct RttRound {
     socket: Vec<f64>,
     event: Vec<f64>,
     poll: Vec<f64>,
+    /// The `echo-to-client` figures of the three clients, in that order.
+    echo: [Vec<f64>; 3],
     n: f64,
 }
 
@@ -133,9 +144,8 @@ fn main() -> Result<()> {
     let vm_hops = hops(&read("shm.txt")?);
     // One round: canfdtest, the socket client, then the bridge in event and
     // in poll mode, each "rtt CLIENT MEDIAN_NS P99_NS MEAN_NS N MODE".
-    let rtt_of = |file: &str| -> Result<Vec<f64>> {
-        Ok(read(file)?.split_whitespace().skip(2).take(4).map(|v| v.parse().unwrap_or(f64::NAN)).collect())
-    };
+    let rtt_of = |file: &str| -> Result<Vec<f64>> { Ok(figures(&read(file)?, "rtt")) };
+    let echo_of = |file: &str| -> Result<Vec<f64>> { Ok(figures(&read(file)?, "echo-to-client")) };
     let mut rounds = Vec::new();
     for i in 1.. {
         if !b.join(format!("rtt.{i}.txt")).exists() {
@@ -147,7 +157,12 @@ fn main() -> Result<()> {
         let n = event.get(3).copied().unwrap_or(0.0);
         let canfdtest_s =
             real_s(&read(&format!("canfdtest_time.{i}.txt"))?).with_context(|| format!("canfdtest time, round {i}"))?;
-        rounds.push(RttRound { canfdtest_us: canfdtest_s * 1e6 / n.max(1.0), socket, event, poll, n });
+        let echo = [
+            echo_of(&format!("rtt_socket.{i}.txt"))?,
+            echo_of(&format!("rtt.{i}.txt"))?,
+            echo_of(&format!("rtt_poll.{i}.txt"))?,
+        ];
+        rounds.push(RttRound { canfdtest_us: canfdtest_s * 1e6 / n.max(1.0), socket, event, poll, echo, n });
     }
     anyhow::ensure!(!rounds.is_empty(), "no round-trip rounds in {}", b.display());
 
@@ -235,12 +250,12 @@ fn main() -> Result<()> {
     let n_rtt = rounds[0].n;
     let _ = writeln!(
         body,
-        "**Round trip through the bridge** in the VM (TCG, 2 vCPUs): a frame published on `hugdrl/can/tx`, sent by the bridge, echoed by `canfdtest`'s DUT, received by the bridge and published on `hugdrl/can/rx`. {} rounds, each timing {n_rtt:.0} round trips of `canfdtest -g -f 1` alone, of a plain SocketCAN client (`can-bridge bench rtt-socket`: send, `poll(2)`, read; no bridge), then of the bridge in `event` mode and in `poll` mode, all against the same DUT; a ratio is a mean over another's mean in the same round, and each row is the round with its median ratio to `canfdtest`. Target: ratio to `canfdtest` ≤ 1.2×.\n",
+        "**Round trip through the bridge** in the VM (TCG, 2 vCPUs): a frame published on `hugdrl/can/tx`, sent by the bridge, echoed by `canfdtest`'s DUT, received by the bridge and published on `hugdrl/can/rx`. {} rounds, each timing {n_rtt:.0} round trips of `canfdtest -g -f 1` alone, of a plain SocketCAN client (`can-bridge bench rtt-socket`: send, `poll(2)`, read; no bridge), then of the bridge in `event` mode and in `poll` mode, all against the same DUT; a ratio is a mean over another's mean in the same round, and each row is the round with its median ratio to `canfdtest`. \"After the echo reached vcan0\" is the median time from the echo's kernel receive timestamp (`SO_TIMESTAMPNS`, as the DUT's frame enters vcan0) to the client holding it: for the bridge its wake-up, read, publish and notify and the client's wake-up, for the socket client its own wake-up and read; the rest of the round trip is the way out and the DUT. Target: ratio to `canfdtest` ≤ 1.2×.\n",
         rounds.len()
     );
     let _ = writeln!(
         body,
-        "| client | mean | median | p99 | ratio to canfdtest | every round | target ≤ 1.2× | ratio to the socket client | every round |\n|---|---|---|---|---|---|---|---|---|"
+        "| client | mean | median | p99 | of the median, after the echo reached vcan0 | ratio to canfdtest | every round | target ≤ 1.2× | ratio to the socket client | every round |\n|---|---|---|---|---|---|---|---|---|---|"
     );
     let mean_of = |v: &[f64]| v.get(2).copied().unwrap_or(f64::NAN) / 1e3;
     for (label, which) in [
@@ -265,12 +280,16 @@ fn main() -> Result<()> {
         } else {
             (format!("{:.2}×", to_socket(mid)), list(&to_socket))
         };
+        let median = r.first().copied().unwrap_or(f64::NAN);
+        let echo = mid.echo[which].first().copied().unwrap_or(f64::NAN);
         let _ = writeln!(
             body,
-            "| {label} | {:.0} µs | {:.0} µs | {:.0} µs | {ratio:.2}× | {} | {} | {vs_socket} | {every_socket} |",
+            "| {label} | {:.0} µs | {:.0} µs | {:.0} µs | {:.0} µs ({:.0} %) | {ratio:.2}× | {} | {} | {vs_socket} | {every_socket} |",
             mean_of(r),
-            r.first().copied().unwrap_or(f64::NAN) / 1e3,
+            median / 1e3,
             r.get(1).copied().unwrap_or(f64::NAN) / 1e3,
+            echo / 1e3,
+            100.0 * echo / median,
             list(&to_canfdtest),
             if ratio <= 1.2 { "met" } else { "**not met**" }
         );
@@ -284,12 +303,13 @@ fn main() -> Result<()> {
     );
     let _ = writeln!(
         body,
-        "**Sustained load** (cangen → vcan0, the bridge recording every frame with its default 8 MiB receive queue, `candump -r 16777216 -L` alongside as the reference):\n"
+        "**Sustained load** (cangen → vcan0, the bridge recording every frame with its default {} MiB receive queue, `candump -r 33554432 -L` alongside as the reference):\n",
+        can_bridge::config::DEFAULT_RX_BUFFER_BYTES >> 20
     );
     let _ = writeln!(body, "| traffic | frames (candump) | logged by the bridge | lost | duration | rate | logs identical | target: no frame lost, at the bus's rate or above |\n|---|---|---|---|---|---|---|---|");
     for (name, label, target_rate) in [
-        ("classic", "classic 8-byte for 60 s, target 8 000 frames/s (1 Mbit/s; `cangen -g 1 -c 400`)", 8000.0),
-        ("fd", "CAN FD 64-byte BRS for 60 s, target 6 600 frames/s (`cangen -g 1 -c 200`)", 6600.0),
+        ("classic", "classic 8-byte for 60 s, target 8 000 frames/s (1 Mbit/s; `cangen -g 1 -c 1000`)", 8000.0),
+        ("fd", "CAN FD 64-byte BRS for 60 s, target 6 600 frames/s (`cangen -g 1 -c 400`)", 6600.0),
         ("classic-max", "classic 8-byte, `cangen -g 0` for 25 s (as fast as it sends)", 0.0),
         ("fd-max", "CAN FD 64-byte BRS, `cangen -g 0` for 25 s", 0.0),
     ] {
@@ -342,5 +362,10 @@ mod tests {
         );
         assert_eq!(publish_rounds(text), vec![[70.0, 502.0, 606.0, 746.0]]);
         assert_eq!((us(f64::NAN), us(1234.0)), ("–".to_owned(), "1.23 µs".to_owned()));
+        let rtt =
+            "rtt bridge 1407590 3977390 1603788 2000 event\necho-to-client bridge 607860 1252920 670937 2000 event\n";
+        assert_eq!(figures(rtt, "rtt"), vec![1407590.0, 3977390.0, 1603788.0, 2000.0]);
+        assert_eq!(figures(rtt, "echo-to-client"), vec![607860.0, 1252920.0, 670937.0, 2000.0]);
+        assert!(figures("rtt socket 1 2 3 4 blocking\n", "echo-to-client").is_empty());
     }
 }
