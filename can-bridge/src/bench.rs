@@ -225,13 +225,13 @@ pub const REFERENCE_PAYLOAD_BYTES: usize = 8192;
 /// iceoryx2 failures.
 pub fn iceoryx2_reference_hop(n: usize, payload_bytes: usize) -> anyhow::Result<f64> {
     use core::mem::MaybeUninit;
-    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
     use std::sync::Barrier;
     type Bytes = [MaybeUninit<u8>];
     let err = |e: &dyn std::fmt::Debug| anyhow::anyhow!("iceoryx2 reference benchmark: {e:?}");
     // Names of this call's own: per process, and per call within it.
-    static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
-    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    static CALLS: AtomicUsize = AtomicUsize::new(0);
+    let call = CALLS.fetch_add(1, Ordering::Relaxed);
     let node = shm::node("bench-reference")?;
     let service = |dir: &str| -> anyhow::Result<_> {
         let name = format!("hugdrl-bench/reference/{}/{call}/{dir}", std::process::id());

@@ -144,24 +144,23 @@ fn main() -> Result<()> {
     let vm_hops = hops(&read("shm.txt")?);
     // One round: canfdtest, the socket client, then the bridge in event and
     // in poll mode, each "rtt CLIENT MEDIAN_NS P99_NS MEAN_NS N MODE".
-    let rtt_of = |file: &str| -> Result<Vec<f64>> { Ok(figures(&read(file)?, "rtt")) };
-    let echo_of = |file: &str| -> Result<Vec<f64>> { Ok(figures(&read(file)?, "echo-to-client")) };
+    // (round trip, echo to client) of one client's file.
+    let rtt_of = |file: &str| -> Result<(Vec<f64>, Vec<f64>)> {
+        let text = read(file)?;
+        Ok((figures(&text, "rtt"), figures(&text, "echo-to-client")))
+    };
     let mut rounds = Vec::new();
     for i in 1.. {
         if !b.join(format!("rtt.{i}.txt")).exists() {
             break;
         }
-        let socket = rtt_of(&format!("rtt_socket.{i}.txt"))?;
-        let event = rtt_of(&format!("rtt.{i}.txt"))?;
-        let poll = rtt_of(&format!("rtt_poll.{i}.txt"))?;
+        let (socket, socket_echo) = rtt_of(&format!("rtt_socket.{i}.txt"))?;
+        let (event, event_echo) = rtt_of(&format!("rtt.{i}.txt"))?;
+        let (poll, poll_echo) = rtt_of(&format!("rtt_poll.{i}.txt"))?;
         let n = event.get(3).copied().unwrap_or(0.0);
         let canfdtest_s =
             real_s(&read(&format!("canfdtest_time.{i}.txt"))?).with_context(|| format!("canfdtest time, round {i}"))?;
-        let echo = [
-            echo_of(&format!("rtt_socket.{i}.txt"))?,
-            echo_of(&format!("rtt.{i}.txt"))?,
-            echo_of(&format!("rtt_poll.{i}.txt"))?,
-        ];
+        let echo = [socket_echo, event_echo, poll_echo];
         rounds.push(RttRound { canfdtest_us: canfdtest_s * 1e6 / n.max(1.0), socket, event, poll, echo, n });
     }
     anyhow::ensure!(!rounds.is_empty(), "no round-trip rounds in {}", b.display());
@@ -183,7 +182,8 @@ fn main() -> Result<()> {
     );
     for h in &host_hops {
         let vm = vm_hops.iter().find(|v| v.name == h.name && v.wait == h.wait && v.publish == h.publish);
-        let judged = h.wait == "poll" && h.name != "atomic-baseline" && h.name != "iceoryx2-benchmark";
+        let floor = h.name == "atomic-baseline" || h.name == "iceoryx2-benchmark";
+        let judged = h.wait == "poll" && !floor;
         let ratio = h.mean / h.reference;
         let verdict = |met: bool| {
             if !judged {
@@ -205,11 +205,7 @@ fn main() -> Result<()> {
             us(h.mean),
             h.baseline,
             us(h.reference),
-            if h.name == "atomic-baseline" || h.name == "iceoryx2-benchmark" {
-                "–".into()
-            } else {
-                format!("{ratio:.2}")
-            },
+            if floor { "–".into() } else { format!("{ratio:.2}") },
             verdict(h.median <= HOP_TARGET_NS),
             verdict(ratio <= HOP_REFERENCE_RATIO_TARGET),
             vm.map_or("–".into(), |v| us(v.median)),
