@@ -258,7 +258,8 @@ pub fn iceoryx2_reference_hop(n: usize, payload_bytes: usize) -> anyhow::Result<
     let failed = AtomicBool::new(false);
     let participant_run = |first: bool| -> anyhow::Result<()> {
         if cpus >= 2 {
-            pin_to_cpu(usize::from(!first));
+            // As upstream: a best effort (a machine with one CPU runs it too).
+            let _ = crate::affinity::pin_current_thread(&[usize::from(!first)]);
         }
         let (out, inp) = if first { (&a2b, &b2a) } else { (&b2a, &a2b) };
         // iceoryx2 may panic on a payload it cannot size (an overflow):
@@ -331,15 +332,6 @@ pub fn iceoryx2_reference_hop(n: usize, payload_bytes: usize) -> anyhow::Result<
 
 /// Restricts the calling thread to one CPU (`sched_setaffinity`); a
 /// failure leaves it where it was.
-fn pin_to_cpu(cpu: usize) {
-    // SAFETY: `set` is a plain bit set owned by this frame, sized as passed.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        let _ = libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-    }
-}
-
 /// Mean time of each step of one hop on a single thread (no hand-off
 /// between cores), ns, with the cost of reading the clock taken out.
 #[derive(Clone, Copy, Debug, PartialEq)]

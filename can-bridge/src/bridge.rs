@@ -167,12 +167,17 @@ fn io_fatal(e: &std::io::Error) -> bool {
 }
 
 impl Bridge {
-    /// Opens the services, the log and the interface (a missing interface is
-    /// retried by [`Bridge::run`], not an error).
+    /// Restricts the calling thread (the one to call [`Bridge::run`]) to
+    /// `cfg.cpus` when it names any, then opens the services, the log and
+    /// the interface (a missing interface is retried by [`Bridge::run`],
+    /// not an error).
     ///
     /// # Errors
-    /// iceoryx2 or the log file failed.
+    /// The CPU set, iceoryx2 or the log file failed.
     pub fn new(cfg: BridgeConfig) -> anyhow::Result<Self> {
+        if !cfg.cpus.is_empty() {
+            crate::affinity::pin_current_thread(&cfg.cpus).map_err(|e| anyhow::anyhow!("cpus: {e}"))?;
+        }
         let node = shm::node(&cfg.node_name)?;
         let names = Names { prefix: cfg.service_prefix.clone() };
         let dec = |k| cfg.decode.contains(&k);
@@ -604,5 +609,31 @@ mod tests {
         b.poll_once();
         assert_eq!(b.stats().tx_failed, 1, "nothing was queued for later");
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_bridge_runs_on_the_cpus_it_is_configured_for_and_refuses_a_missing_one() {
+        // In a thread of its own: the set must not leak into other tests.
+        std::thread::spawn(|| {
+            let allowed = crate::affinity::current_thread_cpus().expect("getaffinity");
+            let last = *allowed.last().expect("some CPU is allowed");
+            let prefix = format!("hugdrl-test-cpus-{}", std::process::id());
+            let mut cfg = BridgeConfig::for_interface("hugdrlnone0");
+            cfg.service_prefix = prefix;
+            cfg.node_name = "bridge-cpus".into();
+            cfg.cpus = vec![last];
+            let b = Bridge::new(cfg.clone()).expect("bridge on an allowed CPU");
+            assert_eq!(crate::affinity::current_thread_cpus().expect("getaffinity"), vec![last]);
+            drop(b);
+            crate::affinity::pin_current_thread(&allowed).expect("back to every CPU");
+            let missing = crate::affinity::MAX_CPUS - 1;
+            if !allowed.contains(&missing) {
+                cfg.cpus = vec![missing];
+                let Err(e) = Bridge::new(cfg) else { panic!("a bridge on CPU {missing}, which is not there") };
+                assert!(e.to_string().starts_with("cpus: sched_setaffinity([1023])"), "{e}");
+            }
+        })
+        .join()
+        .expect("the test thread");
     }
 }

@@ -9,6 +9,7 @@
 //! raw_tx = true                # send frames published on hugdrl/can/tx
 //! latency = "event"            # "event": block on iceoryx2 events; "poll": spin
 //! rx_buffer_bytes = 33554432   # the socket's receive queue (SO_RCVBUF), bytes
+//! cpus = [0]                   # CPUs the bridge runs on (sched_setaffinity); [] : any
 //!
 //! [record]                     # candump -L log of every frame the bridge sees
 //! path = "bridge.log"
@@ -246,6 +247,12 @@ pub struct BridgeConfig {
     /// frames), as `candump -r` does.
     #[serde(default = "default_rx_buffer")]
     pub rx_buffer_bytes: u32,
+    /// CPUs the bridge's thread may run on (`sched_setaffinity(2)`, applied
+    /// by [`crate::bridge::Bridge::new`]); empty: the scheduler's choice.
+    /// The same CPU as the clients it serves saves a cross-CPU wake-up at
+    /// each hand-over ([`crate::affinity`]).
+    #[serde(default)]
+    pub cpus: Vec<usize>,
     /// Recording (none: no log).
     #[serde(default)]
     pub record: Option<RecordConfig>,
@@ -296,6 +303,7 @@ impl BridgeConfig {
             raw_tx: true,
             latency: Latency::Event,
             rx_buffer_bytes: DEFAULT_RX_BUFFER_BYTES,
+            cpus: Vec::new(),
             record: None,
             messages: Messages::default(),
         }
@@ -313,6 +321,10 @@ impl BridgeConfig {
         })?;
         for k in &cfg.decode {
             anyhow::ensure!(!cfg.encode.contains(k), "{origin}: {k:?} is both decoded and encoded");
+        }
+        if let Some(&cpu) = cfg.cpus.iter().find(|&&c| c >= crate::affinity::MAX_CPUS) {
+            let line = text.lines().position(|l| l.trim_start().starts_with("cpus")).map_or(0, |i| i + 1);
+            anyhow::bail!("{origin}:{line}: cpus: CPU {cpu} is out of range (0..{})", crate::affinity::MAX_CPUS);
         }
         let ids: Vec<u16> =
             [MessageKind::Steering, MessageKind::Guidance, MessageKind::Observation, MessageKind::PolicyStatus]
@@ -360,5 +372,9 @@ mod tests {
         assert!(e.to_string().contains("share id 0xC1"), "{e}");
         let e = BridgeConfig::parse("interface = \"v\"\nencode = [\"steering\"]\n", "d.toml").expect_err("both");
         assert!(e.to_string().contains("both"), "{e}");
+        let e = BridgeConfig::parse("interface = \"v\"\n\ncpus = [0, 4096]\n", "e.toml").expect_err("no such CPU");
+        assert!(e.to_string().starts_with("e.toml:3: cpus: CPU 4096"), "{e}");
+        let c = BridgeConfig::parse("interface = \"v\"\ncpus = [1, 0]\n", "f.toml").expect("valid");
+        assert_eq!(c.cpus, vec![1, 0]);
     }
 }

@@ -13,10 +13,12 @@
 //! * [`codec`]: firmware-core's codecs with configured ids and DataIDs.
 //! * [`recorder`]: the bridge's rotating candump log and its flush policy.
 //! * [`bridge`]: the event loop.
+//! * [`affinity`]: the CPUs the bridge (or a client) runs on.
 //! * [`replay`]: canplayer-style replay onto CAN or into shared memory.
 //! * [`ecu`]: the ECU logic of the `ecu` binary.
 //! * [`bench`](mod@bench): latency figures (`can-bridge bench`).
 
+pub mod affinity;
 pub mod bench;
 pub mod bridge;
 pub mod candump;

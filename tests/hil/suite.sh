@@ -38,7 +38,8 @@ if [ "${2:-}" = bench ]; then
     can-bridge bench shm --n 20000 > $B/shm.txt 2>/dev/null
     step "bench: round trips, canfdtest alone and through the bridge"
     # RTT_ROUNDS rounds, each timing canfdtest, a plain socket client, then
-    # the bridge in event mode, then in poll mode (RTT_N round trips each):
+    # the bridge in event mode, then in poll mode, then canfdtest, the
+    # socket client and the event bridge all on vCPU 0 (RTT_N round trips each):
     # the VM's speed drifts within a run, so each ratio compares neighbours
     # in time.
     canfdtest vcan0 > /dev/null 2>&1 & DUT=$!
@@ -59,6 +60,22 @@ if [ "${2:-}" = bench ]; then
         sleep 0.5
         can-bridge bench rtt --wait poll --n ${RTT_N:-2000} > $B/rtt_poll.$i.txt 2>/dev/null
         kill $BR; wait $BR
+        # All of it again on vCPU 0 (the DUT, canfdtest's generator, the
+        # clients, the bridge with its own --cpus): every wake-up is then a
+        # context switch on one vCPU, none has to wake the other.
+        kill $DUT; wait $DUT 2>/dev/null
+        taskset -c 0 canfdtest vcan0 > /dev/null 2>&1 & DUT=$!
+        sleep 0.5
+        ( time taskset -c 0 canfdtest -g -f 1 -l ${RTT_N:-2000} vcan0 > /dev/null ) 2> $B/canfdtest_time_cpu0.$i.txt
+        can-bridge bench rtt-socket --cpus 0 --interface vcan0 --n ${RTT_N:-2000} > $B/rtt_socket_cpu0.$i.txt 2>/dev/null
+        can-bridge run --cpus 0 --interface vcan0 --raw-rx > $B/rtt_bridge_cpu0.$i.out 2>&1 & BR=$!
+        bridge_up $B/rtt_bridge_cpu0.$i.out
+        sleep 0.5
+        can-bridge bench rtt --cpus 0 --n ${RTT_N:-2000} > $B/rtt_cpu0.$i.txt 2>/dev/null
+        kill $BR; wait $BR
+        kill $DUT; wait $DUT 2>/dev/null
+        canfdtest vcan0 > /dev/null 2>&1 & DUT=$!
+        sleep 0.5
         i=$((i+1))
     done
     kill $DUT; wait $DUT 2>/dev/null

@@ -68,6 +68,10 @@ enum Cmd {
         /// kernel's default).
         #[arg(long)]
         rx_buffer_bytes: Option<u32>,
+        /// CPUs the bridge runs on, e.g. `0` or `0,1` (`cpus`; the same CPU
+        /// as its clients saves a cross-CPU wake-up per hand-over).
+        #[arg(long, value_delimiter = ',')]
+        cpus: Option<Vec<usize>>,
     },
     /// Replay a candump log with its timing (like canplayer).
     Replay {
@@ -158,6 +162,10 @@ enum Cmd {
         /// samples each.
         #[arg(long, default_value_t = 5)]
         rounds: usize,
+        /// CPUs the rtt / rtt-socket client runs on, e.g. `0` (as the
+        /// bridge's `--cpus`; default: the scheduler's choice).
+        #[arg(long, value_delimiter = ',')]
+        cpus: Option<Vec<usize>>,
     },
 }
 
@@ -175,6 +183,7 @@ fn main() -> anyhow::Result<()> {
             prefix,
             latency,
             rx_buffer_bytes,
+            cpus,
         } => {
             let mut cfg = match &config {
                 Some(p) => BridgeConfig::load(p)?,
@@ -203,6 +212,9 @@ fn main() -> anyhow::Result<()> {
             }
             if let Some(b) = rx_buffer_bytes {
                 cfg.rx_buffer_bytes = b;
+            }
+            if let Some(c) = cpus {
+                cfg.cpus = c;
             }
             if ecu_side {
                 use can_bridge::config::MessageKind as K;
@@ -274,7 +286,11 @@ fn main() -> anyhow::Result<()> {
             "down" => port::set_link(&name, false),
             other => anyhow::bail!("link state {other:?}: expected up or down"),
         },
-        Cmd::Bench { what, n, prefix, wait, interface, rounds } => {
+        Cmd::Bench { what, n, prefix, wait, interface, rounds, cpus } => {
+            if let Some(c) = cpus {
+                anyhow::ensure!(what != "shm", "--cpus: bench shm places its own threads");
+                can_bridge::affinity::pin_current_thread(&c).context("--cpus")?;
+            }
             use can_bridge::bench::{atomic_hop, bridge_rtt, hop_latency, hop_steps, Publish};
             use can_bridge::shm::{GuidanceMsg, ObservationMsg, RawFrame, SteeringSample};
             use iceoryx2::prelude::ZeroCopySend;

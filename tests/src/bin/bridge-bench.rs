@@ -98,27 +98,41 @@ fn real_s(text: &str) -> Option<f64> {
 }
 
 /// One round of the VM's round-trip bench: `canfdtest` alone (µs per
-/// frame), then the plain socket client and the bridge's two modes
-/// (median, p99, mean in ns, and the count).
+/// frame), the plain socket client and the bridge's two modes with the
+/// scheduler's placement, then `canfdtest`, the socket client and the
+/// `event` bridge all on vCPU 0.
 struct RttRound {
     canfdtest_us: f64,
-    socket: Vec<f64>,
-    event: Vec<f64>,
-    poll: Vec<f64>,
-    /// The `echo-to-client` figures of the three clients, in that order.
-    echo: [Vec<f64>; 3],
+    canfdtest_cpu0_us: f64,
+    /// Per client (see [`RttRound::CLIENTS`]): the round trip's and the
+    /// echo-to-client part's median, p99, mean (ns) and count.
+    clients: [(Vec<f64>, Vec<f64>); 5],
     n: f64,
 }
 
 impl RttRound {
-    /// The figures of client `which`: 0 the socket client, 1 the bridge in
-    /// `event` mode, 2 in `poll` mode.
+    /// The clients' files, in the order of `clients`, and whether they ran
+    /// on vCPU 0.
+    const CLIENTS: [(&'static str, bool); 5] =
+        [("rtt_socket", false), ("rtt", false), ("rtt_poll", false), ("rtt_socket_cpu0", true), ("rtt_cpu0", true)];
+
+    /// The round-trip figures of client `which`.
     fn client(&self, which: usize) -> &[f64] {
-        match which {
-            0 => &self.socket,
-            1 => &self.event,
-            _ => &self.poll,
+        &self.clients[which].0
+    }
+
+    /// `canfdtest`'s µs per frame with the placement of client `which`.
+    fn canfdtest_for(&self, which: usize) -> f64 {
+        if Self::CLIENTS[which].1 {
+            self.canfdtest_cpu0_us
+        } else {
+            self.canfdtest_us
         }
+    }
+
+    /// The socket client with the placement of client `which`.
+    fn socket_for(&self, which: usize) -> &[f64] {
+        self.client(if Self::CLIENTS[which].1 { 3 } else { 0 })
     }
 }
 
@@ -154,14 +168,19 @@ fn main() -> Result<()> {
         if !b.join(format!("rtt.{i}.txt")).exists() {
             break;
         }
-        let (socket, socket_echo) = rtt_of(&format!("rtt_socket.{i}.txt"))?;
-        let (event, event_echo) = rtt_of(&format!("rtt.{i}.txt"))?;
-        let (poll, poll_echo) = rtt_of(&format!("rtt_poll.{i}.txt"))?;
-        let n = event.get(3).copied().unwrap_or(0.0);
-        let canfdtest_s =
-            real_s(&read(&format!("canfdtest_time.{i}.txt"))?).with_context(|| format!("canfdtest time, round {i}"))?;
-        let echo = [socket_echo, event_echo, poll_echo];
-        rounds.push(RttRound { canfdtest_us: canfdtest_s * 1e6 / n.max(1.0), socket, event, poll, echo, n });
+        let [c0, c1, c2, c3, c4] = RttRound::CLIENTS.map(|(file, _)| rtt_of(&format!("{file}.{i}.txt")));
+        let clients = [c0?, c1?, c2?, c3?, c4?];
+        let n = clients[1].0.get(3).copied().unwrap_or(0.0);
+        let per_frame = |file: &str| -> Result<f64> {
+            let s = real_s(&read(&format!("{file}.{i}.txt"))?).with_context(|| format!("{file}, round {i}"))?;
+            Ok(s * 1e6 / n.max(1.0))
+        };
+        rounds.push(RttRound {
+            canfdtest_us: per_frame("canfdtest_time")?,
+            canfdtest_cpu0_us: per_frame("canfdtest_time_cpu0")?,
+            clients,
+            n,
+        });
     }
     anyhow::ensure!(!rounds.is_empty(), "no round-trip rounds in {}", b.display());
 
@@ -246,7 +265,7 @@ fn main() -> Result<()> {
     let n_rtt = rounds[0].n;
     let _ = writeln!(
         body,
-        "**Round trip through the bridge** in the VM (TCG, 2 vCPUs): a frame published on `hugdrl/can/tx`, sent by the bridge, echoed by `canfdtest`'s DUT, received by the bridge and published on `hugdrl/can/rx`. {} rounds, each timing {n_rtt:.0} round trips of `canfdtest -g -f 1` alone, of a plain SocketCAN client (`can-bridge bench rtt-socket`: send, `poll(2)`, read; no bridge), then of the bridge in `event` mode and in `poll` mode, all against the same DUT; a ratio is a mean over another's mean in the same round, and each row is the round with its median ratio to `canfdtest`. \"After the echo reached vcan0\" is the median time from the echo's kernel receive timestamp (`SO_TIMESTAMPNS`, as the DUT's frame enters vcan0) to the client holding it: for the bridge its wake-up, read, publish and notify and the client's wake-up, for the socket client its own wake-up and read; the rest of the round trip is the way out and the DUT. Target: ratio to `canfdtest` ≤ 1.2×.\n",
+        "**Round trip through the bridge** in the VM (TCG, 2 vCPUs): a frame published on `hugdrl/can/tx`, sent by the bridge, echoed by `canfdtest`'s DUT, received by the bridge and published on `hugdrl/can/rx`. {} rounds, each timing {n_rtt:.0} round trips of `canfdtest -g -f 1` alone, of a plain SocketCAN client (`can-bridge bench rtt-socket`: send, `poll(2)`, read; no bridge), then of the bridge in `event` mode and in `poll` mode, all against the same DUT and placed by the scheduler; then `canfdtest` (generator and DUT under `taskset -c 0`), the socket client and the `event` bridge again with every process on vCPU 0 (the bridge and the clients with `--cpus 0`). A ratio is a mean over another's mean in the same round and placement, and each row is the round with its median ratio to `canfdtest`. \"After the echo reached vcan0\" is the median time from the echo's kernel receive timestamp (`SO_TIMESTAMPNS`, as the DUT's frame enters vcan0) to the client holding it: for the bridge its wake-up, read, publish and notify and the client's wake-up, for the socket client its own wake-up and read; the rest of the round trip is the way out and the DUT. Target: ratio to `canfdtest` ≤ 1.2×.\n",
         rounds.len()
     );
     let _ = writeln!(
@@ -258,9 +277,11 @@ fn main() -> Result<()> {
         ("plain SocketCAN client, no bridge", 0),
         ("bridge, `event` (block on the socket and iceoryx2 events; the default)", 1),
         ("bridge, `poll` (`--latency poll`: bridge and client spin)", 2),
+        ("plain SocketCAN client, all on vCPU 0", 3),
+        ("bridge, `event`, all on vCPU 0 (`--cpus 0`)", 4),
     ] {
-        let to_canfdtest = |r: &RttRound| mean_of(r.client(which)) / r.canfdtest_us;
-        let to_socket = |r: &RttRound| mean_of(r.client(which)) / mean_of(&r.socket);
+        let to_canfdtest = |r: &RttRound| mean_of(r.client(which)) / r.canfdtest_for(which);
+        let to_socket = |r: &RttRound| mean_of(r.client(which)) / mean_of(r.socket_for(which));
         let list = |f: &dyn Fn(&RttRound) -> f64| {
             let mut v: Vec<f64> = rounds.iter().map(f).collect();
             v.sort_by(f64::total_cmp);
@@ -271,13 +292,13 @@ fn main() -> Result<()> {
         let mid = order[order.len() / 2];
         let r = mid.client(which);
         let ratio = to_canfdtest(mid);
-        let (vs_socket, every_socket) = if which == 0 {
+        let (vs_socket, every_socket) = if which == 0 || which == 3 {
             ("–".to_owned(), "–".to_owned())
         } else {
             (format!("{:.2}×", to_socket(mid)), list(&to_socket))
         };
         let median = r.first().copied().unwrap_or(f64::NAN);
-        let echo = mid.echo[which].first().copied().unwrap_or(f64::NAN);
+        let echo = mid.clients[which].1.first().copied().unwrap_or(f64::NAN);
         let _ = writeln!(
             body,
             "| {label} | {:.0} µs | {:.0} µs | {:.0} µs | {:.0} µs ({:.0} %) | {ratio:.2}× | {} | {} | {vs_socket} | {every_socket} |",
@@ -291,11 +312,13 @@ fn main() -> Result<()> {
         );
     }
     let canfdtest: Vec<String> = rounds.iter().map(|r| format!("{:.0}", r.canfdtest_us)).collect();
+    let canfdtest_cpu0: Vec<String> = rounds.iter().map(|r| format!("{:.0}", r.canfdtest_cpu0_us)).collect();
     let _ = writeln!(
         body,
-        "\n`canfdtest` took {} µs per frame in the {} rounds. Its generator sleeps 1 ms after each frame it sends (3 ms after every 33rd, `millisleep` in can-utils' `canfdtest.c`) and reads its own frame back before the DUT's, so its time per frame is mostly sleep: the socket client is the stricter floor. In `poll` mode the bridge and the client each keep a vCPU busy, so that row is the bridge's lowest latency at the price of two cores, not an equal-CPU comparison. In `event` mode a round trip takes four scheduler wake-ups (bridge, DUT, bridge, client) where the socket client's takes two (DUT, client).\n",
+        "\n`canfdtest` took {} µs per frame in the {} rounds ({} on vCPU 0). Its generator sleeps 1 ms after each frame it sends (3 ms after every 33rd, `millisleep` in can-utils' `canfdtest.c`) and reads its own frame back before the DUT's, so its time per frame is mostly sleep: the socket client is the stricter floor. In `poll` mode the bridge and the client each keep a vCPU busy, so that row is the bridge's lowest latency at the price of two cores, not an equal-CPU comparison. In `event` mode a round trip takes four scheduler wake-ups (bridge, DUT, bridge, client) where the socket client's takes two (DUT, client). Placed by the scheduler, a wake-up can land on the other vCPU, which must then leave its idle loop (an inter-processor interrupt, and under TCG a host thread to wake, late when the host is busy); on vCPU 0 each is a context switch on one vCPU.\n",
         canfdtest.join(", "),
-        rounds.len()
+        rounds.len(),
+        canfdtest_cpu0.join(", ")
     );
     let _ = writeln!(
         body,
@@ -363,5 +386,24 @@ mod tests {
         assert_eq!(figures(rtt, "rtt"), vec![1407590.0, 3977390.0, 1603788.0, 2000.0]);
         assert_eq!(figures(rtt, "echo-to-client"), vec![607860.0, 1252920.0, 670937.0, 2000.0]);
         assert!(figures("rtt socket 1 2 3 4 blocking\n", "echo-to-client").is_empty());
+    }
+
+    #[test]
+    fn a_client_on_vcpu_0_is_compared_with_canfdtest_and_the_socket_client_on_vcpu_0() {
+        let client = |mean: f64| (vec![0.0, 0.0, mean, 2000.0], Vec::new());
+        let r = RttRound {
+            canfdtest_us: 1600.0,
+            canfdtest_cpu0_us: 1800.0,
+            clients: [client(300.0), client(1000.0), client(500.0), client(350.0), client(900.0)],
+            n: 2000.0,
+        };
+        for (which, canfdtest, socket) in
+            [(0, 1600.0, 300.0), (1, 1600.0, 300.0), (2, 1600.0, 300.0), (3, 1800.0, 350.0), (4, 1800.0, 350.0)]
+        {
+            assert_eq!(r.canfdtest_for(which), canfdtest, "client {which}");
+            assert_eq!(r.socket_for(which)[2], socket, "client {which}");
+        }
+        assert_eq!(r.client(4)[2], 900.0);
+        assert_eq!(RttRound::CLIENTS[4], ("rtt_cpu0", true));
     }
 }
