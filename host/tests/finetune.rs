@@ -169,8 +169,14 @@ fn a_live_wheel_over_shared_memory_drives_a_real_time_session() {
     let blob = std::fs::read(base.with_file_name("policy.hgdl")).expect("blob");
     let prefix = format!("hugdrl-live-{}", std::process::id());
     let wheel = host::session::LiveWheel::new(&prefix).expect("subscribe");
-    // A wheel on the bus, as can-bridge publishes it: 100 Hz, a slow sweep.
+    // A wheel on the bus, as can-bridge publishes it: 100 Hz, a slow sweep,
+    // from before the session's first reading (the session waits for its
+    // first sample) until the session has ended, however late either of
+    // them runs on a loaded machine.
     let p2 = prefix.clone();
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop2 = std::sync::Arc::clone(&stop);
     let feeder = std::thread::spawn(move || {
         let node = shm::node("test-wheel").expect("node");
         let publ = shm::open_pubsub::<SteeringSample>(&node, &shm::Names { prefix: p2 }.of(service::STEERING))
@@ -178,7 +184,10 @@ fn a_live_wheel_over_shared_memory_drives_a_real_time_session() {
             .publisher_builder()
             .create()
             .expect("publisher");
-        for i in 0..200_u32 {
+        for i in 0_u32.. {
+            if stop2.load(std::sync::atomic::Ordering::SeqCst) {
+                break;
+            }
             let bad = i % 50 == 7;
             let s = SteeringSample {
                 angle_deg: (i as f32 * 0.5).min(40.0),
@@ -187,13 +196,18 @@ fn a_live_wheel_over_shared_memory_drives_a_real_time_session() {
                 ..SteeringSample::default()
             };
             let _ = publ.send_copy(s);
+            if i == 0 {
+                let _ = ready_tx.send(());
+            }
             std::thread::sleep(std::time::Duration::from_millis(10));
         }
     });
+    ready_rx.recv().expect("the wheel publishes");
     let dir = tmp("live");
     let t0 = std::time::Instant::now();
     let m = host::session::record(&dir, &blob, wheel, &plan(2, 1, 30)).expect("live session");
     let took = t0.elapsed();
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
     feeder.join().expect("feeder");
     assert_eq!(m.episodes[0].steps, 30);
     assert!(took >= std::time::Duration::from_millis(1400), "30 steps at 20 Hz run in real time: {took:?}");
