@@ -8,8 +8,8 @@
 //! thread as well. Placing the bridge and the clients it serves on one CPU
 //! (`cpus = [0]` in the configuration, `--cpus 0`, or `taskset -c 0` for
 //! another program) turns each of those wake-ups into a context switch on
-//! that CPU (measured in the HIL VM: docs/benchmarks.md, "Round trip
-//! through the bridge").
+//! that CPU (measured in the HIL VM: docs/benchmarks.md, "Placement and
+//! host load").
 //! [`pin_current_thread`] applies such a set to the calling thread; threads it
 //! creates afterwards inherit it.
 

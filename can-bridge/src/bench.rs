@@ -330,8 +330,6 @@ pub fn iceoryx2_reference_hop(n: usize, payload_bytes: usize) -> anyhow::Result<
     })
 }
 
-/// Restricts the calling thread to one CPU (`sched_setaffinity`); a
-/// failure leaves it where it was.
 /// Mean time of each step of one hop on a single thread (no hand-off
 /// between cores), ns, with the cost of reading the clock taken out.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -251,7 +251,7 @@ pub struct BridgeConfig {
     /// by [`crate::bridge::Bridge::new`]); empty: the scheduler's choice.
     /// The same CPU as the clients it serves saves a cross-CPU wake-up at
     /// each hand-over ([`crate::affinity`]).
-    #[serde(default)]
+    #[serde(default, deserialize_with = "cpu_list")]
     pub cpus: Vec<usize>,
     /// Recording (none: no log).
     #[serde(default)]
@@ -269,6 +269,18 @@ pub struct BridgeConfig {
 /// fell behind (docs/benchmarks.md). The kernel takes memory for it only
 /// while frames wait.
 pub const DEFAULT_RX_BUFFER_BYTES: u32 = 32 << 20;
+
+/// `cpus`: every CPU within what a CPU set holds, refused while parsing so
+/// that the error carries the line.
+fn cpu_list<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Vec<usize>, D::Error> {
+    let cpus = Vec::<usize>::deserialize(d)?;
+    match cpus.iter().find(|&&cpu| cpu >= crate::affinity::MAX_CPUS) {
+        Some(&cpu) => {
+            Err(serde::de::Error::custom(format!("cpus: {}", crate::affinity::AffinityError::OutOfRange { cpu })))
+        }
+        None => Ok(cpus),
+    }
+}
 
 fn default_rx_buffer() -> u32 {
     DEFAULT_RX_BUFFER_BYTES
@@ -321,10 +333,6 @@ impl BridgeConfig {
         })?;
         for k in &cfg.decode {
             anyhow::ensure!(!cfg.encode.contains(k), "{origin}: {k:?} is both decoded and encoded");
-        }
-        if let Some(&cpu) = cfg.cpus.iter().find(|&&c| c >= crate::affinity::MAX_CPUS) {
-            let line = text.lines().position(|l| l.trim_start().starts_with("cpus")).map_or(0, |i| i + 1);
-            anyhow::bail!("{origin}:{line}: cpus: CPU {cpu} is out of range (0..{})", crate::affinity::MAX_CPUS);
         }
         let ids: Vec<u16> =
             [MessageKind::Steering, MessageKind::Guidance, MessageKind::Observation, MessageKind::PolicyStatus]

@@ -130,9 +130,18 @@ impl RttRound {
         }
     }
 
+    /// The index of the socket client with the placement of client `which`.
+    fn socket_of(which: usize) -> usize {
+        if Self::CLIENTS[which].1 {
+            3
+        } else {
+            0
+        }
+    }
+
     /// The socket client with the placement of client `which`.
     fn socket_for(&self, which: usize) -> &[f64] {
-        self.client(if Self::CLIENTS[which].1 { 3 } else { 0 })
+        self.client(Self::socket_of(which))
     }
 }
 
@@ -292,7 +301,7 @@ fn main() -> Result<()> {
         let mid = order[order.len() / 2];
         let r = mid.client(which);
         let ratio = to_canfdtest(mid);
-        let (vs_socket, every_socket) = if which == 0 || which == 3 {
+        let (vs_socket, every_socket) = if RttRound::socket_of(which) == which {
             ("–".to_owned(), "–".to_owned())
         } else {
             (format!("{:.2}×", to_socket(mid)), list(&to_socket))
