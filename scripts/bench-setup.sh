@@ -7,4 +7,4 @@ cd "$(dirname "$0")/.."
 python3 -m venv target/py-torch
 target/py-torch/bin/pip install --quiet torch==2.5.1 numpy
 target/py-torch/bin/python -c "import torch; print('torch', torch.__version__, 'threads', torch.get_num_threads())"
-echo "then: cargo run --release -p host -- bench td3 --python target/py-torch/bin/python --write docs/benchmarks.md"
+echo "then: cargo run --release -p hugdrl -- bench td3 --python target/py-torch/bin/python --write docs/benchmarks.md"

@@ -1,6 +1,6 @@
 """PyTorch reference of hugdrl's TD3 update, for `hugdrl bench td3`.
 
-The same networks, batch, optimiser and update as host/src/rl/td3.rs:
+The same networks, batch, optimiser and update as rl/src/td3.rs:
 actor MLP 27 -> 64 -> 64 -> 1 (or the paper's CNN on 1x45x80), twin critics
 on [s, a] (256, 256 for the vector; 256, 256, 256 on the flattened image),
 Adam, batch 128, clipped double-Q target with smoothing noise, actor and

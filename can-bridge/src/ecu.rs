@@ -10,7 +10,7 @@
 //! * [`Clock::Sim`] (a simulator in the loop, and the HIL suite): one control
 //!   step per usable OBSERVATION frame, at simulated time
 //!   t = (`SimStep` + 1)·T, the end of the interval whose handwheel samples
-//!   it uses (the in-process chain, `host::guided`, does the same). STEERING
+//!   it uses (the in-process chain, `hugdrl_sim::guided`, does the same). STEERING
 //!   samples are timestamped by a **sample clock**: the first usable frame
 //!   after start or a terminal observation is t = 0, and each later frame is
 //!   `counter step × period` later (the alive counter counts samples; the

@@ -56,6 +56,19 @@ pub fn angle_deg_from_alpha(alpha: f32) -> f32 {
     (ALPHA_CENTRE - alpha) * HANDWHEEL_SPAN_DEG
 }
 
+/// [`alpha_from_angle_deg`] in `f64`, the simulator's precision (every
+/// constant is exact in both, so the two agree wherever `f32` can).
+#[must_use]
+pub fn alpha_from_angle_deg_f64(angle_deg: f64) -> f64 {
+    f64::from(ALPHA_CENTRE) - angle_deg / f64::from(HANDWHEEL_SPAN_DEG)
+}
+
+/// [`angle_deg_from_alpha`] in `f64`.
+#[must_use]
+pub fn angle_deg_from_alpha_f64(alpha: f64) -> f64 {
+    (f64::from(ALPHA_CENTRE) - alpha) * f64::from(HANDWHEEL_SPAN_DEG)
+}
+
 /// Converts a rate of handwheel angle (degrees per second) to a rate of α
 /// (per second), as a magnitude: α/s = (deg/s) / 270°.
 #[must_use]

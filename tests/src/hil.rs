@@ -1,6 +1,6 @@
 //! The closed-loop HIL episode and its in-process reference.
 //!
-//! **Reference** ([`reference_episode`]): `host::guided::GuidedEnv` (the
+//! **Reference** ([`reference_episode`]): `hugdrl_sim::guided::GuidedEnv` (the
 //! simulator, a human input, firmware-core's detector and switch) with the
 //! int8 policy from firmware-core run on the observation *as the OBSERVATION
 //! frame carries it* (Q7.8), and the applied action *as the GUIDANCE frame
@@ -22,12 +22,13 @@ use firmware_core::wire::guidance::GuidanceRepr;
 use firmware_core::wire::observation::ObservationRepr;
 use firmware_core::wire::STEERING;
 use firmware_core::{DetectorConfig, SwitchConfig};
-use host::guided::GuidedEnv;
-use host::human::{GuidanceMode, HumanInput, ParticipantParams, SimulatedParticipant};
-use host::policy::{calibration_set, quantize, FloatNet, ObsKind};
-pub use host::session::{wire_guidance, wire_observation, Recorded, Replayed};
-use host::sim::scenario::Scenario;
-use host::sim::{Env, SimConfig};
+use hugdrl_policy::{calibration_set, quantize, FloatNet};
+pub use hugdrl_session::{wire_guidance, wire_observation, Recorded, Replayed};
+use hugdrl_sim::guided::GuidedEnv;
+use hugdrl_sim::human::{GuidanceMode, HumanInput, ParticipantParams, SimulatedParticipant};
+use hugdrl_sim::scenario::Scenario;
+use hugdrl_sim::ObsKind;
+use hugdrl_sim::{Env, SimConfig};
 use std::time::{Duration, Instant};
 
 /// One control step as both sides see it.
@@ -103,13 +104,13 @@ pub fn read_rows(path: &std::path::Path, ecu_trace: bool) -> anyhow::Result<Vec<
 /// quantised into a blob (the HIL checks transport, not driving).
 #[must_use]
 pub fn make_policy(seed: u64) -> Vec<u8> {
-    let calib = calibration_set(ObsKind::Vector, 600, 3, seed);
+    let calib = calibration_set(ObsKind::Compact, 600, 3, seed);
     let mut net = FloatNet::mlp(&[64, 64], seed);
     net.fit_normalisation(&calib);
     // A gentle output layer: the agent weaves a little around straight
     // ahead, so the episode lasts and the participant takes over repeatedly.
-    if let Some(host::policy::FloatLayer::Dense { weights, bias, .. }) =
-        net.layers.iter_mut().rev().find(|l| matches!(l, host::policy::FloatLayer::Dense { .. }))
+    if let Some(hugdrl_policy::FloatLayer::Dense { weights, bias, .. }) =
+        net.layers.iter_mut().rev().find(|l| matches!(l, hugdrl_policy::FloatLayer::Dense { .. }))
     {
         weights.iter_mut().for_each(|w| *w *= 0.08);
         bias.iter_mut().for_each(|b| *b = 0.0);
@@ -161,7 +162,7 @@ pub fn reference_episode<H: HumanInput>(
     let mut hashes = Vec::new();
     for k in 0..max_steps {
         let obs = wire_observation(guided.env(), k)?;
-        hashes.push(format!("{:016x}", host::session::state_hash(obs.features())));
+        hashes.push(format!("{:016x}", hugdrl_session::state_hash(obs.features())));
         let agent = policy.infer(obs.features(), &mut scratch).map_err(|e| anyhow::anyhow!("{e:?}"))?.alpha;
         let mut g = None;
         let s = guided.step_with(f64::from(agent), |out| {
@@ -187,13 +188,13 @@ pub fn manifest(
     seed: u64,
     rows: &[StepRow],
     hashes: Vec<String>,
-) -> host::session::Manifest {
+) -> hugdrl_session::Manifest {
     let (id, crc, algo) = Policy::<'_, { can_bridge::ecu::SCRATCH }>::from_bytes(blob)
         .map_or((0, 0, String::new()), |p| {
             (p.provenance().weights_id, p.blob_crc(), p.provenance().algorithm.to_owned())
         });
-    host::session::Manifest {
-        format: host::session::FORMAT.into(),
+    hugdrl_session::Manifest {
+        format: hugdrl_session::FORMAT.into(),
         scenario,
         control_hz: 20.0,
         steering_period_us: u64::from(STEERING.period_us),
@@ -202,9 +203,9 @@ pub fn manifest(
         policy_crc: crc,
         policy_algorithm: algo,
         detector: "paper".into(),
-        frames: host::session::FrameIds::default(),
-        steering_clock: host::session::SteeringClock::Counter,
-        episodes: vec![host::session::EpisodeManifest {
+        frames: hugdrl_session::FrameIds::default(),
+        steering_clock: hugdrl_session::SteeringClock::Counter,
+        episodes: vec![hugdrl_session::EpisodeManifest {
             index: 0,
             seed,
             start_us: 0,
@@ -220,7 +221,7 @@ pub fn manifest(
 /// A proficient simulated participant in continuous mode.
 #[must_use]
 pub fn participant(seed: u64) -> SimulatedParticipant {
-    use host::human::{Proficiency, Qualification};
+    use hugdrl_sim::human::{Proficiency, Qualification};
     let p = ParticipantParams::draw(Proficiency::Proficient, Qualification::Qualified, seed);
     SimulatedParticipant::new(p, GuidanceMode::Continuous, seed)
 }
@@ -238,8 +239,8 @@ pub const LOG_EPOCH_S: u64 = 1_700_000_000;
 pub fn steering_log(samples: &[(u64, f32)], iface: &str) -> anyhow::Result<String> {
     let mut prot = Protector::new(STEERING.data_ids);
     let mut out = String::new();
-    for (us, frame) in host::session::steering_frames(samples, LOG_EPOCH_S * 1_000_000, STEERING.id, &mut prot)? {
-        host::session::write_line(&mut out, iface, us, frame);
+    for (us, frame) in hugdrl_session::steering_frames(samples, LOG_EPOCH_S * 1_000_000, STEERING.id, &mut prot)? {
+        hugdrl_session::write_line(&mut out, iface, us, frame);
     }
     Ok(out)
 }

@@ -11,7 +11,8 @@
 //! kernel. `scripts/setup.sh` installs qemu-system-arm.
 
 use firmware_core::policy::{Policy, Scratch};
-use host::policy::{calibration_set, quantize, FloatLayer, FloatNet, ObsKind};
+use hugdrl_policy::{calibration_set, quantize, FloatLayer, FloatNet};
+use hugdrl_sim::ObsKind;
 use hugdrl_tests::ecu;
 
 const SCRATCH: usize = 18_000;
@@ -46,8 +47,8 @@ fn run_case(name: &str, blob: &[u8], inputs: &[Vec<f32>]) {
 
 #[test]
 fn mlp_is_bit_exact_on_the_emulated_cortex_m4() {
-    let calib = calibration_set(ObsKind::Vector, 2000, 3, 1);
-    let inputs = calibration_set(ObsKind::Vector, 1200, 2, 77);
+    let calib = calibration_set(ObsKind::Compact, 2000, 3, 1);
+    let inputs = calibration_set(ObsKind::Compact, 1200, 2, 77);
     let mut net = FloatNet::mlp(&[64, 64], 11);
     net.fit_normalisation(&calib);
     let blob = quantize(&net, &calib).to_blob();

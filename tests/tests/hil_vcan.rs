@@ -138,16 +138,16 @@ fn a_killed_bridge_has_logged_a_gapless_run_of_frames() {
 
 #[test]
 fn a_session_recorded_over_vcan_rebuilds_exactly_on_the_host() {
-    use host::rl::env::Observation;
+    use hugdrl_sim::ObsKind;
     let r = results();
     // The bridge's recording of the closed loop is a session log.
     let dir = r.join("loop-session");
     std::fs::create_dir_all(&dir).expect("dir");
     std::fs::copy(r.join("loop/bridge.log"), dir.join("session.log")).expect("log");
     std::fs::copy(r.join("prepared/manifest.toml"), dir.join("manifest.toml")).expect("manifest");
-    let norm = host::rl::train::driving_normaliser(Observation::Compact, 1);
-    let sim = host::sim::SimConfig::default();
-    let (m, eps, issues) = host::rl::finetune::rebuild(&dir, sim, Observation::Compact, &norm).expect("rebuild");
+    let norm = hugdrl_rl::train::driving_normaliser(ObsKind::Compact, 1);
+    let sim = hugdrl_sim::SimConfig::default();
+    let (m, eps, issues) = hugdrl_session::finetune::rebuild(&dir, sim, ObsKind::Compact, &norm).expect("rebuild");
     // Every state hashed as recorded (rebuild checks each step), all steps.
     assert_eq!(eps.len(), 1);
     assert!(eps[0].complete, "{issues:?}");

@@ -8,7 +8,7 @@
 
 use anyhow::{Context, Result};
 use can_bridge::bench::{HOP_REFERENCE_RATIO_TARGET, HOP_TARGET_NS};
-use host::bench::replace_section;
+use hugdrl_sim::io::replace_section;
 use std::fmt::Write as _;
 use std::path::Path;
 use std::process::Command;
@@ -364,7 +364,7 @@ fn main() -> Result<()> {
     if let Some(path) = write {
         let p = Path::new(&path);
         let doc = std::fs::read_to_string(p).unwrap_or_default();
-        host::io::write_atomic(p, replace_section(&doc, "bridge-bench", &body).as_bytes())?;
+        hugdrl_sim::io::write_atomic(p, replace_section(&doc, "bridge-bench", &body).as_bytes())?;
         println!("wrote {path}");
     }
     Ok(())

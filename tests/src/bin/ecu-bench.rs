@@ -10,8 +10,9 @@
 //! pipeline, so a real part runs somewhat more cycles than instructions.
 
 use anyhow::{ensure, Context, Result};
-use host::bench::replace_section;
-use host::policy::{calibration_set, quantize, FloatNet, ObsKind};
+use hugdrl_policy::{calibration_set, quantize, FloatNet};
+use hugdrl_sim::io::replace_section;
+use hugdrl_sim::ObsKind;
 use hugdrl_tests::ecu;
 
 /// MACs the two assembly loops do in the blocked plan: fused convolutions
@@ -100,14 +101,15 @@ fn main() -> Result<()> {
     let mut rows = Vec::new();
     let mut instructions_per_tick = 0.0;
     let mut verdicts = Vec::new();
-    for (name, kind) in [("compact MLP (27→64→64→1)", ObsKind::Vector), ("paper CNN (1×45×80 → … → 1)", ObsKind::Image)]
+    for (name, kind) in
+        [("compact MLP (27→64→64→1)", ObsKind::Compact), ("paper CNN (1×45×80 → … → 1)", ObsKind::Image)]
     {
         let (blob, inputs) = match kind {
-            ObsKind::Vector => {
-                let calib = calibration_set(ObsKind::Vector, 2000, 3, 1);
+            ObsKind::Compact => {
+                let calib = calibration_set(ObsKind::Compact, 2000, 3, 1);
                 let mut net = FloatNet::mlp(&[64, 64], 11);
                 net.fit_normalisation(&calib);
-                (quantize(&net, &calib).to_blob(), calibration_set(ObsKind::Vector, 100, 2, 77))
+                (quantize(&net, &calib).to_blob(), calibration_set(ObsKind::Compact, 100, 2, 77))
             }
             ObsKind::Image => {
                 let calib = calibration_set(ObsKind::Image, 60, 7, 2);
@@ -236,7 +238,10 @@ fn main() -> Result<()> {
     print!("{body}");
     if let Some(path) = write {
         let doc = std::fs::read_to_string(&path).unwrap_or_else(|_| "# Benchmarks\n".into());
-        host::io::write_atomic(std::path::Path::new(&path), replace_section(&doc, "ecu-bench", &body).as_bytes())?;
+        hugdrl_sim::io::write_atomic(
+            std::path::Path::new(&path),
+            replace_section(&doc, "ecu-bench", &body).as_bytes(),
+        )?;
         println!("updated {path}");
     }
     Ok(())

@@ -1,0 +1,591 @@
+//! `hugdrl`: the command-line front end.
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
+use firmware_core::{DetectorConfig, SwitchConfig};
+use hugdrl_sim::guided::GuidedEnv;
+use hugdrl_sim::human::{
+    GuidanceMode, HumanInput, NoHuman, ParticipantParams, Proficiency, Qualification, SimulatedParticipant,
+};
+use hugdrl_sim::io::replace_section;
+use hugdrl_sim::scenario::Scenario;
+use hugdrl_sim::topview::EpisodeRecord;
+use hugdrl_sim::{Env, Outcome, SimConfig, World};
+use std::path::PathBuf;
+
+mod train_cli;
+
+#[derive(Parser)]
+#[command(
+    name = "hugdrl",
+    version,
+    about = "Human-in-the-loop deep reinforcement learning for vehicle steering (Hug-DRL)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train a steering policy (Hug-DRL by default) and export and evaluate it.
+    ///
+    /// Examples:
+    ///   hugdrl train                                  # the README's main job
+    ///   hugdrl train --method ia-rl --seed 2 --out out/ia-rl
+    ///   hugdrl train --env pendulum --seed 3 --out out/pendulum
+    ///   hugdrl train --observation image --episodes 300 --cuda
+    ///   hugdrl train --out out/train --resume         # continue after an interruption
+    #[command(verbatim_doc_comment)]
+    Train(Box<train_cli::TrainArgs>),
+    /// Evaluate a checkpoint (float actor) or an int8 blob on scenarios 1–5.
+    ///
+    /// Example: hugdrl eval out/train/policy.hgdl --episodes 50
+    Eval {
+        /// checkpoint.bin or a .hgdl blob.
+        policy: PathBuf,
+        /// Randomised episodes per scenario.
+        #[arg(long, default_value_t = hugdrl_rl::eval::EVAL_EPISODES)]
+        episodes: u32,
+        /// Spawn seed base.
+        #[arg(long, default_value_t = 0x4556_414c)]
+        seed: u64,
+        /// Scenarios, e.g. 1,2,3,4,5.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,3,4,5")]
+        scenarios: Vec<usize>,
+        /// Control rate, Hz (paper's testing: 50).
+        #[arg(long, default_value_t = 50.0)]
+        hz: f64,
+    },
+    /// Quantise a checkpoint's actor into the int8 weight blob.
+    ///
+    /// Example: hugdrl export out/train/checkpoint.bin --out policy.hgdl
+    Export {
+        /// checkpoint.bin.
+        checkpoint: PathBuf,
+        /// Blob to write.
+        #[arg(long, default_value = "policy.hgdl")]
+        out: PathBuf,
+    },
+    /// Reward and length curves, mean ± SD across runs (the paper's Fig. 3).
+    ///
+    /// Example: hugdrl plot out/seed-1 out/seed-2 out/seed-3 --label HUG-DRL --out out/fig3
+    Plot {
+        /// Run directories (each with episodes.csv).
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// Legend label.
+        #[arg(long, default_value = "RUNS")]
+        label: String,
+        /// Output directory for reward.png/.svg and length.png/.svg.
+        #[arg(long, default_value = "out/plot")]
+        out: PathBuf,
+    },
+    /// Record a driving session (the simulator, a deployed int8 policy and a
+    /// simulated participant through the ECU's chain) as a candump log and a
+    /// manifest, for `hugdrl finetune` (docs/finetune.md).
+    ///
+    /// Example: hugdrl session --policy out/train/policy.hgdl --out out/session --episodes 10
+    #[command(verbatim_doc_comment)]
+    Session {
+        /// The deployed policy (int8 blob).
+        #[arg(long)]
+        policy: PathBuf,
+        /// Session directory to write.
+        #[arg(long, default_value = "out/session")]
+        out: PathBuf,
+        /// Guided episodes (the paper's Experiment D: 10).
+        #[arg(long, default_value_t = 10)]
+        episodes: u64,
+        /// Scenario.
+        #[arg(long, default_value_t = 0)]
+        scenario: usize,
+        /// Seed (spawns and the participant).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// A non-proficient participant.
+        #[arg(long)]
+        non_proficient: bool,
+        /// Who steers: `participant` (simulated), `live` (a wheel on CAN:
+        /// STEERING samples from can-bridge on `PREFIX/steering`; the session
+        /// then runs in real time) or `log` (the STEERING frames of
+        /// `--wheel-log`, replayed at simulated time).
+        #[arg(long, default_value = "participant")]
+        human: String,
+        /// A candump log, or a session directory, whose STEERING frames steer
+        /// (`--human log`; a session directory re-drives its episodes).
+        #[arg(long)]
+        wheel_log: Option<PathBuf>,
+        /// iceoryx2 service prefix of the bridge (`--human live`).
+        #[arg(long, default_value = "hugdrl")]
+        prefix: String,
+        /// Stop an episode after this many steps.
+        #[arg(long, default_value_t = u32::MAX)]
+        max_steps: u32,
+    },
+    /// Fine-tune a policy from a recorded session: rebuild the guided episodes
+    /// from the CAN log, train on them with Hug-DRL, continue online without
+    /// guidance, export the new blob, and report (docs/finetune.md).
+    ///
+    /// Example: hugdrl finetune --policy out/train/checkpoint.bin --session out/session --out out/finetune
+    #[command(verbatim_doc_comment)]
+    Finetune {
+        /// The base checkpoint (the deployed policy's training run).
+        #[arg(long)]
+        policy: PathBuf,
+        /// Session directory (session.log, manifest.toml).
+        #[arg(long)]
+        session: PathBuf,
+        /// Output directory.
+        #[arg(long, default_value = "out/finetune")]
+        out: PathBuf,
+        /// Learning method of the updates.
+        #[arg(long, value_enum, default_value_t = hugdrl_rl::td3::Method::HugDrl)]
+        method: hugdrl_rl::td3::Method,
+        /// Gradient updates per session transition.
+        #[arg(long, default_value_t = 1)]
+        updates_per_transition: usize,
+        /// Fine-tune on the session's transitions alone instead of adding
+        /// them to the base run's replay buffer.
+        #[arg(long)]
+        fresh_replay: bool,
+        /// Episodes without guidance after the guided stage (paper: 20).
+        #[arg(long, default_value_t = 20)]
+        online_episodes: u64,
+        /// Noise-free evaluation episodes for the base level and the result.
+        #[arg(long, default_value_t = 10)]
+        eval_episodes: u64,
+        /// Seed of the online and evaluation episodes.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+    /// The driving simulator.
+    #[command(subcommand)]
+    Sim(SimCommand),
+    /// Benchmarks that write their figures to docs/benchmarks.md.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+    /// int8 policy blobs.
+    #[command(subcommand)]
+    Policy(PolicyCommand),
+}
+
+#[derive(Subcommand)]
+enum PolicyCommand {
+    /// Validate a weight blob as the ECU would and print what it holds.
+    ///
+    /// Example: hugdrl policy info out/policy.hgdl
+    Info {
+        /// The blob file.
+        file: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum SimCommand {
+    /// Run one episode and write a top view (SVG), the agent's semantic
+    /// frames (PNG) and their animation (GIF).
+    ///
+    /// Example: hugdrl sim render --scenario 0 --participant proficient --out out/render
+    Render {
+        #[command(flatten)]
+        run: RunArgs,
+        /// Episode seed (spawn randomisation, pedestrians).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output directory.
+        #[arg(long, default_value = "out/render")]
+        out: PathBuf,
+        /// Write every N-th semantic frame as PNG.
+        #[arg(long, default_value_t = 10)]
+        png_every: usize,
+    },
+    /// Run episodes with a participant and report interventions by step and
+    /// by episode, success and dynamics.
+    ///
+    /// Example: hugdrl sim guide --scenario 0 --episodes 100 --mode intermittent
+    Guide {
+        #[command(flatten)]
+        run: RunArgs,
+        /// Episodes.
+        #[arg(long, default_value_t = 20)]
+        episodes: u64,
+        /// First episode seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Check that a scenario can be passed at all: an oracle searches lane
+    /// plans on randomised spawns (the ego's speed is constant, so a layout
+    /// of vehicles and pedestrians can make a spawn unsolvable).
+    ///
+    /// Example: hugdrl sim check                                # built-in scenarios 0–5
+    ///          hugdrl sim check --scenario-file my-scenario.toml
+    #[command(verbatim_doc_comment)]
+    Check {
+        /// A scenario file instead of the built-in scenarios.
+        #[arg(long)]
+        scenario_file: Option<PathBuf>,
+        /// Randomised spawns per scenario.
+        #[arg(long, default_value_t = 50)]
+        spawns: u32,
+        /// First spawn seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Plan segments the oracle may simulate per spawn.
+        #[arg(long, default_value_t = hugdrl_sim::oracle::DEFAULT_BUDGET)]
+        budget: u32,
+    },
+    /// Print a built-in scenario file (to copy and edit).
+    ///
+    /// Example: hugdrl sim scenario 2 > my-scenario.toml
+    Scenario {
+        /// Scenario index 0–5.
+        index: usize,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Time per TD3 update of hugdrl against the PyTorch reference
+    /// (scripts/td3_pytorch.py), both in this run.
+    ///
+    /// Example: cargo run --release -p hugdrl -- bench td3 --python target/py-torch/bin/python --write docs/benchmarks.md
+    Td3 {
+        /// MLP updates to time.
+        #[arg(long, default_value_t = 300)]
+        updates: usize,
+        /// CNN updates to time.
+        #[arg(long, default_value_t = 10)]
+        cnn_updates: usize,
+        /// Rounds, each timing hugdrl and then PyTorch on every case; the
+        /// median round's ratio is reported (a burst of load on this
+        /// machine then hits one round, not one side).
+        #[arg(long, default_value_t = 5)]
+        rounds: usize,
+        /// Python with torch installed (scripts/bench-setup.sh makes one).
+        #[arg(long, default_value = "python3")]
+        python: String,
+        /// Update this Markdown file's TD3 section.
+        #[arg(long)]
+        write: Option<PathBuf>,
+    },
+    /// Simulator steps per second per core, vector and image observations.
+    ///
+    /// Example: cargo run --release -p hugdrl -- bench sim --write docs/benchmarks.md
+    Sim {
+        /// Seconds per repetition.
+        #[arg(long, default_value_t = 2.0)]
+        seconds: f64,
+        /// Repetitions (the median is reported).
+        #[arg(long, default_value_t = 5)]
+        repetitions: usize,
+        /// Update this Markdown file's simulator section.
+        #[arg(long)]
+        write: Option<PathBuf>,
+    },
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum AgentKind {
+    /// Keeps its lane, ignores obstacles.
+    LaneKeeper,
+    /// Holds the wheel straight.
+    Straight,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum ParticipantKind {
+    /// Nobody at the wheel.
+    None,
+    /// A proficient participant.
+    Proficient,
+    /// A non-proficient participant.
+    NonProficient,
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// Built-in scenario 0–5.
+    #[arg(long, default_value_t = 0)]
+    scenario: usize,
+    /// A scenario file instead of a built-in one.
+    #[arg(long)]
+    scenario_file: Option<PathBuf>,
+    /// Control rate, Hz (20 training, 50 testing).
+    #[arg(long, default_value_t = 20.0)]
+    hz: f64,
+    /// The agent that drives.
+    #[arg(long, value_enum, default_value_t = AgentKind::LaneKeeper)]
+    agent: AgentKind,
+    /// The simulated participant.
+    #[arg(long, value_enum, default_value_t = ParticipantKind::Proficient)]
+    participant: ParticipantKind,
+    /// The participant holds no driving licence.
+    #[arg(long)]
+    unqualified: bool,
+    /// Guidance mode.
+    #[arg(long, value_enum, default_value_t = GuidanceMode::Continuous)]
+    mode: GuidanceMode,
+    /// Seed of the participant (its parameters and randomness).
+    #[arg(long, default_value_t = 1)]
+    participant_seed: u64,
+}
+
+impl RunArgs {
+    fn env(&self) -> Result<Env> {
+        let scenario = match &self.scenario_file {
+            Some(p) => Scenario::load(p)?,
+            None => Scenario::built_in(self.scenario)?,
+        };
+        Ok(Env::new(scenario, SimConfig { control_hz: self.hz, ..SimConfig::default() })?)
+    }
+
+    fn human(&self) -> Box<dyn HumanInput> {
+        let q = if self.unqualified { Qualification::Unqualified } else { Qualification::Qualified };
+        let mode = self.mode;
+        let p = match self.participant {
+            ParticipantKind::None => return Box::new(NoHuman),
+            ParticipantKind::Proficient => Proficiency::Proficient,
+            ParticipantKind::NonProficient => Proficiency::NonProficient,
+        };
+        Box::new(SimulatedParticipant::new(
+            ParticipantParams::draw(p, q, self.participant_seed),
+            mode,
+            self.participant_seed,
+        ))
+    }
+
+    fn agent(&self) -> fn(&World) -> f64 {
+        match self.agent {
+            AgentKind::LaneKeeper => hugdrl_sim::agents::lane_keeper,
+            AgentKind::Straight => hugdrl_sim::agents::straight,
+        }
+    }
+}
+
+fn main() -> Result<()> {
+    let cmd = Cli::command().mut_subcommand("train", train_cli::with_defaults);
+    let cli = Cli::from_arg_matches(&cmd.get_matches())?;
+    match cli.command {
+        Command::Session {
+            policy,
+            out,
+            episodes,
+            scenario,
+            seed,
+            non_proficient,
+            human,
+            wheel_log,
+            prefix,
+            max_steps,
+        } => {
+            let blob = std::fs::read(&policy).with_context(|| format!("reading {}", policy.display()))?;
+            let sim = SimConfig { reward: hugdrl_rl::config::training_reward(), ..SimConfig::default() };
+            let plan = hugdrl_session::SessionPlan { scenario, seed, episodes, sim, max_steps };
+            let m = match human.as_str() {
+                "participant" => {
+                    let prof = if non_proficient { Proficiency::NonProficient } else { Proficiency::Proficient };
+                    let person_seed = hugdrl_sim::human::participant_seed(seed);
+                    let person = SimulatedParticipant::new(
+                        ParticipantParams::draw(prof, Qualification::Qualified, person_seed),
+                        GuidanceMode::Continuous,
+                        person_seed,
+                    );
+                    hugdrl_session::record(&out, &blob, person, &plan)?
+                }
+                "live" => {
+                    let wheel = hugdrl_session::LiveWheel::new(&prefix)?;
+                    println!("live wheel on {prefix}/steering: the session runs in real time");
+                    hugdrl_session::record(&out, &blob, wheel, &plan)?
+                }
+                "log" => {
+                    let path = wheel_log.context("--human log needs --wheel-log FILE|DIR")?;
+                    let wheel = hugdrl_session::LoggedWheel::open(
+                        &path,
+                        hugdrl_session::FrameIds::default().steering,
+                        sim.control_hz,
+                    )?;
+                    println!(
+                        "wheel replayed from {}: {} STEERING samples ({} frames refused)",
+                        path.display(),
+                        wheel.counts.0,
+                        wheel.counts.1
+                    );
+                    hugdrl_session::record(&out, &blob, wheel, &plan)?
+                }
+                other => bail!("--human {other:?}: expected participant, live or log"),
+            };
+            for e in &m.episodes {
+                println!("episode {}: {} after {} steps, reward {:.1}", e.index, e.outcome, e.steps, e.reward);
+            }
+            println!("session written to {} (session.log, manifest.toml)", out.display());
+        }
+        Command::Finetune {
+            policy,
+            session,
+            out,
+            method,
+            updates_per_transition,
+            fresh_replay,
+            online_episodes,
+            eval_episodes,
+            seed,
+        } => {
+            let cfg = hugdrl_session::finetune::FinetuneConfig {
+                session,
+                base: policy,
+                out: out.clone(),
+                method,
+                updates_per_transition,
+                fresh_replay,
+                online_episodes,
+                eval_episodes,
+                seed,
+            };
+            let r = hugdrl_session::finetune::finetune(&cfg, &candle_core::Device::Cpu)?;
+            let i = &r.issues;
+            println!(
+                "rebuilt {} transitions; log: {} lines, {} skipped, {} foreign, {} CRC errors, {} repeated, {} out of order, {} steps without GUIDANCE, {} I mismatches",
+                r.transitions,
+                i.lines,
+                i.skipped.len(),
+                i.foreign,
+                i.crc_errors,
+                i.repeated,
+                i.out_of_order,
+                i.missing_guidance.len(),
+                i.intervention_mismatches.len()
+            );
+            println!(
+                "base level {:.2}, after fine-tuning {:.2} (mean noise-free episodic reward)",
+                r.base_level, r.final_level
+            );
+            println!("wrote {}/policy.bin, finetune.csv, finetune.png, lengths.png, report.md", out.display());
+        }
+        Command::Sim(SimCommand::Scenario { index }) => {
+            let text = Scenario::built_in_text(index)
+                .with_context(|| format!("no built-in scenario {index} (there are 0 to 5)"))?;
+            print!("{text}");
+        }
+        Command::Sim(SimCommand::Render { run, seed, out, png_every }) => {
+            let mut g = GuidedEnv::new(run.env()?, run.human(), DetectorConfig::PAPER, SwitchConfig::PAPER)?;
+            let agent = run.agent();
+            g.reset(0, seed)?;
+            let mut rec = EpisodeRecord::default();
+            rec.push(g.env(), false, true);
+            loop {
+                let s = g.step(agent(g.env().world()))?;
+                rec.push(g.env(), s.intervention, true);
+                if s.step.terminated || s.step.truncated {
+                    break;
+                }
+            }
+            let files = rec.write(&out, png_every).with_context(|| format!("writing {}", out.display()))?;
+            let st = g.stats();
+            println!(
+                "{}: {:?} after {} steps; human steered {} steps ({:.1} %) in {} take-overs",
+                g.env().scenario().name,
+                rec.outcome.unwrap_or(Outcome::TimeLimit),
+                st.steps,
+                st.human_steps,
+                100.0 * st.rate_by_step(),
+                st.takeovers
+            );
+            println!("wrote {} files to {} (topview.svg, view.gif, frame_*.png)", files.len(), out.display());
+        }
+        Command::Sim(SimCommand::Guide { run, episodes, seed }) => guide(&run, episodes, seed)?,
+        Command::Sim(SimCommand::Check { scenario_file, spawns, seed, budget }) => {
+            check_scenarios(scenario_file.as_deref(), spawns, seed, budget)?;
+        }
+        Command::Bench(BenchCommand::Sim { seconds, repetitions, write }) => bench_sim(seconds, repetitions, write)?,
+        Command::Bench(BenchCommand::Td3 { updates, cnn_updates, rounds, python, write }) => {
+            bench_td3(updates, cnn_updates, rounds, &python, write)?;
+        }
+        Command::Policy(PolicyCommand::Info { file }) => policy_info(&file)?,
+        Command::Train(args) => train_cli::train(&args)?,
+        Command::Plot { runs, label, out } => {
+            let logs =
+                runs.iter().map(|r| hugdrl_rl::job::read_log(&r.join("episodes.csv"))).collect::<Result<Vec<_>>>()?;
+            let refs: Vec<&[hugdrl_rl::log::EpisodeLog]> = logs.iter().map(Vec::as_slice).collect();
+            hugdrl_rl::job::write_curves(&out, &label, &refs)?;
+            println!("wrote {}/reward.png, length.png (+ .svg) from {} runs", out.display(), runs.len());
+        }
+        Command::Eval { policy, episodes, seed, scenarios, hz } => {
+            let cfg = hugdrl_rl::eval::EvalConfig { scenarios, episodes, control_hz: hz, seed };
+            train_cli::eval(&policy, &cfg)?;
+        }
+        Command::Export { checkpoint, out } => train_cli::export(&checkpoint, &out)?,
+    }
+    Ok(())
+}
+
+fn check_scenarios(file: Option<&std::path::Path>, spawns: u32, seed: u64, budget: u32) -> Result<()> {
+    let scenarios: Vec<Scenario> = match file {
+        Some(f) => vec![Scenario::load(f)?],
+        None => (0..6).map(Scenario::built_in).collect::<Result<_, _>>()?,
+    };
+    println!("| scenario | spawns | solvable | unsolvable | undecided (budget) |");
+    println!("|---|---|---|---|---|");
+    let mut bad = 0;
+    for sc in scenarios {
+        let name = sc.name.clone();
+        let mut env = hugdrl_sim::Env::new(sc, hugdrl_sim::SimConfig::default())?;
+        let f = hugdrl_sim::oracle::feasibility(&mut env, seed, spawns, budget)?;
+        println!("| {name} | {} | {} | {} | {} |", f.spawns, f.solved, f.unsolvable, f.unknown);
+        bad += f.spawns - f.solved;
+    }
+    if bad > 0 {
+        bail!("{bad} spawns without a solution: move the obstacles or pedestrians apart in time (docs/simulator.md)");
+    }
+    Ok(())
+}
+
+fn guide(run: &RunArgs, episodes: u64, seed: u64) -> Result<()> {
+    let mut g = GuidedEnv::new(run.env()?, run.human(), DetectorConfig::PAPER, SwitchConfig::PAPER)?;
+    let bar = indicatif::ProgressBar::new(episodes);
+    bar.set_style(indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} episodes, ETA {eta} {msg}")?);
+    let report = hugdrl_sim::guided::guide(&mut g, run.agent(), episodes, seed, |r| {
+        bar.inc(1);
+        bar.set_message(format!("success {}/{}", r.successes, r.episodes));
+    })?;
+    bar.finish_and_clear();
+    println!("{report}");
+    Ok(())
+}
+
+fn bench_sim(seconds: f64, repetitions: usize, write: Option<PathBuf>) -> Result<()> {
+    println!("measuring: scenario 0, 20 Hz, lane keeper, one thread, {repetitions} × {seconds} s");
+    let body = hugdrl_sim::bench::sim_bench(seconds, repetitions).to_string();
+    print!("{body}");
+    if let Some(path) = write {
+        write_section(&path, "sim-bench", &body)?;
+    }
+    Ok(())
+}
+
+/// Replaces the tagged section of the Markdown file `path` with `body`.
+fn write_section(path: &std::path::Path, tag: &str, body: &str) -> Result<()> {
+    let doc = std::fs::read_to_string(path).unwrap_or_else(|_| "# Benchmarks\n".to_string());
+    hugdrl_sim::io::write_atomic(path, replace_section(&doc, tag, body).as_bytes())?;
+    println!("updated {}", path.display());
+    Ok(())
+}
+
+fn policy_info(file: &std::path::Path) -> Result<()> {
+    let bytes = std::fs::read(file).with_context(|| format!("reading {}", file.display()))?;
+    let info = hugdrl_policy::info::blob_info(&bytes).with_context(|| file.display().to_string())?;
+    println!("{}: {info}", file.display());
+    Ok(())
+}
+
+fn bench_td3(updates: usize, cnn_updates: usize, rounds: usize, python: &str, write: Option<PathBuf>) -> Result<()> {
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/td3_pytorch.py");
+    let cfg = hugdrl_rl::bench::Td3Bench { updates, cnn_updates, rounds, python: python.into(), script };
+    let report = hugdrl_rl::bench::td3_bench(&cfg, |line| println!("{line}"))?;
+    let body = report.to_string();
+    print!("{body}");
+    if let Some(path) = write {
+        write_section(&path, "td3-bench", &body)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,570 @@
+//! `hugdrl train | eval | export`: flags map one-to-one onto
+//! [`TrainConfig`] fields; a TOML file (`--config`) gives the base values and
+//! flags override them.
+
+use anyhow::{Context, Result};
+use clap::Args;
+use hugdrl_rl::config::{EnvKind, TrainConfig};
+use hugdrl_rl::eval::{evaluate, overall_success, table, EvalConfig, Int8Policy};
+use hugdrl_rl::job::{self, files};
+use hugdrl_rl::td3::{Method, OmegaVariant};
+use hugdrl_rl::train::{device, Trainer};
+use hugdrl_sim::human::{GuidanceMode, Proficiency, Qualification};
+use hugdrl_sim::reward::Shaping;
+use hugdrl_sim::ObsKind;
+use std::path::{Path, PathBuf};
+
+/// Training flags; each overrides one field of the configuration.
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// TOML file with a `TrainConfig` (fields as in the run's config.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output directory (checkpoint, CSV, plots, blob, evaluation).
+    #[arg(long, default_value = "out/train")]
+    pub out: PathBuf,
+    /// Continue from OUT/checkpoint.bin (same settings required).
+    #[arg(long)]
+    pub resume: bool,
+    /// Train on CUDA device 0 (needs a build with --features cuda).
+    #[arg(long)]
+    pub cuda: bool,
+    /// Threads for tensor operations (0: one for the compact networks, whose
+    /// per-operation threading overhead exceeds the gain (measured), every
+    /// core for the image networks). RAYON_NUM_THREADS, if set, wins.
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Evaluation episodes per test scenario.
+    #[arg(long, default_value_t = hugdrl_rl::eval::EVAL_EPISODES)]
+    pub eval_episodes: u32,
+    /// Environment.
+    #[arg(long, value_enum)]
+    pub env: Option<EnvKind>,
+    /// Learning method.
+    #[arg(long, value_enum)]
+    pub method: Option<Method>,
+    /// Observation of the driving networks.
+    #[arg(long, value_enum)]
+    pub observation: Option<ObsKind>,
+    /// Training scenario.
+    #[arg(long)]
+    pub scenario: Option<usize>,
+    /// A non-proficient participant.
+    #[arg(long)]
+    pub non_proficient: bool,
+    /// A participant without a driving licence.
+    #[arg(long)]
+    pub unqualified: bool,
+    /// Guidance mode.
+    #[arg(long, value_enum)]
+    pub mode: Option<GuidanceMode>,
+    /// Reward shaping.
+    #[arg(long, value_enum)]
+    pub shaping: Option<Shaping>,
+    /// Survival reward per step (0: Eq. 14 as printed).
+    #[arg(long)]
+    pub alive_bonus: Option<f64>,
+    /// Success reward.
+    #[arg(long)]
+    pub success_bonus: Option<f64>,
+    /// τ1, road-side cost weight.
+    #[arg(long)]
+    pub tau_side: Option<f64>,
+    /// τ2, front-distance cost weight.
+    #[arg(long)]
+    pub tau_front: Option<f64>,
+    /// τ3, smoothness cost weight.
+    #[arg(long)]
+    pub tau_smooth: Option<f64>,
+    /// τ4, failure cost weight.
+    #[arg(long)]
+    pub tau_fail: Option<f64>,
+    /// θ of the front-distance normalisation, 1/m.
+    #[arg(long)]
+    pub theta_front: Option<f64>,
+    /// θ of the road-side distance normalisation, 1/m (Eq. 15; the
+    /// authors': 2).
+    #[arg(long)]
+    pub theta_side: Option<f64>,
+    /// τ_lane, weight of the lane-centre cost (not in Eq. 14; 0 = the paper).
+    #[arg(long)]
+    pub tau_lane: Option<f64>,
+    /// Probability of removing each obstacle vehicle per training episode.
+    #[arg(long)]
+    pub obstacle_dropout: Option<f64>,
+    /// Ego speed of each training episode uniform within ± this of the
+    /// scenario's, m/s (spawn augmentation).
+    #[arg(long)]
+    pub ego_speed_jitter: Option<f64>,
+    /// Each vehicle's speed plus a uniform draw in [0, this), m/s, kept 2 m/s
+    /// below the ego's (spawn augmentation).
+    #[arg(long)]
+    pub traffic_speed: Option<f64>,
+    /// Probability of moving each vehicle to the other lane per training
+    /// episode (spawn augmentation).
+    #[arg(long)]
+    pub lane_flip: Option<f64>,
+    /// Probability of turning each vehicle into a motorcycle or a bus per
+    /// training episode (spawn augmentation).
+    #[arg(long)]
+    pub kind_swap: Option<f64>,
+    /// Each pedestrian's walking speed uniform within ± this of the
+    /// scenario's, m/s (spawn augmentation).
+    #[arg(long)]
+    pub ped_speed_jitter: Option<f64>,
+    /// Each pedestrian's trigger distance uniform within ± this of the
+    /// scenario's, m (spawn augmentation).
+    #[arg(long)]
+    pub ped_trigger_jitter: Option<f64>,
+    /// Each pedestrian of the training scenario appears with at least this
+    /// probability (spawn augmentation; 0: as the scenario says).
+    #[arg(long)]
+    pub ped_presence: Option<f64>,
+    /// Each vehicle's position along the road within ± this of the
+    /// scenario's, m, keeping `MIN_SPAWN_GAP_M` (15 m) from the ego's start
+    /// and from other vehicles in its lane (spawn augmentation).
+    #[arg(long)]
+    pub position_jitter: Option<f64>,
+    /// Keep only augmented spawns the lane-choice oracle solves (redraw the
+    /// others); `false` trains on every draw.
+    #[arg(long)]
+    pub solvable_spawns: Option<bool>,
+    /// Mirror each sampled replay transition left to right with this
+    /// probability before an update (observations, and α to 1 − α); 0: off.
+    #[arg(long)]
+    pub mirror: Option<f64>,
+    /// Episode limit.
+    #[arg(long)]
+    pub episodes: Option<u64>,
+    /// Environment-step limit.
+    #[arg(long)]
+    pub max_steps: Option<u64>,
+    /// Seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Supervised pre-initialisation of the actor (pre-trained start).
+    #[arg(long)]
+    pub pretrain: bool,
+    /// Checkpoint every N episodes.
+    #[arg(long)]
+    pub checkpoint_every: Option<u64>,
+    /// Replay capacity.
+    #[arg(long)]
+    pub buffer: Option<usize>,
+    /// Minibatch size.
+    #[arg(long)]
+    pub batch: Option<usize>,
+    /// Actor learning rate.
+    #[arg(long)]
+    pub lr_actor: Option<f32>,
+    /// Critic learning rate.
+    #[arg(long)]
+    pub lr_critic: Option<f32>,
+    /// Discount γ.
+    #[arg(long)]
+    pub gamma: Option<f32>,
+    /// Polyak τ.
+    #[arg(long)]
+    pub tau: Option<f32>,
+    /// Target smoothing noise σ (α units).
+    #[arg(long)]
+    pub policy_noise: Option<f32>,
+    /// Target smoothing noise clip (α units).
+    #[arg(long)]
+    pub noise_clip: Option<f32>,
+    /// Actor update delay d.
+    #[arg(long)]
+    pub policy_delay: Option<u32>,
+    /// Steps n of the stored returns (n-step TD targets; the paper: 1).
+    #[arg(long)]
+    pub n_step: Option<usize>,
+    /// Initial exploration σ (α units).
+    #[arg(long)]
+    pub explore_sd_start: Option<f32>,
+    /// Final exploration σ (α units).
+    #[arg(long)]
+    pub explore_sd_end: Option<f32>,
+    /// Exploration decay per step.
+    #[arg(long)]
+    pub explore_decay: Option<f32>,
+    /// Steps before learning.
+    #[arg(long)]
+    pub learning_starts: Option<usize>,
+    /// Updates per environment step.
+    #[arg(long)]
+    pub updates_per_step: Option<u32>,
+    /// CAPS spatial smoothness weight λ_S in the actor loss (0: off).
+    #[arg(long)]
+    pub smooth_weight: Option<f32>,
+    /// CAPS σ_S: the perturbation of the normalised observation.
+    #[arg(long)]
+    pub smooth_sd: Option<f32>,
+    /// Actor hidden widths, e.g. 64,64.
+    #[arg(long, value_delimiter = ',')]
+    pub actor_hidden: Option<Vec<usize>>,
+    /// Critic hidden widths, e.g. 256,256.
+    #[arg(long, value_delimiter = ',')]
+    pub critic_hidden: Option<Vec<usize>>,
+    /// Hug-DRL ω_I variant.
+    #[arg(long, value_enum)]
+    pub omega: Option<OmegaVariant>,
+    /// λ of Eq. 9.
+    #[arg(long)]
+    pub lambda: Option<f32>,
+    /// IA-RL's fixed ω (and the authors-code blend weight).
+    #[arg(long)]
+    pub fixed_weight: Option<f32>,
+    /// Upper bound on ω_I (0: none).
+    #[arg(long)]
+    pub omega_max: Option<f32>,
+    /// Policy-gradient scale κ / mean|Q1| against the imitation term
+    /// (TD3+BC's normalisation; 2.5 there; 0: Eq. 10 as printed).
+    #[arg(long)]
+    pub q_norm: Option<f32>,
+    /// Demonstration episodes.
+    #[arg(long)]
+    pub demo_episodes: Option<u32>,
+    /// Demonstration steering noise σ (α units).
+    #[arg(long)]
+    pub demo_noise: Option<f32>,
+    /// Imitation learning rate.
+    #[arg(long)]
+    pub il_lr: Option<f32>,
+    /// Imitation gradient steps on the demonstrations.
+    #[arg(long)]
+    pub il_steps: Option<u32>,
+    /// DAgger's β.
+    #[arg(long)]
+    pub dagger_beta: Option<f32>,
+    /// DAgger gradient steps per episode.
+    #[arg(long)]
+    pub dagger_steps: Option<u32>,
+}
+
+/// Every configuration flag and the [`TrainConfig`] field it sets, once:
+/// the table generates the overrides ([`TrainArgs::config`]) and the
+/// defaults that `--help` shows ([`with_defaults`]).
+macro_rules! flag_fields {
+    ($($flag:ident => $($field:ident).+;)*) => {
+        impl TrainArgs {
+            /// Sets each field whose flag was given.
+            fn apply_flags(&self, c: &mut TrainConfig) {
+                $(if let Some(v) = self.$flag.clone() {
+                    c.$($field).+ = v;
+                })*
+            }
+        }
+
+        /// (flag, field path in `config.toml`) for every configuration flag.
+        pub const FLAG_FIELDS: &[(&str, &str)] = &[$((stringify!($flag), stringify!($($field).+))),*];
+    };
+}
+
+flag_fields! {
+    env => env;
+    method => method;
+    observation => observation;
+    scenario => scenario;
+    mode => guidance_mode;
+    shaping => reward.shaping;
+    alive_bonus => reward.alive_per_step;
+    success_bonus => reward.tau_success;
+    tau_side => reward.tau_side;
+    tau_front => reward.tau_front;
+    tau_smooth => reward.tau_smooth;
+    tau_fail => reward.tau_fail;
+    theta_front => reward.theta_front_per_m;
+    theta_side => reward.theta_side_per_m;
+    tau_lane => reward.tau_lane;
+    obstacle_dropout => augment.obstacle_dropout;
+    ego_speed_jitter => augment.ego_speed_jitter_mps;
+    traffic_speed => augment.traffic_speed_mps;
+    lane_flip => augment.lane_flip;
+    kind_swap => augment.kind_swap;
+    ped_speed_jitter => augment.ped_speed_jitter_mps;
+    ped_trigger_jitter => augment.ped_trigger_jitter_m;
+    ped_presence => augment.ped_presence;
+    position_jitter => augment.position_jitter_m;
+    solvable_spawns => augment.solvable_only;
+    mirror => mirror;
+    episodes => episodes;
+    max_steps => max_steps;
+    seed => seed;
+    checkpoint_every => checkpoint_every;
+    buffer => td3.buffer;
+    batch => td3.batch;
+    lr_actor => td3.lr_actor;
+    lr_critic => td3.lr_critic;
+    gamma => td3.gamma;
+    tau => td3.tau;
+    policy_noise => td3.policy_noise;
+    noise_clip => td3.noise_clip;
+    policy_delay => td3.policy_delay;
+    n_step => td3.n_step;
+    explore_sd_start => td3.explore_sd_start;
+    explore_sd_end => td3.explore_sd_end;
+    explore_decay => td3.explore_decay;
+    learning_starts => td3.learning_starts;
+    updates_per_step => td3.updates_per_step;
+    smooth_weight => td3.smooth_weight;
+    smooth_sd => td3.smooth_sd;
+    actor_hidden => td3.actor_hidden;
+    critic_hidden => td3.critic_hidden;
+    omega => guidance.omega;
+    lambda => guidance.lambda;
+    fixed_weight => guidance.fixed_weight;
+    omega_max => guidance.omega_max;
+    q_norm => guidance.q_norm;
+    demo_episodes => imitation.demo_episodes;
+    demo_noise => imitation.demo_noise;
+    il_lr => imitation.lr;
+    il_steps => imitation.steps;
+    dagger_beta => imitation.dagger_beta;
+    dagger_steps => imitation.dagger_steps;
+}
+
+impl TrainArgs {
+    /// The configuration: the file (or the defaults for the environment),
+    /// then every given flag.
+    ///
+    /// # Errors
+    /// An unreadable or invalid TOML file, named with the parser's line.
+    pub fn config(&self) -> Result<TrainConfig> {
+        let mut c = match &self.config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+                toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
+            }
+            None if self.env == Some(EnvKind::Pendulum) => TrainConfig::pendulum(),
+            None => TrainConfig::default(),
+        };
+        if self.non_proficient {
+            c.proficiency = Proficiency::NonProficient;
+        }
+        if self.unqualified {
+            c.qualification = Qualification::Unqualified;
+        }
+        c.pretrain |= self.pretrain;
+        self.apply_flags(&mut c);
+        Ok(c)
+    }
+}
+
+/// The value at `path` (dotted) of a configuration's TOML form.
+fn toml_at(c: &TrainConfig, path: &str) -> Option<String> {
+    let mut v = toml::Value::try_from(c).ok()?;
+    for key in path.split('.') {
+        v = v.get(key.trim())?.clone();
+    }
+    Some(match v {
+        toml::Value::String(s) => s,
+        // An `f32` field widened to f64: print it as the f32 it is.
+        toml::Value::Float(x) if f64::from(x as f32) == x => (x as f32).to_string(),
+        other => other.to_string(),
+    })
+}
+
+/// `hugdrl train`'s arguments with each configuration flag's default (and
+/// the pendulum preset's, where it differs) added to its help.
+#[must_use]
+pub fn with_defaults(mut cmd: clap::Command) -> clap::Command {
+    let (driving, pendulum) = (TrainConfig::default(), TrainConfig::pendulum());
+    for &(flag, path) in FLAG_FIELDS {
+        let path: String = path.chars().filter(|c| !c.is_whitespace()).collect();
+        let Some(d) = toml_at(&driving, &path) else { continue };
+        let note = match toml_at(&pendulum, &path) {
+            Some(p) if p != d => format!("[default: {d}; with --env pendulum: {p}]"),
+            _ => format!("[default: {d}]"),
+        };
+        cmd = cmd.mut_arg(flag, |a| {
+            let help = a.get_help().map(ToString::to_string).unwrap_or_default();
+            let a = a.help(format!("{help} {note}"));
+            match a.get_long_help().map(ToString::to_string) {
+                Some(long) => a.long_help(format!("{long}\n\n{note}")),
+                None => a,
+            }
+        });
+    }
+    cmd
+}
+
+fn progress_bar(c: &TrainConfig) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(c.max_steps);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed_precise} {bar:30} {pos}/{len} steps, ETA {eta} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+/// `hugdrl train`.
+///
+/// # Errors
+/// Everything the job can fail with.
+pub fn train(args: &TrainArgs) -> Result<()> {
+    let config = args.config()?;
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        let n = match (args.threads, config.observation, config.env) {
+            (0, ObsKind::Compact, _) | (0, _, EnvKind::Pendulum) => 1,
+            (0, ObsKind::Image, _) => std::thread::available_parallelism().map_or(1, std::num::NonZero::get),
+            (n, _, _) => n,
+        };
+        // Read by candle's CPU matmul on every call; set before any thread starts.
+        std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+    }
+    let dev = device(args.cuda)?;
+    let eval = EvalConfig { episodes: args.eval_episodes, ..EvalConfig::default() };
+    println!(
+        "training {:?} on {:?} ({}), seed {}, up to {} episodes / {} steps → {}",
+        config.method,
+        config.env,
+        job::observation_name(config.observation),
+        config.seed,
+        config.episodes,
+        config.max_steps,
+        args.out.display()
+    );
+    let bar = progress_bar(&config);
+    let report = job::run(config.clone(), &args.out, args.resume, &eval, &dev, &mut |st| {
+        bar.set_position(st.steps);
+        let tail: Vec<_> = st.log.iter().rev().take(20).collect();
+        let n = tail.len().max(1) as f64;
+        let reward = tail.iter().map(|l| l.metrics.reward).sum::<f64>() / n;
+        let success = tail.iter().filter(|l| l.metrics.success).count() as f64 / n;
+        let omega = tail.iter().map(|l| f64::from(l.omega_mean)).sum::<f64>() / n;
+        bar.set_message(format!(
+            "ep {} | last 20: reward {reward:.2}, success {:.0} %, ω {omega:.3}",
+            st.episode,
+            100.0 * success
+        ));
+    })?;
+    bar.finish_and_clear();
+    println!(
+        "trained {} episodes, {} steps in {:.0} s; wrote {}/{{{},{},reward.png,length.png,{}}}",
+        report.episodes,
+        report.steps,
+        report.train_s,
+        report.dir.display(),
+        files::CHECKPOINT,
+        files::EPISODES,
+        files::POLICY
+    );
+    if let Some((train_mean, eval_mean)) = report.pendulum {
+        println!("pendulum: mean return of the last 10 training episodes {train_mean:.1}, of 10 noise-free episodes {eval_mean:.1}");
+    }
+    if let Some(q) = report.quant {
+        println!(
+            "int8 export: {} observations, float vs int8 |Δ| mean {:.3}°, max {:.3}° of handwheel angle",
+            q.samples, q.mean_abs_deg, q.max_abs_deg
+        );
+    }
+    if !report.float_eval.is_empty() {
+        println!("\nevaluation on scenarios 1–5 ({} randomised spawns each, 50 Hz, no human):\n", eval.episodes);
+        print!("{}", table(&[("float", &report.float_eval), ("int8", &report.int8_eval)]));
+        println!(
+            "\nsuccess: float {:.1} %, int8 {:.1} % (tables in {}/{})",
+            100.0 * overall_success(&report.float_eval),
+            100.0 * overall_success(&report.int8_eval),
+            report.dir.display(),
+            files::EVAL
+        );
+    }
+    Ok(())
+}
+
+/// `hugdrl export`: the actor of a checkpoint to an int8 blob.
+///
+/// # Errors
+/// Reading the checkpoint or writing the blob.
+pub fn export(checkpoint: &Path, out: &Path) -> Result<()> {
+    let t = Trainer::resume(checkpoint, &candle_core::Device::Cpu)?;
+    let net = t.float_policy();
+    let (blob, q) = job::export(&net, &t.state, out)?;
+    println!(
+        "{}: {} bytes; float vs int8 on {} observations: mean |Δ| {:.3}°, max {:.3}° of handwheel angle",
+        out.display(),
+        blob.len(),
+        q.samples,
+        q.mean_abs_deg,
+        q.max_abs_deg
+    );
+    Ok(())
+}
+
+/// `hugdrl eval`: a checkpoint's float actor or an int8 blob over scenarios 1–5.
+///
+/// # Errors
+/// Reading the policy or evaluation failures.
+pub fn eval(policy: &Path, cfg: &EvalConfig) -> Result<()> {
+    let bytes = std::fs::read(policy).with_context(|| format!("reading {}", policy.display()))?;
+    let (name, res) = if bytes.starts_with(b"HGDLCKP") {
+        let t = Trainer::resume(policy, &candle_core::Device::Cpu)?;
+        let mut net = t.float_policy();
+        ("float", evaluate(&mut net, t.state.config.observation, cfg)?)
+    } else {
+        let mut p = Int8Policy::new(&bytes).with_context(|| format!("{}", policy.display()))?;
+        let obs = if p.input_len() == hugdrl_sim::IMAGE_LEN { ObsKind::Image } else { ObsKind::Compact };
+        ("int8", evaluate(&mut p, obs, cfg)?)
+    };
+    print!("{}", table(&[(name, &res)]));
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    /// Flags that choose how a run is executed or where it writes, not what
+    /// it trains: they map to no [`TrainConfig`] field.
+    const RUN_FLAGS: &[&str] = &["config", "out", "resume", "cuda", "threads", "eval_episodes"];
+
+    /// Presence flags: each sets one field when given.
+    const PRESENCE_FLAGS: &[&str] = &["non_proficient", "unqualified", "pretrain"];
+
+    #[derive(clap::Parser)]
+    struct Wrap {
+        #[command(flatten)]
+        args: TrainArgs,
+    }
+
+    #[test]
+    fn every_flag_maps_to_one_field_whose_default_help_shows() {
+        let cmd = with_defaults(Wrap::command());
+        let mut fields = std::collections::BTreeSet::new();
+        for a in cmd.get_arguments() {
+            let id = a.get_id().as_str();
+            if id == "help" || RUN_FLAGS.contains(&id) || PRESENCE_FLAGS.contains(&id) {
+                continue;
+            }
+            let Some(&(_, path)) = FLAG_FIELDS.iter().find(|(f, _)| *f == id) else {
+                panic!("--{id} maps to no configuration field");
+            };
+            let path: String = path.chars().filter(|c| !c.is_whitespace()).collect();
+            assert!(fields.insert(path.clone()), "two flags set {path}");
+            assert!(toml_at(&TrainConfig::default(), &path).is_some(), "--{id}: no field {path} in config.toml");
+            let help = a.get_help().map(ToString::to_string).unwrap_or_default();
+            assert!(help.contains("[default: "), "--{id}'s help shows no default: {help}");
+        }
+        assert_eq!(fields.len(), FLAG_FIELDS.len());
+    }
+
+    #[test]
+    fn flags_override_the_file_which_overrides_the_defaults() {
+        let dir = std::env::temp_dir().join(format!("hugdrl-cli-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("c.toml");
+        std::fs::write(&file, "seed = 7\nmax_steps = 1234\n[augment]\nlane_flip = 0.9\n").unwrap();
+        let parse = |extra: &[&str]| {
+            let mut argv = vec!["x", "--config", file.to_str().unwrap()];
+            argv.extend_from_slice(extra);
+            <Wrap as clap::Parser>::parse_from(argv).args.config().unwrap()
+        };
+        let c = parse(&[]);
+        assert_eq!((c.seed, c.max_steps, c.augment.lane_flip), (7, 1234, 0.9));
+        assert_eq!(c.td3.gamma, TrainConfig::default().td3.gamma, "unset fields keep the defaults");
+        let c = parse(&["--seed", "3", "--lane-flip", "0.1"]);
+        assert_eq!((c.seed, c.max_steps, c.augment.lane_flip), (3, 1234, 0.1));
+        std::fs::remove_dir_all(dir).unwrap();
+    }
+}

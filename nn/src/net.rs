@@ -1,0 +1,593 @@
+//! Networks on candle-core, their Adam optimiser, Polyak averaging, and the
+//! conversion of an actor into the [`FloatNet`] the quantiser reads.
+//!
+//! Every parameter tensor has a host mirror (`Vec<f32>`): the optimiser and
+//! the target-network averaging work on the mirrors in plain loops, then
+//! write the tensor once. That keeps one update's work to a handful of
+//! copies instead of dozens of small tensor ops per parameter, and makes a
+//! checkpoint a list of vectors.
+
+use crate::engine::{NetOp, Plan, TapePool};
+use crate::kernels::AdamStep;
+use crate::spec::{Head, LayerSpec, NnError};
+use candle_core::{DType, Device, Tensor, Var, D};
+use firmware_core::policy::format::ModelKind;
+use hugdrl_policy::{FloatLayer, FloatNet};
+use hugdrl_sim::rng::Rng;
+use serde::{Deserialize, Serialize};
+use std::ops::Range;
+use std::sync::Arc;
+
+/// Half-width of the output layer's uniform initialisation (DDPG's 3e-3).
+pub const OUT_INIT: f64 = 3e-3;
+
+/// A feed-forward network.
+///
+/// The parameters are one flat candle [`Var`] (per parametrised layer W,
+/// then b), mirrored on the host. On the CPU a pass is one
+/// [`engine`](super::engine) node; on another device it is candle's own
+/// ops on views of the flat parameters.
+#[derive(Debug)]
+pub struct Net {
+    specs: Vec<LayerSpec>,
+    head: Head,
+    /// Input shape `[C, H, W]` (a vector: `[n, 1, 1]`).
+    input_shape: [usize; 3],
+    theta: Var,
+    /// Host copy of `theta`.
+    host: Vec<f32>,
+    /// Each parameter tensor's range in `host` and its shape.
+    ranges: Vec<(Range<usize>, Vec<usize>)>,
+    plan: Arc<Plan>,
+    tapes: Arc<TapePool>,
+}
+
+impl Net {
+    /// Builds `specs` on `device`: hidden layers He-initialised (Supp.
+    /// Table 1), weights N(0, 2/fan_in); the output layer uniform within
+    /// ±[`OUT_INIT`]; biases 0.
+    ///
+    /// # Errors
+    /// [`NnError::Spec`] when a layer does not fit its input; candle
+    /// allocation failures.
+    pub fn new(
+        specs: &[LayerSpec],
+        head: Head,
+        input_shape: [usize; 3],
+        rng: &mut Rng,
+        device: &Device,
+    ) -> Result<Self, NnError> {
+        let plan = Plan::new(specs, head, input_shape)?;
+        let mut host = Vec::with_capacity(plan.n_params());
+        let mut ranges = Vec::new();
+        let last = specs.iter().rposition(|s| matches!(s, LayerSpec::Dense { .. }));
+        for (k, s) in specs.iter().enumerate() {
+            let (w_shape, fan_in, bias) = match *s {
+                LayerSpec::Dense { inputs, outputs, .. } => (vec![inputs, outputs], inputs, outputs),
+                LayerSpec::Conv { in_channels, out_channels, kernel } => {
+                    (vec![out_channels, in_channels, kernel, kernel], in_channels * kernel * kernel, out_channels)
+                }
+                LayerSpec::MaxPool { .. } | LayerSpec::Flatten => continue,
+            };
+            let n: usize = w_shape.iter().product();
+            let at = host.len();
+            if Some(k) == last {
+                // The output layer: U(−3e-3, 3e-3) (Lillicrap et al. 2016), so
+                // the actor starts unsaturated near α = 0.5 and Q near 0.
+                host.extend((0..n).map(|_| rng.range(-OUT_INIT, OUT_INIT) as f32));
+            } else {
+                let sd = (2.0 / fan_in as f64).sqrt();
+                host.extend((0..n).map(|_| (rng.normal() * sd) as f32));
+            }
+            ranges.push((at..at + n, w_shape));
+            host.extend(std::iter::repeat_n(0.0, bias));
+            ranges.push((at + n..at + n + bias, vec![bias]));
+        }
+        let theta = Var::from_slice(&host, host.len(), device)?;
+        Ok(Self {
+            specs: specs.to_vec(),
+            head,
+            input_shape,
+            theta,
+            host,
+            ranges,
+            plan: Arc::new(plan),
+            tapes: Arc::default(),
+        })
+    }
+
+    /// A copy with its own tensors (a target network).
+    ///
+    /// # Errors
+    /// candle allocation failures.
+    pub fn duplicate(&self) -> Result<Self, NnError> {
+        Ok(Self {
+            specs: self.specs.clone(),
+            head: self.head,
+            input_shape: self.input_shape,
+            theta: Var::from_slice(&self.host, self.host.len(), &self.device())?,
+            host: self.host.clone(),
+            ranges: self.ranges.clone(),
+            plan: Arc::clone(&self.plan),
+            tapes: Arc::default(),
+        })
+    }
+
+    /// The device the tensors live on.
+    #[must_use]
+    pub fn device(&self) -> Device {
+        self.theta.device().clone()
+    }
+
+    /// Input shape `[C, H, W]`.
+    #[must_use]
+    pub fn input_shape(&self) -> [usize; 3] {
+        self.input_shape
+    }
+
+    /// The flat parameter tensor (gradients are looked up with it).
+    #[must_use]
+    pub fn theta(&self) -> &Var {
+        &self.theta
+    }
+
+    /// The parameters' host copies, one vector per tensor in layer order
+    /// (W, b, W, b, …).
+    #[must_use]
+    pub fn params(&self) -> Vec<Vec<f32>> {
+        self.ranges.iter().map(|(r, _)| self.host[r.clone()].to_vec()).collect()
+    }
+
+    /// Number of parameters.
+    #[must_use]
+    pub fn param_count(&self) -> usize {
+        self.host.len()
+    }
+
+    /// Replaces every parameter (a checkpoint, a warm start), one vector
+    /// per tensor as [`params`](Self::params) gives them.
+    ///
+    /// # Errors
+    /// [`NnError::Shape`] if the list does not fit.
+    pub fn set_params(&mut self, params: Vec<Vec<f32>>) -> Result<(), NnError> {
+        if params.len() != self.ranges.len() {
+            return Err(NnError::Shape { index: params.len(), found: params.len(), expected: self.ranges.len() });
+        }
+        for (i, (p, (r, _))) in params.iter().zip(&self.ranges).enumerate() {
+            if p.len() != r.len() {
+                return Err(NnError::Shape { index: i, found: p.len(), expected: r.len() });
+            }
+        }
+        for (p, (r, _)) in params.iter().zip(&self.ranges) {
+            self.host[r.clone()].copy_from_slice(p);
+        }
+        self.sync()
+    }
+
+    fn sync(&self) -> Result<(), NnError> {
+        if self.theta.device().is_cpu() {
+            // One copy into the tensor's own storage, no new allocation.
+            self.theta.inplace_op1(&CopyIn(&self.host))?;
+        } else {
+            self.theta.set(&Tensor::from_slice(&self.host, self.host.len(), &self.device())?)?;
+        }
+        Ok(())
+    }
+
+    /// Polyak averaging θ′ ← τ θ + (1 − τ) θ′ (this is θ′).
+    ///
+    /// # Errors
+    /// candle failures.
+    pub fn soft_update_from(&mut self, online: &Net, tau: f32) -> Result<(), NnError> {
+        for (t, o) in self.host.iter_mut().zip(&online.host) {
+            *t += tau * (o - *t);
+        }
+        self.sync()
+    }
+
+    /// Forward pass of a batch: `x` is `[B, C, H, W]` for a convolutional
+    /// net, `[B, n]` otherwise; returns `[B, out]` (after the head).
+    ///
+    /// # Errors
+    /// Shape mismatches.
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor, NnError> {
+        self.forward_with(&[x], false)
+    }
+
+    /// Forward pass with the parameters treated as constants: gradients
+    /// still flow to `x` but none are computed for this network's weights
+    /// (the critic in the actor step, target networks).
+    ///
+    /// # Errors
+    /// Shape mismatches.
+    pub fn forward_frozen(&self, x: &Tensor) -> Result<Tensor, NnError> {
+        self.forward_with(&[x], true)
+    }
+
+    /// Forward pass of the input rows `[s | a]` (a critic's `Q(s, a)`):
+    /// `s` is `[B, n]`, `a` `[B, m]`. With `frozen`, as
+    /// [`forward_frozen`](Self::forward_frozen).
+    ///
+    /// # Errors
+    /// Shape mismatches.
+    pub fn forward_pair(&self, s: &Tensor, a: &Tensor, frozen: bool) -> Result<Tensor, NnError> {
+        self.forward_with(&[s, a], frozen)
+    }
+
+    fn forward_with(&self, parts: &[&Tensor], frozen: bool) -> Result<Tensor, NnError> {
+        let theta = if frozen { self.theta.as_detached_tensor() } else { self.theta.as_tensor().clone() };
+        if self.theta.device().is_cpu() {
+            let op = NetOp::new(Arc::clone(&self.plan), Arc::clone(&self.tapes));
+            let rows = |t: &Tensor| -> Result<Tensor, NnError> { Ok(t.flatten_from(1)?.contiguous()?) };
+            return Ok(match parts {
+                [x] => rows(x)?.apply_op2(&theta, op)?,
+                [s, a] => rows(s)?.apply_op3(&rows(a)?, &theta, op)?,
+                _ => return Err(NnError::Spec(format!("{} input parts", parts.len()))),
+            });
+        }
+        self.candle_forward(parts, &theta)
+    }
+
+    /// The same pass in candle's ops (devices other than the CPU; the
+    /// engine's reference in tests).
+    fn candle_forward(&self, parts: &[&Tensor], theta: &Tensor) -> Result<Tensor, NnError> {
+        let mut a = match parts {
+            [x] => (*x).clone(),
+            _ => Tensor::cat(parts, D::Minus1)?,
+        };
+        let params = self
+            .ranges
+            .iter()
+            .map(|(r, shape)| theta.narrow(0, r.start, r.len())?.reshape(shape.as_slice()))
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut p = params.iter();
+        for s in &self.specs {
+            a = match *s {
+                LayerSpec::Dense { relu, .. } => {
+                    let (Some(w), Some(b)) = (p.next(), p.next()) else { unreachable!("one W and b per dense layer") };
+                    let y = a.matmul(w)?.broadcast_add(b)?;
+                    if relu {
+                        y.relu()?
+                    } else {
+                        y
+                    }
+                }
+                LayerSpec::Conv { out_channels, .. } => {
+                    let (Some(w), Some(b)) = (p.next(), p.next()) else { unreachable!("one W and b per conv layer") };
+                    let y = a.conv2d(w, 0, 1, 1, 1)?;
+                    y.broadcast_add(&b.reshape((1, out_channels, 1, 1))?)?.relu()?
+                }
+                LayerSpec::MaxPool { size } => {
+                    // Not candle's max_pool2d: its gradient is the true one
+                    // times 1/size² (it multiplies by the window's mean of the
+                    // argmax mask instead of dividing by its count) and, where
+                    // a side is not a multiple of the window (the paper CNN's
+                    // 40×75 and 15×32), lands on the wrong pixels (it
+                    // upsamples the output to the input's size). Measured
+                    // against finite differences: conv1's kernel gradient
+                    // through both pools 5–30× off. The floor pooling never
+                    // reads the remainder, so cut it off, fold each window
+                    // into two axes and take their max (whose gradient goes
+                    // to the maximum).
+                    let (b, c, h, w) = a.dims4()?;
+                    let (oh, ow) = (h / size, w / size);
+                    a.narrow(2, 0, oh * size)?
+                        .narrow(3, 0, ow * size)?
+                        .contiguous()?
+                        .reshape((b, c, oh, size, ow, size))?
+                        .max(5)?
+                        .max(3)?
+                }
+                LayerSpec::Flatten => a.flatten_from(1)?,
+            };
+        }
+        Ok(match self.head {
+            Head::Linear => a,
+            Head::Alpha => a.tanh()?.affine(0.5, 0.5)?,
+        })
+    }
+
+    /// The actor as a [`FloatNet`] with normalisation `norm` (offset,
+    /// scale per input element; empty for none). Converts NCHW/OIHW to the
+    /// firmware's HWC/OHWI layouts, including the row order of the first
+    /// dense layer after a flatten.
+    #[must_use]
+    pub fn to_float_net(&self, kind: ModelKind, norm: (&[f32], &[f32])) -> FloatNet {
+        let mut layers = Vec::new();
+        let params = self.params();
+        let mut p = params.iter();
+        let [mut c, mut h, mut w] = self.input_shape;
+        // Pending permutation of a flattened CHW vector into HWC order.
+        let mut chw: Option<(usize, usize, usize)> = None;
+        for s in &self.specs {
+            match *s {
+                LayerSpec::Dense { inputs, outputs, relu } => {
+                    let (Some(wt), Some(b)) = (p.next(), p.next()) else { break };
+                    // wt is [in, out]; FloatNet wants [out, in] with inputs in HWC order.
+                    let mut rows = vec![0.0_f32; inputs * outputs];
+                    for o in 0..outputs {
+                        for i in 0..inputs {
+                            let src = match chw {
+                                Some((cc, hh, ww)) => {
+                                    // HWC index i = (y·W + x)·C + ch ← CHW index ch·H·W + y·W + x.
+                                    let ch = i % cc;
+                                    let yx = i / cc;
+                                    ch * hh * ww + yx
+                                }
+                                None => i,
+                            };
+                            rows[o * inputs + i] = wt[src * outputs + o];
+                        }
+                    }
+                    chw = None;
+                    layers.push(FloatLayer::Dense {
+                        in_features: inputs,
+                        out_features: outputs,
+                        weights: rows,
+                        bias: b.clone(),
+                        relu,
+                    });
+                    (c, h, w) = (outputs, 1, 1);
+                }
+                LayerSpec::Conv { in_channels, out_channels, kernel } => {
+                    let (Some(wt), Some(b)) = (p.next(), p.next()) else { break };
+                    let k = kernel;
+                    let mut ohwi = vec![0.0_f32; wt.len()];
+                    for o in 0..out_channels {
+                        for i in 0..in_channels {
+                            for y in 0..k {
+                                for x in 0..k {
+                                    ohwi[((o * k + y) * k + x) * in_channels + i] =
+                                        wt[((o * in_channels + i) * k + y) * k + x];
+                                }
+                            }
+                        }
+                    }
+                    layers.push(FloatLayer::Conv2d {
+                        out_channels,
+                        kernel: k,
+                        weights: ohwi,
+                        bias: b.clone(),
+                        relu: true,
+                    });
+                    (c, h, w) = (out_channels, h + 1 - k, w + 1 - k);
+                }
+                LayerSpec::MaxPool { size } => {
+                    layers.push(FloatLayer::MaxPool2d { size });
+                    (h, w) = (h / size, w / size);
+                }
+                LayerSpec::Flatten => {
+                    layers.push(FloatLayer::Flatten);
+                    if h * w > 1 && c > 1 {
+                        chw = Some((c, h, w));
+                    }
+                    (c, h, w) = (c * h * w, 1, 1);
+                }
+            }
+        }
+        if self.head == Head::Alpha {
+            layers.push(FloatLayer::Tanh);
+        }
+        FloatNet {
+            kind,
+            input_shape: self.input_shape,
+            norm_offset: norm.0.to_vec(),
+            norm_scale: norm.1.to_vec(),
+            layers,
+        }
+    }
+}
+
+/// Adam (Kingma & Ba), the optimiser of Supp. Table 1, on a [`Net`]'s host
+/// mirrors.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Adam {
+    /// Learning rate.
+    pub lr: f32,
+    /// β1.
+    pub beta1: f32,
+    /// β2.
+    pub beta2: f32,
+    /// ε.
+    pub eps: f32,
+    /// Steps taken.
+    pub t: u64,
+    m: Vec<Vec<f32>>,
+    v: Vec<Vec<f32>>,
+}
+
+impl Adam {
+    /// PyTorch's defaults (β 0.9/0.999, ε 1e-8) with learning rate `lr`.
+    #[must_use]
+    pub fn new(net: &Net, lr: f32) -> Self {
+        let zeros: Vec<Vec<f32>> = net.ranges.iter().map(|(r, _)| vec![0.0; r.len()]).collect();
+        Self { lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, t: 0, m: zeros.clone(), v: zeros }
+    }
+
+    /// One step on `net` with its gradient in `grads` (a network without
+    /// one is left alone, the step count included).
+    ///
+    /// # Errors
+    /// candle failures.
+    pub fn step(&mut self, net: &mut Net, grads: &candle_core::backprop::GradStore) -> Result<(), NnError> {
+        let Some(g) = grads.get(net.theta.as_tensor()) else { return Ok(()) };
+        self.t += 1;
+        let t = self.t as i32;
+        let k = AdamStep {
+            b1: self.beta1,
+            b2: self.beta2,
+            eps: self.eps,
+            step: self.lr / (1.0 - self.beta1.powi(t)),
+            inv_bc2: 1.0 / (1.0 - self.beta2.powi(t)),
+        };
+        let n = net.host.len();
+        let mut apply = |g: &[f32]| -> Result<(), NnError> {
+            if g.len() != n {
+                return Err(NnError::Shape { index: 0, found: g.len(), expected: n });
+            }
+            for (((r, _), m), v) in net.ranges.iter().zip(&mut self.m).zip(&mut self.v) {
+                k.apply(&mut net.host[r.clone()], m, v, &g[r.clone()]);
+            }
+            Ok(())
+        };
+        // The gradient is read where it lies (on the CPU) instead of copied out.
+        let (storage, layout) = g.storage_and_layout();
+        match (&*storage, layout.contiguous_offsets()) {
+            (candle_core::Storage::Cpu(c), Some((a, b))) if g.dtype() == DType::F32 => {
+                apply(c.as_slice::<f32>()?.get(a..b).unwrap_or_default())?;
+            }
+            _ => {
+                drop(storage);
+                apply(&g.flatten_all()?.to_dtype(DType::F32)?.to_vec1::<f32>()?)?;
+            }
+        }
+        net.sync()
+    }
+}
+
+/// Copies a host vector into a CPU tensor's storage in place.
+struct CopyIn<'a>(&'a [f32]);
+
+impl candle_core::InplaceOp1 for CopyIn<'_> {
+    fn name(&self) -> &'static str {
+        "copy-in"
+    }
+
+    fn cpu_fwd(&self, storage: &mut candle_core::CpuStorage, layout: &candle_core::Layout) -> candle_core::Result<()> {
+        let candle_core::CpuStorage::F32(data) = storage else {
+            return Err(candle_core::Error::Msg("copy-in: not an f32 tensor".into()));
+        };
+        match layout.contiguous_offsets() {
+            Some((a, b)) if b - a == self.0.len() => {
+                data[a..b].copy_from_slice(self.0);
+                Ok(())
+            }
+            _ => Err(candle_core::Error::Msg(format!("copy-in: {} values into {:?}", self.0.len(), layout.dims()))),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spec::{mlp_specs, paper_cnn_specs};
+
+    #[test]
+    fn dense_forward_matches_hand_computation() {
+        let mut rng = Rng::seed_from_u64(1);
+        let mut net = Net::new(&mlp_specs(2, &[2], 1), Head::Linear, [2, 1, 1], &mut rng, &Device::Cpu).expect("net");
+        // W1 = [[1, -1], [2, 0.5]] ([in, out]), b1 = [0, 1]; W2 = [[1], [2]], b2 = [0.5].
+        net.set_params(vec![vec![1.0, -1.0, 2.0, 0.5], vec![0.0, 1.0], vec![1.0, 2.0], vec![0.5]]).expect("set");
+        let x = Tensor::from_slice(&[1.0_f32, 1.0], (1, 2), &Device::Cpu).expect("x");
+        // h = relu([1+2, -1+0.5+1]) = [3, 0.5]; y = 3 + 1 + 0.5 = 4.5.
+        let y = net.forward(&x).expect("fwd").flatten_all().expect("f").to_vec1::<f32>().expect("v");
+        assert_eq!(y, vec![4.5]);
+    }
+
+    #[test]
+    fn actor_export_matches_candle_forward() {
+        let mut rng = Rng::seed_from_u64(7);
+        for (specs, shape, kind) in [
+            (mlp_specs(27, &[64, 64], 1), [27, 1, 1], ModelKind::Mlp),
+            (paper_cnn_specs(), [1, 45, 80], ModelKind::Cnn),
+        ] {
+            let net = Net::new(&specs, Head::Alpha, shape, &mut rng, &Device::Cpu).expect("net");
+            let n: usize = shape.iter().product();
+            let x: Vec<f32> = (0..n).map(|_| rng.uniform() as f32).collect();
+            let dims: Vec<usize> = if kind == ModelKind::Cnn { vec![1, 1, 45, 80] } else { vec![1, n] };
+            let t = Tensor::from_slice(&x, dims.as_slice(), &Device::Cpu).expect("t");
+            let y = net.forward(&t).expect("fwd").flatten_all().expect("f").to_vec1::<f32>().expect("v");
+            let f = net.to_float_net(kind, (&[], &[]));
+            let a = f.alpha(&x);
+            assert!((a - y[0]).abs() < 1e-5, "{kind:?}: float net {a} vs candle {}", y[0]);
+        }
+    }
+
+    /// Relative closeness of two vectors (max |a − b| over max |b|).
+    fn close(what: &str, a: &[f32], b: &[f32], tol: f32) {
+        assert_eq!(a.len(), b.len(), "{what}: lengths");
+        let scale = b.iter().fold(1e-6_f32, |m, v| m.max(v.abs()));
+        let err = a.iter().zip(b).fold(0.0_f32, |m, (x, y)| m.max((x - y).abs()));
+        assert!(err <= tol * scale, "{what}: max error {err} at scale {scale}");
+    }
+
+    fn vec_of(t: &Tensor) -> Vec<f32> {
+        t.flatten_all().expect("flat").to_vec1::<f32>().expect("vec")
+    }
+
+    /// The engine's pass and candle's own ops give the same outputs and the
+    /// same gradients (parameters and tracked inputs), and the engine
+    /// computes no parameter gradient for a frozen network.
+    #[test]
+    fn the_engine_matches_candles_autograd() {
+        let dev = Device::Cpu;
+        let mut rng = Rng::seed_from_u64(11);
+        let cases: [(Vec<LayerSpec>, Head, [usize; 3], usize); 3] = [
+            (mlp_specs(27, &[64, 64], 1), Head::Alpha, [27, 1, 1], 0),
+            (mlp_specs(28, &[256, 256], 1), Head::Linear, [28, 1, 1], 1),
+            (paper_cnn_specs(), Head::Alpha, [1, 45, 80], 0),
+        ];
+        for (specs, head, shape, pair) in cases {
+            let net = Net::new(&specs, head, shape, &mut rng, &dev).expect("net");
+            let batch = 5;
+            let n: usize = shape.iter().product::<usize>() - pair;
+            let xs: Vec<f32> = (0..batch * n).map(|_| rng.uniform() as f32).collect();
+            let dims: Vec<usize> = if shape[1] > 1 { vec![batch, 1, shape[1], shape[2]] } else { vec![batch, n] };
+            // The input as a tracked variable, so that its gradient is compared too.
+            let x = Var::from_slice(&xs, dims.as_slice(), &dev).expect("x");
+            let a = Var::from_slice(&(0..batch).map(|_| rng.uniform() as f32).collect::<Vec<_>>(), (batch, 1), &dev)
+                .expect("a");
+            let r = Tensor::from_slice(&(0..batch).map(|_| rng.normal() as f32).collect::<Vec<_>>(), (batch, 1), &dev)
+                .expect("r");
+            let parts: Vec<&Tensor> = if pair == 1 { vec![x.as_tensor(), a.as_tensor()] } else { vec![x.as_tensor()] };
+            let theta = net.theta.as_tensor().clone();
+            let y_ref = net.candle_forward(&parts, &theta).expect("candle");
+            let y = net.forward_with(&parts, false).expect("engine");
+            close("output", &vec_of(&y), &vec_of(&y_ref), 1e-5);
+            // L = Σ r·y: dL/dy = r, every gradient of the pass is exercised.
+            let g_ref = (y_ref * &r).expect("mul").sum_all().expect("sum").backward().expect("bwd");
+            let g = (y * &r).expect("mul").sum_all().expect("sum").backward().expect("bwd");
+            let get = |g: &candle_core::backprop::GradStore, t: &Tensor| vec_of(g.get(t).expect("a gradient"));
+            let (dt, dt_ref) = (get(&g, &theta), get(&g_ref, &theta));
+            for (i, (r, _)) in net.ranges.iter().enumerate() {
+                close(&format!("dθ {head:?} {shape:?} tensor {i}"), &dt[r.clone()], &dt_ref[r.clone()], 1e-4);
+            }
+            close("dx", &get(&g, x.as_tensor()), &get(&g_ref, x.as_tensor()), 1e-4);
+            if pair == 1 {
+                close("da", &get(&g, a.as_tensor()), &get(&g_ref, a.as_tensor()), 1e-4);
+                // Frozen, with only the action tracked: the action's gradient alone.
+                let s = Tensor::from_slice(&xs, (batch, n), &dev).expect("s");
+                let y = net.forward_pair(&s, a.as_tensor(), true).expect("frozen");
+                let g = (y * &r).expect("mul").sum_all().expect("sum").backward().expect("bwd");
+                assert!(g.get(&theta).is_none(), "a frozen pass has no parameter gradient");
+                close("da (frozen)", &get(&g, a.as_tensor()), &get(&g_ref, a.as_tensor()), 1e-4);
+            }
+        }
+    }
+
+    #[test]
+    fn adam_first_step_moves_each_weight_by_lr() {
+        // With bias correction, Adam's first step is lr·sign(g) (|g| ≫ ε).
+        let mut rng = Rng::seed_from_u64(3);
+        let mut net = Net::new(&mlp_specs(1, &[], 1), Head::Linear, [1, 1, 1], &mut rng, &Device::Cpu).expect("net");
+        net.set_params(vec![vec![2.0], vec![0.0]]).expect("set");
+        let x = Tensor::from_slice(&[1.0_f32], (1, 1), &Device::Cpu).expect("x");
+        let loss = net.forward(&x).expect("fwd").sqr().expect("sq").sum_all().expect("sum");
+        let grads = loss.backward().expect("bwd");
+        let mut adam = Adam::new(&net, 0.1);
+        adam.step(&mut net, &grads).expect("step");
+        let p = net.params();
+        assert!((p[0][0] - 1.9).abs() < 1e-6 && (p[1][0] + 0.1).abs() < 1e-6, "{p:?}");
+    }
+
+    #[test]
+    fn soft_update_is_polyak() {
+        let mut rng = Rng::seed_from_u64(3);
+        let mut a = Net::new(&mlp_specs(1, &[], 1), Head::Linear, [1, 1, 1], &mut rng, &Device::Cpu).expect("net");
+        let mut b = a.duplicate().expect("dup");
+        a.set_params(vec![vec![1.0], vec![1.0]]).expect("set");
+        b.set_params(vec![vec![0.0], vec![0.0]]).expect("set");
+        b.soft_update_from(&a, 0.25).expect("polyak");
+        assert_eq!(b.params(), &[vec![0.25], vec![0.25]]);
+    }
+}

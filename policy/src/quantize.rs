@@ -1,0 +1,372 @@
+//! Post-training int8 quantisation of a [`FloatNet`] and its export to
+//! the firmware-core weight blob: activation ranges calibrated on
+//! observations, weights symmetric per output channel (an MLP's rounded by
+//! GPTQ with bias correction, [`crate::gptq`]), biases int32, the output
+//! table; [`compare`] states the float-vs-int8 error in degrees of
+//! handwheel angle.
+
+use crate::{FloatLayer, FloatNet};
+use firmware_core::crc::crc32;
+use firmware_core::policy::format::{
+    ActionMap, InputSpec, Layer, LayerTable, LutFunction, Model, ModelKind, Provenance, QParams, FORMAT_VERSION, MAGIC,
+};
+use firmware_core::policy::quant::quantize_multiplier;
+use hugdrl_sim::OBS_LAYOUT_ID;
+
+/// The pre-tanh range is clipped to ±this (tanh(4) = 0.9993): the 256
+/// levels of the table's input are spent where tanh still changes.
+pub const TANH_CLIP: f32 = 4.0;
+
+/// Int8 quantisation of one tensor from its calibrated range.
+fn qparams(lo: f32, hi: f32) -> QParams {
+    let lo = lo.min(0.0);
+    let hi = hi.max(0.0).max(lo + 1e-6);
+    let scale = (hi - lo) / 255.0;
+    let zp = (-128.0 - lo / scale).round().clamp(-128.0, 127.0) as i8;
+    QParams { scale, zero_point: zp }
+}
+
+/// Per-output-channel int8 weights, int32 biases and requantisation of a
+/// Dense or Conv2d layer (owned; the blob borrows from it).
+#[derive(Clone, Debug, PartialEq)]
+struct QChannels {
+    weights: Vec<u8>,
+    bias: Vec<u8>,
+    multiplier: Vec<u8>,
+    shift: Vec<u8>,
+    output: QParams,
+    relu: bool,
+}
+
+impl QChannels {
+    /// Quantises `w`/`b` on the per-output-channel weight `scales`; the
+    /// input has scale `s_in`, the output the quantisation `output`.
+    fn new(w: &[f32], b: &[f32], scales: &[f32], s_in: f32, output: QParams, relu: bool) -> Self {
+        let (weights, bias, multiplier, shift) = quantize_channels(w, b, scales, s_in, output.scale);
+        Self { weights, bias, multiplier, shift, output, relu }
+    }
+}
+
+/// An owned quantised layer (the blob borrows from it).
+#[derive(Clone, Debug, PartialEq)]
+enum QLayer {
+    Dense { in_features: u16, out_features: u16, ch: QChannels },
+    Conv2d { out_channels: u16, kernel: u8, ch: QChannels },
+    MaxPool2d { size: u8 },
+    Flatten,
+    Lut { table: Vec<u8>, output: QParams },
+}
+
+/// A quantised network ready to export.
+#[derive(Clone, Debug, PartialEq)]
+pub struct QuantizedNet {
+    kind: ModelKind,
+    input_shape: [u16; 3],
+    layout_id: u8,
+    norm_offset: Vec<u8>,
+    norm_scale: Vec<u8>,
+    input_q: QParams,
+    layers: Vec<QLayer>,
+    /// Provenance written into the blob.
+    pub provenance: (String, u64, u64, u32),
+}
+
+fn le_f32(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+/// Symmetric per-output-channel int8 weights (scale `scales[o]`), int32
+/// biases, multipliers.
+fn quantize_channels(
+    w: &[f32],
+    b: &[f32],
+    scales: &[f32],
+    s_in: f32,
+    s_out: f32,
+) -> (Vec<u8>, Vec<u8>, Vec<u8>, Vec<u8>) {
+    let per = w.len() / scales.len().max(1);
+    let (mut qw, mut qb, mut qm, mut qs) = (Vec::with_capacity(w.len()), Vec::new(), Vec::new(), Vec::new());
+    for (o, &s_w) in scales.iter().enumerate() {
+        let row = &w[o * per..(o + 1) * per];
+        qw.extend(row.iter().map(|v| ((v / s_w).round().clamp(-127.0, 127.0) as i8) as u8));
+        let bias_scale = f64::from(s_in) * f64::from(s_w);
+        let bq = (f64::from(b[o]) / bias_scale).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
+        qb.extend(bq.to_le_bytes());
+        let (m, s) = quantize_multiplier(bias_scale / f64::from(s_out));
+        qm.extend(m.to_le_bytes());
+        qs.push(s as u8);
+    }
+    (qw, qb, qm, qs)
+}
+
+/// Per-tensor fake quantisation: what the int8 kernels hold for `v`, in
+/// float.
+fn fake_quant(v: f32, q: QParams) -> f32 {
+    let zp = f32::from(q.zero_point);
+    q.scale * (((v / q.scale).round() + zp).clamp(-128.0, 127.0) - zp)
+}
+
+/// The quantisation of the input (index 0) and of every layer's output
+/// (index i + 1), from the activation ranges over `calib`.
+fn activation_quant(net: &FloatNet, calib: &[Vec<f32>]) -> Vec<QParams> {
+    let mut ranges: Vec<(f32, f32)> = vec![(f32::INFINITY, f32::NEG_INFINITY); net.layers.len() + 1];
+    for x in calib {
+        net.forward_hooked(x, &mut |k, a| {
+            let r = &mut ranges[k];
+            for &v in a.iter() {
+                r.0 = r.0.min(v);
+                r.1 = r.1.max(v);
+            }
+        });
+    }
+    let mut acts = vec![qparams(ranges[0].0, ranges[0].1)];
+    for (i, layer) in net.layers.iter().enumerate() {
+        let prev = acts[i];
+        let (mut lo, mut hi) = ranges[i + 1];
+        if matches!(net.layers.get(i + 1), Some(FloatLayer::Tanh)) {
+            // tanh saturates: resolution beyond ±TANH_CLIP would be wasted.
+            lo = lo.max(-TANH_CLIP);
+            hi = hi.min(TANH_CLIP);
+        }
+        acts.push(match layer {
+            FloatLayer::Dense { .. } | FloatLayer::Conv2d { .. } => qparams(lo, hi),
+            // TFLite's int8 tanh output: scale 1/128, zero point 0.
+            FloatLayer::Tanh => QParams { scale: 1.0 / 128.0, zero_point: 0 },
+            FloatLayer::MaxPool2d { .. } | FloatLayer::Flatten => prev,
+        });
+    }
+    acts
+}
+
+/// GPTQ rounding and bias correction ([`crate::gptq`]) of every Dense
+/// layer of `net`, first to last: each layer's calibration inputs are the
+/// ones the int8 network computes (the layers before it already rounded,
+/// every activation fake-quantised by `acts`). Returns `net` with its Dense
+/// weights on the int8 grid of `scales` and its biases corrected.
+fn calibrated_rounding(net: &FloatNet, calib: &[Vec<f32>], acts: &[QParams], scales: &[Vec<f32>]) -> FloatNet {
+    let mut out = net.clone();
+    for (li, layer) in net.layers.iter().enumerate() {
+        let FloatLayer::Dense { in_features, out_features, weights, bias, .. } = layer else { continue };
+        let (mut x_quant, mut x_float) = (Vec::with_capacity(calib.len()), Vec::with_capacity(calib.len()));
+        let mut h = crate::gptq::Hessian::new(*in_features);
+        for x in calib {
+            out.forward_hooked(x, &mut |k, a| {
+                for v in a.iter_mut() {
+                    *v = fake_quant(*v, acts[k]);
+                }
+                if k == li {
+                    h.add(a);
+                    x_quant.push(a.clone());
+                }
+            });
+            net.forward_hooked(x, &mut |k, a| {
+                if k == li {
+                    x_float.push(a.clone());
+                }
+            });
+        }
+        let wq = crate::gptq::gptq_round(weights, &scales[li], &h);
+        let corr = crate::gptq::bias_correction(weights, &wq, *out_features, &x_float, &x_quant);
+        if let Some(FloatLayer::Dense { weights, bias: b, .. }) = out.layers.get_mut(li) {
+            *weights = wq;
+            *b = bias.iter().zip(&corr).map(|(b, c)| b + c).collect();
+        }
+    }
+    out
+}
+
+/// Post-training quantisation of `net` with activation ranges from `calib`:
+/// per-tensor activations from their min–max ranges (TFLite's), symmetric
+/// per-output-channel int8 weights. An MLP's Dense weights are rounded by
+/// GPTQ with bias correction on `calib` ([`crate::gptq`]); on the main
+/// job's policy this cut the mean float-vs-int8 handwheel error from 3.1°
+/// to 2.3° (docs/weights.md has four policies). A CNN's weights are
+/// rounded to nearest (its float forward over the calibration set, once per
+/// layer, would cost minutes at export).
+///
+/// # Panics
+/// If `net` is malformed (shapes that do not chain); `FloatNet`s built here
+/// always chain.
+#[must_use]
+pub fn quantize(net: &FloatNet, calib: &[Vec<f32>]) -> QuantizedNet {
+    let rounding = if net.kind == ModelKind::Mlp { WeightRounding::Gptq } else { WeightRounding::Nearest };
+    quantize_with(net, calib, rounding)
+}
+
+/// How [`quantize_with`] rounds weights onto their int8 grid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WeightRounding {
+    /// Each weight to its nearest level.
+    Nearest,
+    /// Dense layers by GPTQ with bias correction ([`crate::gptq`]);
+    /// convolutions to nearest.
+    Gptq,
+}
+
+/// [`quantize`] with the weight rounding chosen.
+///
+/// # Panics
+/// As [`quantize`].
+#[must_use]
+pub fn quantize_with(net: &FloatNet, calib: &[Vec<f32>], rounding: WeightRounding) -> QuantizedNet {
+    let acts = activation_quant(net, calib);
+    // Weight scales from the float weights, before any rounding moves them.
+    let scales: Vec<Vec<f32>> = net
+        .layers
+        .iter()
+        .map(|l| match l {
+            FloatLayer::Dense { out_features: o, weights, .. }
+            | FloatLayer::Conv2d { out_channels: o, weights, .. } => crate::gptq::channel_scales(weights, *o),
+            _ => Vec::new(),
+        })
+        .collect();
+    let rounded = match rounding {
+        WeightRounding::Gptq => calibrated_rounding(net, calib, &acts, &scales),
+        WeightRounding::Nearest => net.clone(),
+    };
+    let input_q = acts[0];
+    let mut layers = Vec::new();
+    for (i, layer) in rounded.layers.iter().enumerate() {
+        let (prev, output) = (acts[i], acts[i + 1]);
+        match layer {
+            FloatLayer::Dense { in_features, out_features, weights, bias, relu } => {
+                let ch = QChannels::new(weights, bias, &scales[i], prev.scale, output, *relu);
+                layers.push(QLayer::Dense { in_features: *in_features as u16, out_features: *out_features as u16, ch });
+            }
+            FloatLayer::Conv2d { out_channels, kernel, weights, bias, relu } => {
+                let ch = QChannels::new(weights, bias, &scales[i], prev.scale, output, *relu);
+                layers.push(QLayer::Conv2d { out_channels: *out_channels as u16, kernel: *kernel as u8, ch });
+            }
+            FloatLayer::MaxPool2d { size } => layers.push(QLayer::MaxPool2d { size: *size as u8 }),
+            FloatLayer::Flatten => layers.push(QLayer::Flatten),
+            FloatLayer::Tanh => {
+                let table = (-128_i32..=127)
+                    .map(|q| {
+                        let x = prev.scale * (q - i32::from(prev.zero_point)) as f32;
+                        let y = (x.tanh() / output.scale).round() + f32::from(output.zero_point);
+                        (y.clamp(-128.0, 127.0) as i8) as u8
+                    })
+                    .collect();
+                layers.push(QLayer::Lut { table, output });
+            }
+        }
+    }
+    let [c, h, w] = net.input_shape;
+    QuantizedNet {
+        kind: net.kind,
+        input_shape: [c as u16, h as u16, w as u16],
+        layout_id: if net.kind == ModelKind::Mlp { OBS_LAYOUT_ID } else { 0 },
+        norm_offset: le_f32(&net.norm_offset),
+        norm_scale: le_f32(&net.norm_scale),
+        input_q,
+        layers,
+        provenance: ("untrained".to_string(), 0, 0, 0),
+    }
+}
+
+impl QuantizedNet {
+    /// The weight blob: postcard(Model) ‖ CRC-32 LE.
+    ///
+    /// # Panics
+    /// If the network has more than 12 layers (the format's limit).
+    #[must_use]
+    pub fn to_blob(&self) -> Vec<u8> {
+        let mut table = LayerTable::new();
+        for l in &self.layers {
+            let layer = match l {
+                QLayer::Dense { in_features, out_features, ch } => Layer::Dense {
+                    in_features: *in_features,
+                    out_features: *out_features,
+                    weights: &ch.weights,
+                    bias: &ch.bias,
+                    multiplier: &ch.multiplier,
+                    shift: &ch.shift,
+                    output: ch.output,
+                    relu: ch.relu,
+                },
+                QLayer::Conv2d { out_channels, kernel, ch } => Layer::Conv2d {
+                    out_channels: *out_channels,
+                    kernel: *kernel,
+                    weights: &ch.weights,
+                    bias: &ch.bias,
+                    multiplier: &ch.multiplier,
+                    shift: &ch.shift,
+                    output: ch.output,
+                    relu: ch.relu,
+                },
+                QLayer::MaxPool2d { size } => Layer::MaxPool2d { size: *size },
+                QLayer::Flatten => Layer::Flatten,
+                QLayer::Lut { table, output } => Layer::Lut { table, output: *output, function: LutFunction::Tanh },
+            };
+            assert!(table.push(layer).is_ok(), "at most 12 layers");
+        }
+        let model = Model {
+            magic: MAGIC,
+            format_version: FORMAT_VERSION,
+            kind: self.kind,
+            provenance: Provenance {
+                algorithm: &self.provenance.0,
+                seed: self.provenance.1,
+                steps: self.provenance.2,
+                weights_id: self.provenance.3,
+            },
+            input: InputSpec {
+                shape: self.input_shape,
+                layout_id: self.layout_id,
+                norm_offset: &self.norm_offset,
+                norm_scale: &self.norm_scale,
+                quant: self.input_q,
+            },
+            layers: table,
+            action: ActionMap {
+                alpha_scale: 0.5,
+                alpha_offset: 0.5,
+                handwheel_range_deg: firmware_core::units::HANDWHEEL_RANGE_DEG,
+            },
+        };
+        let mut blob = postcard::to_allocvec(&model).expect("postcard encodes into a Vec");
+        let crc = crc32(&blob);
+        blob.extend_from_slice(&crc.to_le_bytes());
+        blob
+    }
+}
+
+/// Float vs int8 agreement over a data set, in degrees of handwheel angle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct QuantReport {
+    /// Observations compared.
+    pub samples: usize,
+    /// Largest |Δα|·270°.
+    pub max_abs_deg: f64,
+    /// Mean |Δα|·270°.
+    pub mean_abs_deg: f64,
+}
+
+/// Why [`compare`] could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum CompareError {
+    /// The blob does not validate.
+    #[error(transparent)]
+    Blob(#[from] firmware_core::policy::BlobError),
+    /// An observation does not fit the blob's input.
+    #[error(transparent)]
+    Input(#[from] firmware_core::policy::InputError),
+}
+
+/// Compares the float net with its int8 blob on `data`.
+///
+/// # Errors
+/// The blob does not validate, or an observation is rejected.
+pub fn compare<const N: usize>(net: &FloatNet, blob: &[u8], data: &[Vec<f32>]) -> Result<QuantReport, CompareError> {
+    let p = firmware_core::policy::Policy::<N>::from_bytes(blob)?;
+    let mut s = Box::new(firmware_core::policy::Scratch::<N>::new());
+    let (mut max, mut sum) = (0.0_f64, 0.0_f64);
+    for x in data {
+        let a = f64::from(net.alpha(x));
+        let b = f64::from(p.infer(x, &mut s)?.alpha);
+        let d = (a - b).abs() * 2.0 * f64::from(firmware_core::units::HANDWHEEL_RANGE_DEG);
+        max = max.max(d);
+        sum += d;
+    }
+    Ok(QuantReport { samples: data.len(), max_abs_deg: max, mean_abs_deg: sum / data.len().max(1) as f64 })
+}

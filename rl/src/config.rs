@@ -1,0 +1,237 @@
+//! One training run's settings ([`TrainConfig`]), their defaults with the
+//! reason for each deviation from the paper, and the trainer's reward.
+
+use crate::td3::{GuidanceConfig, Method, Td3Config};
+use hugdrl_sim::human::{GuidanceMode, Proficiency, Qualification};
+use hugdrl_sim::reward::RewardConfig;
+use hugdrl_sim::{ObsKind, SpawnAugment};
+use serde::{Deserialize, Serialize};
+
+/// Which environment to train in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum EnvKind {
+    /// The driving simulator with the human-in-the-loop chain.
+    Driving,
+    /// gymnasium's Pendulum-v1 (TD3 validation).
+    Pendulum,
+}
+
+/// Imitation settings (Vanilla-IL, DAgger, supervised pre-initialisation).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImitationConfig {
+    /// Demonstration episodes driven by the participant (Vanilla-IL's data,
+    /// DAgger's and the pre-initialisation's pre-training set).
+    pub demo_episodes: u32,
+    /// σ of the Gaussian noise added to the executed steering during
+    /// demonstrations, α units (Supp. Table 9: 0.1); the label stays clean.
+    pub demo_noise: f32,
+    /// Learning rate (Supp. Tables 9–10: 1e-5 for the paper's CNN).
+    pub lr: f32,
+    /// Gradient steps of minibatch 128 over the demonstrations.
+    pub steps: u32,
+    /// DAgger's agent share β of Eq. S2 while the human intervenes.
+    pub dagger_beta: f32,
+    /// DAgger gradient steps after each episode.
+    pub dagger_steps: u32,
+}
+
+impl Default for ImitationConfig {
+    fn default() -> Self {
+        Self { demo_episodes: 10, demo_noise: 0.1, lr: 1e-3, steps: 3000, dagger_beta: 0.5, dagger_steps: 200 }
+    }
+}
+
+/// Steps of the stored returns for the driving task (1 s at 20 Hz). The
+/// paper's one-step targets bootstrap a human sample with the agent's own μ′,
+/// so the value of the human's whole lane change never reaches Q(s, a_h):
+/// measured on scenario 0 (seed 1, 50 000 steps), n = 1 never succeeded
+/// without the participant, n = 20 did in 30–50 % of the unguided episodes
+/// (docs/training.md). `--n-step 1` restores the paper's targets.
+pub const DRIVING_N_STEP: usize = 20;
+
+/// Discount for the driving task. The paper's γ = 0.95 per 0.05 s step is a
+/// horizon of about 1 s, shorter than one lane change: a crash 2 s ahead
+/// weighs 13 %. With γ = 0.99 (5 s) the policy passed scenario 0 in 85–100 %
+/// of its spawns after 50 000–100 000 steps where γ = 0.95 passed 55 %
+/// (docs/training.md). `--gamma 0.95` restores the paper's.
+pub const DRIVING_GAMMA: f32 = 0.99;
+
+/// Environment steps of the driving task's default run: three times the
+/// paper's 50 000 (Supp. Table 1 "maximum steps"), because the default run
+/// trains on augmented spawns ([`DRIVING_EGO_SPEED_JITTER_MPS`] and the two
+/// after it), which take longer to
+/// learn than scenario 0 as written (docs/training.md). About 10 minutes on
+/// 2 cores.
+pub const DRIVING_MAX_STEPS: u64 = 150_000;
+
+/// Spawn augmentation of the default run: the ego's speed within ± 5 m/s of
+/// scenario 0's 5 m/s (kept fast enough to finish). Scenario 0 as written
+/// shows one ego speed and parked cars only, and every policy trained on it
+/// alone failed the faster scenarios with moving traffic (2, 4, 5):
+/// docs/training.md. `--ego-speed-jitter 0 --traffic-speed 0 --lane-flip 0
+/// --ped-speed-jitter 0 --ped-trigger-jitter 0` trains on scenario 0 as
+/// written (the paper's protocol).
+pub const DRIVING_EGO_SPEED_JITTER_MPS: f64 = 5.0;
+/// Spawn augmentation of the default run: each vehicle's speed plus up to
+/// 8 m/s (kept 2 m/s below the ego's and slow enough to pass). With 4 m/s
+/// no car of the training spawns moved faster than 4 m/s, and seed 3's
+/// policy hit the car it overtook on scenario 4's highway (cars at 6–8 m/s)
+/// in all 20 spawns (seed 1's in none); with 8 m/s seeds 1 and 3 passed 20
+/// and 19 (docs/training.md).
+pub const DRIVING_TRAFFIC_SPEED_MPS: f64 = 8.0;
+/// Spawn augmentation of the default run: each pedestrian's walking speed
+/// within ± 1.2 m/s of scenario 0's 1.3 m/s (0.5–2.5 m/s). Scenario 0 shows
+/// one walking speed and one trigger distance; with both jittered the
+/// policies of seeds 1 and 3 passed scenario 5's pedestrians in 10 and 17
+/// of 20 spawns, against 1 and 3 without (docs/training.md).
+pub const DRIVING_PED_SPEED_JITTER_MPS: f64 = 1.2;
+/// Spawn augmentation of the default run: each pedestrian's trigger
+/// distance within ± 7 m of scenario 0's 22 m (15–29 m).
+pub const DRIVING_PED_TRIGGER_JITTER_M: f64 = 7.0;
+/// Spawn augmentation of the default run: each vehicle moves to the other
+/// lane with this probability.
+pub const DRIVING_LANE_FLIP: f64 = 0.3;
+
+/// Replay augmentation of the default run: each sampled transition is
+/// mirrored left to right with this probability ([`TrainConfig::mirror`]).
+/// Measured over eight seeds of the main job: 90.1 % success on the test
+/// scenarios against 77.2 % without, the worst seed 84.0 % against 59.8 %
+/// (docs/training.md).
+pub const DRIVING_MIRROR: f64 = 0.5;
+
+/// One training run's settings. Every `hugdrl train` flag maps to one field.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Environment.
+    pub env: EnvKind,
+    /// Method.
+    pub method: Method,
+    /// Observation of the driving networks.
+    pub observation: ObsKind,
+    /// Training scenario (paper: 0).
+    pub scenario: usize,
+    /// Participant proficiency.
+    pub proficiency: Proficiency,
+    /// Participant qualification.
+    pub qualification: Qualification,
+    /// Guidance mode.
+    pub guidance_mode: GuidanceMode,
+    /// Reward (Eq. 14–21): weights, survival bonus and the shaping scheme.
+    pub reward: RewardConfig,
+    /// Spawn augmentation of the training scenario (all zero: the scenario
+    /// as written, the paper's protocol). A table of its own in TOML
+    /// (`[augment]`), not flattened: the checkpoint's postcard encoding has no
+    /// maps, and a nested struct encodes to the same bytes as its fields.
+    pub augment: SpawnAugment,
+    /// Replay augmentation: the probability of mirroring each sampled
+    /// transition left to right before an update ([`crate::replay::mirror_rows`]; 0: off).
+    pub mirror: f64,
+    /// Episode limit.
+    pub episodes: u64,
+    /// Environment-step limit (Supp. Table 1 "maximum steps": 50 000).
+    pub max_steps: u64,
+    /// Master seed.
+    pub seed: u64,
+    /// Supervised pre-initialisation of the actor on demonstrations before
+    /// a DRL method starts (the paper's "pre-trained start").
+    pub pretrain: bool,
+    /// Checkpoint every this many episodes (0: only at the end).
+    pub checkpoint_every: u64,
+    /// TD3.
+    pub td3: Td3Config,
+    /// Human guidance (Hug-DRL, IA-RL).
+    pub guidance: GuidanceConfig,
+    /// Imitation.
+    pub imitation: ImitationConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            env: EnvKind::Driving,
+            method: Method::HugDrl,
+            observation: ObsKind::Compact,
+            scenario: 0,
+            proficiency: Proficiency::Proficient,
+            qualification: Qualification::Qualified,
+            guidance_mode: GuidanceMode::Intermittent,
+            reward: training_reward(),
+            augment: SpawnAugment {
+                ego_speed_jitter_mps: DRIVING_EGO_SPEED_JITTER_MPS,
+                traffic_speed_mps: DRIVING_TRAFFIC_SPEED_MPS,
+                lane_flip: DRIVING_LANE_FLIP,
+                ped_speed_jitter_mps: DRIVING_PED_SPEED_JITTER_MPS,
+                ped_trigger_jitter_m: DRIVING_PED_TRIGGER_JITTER_M,
+                ..SpawnAugment::default()
+            },
+            mirror: DRIVING_MIRROR,
+            episodes: 2000,
+            max_steps: DRIVING_MAX_STEPS,
+            seed: 1,
+            pretrain: false,
+            checkpoint_every: 10,
+            // 20-step returns: see [`DRIVING_N_STEP`].
+            td3: Td3Config { n_step: DRIVING_N_STEP, gamma: DRIVING_GAMMA, ..Td3Config::default() },
+            guidance: GuidanceConfig::default(),
+            imitation: ImitationConfig::default(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// rl-baselines3-zoo's TD3 settings for Pendulum-v1: γ 0.98, lr 1e-3,
+    /// [400, 300] networks, 10 000 random steps before learning, N(0, 0.1)
+    /// exploration (0.025 in α), τ 0.005, 20 000 steps.
+    #[must_use]
+    pub fn pendulum() -> Self {
+        Self {
+            env: EnvKind::Pendulum,
+            method: Method::Td3,
+            episodes: 100,
+            max_steps: 20_000,
+            checkpoint_every: 20,
+            mirror: 0.0,
+            td3: Td3Config {
+                buffer: 200_000,
+                batch: 128,
+                lr_actor: 1e-3,
+                lr_critic: 1e-3,
+                gamma: 0.98,
+                tau: 0.005,
+                policy_noise: 0.05,
+                noise_clip: 0.125,
+                explore_sd_start: 0.025,
+                explore_sd_end: 0.025,
+                explore_decay: 1.0,
+                learning_starts: 10_000,
+                actor_hidden: vec![400, 300],
+                critic_hidden: vec![400, 300],
+                ..Td3Config::default()
+            },
+            ..Self::default()
+        }
+    }
+}
+
+/// The trainer's reward: Eq. 14 with a survival reward of 1.0 per step, the
+/// front-distance cost starting at 25 m (θ_front = 0.15 /m), τ4 = 50 and
+/// τ3 = 1 (docs/training.md explains why Eq. 14 with the authors' weights
+/// makes crashing the better return under γ = 0.95), the road-side cost an
+/// edge cost only (θ_side = 6 /m: 0.03 per step in a lane centre, where the
+/// authors' θ = 2 costs 0.67 there and 0.02 astride the centre line) and a
+/// lane-centre cost τ_lane = 0.3 ([`hugdrl_sim::reward`]).
+#[must_use]
+pub fn training_reward() -> RewardConfig {
+    RewardConfig {
+        alive_per_step: 1.0,
+        theta_front_per_m: 0.15,
+        tau_fail: 50.0,
+        tau_smooth: 1.0,
+        theta_side_per_m: 6.0,
+        tau_lane: 0.3,
+        ..RewardConfig::default()
+    }
+}

@@ -1,0 +1,657 @@
+//! Fine-tuning a deployed policy from a recorded session (`hugdrl finetune`),
+//! the paper's Experiment D: human-guided episodes (here: read back from the
+//! session's CAN log), then episodes without guidance, online.
+//!
+//! 1. **Read** `session.log` with the candump reader, skipping and counting
+//!    lines it cannot take (a truncated last line); sort by time (counting
+//!    out-of-order lines); check every STEERING, OBSERVATION and GUIDANCE
+//!    frame with its E2E receiver (CRC errors, repeated counters, counter
+//!    jumps are counted; only usable frames are used); count foreign ids.
+//! 2. **Align** with the manifest's time mapping: GUIDANCE k at
+//!    `start + (k+1)·T` (its `ControlStep` must be k mod 256), OBSERVATION k
+//!    at `start + k·T`, handwheel samples at `start + t`.
+//! 3. **Rebuild**: replay the simulator from the episode's seed with the
+//!    logged applied actions; s, r, done, s′ come from the simulator. Each
+//!    rebuilt state must equal the logged OBSERVATION exactly and hash to
+//!    the manifest's value (a mismatch is an error naming the step). I(s_t) is
+//!    recomputed with firmware-core's detector and switch from the logged
+//!    steering and the logged agent command, and compared with GUIDANCE's I
+//!    (mismatches are reported with their times; replay stores the logged I,
+//!    what the vehicle actually did). An episode whose GUIDANCE for a step is
+//!    missing is rebuilt up to that step and the gap reported.
+//! 4. **Fine-tune**: the base checkpoint's agent and replay buffer with the
+//!    session's transitions added (n-step, as the base run stored its own;
+//!    `fresh_replay`: the session's alone), `updates_per_transition` updates per transition
+//!    (Hug-DRL's loss on the human samples, ω_I with k = the fine-tuning
+//!    episode), then `online_episodes` episodes without guidance, online.
+//! 5. **Report**: `finetune.csv`, `finetune.png` (reward during the guided
+//!    stage and after, against the base level), `lengths.png` (episode
+//!    lengths after fine-tuning, the paper's Fig. 5), `report.md`, the new
+//!    `policy.bin` and `checkpoint.bin`.
+
+use crate::{record_us, LogReceiver, Manifest};
+use anyhow::Context as _;
+use can_bridge::candump::{CanId, LogFrame, OnError, Reader, Record};
+use firmware_core::detector::HandwheelSample;
+use firmware_core::units::alpha_from_angle_deg;
+use firmware_core::wire::guidance::{Guidance, GuidanceRepr};
+use firmware_core::wire::observation::{Observation as ObsView, ObservationRepr};
+use firmware_core::wire::steering::{Steering, SteeringRepr};
+use firmware_core::wire::{GUIDANCE, OBSERVATION, STEERING};
+use firmware_core::{ControlCore, DetectorConfig, SwitchConfig};
+use hugdrl_rl::checkpoint::load_checkpoint;
+use hugdrl_rl::env::{Control, RlEnv};
+use hugdrl_rl::replay::mirror_rows;
+use hugdrl_rl::replay::{Batch, NStepWindow, Replay, Transition};
+use hugdrl_rl::td3::Method;
+use hugdrl_rl::train::{build_env, Trainer};
+use hugdrl_sim::scenario::Scenario;
+use hugdrl_sim::{episode_seed, observe_env, ObsKind};
+use hugdrl_sim::{Env, SimConfig};
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Fine-tuning settings.
+#[derive(Clone, Debug)]
+pub struct FinetuneConfig {
+    /// Session directory (`session.log`, `manifest.toml`).
+    pub session: PathBuf,
+    /// Base checkpoint (the deployed policy's training run).
+    pub base: PathBuf,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Method for the fine-tuning updates.
+    pub method: Method,
+    /// Gradient updates per session transition (offline stage).
+    pub updates_per_transition: usize,
+    /// Episodes without guidance after the guided stage (paper: 20).
+    pub online_episodes: u64,
+    /// Noise-free evaluation episodes before and after (base level, result).
+    pub eval_episodes: u64,
+    /// Seed of the online and evaluation episodes.
+    pub seed: u64,
+    /// Fine-tune on the session's transitions alone. By default they join
+    /// the base run's replay buffer (restored from its checkpoint), so the
+    /// critic keeps the states it learned from: on the session's few
+    /// thousand transitions alone it over-fits them and the policy lost
+    /// what it knew (docs/finetune.md).
+    pub fresh_replay: bool,
+}
+
+/// Everything unusual found in a log.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LogIssues {
+    /// Lines read.
+    pub lines: usize,
+    /// Lines skipped, with their number and reason.
+    pub skipped: Vec<(usize, String)>,
+    /// Lines whose timestamp was earlier than the line before (sorted).
+    pub out_of_order: usize,
+    /// Frames with other ids.
+    pub foreign: usize,
+    /// Frames failing the E2E CRC or length check.
+    pub crc_errors: usize,
+    /// Frames repeating the last counter (not used).
+    pub repeated: usize,
+    /// Counter steps beyond the accepted (frames lost in between).
+    pub sequence_jumps: usize,
+    /// Frames inferred lost from counter steps.
+    pub lost_frames: usize,
+    /// Frames that failed to decode (field out of range).
+    pub decode_errors: usize,
+    /// Gaps of more than one period between usable steering samples.
+    pub steering_gaps: usize,
+    /// (episode, step, log time µs) of steps without a usable GUIDANCE.
+    pub missing_guidance: Vec<(u64, u32, u64)>,
+    /// (episode, step, log time µs, logged I, recomputed I).
+    pub intervention_mismatches: Vec<(u64, u32, u64, bool, bool)>,
+}
+
+/// One rebuilt transition.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Rebuilt {
+    /// Normalised observation.
+    pub obs: Vec<f32>,
+    /// Applied α.
+    pub action: f32,
+    /// Reward.
+    pub reward: f32,
+    /// Terminal.
+    pub done: bool,
+    /// Next normalised observation.
+    pub next_obs: Vec<f32>,
+    /// Logged I.
+    pub human: bool,
+    /// Hash of the rebuilt (wire) state, as in the manifest.
+    pub state_hash: u64,
+}
+
+/// One rebuilt episode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RebuiltEpisode {
+    /// Index in the session.
+    pub index: u64,
+    /// Transitions.
+    pub steps: Vec<Rebuilt>,
+    /// Episodic reward (under the fine-tuning reward).
+    pub reward: f64,
+    /// Whether the whole episode was rebuilt.
+    pub complete: bool,
+}
+
+/// A CRC-good STEERING frame.
+#[derive(Clone, Copy, Debug)]
+struct SteeringFrame {
+    t_us: u64,
+    counter: u8,
+    /// E2E says usable (in sequence); the first after a re-synchronisation is not.
+    usable: bool,
+    angle_deg: f32,
+}
+
+/// CRC-good frames by id, in time order, after E2E checks.
+#[derive(Debug, Default)]
+struct Frames {
+    steering: Vec<SteeringFrame>,
+    observation: Vec<(u64, ObservationRepr)>,
+    guidance: Vec<(u64, GuidanceRepr)>,
+}
+
+/// Reads and checks a session log.
+///
+/// # Errors
+/// The file cannot be read, or no line in it can be.
+fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> anyhow::Result<Frames> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut reader = Reader::new(text.as_bytes(), OnError::Skip);
+    let mut recs: Vec<Record> = Vec::new();
+    let mut last = 0;
+    for item in reader.by_ref() {
+        let (_, r) = item?;
+        let t = record_us(&r);
+        if t < last {
+            issues.out_of_order += 1;
+        }
+        last = last.max(t);
+        recs.push(r);
+    }
+    issues.skipped = reader.skipped().iter().map(|(l, e)| (*l, e.to_string())).collect();
+    issues.lines = recs.len() + issues.skipped.len();
+    anyhow::ensure!(!recs.is_empty(), "{}: no readable frame in {} lines", path.display(), issues.lines);
+    recs.sort_by_key(record_us);
+    let mut rx_s = LogReceiver::new(&STEERING);
+    let mut rx_o = LogReceiver::new(&OBSERVATION);
+    let mut rx_g = LogReceiver::new(&GUIDANCE);
+    let mut f = Frames::default();
+    for r in &recs {
+        let (id, data) = match &r.frame {
+            LogFrame::Data { id: CanId::Standard(id), data, .. }
+            | LogFrame::Fd { id: CanId::Standard(id), data, .. } => (*id, data.as_slice()),
+            _ => {
+                issues.foreign += 1;
+                continue;
+            }
+        };
+        let rx = if id == m.frames.steering {
+            &mut rx_s
+        } else if id == m.frames.observation {
+            &mut rx_o
+        } else if id == m.frames.guidance {
+            &mut rx_g
+        } else {
+            issues.foreign += 1;
+            continue;
+        };
+        use firmware_core::e2e::E2eStatus as S;
+        let t = record_us(r);
+        let status = rx.check(t, data);
+        match status {
+            S::Error(_) => {
+                issues.crc_errors += 1;
+                continue;
+            }
+            S::Repeated => {
+                issues.repeated += 1;
+                continue;
+            }
+            S::WrongSequence { .. } => issues.sequence_jumps += 1,
+            S::OkSomeLost { lost } => issues.lost_frames += usize::from(lost),
+            _ => {}
+        }
+        // Frames whose CRC is good carry valid data even when their counter
+        // restarts a sequence (the first after a gap); only STEERING's
+        // sample clock needs to know which were in sequence.
+        let usable = status.is_usable();
+        let counter = data.get(1).copied().unwrap_or(0) & 0x0F;
+        let ok = if id == m.frames.steering {
+            Steering::new_checked(data)
+                .and_then(|v| SteeringRepr::parse(&v))
+                .map(|s| f.steering.push(SteeringFrame { t_us: t, counter, usable, angle_deg: s.angle_deg }))
+        } else if id == m.frames.observation {
+            ObsView::new_checked(data).and_then(|v| ObservationRepr::parse(&v)).map(|o| f.observation.push((t, o)))
+        } else {
+            Guidance::new_checked(data).and_then(|v| GuidanceRepr::parse(&v)).map(|g| f.guidance.push((t, g)))
+        };
+        if ok.is_err() {
+            issues.decode_errors += 1;
+        }
+    }
+    Ok(f)
+}
+
+/// Reads, aligns and rebuilds a session.
+///
+/// # Errors
+/// Unreadable files, or a rebuilt state that differs from the logged one
+/// (the error names the episode, the step and the log time).
+pub fn rebuild(
+    dir: &Path,
+    sim: SimConfig,
+    observation: ObsKind,
+    norm: &hugdrl_sim::Normaliser,
+) -> anyhow::Result<(Manifest, Vec<RebuiltEpisode>, LogIssues)> {
+    let m = Manifest::load(&dir.join("manifest.toml"))?;
+    let mut issues = LogIssues::default();
+    let frames = read_log(&dir.join("session.log"), &m, &mut issues)?;
+    anyhow::ensure!(observation == ObsKind::Compact, "sessions carry the compact observation");
+    let period = m.period_us();
+    let sp = m.steering_period_us;
+    let sim = SimConfig { control_hz: m.control_hz, ..sim };
+    let mut env = Env::new(Scenario::built_in(m.scenario)?, sim)?;
+    // Episodes begin at OBSERVATION frames with EpisodeStart and step 0 (a
+    // re-sent copy right after is the same start).
+    let mut starts = Vec::new();
+    for (i, (_, o)) in frames.observation.iter().enumerate() {
+        let start = o.episode_start && o.step == 0;
+        let prev_start = i > 0 && frames.observation[i - 1].1.episode_start && frames.observation[i - 1].1.step == 0;
+        if start && !prev_start {
+            starts.push(i);
+        }
+    }
+    anyhow::ensure!(
+        starts.len() >= m.episodes.len(),
+        "{}: the manifest lists {} episodes, the log has {} OBSERVATION frames with EpisodeStart",
+        dir.display(),
+        m.episodes.len(),
+        starts.len()
+    );
+    let mut out = Vec::new();
+    for (ei, e) in m.episodes.iter().enumerate() {
+        env.reset(e.seed);
+        let mut core: ControlCore = ControlCore::new(DetectorConfig::PAPER, SwitchConfig::PAPER)?;
+        let lo = starts[ei];
+        let hi = starts.get(ei + 1).copied().unwrap_or(frames.observation.len());
+        let t_lo = frames.observation[lo].0;
+        let t_hi = frames.observation.get(hi).map_or(u64::MAX, |o| o.0);
+        // The first copy of each step's observation, with its time.
+        let mut first_obs: BTreeMap<u32, (u64, ObservationRepr)> = BTreeMap::new();
+        for (t, o) in &frames.observation[lo..hi] {
+            first_obs.entry(o.step).or_insert((*t, *o));
+        }
+        // Steering samples in simulated time.
+        let samples: Vec<(u64, f32)> = match m.steering_clock {
+            crate::SteeringClock::LogTime => frames
+                .steering
+                .iter()
+                .filter(|s| s.t_us >= e.start_us && s.t_us <= e.start_us + (u64::from(e.steps) + 1) * period)
+                .map(|s| (s.t_us - e.start_us, s.angle_deg))
+                .collect(),
+            crate::SteeringClock::Counter => {
+                let mut clock = can_bridge::ecu::SampleClock::default();
+                let mut offset = None;
+                let mut v = Vec::new();
+                let margin = 1_000_000;
+                for s in frames.steering.iter().filter(|s| s.t_us + margin >= t_lo && s.t_us + margin < t_hi) {
+                    let idx = clock.index(s.counter, s.t_us * 1000, sp);
+                    if s.usable {
+                        let off = *offset.get_or_insert(idx);
+                        v.push((u64::try_from(idx - off).unwrap_or(0) * sp, s.angle_deg));
+                    }
+                }
+                v
+            }
+        };
+        issues.steering_gaps += samples.windows(2).filter(|w| w[1].0 - w[0].0 > sp).count();
+        let mut si = 0;
+        if let Some(&(0, a)) = samples.first() {
+            core.on_steering(HandwheelSample { timestamp_us: 0, angle_deg: a });
+            si = 1;
+        }
+        let mut ep = RebuiltEpisode { index: e.index, steps: Vec::new(), reward: 0.0, complete: true };
+        let mut obs = Vec::new();
+        let mut next = Vec::new();
+        observe_env(&env, observation, norm, &mut obs);
+        for k in 0..e.steps {
+            let t_step = u64::from(k + 1) * period;
+            let logged = first_obs.get(&k);
+            let at = logged.map_or(e.start_us + t_step, |o| o.0);
+            // The state must be what was logged.
+            let wire = crate::wire_observation(&env, k)?;
+            let h = crate::state_hash(wire.features());
+            let want = e.state_hashes.get(k as usize).and_then(|s| u64::from_str_radix(s, 16).ok());
+            anyhow::ensure!(
+                want == Some(h) && logged.is_none_or(|(_, o)| o.features() == wire.features()),
+                "episode {} step {k} (log time {}.{:06}): the rebuilt state differs from the recorded one",
+                e.index,
+                at / 1_000_000,
+                at % 1_000_000
+            );
+            // GUIDANCE k: the first with ControlStep k mod 256 after
+            // OBSERVATION k and before the next step's observation.
+            let until = first_obs.range(k + 1..).next().map_or(t_hi, |(_, o)| o.0);
+            let from = logged.map_or(t_lo, |o| o.0);
+            let g =
+                frames.guidance.iter().find(|(t, g)| *t >= from && *t <= until && g.step == k as u8).map(|(_, g)| *g);
+            let Some(g) = g else {
+                issues.missing_guidance.push((e.index, k, at));
+                ep.complete = false;
+                break;
+            };
+            // I recomputed from the logged steering and agent command.
+            while let Some(&(t, a)) = samples.get(si) {
+                if t > t_step {
+                    break;
+                }
+                core.on_steering(HandwheelSample { timestamp_us: t, angle_deg: a });
+                si += 1;
+            }
+            let _ = core.on_agent(t_step, alpha_from_angle_deg(g.agent_angle_deg));
+            let out_sw = core.step(t_step);
+            if out_sw.intervention != g.intervention {
+                issues.intervention_mismatches.push((e.index, k, at, g.intervention, out_sw.intervention));
+            }
+            let applied = alpha_from_angle_deg(g.applied_angle_deg);
+            let s = env.step(f64::from(applied))?;
+            observe_env(&env, observation, norm, &mut next);
+            ep.reward += s.reward;
+            ep.steps.push(Rebuilt {
+                obs: obs.clone(),
+                action: applied,
+                reward: s.reward as f32,
+                done: s.terminated,
+                next_obs: next.clone(),
+                human: g.intervention,
+                state_hash: h,
+            });
+            std::mem::swap(&mut obs, &mut next);
+            if s.terminated || s.truncated {
+                break;
+            }
+        }
+        out.push(ep);
+    }
+    let rebuilt: usize = out.iter().map(|e| e.steps.len()).sum();
+    anyhow::ensure!(
+        rebuilt > 0,
+        "{}: no step could be aligned (first gap: {:?})",
+        dir.display(),
+        issues.missing_guidance.first()
+    );
+    Ok((m, out, issues))
+}
+
+/// One evaluated or trained episode of the report.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReportRow {
+    /// `guided`, `online`, `base-eval`, `final-eval`.
+    pub stage: &'static str,
+    /// Episode within the stage.
+    pub episode: u64,
+    /// Episodic reward.
+    pub reward: f64,
+    /// Steps.
+    pub length: u32,
+    /// Success.
+    pub success: bool,
+    /// Steps with I = 1.
+    pub human_steps: u32,
+}
+
+/// What a fine-tune produced.
+#[derive(Clone, Debug)]
+pub struct FinetuneReport {
+    /// Rows.
+    pub rows: Vec<ReportRow>,
+    /// Log findings.
+    pub issues: LogIssues,
+    /// Transitions rebuilt from the session.
+    pub transitions: usize,
+    /// The new blob.
+    pub blob: Vec<u8>,
+    /// Mean noise-free reward of the base policy.
+    pub base_level: f64,
+    /// Mean noise-free reward after fine-tuning.
+    pub final_level: f64,
+}
+
+fn evaluate(
+    t: &Trainer,
+    env: &mut dyn RlEnv,
+    seed: u64,
+    n: u64,
+    stage: &'static str,
+) -> anyhow::Result<Vec<ReportRow>> {
+    let mut rows = Vec::new();
+    let mut obs = Vec::new();
+    for k in 0..n {
+        env.reset(k, episode_seed(seed ^ 0x4556_414c, k))?;
+        env.observe(&mut obs);
+        loop {
+            let a = t.agent.act(&obs)?;
+            let s = env.step(a, Control::Switch)?;
+            env.observe(&mut obs);
+            if s.terminated || s.truncated {
+                break;
+            }
+        }
+        let m = env.metrics();
+        rows.push(ReportRow {
+            stage,
+            episode: k,
+            reward: m.reward,
+            length: m.length,
+            success: m.success,
+            human_steps: m.human_steps,
+        });
+    }
+    Ok(rows)
+}
+
+/// Runs the whole fine-tune.
+///
+/// # Errors
+/// Reading, alignment, training or I/O failures.
+pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> anyhow::Result<FinetuneReport> {
+    let base = load_checkpoint(&cfg.base)?;
+    let c = base.config.clone();
+    let sim = SimConfig { reward: c.reward, ..SimConfig::default() };
+    let (_m, episodes, issues) = rebuild(&cfg.session, sim, c.observation, &base.norm)?;
+    let mut t = Trainer::resume(&cfg.base, device)?;
+    t.state.config.method = cfg.method;
+    t.state.config.seed = cfg.seed;
+    // Evaluation and the online stage drive without a human.
+    let alone = hugdrl_rl::config::TrainConfig { method: Method::Td3, ..t.state.config.clone() };
+    let mut env = build_env(&alone, &t.state.norm)?;
+    let mut rows = evaluate(&t, env.as_mut(), cfg.seed, cfg.eval_episodes, "base-eval")?;
+    let base_level = mean(rows.iter().map(|r| r.reward));
+    // The session's transitions join the base run's buffer (or a fresh
+    // one), with the base run's n-step returns.
+    if cfg.fresh_replay {
+        let dim = t.agent.obs_shape().len();
+        t.state.replay = Replay::new(c.td3.buffer, dim);
+    }
+    let mut window = NStepWindow::new(c.td3.n_step, c.td3.gamma);
+    let mut transitions = 0;
+    for (k, e) in episodes.iter().enumerate() {
+        let last = e.steps.len().saturating_sub(1);
+        for (i, s) in e.steps.iter().enumerate() {
+            let t1 = Transition {
+                obs: &s.obs,
+                action: s.action,
+                reward: s.reward,
+                done: s.done,
+                next_obs: &s.next_obs,
+                human: s.human,
+                steps: 1,
+            };
+            window.push(&mut t.state.replay, t1, i == last);
+            transitions += 1;
+        }
+        rows.push(ReportRow {
+            stage: "guided",
+            episode: k as u64,
+            reward: e.reward,
+            length: e.steps.len() as u32,
+            success: e.complete && e.steps.last().is_some_and(|s| s.done && s.reward > 0.0),
+            human_steps: e.steps.iter().filter(|s| s.human).count() as u32,
+        });
+    }
+    // Offline updates on the guided stage, episode by episode (ω_I's k).
+    let mut batch = Batch::default();
+    for (k, e) in episodes.iter().enumerate() {
+        for _ in 0..e.steps.len() * cfg.updates_per_transition {
+            t.state.replay.sample_into(c.td3.batch, &mut t.state.rng_update, &mut batch);
+            mirror_rows(&mut batch, c.observation, &t.state.norm, c.mirror, &mut t.state.rng_update);
+            t.agent.update(&batch, k as u64, &mut t.state.rng_update)?;
+        }
+    }
+    // Online, without guidance. The base run stopped at its step budget;
+    // the online stage is counted in episodes, so the budget must not end
+    // each of them after its first step.
+    t.state.config.max_steps = u64::MAX;
+    t.state.episode = episodes.len() as u64;
+    for k in 0..cfg.online_episodes {
+        let log = t.run_episode(env.as_mut())?;
+        rows.push(ReportRow {
+            stage: "online",
+            episode: k,
+            reward: log.metrics.reward,
+            length: log.metrics.length,
+            success: log.metrics.success,
+            human_steps: log.metrics.human_steps,
+        });
+        t.state.log.push(log);
+        t.state.episode += 1;
+    }
+    let fin = evaluate(&t, env.as_mut(), cfg.seed, cfg.eval_episodes, "final-eval")?;
+    let final_level = mean(fin.iter().map(|r| r.reward));
+    rows.extend(fin);
+    std::fs::create_dir_all(&cfg.out).with_context(|| format!("creating {}", cfg.out.display()))?;
+    t.set_checkpoint(cfg.out.join("checkpoint.bin"));
+    t.save()?;
+    let (blob, _) = hugdrl_rl::job::export(&t.float_policy(), &t.state, &cfg.out.join("policy.bin"))?;
+    let report = FinetuneReport { rows, issues, transitions, blob, base_level, final_level };
+    write_report(&cfg.out, &report)?;
+    Ok(report)
+}
+
+fn mean(v: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = v.fold((0.0, 0_usize), |(s, n), x| (s + x, n + 1));
+    if n == 0 {
+        f64::NAN
+    } else {
+        s / n as f64
+    }
+}
+
+/// Writes `finetune.csv`, `finetune.png`, `lengths.png` and `report.md`.
+///
+/// # Errors
+/// I/O or encoding.
+pub fn write_report(dir: &Path, r: &FinetuneReport) -> anyhow::Result<()> {
+    use hugdrl_rl::plot::{line_chart_png, Series};
+    let mut csv = String::from("stage,episode,reward,length,success,human_steps\n");
+    for x in &r.rows {
+        let _ = writeln!(
+            csv,
+            "{},{},{:.4},{},{},{}",
+            x.stage,
+            x.episode,
+            x.reward,
+            x.length,
+            u8::from(x.success),
+            x.human_steps
+        );
+    }
+    hugdrl_sim::io::write_atomic(&dir.join("finetune.csv"), csv.as_bytes())?;
+    // Reward per fine-tuning episode: guided stage, then online; base level.
+    let trained: Vec<&ReportRow> = r.rows.iter().filter(|x| x.stage == "guided" || x.stage == "online").collect();
+    let xs: Vec<f64> = (0..trained.len()).map(|i| i as f64 + 1.0).collect();
+    let series = vec![
+        Series {
+            label: "episodic reward".into(),
+            x: xs.clone(),
+            mean: trained.iter().map(|x| x.reward).collect(),
+            sd: vec![],
+        },
+        Series { label: "base level".into(), x: xs.clone(), mean: vec![r.base_level; xs.len()], sd: vec![] },
+        Series { label: "after fine-tuning".into(), x: xs.clone(), mean: vec![r.final_level; xs.len()], sd: vec![] },
+    ];
+    let png = line_chart_png("fine-tuning: guided episodes, then without guidance", "episode", "reward", &series)?;
+    hugdrl_sim::io::write_atomic(&dir.join("finetune.png"), &png)?;
+    // Episode lengths after fine-tuning (online and final evaluation).
+    let lens: Vec<u32> =
+        r.rows.iter().filter(|x| x.stage == "online" || x.stage == "final-eval").map(|x| x.length).collect();
+    let max = lens.iter().copied().max().unwrap_or(1).max(1);
+    let bins = 10_u32;
+    let width = max.div_ceil(bins).max(1);
+    let mut counts = vec![0_f64; bins as usize];
+    for l in &lens {
+        counts[((l / width) as usize).min(bins as usize - 1)] += 1.0;
+    }
+    let hx: Vec<f64> = (0..bins).map(|b| f64::from(b * width + width / 2)).collect();
+    let hist = line_chart_png(
+        "episode lengths after fine-tuning",
+        "length (steps, bin centre)",
+        "episodes",
+        &[Series { label: "episodes per bin".into(), x: hx, mean: counts, sd: vec![] }],
+    )?;
+    hugdrl_sim::io::write_atomic(&dir.join("lengths.png"), &hist)?;
+    let i = &r.issues;
+    let mut md = String::from("# Fine-tuning report\n\n");
+    let _ = writeln!(md, "Transitions rebuilt from the session: {}.\n", r.transitions);
+    let _ = writeln!(
+        md,
+        "Base level (noise-free, mean episodic reward): {:.2}; after fine-tuning: {:.2}.\n",
+        r.base_level, r.final_level
+    );
+    let _ = writeln!(md, "## The log\n\n| finding | count |\n|---|---|");
+    for (name, n) in [
+        ("lines", i.lines),
+        ("lines skipped (unreadable)", i.skipped.len()),
+        ("lines out of time order (sorted)", i.out_of_order),
+        ("foreign ids", i.foreign),
+        ("E2E CRC/length errors (dropped)", i.crc_errors),
+        ("repeated counters (dropped)", i.repeated),
+        ("counter jumps", i.sequence_jumps),
+        ("frames lost (counter steps)", i.lost_frames),
+        ("decode errors", i.decode_errors),
+        ("gaps in the steering samples", i.steering_gaps),
+        ("steps without a usable GUIDANCE", i.missing_guidance.len()),
+        ("I mismatches (logged vs recomputed)", i.intervention_mismatches.len()),
+    ] {
+        let _ = writeln!(md, "| {name} | {n} |");
+    }
+    for (l, e) in &i.skipped {
+        let _ = writeln!(md, "\n- line {l} skipped: {e}");
+    }
+    for (e, k, at, _) in i.missing_guidance.iter().map(|&(e, k, at)| (e, k, at, ())) {
+        let _ = writeln!(
+            md,
+            "- episode {e} step {k}: no usable GUIDANCE at {}.{:06}; rebuilt up to it",
+            at / 1_000_000,
+            at % 1_000_000
+        );
+    }
+    for (e, k, at, logged, re) in &i.intervention_mismatches {
+        let _ = writeln!(
+            md,
+            "- episode {e} step {k} at {}.{:06}: GUIDANCE I = {logged}, recomputed {re}",
+            at / 1_000_000,
+            at % 1_000_000
+        );
+    }
+    hugdrl_sim::io::write_atomic(&dir.join("report.md"), md.as_bytes())?;
+    Ok(())
+}

@@ -1,0 +1,692 @@
+//! Driving sessions recorded as CAN logs, for fine-tuning (`hugdrl session`).
+//!
+//! A session runs the simulator with a deployed int8 policy and a human input
+//! through the same chain as the ECU (firmware-core's detector and switch)
+//! and records every frame the bus would carry:
+//!
+//! * STEERING (0x0C1) for every handwheel reading (100 Hz), the E2E counter
+//!   counting sample periods, plus one sync frame 10 ms before the first;
+//! * OBSERVATION (0x3A0) for every control step, at its start;
+//! * GUIDANCE (0x1A0) for every control step at its decision time, with the
+//!   applied angle, the agent's angle and the flag I.
+//!
+//! All values go through the frame codecs before the simulator uses them
+//! (observation Q7.8, angles 0.1°), so the log is a complete record: the
+//! simulator can be replayed from it exactly. The directory holds
+//! `session.log` (`candump -L` format) and `manifest.toml`:
+//!
+//! ```toml
+//! format = "hugdrl-session/1"
+//! scenario = 0
+//! control_hz = 20.0
+//! steering_period_us = 10000
+//! interface = "vcan0"
+//! policy_id = 1234            # the blob's weights id (POLICY_STATUS.WeightsId)
+//! policy_crc = 305419896      # the blob's CRC-32
+//! policy_algorithm = "HugDrl" # the blob's provenance
+//! detector = "paper"          # DetectorConfig::PAPER, SwitchConfig::PAPER
+//! [frames]
+//! steering = 0x0C1            # ids as decimal integers in the file
+//! guidance = 0x1A0
+//! observation = 0x3A0
+//! [[episodes]]
+//! index = 0
+//! seed = 99
+//! start_us = 1700000000000000 # log time of simulated t = 0 of this episode
+//! steps = 312
+//! outcome = "Success"
+//! reward = 187.2
+//! human = true                # a human took part
+//! state_hashes = ["9ae16a3b2f90404f", ...] # FNV-1a 64 of each step's f32 observation
+//! ```
+//!
+//! Time mapping: in episode e, OBSERVATION k is logged at
+//! `start_us + k·T`, GUIDANCE k at `start_us + (k+1)·T` (T = 10⁶/control_hz
+//! µs) and the handwheel reading taken at simulated time t at `start_us + t`.
+//! The GUIDANCE `ControlStep` field is k mod 256.
+
+#![deny(unsafe_code)]
+
+#[cfg(feature = "finetune")]
+pub mod finetune;
+
+use anyhow::Context as _;
+use can_bridge::candump::{format_record, CanId, LogFrame, Record, Timestamp};
+use firmware_core::authority::{Faults, SwitchOutput};
+use firmware_core::e2e::Protector;
+use firmware_core::policy::{Policy, Scratch};
+use firmware_core::units::{alpha_from_angle_deg, angle_deg_from_alpha};
+use firmware_core::wire::guidance::{Guidance, GuidanceRepr};
+use firmware_core::wire::observation::{Observation, ObservationRepr};
+use firmware_core::wire::steering::{Steering, SteeringRepr};
+use firmware_core::wire::{ClassicFrame, FdFrame, FdFrameBuf, GUIDANCE, OBSERVATION, STEERING};
+use firmware_core::{DetectorConfig, SwitchConfig};
+use hugdrl_sim::guided::GuidedEnv;
+use hugdrl_sim::human::{HandwheelReading, HumanInput, HumanView};
+use hugdrl_sim::scenario::Scenario;
+use hugdrl_sim::{Env, SimConfig, OBS_DIM, OBS_LAYOUT_ID};
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Manifest format tag.
+pub const FORMAT: &str = "hugdrl-session/1";
+/// Log time of the first episode's t = 0, µs (2023-11-14, any fixed epoch).
+pub const EPOCH_US: u64 = 1_700_000_000_000_000;
+/// Log time between episode starts, µs (longer than any episode).
+pub const EPISODE_SPACING_US: u64 = 1_000_000_000;
+/// int8 scratch capacity (the paper's CNN fits).
+pub const SCRATCH: usize = 18_000;
+
+/// Frame ids of a session.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FrameIds {
+    /// STEERING.
+    pub steering: u16,
+    /// GUIDANCE.
+    pub guidance: u16,
+    /// OBSERVATION.
+    pub observation: u16,
+}
+
+impl Default for FrameIds {
+    fn default() -> Self {
+        Self { steering: STEERING.id, guidance: GUIDANCE.id, observation: OBSERVATION.id }
+    }
+}
+
+/// One recorded episode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeManifest {
+    /// Episode index within the session.
+    pub index: u64,
+    /// Simulator spawn seed.
+    pub seed: u64,
+    /// Log time of simulated t = 0, µs.
+    pub start_us: u64,
+    /// Control steps.
+    pub steps: u32,
+    /// How it ended.
+    pub outcome: String,
+    /// Episodic reward (the simulator's).
+    pub reward: f64,
+    /// Whether a human took part.
+    pub human: bool,
+    /// FNV-1a 64 of each step's observation (f32 little-endian bytes, after
+    /// the OBSERVATION codec), hex.
+    pub state_hashes: Vec<String>,
+}
+
+/// `manifest.toml`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// [`FORMAT`].
+    pub format: String,
+    /// Built-in scenario.
+    pub scenario: usize,
+    /// Control rate, Hz.
+    pub control_hz: f64,
+    /// STEERING period, µs.
+    pub steering_period_us: u64,
+    /// Interface name in the log.
+    pub interface: String,
+    /// The policy blob's weights id.
+    pub policy_id: u32,
+    /// The policy blob's CRC-32.
+    pub policy_crc: u32,
+    /// The policy's training algorithm (blob provenance).
+    pub policy_algorithm: String,
+    /// Detector and switch configuration name (`paper`).
+    pub detector: String,
+    /// Frame ids.
+    pub frames: FrameIds,
+    /// How STEERING samples are timed when the log is read back.
+    #[serde(default)]
+    pub steering_clock: SteeringClock,
+    /// Episodes.
+    pub episodes: Vec<EpisodeManifest>,
+}
+
+/// How STEERING samples are placed in simulated time when a log is read.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SteeringClock {
+    /// Log time minus the episode's `start_us` (a session written by
+    /// `hugdrl session`, whose log times are simulated times).
+    #[default]
+    LogTime,
+    /// The ECU's sample clock (`can_bridge::ecu::SampleClock`): the first
+    /// usable frame of the episode is t = 0, later ones counter steps × the
+    /// period later (a log recorded on a bus in real time, e.g. by the
+    /// bridge in the HIL suite).
+    Counter,
+}
+
+impl Manifest {
+    /// Control period, µs.
+    #[must_use]
+    pub fn period_us(&self) -> u64 {
+        (1e6 / self.control_hz).round() as u64
+    }
+
+    /// Reads `manifest.toml`; errors name the file and line.
+    ///
+    /// # Errors
+    /// I/O, syntax, or an unknown format.
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let m: Self = toml::from_str(&text).map_err(|e| {
+            let line = e.span().map_or(0, |s| text[..s.start.min(text.len())].matches('\n').count() + 1);
+            anyhow::anyhow!("{}:{line}: {}", path.display(), e.message())
+        })?;
+        anyhow::ensure!(m.format == FORMAT, "{}: format {:?}, expected {FORMAT:?}", path.display(), m.format);
+        Ok(m)
+    }
+}
+
+/// FNV-1a 64 of an observation's f32 bytes.
+#[must_use]
+pub fn state_hash(v: &[f32]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for x in v {
+        for b in x.to_le_bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    h
+}
+
+/// The angle as a STEERING frame carries it (0.1°).
+#[must_use]
+pub fn wire_angle(angle_deg: f32) -> f32 {
+    let repr =
+        SteeringRepr { angle_deg: angle_deg.clamp(-780.0, 780.0), rate_dps: 0.0, angle_valid: true, rate_valid: false };
+    let mut buf = [0_u8; 8];
+    if repr.emit(&mut Steering::new_unchecked(&mut buf[..])).is_err() {
+        return 0.0;
+    }
+    SteeringRepr::parse(&Steering::new_unchecked(&buf[..])).map_or(0.0, |r| r.angle_deg)
+}
+
+/// The agent's α as the GUIDANCE `AgentAngle` carries it (0.1°).
+#[must_use]
+pub fn wire_alpha(alpha: f32) -> f32 {
+    let angle = (angle_deg_from_alpha(alpha) * 10.0).round() / 10.0;
+    alpha_from_angle_deg(angle)
+}
+
+/// The compact observation of `env` at step `k` as OBSERVATION carries it.
+///
+/// # Errors
+/// A feature outside the frame's range.
+pub fn wire_observation(env: &Env, k: u32) -> anyhow::Result<ObservationRepr> {
+    let mut v = [0.0_f32; OBS_DIM];
+    env.observe_vector(&mut v);
+    let mut o = ObservationRepr::new(OBS_LAYOUT_ID, k, &v).context("observation outside the frame's range")?;
+    o.episode_start = k == 0;
+    let mut buf = [0_u8; 64];
+    o.emit(&mut Observation::new_unchecked(&mut buf[..])).map_err(|e| anyhow::anyhow!("{e}"))?;
+    ObservationRepr::parse(&Observation::new_unchecked(&buf[..])).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+/// The GUIDANCE content of a switch output, as the frame carries it, and the
+/// applied α the simulator uses.
+#[must_use]
+pub fn wire_guidance(out: &SwitchOutput, step: u8) -> (f64, GuidanceRepr) {
+    let repr = GuidanceRepr::from_output(out, Faults::NONE, step);
+    let mut buf = [0_u8; 8];
+    let parsed = repr
+        .emit(&mut Guidance::new_unchecked(&mut buf[..]))
+        .ok()
+        .and_then(|()| GuidanceRepr::parse(&Guidance::new_unchecked(&buf[..])).ok())
+        .unwrap_or(repr);
+    (f64::from(alpha_from_angle_deg(parsed.applied_angle_deg)), parsed)
+}
+
+/// A human input whose readings pass through the STEERING codec (0.1°) and
+/// are kept with their times.
+#[derive(Debug)]
+pub struct Recorded<H> {
+    inner: H,
+    /// (simulated time µs, angle °) of every reading this episode.
+    pub log: Vec<(u64, f32)>,
+}
+
+impl<H> Recorded<H> {
+    /// Wraps `inner`.
+    pub fn new(inner: H) -> Self {
+        Self { inner, log: Vec::new() }
+    }
+
+    /// The wrapped input.
+    pub fn inner(&self) -> &H {
+        &self.inner
+    }
+}
+
+impl<H: HumanInput> HumanInput for Recorded<H> {
+    fn begin_episode(&mut self, episode: u64, seed: u64) {
+        self.inner.begin_episode(episode, seed);
+        self.log.clear();
+    }
+    fn available(&self) -> bool {
+        self.inner.available()
+    }
+    fn handwheel(&mut self, view: &HumanView<'_>, t_us: u64) -> Option<HandwheelReading> {
+        let r = self.inner.handwheel(view, t_us)?;
+        let angle_deg = wire_angle(r.angle_deg);
+        self.log.push((t_us, angle_deg));
+        Some(HandwheelReading { angle_deg })
+    }
+}
+
+/// Readings replayed at their simulated times (a session's STEERING frames).
+#[derive(Clone, Debug, Default)]
+pub struct Replayed {
+    /// (simulated time µs, angle °), sorted by time.
+    pub log: Vec<(u64, f32)>,
+    /// Whether this episode had a human.
+    pub present: bool,
+}
+
+impl HumanInput for Replayed {
+    fn begin_episode(&mut self, _: u64, _: u64) {}
+    fn available(&self) -> bool {
+        self.present
+    }
+    fn handwheel(&mut self, _: &HumanView<'_>, t_us: u64) -> Option<HandwheelReading> {
+        let i = self.log.binary_search_by_key(&t_us, |s| s.0).ok()?;
+        self.log.get(i).map(|s| HandwheelReading { angle_deg: s.1 })
+    }
+}
+
+/// A live handwheel: STEERING samples published by `can-bridge` on
+/// `<prefix>/steering` (a real wheel on a CAN bus). The session then runs in
+/// real time: each reading waits until the wall clock reaches its simulated
+/// time, then takes the newest sample that passed E2E and whose angle the
+/// sensor vouches for (none yet: no reading, as with a silent sensor).
+pub struct LiveWheel {
+    _node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+    sub: iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, can_bridge::shm::SteeringSample, ()>,
+    start: std::time::Instant,
+    latest: Option<f32>,
+    /// Samples taken, and samples refused (E2E or validity).
+    pub counts: (u64, u64),
+}
+
+impl std::fmt::Debug for LiveWheel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LiveWheel").field("latest", &self.latest).field("counts", &self.counts).finish()
+    }
+}
+
+impl LiveWheel {
+    /// Subscribes to `<prefix>/steering`.
+    ///
+    /// # Errors
+    /// iceoryx2 failures.
+    pub fn new(prefix: &str) -> anyhow::Result<Self> {
+        let node = can_bridge::shm::node("hugdrl-session")?;
+        let name = can_bridge::shm::Names { prefix: prefix.into() }.of(can_bridge::shm::service::STEERING);
+        let sub = can_bridge::shm::subscriber::<can_bridge::shm::SteeringSample>(&node, &name)?;
+        Ok(Self { _node: node, sub, start: std::time::Instant::now(), latest: None, counts: (0, 0) })
+    }
+}
+
+impl HumanInput for LiveWheel {
+    fn begin_episode(&mut self, _: u64, _: u64) {
+        self.start = std::time::Instant::now();
+        self.latest = None;
+    }
+    fn available(&self) -> bool {
+        true
+    }
+    fn handwheel(&mut self, _: &HumanView<'_>, t_us: u64) -> Option<HandwheelReading> {
+        let due = self.start + std::time::Duration::from_micros(t_us);
+        if let Some(wait) = due.checked_duration_since(std::time::Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        while let Ok(Some(s)) = self.sub.receive() {
+            let v = *s.payload();
+            let ok = v.e2e == can_bridge::shm::e2e_code::OK || v.e2e == can_bridge::shm::e2e_code::OK_SOME_LOST;
+            if ok && v.angle_valid != 0 && v.angle_deg.is_finite() {
+                self.latest = Some(v.angle_deg);
+                self.counts.0 += 1;
+            } else {
+                self.counts.1 += 1;
+            }
+        }
+        self.latest.map(|angle_deg| HandwheelReading { angle_deg })
+    }
+}
+
+/// A log record's time stamp, µs.
+#[must_use]
+pub fn record_us(r: &Record) -> u64 {
+    r.timestamp.secs.saturating_mul(1_000_000) + u64::from(r.timestamp.nanos / 1000)
+}
+
+/// An E2E receiver for frames read from a log: one that heard nothing for
+/// its message's time-out re-initialises (a new episode, a pause in the
+/// recording), so the next frame starts a new sequence instead of counting
+/// as repeated or jumped.
+#[derive(Debug)]
+pub struct LogReceiver {
+    rx: firmware_core::e2e::Receiver,
+    timeout_us: u64,
+    last_us: Option<u64>,
+}
+
+impl LogReceiver {
+    /// A receiver for `spec`'s frames.
+    #[must_use]
+    pub fn new(spec: &firmware_core::wire::MessageSpec) -> Self {
+        Self {
+            rx: firmware_core::e2e::Receiver::new(spec.receiver_config()),
+            timeout_us: u64::from(spec.timeout_cycles) * u64::from(spec.period_us),
+            last_us: None,
+        }
+    }
+
+    /// Checks the frame `data` logged at `t_us` (frames in time order).
+    pub fn check(&mut self, t_us: u64, data: &[u8]) -> firmware_core::e2e::E2eStatus {
+        if self.last_us.is_some_and(|l| t_us.saturating_sub(l) > self.timeout_us) {
+            self.rx.reset();
+        }
+        self.last_us = Some(t_us);
+        self.rx.check(Some(data))
+    }
+}
+
+/// A handwheel replayed from a candump log: the STEERING frames of a
+/// recorded wheel (a rig, a car, an earlier session), decoded and E2E-checked
+/// as a receiver on the bus would (a receiver that heard nothing for its
+/// time-out starts a new sequence), then held sample by sample like
+/// [`LiveWheel`], but at simulated time: the session does not wait.
+///
+/// * From a **session directory** (`session.log` + `manifest.toml`) each
+///   episode starts at its recorded start time and has a human when the
+///   recorded one had: with the same policy, scenario and seed the session
+///   is re-driven exactly.
+/// * From a **plain candump file** the log is one stream: episode 0 starts at
+///   the first STEERING frame that passed E2E, each later episode one
+///   control period after the previous one stopped, and an episode has a
+///   human while the log has samples left.
+#[derive(Clone, Debug)]
+pub struct LoggedWheel {
+    /// (log time µs, angle °) of the samples that passed E2E and validity.
+    samples: Vec<(u64, f32)>,
+    /// Recorded episodes: (start µs, had a human).
+    episodes: Option<Vec<(u64, bool)>>,
+    period_us: u64,
+    offset_us: u64,
+    last_t_us: u64,
+    cursor: usize,
+    latest: Option<f32>,
+    present: bool,
+    /// STEERING frames used, and refused (E2E, validity or decoding).
+    pub counts: (u64, u64),
+}
+
+impl LoggedWheel {
+    /// Reads `path`: a session directory or a candump file. `steering_id`
+    /// is the STEERING frame's id (a session's manifest overrides it);
+    /// `control_hz` spaces a plain log's episodes.
+    ///
+    /// # Errors
+    /// Unreadable files, or a log without one usable STEERING frame.
+    pub fn open(path: &Path, steering_id: u16, control_hz: f64) -> anyhow::Result<Self> {
+        use can_bridge::candump::{OnError, Reader};
+        let (log, manifest) = if path.is_dir() {
+            (path.join("session.log"), Some(Manifest::load(&path.join("manifest.toml"))?))
+        } else {
+            (path.to_path_buf(), None)
+        };
+        let id = manifest.as_ref().map_or(steering_id, |m| m.frames.steering);
+        let text = std::fs::read_to_string(&log).with_context(|| format!("reading {}", log.display()))?;
+        let mut frames: Vec<(u64, Vec<u8>)> = Vec::new();
+        for item in Reader::new(text.as_bytes(), OnError::Skip) {
+            let (_, r) = item?;
+            let t = record_us(&r);
+            if let LogFrame::Data { id: CanId::Standard(i), data, .. } = r.frame {
+                if i == id {
+                    frames.push((t, data));
+                }
+            }
+        }
+        frames.sort_by_key(|f| f.0);
+        let mut rx = LogReceiver::new(&STEERING);
+        let (mut samples, mut counts) = (Vec::new(), (0_u64, 0_u64));
+        for (t, data) in frames {
+            let reading = rx
+                .check(t, &data)
+                .is_usable()
+                .then(|| Steering::new_checked(&data[..]).ok().and_then(|v| SteeringRepr::parse(&v).ok()))
+                .flatten()
+                .filter(|s| s.angle_valid && s.angle_deg.is_finite());
+            match reading {
+                Some(s) => {
+                    samples.push((t, s.angle_deg));
+                    counts.0 += 1;
+                }
+                None => counts.1 += 1,
+            }
+        }
+        anyhow::ensure!(
+            !samples.is_empty(),
+            "{}: no STEERING frame (id 0x{id:03X}) passed the E2E check ({} refused)",
+            log.display(),
+            counts.1
+        );
+        let episodes = manifest.map(|m| m.episodes.iter().map(|e| (e.start_us, e.human)).collect());
+        Ok(Self {
+            samples,
+            episodes,
+            period_us: (1e6 / control_hz).round() as u64,
+            offset_us: 0,
+            last_t_us: 0,
+            cursor: 0,
+            latest: None,
+            present: false,
+            counts,
+        })
+    }
+}
+
+impl HumanInput for LoggedWheel {
+    fn begin_episode(&mut self, episode: u64, _: u64) {
+        let first = self.samples.first().map_or(0, |s| s.0);
+        (self.offset_us, self.present) = match &self.episodes {
+            Some(eps) => usize::try_from(episode).ok().and_then(|e| eps.get(e)).copied().unwrap_or((u64::MAX, false)),
+            None if episode == 0 => (first, true),
+            None => {
+                let next = self.offset_us.saturating_add(self.last_t_us).saturating_add(self.period_us);
+                (next, self.samples.last().is_some_and(|s| s.0 >= next))
+            }
+        };
+        self.cursor = self.samples.partition_point(|s| s.0 < self.offset_us);
+        self.latest = None;
+        self.last_t_us = 0;
+    }
+    fn available(&self) -> bool {
+        self.present
+    }
+    fn handwheel(&mut self, _: &HumanView<'_>, t_us: u64) -> Option<HandwheelReading> {
+        self.last_t_us = t_us;
+        let now = self.offset_us.saturating_add(t_us);
+        while let Some(&(t, a)) = self.samples.get(self.cursor) {
+            if t > now {
+                break;
+            }
+            self.latest = Some(a);
+            self.cursor += 1;
+        }
+        self.latest.map(|angle_deg| HandwheelReading { angle_deg })
+    }
+}
+
+fn ts(us: u64) -> Timestamp {
+    Timestamp { secs: us / 1_000_000, nanos: ((us % 1_000_000) * 1000) as u32, digits: 6 }
+}
+
+/// Appends one `candump -L` line for `frame` on `iface` at log time `us` (µs).
+pub fn write_line(out: &mut String, iface: &str, us: u64, frame: LogFrame) {
+    let rec = Record { timestamp: ts(us), interface: iface.into(), frame, direction: None };
+    let _ = writeln!(out, "{}", format_record(&rec));
+}
+
+/// STEERING frames of handwheel readings `(simulated time µs, angle °)`
+/// for an episode whose t = 0 is log time `start_us`: a sync frame one
+/// period before the first reading (the E2E `Initial` frame a receiver does
+/// not use), then one frame per reading, the alive counter counting sample
+/// periods (a missing reading shows as a counter step).
+///
+/// # Errors
+/// An angle outside the frame's range.
+pub fn steering_frames(
+    readings: &[(u64, f32)],
+    start_us: u64,
+    id: u16,
+    prot: &mut Protector,
+) -> anyhow::Result<Vec<(u64, LogFrame)>> {
+    let sp = u64::from(STEERING.period_us);
+    let mut out = Vec::with_capacity(readings.len() + 1);
+    let Some(&(t0, a0)) = readings.first() else { return Ok(out) };
+    // (log time, counter index, angle): the sync frame is index t0/sp.
+    let mut all = vec![((start_us + t0).saturating_sub(sp), t0 / sp, a0)];
+    all.extend(readings.iter().map(|&(t, a)| (start_us + t, t / sp + 1, a)));
+    for (at, idx, angle) in all {
+        prot.set_next_counter((idx % 16) as u8);
+        let repr = SteeringRepr { angle_deg: angle, rate_dps: 0.0, angle_valid: true, rate_valid: false };
+        let f: ClassicFrame = repr.to_frame(prot).map_err(|e| anyhow::anyhow!("{e}"))?;
+        out.push((at, LogFrame::Data { id: CanId::Standard(id), data: f.payload().to_vec(), len8_dlc: None }));
+    }
+    Ok(out)
+}
+
+/// What one recorded session step was (for tests and reports).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RecordedStep {
+    /// I.
+    pub intervention: bool,
+    /// Applied α.
+    pub applied_alpha: f64,
+    /// Reward.
+    pub reward: f64,
+}
+
+/// What a session drives.
+#[derive(Clone, Copy, Debug)]
+pub struct SessionPlan {
+    /// Built-in scenario.
+    pub scenario: usize,
+    /// Seed of the episodes' spawns.
+    pub seed: u64,
+    /// Episodes.
+    pub episodes: u64,
+    /// Simulator settings (control rate, reward).
+    pub sim: SimConfig,
+    /// Steps after which an episode is stopped.
+    pub max_steps: u32,
+}
+
+/// Records the plan's episodes of `blob` driving with `human` into `dir`.
+///
+/// # Errors
+/// Invalid blob, simulator failure, I/O.
+pub fn record<H: HumanInput>(dir: &Path, blob: &[u8], human: H, plan: &SessionPlan) -> anyhow::Result<Manifest> {
+    let SessionPlan { scenario, seed, episodes, sim, max_steps } = *plan;
+    let policy = Policy::<'_, SCRATCH>::from_bytes(blob).map_err(|e| anyhow::anyhow!("policy blob: {e}"))?;
+    anyhow::ensure!(policy.input_len() == OBS_DIM, "sessions record the compact policy (27 inputs)");
+    let mut scratch = Box::new(Scratch::new());
+    let env = Env::new(Scenario::built_in(scenario)?, sim)?;
+    let period_us = (1e6 / sim.control_hz).round() as u64;
+    let mut guided = GuidedEnv::new(env, Recorded::new(human), DetectorConfig::PAPER, SwitchConfig::PAPER)?;
+    let iface = "vcan0";
+    let ids = FrameIds::default();
+    let mut log = String::new();
+    let (mut p_steer, mut p_obs, mut p_guid) =
+        (Protector::new(STEERING.data_ids), Protector::new(OBSERVATION.data_ids), Protector::new(GUIDANCE.data_ids));
+    let mut manifest = Manifest {
+        format: FORMAT.into(),
+        scenario,
+        control_hz: sim.control_hz,
+        steering_period_us: u64::from(STEERING.period_us),
+        interface: iface.into(),
+        policy_id: policy.provenance().weights_id,
+        policy_crc: policy.blob_crc(),
+        policy_algorithm: policy.provenance().algorithm.to_owned(),
+        detector: "paper".into(),
+        frames: ids,
+        steering_clock: SteeringClock::LogTime,
+        episodes: Vec::new(),
+    };
+    for e in 0..episodes {
+        let ep_seed = hugdrl_sim::episode_seed(seed ^ 0x5345_5353, e);
+        guided.reset(e, ep_seed)?;
+        let start_us = EPOCH_US + e * EPISODE_SPACING_US;
+        // Frames of this episode, sorted by time before writing.
+        let mut frames: Vec<(u64, u8, LogFrame)> = Vec::new();
+        let mut hashes = Vec::new();
+        let mut reward = 0.0;
+        let mut steps = 0;
+        let mut outcome = String::from("TimeLimit");
+        for k in 0..max_steps.max(1) {
+            let obs = wire_observation(guided.env(), k)?;
+            hashes.push(format!("{:016x}", state_hash(obs.features())));
+            let of: FdFrameBuf = obs.to_frame(&mut p_obs).map_err(|e| anyhow::anyhow!("{e}"))?;
+            frames.push((
+                start_us + u64::from(k) * period_us,
+                1,
+                LogFrame::Fd { id: CanId::Standard(ids.observation), flags: 0x05, data: FdFrame::data(&of).to_vec() },
+            ));
+            let agent = policy.infer(obs.features(), &mut scratch).map_err(|e| anyhow::anyhow!("{e:?}"))?.alpha;
+            let mut g = None;
+            let s = guided.step_with(f64::from(wire_alpha(agent)), |out| {
+                let (a, repr) = wire_guidance(out, k as u8);
+                g = Some(repr);
+                a
+            })?;
+            let g = g.context("the mix closure always runs")?;
+            let gf: ClassicFrame = g.to_frame(&mut p_guid).map_err(|e| anyhow::anyhow!("{e}"))?;
+            frames.push((
+                start_us + u64::from(k + 1) * period_us,
+                2,
+                LogFrame::Data { id: CanId::Standard(ids.guidance), data: gf.payload().to_vec(), len8_dlc: None },
+            ));
+            reward += s.step.reward;
+            steps = k + 1;
+            if s.step.terminated || s.step.truncated {
+                outcome = format!("{:?}", s.step.info.outcome.unwrap_or(hugdrl_sim::Outcome::TimeLimit));
+                break;
+            }
+            if k + 1 == max_steps {
+                outcome = "Stopped".into();
+            }
+        }
+        for (at, f) in steering_frames(&guided.human().log, start_us, ids.steering, &mut p_steer)? {
+            frames.push((at, 0, f));
+        }
+        frames.sort_by_key(|f| (f.0, f.1));
+        for (t, _, f) in frames {
+            write_line(&mut log, iface, t, f);
+        }
+        manifest.episodes.push(EpisodeManifest {
+            index: e,
+            seed: ep_seed,
+            start_us,
+            steps,
+            outcome,
+            reward,
+            human: guided.human().inner().available(),
+            state_hashes: hashes,
+        });
+    }
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    hugdrl_sim::io::write_atomic(&dir.join("session.log"), log.as_bytes())?;
+    let text = toml::to_string(&manifest).context("encoding the manifest")?;
+    hugdrl_sim::io::write_atomic(&dir.join("manifest.toml"), text.as_bytes())?;
+    Ok(manifest)
+}

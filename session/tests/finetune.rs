@@ -1,0 +1,282 @@
+//! Sessions and fine-tuning: a session recorded in-process with a simulated
+//! participant is rebuilt from its CAN log exactly, fine-tunes
+//! deterministically, and survives the defects of real logs.
+
+use hugdrl_rl::checkpoint::load_checkpoint;
+use hugdrl_rl::config::{training_reward, TrainConfig};
+use hugdrl_rl::td3::Method;
+use hugdrl_rl::train::Trainer;
+use hugdrl_session::finetune::{finetune, rebuild, FinetuneConfig};
+use hugdrl_sim::human::{GuidanceMode, ParticipantParams, Proficiency, Qualification, SimulatedParticipant};
+use hugdrl_sim::ObsKind;
+use hugdrl_sim::SimConfig;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hugdrl-ft-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("tmp dir");
+    d
+}
+
+fn plan(seed: u64, episodes: u64, max_steps: u32) -> hugdrl_session::SessionPlan {
+    hugdrl_session::SessionPlan { scenario: 0, seed, episodes, sim: sim(), max_steps }
+}
+
+fn sim() -> SimConfig {
+    SimConfig { reward: training_reward(), ..SimConfig::default() }
+}
+
+/// A short base run, its blob, and a two-episode session.
+fn fixture() -> &'static (PathBuf, PathBuf) {
+    static F: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
+    F.get_or_init(|| {
+        let dir = tmp("base");
+        // The step budget, not the episode count, ends it (as a real base
+        // run ends): the fine-tune must lift it for its online stage.
+        let cfg = TrainConfig { max_steps: 300, episodes: 50, seed: 5, ..TrainConfig::default() };
+        let mut t = Trainer::new(cfg, &candle_core::Device::Cpu).expect("trainer");
+        t.set_checkpoint(dir.join("checkpoint.bin"));
+        t.run(&mut |_| {}).expect("base run");
+        let (blob, _) = hugdrl_rl::job::export(&t.float_policy(), &t.state, &dir.join("policy.hgdl")).expect("export");
+        let person = SimulatedParticipant::new(
+            ParticipantParams::draw(Proficiency::Proficient, Qualification::Qualified, 3),
+            GuidanceMode::Continuous,
+            3,
+        );
+        let session = dir.join("session");
+        hugdrl_session::record(&session, &blob, person, &plan(9, 2, u32::MAX)).expect("session");
+        (dir.join("checkpoint.bin"), session)
+    })
+}
+
+fn config(out: &Path) -> FinetuneConfig {
+    let (base, session) = fixture();
+    FinetuneConfig {
+        session: session.clone(),
+        base: base.clone(),
+        out: out.to_path_buf(),
+        method: Method::HugDrl,
+        updates_per_transition: 1,
+        fresh_replay: false,
+        online_episodes: 1,
+        eval_episodes: 1,
+        seed: 4,
+    }
+}
+
+#[test]
+fn rebuilt_states_equal_the_recorded_ones_step_by_step() {
+    let (base, session) = fixture();
+    let norm = load_checkpoint(base).expect("base").norm;
+    let (m, eps, issues) = rebuild(session, sim(), ObsKind::Compact, &norm).expect("rebuild");
+    assert_eq!(eps.len(), 2);
+    for (e, r) in m.episodes.iter().zip(&eps) {
+        assert!(r.complete, "episode {} complete", e.index);
+        assert_eq!(r.steps.len(), e.steps as usize);
+        for (k, s) in r.steps.iter().enumerate() {
+            assert_eq!(format!("{:016x}", s.state_hash), e.state_hashes[k], "episode {} step {k}", e.index);
+        }
+    }
+    assert!(eps.iter().flat_map(|e| &e.steps).any(|s| s.human), "the participant intervened");
+    assert_eq!(issues.intervention_mismatches, vec![], "I recomputed from the log equals GUIDANCE's I");
+    assert_eq!((issues.crc_errors, issues.foreign, issues.skipped.len()), (0, 0, 0));
+}
+
+#[test]
+fn the_same_log_and_seed_give_identical_weights() {
+    let a = tmp("a");
+    let b = tmp("b");
+    let ra = finetune(&config(&a), &candle_core::Device::Cpu).expect("fine-tune a");
+    let rb = finetune(&config(&b), &candle_core::Device::Cpu).expect("fine-tune b");
+    assert_eq!(ra.blob, rb.blob, "identical blobs");
+    assert_eq!(std::fs::read(a.join("checkpoint.bin")).ok(), std::fs::read(b.join("checkpoint.bin")).ok());
+    for f in ["finetune.csv", "finetune.png", "lengths.png", "report.md", "policy.bin"] {
+        assert!(a.join(f).exists(), "{f} written");
+    }
+    assert!(ra.transitions > 0);
+    // The base run ended at its step budget (300); the online stage still
+    // drives whole episodes (no crash is possible within one 50 ms step).
+    let online: Vec<_> = ra.rows.iter().filter(|r| r.stage == "online").collect();
+    assert!(!online.is_empty() && online.iter().all(|r| r.length > 1), "online episodes: {online:?}");
+}
+
+#[test]
+fn defects_of_real_logs_are_handled_and_counted() {
+    let (base, session) = fixture();
+    let norm = load_checkpoint(base).expect("base").norm;
+    let dir = tmp("defects");
+    std::fs::copy(session.join("manifest.toml"), dir.join("manifest.toml")).expect("manifest");
+    let text = std::fs::read_to_string(session.join("session.log")).expect("log");
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    let m = hugdrl_session::Manifest::load(&session.join("manifest.toml")).expect("manifest");
+    // A foreign id.
+    lines.insert(5, "(1700000000.000500) vcan0 7DF#0201".into());
+    // A STEERING frame with a broken CRC (byte 0).
+    let i = lines.iter().position(|l| l.contains(" 0C1#") && l.starts_with("(1700000000.5")).expect("steering line");
+    let mut bad = lines[i].clone();
+    let h = bad.find('#').expect("#") + 1;
+    let flipped = if &bad[h..h + 2] == "00" { "01" } else { "00" };
+    bad.replace_range(h..h + 2, flipped);
+    lines[i] = bad;
+    // A repeated STEERING frame and two lines out of order.
+    let j = lines.iter().position(|l| l.contains(" 0C1#") && l.starts_with("(1700000001.0")).expect("line");
+    lines.insert(j + 1, lines[j].clone());
+    lines.swap(j + 3, j + 4);
+    // The GUIDANCE of step 10 of episode 1 is lost.
+    let e1 = &m.episodes[1];
+    let t = e1.start_us + 11 * m.period_us();
+    let tag = format!("({}.{:06}) vcan0 1A0#", t / 1_000_000, t % 1_000_000);
+    let g = lines.iter().position(|l| l.starts_with(&tag)).expect("guidance line");
+    lines.remove(g);
+    // A truncated last line.
+    let last = lines.pop().expect("last");
+    let mut out = lines.join("\n");
+    out.push('\n');
+    out.push_str(&last[..last.len() / 2]);
+    std::fs::write(dir.join("session.log"), out).expect("write");
+
+    let (_, eps, issues) = rebuild(&dir, sim(), ObsKind::Compact, &norm).expect("still rebuilds");
+    assert_eq!(issues.foreign, 1);
+    assert_eq!(issues.crc_errors, 1);
+    assert_eq!(issues.repeated, 1);
+    assert!(issues.out_of_order >= 1);
+    assert_eq!(issues.skipped.len(), 1, "{:?}", issues.skipped);
+    assert_eq!(issues.missing_guidance.len(), 1);
+    assert_eq!(issues.missing_guidance[0].0, 1);
+    assert_eq!(issues.missing_guidance[0].1, 10);
+    assert!(eps[0].complete);
+    assert!(!eps[1].complete && eps[1].steps.len() == 10);
+}
+
+#[test]
+fn a_log_that_cannot_be_aligned_says_where() {
+    let (base, session) = fixture();
+    let norm = load_checkpoint(base).expect("base").norm;
+    let dir = tmp("noalign");
+    std::fs::copy(session.join("manifest.toml"), dir.join("manifest.toml")).expect("manifest");
+    let text = std::fs::read_to_string(session.join("session.log")).expect("log");
+    let kept: Vec<&str> = text.lines().filter(|l| !l.contains(" 1A0#")).collect();
+    std::fs::write(dir.join("session.log"), kept.join("\n") + "\n").expect("write");
+    let e = rebuild(&dir, sim(), ObsKind::Compact, &norm).expect_err("no GUIDANCE at all");
+    let s = format!("{e:#}");
+    assert!(s.contains("no step could be aligned") && s.contains("1700000000"), "{s}");
+}
+
+#[test]
+fn a_live_wheel_over_shared_memory_drives_a_real_time_session() {
+    use can_bridge::shm::{self, e2e_code, service, SteeringSample};
+    let (base, _) = fixture();
+    let blob = std::fs::read(base.with_file_name("policy.hgdl")).expect("blob");
+    let prefix = format!("hugdrl-live-{}", std::process::id());
+    let wheel = hugdrl_session::LiveWheel::new(&prefix).expect("subscribe");
+    // A wheel on the bus, as can-bridge publishes it: 100 Hz, a slow sweep,
+    // from before the session's first reading (the session waits for its
+    // first sample) until the session has ended, however late either of
+    // them runs on a loaded machine.
+    let p2 = prefix.clone();
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop2 = std::sync::Arc::clone(&stop);
+    let feeder = std::thread::spawn(move || {
+        let node = shm::node("test-wheel").expect("node");
+        let publ = shm::open_pubsub::<SteeringSample>(&node, &shm::Names { prefix: p2 }.of(service::STEERING))
+            .expect("service")
+            .publisher_builder()
+            .create()
+            .expect("publisher");
+        for i in 0_u32.. {
+            if stop2.load(std::sync::atomic::Ordering::SeqCst) {
+                break;
+            }
+            let bad = i % 50 == 7;
+            let s = SteeringSample {
+                angle_deg: (i as f32 * 0.5).min(40.0),
+                angle_valid: 1,
+                e2e: if bad { e2e_code::WRONG_CRC } else { e2e_code::OK },
+                ..SteeringSample::default()
+            };
+            let _ = publ.send_copy(s);
+            if i == 0 {
+                let _ = ready_tx.send(());
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+    });
+    ready_rx.recv().expect("the wheel publishes");
+    let dir = tmp("live");
+    let t0 = std::time::Instant::now();
+    let m = hugdrl_session::record(&dir, &blob, wheel, &plan(2, 1, 30)).expect("live session");
+    let took = t0.elapsed();
+    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+    feeder.join().expect("feeder");
+    assert_eq!(m.episodes[0].steps, 30);
+    assert!(took >= std::time::Duration::from_millis(1400), "30 steps at 20 Hz run in real time: {took:?}");
+    // The log carries the wheel's angles (0.5° steps), and the session rebuilds.
+    let log = std::fs::read_to_string(dir.join("session.log")).expect("log");
+    assert!(log.lines().filter(|l| l.contains(" 0C1#")).count() > 100);
+    let norm = load_checkpoint(base).expect("base").norm;
+    let (_, eps, issues) = rebuild(&dir, sim(), ObsKind::Compact, &norm).expect("rebuild");
+    assert_eq!(eps[0].steps.len(), 30);
+    assert_eq!(issues.intervention_mismatches, vec![]);
+}
+
+/// A session re-driven by its own recorded wheel (`hugdrl session --human
+/// log --wheel-log DIR`) reproduces it step for step; a plain candump file of
+/// it re-drives its first episode; a log whose STEERING frames all fail E2E
+/// is refused.
+#[test]
+fn a_replayed_wheel_log_re_drives_the_session_exactly() {
+    let (base, session) = fixture();
+    let blob = std::fs::read(base.with_file_name("policy.hgdl")).expect("blob");
+    let recorded = hugdrl_session::Manifest::load(&session.join("manifest.toml")).expect("manifest");
+    let ids = hugdrl_session::FrameIds::default();
+    let hz = sim().control_hz;
+
+    let dir = tmp("replayed");
+    let wheel = hugdrl_session::LoggedWheel::open(session, ids.steering, hz).expect("wheel from the session");
+    assert!(wheel.counts.0 > 100, "samples used: {:?}", wheel.counts);
+    let again = hugdrl_session::record(&dir, &blob, wheel, &plan(9, 2, u32::MAX)).expect("replayed session");
+    assert_eq!(again.episodes.len(), recorded.episodes.len());
+    for (a, b) in again.episodes.iter().zip(&recorded.episodes) {
+        assert_eq!((a.steps, &a.outcome, a.human), (b.steps, &b.outcome, b.human), "episode {}", a.index);
+        assert_eq!(a.state_hashes, b.state_hashes, "episode {}: states differ", a.index);
+        assert_eq!(a.reward.to_bits(), b.reward.to_bits());
+    }
+    // The replayed session's own log carries the same steering.
+    let steer = |p: &Path| -> Vec<String> {
+        std::fs::read_to_string(p)
+            .expect("log")
+            .lines()
+            .filter(|l| l.contains(&format!(" vcan0 {:03X}#", ids.steering)))
+            .map(str::to_owned)
+            .collect()
+    };
+    assert_eq!(steer(&dir.join("session.log")), steer(&session.join("session.log")));
+
+    // A plain candump file: one stream; its first episode is re-driven.
+    let plain = tmp("plain").join("wheel.log");
+    std::fs::copy(session.join("session.log"), &plain).expect("copy");
+    let wheel = hugdrl_session::LoggedWheel::open(&plain, ids.steering, hz).expect("wheel from a file");
+    let one = hugdrl_session::record(&tmp("plain-out"), &blob, wheel, &plan(9, 1, u32::MAX)).expect("plain session");
+    assert_eq!(one.episodes[0].state_hashes, recorded.episodes[0].state_hashes);
+
+    // Every STEERING frame's CRC broken: nothing to steer with.
+    let broken: String = std::fs::read_to_string(&plain)
+        .expect("log")
+        .lines()
+        .map(|l| {
+            if l.contains(&format!(" vcan0 {:03X}#", ids.steering)) {
+                let (head, data) = l.rsplit_once('#').expect("frame");
+                format!("{head}#{}{}\n", if data.starts_with("00") { "FF" } else { "00" }, &data[2..])
+            } else {
+                format!("{l}\n")
+            }
+        })
+        .collect();
+    let bad = tmp("broken").join("wheel.log");
+    std::fs::write(&bad, broken).expect("write");
+    let err = hugdrl_session::LoggedWheel::open(&bad, ids.steering, hz).expect_err("refused").to_string();
+    assert!(err.contains("passed the E2E check"), "{err}");
+}
