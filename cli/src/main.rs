@@ -504,8 +504,10 @@ fn main() -> Result<()> {
         Command::Policy(PolicyCommand::Info { file }) => policy_info(&file)?,
         Command::Train(args) => train_cli::train(&args)?,
         Command::Plot { runs, label, out } => {
-            let logs =
-                runs.iter().map(|r| hugdrl_rl::job::read_log(&r.join("episodes.csv"))).collect::<Result<Vec<_>>>()?;
+            let logs = runs
+                .iter()
+                .map(|r| hugdrl_rl::job::read_log(&r.join("episodes.csv")))
+                .collect::<Result<Vec<_>, _>>()?;
             let refs: Vec<&[hugdrl_rl::log::EpisodeLog]> = logs.iter().map(Vec::as_slice).collect();
             hugdrl_rl::job::write_curves(&out, &label, &refs)?;
             println!("wrote {}/reward.png, length.png (+ .svg) from {} runs", out.display(), runs.len());

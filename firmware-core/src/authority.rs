@@ -87,66 +87,21 @@ impl Authority {
     }
 }
 
-/// Fault bits, as carried in GUIDANCE byte 6.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
-pub struct Faults(u8);
-
-impl Faults {
-    /// No valid steering sample within the steering time-out.
-    pub const STEERING_TIMEOUT: Self = Self(1 << 0);
-    /// The latest steering input was invalid (E2E failure, non-finite).
-    pub const STEERING_INVALID: Self = Self(1 << 1);
-    /// No valid agent command within the agent time-out.
-    pub const AGENT_STALE: Self = Self(1 << 2);
-    /// The latest agent command was rejected (non-finite or outside [0, 1]).
-    pub const AGENT_INVALID: Self = Self(1 << 3);
-    /// The observation input failed (E2E, range) — set by the ECU.
-    pub const OBSERVATION_FAULT: Self = Self(1 << 4);
-    /// The policy could not run (no valid weights) — set by the ECU.
-    pub const POLICY_FAULT: Self = Self(1 << 5);
-    /// Bits that are defined.
-    pub const ALL: Self = Self(0x3F);
-    /// No fault.
-    pub const NONE: Self = Self(0);
-
-    /// The raw bits.
-    #[must_use]
-    pub const fn bits(self) -> u8 {
-        self.0
-    }
-
-    /// From raw bits; `None` if a reserved bit (6, 7) is set.
-    #[must_use]
-    pub const fn from_bits(bits: u8) -> Option<Self> {
-        if bits & !Self::ALL.0 == 0 {
-            Some(Self(bits))
-        } else {
-            None
-        }
-    }
-
-    /// Whether all bits of `other` are set.
-    #[must_use]
-    pub const fn contains(self, other: Self) -> bool {
-        self.0 & other.0 == other.0
-    }
-
-    /// Whether no bit is set.
-    #[must_use]
-    pub const fn is_empty(self) -> bool {
-        self.0 == 0
-    }
-
-    /// Sets the bits of `other`.
-    pub fn insert(&mut self, other: Self) {
-        self.0 |= other.0;
-    }
-}
-
-impl core::ops::BitOr for Faults {
-    type Output = Self;
-    fn bitor(self, rhs: Self) -> Self {
-        Self(self.0 | rhs.0)
+crate::flags_u8! {
+    /// Fault bits, as carried in GUIDANCE byte 6 (bits 6, 7 reserved).
+    pub struct Faults {
+        /// No valid steering sample within the steering time-out.
+        STEERING_TIMEOUT = 1 << 0;
+        /// The latest steering input was invalid (E2E failure, non-finite).
+        STEERING_INVALID = 1 << 1;
+        /// No valid agent command within the agent time-out.
+        AGENT_STALE = 1 << 2;
+        /// The latest agent command was rejected (non-finite or outside [0, 1]).
+        AGENT_INVALID = 1 << 3;
+        /// The observation input failed (E2E, range) — set by the ECU.
+        OBSERVATION_FAULT = 1 << 4;
+        /// The policy could not run (no valid weights) — set by the ECU.
+        POLICY_FAULT = 1 << 5;
     }
 }
 

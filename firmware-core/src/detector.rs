@@ -48,8 +48,11 @@ use crate::ConfigError;
 pub const PAPER_EPSILON_1: f32 = 0.02;
 /// Paper ε2 (normalised α per 20 Hz step), Eq. 23.
 pub const PAPER_EPSILON_2: f32 = 0.01;
-/// The paper's training step, in seconds (20 Hz, Methods).
-pub const PAPER_STEP_S: f32 = 0.05;
+/// The paper's training step, in microseconds (20 Hz, Methods).
+pub const PAPER_STEP_US: u64 = 50_000;
+/// The same step in seconds (the division rounds to the nearest `f32`, as
+/// the literal 0.05 does).
+pub const PAPER_STEP_S: f32 = PAPER_STEP_US as f32 / 1e6;
 
 /// Activation threshold on |dα/dt|: ε1 · 270° / 0.05 s = 108 °/s.
 pub const ACTIVATE_RATE_DPS: f32 = 108.0;

@@ -47,6 +47,7 @@ pub mod control;
 pub mod crc;
 pub mod detector;
 pub mod e2e;
+pub mod flags;
 pub mod policy;
 pub mod units;
 pub mod wire;

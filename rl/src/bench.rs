@@ -1,6 +1,7 @@
 //! The TD3 update's time, the figure `hugdrl bench td3` sets beside
 //! PyTorch's and JAX's.
 
+use crate::error::{Result, RlError};
 use crate::replay::{Batch, Replay, Transition};
 use crate::td3::{Agent, GuidanceConfig, Method, ObsShape, Td3Config};
 use hugdrl_sim::rng::Rng;
@@ -12,7 +13,7 @@ use std::time::Instant;
 ///
 /// # Errors
 /// candle failures.
-pub fn td3_update_ms(obs: ObsShape, updates: usize) -> anyhow::Result<f64> {
+pub fn td3_update_ms(obs: ObsShape, updates: usize) -> Result<f64> {
     let mut rng = Rng::seed_from_u64(0);
     let device = candle_core::Device::Cpu;
     let mut agent =
@@ -80,30 +81,34 @@ struct TorchTiming {
     ms_per_update: f64,
 }
 
-fn torch_ms(cfg: &Td3Bench, case: &str, n: usize, threads: usize) -> anyhow::Result<f64> {
-    use anyhow::Context as _;
+fn torch_ms(cfg: &Td3Bench, case: &str, n: usize, threads: usize) -> Result<f64> {
+    let command = format!("{} {} --case {case}", cfg.python.display(), cfg.script.display());
+    let failed = |message: String| RlError::Reference { command: command.clone(), message };
     let out = std::process::Command::new(&cfg.python)
         .arg(&cfg.script)
         .args(["--case", case, "--updates", &n.to_string()])
         .env("RAYON_NUM_THREADS", threads.to_string())
         .output()
-        .with_context(|| format!("running {} {}", cfg.python.display(), cfg.script.display()))?;
+        .map_err(|e| failed(format!("could not run: {e}")))?;
     if !out.status.success() {
-        anyhow::bail!("{} {}: {}", cfg.python.display(), cfg.script.display(), String::from_utf8_lossy(&out.stderr));
+        return Err(failed(String::from_utf8_lossy(&out.stderr).into_owned()));
     }
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text.lines().rev().find(|l| l.trim_start().starts_with('{')).unwrap_or_default();
     let t: TorchTiming =
-        serde_json::from_str(line).with_context(|| format!("no ms_per_update in the PyTorch output: {text}"))?;
+        serde_json::from_str(line).map_err(|e| failed(format!("no ms_per_update in its output ({e}): {text}")))?;
     Ok(t.ms_per_update)
 }
 
 /// hugdrl's update in a pool of `threads` (as `hugdrl train` chooses: one
 /// for the compact networks, every core for the CNN). The engine sizes its
 /// passes from RAYON_NUM_THREADS, so it is set to the pool's size.
-fn hugdrl_ms(threads: usize, obs: ObsShape, n: usize) -> anyhow::Result<f64> {
+fn hugdrl_ms(threads: usize, obs: ObsShape, n: usize) -> Result<f64> {
     std::env::set_var("RAYON_NUM_THREADS", threads.to_string());
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| RlError::Reference { command: format!("a pool of {threads} threads"), message: e.to_string() })?;
     pool.install(|| td3_update_ms(obs, n))
 }
 
@@ -111,7 +116,7 @@ fn hugdrl_ms(threads: usize, obs: ObsShape, n: usize) -> anyhow::Result<f64> {
 ///
 /// # Errors
 /// The Python side fails or prints no timing, or a network error.
-pub fn td3_bench(cfg: &Td3Bench, mut log: impl FnMut(&str)) -> anyhow::Result<Td3BenchReport> {
+pub fn td3_bench(cfg: &Td3Bench, mut log: impl FnMut(&str)) -> Result<Td3BenchReport> {
     let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
     let rounds = cfg.rounds.max(1);
     log(&format!("TD3 update, batch 128, {cores} cores: hugdrl (candle) and PyTorch in this run, {rounds} rounds"));

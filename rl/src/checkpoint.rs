@@ -2,10 +2,10 @@
 //! magic with its format digit and a CRC-32, written atomically.
 
 use crate::config::TrainConfig;
+use crate::error::CheckpointError;
 use crate::log::EpisodeLog;
 use crate::replay::Replay;
 use crate::td3::AgentState;
-use anyhow::Context as _;
 use hugdrl_sim::rng::Rng;
 use hugdrl_sim::Normaliser;
 use serde::{Deserialize, Serialize};
@@ -44,39 +44,46 @@ pub struct TrainState {
 ///
 /// # Errors
 /// I/O.
-pub fn save_checkpoint(path: &Path, st: &TrainState) -> anyhow::Result<()> {
+pub fn save_checkpoint(path: &Path, st: &TrainState) -> Result<(), CheckpointError> {
     let mut bytes = CHECKPOINT_MAGIC.to_vec();
-    bytes.extend(postcard::to_allocvec(st).context("encoding the checkpoint")?);
+    bytes.extend(postcard::to_allocvec(st).map_err(CheckpointError::Encode)?);
     let crc = firmware_core::crc::crc32(&bytes);
     bytes.extend_from_slice(&crc.to_le_bytes());
-    hugdrl_sim::io::write_atomic(path, &bytes).with_context(|| format!("writing checkpoint {}", path.display()))
+    hugdrl_sim::io::write_atomic(path, &bytes).map_err(|source| CheckpointError::Io {
+        what: "writing",
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 /// Reads a checkpoint.
 ///
 /// # Errors
 /// I/O, a wrong magic, a CRC mismatch or a decoding error, naming the file.
-pub fn load_checkpoint(path: &Path) -> anyhow::Result<TrainState> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading checkpoint {}", path.display()))?;
+pub fn load_checkpoint(path: &Path) -> Result<TrainState, CheckpointError> {
+    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {
+        what: "reading",
+        path: path.to_path_buf(),
+        source,
+    })?;
     let body_len = bytes.len().checked_sub(4).filter(|&n| n >= CHECKPOINT_MAGIC.len());
-    let Some(body_len) = body_len else { anyhow::bail!("{}: too short for a checkpoint", path.display()) };
+    let Some(body_len) = body_len else { return Err(CheckpointError::TooShort { path: path.to_path_buf() }) };
     let (body, crc) = bytes.split_at(body_len);
     if !body.starts_with(CHECKPOINT_MAGIC) {
         if body.starts_with(&CHECKPOINT_MAGIC[..7]) {
-            anyhow::bail!(
-                "{}: checkpoint format {} (this hugdrl reads format {}); resume it with the hugdrl that wrote it",
-                path.display(),
-                char::from(body[7]),
-                char::from(CHECKPOINT_MAGIC[7])
-            );
+            return Err(CheckpointError::Format {
+                path: path.to_path_buf(),
+                found: char::from(body[7]),
+                expected: char::from(CHECKPOINT_MAGIC[7]),
+            });
         }
-        anyhow::bail!("{}: not a hugdrl checkpoint (magic {:?})", path.display(), &body[..8]);
+        return Err(CheckpointError::Magic { path: path.to_path_buf(), magic: body[..8].to_vec() });
     }
     let want = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
     let got = firmware_core::crc::crc32(body);
     if want != got {
-        anyhow::bail!("{}: checkpoint CRC mismatch (stored {want:#010x}, computed {got:#010x})", path.display());
+        return Err(CheckpointError::Crc { path: path.to_path_buf(), stored: want, computed: got });
     }
     postcard::from_bytes(&body[CHECKPOINT_MAGIC.len()..])
-        .with_context(|| format!("decoding checkpoint {}", path.display()))
+        .map_err(|source| CheckpointError::Decode { path: path.to_path_buf(), source })
 }

@@ -2,6 +2,7 @@
 //! switch) and a port of gymnasium's `Pendulum-v1` for validating TD3
 //! against a published result.
 
+use crate::error::Result;
 use firmware_core::{DetectorConfig, SwitchConfig};
 use hugdrl_sim::guided::GuidedEnv;
 use hugdrl_sim::human::Human;
@@ -68,7 +69,7 @@ pub trait RlEnv {
     ///
     /// # Errors
     /// Environment failures.
-    fn reset(&mut self, episode: u64, seed: u64) -> anyhow::Result<()>;
+    fn reset(&mut self, episode: u64, seed: u64) -> Result<()>;
     /// The current observation, normalised as the networks see it.
     fn observe(&mut self, out: &mut Vec<f32>);
     /// One control step with the agent's α, combined with the human's
@@ -76,7 +77,7 @@ pub trait RlEnv {
     ///
     /// # Errors
     /// Environment failures.
-    fn step(&mut self, agent_alpha: f32, control: Control) -> anyhow::Result<RlStep>;
+    fn step(&mut self, agent_alpha: f32, control: Control) -> Result<RlStep>;
     /// The episode so far.
     fn metrics(&self) -> EpisodeMetrics;
 }
@@ -105,7 +106,7 @@ impl DrivingEnv {
     ///
     /// # Errors
     /// Invalid detector or switch settings.
-    pub fn new(env: Env, human: Human, observation: ObsKind, norm: Normaliser) -> anyhow::Result<Self> {
+    pub fn new(env: Env, human: Human, observation: ObsKind, norm: Normaliser) -> Result<Self> {
         Ok(Self {
             guided: GuidedEnv::new(env, human, DetectorConfig::PAPER, SwitchConfig::PAPER)?,
             observation,
@@ -155,7 +156,7 @@ impl RlEnv for DrivingEnv {
         }
     }
 
-    fn reset(&mut self, episode: u64, seed: u64) -> anyhow::Result<()> {
+    fn reset(&mut self, episode: u64, seed: u64) -> Result<()> {
         self.human_steps = 0;
         self.takeovers = 0;
         self.last_human = false;
@@ -172,7 +173,7 @@ impl RlEnv for DrivingEnv {
         observe_env(self.guided.env(), self.observation, &self.norm, out);
     }
 
-    fn step(&mut self, agent_alpha: f32, control: Control) -> anyhow::Result<RlStep> {
+    fn step(&mut self, agent_alpha: f32, control: Control) -> Result<RlStep> {
         let g = match control {
             Control::Switch => self.guided.step(f64::from(agent_alpha.clamp(0.0, 1.0)))?,
             Control::Mix { agent_share } => {
@@ -249,7 +250,7 @@ impl RlEnv for Pendulum {
         ObsShape::Vector(3)
     }
 
-    fn reset(&mut self, _episode: u64, seed: u64) -> anyhow::Result<()> {
+    fn reset(&mut self, _episode: u64, seed: u64) -> Result<()> {
         let mut rng = Rng::seed_from_u64(seed);
         self.theta = rng.range(-std::f64::consts::PI, std::f64::consts::PI);
         self.theta_dot = rng.range(-1.0, 1.0);
@@ -264,7 +265,7 @@ impl RlEnv for Pendulum {
     }
 
     /// No human: `control` has nothing to combine.
-    fn step(&mut self, agent_alpha: f32, _control: Control) -> anyhow::Result<RlStep> {
+    fn step(&mut self, agent_alpha: f32, _control: Control) -> Result<RlStep> {
         let (g, m, l, dt) = (10.0, 1.0, 1.0, 0.05);
         let u = Self::torque(agent_alpha);
         let th = self.theta;

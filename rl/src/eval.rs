@@ -3,7 +3,7 @@
 //! metrics of the paper's Fig. 6 (success rate, mean |yaw rate|, mean
 //! |lateral acceleration|).
 
-use anyhow::Context as _;
+use crate::error::Result;
 use hugdrl_policy::FloatNet;
 use hugdrl_sim::scenario::Scenario;
 use hugdrl_sim::{episode_seed, observe_env, Normaliser, ObsKind, SpawnAugment};
@@ -83,11 +83,11 @@ pub trait Steer {
     ///
     /// # Errors
     /// Policy failures (an int8 input out of range, say).
-    fn alpha(&mut self, obs: &[f32]) -> anyhow::Result<f32>;
+    fn alpha(&mut self, obs: &[f32]) -> Result<f32>;
 }
 
 impl Steer for FloatNet {
-    fn alpha(&mut self, obs: &[f32]) -> anyhow::Result<f32> {
+    fn alpha(&mut self, obs: &[f32]) -> Result<f32> {
         Ok(FloatNet::alpha(self, obs))
     }
 }
@@ -104,9 +104,8 @@ impl<'a> Int8Policy<'a> {
     ///
     /// # Errors
     /// The blob's validation error.
-    pub fn new(blob: &'a [u8]) -> anyhow::Result<Self> {
-        let policy =
-            firmware_core::policy::Policy::from_bytes(blob).map_err(|e| anyhow::anyhow!("weight blob: {e}"))?;
+    pub fn new(blob: &'a [u8]) -> Result<Self> {
+        let policy = firmware_core::policy::Policy::from_bytes(blob)?;
         Ok(Self { policy, scratch: Box::new(firmware_core::policy::Scratch::new()) })
     }
 
@@ -118,8 +117,8 @@ impl<'a> Int8Policy<'a> {
 }
 
 impl Steer for Int8Policy<'_> {
-    fn alpha(&mut self, obs: &[f32]) -> anyhow::Result<f32> {
-        Ok(self.policy.infer(obs, &mut self.scratch).map_err(|e| anyhow::anyhow!("int8 inference: {e}"))?.alpha)
+    fn alpha(&mut self, obs: &[f32]) -> Result<f32> {
+        Ok(self.policy.infer(obs, &mut self.scratch)?.alpha)
     }
 }
 
@@ -127,7 +126,7 @@ impl Steer for Int8Policy<'_> {
 ///
 /// # Errors
 /// Scenario loading or policy failures.
-pub fn evaluate(policy: &mut dyn Steer, observation: ObsKind, cfg: &EvalConfig) -> anyhow::Result<Vec<ScenarioResult>> {
+pub fn evaluate(policy: &mut dyn Steer, observation: ObsKind, cfg: &EvalConfig) -> Result<Vec<ScenarioResult>> {
     evaluate_augmented(policy, observation, cfg, &SpawnAugment::default())
 }
 
@@ -144,12 +143,12 @@ pub fn evaluate_augmented(
     observation: ObsKind,
     cfg: &EvalConfig,
     augment: &SpawnAugment,
-) -> anyhow::Result<Vec<ScenarioResult>> {
+) -> Result<Vec<ScenarioResult>> {
     let mut out = Vec::new();
     let mut obs = Vec::new();
     let none = Normaliser::default();
     for &sc in &cfg.scenarios {
-        let scenario = Scenario::built_in(sc).with_context(|| format!("scenario {sc}"))?;
+        let scenario = Scenario::built_in(sc)?;
         let sim = SimConfig { control_hz: cfg.control_hz, ..SimConfig::default() };
         let mut env = Env::new(scenario, sim)?;
         let mut r = ScenarioResult { scenario: sc, ..ScenarioResult::default() };

@@ -6,9 +6,9 @@ use super::eval::{evaluate, overall_success, table, EvalConfig, Int8Policy, Scen
 use super::plot::{heatmap_png, line_chart_png, line_chart_svg, mean_sd, Series};
 use crate::checkpoint::TrainState;
 use crate::config::{EnvKind, TrainConfig};
+use crate::error::{Result, RlError};
 use crate::log::EpisodeLog;
 use crate::train::Trainer;
-use anyhow::Context as _;
 use candle_core::Device;
 use hugdrl_policy::{calibration_set, compare, quantize, FloatNet, QuantReport};
 use hugdrl_sim::io::write_atomic;
@@ -56,29 +56,36 @@ pub struct JobReport {
 ///
 /// # Errors
 /// I/O.
-pub fn write_log(path: &Path, log: &[EpisodeLog]) -> anyhow::Result<()> {
+pub fn write_log(path: &Path, log: &[EpisodeLog]) -> Result<()> {
     let mut s = String::from(EpisodeLog::HEADER);
     s.push('\n');
     for l in log {
         s.push_str(&l.csv());
         s.push('\n');
     }
-    write_atomic(path, s.as_bytes()).with_context(|| format!("writing {}", path.display()))
+    Ok(write_atomic(path, s.as_bytes())?)
 }
 
 /// Reads the reward and length columns of an `episodes.csv`.
 ///
 /// # Errors
 /// I/O, or a malformed line, named by file and line number.
-pub fn read_log(path: &Path) -> anyhow::Result<Vec<EpisodeLog>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+pub fn read_log(path: &Path) -> Result<Vec<EpisodeLog>> {
+    let text = std::fs::read_to_string(path).map_err(|source| RlError::Io {
+        what: "reading",
+        path: path.to_path_buf(),
+        source,
+    })?;
     let mut out = Vec::new();
     for (i, line) in text.lines().enumerate().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
-        let num = |k: usize, name: &str| -> anyhow::Result<f64> {
-            f.get(k)
-                .and_then(|v| v.parse::<f64>().ok())
-                .with_context(|| format!("{}:{}: column {} ({name}) is not a number", path.display(), i + 1, k + 1))
+        let num = |k: usize, name: &'static str| -> Result<f64> {
+            f.get(k).and_then(|v| v.parse::<f64>().ok()).ok_or_else(|| RlError::Log {
+                path: path.to_path_buf(),
+                line: i + 1,
+                column: k + 1,
+                name,
+            })
         };
         let mut l = EpisodeLog { episode: num(0, "episode")? as u64, ..EpisodeLog::default() };
         l.metrics.reward = num(2, "reward")?;
@@ -94,7 +101,7 @@ pub fn read_log(path: &Path) -> anyhow::Result<Vec<EpisodeLog>> {
 ///
 /// # Errors
 /// I/O.
-pub fn write_curves(dir: &Path, label: &str, runs: &[&[EpisodeLog]]) -> anyhow::Result<()> {
+pub fn write_curves(dir: &Path, label: &str, runs: &[&[EpisodeLog]]) -> Result<()> {
     for (name, get) in [
         ("reward", (|l: &EpisodeLog| l.metrics.reward) as fn(&EpisodeLog) -> f64),
         ("length", |l: &EpisodeLog| f64::from(l.metrics.length)),
@@ -109,7 +116,8 @@ pub fn write_curves(dir: &Path, label: &str, runs: &[&[EpisodeLog]]) -> anyhow::
             runs.len(),
             if runs.len() > 1 { "S, MEAN +- SD" } else { "" }
         );
-        let png = line_chart_png(&title, "EPISODE", &name.to_uppercase(), &series).context("encoding a plot")?;
+        let png = line_chart_png(&title, "EPISODE", &name.to_uppercase(), &series)
+            .map_err(|source| RlError::Plot { what: "a plot", source })?;
         write_atomic(&dir.join(format!("{name}.png")), &png)?;
         let svg = line_chart_svg(&title, "episode", name, &series);
         write_atomic(&dir.join(format!("{name}.svg")), svg.as_bytes())?;
@@ -130,7 +138,7 @@ pub const EXPORT_POLICY_EPISODES: u64 = 10;
 ///
 /// # Errors
 /// I/O or a blob that does not validate.
-pub fn export(net: &FloatNet, state: &TrainState, path: &Path) -> anyhow::Result<(Vec<u8>, QuantReport)> {
+pub fn export(net: &FloatNet, state: &TrainState, path: &Path) -> Result<(Vec<u8>, QuantReport)> {
     let kind = if net.input_shape[1] > 1 { ObsKind::Image } else { ObsKind::Compact };
     let (n_cal, n_test) = if kind == ObsKind::Image { (200, 100) } else { (3000, 2000) };
     // The guided lane-keeper set and the states the policy itself visits:
@@ -153,7 +161,7 @@ pub fn export(net: &FloatNet, state: &TrainState, path: &Path) -> anyhow::Result
     q.provenance = (method, state.config.seed, state.steps, id);
     let blob = q.to_blob();
     let report = compare::<18_000>(net, &blob, &test)?;
-    write_atomic(path, &blob).with_context(|| format!("writing {}", path.display()))?;
+    write_atomic(path, &blob)?;
     Ok((blob, report))
 }
 
@@ -162,13 +170,7 @@ pub fn export(net: &FloatNet, state: &TrainState, path: &Path) -> anyhow::Result
 ///
 /// # Errors
 /// Scenario loading.
-pub fn policy_states(
-    net: &FloatNet,
-    kind: ObsKind,
-    episodes: u64,
-    stride: usize,
-    seed: u64,
-) -> anyhow::Result<Vec<Vec<f32>>> {
+pub fn policy_states(net: &FloatNet, kind: ObsKind, episodes: u64, stride: usize, seed: u64) -> Result<Vec<Vec<f32>>> {
     use hugdrl_sim::{scenario::Scenario, Env, SimConfig};
     let obs_kind = kind;
     let none = hugdrl_sim::Normaliser::default();
@@ -207,23 +209,19 @@ pub fn run(
     eval: &EvalConfig,
     device: &Device,
     progress: &mut dyn FnMut(&TrainState),
-) -> anyhow::Result<JobReport> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+) -> Result<JobReport> {
+    std::fs::create_dir_all(dir).map_err(|source| RlError::Io { what: "creating", path: dir.to_path_buf(), source })?;
     let ckpt = dir.join(files::CHECKPOINT);
     let mut trainer = if resume {
         let t = Trainer::resume(&ckpt, device)?;
         if t.state.config != config {
-            anyhow::bail!(
-                "{}: the checkpoint was made with different settings; resume with the same flags (see {})",
-                ckpt.display(),
-                dir.join(files::CONFIG).display()
-            );
+            return Err(RlError::Resume { checkpoint: ckpt, config: dir.join(files::CONFIG) });
         }
         t
     } else {
         Trainer::new(config.clone(), device)?
     };
-    let cfg_text = toml::to_string(&config).context("encoding the configuration")?;
+    let cfg_text = toml::to_string(&config)?;
     write_atomic(&dir.join(files::CONFIG), cfg_text.as_bytes())?;
     trainer.set_checkpoint(ckpt);
     let t0 = std::time::Instant::now();
@@ -278,7 +276,7 @@ pub fn run(
 ///
 /// # Errors
 /// I/O.
-pub fn write_eval(dir: &Path, r: &JobReport) -> anyhow::Result<()> {
+pub fn write_eval(dir: &Path, r: &JobReport) -> Result<()> {
     let mut md = String::from("# Evaluation\n\n");
     let _ = writeln!(md, "Randomised spawns, 50 Hz, no human. Float vs int8 agreement: {:?}\n", r.quant);
     md.push_str(&table(&[("float", &r.float_eval), ("int8", &r.int8_eval)]));
@@ -294,7 +292,7 @@ pub fn write_eval(dir: &Path, r: &JobReport) -> anyhow::Result<()> {
         &cols,
         &[row(&r.float_eval), row(&r.int8_eval)],
     )
-    .context("encoding the heat map")?;
+    .map_err(|source| RlError::Plot { what: "the heat map", source })?;
     write_atomic(&dir.join("success.png"), &png)?;
     Ok(())
 }
@@ -318,7 +316,7 @@ pub fn pendulum_calibration() -> Vec<Vec<f32>> {
 ///
 /// # Errors
 /// Network failures.
-pub fn pendulum_eval(t: &Trainer, episodes: u64) -> anyhow::Result<f64> {
+pub fn pendulum_eval(t: &Trainer, episodes: u64) -> Result<f64> {
     use super::env::{Pendulum, RlEnv};
     let mut env = Pendulum::new();
     let mut obs = Vec::new();

@@ -13,6 +13,7 @@ pub mod bench;
 pub mod checkpoint;
 pub mod config;
 pub mod env;
+pub mod error;
 pub mod eval;
 pub mod job;
 pub mod learner;

@@ -17,9 +17,9 @@ use super::replay::{Replay, Transition};
 use super::td3::{Agent, Method, ObsShape};
 use crate::checkpoint::{load_checkpoint, save_checkpoint, TrainState};
 use crate::config::{EnvKind, TrainConfig};
+use crate::error::{Result, RlError};
 use crate::learner::{learner_for, Ctx, Losses};
 use crate::log::EpisodeLog;
-use anyhow::Context as _;
 use candle_core::Device;
 use firmware_core::policy::format::ModelKind;
 use hugdrl_policy::{calibration_set, FloatNet};
@@ -74,11 +74,11 @@ fn guidance_mode(c: &TrainConfig) -> GuidanceMode {
 ///
 /// # Errors
 /// Scenario or configuration errors.
-pub fn build_env(c: &TrainConfig, norm: &Normaliser) -> anyhow::Result<Box<dyn RlEnv>> {
+pub fn build_env(c: &TrainConfig, norm: &Normaliser) -> Result<Box<dyn RlEnv>> {
     Ok(match c.env {
         EnvKind::Pendulum => Box::new(Pendulum::new()),
         EnvKind::Driving => {
-            let scenario = Scenario::built_in(c.scenario).with_context(|| format!("scenario {}", c.scenario))?;
+            let scenario = Scenario::built_in(c.scenario)?;
             let sim = SimConfig { reward: c.reward, ..SimConfig::default() };
             let env = Env::new(scenario, sim)?;
             Box::new(DrivingEnv::new(env, participant(c), c.observation, norm.clone())?.with_augment(c.augment))
@@ -90,9 +90,9 @@ pub fn build_env(c: &TrainConfig, norm: &Normaliser) -> anyhow::Result<Box<dyn R
 ///
 /// # Errors
 /// CUDA requested without the feature or without a GPU.
-pub fn device(cuda: bool) -> anyhow::Result<Device> {
+pub fn device(cuda: bool) -> Result<Device> {
     if cuda {
-        Device::new_cuda(0).context("opening CUDA device 0 (build with --features cuda)")
+        Device::new_cuda(0).map_err(RlError::Cuda)
     } else {
         Ok(Device::Cpu)
     }
@@ -116,12 +116,20 @@ impl Trainer {
     ///
     /// # Errors
     /// Network construction.
-    pub fn new(config: TrainConfig, device: &Device) -> anyhow::Result<Self> {
+    pub fn new(config: TrainConfig, device: &Device) -> Result<Self> {
         if config.env == EnvKind::Pendulum && config.mirror > 0.0 {
-            anyhow::bail!("--mirror {}: the pendulum has no left-right mirror here; use --mirror 0", config.mirror);
+            return Err(RlError::Setting {
+                flag: "--mirror",
+                value: config.mirror.to_string(),
+                reason: "the pendulum has no left-right mirror here; use --mirror 0",
+            });
         }
         if !(0.0..=1.0).contains(&config.mirror) {
-            anyhow::bail!("--mirror {}: a probability must lie in [0, 1]", config.mirror);
+            return Err(RlError::Setting {
+                flag: "--mirror",
+                value: config.mirror.to_string(),
+                reason: "a probability must lie in [0, 1]",
+            });
         }
         let norm = match config.env {
             EnvKind::Driving => driving_normaliser(config.observation, config.seed),
@@ -153,10 +161,10 @@ impl Trainer {
     ///
     /// # Errors
     /// Reading, or a checkpoint that does not fit its own configuration.
-    pub fn resume(path: &Path, device: &Device) -> anyhow::Result<Self> {
+    pub fn resume(path: &Path, device: &Device) -> Result<Self> {
         let state = load_checkpoint(path)?;
         let mut t = Self::new(state.config.clone(), device)?;
-        t.agent.restore(state.agent.clone()).with_context(|| format!("restoring networks from {}", path.display()))?;
+        t.agent.restore(state.agent.clone()).map_err(|source| RlError::Restore { path: path.to_path_buf(), source })?;
         t.state = state;
         Ok(t)
     }
@@ -170,7 +178,7 @@ impl Trainer {
     ///
     /// # Errors
     /// I/O.
-    pub fn save(&mut self) -> anyhow::Result<()> {
+    pub fn save(&mut self) -> Result<()> {
         self.state.agent = self.agent.state();
         if let Some(p) = &self.checkpoint {
             save_checkpoint(p, &self.state)?;
@@ -189,7 +197,7 @@ impl Trainer {
     ///
     /// # Errors
     /// Environment, network or I/O failures.
-    pub fn run(&mut self, progress: Progress<'_>) -> anyhow::Result<()> {
+    pub fn run(&mut self, progress: Progress<'_>) -> Result<()> {
         let c = self.state.config.clone();
         let mut env = build_env(&c, &self.state.norm)?;
         if self.state.episode == 0 && self.state.steps == 0 {
@@ -221,7 +229,7 @@ impl Trainer {
     /// executed steering (Supp. Note 6), then supervised steps on them
     /// (Eq. S1). Used by Vanilla-IL, DAgger's pre-training and the DRL
     /// methods' pre-initialisation.
-    fn pretrain(&mut self) -> anyhow::Result<()> {
+    fn pretrain(&mut self) -> Result<()> {
         let c = self.state.config.clone();
         let EnvKind::Driving = c.env else { return Ok(()) };
         let scenario = Scenario::built_in(c.scenario)?;
@@ -291,13 +299,13 @@ impl Trainer {
     ///
     /// # Errors
     /// Environment or network failures.
-    pub fn run_episode(&mut self, env: &mut dyn RlEnv) -> anyhow::Result<EpisodeLog> {
+    pub fn run_episode(&mut self, env: &mut dyn RlEnv) -> Result<EpisodeLog> {
         self.episode(env)
     }
 
     /// One episode of Algorithm 1: act, step the human-in-the-loop chain,
     /// learn; the method's part is its [`Learner`].
-    fn episode(&mut self, env: &mut dyn RlEnv) -> anyhow::Result<EpisodeLog> {
+    fn episode(&mut self, env: &mut dyn RlEnv) -> Result<EpisodeLog> {
         let c = self.state.config.clone();
         let k = self.state.episode;
         env.reset(k, episode_seed(c.seed, k))?;

@@ -29,8 +29,8 @@
 //!    lengths after fine-tuning, the paper's Fig. 5), `report.md`, the new
 //!    `policy.bin` and `checkpoint.bin`.
 
+use crate::error::{Result, SessionError};
 use crate::{record_us, LogReceiver, Manifest};
-use anyhow::Context as _;
 use can_bridge::candump::{CanId, LogFrame, OnError, Reader, Record};
 use firmware_core::detector::HandwheelSample;
 use firmware_core::units::alpha_from_angle_deg;
@@ -162,8 +162,12 @@ struct Frames {
 ///
 /// # Errors
 /// The file cannot be read, or no line in it can be.
-fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> anyhow::Result<Frames> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> Result<Frames> {
+    let text = std::fs::read_to_string(path).map_err(|source| SessionError::Io {
+        what: "reading",
+        path: path.to_path_buf(),
+        source,
+    })?;
     let mut reader = Reader::new(text.as_bytes(), OnError::Skip);
     let mut recs: Vec<Record> = Vec::new();
     let mut last = 0;
@@ -178,7 +182,12 @@ fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> anyhow::Result
     }
     issues.skipped = reader.skipped().iter().map(|(l, e)| (*l, e.to_string())).collect();
     issues.lines = recs.len() + issues.skipped.len();
-    anyhow::ensure!(!recs.is_empty(), "{}: no readable frame in {} lines", path.display(), issues.lines);
+    if recs.is_empty() {
+        return Err(SessionError::Content {
+            path: path.to_path_buf(),
+            message: format!("no readable frame in {} lines", issues.lines),
+        });
+    }
     recs.sort_by_key(record_us);
     let mut rx_s = LogReceiver::new(&STEERING);
     let mut rx_o = LogReceiver::new(&OBSERVATION);
@@ -250,11 +259,13 @@ pub fn rebuild(
     sim: SimConfig,
     observation: ObsKind,
     norm: &hugdrl_sim::Normaliser,
-) -> anyhow::Result<(Manifest, Vec<RebuiltEpisode>, LogIssues)> {
+) -> Result<(Manifest, Vec<RebuiltEpisode>, LogIssues)> {
     let m = Manifest::load(&dir.join("manifest.toml"))?;
     let mut issues = LogIssues::default();
     let frames = read_log(&dir.join("session.log"), &m, &mut issues)?;
-    anyhow::ensure!(observation == ObsKind::Compact, "sessions carry the compact observation");
+    if observation != ObsKind::Compact {
+        return Err(SessionError::Observation);
+    }
     let period = m.period_us();
     let sp = m.steering_period_us;
     let sim = SimConfig { control_hz: m.control_hz, ..sim };
@@ -269,13 +280,16 @@ pub fn rebuild(
             starts.push(i);
         }
     }
-    anyhow::ensure!(
-        starts.len() >= m.episodes.len(),
-        "{}: the manifest lists {} episodes, the log has {} OBSERVATION frames with EpisodeStart",
-        dir.display(),
-        m.episodes.len(),
-        starts.len()
-    );
+    if starts.len() < m.episodes.len() {
+        return Err(SessionError::Content {
+            path: dir.to_path_buf(),
+            message: format!(
+                "the manifest lists {} episodes, the log has {} OBSERVATION frames with EpisodeStart",
+                m.episodes.len(),
+                starts.len()
+            ),
+        });
+    }
     let mut out = Vec::new();
     for (ei, e) in m.episodes.iter().enumerate() {
         env.reset(e.seed);
@@ -330,13 +344,9 @@ pub fn rebuild(
             let wire = crate::wire_observation(&env, k)?;
             let h = crate::state_hash(wire.features());
             let want = e.state_hashes.get(k as usize).and_then(|s| u64::from_str_radix(s, 16).ok());
-            anyhow::ensure!(
-                want == Some(h) && logged.is_none_or(|(_, o)| o.features() == wire.features()),
-                "episode {} step {k} (log time {}.{:06}): the rebuilt state differs from the recorded one",
-                e.index,
-                at / 1_000_000,
-                at % 1_000_000
-            );
+            if want != Some(h) || !logged.is_none_or(|(_, o)| o.features() == wire.features()) {
+                return Err(SessionError::Diverged { episode: e.index, step: k, log_us: at });
+            }
             // GUIDANCE k: the first with ControlStep k mod 256 after
             // OBSERVATION k and before the next step's observation.
             let until = first_obs.range(k + 1..).next().map_or(t_hi, |(_, o)| o.0);
@@ -382,12 +392,12 @@ pub fn rebuild(
         out.push(ep);
     }
     let rebuilt: usize = out.iter().map(|e| e.steps.len()).sum();
-    anyhow::ensure!(
-        rebuilt > 0,
-        "{}: no step could be aligned (first gap: {:?})",
-        dir.display(),
-        issues.missing_guidance.first()
-    );
+    if rebuilt == 0 {
+        return Err(SessionError::Content {
+            path: dir.to_path_buf(),
+            message: format!("no step could be aligned (first gap: {:?})", issues.missing_guidance.first()),
+        });
+    }
     Ok((m, out, issues))
 }
 
@@ -425,13 +435,7 @@ pub struct FinetuneReport {
     pub final_level: f64,
 }
 
-fn evaluate(
-    t: &Trainer,
-    env: &mut dyn RlEnv,
-    seed: u64,
-    n: u64,
-    stage: &'static str,
-) -> anyhow::Result<Vec<ReportRow>> {
+fn evaluate(t: &Trainer, env: &mut dyn RlEnv, seed: u64, n: u64, stage: &'static str) -> Result<Vec<ReportRow>> {
     let mut rows = Vec::new();
     let mut obs = Vec::new();
     for k in 0..n {
@@ -462,7 +466,7 @@ fn evaluate(
 ///
 /// # Errors
 /// Reading, alignment, training or I/O failures.
-pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> anyhow::Result<FinetuneReport> {
+pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> Result<FinetuneReport> {
     let base = load_checkpoint(&cfg.base)?;
     let c = base.config.clone();
     let sim = SimConfig { reward: c.reward, ..SimConfig::default() };
@@ -537,7 +541,11 @@ pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> anyhow::R
     let fin = evaluate(&t, env.as_mut(), cfg.seed, cfg.eval_episodes, "final-eval")?;
     let final_level = mean(fin.iter().map(|r| r.reward));
     rows.extend(fin);
-    std::fs::create_dir_all(&cfg.out).with_context(|| format!("creating {}", cfg.out.display()))?;
+    std::fs::create_dir_all(&cfg.out).map_err(|source| SessionError::Io {
+        what: "creating",
+        path: cfg.out.clone(),
+        source,
+    })?;
     t.set_checkpoint(cfg.out.join("checkpoint.bin"));
     t.save()?;
     let (blob, _) = hugdrl_rl::job::export(&t.float_policy(), &t.state, &cfg.out.join("policy.bin"))?;
@@ -559,7 +567,7 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
 ///
 /// # Errors
 /// I/O or encoding.
-pub fn write_report(dir: &Path, r: &FinetuneReport) -> anyhow::Result<()> {
+pub fn write_report(dir: &Path, r: &FinetuneReport) -> Result<()> {
     use hugdrl_rl::plot::{line_chart_png, Series};
     let mut csv = String::from("stage,episode,reward,length,success,human_steps\n");
     for x in &r.rows {
@@ -588,7 +596,8 @@ pub fn write_report(dir: &Path, r: &FinetuneReport) -> anyhow::Result<()> {
         Series { label: "base level".into(), x: xs.clone(), mean: vec![r.base_level; xs.len()], sd: vec![] },
         Series { label: "after fine-tuning".into(), x: xs.clone(), mean: vec![r.final_level; xs.len()], sd: vec![] },
     ];
-    let png = line_chart_png("fine-tuning: guided episodes, then without guidance", "episode", "reward", &series)?;
+    let png = line_chart_png("fine-tuning: guided episodes, then without guidance", "episode", "reward", &series)
+        .map_err(|source| SessionError::Plot { what: "finetune.png", source })?;
     hugdrl_sim::io::write_atomic(&dir.join("finetune.png"), &png)?;
     // Episode lengths after fine-tuning (online and final evaluation).
     let lens: Vec<u32> =
@@ -606,7 +615,8 @@ pub fn write_report(dir: &Path, r: &FinetuneReport) -> anyhow::Result<()> {
         "length (steps, bin centre)",
         "episodes",
         &[Series { label: "episodes per bin".into(), x: hx, mean: counts, sd: vec![] }],
-    )?;
+    )
+    .map_err(|source| SessionError::Plot { what: "lengths.png", source })?;
     hugdrl_sim::io::write_atomic(&dir.join("lengths.png"), &hist)?;
     let i = &r.issues;
     let mut md = String::from("# Fine-tuning report\n\n");

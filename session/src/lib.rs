@@ -47,19 +47,20 @@
 
 #![deny(unsafe_code)]
 
+pub mod error;
 #[cfg(feature = "finetune")]
 pub mod finetune;
 
-use anyhow::Context as _;
 use can_bridge::candump::{format_record, CanId, LogFrame, Record, Timestamp};
+pub use error::{Result, SessionError};
 use firmware_core::authority::{Faults, SwitchOutput};
 use firmware_core::e2e::Protector;
 use firmware_core::policy::{Policy, Scratch};
 use firmware_core::units::{alpha_from_angle_deg, angle_deg_from_alpha};
-use firmware_core::wire::guidance::{Guidance, GuidanceRepr};
+use firmware_core::wire::guidance::GuidanceRepr;
 use firmware_core::wire::observation::{Observation, ObservationRepr};
 use firmware_core::wire::steering::{Steering, SteeringRepr};
-use firmware_core::wire::{ClassicFrame, FdFrame, FdFrameBuf, GUIDANCE, OBSERVATION, STEERING};
+use firmware_core::wire::{ClassicFrame, EncodeError, FdFrame, FdFrameBuf, GUIDANCE, OBSERVATION, STEERING};
 use firmware_core::{DetectorConfig, SwitchConfig};
 use hugdrl_sim::guided::GuidedEnv;
 use hugdrl_sim::human::{HandwheelReading, HumanInput, HumanView};
@@ -174,13 +175,20 @@ impl Manifest {
     ///
     /// # Errors
     /// I/O, syntax, or an unknown format.
-    pub fn load(path: &Path) -> anyhow::Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let m: Self = toml::from_str(&text).map_err(|e| {
-            let line = e.span().map_or(0, |s| text[..s.start.min(text.len())].matches('\n').count() + 1);
-            anyhow::anyhow!("{}:{line}: {}", path.display(), e.message())
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| SessionError::Io {
+            what: "reading",
+            path: path.to_path_buf(),
+            source,
         })?;
-        anyhow::ensure!(m.format == FORMAT, "{}: format {:?}, expected {FORMAT:?}", path.display(), m.format);
+        let m: Self = toml::from_str(&text).map_err(|e| SessionError::Manifest {
+            path: path.to_path_buf(),
+            line: e.span().map_or(0, |s| text[..s.start.min(text.len())].matches('\n').count() + 1),
+            message: e.message().to_string(),
+        })?;
+        if m.format != FORMAT {
+            return Err(SessionError::Format { path: path.to_path_buf(), found: m.format, expected: FORMAT });
+        }
         Ok(m)
     }
 }
@@ -198,51 +206,57 @@ pub fn state_hash(v: &[f32]) -> u64 {
     h
 }
 
-/// The angle as a STEERING frame carries it (0.1°).
+/// The handwheel sensor's range, ° (the STEERING signal's, docs/frames.md).
+const STEERING_RANGE_DEG: f32 = 780.0;
+
+/// The angle as a STEERING frame carries it (0.1°, saturated to the
+/// sensor's ±780°); `None` for a non-finite reading, which no frame carries.
 #[must_use]
-pub fn wire_angle(angle_deg: f32) -> f32 {
-    let repr =
-        SteeringRepr { angle_deg: angle_deg.clamp(-780.0, 780.0), rate_dps: 0.0, angle_valid: true, rate_valid: false };
-    let mut buf = [0_u8; 8];
-    if repr.emit(&mut Steering::new_unchecked(&mut buf[..])).is_err() {
-        return 0.0;
-    }
-    SteeringRepr::parse(&Steering::new_unchecked(&buf[..])).map_or(0.0, |r| r.angle_deg)
+pub fn wire_angle(angle_deg: f32) -> Option<f32> {
+    let angle_deg = angle_deg.clamp(-STEERING_RANGE_DEG, STEERING_RANGE_DEG);
+    let repr = SteeringRepr { angle_deg, rate_dps: 0.0, angle_valid: true, rate_valid: false };
+    repr.quantized().ok().map(|r| r.angle_deg)
 }
 
 /// The agent's α as the GUIDANCE `AgentAngle` carries it (0.1°).
-#[must_use]
-pub fn wire_alpha(alpha: f32) -> f32 {
-    let angle = (angle_deg_from_alpha(alpha) * 10.0).round() / 10.0;
-    alpha_from_angle_deg(angle)
+///
+/// # Errors
+/// An α that is not finite or outside [0, 1].
+pub fn wire_alpha(alpha: f32) -> Result<f32, EncodeError> {
+    let repr = GuidanceRepr {
+        applied_angle_deg: 0.0,
+        agent_angle_deg: angle_deg_from_alpha(alpha),
+        intervention: false,
+        authority: firmware_core::authority::Authority::Agent,
+        transferring: false,
+        faults: Faults::NONE,
+        step: 0,
+    };
+    Ok(alpha_from_angle_deg(repr.quantized()?.agent_angle_deg))
 }
 
 /// The compact observation of `env` at step `k` as OBSERVATION carries it.
 ///
 /// # Errors
 /// A feature outside the frame's range.
-pub fn wire_observation(env: &Env, k: u32) -> anyhow::Result<ObservationRepr> {
+pub fn wire_observation(env: &Env, k: u32) -> Result<ObservationRepr> {
     let mut v = [0.0_f32; OBS_DIM];
     env.observe_vector(&mut v);
-    let mut o = ObservationRepr::new(OBS_LAYOUT_ID, k, &v).context("observation outside the frame's range")?;
+    let mut o = ObservationRepr::new(OBS_LAYOUT_ID, k, &v)?;
     o.episode_start = k == 0;
     let mut buf = [0_u8; 64];
-    o.emit(&mut Observation::new_unchecked(&mut buf[..])).map_err(|e| anyhow::anyhow!("{e}"))?;
-    ObservationRepr::parse(&Observation::new_unchecked(&buf[..])).map_err(|e| anyhow::anyhow!("{e}"))
+    o.emit(&mut Observation::new_unchecked(&mut buf[..]))?;
+    Ok(ObservationRepr::parse(&Observation::new_unchecked(&buf[..]))?)
 }
 
 /// The GUIDANCE content of a switch output, as the frame carries it, and the
 /// applied α the simulator uses.
-#[must_use]
-pub fn wire_guidance(out: &SwitchOutput, step: u8) -> (f64, GuidanceRepr) {
-    let repr = GuidanceRepr::from_output(out, Faults::NONE, step);
-    let mut buf = [0_u8; 8];
-    let parsed = repr
-        .emit(&mut Guidance::new_unchecked(&mut buf[..]))
-        .ok()
-        .and_then(|()| GuidanceRepr::parse(&Guidance::new_unchecked(&buf[..])).ok())
-        .unwrap_or(repr);
-    (f64::from(alpha_from_angle_deg(parsed.applied_angle_deg)), parsed)
+///
+/// # Errors
+/// An angle the frame cannot carry (not finite, beyond ±135°).
+pub fn wire_guidance(out: &SwitchOutput, step: u8) -> Result<(f64, GuidanceRepr), EncodeError> {
+    let parsed = GuidanceRepr::from_output(out, Faults::NONE, step).quantized()?;
+    Ok((f64::from(alpha_from_angle_deg(parsed.applied_angle_deg)), parsed))
 }
 
 /// A human input whose readings pass through the STEERING codec (0.1°) and
@@ -276,7 +290,7 @@ impl<H: HumanInput> HumanInput for Recorded<H> {
     }
     fn handwheel(&mut self, view: &HumanView<'_>, t_us: u64) -> Option<HandwheelReading> {
         let r = self.inner.handwheel(view, t_us)?;
-        let angle_deg = wire_angle(r.angle_deg);
+        let angle_deg = wire_angle(r.angle_deg)?;
         self.log.push((t_us, angle_deg));
         Some(HandwheelReading { angle_deg })
     }
@@ -327,10 +341,11 @@ impl LiveWheel {
     ///
     /// # Errors
     /// iceoryx2 failures.
-    pub fn new(prefix: &str) -> anyhow::Result<Self> {
-        let node = can_bridge::shm::node("hugdrl-session")?;
+    pub fn new(prefix: &str) -> Result<Self> {
         let name = can_bridge::shm::Names { prefix: prefix.into() }.of(can_bridge::shm::service::STEERING);
-        let sub = can_bridge::shm::subscriber::<can_bridge::shm::SteeringSample>(&node, &name)?;
+        let shm = |e: anyhow::Error| SessionError::Shm { service: name.clone(), message: format!("{e:#}") };
+        let node = can_bridge::shm::node("hugdrl-session").map_err(shm)?;
+        let sub = can_bridge::shm::subscriber::<can_bridge::shm::SteeringSample>(&node, &name).map_err(shm)?;
         Ok(Self { _node: node, sub, start: std::time::Instant::now(), latest: None, counts: (0, 0) })
     }
 }
@@ -437,7 +452,7 @@ impl LoggedWheel {
     ///
     /// # Errors
     /// Unreadable files, or a log without one usable STEERING frame.
-    pub fn open(path: &Path, steering_id: u16, control_hz: f64) -> anyhow::Result<Self> {
+    pub fn open(path: &Path, steering_id: u16, control_hz: f64) -> Result<Self> {
         use can_bridge::candump::{OnError, Reader};
         let (log, manifest) = if path.is_dir() {
             (path.join("session.log"), Some(Manifest::load(&path.join("manifest.toml"))?))
@@ -445,7 +460,11 @@ impl LoggedWheel {
             (path.to_path_buf(), None)
         };
         let id = manifest.as_ref().map_or(steering_id, |m| m.frames.steering);
-        let text = std::fs::read_to_string(&log).with_context(|| format!("reading {}", log.display()))?;
+        let text = std::fs::read_to_string(&log).map_err(|source| SessionError::Io {
+            what: "reading",
+            path: log.clone(),
+            source,
+        })?;
         let mut frames: Vec<(u64, Vec<u8>)> = Vec::new();
         for item in Reader::new(text.as_bytes(), OnError::Skip) {
             let (_, r) = item?;
@@ -474,12 +493,12 @@ impl LoggedWheel {
                 None => counts.1 += 1,
             }
         }
-        anyhow::ensure!(
-            !samples.is_empty(),
-            "{}: no STEERING frame (id 0x{id:03X}) passed the E2E check ({} refused)",
-            log.display(),
-            counts.1
-        );
+        if samples.is_empty() {
+            return Err(SessionError::Content {
+                path: log,
+                message: format!("no STEERING frame (id 0x{id:03X}) passed the E2E check ({} refused)", counts.1),
+            });
+        }
         let episodes = manifest.map(|m| m.episodes.iter().map(|e| (e.start_us, e.human)).collect());
         Ok(Self {
             samples,
@@ -550,7 +569,7 @@ pub fn steering_frames(
     start_us: u64,
     id: u16,
     prot: &mut Protector,
-) -> anyhow::Result<Vec<(u64, LogFrame)>> {
+) -> Result<Vec<(u64, LogFrame)>> {
     let sp = u64::from(STEERING.period_us);
     let mut out = Vec::with_capacity(readings.len() + 1);
     let Some(&(t0, a0)) = readings.first() else { return Ok(out) };
@@ -560,7 +579,7 @@ pub fn steering_frames(
     for (at, idx, angle) in all {
         prot.set_next_counter((idx % 16) as u8);
         let repr = SteeringRepr { angle_deg: angle, rate_dps: 0.0, angle_valid: true, rate_valid: false };
-        let f: ClassicFrame = repr.to_frame(prot).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let f: ClassicFrame = repr.to_frame(prot)?;
         out.push((at, LogFrame::Data { id: CanId::Standard(id), data: f.payload().to_vec(), len8_dlc: None }));
     }
     Ok(out)
@@ -596,10 +615,12 @@ pub struct SessionPlan {
 ///
 /// # Errors
 /// Invalid blob, simulator failure, I/O.
-pub fn record<H: HumanInput>(dir: &Path, blob: &[u8], human: H, plan: &SessionPlan) -> anyhow::Result<Manifest> {
+pub fn record<H: HumanInput>(dir: &Path, blob: &[u8], human: H, plan: &SessionPlan) -> Result<Manifest> {
     let SessionPlan { scenario, seed, episodes, sim, max_steps } = *plan;
-    let policy = Policy::<'_, SCRATCH>::from_bytes(blob).map_err(|e| anyhow::anyhow!("policy blob: {e}"))?;
-    anyhow::ensure!(policy.input_len() == OBS_DIM, "sessions record the compact policy (27 inputs)");
+    let policy = Policy::<'_, SCRATCH>::from_bytes(blob)?;
+    if policy.input_len() != OBS_DIM {
+        return Err(SessionError::NotCompact { found: policy.input_len(), expected: OBS_DIM });
+    }
     let mut scratch = Box::new(Scratch::new());
     let env = Env::new(Scenario::built_in(scenario)?, sim)?;
     let period_us = (1e6 / sim.control_hz).round() as u64;
@@ -636,21 +657,17 @@ pub fn record<H: HumanInput>(dir: &Path, blob: &[u8], human: H, plan: &SessionPl
         for k in 0..max_steps.max(1) {
             let obs = wire_observation(guided.env(), k)?;
             hashes.push(format!("{:016x}", state_hash(obs.features())));
-            let of: FdFrameBuf = obs.to_frame(&mut p_obs).map_err(|e| anyhow::anyhow!("{e}"))?;
+            let of: FdFrameBuf = obs.to_frame(&mut p_obs)?;
             frames.push((
                 start_us + u64::from(k) * period_us,
                 1,
                 LogFrame::Fd { id: CanId::Standard(ids.observation), flags: 0x05, data: FdFrame::data(&of).to_vec() },
             ));
-            let agent = policy.infer(obs.features(), &mut scratch).map_err(|e| anyhow::anyhow!("{e:?}"))?.alpha;
-            let mut g = None;
-            let s = guided.step_with(f64::from(wire_alpha(agent)), |out| {
-                let (a, repr) = wire_guidance(out, k as u8);
-                g = Some(repr);
-                a
+            let agent = policy.infer(obs.features(), &mut scratch)?.alpha;
+            let (s, g) = guided.step_mapped(f64::from(wire_alpha(agent)?), |out| {
+                Ok::<_, SessionError>(wire_guidance(out, k as u8)?)
             })?;
-            let g = g.context("the mix closure always runs")?;
-            let gf: ClassicFrame = g.to_frame(&mut p_guid).map_err(|e| anyhow::anyhow!("{e}"))?;
+            let gf: ClassicFrame = g.to_frame(&mut p_guid)?;
             frames.push((
                 start_us + u64::from(k + 1) * period_us,
                 2,
@@ -684,9 +701,13 @@ pub fn record<H: HumanInput>(dir: &Path, blob: &[u8], human: H, plan: &SessionPl
             state_hashes: hashes,
         });
     }
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    std::fs::create_dir_all(dir).map_err(|source| SessionError::Io {
+        what: "creating",
+        path: dir.to_path_buf(),
+        source,
+    })?;
     hugdrl_sim::io::write_atomic(&dir.join("session.log"), log.as_bytes())?;
-    let text = toml::to_string(&manifest).context("encoding the manifest")?;
+    let text = toml::to_string(&manifest)?;
     hugdrl_sim::io::write_atomic(&dir.join("manifest.toml"), text.as_bytes())?;
     Ok(manifest)
 }

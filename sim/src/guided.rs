@@ -154,8 +154,22 @@ impl<H: HumanInput> GuidedEnv<H> {
         agent_alpha: f64,
         mix: impl FnOnce(&SwitchOutput) -> f64,
     ) -> Result<GuidedStep, SimError> {
+        self.step_mapped(agent_alpha, |out| Ok::<_, SimError>((mix(out), ()))).map(|(step, ())| step)
+    }
+
+    /// [`Self::step_with`] with a mix that may fail and gives back a value
+    /// of its own beside the applied α (a session's GUIDANCE frame). When
+    /// `mix` fails the simulator has not stepped.
+    ///
+    /// # Errors
+    /// `mix`'s error, or [`SimError::Action`] for an action outside [0, 1].
+    pub fn step_mapped<T, E: From<SimError>>(
+        &mut self,
+        agent_alpha: f64,
+        mix: impl FnOnce(&SwitchOutput) -> Result<(f64, T), E>,
+    ) -> Result<(GuidedStep, T), E> {
         if !(agent_alpha.is_finite() && (0.0..=1.0).contains(&agent_alpha)) {
-            return Err(SimError::Action(agent_alpha));
+            return Err(SimError::Action(agent_alpha).into());
         }
         let physics_us = (self.env.config().physics_dt_s * 1e6).round() as u64;
         let substeps = u64::from(self.env.substeps());
@@ -174,7 +188,7 @@ impl<H: HumanInput> GuidedEnv<H> {
         // The agent's α is in [0, 1] (checked above): always accepted.
         let _ = self.core.on_agent(t_step, agent_alpha as f32);
         let output = self.core.step(t_step);
-        let applied = mix(&output);
+        let (applied, value) = mix(&output)?;
         let applied = if applied.is_finite() { applied.clamp(0.0, 1.0) } else { f64::from(output.alpha) };
         let step = self.env.step(applied)?;
         self.t_us = t_step;
@@ -186,7 +200,7 @@ impl<H: HumanInput> GuidedEnv<H> {
             }
         }
         self.last_intervention = output.intervention;
-        Ok(GuidedStep { step, agent_alpha, applied_alpha: applied, intervention: output.intervention, output })
+        Ok((GuidedStep { step, agent_alpha, applied_alpha: applied, intervention: output.intervention, output }, value))
     }
 }
 

@@ -179,8 +179,10 @@ pub struct RewardInputs {
     pub succeeded: bool,
 }
 
-/// The paper's step of reference for dα/dt, s (20 Hz).
-pub const PAPER_STEP_S: f64 = 0.05;
+/// The paper's step of reference for dα/dt, s (20 Hz): firmware-core's,
+/// in `f64` (the division rounds to the nearest `f64`, as the literal 0.05
+/// does).
+pub const PAPER_STEP_S: f64 = firmware_core::detector::PAPER_STEP_US as f64 / 1e6;
 
 /// Eq. 15–18 (shaping is added by the environment).
 #[must_use]

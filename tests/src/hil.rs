@@ -164,13 +164,8 @@ pub fn reference_episode<H: HumanInput>(
         let obs = wire_observation(guided.env(), k)?;
         hashes.push(format!("{:016x}", hugdrl_session::state_hash(obs.features())));
         let agent = policy.infer(obs.features(), &mut scratch).map_err(|e| anyhow::anyhow!("{e:?}"))?.alpha;
-        let mut g = None;
-        let s = guided.step_with(f64::from(agent), |out| {
-            let (a, repr) = wire_guidance(out, k as u8);
-            g = Some(repr);
-            a
-        })?;
-        let g = g.context("the mix closure always runs")?;
+        let (s, g) =
+            guided.step_mapped(f64::from(agent), |out| Ok::<_, anyhow::Error>(wire_guidance(out, k as u8)?))?;
         rows.push(row_of(k, &g));
         if s.step.terminated || s.step.truncated {
             break;

@@ -191,6 +191,19 @@ impl GuidanceRepr {
         Ok(())
     }
 
+    /// The message as a frame carries it (both angles at 0.1°), without a
+    /// buffer: what [`Self::emit`] then [`Self::parse`] give.
+    ///
+    /// # Errors
+    /// [`EncodeError`] naming an angle that is not finite or beyond ±135°.
+    pub fn quantized(&self) -> Result<Self, EncodeError> {
+        Ok(Self {
+            applied_angle_deg: APPLIED.quantize(self.applied_angle_deg)?,
+            agent_angle_deg: AGENT.quantize(self.agent_angle_deg)?,
+            ..*self
+        })
+    }
+
     /// Encodes and E2E-protects a classic frame.
     ///
     /// # Errors
@@ -248,6 +261,28 @@ mod tests {
             GuidanceRepr::parse(&Guidance::new_unchecked(&b[..])),
             Err(DecodeError::Reserved { field: "Faults", raw: 0x80, .. })
         ));
+    }
+
+    proptest! {
+        /// `quantized` is what a frame carries: the bytes' round trip, to the bit.
+        #[test]
+        fn quantized_is_the_frames_round_trip(applied in -135.0_f32..=135.0, agent in -135.0_f32..=135.0) {
+            let r = GuidanceRepr {
+                applied_angle_deg: applied,
+                agent_angle_deg: agent,
+                intervention: true,
+                authority: Authority::Human,
+                transferring: false,
+                faults: Faults::NONE,
+                step: 9,
+            };
+            let mut b = [0_u8; 8];
+            r.emit(&mut Guidance::new_unchecked(&mut b[..])).unwrap();
+            let parsed = GuidanceRepr::parse(&Guidance::new_checked(&b[..]).unwrap()).unwrap();
+            let q = r.quantized().unwrap();
+            prop_assert_eq!(q.applied_angle_deg.to_bits(), parsed.applied_angle_deg.to_bits());
+            prop_assert_eq!(q.agent_angle_deg.to_bits(), parsed.agent_angle_deg.to_bits());
+        }
     }
 
     proptest! {

@@ -314,6 +314,12 @@ impl Signal {
         raw as f32 * self.scale
     }
 
+    /// The value as the frame carries it: rounded to the signal's step,
+    /// range-checked, back in physical units (what `emit` then `parse` give).
+    pub(crate) fn quantize(&self, value: f32) -> Result<f32, EncodeError> {
+        Ok(self.physical(self.raw_from(value)?))
+    }
+
     /// Rounds to the nearest raw step (ties away from zero) and checks range.
     #[allow(clippy::cast_precision_loss, clippy::cast_possible_truncation)]
     pub(crate) fn raw_from(&self, value: f32) -> Result<i64, EncodeError> {

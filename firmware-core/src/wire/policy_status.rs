@@ -41,51 +41,17 @@ pub mod field {
 const FLAG_LOADED: u8 = 0x10;
 const FLAG_RESERVED: u8 = 0xE0;
 
-/// Policy fault bits (POLICY_STATUS byte 14).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
-pub struct PolicyFaults(u8);
-
-impl PolicyFaults {
-    /// No weight blob loaded.
-    pub const NO_POLICY: Self = Self(1 << 0);
-    /// A blob was offered and failed validation (magic, version, CRC, shapes).
-    pub const BLOB_INVALID: Self = Self(1 << 1);
-    /// Inference took longer than the control period.
-    pub const OVERRUN: Self = Self(1 << 2);
-    /// The observation was rejected (E2E, layout, range).
-    pub const INPUT_INVALID: Self = Self(1 << 3);
-    /// Defined bits.
-    pub const ALL: Self = Self(0x0F);
-    /// No fault.
-    pub const NONE: Self = Self(0);
-
-    /// Raw bits.
-    #[must_use]
-    pub const fn bits(self) -> u8 {
-        self.0
-    }
-
-    /// From raw bits; `None` if a reserved bit is set.
-    #[must_use]
-    pub const fn from_bits(bits: u8) -> Option<Self> {
-        if bits & !Self::ALL.0 == 0 {
-            Some(Self(bits))
-        } else {
-            None
-        }
-    }
-
-    /// Whether all bits of `other` are set.
-    #[must_use]
-    pub const fn contains(self, other: Self) -> bool {
-        self.0 & other.0 == other.0
-    }
-}
-
-impl core::ops::BitOr for PolicyFaults {
-    type Output = Self;
-    fn bitor(self, rhs: Self) -> Self {
-        Self(self.0 | rhs.0)
+crate::flags_u8! {
+    /// Policy fault bits (POLICY_STATUS byte 14; bits 4–7 reserved).
+    pub struct PolicyFaults {
+        /// No weight blob loaded.
+        NO_POLICY = 1 << 0;
+        /// A blob was offered and failed validation (magic, version, CRC, shapes).
+        BLOB_INVALID = 1 << 1;
+        /// Inference took longer than the control period.
+        OVERRUN = 1 << 2;
+        /// The observation was rejected (E2E, layout, range).
+        INPUT_INVALID = 1 << 3;
     }
 }
 

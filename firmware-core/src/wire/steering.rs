@@ -200,6 +200,15 @@ impl SteeringRepr {
         Ok(())
     }
 
+    /// The message as a frame carries it (angle and rate at 0.1 resolution),
+    /// without a buffer: what [`Self::emit`] then [`Self::parse`] give.
+    ///
+    /// # Errors
+    /// [`EncodeError`] naming a value that is not finite or out of range.
+    pub fn quantized(&self) -> Result<Self, EncodeError> {
+        Ok(Self { angle_deg: ANGLE.quantize(self.angle_deg)?, rate_dps: RATE.quantize(self.rate_dps)?, ..*self })
+    }
+
     /// Encodes and E2E-protects a classic frame.
     ///
     /// # Errors
@@ -265,6 +274,17 @@ mod tests {
     }
 
     proptest! {
+        /// `quantized` is what a frame carries: the bytes' round trip, to the bit.
+        #[test]
+        fn quantized_is_the_frames_round_trip(angle in -780.0_f32..=780.0, rate in -3000.0_f32..=3000.0) {
+            let r = SteeringRepr { angle_deg: angle, rate_dps: rate, angle_valid: true, rate_valid: true };
+            let mut b = [0_u8; 8];
+            r.emit(&mut Steering::new_unchecked(&mut b[..])).unwrap();
+            let parsed = SteeringRepr::parse(&Steering::new_checked(&b[..]).unwrap()).unwrap();
+            let q = r.quantized().unwrap();
+            prop_assert_eq!((q.angle_deg.to_bits(), q.rate_dps.to_bits()), (parsed.angle_deg.to_bits(), parsed.rate_dps.to_bits()));
+        }
+
         /// Every raw value in range: emit(parse(bytes)) == bytes.
         #[test]
         fn round_trip_over_whole_range(angle in -7800_i16..=7800, rate in -30000_i16..=30000,

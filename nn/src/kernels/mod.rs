@@ -62,9 +62,16 @@ pub(crate) struct View<'a> {
 }
 
 impl<'a> View<'a> {
-    /// Row-major `rows × cols`.
+    /// Row-major `rows × cols`: the only constructor, and it checks that
+    /// every element the view names lies inside `data` ([`View::t`] keeps
+    /// that), which is what [`matmul`]'s call into `gemm` relies on.
+    ///
+    /// # Panics
+    /// If `data` is shorter than `rows × cols`.
     pub(crate) fn rm(data: &'a [f32], rows: usize, cols: usize) -> Self {
-        Self { data, rows, cols, row_stride: cols, col_stride: 1 }
+        let v = Self { data, rows, cols, row_stride: cols, col_stride: 1 };
+        assert!(v.fits(), "engine: a {rows}×{cols} view over {} values", data.len());
+        v
     }
 
     /// The transpose (no copy).
@@ -83,7 +90,9 @@ impl<'a> View<'a> {
 /// `dst` (row-major `a.rows × b.cols`) = a·b, or `dst + a·b` if `acc`.
 pub(crate) fn matmul(dst: &mut [f32], acc: bool, a: View<'_>, b: View<'_>, threads: usize) {
     let (m, k, n) = (a.rows, a.cols, b.cols);
-    assert!(b.rows == k && dst.len() >= m * n && a.fits() && b.fits(), "engine: matmul extents");
+    // The views lie inside their data (checked by `View::rm`); the shapes
+    // must agree and `dst` hold the product.
+    assert!(b.rows == k && dst.len() >= m * n, "engine: matmul extents");
     if m == 0 || n == 0 {
         return;
     }
@@ -94,8 +103,9 @@ pub(crate) fn matmul(dst: &mut [f32], acc: bool, a: View<'_>, b: View<'_>, threa
         return;
     }
     let par = if threads > 1 && m * n * k >= PAR_MACS { Parallelism::Rayon(threads) } else { Parallelism::None };
-    // SAFETY: the assertion above bounds every element gemm reads (a, b:
-    // `fits`) and writes (dst: m·n row-major elements, `dst.len() >= m·n`);
+    // SAFETY: every element gemm reads lies inside a and b (their
+    // constructor, `View::rm`) and every one it writes inside dst (m·n
+    // row-major elements, asserted above);
     // `dst` is a unique borrow, so it aliases neither input.
     unsafe {
         gemm::gemm(
