@@ -443,23 +443,7 @@ fn main() -> Result<()> {
                 seed,
             };
             let r = hugdrl_session::finetune::finetune(&cfg, &candle_core::Device::Cpu)?;
-            let i = &r.issues;
-            println!(
-                "rebuilt {} transitions; log: {} lines, {} skipped, {} foreign, {} CRC errors, {} repeated, {} out of order, {} steps without GUIDANCE, {} I mismatches",
-                r.transitions,
-                i.lines,
-                i.skipped.len(),
-                i.foreign,
-                i.crc_errors,
-                i.repeated,
-                i.out_of_order,
-                i.missing_guidance.len(),
-                i.intervention_mismatches.len()
-            );
-            println!(
-                "base level {:.2}, after fine-tuning {:.2} (mean noise-free episodic reward)",
-                r.base_level, r.final_level
-            );
+            println!("{r}");
             println!("wrote {}/policy.bin, finetune.csv, finetune.png, lengths.png, report.md", out.display());
         }
         Command::Sim(SimCommand::Scenario { index }) => {
@@ -470,16 +454,7 @@ fn main() -> Result<()> {
         Command::Sim(SimCommand::Render { run, seed, out, png_every }) => {
             let mut g = GuidedEnv::new(run.env()?, run.human(), DetectorConfig::PAPER, SwitchConfig::PAPER)?;
             let agent = run.agent();
-            g.reset(0, seed)?;
-            let mut rec = EpisodeRecord::default();
-            rec.push(g.env(), false, true);
-            loop {
-                let s = g.step(agent(g.env().world()))?;
-                rec.push(g.env(), s.intervention, true);
-                if s.step.terminated || s.step.truncated {
-                    break;
-                }
-            }
+            let rec = EpisodeRecord::drive(&mut g, agent, seed)?;
             let files = rec.write(&out, png_every).with_context(|| format!("writing {}", out.display()))?;
             let st = g.stats();
             println!(

@@ -5,8 +5,8 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use hugdrl_rl::config::{EnvKind, TrainConfig};
-use hugdrl_rl::eval::{evaluate, overall_success, table, EvalConfig, Int8Policy};
-use hugdrl_rl::job::{self, files};
+use hugdrl_rl::eval::{evaluate, table, EvalConfig, Int8Policy};
+use hugdrl_rl::job;
 use hugdrl_rl::td3::{Method, OmegaVariant};
 use hugdrl_rl::train::{device, Trainer};
 use hugdrl_sim::human::{GuidanceMode, Proficiency, Qualification};
@@ -403,15 +403,7 @@ fn progress_bar(c: &TrainConfig) -> indicatif::ProgressBar {
 /// Everything the job can fail with.
 pub fn train(args: &TrainArgs) -> Result<()> {
     let config = args.config()?;
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        let n = match (args.threads, config.observation, config.env) {
-            (0, ObsKind::Compact, _) | (0, _, EnvKind::Pendulum) => 1,
-            (0, ObsKind::Image, _) => std::thread::available_parallelism().map_or(1, std::num::NonZero::get),
-            (n, _, _) => n,
-        };
-        // Read by candle's CPU matmul on every call; set before any thread starts.
-        std::env::set_var("RAYON_NUM_THREADS", n.to_string());
-    }
+    hugdrl_rl::train::set_tensor_threads(&config, args.threads);
     let dev = device(args.cuda)?;
     let eval = EvalConfig { episodes: args.eval_episodes, ..EvalConfig::default() };
     println!(
@@ -439,36 +431,7 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         ));
     })?;
     bar.finish_and_clear();
-    println!(
-        "trained {} episodes, {} steps in {:.0} s; wrote {}/{{{},{},reward.png,length.png,{}}}",
-        report.episodes,
-        report.steps,
-        report.train_s,
-        report.dir.display(),
-        files::CHECKPOINT,
-        files::EPISODES,
-        files::POLICY
-    );
-    if let Some((train_mean, eval_mean)) = report.pendulum {
-        println!("pendulum: mean return of the last 10 training episodes {train_mean:.1}, of 10 noise-free episodes {eval_mean:.1}");
-    }
-    if let Some(q) = report.quant {
-        println!(
-            "int8 export: {} observations, float vs int8 |Δ| mean {:.3}°, max {:.3}° of handwheel angle",
-            q.samples, q.mean_abs_deg, q.max_abs_deg
-        );
-    }
-    if !report.float_eval.is_empty() {
-        println!("\nevaluation on scenarios 1–5 ({} randomised spawns each, 50 Hz, no human):\n", eval.episodes);
-        print!("{}", table(&[("float", &report.float_eval), ("int8", &report.int8_eval)]));
-        println!(
-            "\nsuccess: float {:.1} %, int8 {:.1} % (tables in {}/{})",
-            100.0 * overall_success(&report.float_eval),
-            100.0 * overall_success(&report.int8_eval),
-            report.dir.display(),
-            files::EVAL
-        );
-    }
+    println!("{report}");
     Ok(())
 }
 
@@ -497,7 +460,7 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<()> {
 /// Reading the policy or evaluation failures.
 pub fn eval(policy: &Path, cfg: &EvalConfig) -> Result<()> {
     let bytes = std::fs::read(policy).with_context(|| format!("reading {}", policy.display()))?;
-    let (name, res) = if bytes.starts_with(b"HGDLCKP") {
+    let (name, res) = if hugdrl_rl::checkpoint::is_checkpoint(&bytes) {
         let t = Trainer::resume(policy, &candle_core::Device::Cpu)?;
         let mut net = t.float_policy();
         ("float", evaluate(&mut net, t.state.config.observation, cfg)?)

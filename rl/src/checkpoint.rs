@@ -15,6 +15,14 @@ use std::path::Path;
 /// digit whenever `TrainState` changes (postcard is not self-describing).
 const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKPA";
 
+/// Whether `bytes` start as a checkpoint of any format version (the magic
+/// without its version digit): how `hugdrl eval` tells a checkpoint from a
+/// weight blob.
+#[must_use]
+pub fn is_checkpoint(bytes: &[u8]) -> bool {
+    bytes.starts_with(&CHECKPOINT_MAGIC[..7])
+}
+
 /// Everything a resumed run needs.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TrainState {

@@ -50,6 +50,51 @@ pub struct JobReport {
     pub pendulum: Option<(f64, f64)>,
     /// Seconds of training in this invocation.
     pub train_s: f64,
+    /// Evaluation spawns per scenario.
+    pub eval_episodes: u32,
+}
+
+impl std::fmt::Display for JobReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "trained {} episodes, {} steps in {:.0} s; wrote {}/{{{},{},reward.png,length.png,{}}}",
+            self.episodes,
+            self.steps,
+            self.train_s,
+            self.dir.display(),
+            files::CHECKPOINT,
+            files::EPISODES,
+            files::POLICY
+        )?;
+        if let Some((train_mean, eval_mean)) = self.pendulum {
+            write!(f, "\npendulum: mean return of the last 10 training episodes {train_mean:.1}, of 10 noise-free episodes {eval_mean:.1}")?;
+        }
+        if let Some(q) = self.quant {
+            write!(
+                f,
+                "\nint8 export: {} observations, float vs int8 |Δ| mean {:.3}°, max {:.3}° of handwheel angle",
+                q.samples, q.mean_abs_deg, q.max_abs_deg
+            )?;
+        }
+        if !self.float_eval.is_empty() {
+            write!(
+                f,
+                "\n\nevaluation on scenarios 1–5 ({} randomised spawns each, 50 Hz, no human):\n\n",
+                self.eval_episodes
+            )?;
+            write!(f, "{}", table(&[("float", &self.float_eval), ("int8", &self.int8_eval)]))?;
+            write!(
+                f,
+                "\nsuccess: float {:.1} %, int8 {:.1} % (tables in {}/{})",
+                100.0 * overall_success(&self.float_eval),
+                100.0 * overall_success(&self.int8_eval),
+                self.dir.display(),
+                files::EVAL
+            )?;
+        }
+        Ok(())
+    }
 }
 
 /// Writes `episodes.csv` atomically.
@@ -249,6 +294,7 @@ pub fn run(
         int8_eval: Vec::new(),
         pendulum: None,
         train_s,
+        eval_episodes: eval.episodes,
     };
     match st.config.env {
         EnvKind::Pendulum => {

@@ -86,6 +86,23 @@ pub fn build_env(c: &TrainConfig, norm: &Normaliser) -> Result<Box<dyn RlEnv>> {
     })
 }
 
+/// Threads for tensor operations, unless RAYON_NUM_THREADS is set already:
+/// `requested`, or for 0 one for the compact networks (their per-operation
+/// threading costs more than it gains, measured) and every core for the
+/// image networks. Candle's CPU matmul and the engine read the variable on
+/// every call, so this runs before any thread starts.
+pub fn set_tensor_threads(c: &TrainConfig, requested: usize) {
+    if std::env::var_os("RAYON_NUM_THREADS").is_some() {
+        return;
+    }
+    let n = match (requested, c.observation, c.env) {
+        (0, ObsKind::Compact, _) | (0, _, EnvKind::Pendulum) => 1,
+        (0, ObsKind::Image, _) => std::thread::available_parallelism().map_or(1, std::num::NonZero::get),
+        (n, _, _) => n,
+    };
+    std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+}
+
 /// The device of a run: CPU, or CUDA 0 with the `cuda` feature.
 ///
 /// # Errors

@@ -435,6 +435,30 @@ pub struct FinetuneReport {
     pub final_level: f64,
 }
 
+impl std::fmt::Display for FinetuneReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let i = &self.issues;
+        writeln!(
+            f,
+            "rebuilt {} transitions; log: {} lines, {} skipped, {} foreign, {} CRC errors, {} repeated, {} out of order, {} steps without GUIDANCE, {} I mismatches",
+            self.transitions,
+            i.lines,
+            i.skipped.len(),
+            i.foreign,
+            i.crc_errors,
+            i.repeated,
+            i.out_of_order,
+            i.missing_guidance.len(),
+            i.intervention_mismatches.len()
+        )?;
+        write!(
+            f,
+            "base level {:.2}, after fine-tuning {:.2} (mean noise-free episodic reward)",
+            self.base_level, self.final_level
+        )
+    }
+}
+
 fn evaluate(t: &Trainer, env: &mut dyn RlEnv, seed: u64, n: u64, stage: &'static str) -> Result<Vec<ReportRow>> {
     let mut rows = Vec::new();
     let mut obs = Vec::new();

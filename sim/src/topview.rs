@@ -5,6 +5,8 @@
 use super::geometry::Obb;
 use super::observe::{IMAGE_COLS, IMAGE_LEN, IMAGE_ROWS};
 use super::{Env, Outcome, PedPhase, ROAD_HALF_WIDTH_M};
+use crate::guided::{GuidedEnv, GuidedError};
+use crate::human::HumanInput;
 use crate::io::write_atomic;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -177,6 +179,28 @@ impl EpisodeRecord {
         }
         s.push_str("</svg>\n");
         s
+    }
+
+    /// Drives one guided episode from spawn `seed` with `agent` steering,
+    /// recording every step (the semantic frames included).
+    ///
+    /// # Errors
+    /// A simulator or configuration error.
+    pub fn drive<H: HumanInput>(
+        g: &mut GuidedEnv<H>,
+        agent: impl Fn(&crate::World) -> f64,
+        seed: u64,
+    ) -> Result<Self, GuidedError> {
+        g.reset(0, seed)?;
+        let mut rec = Self::default();
+        rec.push(g.env(), false, true);
+        loop {
+            let s = g.step(agent(g.env().world()))?;
+            rec.push(g.env(), s.intervention, true);
+            if s.step.terminated || s.step.truncated {
+                return Ok(rec);
+            }
+        }
     }
 
     /// Writes `topview.svg`, `view.gif` (the semantic frames, 4× scaled) and
