@@ -1,5 +1,7 @@
 //! `hugdrl`: the command-line front end.
 
+#![deny(unsafe_code)]
+
 use anyhow::{bail, Context, Result};
 use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
 use firmware_core::{DetectorConfig, SwitchConfig};
