@@ -59,7 +59,8 @@ for pkg in qemu-system-x86 busybox-static can-utils; do
     apt_install "$pkg"
 done
 
-# Python with cantools (the DBC check), in a virtual environment under target/.
+# Python with cantools (the DBC check) and scipy (the statistics), in a virtual
+# environment under target/.
 if ! command -v python3 >/dev/null; then
     apt_install python3 python3-venv
 fi
@@ -71,5 +72,10 @@ fi
 if ! "$VENV/bin/python" -c 'import cantools' 2>/dev/null; then
     log "pip install cantools"
     "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check 'cantools>=39,<46'
+fi
+# scipy: the reference the experiments' statistics are checked against.
+if ! "$VENV/bin/python" -c 'import scipy' 2>/dev/null; then
+    log "pip install scipy"
+    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check 'scipy>=1.11,<2'
 fi
 log "ready"
