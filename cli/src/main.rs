@@ -15,6 +15,7 @@ use hugdrl_sim::topview::EpisodeRecord;
 use hugdrl_sim::{Env, Outcome, SimConfig, World};
 use std::path::PathBuf;
 
+mod experiment_cli;
 mod train_cli;
 
 #[derive(Parser)]
@@ -69,6 +70,9 @@ enum Command {
         #[arg(long, default_value = "policy.hgdl")]
         out: PathBuf,
     },
+    /// The paper's experiments with simulated cohorts, and their reports.
+    #[command(subcommand)]
+    Experiment(experiment_cli::ExperimentCommand),
     /// Reward and length curves, mean ± SD across runs (the paper's Fig. 3).
     ///
     /// Example: hugdrl plot out/seed-1 out/seed-2 out/seed-3 --label HUG-DRL --out out/fig3
@@ -480,6 +484,7 @@ fn main() -> Result<()> {
         }
         Command::Policy(PolicyCommand::Info { file }) => policy_info(&file)?,
         Command::Train(args) => train_cli::train(&args)?,
+        Command::Experiment(cmd) => experiment_cli::run(cmd)?,
         Command::Plot { runs, label, out } => {
             let logs = runs
                 .iter()

@@ -1,0 +1,116 @@
+//! What an experiment runs: its arms (a method and its settings), the
+//! cohort each arm sees, and the two presets every experiment is reported
+//! under.
+
+use hugdrl_rl::config::TrainConfig;
+use hugdrl_rl::td3::{Method, OmegaVariant};
+use hugdrl_sim::human::{GuidanceMode, Proficiency, Qualification};
+use hugdrl_sim::{ObsKind, SpawnAugment};
+use serde::{Deserialize, Serialize};
+
+/// The settings a whole experiment runs under.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    /// Supplementary Table 1 and the Methods as printed: γ 0.95, 1-step
+    /// targets, 50 000 steps, pre-initialisation, the 45×80 semantic image
+    /// and the paper CNN, the reward of Eq. 14 as printed (no survival
+    /// reward, the authors' weights), no spawn or replay augmentation.
+    Paper,
+    /// hugdrl's defaults (docs/training.md lists each deviation from the
+    /// paper with its reason), with pre-initialisation as the paper's
+    /// experiments use it.
+    Project,
+}
+
+/// Steps of one run under the paper preset (Supp. Table 1, "maximum steps").
+pub const PAPER_STEPS: u64 = 50_000;
+
+/// Steps of one run in a `--quick` experiment: enough for the replay to fill
+/// and the first updates, not to learn the task (CI's form of the protocol).
+pub const QUICK_STEPS: u64 = 1_500;
+
+impl Preset {
+    /// The base configuration of every run.
+    #[must_use]
+    pub fn base(self) -> TrainConfig {
+        let mut c = TrainConfig { pretrain: true, ..TrainConfig::default() };
+        if self == Self::Paper {
+            c.observation = ObsKind::Image;
+            c.td3.gamma = 0.95;
+            c.td3.n_step = 1;
+            c.max_steps = PAPER_STEPS;
+            c.reward = hugdrl_sim::reward::RewardConfig::default();
+            c.augment = SpawnAugment::default();
+            c.mirror = 0.0;
+        }
+        c
+    }
+
+    /// Its name in reports.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Paper => "paper",
+            Self::Project => "project",
+        }
+    }
+}
+
+/// One arm of an experiment.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Arm {
+    /// Short name (file names, tables).
+    pub name: &'static str,
+    /// The method.
+    pub method: Method,
+    /// ω_I's variant (Hug-DRL).
+    pub omega: OmegaVariant,
+    /// Whether the cohort's participants guide it (otherwise one run per
+    /// participant slot without a human, as the paper's TD3 runs).
+    pub guided: bool,
+}
+
+/// Experiment A (paper: Results, "Experiment A"; Methods; Fig. 3;
+/// Supplementary Tables 2–3): each participant under Hug-DRL (both ω_I
+/// variants), IA-RL and HI-RL, and as many TD3 runs without a human, all
+/// pre-initialised, intermittent guidance, scenario 0.
+pub const EXPERIMENT_A: [Arm; 5] = [
+    Arm { name: "hug-drl", method: Method::HugDrl, omega: OmegaVariant::Paper, guided: true },
+    Arm { name: "hug-drl-authors", method: Method::HugDrl, omega: OmegaVariant::AuthorsCode, guided: true },
+    Arm { name: "ia-rl", method: Method::IaRl, omega: OmegaVariant::Paper, guided: true },
+    Arm { name: "hi-rl", method: Method::HiRl, omega: OmegaVariant::Paper, guided: true },
+    Arm { name: "td3", method: Method::Td3, omega: OmegaVariant::Paper, guided: false },
+];
+
+/// Experiment A's participants: licensed drivers trained on the simulator
+/// for 30 minutes (Methods), so qualified and proficient.
+pub const EXPERIMENT_A_PROFILE: (Proficiency, Qualification) = (Proficiency::Proficient, Qualification::Qualified);
+
+/// The paper's cohort size for experiment A.
+pub const EXPERIMENT_A_PARTICIPANTS: u32 = 10;
+
+/// The configuration of one run: the preset, the arm, the participant.
+#[must_use]
+pub fn run_config(
+    preset: Preset,
+    arm: &Arm,
+    seed: u64,
+    profile: (Proficiency, Qualification),
+    quick: bool,
+) -> TrainConfig {
+    let mut c = preset.base();
+    c.method = arm.method;
+    c.guidance.omega = arm.omega;
+    c.guidance_mode = GuidanceMode::Intermittent;
+    (c.proficiency, c.qualification) = profile;
+    c.seed = seed;
+    c.scenario = 0;
+    if quick {
+        c.max_steps = QUICK_STEPS;
+        c.imitation.demo_episodes = 2;
+        c.imitation.steps = 100;
+    }
+    c.checkpoint_every = 10;
+    c
+}

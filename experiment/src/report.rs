@@ -1,0 +1,264 @@
+//! An experiment's `report.md`, `runs.csv` and figures from its runs'
+//! results, each table beside the paper's figures with a column saying
+//! whether the ordering and the significance agree.
+
+use crate::run::{collect, run_dir, Plan, RunResult};
+use crate::stats::{one_way_anova, Anova};
+use crate::ExperimentError;
+use hugdrl_rl::plot::{line_chart_png, mean_sd, Series};
+use hugdrl_sim::io::write_atomic;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Significance level of every test in the reports.
+pub const ALPHA: f64 = 0.05;
+
+/// The paper's Experiment A (Results; Supplementary Tables 2–3): mean step
+/// reward and episode length, mean and SD per method, and the ANOVA's F.
+pub const PAPER_A_REWARD: [(&str, f64, f64); 4] =
+    [("hug-drl", -0.488, 0.031), ("ia-rl", -0.550, 0.022), ("hi-rl", -0.586, 0.018), ("td3", -0.597, 0.041)];
+/// See [`PAPER_A_REWARD`].
+pub const PAPER_A_LENGTH: [(&str, f64, f64); 4] =
+    [("hug-drl", 85.1, 5.2), ("ia-rl", 78.0, 8.4), ("hi-rl", 81.5, 7.3), ("td3", 64.1, 9.5)];
+/// The paper's F statistics (printed as F(4,36)) for reward and length.
+pub const PAPER_A_F: (f64, f64) = (27.99, 14.04);
+
+/// A p-value as reports print it.
+fn p_text(p: f64) -> String {
+    if p >= 1e-3 {
+        format!("{p:.3}")
+    } else {
+        format!("{p:.2e}")
+    }
+}
+
+/// A mean that may be undefined (no updates, no cap).
+fn or_dash(v: f64, text: String) -> String {
+    if v.is_finite() {
+        text
+    } else {
+        "—".into()
+    }
+}
+
+/// One metric over the arms: mean, SD, n per arm, and the ANOVA.
+#[derive(Clone, Debug)]
+pub struct MetricTable {
+    /// The metric.
+    pub name: &'static str,
+    /// (arm, mean, SD, n).
+    pub arms: Vec<(String, f64, f64, usize)>,
+    /// The ANOVA over the arms (None with fewer than two runs per arm).
+    pub anova: Option<Anova>,
+}
+
+fn mean_sd_of(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let sd = if v.len() > 1 { (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() } else { f64::NAN };
+    (m, sd)
+}
+
+fn table(
+    name: &'static str,
+    arms: &[String],
+    plan: &Plan,
+    results: &[RunResult],
+    get: fn(&RunResult) -> f64,
+) -> MetricTable {
+    let groups: Vec<Vec<f64>> = arms
+        .iter()
+        .map(|a| plan.runs.iter().zip(results).filter(|(s, _)| &s.arm == a).map(|(_, r)| get(r)).collect())
+        .collect();
+    let refs: Vec<&[f64]> = groups.iter().map(Vec::as_slice).collect();
+    MetricTable {
+        name,
+        arms: arms
+            .iter()
+            .zip(&groups)
+            .map(|(a, g)| {
+                let (m, sd) = mean_sd_of(g);
+                (a.clone(), m, sd, g.len())
+            })
+            .collect(),
+        anova: one_way_anova(&refs).ok(),
+    }
+}
+
+/// The arms in the plan's order.
+fn arms(plan: &Plan) -> Vec<String> {
+    let mut v: Vec<String> = Vec::new();
+    for r in &plan.runs {
+        if !v.contains(&r.arm) {
+            v.push(r.arm.clone());
+        }
+    }
+    v
+}
+
+/// Arms ordered best first by a table's means (higher is better).
+fn ordering(t: &MetricTable, among: &[&str]) -> Vec<String> {
+    let mut v: Vec<(String, f64)> =
+        t.arms.iter().filter(|a| among.contains(&a.0.as_str())).map(|a| (a.0.clone(), a.1)).collect();
+    v.sort_by(|a, b| b.1.total_cmp(&a.1));
+    v.into_iter().map(|a| a.0).collect()
+}
+
+fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], paper_f: f64) {
+    let _ = writeln!(md, "### {}\n", t.name);
+    let _ = writeln!(md, "| arm | n | mean | SD | paper mean | paper SD |\n|---|---|---|---|---|---|");
+    for (a, m, sd, n) in &t.arms {
+        let p = paper.iter().find(|p| p.0 == a);
+        let (pm, psd) = p.map_or(("—".into(), "—".into()), |p| (format!("{}", p.1), format!("{}", p.2)));
+        let _ = writeln!(md, "| {a} | {n} | {m:.4} | {sd:.4} | {pm} | {psd} |");
+    }
+    let names: Vec<&str> = paper.iter().map(|p| p.0).collect();
+    let ours = ordering(t, &names);
+    let mut theirs: Vec<(&str, f64)> = paper.iter().map(|p| (p.0, p.1)).collect();
+    theirs.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let theirs: Vec<String> = theirs.into_iter().map(|p| p.0.to_string()).collect();
+    let _ = writeln!(md);
+    match &t.anova {
+        Some(a) => {
+            let sig = a.p < ALPHA;
+            let _ = writeln!(
+                md,
+                "One-way ANOVA over the {} arms: F({}, {}) = {:.3}, p = {} ({}); paper: F(4,36) = {paper_f} (significant).",
+                t.arms.len(),
+                a.df_between,
+                a.df_within,
+                a.f,
+                p_text(a.p),
+                if sig { "significant" } else { "not significant" }
+            );
+            let _ = writeln!(md, "\n| ordering, best first | this run | paper | agrees |\n|---|---|---|---|");
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} |",
+                t.name,
+                ours.join(" > "),
+                theirs.join(" > "),
+                if ours == theirs { "yes" } else { "no" }
+            );
+            let _ = writeln!(
+                md,
+                "| significance at p < {ALPHA} | {} | yes | {} |",
+                if sig { "yes" } else { "no" },
+                if sig { "yes" } else { "no" }
+            );
+            let _ = writeln!(
+                md,
+                "\nPairwise Student t-tests, Holm-adjusted:\n\n| pair | difference | t | p (Holm) |\n|---|---|---|---|"
+            );
+            for p in &a.pairs {
+                let _ = writeln!(
+                    md,
+                    "| {} − {} | {:.4} | {:.3} | {} |",
+                    t.arms[p.i].0,
+                    t.arms[p.j].0,
+                    p.diff,
+                    p.t,
+                    p_text(p.p_holm)
+                );
+            }
+        }
+        None => {
+            let _ = writeln!(md, "No ANOVA: each arm needs at least two runs with some spread.");
+        }
+    }
+    let _ = writeln!(md);
+}
+
+/// Writes `report.md`, `runs.csv` and `reward.png` for the experiment in
+/// `dir` from its runs, and gives back the report's text.
+///
+/// # Errors
+/// A missing or different plan, missing runs (named), I/O.
+pub fn write_report(dir: &Path) -> Result<String, ExperimentError> {
+    let (plan, results) = collect(dir)?;
+    let arms = arms(&plan);
+    let reward = table("mean step reward over the session", &arms, &plan, &results, |r| r.mean_step_reward);
+    let length = table("mean episode length (steps)", &arms, &plan, &results, |r| r.mean_length);
+    let asym =
+        table("asymptotic reward (mean episode reward, last tenth)", &arms, &plan, &results, |r| r.asymptotic_reward);
+    let mut md = format!(
+        "# Experiment {}: {} preset{}\n\n{} participants (cohort seed {}), {} runs of {} steps each. \
+         Generated by `hugdrl experiment report`; the numbers beside ours are the paper's.\n\n",
+        plan.experiment.to_uppercase(),
+        plan.preset.name(),
+        if plan.quick { ", quick (a smoke test: too short to learn; no ordering is expected)" } else { "" },
+        plan.cohort.participants.len(),
+        plan.cohort.seed,
+        plan.runs.len(),
+        plan.runs.first().map_or(0, |r| r.config.max_steps),
+    );
+    write_metric(&mut md, &reward, &PAPER_A_REWARD, PAPER_A_F.0);
+    write_metric(&mut md, &length, &PAPER_A_LENGTH, PAPER_A_F.1);
+    let _ = writeln!(md, "### {}\n\n| arm | n | mean | SD |\n|---|---|---|---|", asym.name);
+    for (a, m, sd, n) in &asym.arms {
+        let _ = writeln!(md, "| {a} | {n} | {m:.3} | {sd:.3} |");
+    }
+    let cap = plan.runs.first().map_or(0.0, |r| r.config.guidance.omega_max);
+    let _ = writeln!(
+        md,
+        "\n### ω_I and interventions\n\nω_I's cap (`--omega-max`): {}.\n\n| arm | ω_I mean (runs' mean) | episodes where ω_I hit its cap | intervention rate (guided steps) |\n|---|---|---|---|",
+        if cap > 0.0 { format!("{cap}") } else { "none".into() }
+    );
+    for a in &arms {
+        let rs: Vec<&RunResult> = plan.runs.iter().zip(&results).filter(|(s, _)| &s.arm == a).map(|(_, r)| r).collect();
+        let m = |f: fn(&RunResult) -> f64| {
+            mean_sd_of(&rs.iter().map(|r| f(r)).filter(|v| v.is_finite()).collect::<Vec<_>>()).0
+        };
+        let omega = m(|r| r.omega_mean);
+        let capped = m(|r| r.omega_cap_share);
+        let _ = writeln!(
+            md,
+            "| {a} | {} | {} | {:.1} % |",
+            or_dash(omega, format!("{omega:.4}")),
+            or_dash(omega, format!("{:.1} %", 100.0 * capped)),
+            100.0 * m(|r| r.intervention_rate)
+        );
+    }
+    let mut csv = String::from("id,arm,participant,episodes,steps,mean_step_reward,mean_length,asymptotic_reward,intervention_rate,omega_mean,omega_cap_share\n");
+    for (s, r) in plan.runs.iter().zip(&results) {
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{:.6},{:.3},{:.4},{:.5},{:.6},{:.5}",
+            s.id,
+            s.arm,
+            s.participant,
+            r.episodes,
+            r.steps,
+            r.mean_step_reward,
+            r.mean_length,
+            r.asymptotic_reward,
+            r.intervention_rate,
+            r.omega_mean,
+            r.omega_cap_share
+        );
+    }
+    write_atomic(&dir.join("runs.csv"), csv.as_bytes())?;
+    write_atomic(&dir.join("reward.png"), &reward_curves(dir, &plan, &arms)?)?;
+    let _ = writeln!(md, "\n![reward per episode, mean ± SD over the runs of each arm](reward.png)");
+    write_atomic(&dir.join("report.md"), md.as_bytes())?;
+    Ok(md)
+}
+
+/// Episode reward (10-episode moving average), mean ± SD over each arm's runs.
+fn reward_curves(dir: &Path, plan: &Plan, arms: &[String]) -> Result<Vec<u8>, ExperimentError> {
+    let mut series = Vec::new();
+    for a in arms {
+        let mut runs = Vec::new();
+        for s in plan.runs.iter().filter(|s| &s.arm == a) {
+            let log = hugdrl_rl::job::read_log(&run_dir(dir, &s.id).join("episodes.csv"))
+                .map_err(|source| ExperimentError::Run { id: s.id.clone(), source: Box::new(source) })?;
+            runs.push(log.iter().map(|l| l.metrics.reward).collect::<Vec<f64>>());
+        }
+        let shortest = runs.iter().map(Vec::len).min().unwrap_or(0);
+        runs.iter_mut().for_each(|r| r.truncate(shortest));
+        let (mean, sd) = mean_sd(&runs, 10);
+        series.push(Series { label: a.clone(), x: (0..mean.len()).map(|i| i as f64).collect(), mean, sd });
+    }
+    line_chart_png("EPISODE REWARD, MEAN +- SD OVER RUNS", "EPISODE", "REWARD", &series)
+        .map_err(|source| ExperimentError::Plot { what: "reward.png", source })
+}
