@@ -59,6 +59,11 @@ for pkg in qemu-system-x86 busybox-static can-utils; do
     apt_install "$pkg"
 done
 
+# A single-node Slurm for the experiments' job-array test (tests/slurm/run.sh).
+for pkg in munge slurm-wlm; do
+    apt_install "$pkg"
+done
+
 # Python with cantools (the DBC check) and scipy (the statistics), in a virtual
 # environment under target/.
 if ! command -v python3 >/dev/null; then

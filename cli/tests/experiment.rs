@@ -1,6 +1,7 @@
-//! `hugdrl experiment a --quick`: the protocol end to end, sharded into two
-//! processes and merged, equal byte for byte to the unsharded run (runs are
-//! deterministic); a report over a missing shard names what is missing.
+//! `hugdrl experiment a --quick`: the protocol end to end in two shards; a
+//! report over a missing shard names what is missing, a directory made with
+//! other settings is refused. (That the merged shards equal an unsharded
+//! run byte for byte is `tests/slurm/run.sh`'s check, on a Slurm array.)
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -26,25 +27,23 @@ fn read(dir: &Path, f: &str) -> Vec<u8> {
 }
 
 #[test]
-fn a_sharded_quick_experiment_merges_to_the_unsharded_report() {
-    let (whole, sharded) = (tmp("whole"), tmp("sharded"));
+fn a_sharded_quick_experiment_reports_once_every_shard_is_done() {
+    let sharded = tmp("sharded");
     let common = ["experiment", "a", "--quick", "--participants", "2", "--cohort-seed", "5"];
     let s = |d: &PathBuf| d.to_str().expect("utf-8 path").to_string();
-    hugdrl(&[&common[..], &["--out", &s(&whole)]].concat());
     hugdrl(&[&common[..], &["--out", &s(&sharded), "--shard", "0/2"]].concat());
     let early = hugdrl(&["experiment", "report", &s(&sharded)]);
     let err = String::from_utf8_lossy(&early.stderr);
     assert!(!early.status.success() && err.contains("5 of 10 runs have no result yet"), "{err}");
     hugdrl(&[&common[..], &["--out", &s(&sharded), "--shard", "1/2"]].concat());
-    hugdrl(&["experiment", "report", &s(&sharded)]);
-    for f in ["report.md", "runs.csv", "reward.png"] {
-        assert!(read(&whole, f) == read(&sharded, f), "{f} differs between the sharded and the whole run");
-    }
-    let report = String::from_utf8(read(&whole, "report.md")).expect("utf-8");
+    let merged = hugdrl(&["experiment", "report", &s(&sharded)]);
+    assert!(merged.status.success(), "{}", String::from_utf8_lossy(&merged.stderr));
+    assert!(!read(&sharded, "runs.csv").is_empty() && !read(&sharded, "reward.png").is_empty());
+    let report = String::from_utf8(read(&sharded, "report.md")).expect("utf-8");
     assert!(report.contains("One-way ANOVA over the 5 arms: F(4, 5)"), "{report}");
     // The same directory with other settings is refused.
     let other = Command::new(env!("CARGO_BIN_EXE_hugdrl"))
-        .args([&common[..4], &["3", "--out", &s(&whole)]].concat())
+        .args([&common[..4], &["3", "--out", &s(&sharded)]].concat())
         .output()
         .expect("run hugdrl");
     assert!(!other.status.success() && String::from_utf8_lossy(&other.stderr).contains("made for other settings"));
@@ -53,6 +52,5 @@ fn a_sharded_quick_experiment_merges_to_the_unsharded_report() {
         .output()
         .expect("run hugdrl");
     assert!(String::from_utf8_lossy(&zero.stderr).contains("--participants 0"));
-    std::fs::remove_dir_all(whole).unwrap();
     std::fs::remove_dir_all(sharded).unwrap();
 }

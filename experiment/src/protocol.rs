@@ -28,7 +28,7 @@ pub const PAPER_STEPS: u64 = 50_000;
 
 /// Steps of one run in a `--quick` experiment: enough for the replay to fill
 /// and the first updates, not to learn the task (CI's form of the protocol).
-pub const QUICK_STEPS: u64 = 1_500;
+pub const QUICK_STEPS: u64 = 1_000;
 
 impl Preset {
     /// The base configuration of every run.

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# One shard of a hugdrl experiment per array task; the shards write into the
+# same directory, and `hugdrl experiment report OUT` merges them.
+#
+#   sbatch --array=0-49 scripts/slurm/experiment.sbatch out/exp-a [flags of `hugdrl experiment a`]
+#   hugdrl experiment report out/exp-a      # after the array: report.md, runs.csv, reward.png
+#
+# The array's ids must run from 0 (--array=0-(n-1)): hugdrl reads its shard
+# as SLURM_ARRAY_TASK_ID/SLURM_ARRAY_TASK_COUNT. HUGDRL names the binary
+# (default: this checkout's release build).
+#SBATCH --job-name=hugdrl-experiment
+#SBATCH --cpus-per-task=1
+#SBATCH --output=%x-%A_%a.out
+set -euo pipefail
+OUT=${1:?usage: sbatch --array=0-(n-1) experiment.sbatch OUT [flags]}
+shift
+HUGDRL=${HUGDRL:-target/release/hugdrl}
+exec "$HUGDRL" experiment a --out "$OUT" "$@"
