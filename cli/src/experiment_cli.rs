@@ -4,7 +4,7 @@ use anyhow::Result;
 use clap::{Args, Subcommand};
 use hugdrl_experiment::cohort::Cohort;
 use hugdrl_experiment::protocol::{Preset, EXPERIMENT_A_PARTICIPANTS, EXPERIMENT_A_PROFILE};
-use hugdrl_experiment::run::{execute, plan_a, prepare, Shard};
+use hugdrl_experiment::run::{execute, plan_a, plan_b, prepare, Plan, Shard};
 use std::path::PathBuf;
 
 /// Participants of a `--quick` cohort.
@@ -18,6 +18,12 @@ pub enum ExperimentCommand {
     ///
     /// Example: hugdrl experiment a --quick --out out/exp-a
     A(RunArgs),
+    /// Experiment B: each participant guides Hug-DRL in the continuous and in
+    /// the intermittent mode; intervention rates and the guided, non-guided
+    /// and overall rewards, Mann-Whitney U (paper: Fig. 4a–e).
+    ///
+    /// Example: hugdrl experiment b --quick --out out/exp-b
+    B(RunArgs),
     /// Merges the runs in DIR (every shard's) into report.md, runs.csv and
     /// reward.png; says which runs are missing.
     Report {
@@ -28,10 +34,11 @@ pub enum ExperimentCommand {
 
 #[derive(Args)]
 pub struct RunArgs {
-    /// Output directory (experiment.toml, runs/, report.md).
-    #[arg(long, default_value = "out/experiment-a")]
-    out: PathBuf,
-    /// Participants in the cohort (default: the paper's 10; 2 with --quick).
+    /// Output directory (experiment.toml, runs/, report.md) [default:
+    /// out/experiment-a, out/experiment-b].
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Participants in the cohort (default: the paper's 10, as in A for B; 2 with --quick).
     #[arg(long)]
     participants: Option<u32>,
     /// Seed of the cohort (the participants' parameters and run seeds).
@@ -51,38 +58,44 @@ pub struct RunArgs {
 
 pub fn run(cmd: ExperimentCommand) -> Result<()> {
     match cmd {
-        ExperimentCommand::A(a) => {
-            let n = a.participants.unwrap_or(if a.quick { QUICK_PARTICIPANTS } else { EXPERIMENT_A_PARTICIPANTS });
-            let cohort = Cohort::draw(n, a.cohort_seed, EXPERIMENT_A_PROFILE)?;
-            let plan = plan_a(cohort, a.preset, a.quick);
-            let shard = match &a.shard {
-                Some(s) => Some(Shard::parse(s)?),
-                None => Shard::from_slurm()?,
-            };
-            prepare(&a.out, &plan)?;
-            hugdrl_rl::train::set_tensor_threads(&plan.runs[0].config, 0);
-            let bar = indicatif::ProgressBar::new(plan.runs.len() as u64);
-            bar.set_style(indicatif::ProgressStyle::with_template(
-                "{elapsed_precise} {bar:30} {pos}/{len} runs, ETA {eta} {msg}",
-            )?);
-            execute(&a.out, &plan, shard.unwrap_or(Shard::ALL), &mut |done, total, spec, steps| {
-                bar.set_length(total as u64);
-                bar.set_position(done as u64);
-                bar.set_message(format!("{}: {steps}/{} steps", spec.id, spec.config.max_steps));
-            })?;
-            bar.finish_and_clear();
-            match shard {
-                Some(s) if s.count > 1 => println!(
-                    "shard {}/{} done in {}; `hugdrl experiment report {}` merges the shards",
-                    s.index,
-                    s.count,
-                    a.out.display(),
-                    a.out.display()
-                ),
-                _ => print!("{}", hugdrl_experiment::report::write_report(&a.out)?),
-            }
-        }
+        ExperimentCommand::A(a) => start(&a, "a", plan_a)?,
+        ExperimentCommand::B(a) => start(&a, "b", plan_b)?,
         ExperimentCommand::Report { dir } => print!("{}", hugdrl_experiment::report::write_report(&dir)?),
+    }
+    Ok(())
+}
+
+/// Plans, runs (this shard) and, unsharded, reports experiment `name`.
+fn start(a: &RunArgs, name: &str, plan_of: fn(Cohort, Preset, bool) -> Plan) -> Result<()> {
+    let out = a.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/experiment-{name}")));
+    let n = a.participants.unwrap_or(if a.quick { QUICK_PARTICIPANTS } else { EXPERIMENT_A_PARTICIPANTS });
+    let cohort = Cohort::draw(n, a.cohort_seed, EXPERIMENT_A_PROFILE)?;
+    let plan = plan_of(cohort, a.preset, a.quick);
+    let shard = match &a.shard {
+        Some(s) => Some(Shard::parse(s)?),
+        None => Shard::from_slurm()?,
+    };
+    prepare(&out, &plan)?;
+    hugdrl_rl::train::set_tensor_threads(&plan.runs[0].config, 0);
+    let bar = indicatif::ProgressBar::new(plan.runs.len() as u64);
+    bar.set_style(indicatif::ProgressStyle::with_template(
+        "{elapsed_precise} {bar:30} {pos}/{len} runs, ETA {eta} {msg}",
+    )?);
+    execute(&out, &plan, shard.unwrap_or(Shard::ALL), &mut |done, total, spec, steps| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+        bar.set_message(format!("{}: {steps}/{} steps", spec.id, spec.config.max_steps));
+    })?;
+    bar.finish_and_clear();
+    match shard {
+        Some(s) if s.count > 1 => println!(
+            "shard {}/{} done in {}; `hugdrl experiment report {}` merges the shards",
+            s.index,
+            s.count,
+            out.display(),
+            out.display()
+        ),
+        _ => print!("{}", hugdrl_experiment::report::write_report(&out)?),
     }
     Ok(())
 }

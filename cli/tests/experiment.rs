@@ -54,3 +54,15 @@ fn a_sharded_quick_experiment_reports_once_every_shard_is_done() {
     assert!(String::from_utf8_lossy(&zero.stderr).contains("--participants 0"));
     std::fs::remove_dir_all(sharded).unwrap();
 }
+
+#[test]
+fn a_quick_experiment_b_compares_the_guidance_modes() {
+    let dir = tmp("b");
+    let d = dir.to_str().expect("utf-8 path");
+    hugdrl(&["experiment", "b", "--quick", "--participants", "2", "--out", d]);
+    let report = String::from_utf8(read(&dir, "report.md")).expect("utf-8");
+    for want in ["intervention rate by step", "Mann-Whitney U (continuous against intermittent", "paper: p = 0.85"] {
+        assert!(report.contains(want), "{want} missing:\n{report}");
+    }
+    std::fs::remove_dir_all(dir).unwrap();
+}

@@ -90,6 +90,21 @@ pub const EXPERIMENT_A_PROFILE: (Proficiency, Qualification) = (Proficiency::Pro
 /// The paper's cohort size for experiment A.
 pub const EXPERIMENT_A_PARTICIPANTS: u32 = 10;
 
+/// Experiment B (paper: Results, "Experiment B"; Fig. 4a–e): the same
+/// participants as A guide Hug-DRL in the continuous and in the
+/// intermittent mode (Methods: "The continuous guidance", "The intermittent
+/// guidance"), cold-start in the Methods, pre-initialised here as in A.
+pub const EXPERIMENT_B: [(Arm, GuidanceMode); 2] = [
+    (
+        Arm { name: "continuous", method: Method::HugDrl, omega: OmegaVariant::Paper, guided: true },
+        GuidanceMode::Continuous,
+    ),
+    (
+        Arm { name: "intermittent", method: Method::HugDrl, omega: OmegaVariant::Paper, guided: true },
+        GuidanceMode::Intermittent,
+    ),
+];
+
 /// The configuration of one run: the preset, the arm, the participant.
 #[must_use]
 pub fn run_config(

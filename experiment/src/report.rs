@@ -3,7 +3,7 @@
 //! whether the ordering and the significance agree.
 
 use crate::run::{collect, run_dir, Plan, RunResult};
-use crate::stats::{one_way_anova, Anova};
+use crate::stats::{mann_whitney_u, one_way_anova, Anova, MwuMethod, TestResult};
 use crate::ExperimentError;
 use hugdrl_rl::plot::{line_chart_png, mean_sd, Series};
 use hugdrl_sim::io::write_atomic;
@@ -22,6 +22,25 @@ pub const PAPER_A_LENGTH: [(&str, f64, f64); 4] =
     [("hug-drl", 85.1, 5.2), ("ia-rl", 78.0, 8.4), ("hi-rl", 81.5, 7.3), ("td3", 64.1, 9.5)];
 /// The paper's F statistics (printed as F(4,36)) for reward and length.
 pub const PAPER_A_F: (f64, f64) = (27.99, 14.04);
+
+/// The paper's Experiment B (Results; Fig. 4c–e): intervention rate by step,
+/// %, and the mean step reward of the guided and the non-guided episodes,
+/// continuous against intermittent (the p-values it prints: 0.85 and
+/// 0.064, neither significant; no test for the rates).
+pub const PAPER_B_RATE: [(&str, f64, f64); 2] = [("continuous", 25.0, 8.3), ("intermittent", 14.9, 2.8)];
+/// See [`PAPER_B_RATE`].
+pub const PAPER_B_GUIDED: [(&str, f64, f64); 2] = [("continuous", -0.03, 0.41), ("intermittent", 0.07, 0.25)];
+/// See [`PAPER_B_RATE`].
+pub const PAPER_B_UNGUIDED: [(&str, f64, f64); 2] = [("continuous", -0.26, 0.18), ("intermittent", -0.42, 0.14)];
+
+/// The test a metric's arms are compared with.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Test {
+    /// One-way ANOVA with Holm-adjusted pairs; the paper's F.
+    Anova { paper_f: f64 },
+    /// Mann-Whitney U between the first two arms; the paper's p, if printed.
+    MannWhitney { paper_p: Option<f64> },
+}
 
 /// A p-value as reports print it.
 fn p_text(p: f64) -> String {
@@ -50,6 +69,8 @@ pub struct MetricTable {
     pub arms: Vec<(String, f64, f64, usize)>,
     /// The ANOVA over the arms (None with fewer than two runs per arm).
     pub anova: Option<Anova>,
+    /// Mann-Whitney U between the first two arms (None: not computable).
+    pub mwu: Option<TestResult>,
 }
 
 fn mean_sd_of(v: &[f64]) -> (f64, f64) {
@@ -68,7 +89,16 @@ fn table(
 ) -> MetricTable {
     let groups: Vec<Vec<f64>> = arms
         .iter()
-        .map(|a| plan.runs.iter().zip(results).filter(|(s, _)| &s.arm == a).map(|(_, r)| get(r)).collect())
+        .map(|a| {
+            // A run without the section (no non-guided episode, say) has no value.
+            plan.runs
+                .iter()
+                .zip(results)
+                .filter(|(s, _)| &s.arm == a)
+                .map(|(_, r)| get(r))
+                .filter(|v| v.is_finite())
+                .collect()
+        })
         .collect();
     let refs: Vec<&[f64]> = groups.iter().map(Vec::as_slice).collect();
     MetricTable {
@@ -82,6 +112,10 @@ fn table(
             })
             .collect(),
         anova: one_way_anova(&refs).ok(),
+        mwu: match refs.as_slice() {
+            [a, b, ..] => mann_whitney_u(a, b, MwuMethod::Auto).ok(),
+            _ => None,
+        },
     }
 }
 
@@ -104,13 +138,18 @@ fn ordering(t: &MetricTable, among: &[&str]) -> Vec<String> {
     v.into_iter().map(|a| a.0).collect()
 }
 
-fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], paper_f: f64) {
+fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], test: Test) {
     let _ = writeln!(md, "### {}\n", t.name);
     let _ = writeln!(md, "| arm | n | mean | SD | paper mean | paper SD |\n|---|---|---|---|---|---|");
     for (a, m, sd, n) in &t.arms {
         let p = paper.iter().find(|p| p.0 == a);
         let (pm, psd) = p.map_or(("—".into(), "—".into()), |p| (format!("{}", p.1), format!("{}", p.2)));
-        let _ = writeln!(md, "| {a} | {n} | {m:.4} | {sd:.4} | {pm} | {psd} |");
+        let _ = writeln!(
+            md,
+            "| {a} | {n} | {} | {} | {pm} | {psd} |",
+            or_dash(*m, format!("{m:.4}")),
+            or_dash(*sd, format!("{sd:.4}"))
+        );
     }
     let names: Vec<&str> = paper.iter().map(|p| p.0).collect();
     let ours = ordering(t, &names);
@@ -118,6 +157,50 @@ fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], pa
     theirs.sort_by(|a, b| b.1.total_cmp(&a.1));
     let theirs: Vec<String> = theirs.into_iter().map(|p| p.0.to_string()).collect();
     let _ = writeln!(md);
+    if let Test::MannWhitney { paper_p } = test {
+        let paper_sig = paper_p.map(|p| p < ALPHA);
+        match &t.mwu {
+            Some(r) => {
+                let sig = r.p < ALPHA;
+                let _ = writeln!(
+                    md,
+                    "Mann-Whitney U ({} against {}, two-sided): U = {}, p = {} ({}); paper: {}.",
+                    t.arms[0].0,
+                    t.arms[1].0,
+                    r.statistic,
+                    p_text(r.p),
+                    if sig { "significant" } else { "not significant" },
+                    paper_p.map_or("no test printed".to_string(), |p| format!("p = {p}"))
+                );
+                if !paper.is_empty() {
+                    let _ = writeln!(md, "\n| ordering, best first | this run | paper | agrees |\n|---|---|---|---|");
+                    let _ = writeln!(
+                        md,
+                        "| {} | {} | {} | {} |",
+                        t.name,
+                        ours.join(" > "),
+                        theirs.join(" > "),
+                        if ours == theirs { "yes" } else { "no" }
+                    );
+                }
+                if let Some(ps) = paper_sig {
+                    let _ = writeln!(
+                        md,
+                        "| significance at p < {ALPHA} | {} | {} | {} |",
+                        if sig { "yes" } else { "no" },
+                        if ps { "yes" } else { "no" },
+                        if sig == ps { "yes" } else { "no" }
+                    );
+                }
+            }
+            None => {
+                let _ = writeln!(md, "No Mann-Whitney U: each arm needs at least one finite value.");
+            }
+        }
+        let _ = writeln!(md);
+        return;
+    }
+    let Test::Anova { paper_f } = test else { return };
     match &t.anova {
         Some(a) => {
             let sig = a.p < ALPHA;
@@ -177,10 +260,6 @@ fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], pa
 pub fn write_report(dir: &Path) -> Result<String, ExperimentError> {
     let (plan, results) = collect(dir)?;
     let arms = arms(&plan);
-    let reward = table("mean step reward over the session", &arms, &plan, &results, |r| r.mean_step_reward);
-    let length = table("mean episode length (steps)", &arms, &plan, &results, |r| r.mean_length);
-    let asym =
-        table("asymptotic reward (mean episode reward, last tenth)", &arms, &plan, &results, |r| r.asymptotic_reward);
     let mut md = format!(
         "# Experiment {}: {} preset{}\n\n{} participants (cohort seed {}), {} runs of {} steps each. \
          Generated by `hugdrl experiment report`; the numbers beside ours are the paper's.\n\n",
@@ -192,11 +271,31 @@ pub fn write_report(dir: &Path) -> Result<String, ExperimentError> {
         plan.runs.len(),
         plan.runs.first().map_or(0, |r| r.config.max_steps),
     );
-    write_metric(&mut md, &reward, &PAPER_A_REWARD, PAPER_A_F.0);
-    write_metric(&mut md, &length, &PAPER_A_LENGTH, PAPER_A_F.1);
-    let _ = writeln!(md, "### {}\n\n| arm | n | mean | SD |\n|---|---|---|---|", asym.name);
-    for (a, m, sd, n) in &asym.arms {
-        let _ = writeln!(md, "| {a} | {n} | {m:.3} | {sd:.3} |");
+    if plan.experiment == "b" {
+        let rate = table("intervention rate by step (%)", &arms, &plan, &results, |r| 100.0 * r.step_intervention_rate);
+        write_metric(&mut md, &rate, &PAPER_B_RATE, Test::MannWhitney { paper_p: None });
+        let by_episode =
+            table("intervention rate by episode (%)", &arms, &plan, &results, |r| 100.0 * r.episode_intervention_rate);
+        write_metric(&mut md, &by_episode, &[], Test::MannWhitney { paper_p: None });
+        let guided = table("mean step reward, human-guided episodes", &arms, &plan, &results, |r| r.guided_step_reward);
+        write_metric(&mut md, &guided, &PAPER_B_GUIDED, Test::MannWhitney { paper_p: Some(0.85) });
+        let unguided =
+            table("mean step reward, non-guided episodes", &arms, &plan, &results, |r| r.unguided_step_reward);
+        write_metric(&mut md, &unguided, &PAPER_B_UNGUIDED, Test::MannWhitney { paper_p: Some(0.064) });
+        let overall = table("mean step reward, the whole session", &arms, &plan, &results, |r| r.mean_step_reward);
+        write_metric(&mut md, &overall, &[], Test::MannWhitney { paper_p: None });
+    } else {
+        let reward = table("mean step reward over the session", &arms, &plan, &results, |r| r.mean_step_reward);
+        let length = table("mean episode length (steps)", &arms, &plan, &results, |r| r.mean_length);
+        let asym = table("asymptotic reward (mean episode reward, last tenth)", &arms, &plan, &results, |r| {
+            r.asymptotic_reward
+        });
+        write_metric(&mut md, &reward, &PAPER_A_REWARD, Test::Anova { paper_f: PAPER_A_F.0 });
+        write_metric(&mut md, &length, &PAPER_A_LENGTH, Test::Anova { paper_f: PAPER_A_F.1 });
+        let _ = writeln!(md, "### {}\n\n| arm | n | mean | SD |\n|---|---|---|---|", asym.name);
+        for (a, m, sd, n) in &asym.arms {
+            let _ = writeln!(md, "| {a} | {n} | {m:.3} | {sd:.3} |");
+        }
     }
     let cap = plan.runs.first().map_or(0.0, |r| r.config.guidance.omega_max);
     let _ = writeln!(
@@ -219,7 +318,10 @@ pub fn write_report(dir: &Path) -> Result<String, ExperimentError> {
             100.0 * m(|r| r.intervention_rate)
         );
     }
-    let mut csv = String::from("id,arm,participant,episodes,steps,mean_step_reward,mean_length,asymptotic_reward,intervention_rate,omega_mean,omega_cap_share\n");
+    let mut csv = String::from(
+        "id,arm,participant,episodes,steps,mean_step_reward,mean_length,asymptotic_reward,intervention_rate,\
+         step_intervention_rate,episode_intervention_rate,guided_step_reward,unguided_step_reward,omega_mean,omega_cap_share\n",
+    );
     for (s, r) in plan.runs.iter().zip(&results) {
         let _ = writeln!(
             csv,

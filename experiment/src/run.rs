@@ -11,7 +11,7 @@
 //! unsharded one byte for byte.
 
 use crate::cohort::Cohort;
-use crate::protocol::{run_config, Arm, Preset, EXPERIMENT_A, EXPERIMENT_A_PROFILE};
+use crate::protocol::{run_config, Arm, Preset, EXPERIMENT_A, EXPERIMENT_A_PROFILE, EXPERIMENT_B};
 use crate::ExperimentError;
 use hugdrl_rl::config::TrainConfig;
 use hugdrl_rl::log::EpisodeLog;
@@ -73,6 +73,15 @@ pub struct RunResult {
     pub asymptotic_reward: f64,
     /// Share of the guided episodes' steps with I = 1.
     pub intervention_rate: f64,
+    /// Share of all the session's steps with I = 1 (the paper's
+    /// "intervention rate, count by step").
+    pub step_intervention_rate: f64,
+    /// Share of the session's episodes with at least one take-over.
+    pub episode_intervention_rate: f64,
+    /// Mean reward per step in the episodes the human intervened in.
+    pub guided_step_reward: f64,
+    /// Mean reward per step in the episodes without an intervention.
+    pub unguided_step_reward: f64,
     /// Share of the episodes with actor updates in which ω_I reached its cap
     /// (`--omega-max`; 0 without a cap).
     pub omega_cap_share: f64,
@@ -134,6 +143,21 @@ pub fn plan_a(cohort: Cohort, preset: Preset, quick: bool) -> Plan {
         }
     }
     Plan { format: FORMAT.into(), experiment: "a".into(), preset, quick, cohort, runs }
+}
+
+/// The plan of experiment B for a cohort: each participant guides Hug-DRL
+/// in the continuous and in the intermittent mode.
+#[must_use]
+pub fn plan_b(cohort: Cohort, preset: Preset, quick: bool) -> Plan {
+    let mut runs = Vec::new();
+    for (arm, mode) in &EXPERIMENT_B {
+        for p in &cohort.participants {
+            let mut spec = run_spec(arm, p.index, p.seed, preset, quick);
+            spec.config.guidance_mode = *mode;
+            runs.push(spec);
+        }
+    }
+    Plan { format: FORMAT.into(), experiment: "b".into(), preset, quick, cohort, runs }
 }
 
 fn run_spec(arm: &Arm, participant: u32, seed: u64, preset: Preset, quick: bool) -> RunSpec {
@@ -262,6 +286,15 @@ pub fn measure(id: &str, log: &[EpisodeLog], omega_cap: f32) -> RunResult {
     let guided_steps: f64 = guided.iter().map(|l| f64::from(l.metrics.length)).sum();
     let human_steps: f64 = guided.iter().map(|l| f64::from(l.metrics.human_steps)).sum();
     let updated: Vec<&EpisodeLog> = log.iter().filter(|l| l.omega_max > 0.0).collect();
+    let step_reward = |eps: &mut dyn Iterator<Item = &EpisodeLog>| {
+        let (r, n) = eps.fold((0.0, 0.0), |(r, n), l| (r + l.metrics.reward, n + f64::from(l.metrics.length)));
+        if n > 0.0 {
+            r / n
+        } else {
+            f64::NAN
+        }
+    };
+    let all_human: f64 = log.iter().map(|l| f64::from(l.metrics.human_steps)).sum();
     RunResult {
         id: id.into(),
         episodes: log.len() as u64,
@@ -270,6 +303,11 @@ pub fn measure(id: &str, log: &[EpisodeLog], omega_cap: f32) -> RunResult {
         mean_length: steps / (log.len().max(1) as f64),
         asymptotic_reward: mean(&mut tail.iter().map(|l| l.metrics.reward)),
         intervention_rate: if guided_steps > 0.0 { human_steps / guided_steps } else { 0.0 },
+        step_intervention_rate: all_human / steps.max(1.0),
+        episode_intervention_rate: log.iter().filter(|l| l.metrics.human_steps > 0).count() as f64
+            / log.len().max(1) as f64,
+        guided_step_reward: step_reward(&mut log.iter().filter(|l| l.metrics.human_steps > 0)),
+        unguided_step_reward: step_reward(&mut log.iter().filter(|l| l.metrics.human_steps == 0)),
         omega_cap_share: if omega_cap > 0.0 && !updated.is_empty() {
             updated.iter().filter(|l| l.omega_max >= omega_cap * (1.0 - 1e-6)).count() as f64 / updated.len() as f64
         } else {

@@ -2,7 +2,7 @@
 # One shard of a hugdrl experiment per array task; the shards write into the
 # same directory, and `hugdrl experiment report OUT` merges them.
 #
-#   sbatch --array=0-49 scripts/slurm/experiment.sbatch out/exp-a [flags of `hugdrl experiment a`]
+#   sbatch --array=0-49 scripts/slurm/experiment.sbatch a out/exp-a [flags of `hugdrl experiment a`]
 #   hugdrl experiment report out/exp-a      # after the array: report.md, runs.csv, reward.png
 #
 # The array's ids must run from 0 (--array=0-(n-1)): hugdrl reads its shard
@@ -12,7 +12,8 @@
 #SBATCH --cpus-per-task=1
 #SBATCH --output=%x-%A_%a.out
 set -euo pipefail
-OUT=${1:?usage: sbatch --array=0-(n-1) experiment.sbatch OUT [flags]}
-shift
+EXPERIMENT=${1:?usage: sbatch --array=0-(n-1) experiment.sbatch a|b OUT [flags]}
+OUT=${2:?usage: sbatch --array=0-(n-1) experiment.sbatch a|b OUT [flags]}
+shift 2
 HUGDRL=${HUGDRL:-target/release/hugdrl}
-exec "$HUGDRL" experiment a --out "$OUT" "$@"
+exec "$HUGDRL" experiment "$EXPERIMENT" --out "$OUT" "$@"

@@ -87,7 +87,7 @@ log "node $HOST up with $CPUS CPUs"
 
 FLAGS=(--quick --participants 2 --cohort-seed 11)
 cd "$WORK"
-HUGDRL=$HUGDRL sbatch --wait --array=0-3 --chdir="$WORK" "$ROOT/scripts/slurm/experiment.sbatch" "$WORK/sharded" "${FLAGS[@]}"
+HUGDRL=$HUGDRL sbatch --wait --array=0-3 --chdir="$WORK" "$ROOT/scripts/slurm/experiment.sbatch" a "$WORK/sharded" "${FLAGS[@]}"
 for f in "$WORK"/hugdrl-experiment-*.out; do
     grep -q "done in $WORK/sharded" "$f" || { cat "$f"; log "$f: the shard did not finish"; exit 1; }
 done
