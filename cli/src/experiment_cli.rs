@@ -3,8 +3,8 @@
 use anyhow::Result;
 use clap::{Args, Subcommand};
 use hugdrl_experiment::cohort::Cohort;
-use hugdrl_experiment::protocol::{Preset, EXPERIMENT_A_PARTICIPANTS, EXPERIMENT_A_PROFILE};
-use hugdrl_experiment::run::{execute, plan_a, plan_b, prepare, Plan, Shard};
+use hugdrl_experiment::protocol::{Preset, EXPERIMENT_A_PARTICIPANTS, EXPERIMENT_A_PROFILE, EXPERIMENT_C_PARTICIPANTS};
+use hugdrl_experiment::run::{execute, plan_a, plan_b, plan_c, prepare, Plan, Shard};
 use std::path::PathBuf;
 
 /// Participants of a `--quick` cohort.
@@ -24,6 +24,12 @@ pub enum ExperimentCommand {
     ///
     /// Example: hugdrl experiment b --quick --out out/exp-b
     B(RunArgs),
+    /// Experiment C: Hug-DRL guided by proficient, non-proficient licensed and
+    /// non-proficient unlicensed participants, TD3 as the reference; section
+    /// rewards, Mann-Whitney U and Kruskal-Wallis (paper: Fig. 4f–g).
+    ///
+    /// Example: hugdrl experiment c --quick --out out/exp-c
+    C(RunArgs),
     /// Merges the runs in DIR (every shard's) into report.md, runs.csv and
     /// reward.png; says which runs are missing.
     Report {
@@ -35,10 +41,11 @@ pub enum ExperimentCommand {
 #[derive(Args)]
 pub struct RunArgs {
     /// Output directory (experiment.toml, runs/, report.md) [default:
-    /// out/experiment-a, out/experiment-b].
+    /// out/experiment-a, -b, -c].
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Participants in the cohort (default: the paper's 10, as in A for B; 2 with --quick).
+    /// Participants in the cohort, per group in C (default: the paper's: 10
+    /// in A and B, 5 per group in C; 2 with --quick).
     #[arg(long)]
     participants: Option<u32>,
     /// Seed of the cohort (the participants' parameters and run seeds).
@@ -60,6 +67,7 @@ pub fn run(cmd: ExperimentCommand) -> Result<()> {
     match cmd {
         ExperimentCommand::A(a) => start(&a, "a", plan_a)?,
         ExperimentCommand::B(a) => start(&a, "b", plan_b)?,
+        ExperimentCommand::C(a) => start(&a, "c", plan_c)?,
         ExperimentCommand::Report { dir } => print!("{}", hugdrl_experiment::report::write_report(&dir)?),
     }
     Ok(())
@@ -68,7 +76,8 @@ pub fn run(cmd: ExperimentCommand) -> Result<()> {
 /// Plans, runs (this shard) and, unsharded, reports experiment `name`.
 fn start(a: &RunArgs, name: &str, plan_of: fn(Cohort, Preset, bool) -> Plan) -> Result<()> {
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/experiment-{name}")));
-    let n = a.participants.unwrap_or(if a.quick { QUICK_PARTICIPANTS } else { EXPERIMENT_A_PARTICIPANTS });
+    let paper_n = if name == "c" { EXPERIMENT_C_PARTICIPANTS } else { EXPERIMENT_A_PARTICIPANTS };
+    let n = a.participants.unwrap_or(if a.quick { QUICK_PARTICIPANTS } else { paper_n });
     let cohort = Cohort::draw(n, a.cohort_seed, EXPERIMENT_A_PROFILE)?;
     let plan = plan_of(cohort, a.preset, a.quick);
     let shard = match &a.shard {

@@ -56,13 +56,26 @@ fn a_sharded_quick_experiment_reports_once_every_shard_is_done() {
 }
 
 #[test]
-fn a_quick_experiment_b_compares_the_guidance_modes() {
-    let dir = tmp("b");
-    let d = dir.to_str().expect("utf-8 path");
-    hugdrl(&["experiment", "b", "--quick", "--participants", "2", "--out", d]);
-    let report = String::from_utf8(read(&dir, "report.md")).expect("utf-8");
-    for want in ["intervention rate by step", "Mann-Whitney U (continuous against intermittent", "paper: p = 0.85"] {
-        assert!(report.contains(want), "{want} missing:\n{report}");
+fn quick_experiments_b_and_c_compare_their_groups() {
+    let cases: [(&str, &[&str]); 2] = [
+        ("b", &["intervention rate by step", "Mann-Whitney U (continuous against intermittent", "paper: p = 0.85"]),
+        (
+            "c",
+            &[
+                "Mann-Whitney U (proficient against non-proficient",
+                "paper: p = 0.11",
+                "Kruskal-Wallis H (over the 3 groups",
+            ],
+        ),
+    ];
+    for (experiment, wanted) in cases {
+        let dir = tmp(experiment);
+        let d = dir.to_str().expect("utf-8 path");
+        hugdrl(&["experiment", experiment, "--quick", "--participants", "2", "--out", d]);
+        let report = String::from_utf8(read(&dir, "report.md")).expect("utf-8");
+        for want in wanted {
+            assert!(report.contains(want), "experiment {experiment}: {want} missing:\n{report}");
+        }
+        std::fs::remove_dir_all(dir).unwrap();
     }
-    std::fs::remove_dir_all(dir).unwrap();
 }

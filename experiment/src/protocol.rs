@@ -105,6 +105,36 @@ pub const EXPERIMENT_B: [(Arm, GuidanceMode); 2] = [
     ),
 ];
 
+/// Experiment C (paper: Results, "The effects of human proficiency /
+/// qualification"; Fig. 4f–g; Supplementary Tables 5–6): Hug-DRL guided by
+/// proficient (trained, licensed) participants, by non-proficient licensed
+/// and non-proficient unlicensed ones, and TD3 without a human as the
+/// reference, continuous guidance (the paper's proficient group is
+/// experiment B's continuous one). The groups are different people: each
+/// arm's participant k draws from its own profile, with the same run seed
+/// (the same spawns and initial networks) across arms.
+pub const EXPERIMENT_C: [(Arm, (Proficiency, Qualification)); 4] = [
+    (
+        Arm { name: "proficient", method: Method::HugDrl, omega: OmegaVariant::Paper, guided: true },
+        (Proficiency::Proficient, Qualification::Qualified),
+    ),
+    (
+        Arm { name: "non-proficient-qualified", method: Method::HugDrl, omega: OmegaVariant::Paper, guided: true },
+        (Proficiency::NonProficient, Qualification::Qualified),
+    ),
+    (
+        Arm { name: "non-proficient-unqualified", method: Method::HugDrl, omega: OmegaVariant::Paper, guided: true },
+        (Proficiency::NonProficient, Qualification::Unqualified),
+    ),
+    (
+        Arm { name: "td3", method: Method::Td3, omega: OmegaVariant::Paper, guided: false },
+        (Proficiency::Proficient, Qualification::Qualified),
+    ),
+];
+
+/// The paper's cohort per group in experiment C (5 + 5 new participants).
+pub const EXPERIMENT_C_PARTICIPANTS: u32 = 5;
+
 /// The configuration of one run: the preset, the arm, the participant.
 #[must_use]
 pub fn run_config(

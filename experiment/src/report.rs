@@ -3,7 +3,7 @@
 //! whether the ordering and the significance agree.
 
 use crate::run::{collect, run_dir, Plan, RunResult};
-use crate::stats::{mann_whitney_u, one_way_anova, Anova, MwuMethod, TestResult};
+use crate::stats::{kruskal_wallis, mann_whitney_u, one_way_anova, Anova, MwuMethod, TestResult};
 use crate::ExperimentError;
 use hugdrl_rl::plot::{line_chart_png, mean_sd, Series};
 use hugdrl_sim::io::write_atomic;
@@ -33,6 +33,19 @@ pub const PAPER_B_GUIDED: [(&str, f64, f64); 2] = [("continuous", -0.03, 0.41), 
 /// See [`PAPER_B_RATE`].
 pub const PAPER_B_UNGUIDED: [(&str, f64, f64); 2] = [("continuous", -0.26, 0.18), ("intermittent", -0.42, 0.14)];
 
+/// The paper's Experiment C (Results; Fig. 4f): mean step reward of the
+/// guided, the non-guided episodes and the whole session, proficient
+/// against non-proficient (whole session: p = 0.11, not significant).
+pub const PAPER_C_GUIDED: [(&str, f64, f64); 2] = [("proficient", -0.03, 0.41), ("non-proficient", -0.46, 0.42)];
+/// See [`PAPER_C_GUIDED`].
+pub const PAPER_C_UNGUIDED: [(&str, f64, f64); 2] = [("proficient", -0.26, 0.18), ("non-proficient", -0.49, 0.18)];
+/// See [`PAPER_C_GUIDED`].
+pub const PAPER_C_OVERALL: [(&str, f64, f64); 2] = [("proficient", -0.21, 0.14), ("non-proficient", -0.48, 0.17)];
+
+/// A metric of a report: its name, how a run gives it, the paper's means and
+/// SDs, and the paper's p.
+type Section = (&'static str, fn(&RunResult) -> f64, &'static [(&'static str, f64, f64)], Option<f64>);
+
 /// The test a metric's arms are compared with.
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Test {
@@ -40,6 +53,8 @@ enum Test {
     Anova { paper_f: f64 },
     /// Mann-Whitney U between the first two arms; the paper's p, if printed.
     MannWhitney { paper_p: Option<f64> },
+    /// Kruskal-Wallis over the arms; the paper's p, if printed.
+    Kruskal { paper_p: Option<f64> },
 }
 
 /// A p-value as reports print it.
@@ -71,6 +86,8 @@ pub struct MetricTable {
     pub anova: Option<Anova>,
     /// Mann-Whitney U between the first two arms (None: not computable).
     pub mwu: Option<TestResult>,
+    /// Kruskal-Wallis over all the arms (None: not computable).
+    pub kruskal: Option<TestResult>,
 }
 
 fn mean_sd_of(v: &[f64]) -> (f64, f64) {
@@ -87,28 +104,40 @@ fn table(
     results: &[RunResult],
     get: fn(&RunResult) -> f64,
 ) -> MetricTable {
-    let groups: Vec<Vec<f64>> = arms
+    let groups: Vec<(String, Vec<String>)> = arms.iter().map(|a| (a.clone(), vec![a.clone()])).collect();
+    grouped_table(name, &groups, plan, results, get)
+}
+
+/// [`table`] over groups of arms (a label and the arms it pools).
+fn grouped_table(
+    name: &'static str,
+    groups: &[(String, Vec<String>)],
+    plan: &Plan,
+    results: &[RunResult],
+    get: fn(&RunResult) -> f64,
+) -> MetricTable {
+    let values: Vec<Vec<f64>> = groups
         .iter()
-        .map(|a| {
+        .map(|(_, members)| {
             // A run without the section (no non-guided episode, say) has no value.
             plan.runs
                 .iter()
                 .zip(results)
-                .filter(|(s, _)| &s.arm == a)
+                .filter(|(s, _)| members.contains(&s.arm))
                 .map(|(_, r)| get(r))
                 .filter(|v| v.is_finite())
                 .collect()
         })
         .collect();
-    let refs: Vec<&[f64]> = groups.iter().map(Vec::as_slice).collect();
+    let refs: Vec<&[f64]> = values.iter().map(Vec::as_slice).collect();
     MetricTable {
         name,
-        arms: arms
+        arms: groups
             .iter()
-            .zip(&groups)
-            .map(|(a, g)| {
+            .zip(&values)
+            .map(|((label, _), g)| {
                 let (m, sd) = mean_sd_of(g);
-                (a.clone(), m, sd, g.len())
+                (label.clone(), m, sd, g.len())
             })
             .collect(),
         anova: one_way_anova(&refs).ok(),
@@ -116,6 +145,7 @@ fn table(
             [a, b, ..] => mann_whitney_u(a, b, MwuMethod::Auto).ok(),
             _ => None,
         },
+        kruskal: kruskal_wallis(&refs).ok(),
     }
 }
 
@@ -157,16 +187,24 @@ fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], te
     theirs.sort_by(|a, b| b.1.total_cmp(&a.1));
     let theirs: Vec<String> = theirs.into_iter().map(|p| p.0.to_string()).collect();
     let _ = writeln!(md);
-    if let Test::MannWhitney { paper_p } = test {
+    let rank_test = match test {
+        Test::MannWhitney { paper_p } => Some((t.mwu, paper_p, "Mann-Whitney U", "U")),
+        Test::Kruskal { paper_p } => Some((t.kruskal, paper_p, "Kruskal-Wallis H", "H")),
+        Test::Anova { .. } => None,
+    };
+    if let Some((result, paper_p, test_name, stat)) = rank_test {
         let paper_sig = paper_p.map(|p| p < ALPHA);
-        match &t.mwu {
+        let over = if matches!(test, Test::MannWhitney { .. }) && t.arms.len() >= 2 {
+            format!("{} against {}, two-sided", t.arms[0].0, t.arms[1].0)
+        } else {
+            format!("over the {} groups, tie-corrected", t.arms.len())
+        };
+        match &result {
             Some(r) => {
                 let sig = r.p < ALPHA;
                 let _ = writeln!(
                     md,
-                    "Mann-Whitney U ({} against {}, two-sided): U = {}, p = {} ({}); paper: {}.",
-                    t.arms[0].0,
-                    t.arms[1].0,
+                    "{test_name} ({over}): {stat} = {:.3}, p = {} ({}); paper: {}.",
                     r.statistic,
                     p_text(r.p),
                     if sig { "significant" } else { "not significant" },
@@ -194,7 +232,7 @@ fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], te
                 }
             }
             None => {
-                let _ = writeln!(md, "No Mann-Whitney U: each arm needs at least one finite value.");
+                let _ = writeln!(md, "No {test_name}: each group needs a value, and the values some spread.");
             }
         }
         let _ = writeln!(md);
@@ -284,6 +322,40 @@ pub fn write_report(dir: &Path) -> Result<String, ExperimentError> {
         write_metric(&mut md, &unguided, &PAPER_B_UNGUIDED, Test::MannWhitney { paper_p: Some(0.064) });
         let overall = table("mean step reward, the whole session", &arms, &plan, &results, |r| r.mean_step_reward);
         write_metric(&mut md, &overall, &[], Test::MannWhitney { paper_p: None });
+    } else if plan.experiment == "c" {
+        let g = |label: &str, members: &[&str]| (label.to_string(), members.iter().map(|m| m.to_string()).collect());
+        let np = ["non-proficient-qualified", "non-proficient-unqualified"];
+        let pro = vec![g("proficient", &["proficient"]), g("non-proficient", &np)];
+        let qual =
+            vec![g("qualified", &["non-proficient-qualified"]), g("unqualified", &["non-proficient-unqualified"])];
+        let sections: [Section; 3] = [
+            ("mean step reward, human-guided episodes", |r| r.guided_step_reward, &PAPER_C_GUIDED, None),
+            ("mean step reward, non-guided episodes", |r| r.unguided_step_reward, &PAPER_C_UNGUIDED, None),
+            ("mean step reward, the whole session", |r| r.mean_step_reward, &PAPER_C_OVERALL, Some(0.11)),
+        ];
+        let _ = writeln!(md, "## Proficient against non-proficient participants\n");
+        for (name, get, paper, paper_p) in sections {
+            write_metric(
+                &mut md,
+                &grouped_table(name, &pro, &plan, &results, get),
+                paper,
+                Test::MannWhitney { paper_p },
+            );
+        }
+        let _ = writeln!(md, "## Qualified against unqualified (non-proficient) participants\n");
+        for (name, get, _, _) in sections {
+            write_metric(
+                &mut md,
+                &grouped_table(name, &qual, &plan, &results, get),
+                &[],
+                Test::MannWhitney { paper_p: None },
+            );
+        }
+        let _ = writeln!(md, "## Against TD3 without a human (the paper's Supplementary Tables 5–6)\n");
+        let with_td3 = vec![g("td3", &["td3"]), g("proficient", &["proficient"]), g("non-proficient", &np)];
+        let overall =
+            grouped_table("mean step reward, the whole session", &with_td3, &plan, &results, |r| r.mean_step_reward);
+        write_metric(&mut md, &overall, &[], Test::Kruskal { paper_p: None });
     } else {
         let reward = table("mean step reward over the session", &arms, &plan, &results, |r| r.mean_step_reward);
         let length = table("mean episode length (steps)", &arms, &plan, &results, |r| r.mean_length);

@@ -11,7 +11,7 @@
 //! unsharded one byte for byte.
 
 use crate::cohort::Cohort;
-use crate::protocol::{run_config, Arm, Preset, EXPERIMENT_A, EXPERIMENT_A_PROFILE, EXPERIMENT_B};
+use crate::protocol::{run_config, Arm, Preset, EXPERIMENT_A, EXPERIMENT_A_PROFILE, EXPERIMENT_B, EXPERIMENT_C};
 use crate::ExperimentError;
 use hugdrl_rl::config::TrainConfig;
 use hugdrl_rl::log::EpisodeLog;
@@ -158,6 +158,22 @@ pub fn plan_b(cohort: Cohort, preset: Preset, quick: bool) -> Plan {
         }
     }
     Plan { format: FORMAT.into(), experiment: "b".into(), preset, quick, cohort, runs }
+}
+
+/// The plan of experiment C for a cohort (one participant slot per arm and
+/// index; see [`EXPERIMENT_C`]).
+#[must_use]
+pub fn plan_c(cohort: Cohort, preset: Preset, quick: bool) -> Plan {
+    let mut runs = Vec::new();
+    for (arm, profile) in &EXPERIMENT_C {
+        for p in &cohort.participants {
+            let mut spec = run_spec(arm, p.index, p.seed, preset, quick);
+            (spec.config.proficiency, spec.config.qualification) = *profile;
+            spec.config.guidance_mode = hugdrl_sim::human::GuidanceMode::Continuous;
+            runs.push(spec);
+        }
+    }
+    Plan { format: FORMAT.into(), experiment: "c".into(), preset, quick, cohort, runs }
 }
 
 fn run_spec(arm: &Arm, participant: u32, seed: u64, preset: Preset, quick: bool) -> RunSpec {
