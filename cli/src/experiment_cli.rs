@@ -4,7 +4,7 @@ use anyhow::Result;
 use clap::{Args, Subcommand};
 use hugdrl_experiment::cohort::Cohort;
 use hugdrl_experiment::protocol::{Preset, EXPERIMENT_A_PARTICIPANTS, EXPERIMENT_A_PROFILE, EXPERIMENT_C_PARTICIPANTS};
-use hugdrl_experiment::run::{execute, plan_a, plan_b, plan_c, prepare, Plan, Shard};
+use hugdrl_experiment::run::{execute, plan_a, plan_b, plan_c, plan_e, prepare, Plan, Shard};
 use std::path::PathBuf;
 
 /// Participants of a `--quick` cohort.
@@ -30,6 +30,12 @@ pub enum ExperimentCommand {
     ///
     /// Example: hugdrl experiment c --quick --out out/exp-c
     C(RunArgs),
+    /// Experiment E: Hug-DRL with and without pre-initialisation (paired
+    /// t-test) and under no, potential-based or NGU reward shaping (ANOVA)
+    /// (paper: Supplementary Fig. 5).
+    ///
+    /// Example: hugdrl experiment e --quick --out out/exp-e
+    E(RunArgs),
     /// Merges the runs in DIR (every shard's) into report.md, runs.csv and
     /// reward.png; says which runs are missing.
     Report {
@@ -41,11 +47,11 @@ pub enum ExperimentCommand {
 #[derive(Args)]
 pub struct RunArgs {
     /// Output directory (experiment.toml, runs/, report.md) [default:
-    /// out/experiment-a, -b, -c].
+    /// out/experiment-a, -b, -c, -e].
     #[arg(long)]
     out: Option<PathBuf>,
     /// Participants in the cohort, per group in C (default: the paper's: 10
-    /// in A and B, 5 per group in C; 2 with --quick).
+    /// in A and B, 5 in C and E; 2 with --quick).
     #[arg(long)]
     participants: Option<u32>,
     /// Seed of the cohort (the participants' parameters and run seeds).
@@ -68,6 +74,7 @@ pub fn run(cmd: ExperimentCommand) -> Result<()> {
         ExperimentCommand::A(a) => start(&a, "a", plan_a)?,
         ExperimentCommand::B(a) => start(&a, "b", plan_b)?,
         ExperimentCommand::C(a) => start(&a, "c", plan_c)?,
+        ExperimentCommand::E(a) => start(&a, "e", plan_e)?,
         ExperimentCommand::Report { dir } => print!("{}", hugdrl_experiment::report::write_report(&dir)?),
     }
     Ok(())
@@ -76,7 +83,7 @@ pub fn run(cmd: ExperimentCommand) -> Result<()> {
 /// Plans, runs (this shard) and, unsharded, reports experiment `name`.
 fn start(a: &RunArgs, name: &str, plan_of: fn(Cohort, Preset, bool) -> Plan) -> Result<()> {
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/experiment-{name}")));
-    let paper_n = if name == "c" { EXPERIMENT_C_PARTICIPANTS } else { EXPERIMENT_A_PARTICIPANTS };
+    let paper_n = if matches!(name, "c" | "e") { EXPERIMENT_C_PARTICIPANTS } else { EXPERIMENT_A_PARTICIPANTS };
     let n = a.participants.unwrap_or(if a.quick { QUICK_PARTICIPANTS } else { paper_n });
     let cohort = Cohort::draw(n, a.cohort_seed, EXPERIMENT_A_PROFILE)?;
     let plan = plan_of(cohort, a.preset, a.quick);

@@ -56,8 +56,8 @@ fn a_sharded_quick_experiment_reports_once_every_shard_is_done() {
 }
 
 #[test]
-fn quick_experiments_b_and_c_compare_their_groups() {
-    let cases: [(&str, &[&str]); 2] = [
+fn quick_experiments_b_c_and_e_compare_their_groups() {
+    let cases: [(&str, &[&str]); 3] = [
         ("b", &["intervention rate by step", "Mann-Whitney U (continuous against intermittent", "paper: p = 0.85"]),
         (
             "c",
@@ -66,6 +66,10 @@ fn quick_experiments_b_and_c_compare_their_groups() {
                 "paper: p = 0.11",
                 "Kruskal-Wallis H (over the 3 groups",
             ],
+        ),
+        (
+            "e",
+            &["Paired t-test (pre-initialised against cold-start", "paper: p = 0.005", "One-way ANOVA over the 3 arms"],
         ),
     ];
     for (experiment, wanted) in cases {

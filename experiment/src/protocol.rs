@@ -5,6 +5,7 @@
 use hugdrl_rl::config::TrainConfig;
 use hugdrl_rl::td3::{Method, OmegaVariant};
 use hugdrl_sim::human::{GuidanceMode, Proficiency, Qualification};
+use hugdrl_sim::reward::Shaping;
 use hugdrl_sim::{ObsKind, SpawnAugment};
 use serde::{Deserialize, Serialize};
 
@@ -130,6 +131,18 @@ pub const EXPERIMENT_C: [(Arm, (Proficiency, Qualification)); 4] = [
         Arm { name: "td3", method: Method::Td3, omega: OmegaVariant::Paper, guided: false },
         (Proficiency::Proficient, Qualification::Qualified),
     ),
+];
+
+/// Experiment E (paper: Results; Methods "Experiment E"; Supplementary
+/// Fig. 5): Hug-DRL with and without pre-initialisation, and with no reward
+/// shaping, potential-based shaping (Eq. 19–20) or NGU novelty (Eq. 21),
+/// guided by experiment A's kind of participant, intermittently. The
+/// pre-initialised arm is the no-shaping arm too.
+pub const EXPERIMENT_E: [(&str, bool, Shaping); 4] = [
+    ("pre-initialised", true, Shaping::None),
+    ("cold-start", false, Shaping::None),
+    ("potential", true, Shaping::Potential),
+    ("ngu", true, Shaping::Ngu),
 ];
 
 /// The paper's cohort per group in experiment C (5 + 5 new participants).

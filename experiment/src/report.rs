@@ -3,7 +3,7 @@
 //! whether the ordering and the significance agree.
 
 use crate::run::{collect, run_dir, Plan, RunResult};
-use crate::stats::{kruskal_wallis, mann_whitney_u, one_way_anova, Anova, MwuMethod, TestResult};
+use crate::stats::{kruskal_wallis, mann_whitney_u, one_way_anova, paired_t_test, Anova, MwuMethod, TestResult};
 use crate::ExperimentError;
 use hugdrl_rl::plot::{line_chart_png, mean_sd, Series};
 use hugdrl_sim::io::write_atomic;
@@ -42,6 +42,16 @@ pub const PAPER_C_UNGUIDED: [(&str, f64, f64); 2] = [("proficient", -0.26, 0.18)
 /// See [`PAPER_C_GUIDED`].
 pub const PAPER_C_OVERALL: [(&str, f64, f64); 2] = [("proficient", -0.21, 0.14), ("non-proficient", -0.48, 0.17)];
 
+/// The paper's Experiment E (Results; Supplementary Fig. 5): the episodic
+/// reward with and without pre-initialisation (M = −0.53 and −0.64,
+/// p = 0.005; no SD printed) and the episode length under the three
+/// shaping schemes (55.4, 57.2, 61.0; "no significant influence").
+pub const PAPER_E_REWARD: [(&str, f64, f64); 2] =
+    [("pre-initialised", -0.53, f64::NAN), ("cold-start", -0.64, f64::NAN)];
+/// See [`PAPER_E_REWARD`].
+pub const PAPER_E_LENGTH: [(&str, f64, f64); 3] =
+    [("none", 55.4, f64::NAN), ("potential", 57.2, f64::NAN), ("ngu", 61.0, f64::NAN)];
+
 /// A metric of a report: its name, how a run gives it, the paper's means and
 /// SDs, and the paper's p.
 type Section = (&'static str, fn(&RunResult) -> f64, &'static [(&'static str, f64, f64)], Option<f64>);
@@ -49,12 +59,16 @@ type Section = (&'static str, fn(&RunResult) -> f64, &'static [(&'static str, f6
 /// The test a metric's arms are compared with.
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Test {
-    /// One-way ANOVA with Holm-adjusted pairs; the paper's F.
-    Anova { paper_f: f64 },
+    /// One-way ANOVA with Holm-adjusted pairs; the paper's F (NaN: none
+    /// printed) and whether the paper found the difference significant.
+    Anova { paper_f: f64, paper_significant: bool },
     /// Mann-Whitney U between the first two arms; the paper's p, if printed.
     MannWhitney { paper_p: Option<f64> },
     /// Kruskal-Wallis over the arms; the paper's p, if printed.
     Kruskal { paper_p: Option<f64> },
+    /// The paired t-test between the first two arms (run k of one against
+    /// run k of the other: the same participant); the paper's p.
+    Paired { paper_p: Option<f64> },
 }
 
 /// A p-value as reports print it.
@@ -88,6 +102,8 @@ pub struct MetricTable {
     pub mwu: Option<TestResult>,
     /// Kruskal-Wallis over all the arms (None: not computable).
     pub kruskal: Option<TestResult>,
+    /// The paired t-test between the first two arms (None: not computable).
+    pub paired: Option<TestResult>,
 }
 
 fn mean_sd_of(v: &[f64]) -> (f64, f64) {
@@ -146,6 +162,10 @@ fn grouped_table(
             _ => None,
         },
         kruskal: kruskal_wallis(&refs).ok(),
+        paired: match refs.as_slice() {
+            [a, b, ..] => paired_t_test(a, b).ok(),
+            _ => None,
+        },
     }
 }
 
@@ -173,7 +193,8 @@ fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], te
     let _ = writeln!(md, "| arm | n | mean | SD | paper mean | paper SD |\n|---|---|---|---|---|---|");
     for (a, m, sd, n) in &t.arms {
         let p = paper.iter().find(|p| p.0 == a);
-        let (pm, psd) = p.map_or(("—".into(), "—".into()), |p| (format!("{}", p.1), format!("{}", p.2)));
+        let (pm, psd) =
+            p.map_or(("—".into(), "—".into()), |p| (format!("{}", p.1), or_dash(p.2, format!("{}", p.2))));
         let _ = writeln!(
             md,
             "| {a} | {n} | {} | {} | {pm} | {psd} |",
@@ -190,11 +211,12 @@ fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], te
     let rank_test = match test {
         Test::MannWhitney { paper_p } => Some((t.mwu, paper_p, "Mann-Whitney U", "U")),
         Test::Kruskal { paper_p } => Some((t.kruskal, paper_p, "Kruskal-Wallis H", "H")),
+        Test::Paired { paper_p } => Some((t.paired, paper_p, "Paired t-test", "t")),
         Test::Anova { .. } => None,
     };
     if let Some((result, paper_p, test_name, stat)) = rank_test {
         let paper_sig = paper_p.map(|p| p < ALPHA);
-        let over = if matches!(test, Test::MannWhitney { .. }) && t.arms.len() >= 2 {
+        let over = if matches!(test, Test::MannWhitney { .. } | Test::Paired { .. }) && t.arms.len() >= 2 {
             format!("{} against {}, two-sided", t.arms[0].0, t.arms[1].0)
         } else {
             format!("over the {} groups, tie-corrected", t.arms.len())
@@ -238,13 +260,18 @@ fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], te
         let _ = writeln!(md);
         return;
     }
-    let Test::Anova { paper_f } = test else { return };
+    let Test::Anova { paper_f, paper_significant } = test else { return };
+    let paper_text = format!(
+        "{}{}",
+        if paper_f.is_finite() { format!("F(4,36) = {paper_f} ") } else { String::new() },
+        if paper_significant { "(significant)" } else { "(not significant)" }
+    );
     match &t.anova {
         Some(a) => {
             let sig = a.p < ALPHA;
             let _ = writeln!(
                 md,
-                "One-way ANOVA over the {} arms: F({}, {}) = {:.3}, p = {} ({}); paper: F(4,36) = {paper_f} (significant).",
+                "One-way ANOVA over the {} arms: F({}, {}) = {:.3}, p = {} ({}); paper: {paper_text}.",
                 t.arms.len(),
                 a.df_between,
                 a.df_within,
@@ -253,19 +280,23 @@ fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], te
                 if sig { "significant" } else { "not significant" }
             );
             let _ = writeln!(md, "\n| ordering, best first | this run | paper | agrees |\n|---|---|---|---|");
+            if !paper.is_empty() {
+                let _ = writeln!(
+                    md,
+                    "| {} | {} | {} | {} |",
+                    t.name,
+                    ours.join(" > "),
+                    theirs.join(" > "),
+                    if ours == theirs { "yes" } else { "no" }
+                );
+            }
+            let yes = |b: bool| if b { "yes" } else { "no" };
             let _ = writeln!(
                 md,
-                "| {} | {} | {} | {} |",
-                t.name,
-                ours.join(" > "),
-                theirs.join(" > "),
-                if ours == theirs { "yes" } else { "no" }
-            );
-            let _ = writeln!(
-                md,
-                "| significance at p < {ALPHA} | {} | yes | {} |",
-                if sig { "yes" } else { "no" },
-                if sig { "yes" } else { "no" }
+                "| significance at p < {ALPHA} | {} | {} | {} |",
+                yes(sig),
+                yes(paper_significant),
+                yes(sig == paper_significant)
             );
             let _ = writeln!(
                 md,
@@ -322,6 +353,21 @@ pub fn write_report(dir: &Path) -> Result<String, ExperimentError> {
         write_metric(&mut md, &unguided, &PAPER_B_UNGUIDED, Test::MannWhitney { paper_p: Some(0.064) });
         let overall = table("mean step reward, the whole session", &arms, &plan, &results, |r| r.mean_step_reward);
         write_metric(&mut md, &overall, &[], Test::MannWhitney { paper_p: None });
+    } else if plan.experiment == "e" {
+        let g = |label: &str, members: &[&str]| (label.to_string(), members.iter().map(|m| m.to_string()).collect());
+        let _ = writeln!(md, "## Pre-initialisation\n");
+        let init = vec![g("pre-initialised", &["pre-initialised"]), g("cold-start", &["cold-start"])];
+        let reward = grouped_table("mean step reward over the session", &init, &plan, &results, |r| r.mean_step_reward);
+        write_metric(&mut md, &reward, &PAPER_E_REWARD, Test::Paired { paper_p: Some(0.005) });
+        let length = grouped_table("mean episode length (steps)", &init, &plan, &results, |r| r.mean_length);
+        write_metric(&mut md, &length, &[], Test::Paired { paper_p: None });
+        let _ = writeln!(md, "## Reward shaping\n");
+        let shaping = vec![g("none", &["pre-initialised"]), g("potential", &["potential"]), g("ngu", &["ngu"])];
+        let length = grouped_table("mean episode length (steps)", &shaping, &plan, &results, |r| r.mean_length);
+        write_metric(&mut md, &length, &PAPER_E_LENGTH, Test::Anova { paper_f: f64::NAN, paper_significant: false });
+        let reward =
+            grouped_table("mean step reward over the session", &shaping, &plan, &results, |r| r.mean_step_reward);
+        write_metric(&mut md, &reward, &[], Test::Anova { paper_f: f64::NAN, paper_significant: false });
     } else if plan.experiment == "c" {
         let g = |label: &str, members: &[&str]| (label.to_string(), members.iter().map(|m| m.to_string()).collect());
         let np = ["non-proficient-qualified", "non-proficient-unqualified"];
@@ -362,8 +408,8 @@ pub fn write_report(dir: &Path) -> Result<String, ExperimentError> {
         let asym = table("asymptotic reward (mean episode reward, last tenth)", &arms, &plan, &results, |r| {
             r.asymptotic_reward
         });
-        write_metric(&mut md, &reward, &PAPER_A_REWARD, Test::Anova { paper_f: PAPER_A_F.0 });
-        write_metric(&mut md, &length, &PAPER_A_LENGTH, Test::Anova { paper_f: PAPER_A_F.1 });
+        write_metric(&mut md, &reward, &PAPER_A_REWARD, Test::Anova { paper_f: PAPER_A_F.0, paper_significant: true });
+        write_metric(&mut md, &length, &PAPER_A_LENGTH, Test::Anova { paper_f: PAPER_A_F.1, paper_significant: true });
         let _ = writeln!(md, "### {}\n\n| arm | n | mean | SD |\n|---|---|---|---|", asym.name);
         for (a, m, sd, n) in &asym.arms {
             let _ = writeln!(md, "| {a} | {n} | {m:.3} | {sd:.3} |");

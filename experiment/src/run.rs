@@ -11,7 +11,9 @@
 //! unsharded one byte for byte.
 
 use crate::cohort::Cohort;
-use crate::protocol::{run_config, Arm, Preset, EXPERIMENT_A, EXPERIMENT_A_PROFILE, EXPERIMENT_B, EXPERIMENT_C};
+use crate::protocol::{
+    run_config, Arm, Preset, EXPERIMENT_A, EXPERIMENT_A_PROFILE, EXPERIMENT_B, EXPERIMENT_C, EXPERIMENT_E,
+};
 use crate::ExperimentError;
 use hugdrl_rl::config::TrainConfig;
 use hugdrl_rl::log::EpisodeLog;
@@ -174,6 +176,23 @@ pub fn plan_c(cohort: Cohort, preset: Preset, quick: bool) -> Plan {
         }
     }
     Plan { format: FORMAT.into(), experiment: "c".into(), preset, quick, cohort, runs }
+}
+
+/// The plan of experiment E for a cohort (see [`EXPERIMENT_E`]).
+#[must_use]
+pub fn plan_e(cohort: Cohort, preset: Preset, quick: bool) -> Plan {
+    let hug = &EXPERIMENT_A[0];
+    let mut runs = Vec::new();
+    for (name, pretrain, shaping) in EXPERIMENT_E {
+        for p in &cohort.participants {
+            let arm = Arm { name, ..*hug };
+            let mut spec = run_spec(&arm, p.index, p.seed, preset, quick);
+            spec.config.pretrain = pretrain;
+            spec.config.reward.shaping = shaping;
+            runs.push(spec);
+        }
+    }
+    Plan { format: FORMAT.into(), experiment: "e".into(), preset, quick, cohort, runs }
 }
 
 fn run_spec(arm: &Arm, participant: u32, seed: u64, preset: Preset, quick: bool) -> RunSpec {
