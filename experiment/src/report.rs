@@ -188,6 +188,28 @@ fn ordering(t: &MetricTable, among: &[&str]) -> Vec<String> {
     v.into_iter().map(|a| a.0).collect()
 }
 
+/// The table saying whether the ordering (where the paper gives one) and
+/// the significance (where the paper tested) agree with the paper's.
+fn agreement(
+    md: &mut String,
+    t: &MetricTable,
+    (ours, theirs, ordered): (&[String], &[String], bool),
+    (sig, paper_sig): (bool, Option<bool>),
+) {
+    if !ordered && paper_sig.is_none() {
+        return;
+    }
+    let yes = |b: bool| if b { "yes" } else { "no" };
+    let _ = writeln!(md, "\n| ordering, best first | this run | paper | agrees |\n|---|---|---|---|");
+    if ordered {
+        let _ =
+            writeln!(md, "| {} | {} | {} | {} |", t.name, ours.join(" > "), theirs.join(" > "), yes(ours == theirs));
+    }
+    if let Some(ps) = paper_sig {
+        let _ = writeln!(md, "| significance at p < {ALPHA} | {} | {} | {} |", yes(sig), yes(ps), yes(sig == ps));
+    }
+}
+
 fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], test: Test) {
     let _ = writeln!(md, "### {}\n", t.name);
     let _ = writeln!(md, "| arm | n | mean | SD | paper mean | paper SD |\n|---|---|---|---|---|---|");
@@ -226,32 +248,14 @@ fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], te
                 let sig = r.p < ALPHA;
                 let _ = writeln!(
                     md,
-                    "{test_name} ({over}): {stat} = {:.3}, p = {} ({}); paper: {}.",
-                    r.statistic,
+                    "{test_name} ({over}): {stat} = {}, p = {} ({}); paper: {}.",
+                    // U counts pairs (a half with ties); t and H are real.
+                    if stat == "U" { format!("{}", r.statistic) } else { format!("{:.3}", r.statistic) },
                     p_text(r.p),
                     if sig { "significant" } else { "not significant" },
                     paper_p.map_or("no test printed".to_string(), |p| format!("p = {p}"))
                 );
-                if !paper.is_empty() {
-                    let _ = writeln!(md, "\n| ordering, best first | this run | paper | agrees |\n|---|---|---|---|");
-                    let _ = writeln!(
-                        md,
-                        "| {} | {} | {} | {} |",
-                        t.name,
-                        ours.join(" > "),
-                        theirs.join(" > "),
-                        if ours == theirs { "yes" } else { "no" }
-                    );
-                }
-                if let Some(ps) = paper_sig {
-                    let _ = writeln!(
-                        md,
-                        "| significance at p < {ALPHA} | {} | {} | {} |",
-                        if sig { "yes" } else { "no" },
-                        if ps { "yes" } else { "no" },
-                        if sig == ps { "yes" } else { "no" }
-                    );
-                }
+                agreement(md, t, (&ours, &theirs, !paper.is_empty()), (sig, paper_sig));
             }
             None => {
                 let _ = writeln!(md, "No {test_name}: each group needs a value, and the values some spread.");
@@ -279,25 +283,7 @@ fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], te
                 p_text(a.p),
                 if sig { "significant" } else { "not significant" }
             );
-            let _ = writeln!(md, "\n| ordering, best first | this run | paper | agrees |\n|---|---|---|---|");
-            if !paper.is_empty() {
-                let _ = writeln!(
-                    md,
-                    "| {} | {} | {} | {} |",
-                    t.name,
-                    ours.join(" > "),
-                    theirs.join(" > "),
-                    if ours == theirs { "yes" } else { "no" }
-                );
-            }
-            let yes = |b: bool| if b { "yes" } else { "no" };
-            let _ = writeln!(
-                md,
-                "| significance at p < {ALPHA} | {} | {} | {} |",
-                yes(sig),
-                yes(paper_significant),
-                yes(sig == paper_significant)
-            );
+            agreement(md, t, (&ours, &theirs, !paper.is_empty()), (sig, Some(paper_significant)));
             let _ = writeln!(
                 md,
                 "\nPairwise Student t-tests, Holm-adjusted:\n\n| pair | difference | t | p (Holm) |\n|---|---|---|---|"

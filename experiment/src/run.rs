@@ -135,64 +135,58 @@ impl Shard {
     }
 }
 
+/// A plan: every arm's run for every participant, arm i's configuration
+/// adjusted by `set(i, …)`.
+fn plan_of(
+    experiment: &str,
+    cohort: Cohort,
+    (preset, quick): (Preset, bool),
+    arms: &[Arm],
+    set: impl Fn(usize, &mut TrainConfig),
+) -> Plan {
+    let mut runs = Vec::new();
+    for (i, arm) in arms.iter().enumerate() {
+        for p in &cohort.participants {
+            let mut spec = run_spec(arm, p.index, p.seed, preset, quick);
+            set(i, &mut spec.config);
+            runs.push(spec);
+        }
+    }
+    Plan { format: FORMAT.into(), experiment: experiment.into(), preset, quick, cohort, runs }
+}
+
 /// The plan of experiment A for a cohort.
 #[must_use]
 pub fn plan_a(cohort: Cohort, preset: Preset, quick: bool) -> Plan {
-    let mut runs = Vec::new();
-    for arm in &EXPERIMENT_A {
-        for p in &cohort.participants {
-            runs.push(run_spec(arm, p.index, p.seed, preset, quick));
-        }
-    }
-    Plan { format: FORMAT.into(), experiment: "a".into(), preset, quick, cohort, runs }
+    plan_of("a", cohort, (preset, quick), &EXPERIMENT_A, |_, _| {})
 }
 
 /// The plan of experiment B for a cohort: each participant guides Hug-DRL
 /// in the continuous and in the intermittent mode.
 #[must_use]
 pub fn plan_b(cohort: Cohort, preset: Preset, quick: bool) -> Plan {
-    let mut runs = Vec::new();
-    for (arm, mode) in &EXPERIMENT_B {
-        for p in &cohort.participants {
-            let mut spec = run_spec(arm, p.index, p.seed, preset, quick);
-            spec.config.guidance_mode = *mode;
-            runs.push(spec);
-        }
-    }
-    Plan { format: FORMAT.into(), experiment: "b".into(), preset, quick, cohort, runs }
+    let arms = EXPERIMENT_B.map(|(arm, _)| arm);
+    plan_of("b", cohort, (preset, quick), &arms, |i, c| c.guidance_mode = EXPERIMENT_B[i].1)
 }
 
 /// The plan of experiment C for a cohort (one participant slot per arm and
 /// index; see [`EXPERIMENT_C`]).
 #[must_use]
 pub fn plan_c(cohort: Cohort, preset: Preset, quick: bool) -> Plan {
-    let mut runs = Vec::new();
-    for (arm, profile) in &EXPERIMENT_C {
-        for p in &cohort.participants {
-            let mut spec = run_spec(arm, p.index, p.seed, preset, quick);
-            (spec.config.proficiency, spec.config.qualification) = *profile;
-            spec.config.guidance_mode = hugdrl_sim::human::GuidanceMode::Continuous;
-            runs.push(spec);
-        }
-    }
-    Plan { format: FORMAT.into(), experiment: "c".into(), preset, quick, cohort, runs }
+    let arms = EXPERIMENT_C.map(|(arm, _)| arm);
+    plan_of("c", cohort, (preset, quick), &arms, |i, c| {
+        (c.proficiency, c.qualification) = EXPERIMENT_C[i].1;
+        c.guidance_mode = hugdrl_sim::human::GuidanceMode::Continuous;
+    })
 }
 
 /// The plan of experiment E for a cohort (see [`EXPERIMENT_E`]).
 #[must_use]
 pub fn plan_e(cohort: Cohort, preset: Preset, quick: bool) -> Plan {
-    let hug = &EXPERIMENT_A[0];
-    let mut runs = Vec::new();
-    for (name, pretrain, shaping) in EXPERIMENT_E {
-        for p in &cohort.participants {
-            let arm = Arm { name, ..*hug };
-            let mut spec = run_spec(&arm, p.index, p.seed, preset, quick);
-            spec.config.pretrain = pretrain;
-            spec.config.reward.shaping = shaping;
-            runs.push(spec);
-        }
-    }
-    Plan { format: FORMAT.into(), experiment: "e".into(), preset, quick, cohort, runs }
+    let arms = EXPERIMENT_E.map(|(name, _, _)| Arm { name, ..EXPERIMENT_A[0] });
+    plan_of("e", cohort, (preset, quick), &arms, |i, c| {
+        (_, c.pretrain, c.reward.shaping) = EXPERIMENT_E[i];
+    })
 }
 
 fn run_spec(arm: &Arm, participant: u32, seed: u64, preset: Preset, quick: bool) -> RunSpec {
