@@ -60,6 +60,9 @@ pub struct RunArgs {
     /// Settings of every run.
     #[arg(long, value_enum, default_value_t = Preset::Project)]
     preset: Preset,
+    /// ω_I's cap in every run (`inf`: none) [default: the trainer's, 20].
+    #[arg(long)]
+    omega_max: Option<f32>,
     /// A small cohort and short runs: the protocol end to end, not a result.
     #[arg(long)]
     quick: bool,
@@ -86,7 +89,10 @@ fn start(a: &RunArgs, name: &str, plan_of: fn(Cohort, Preset, bool) -> Plan) -> 
     let paper_n = if matches!(name, "c" | "e") { EXPERIMENT_C_PARTICIPANTS } else { EXPERIMENT_A_PARTICIPANTS };
     let n = a.participants.unwrap_or(if a.quick { QUICK_PARTICIPANTS } else { paper_n });
     let cohort = Cohort::draw(n, a.cohort_seed, EXPERIMENT_A_PROFILE)?;
-    let plan = plan_of(cohort, a.preset, a.quick);
+    let mut plan = plan_of(cohort, a.preset, a.quick);
+    if let Some(cap) = a.omega_max {
+        plan = plan.with_omega_max(cap);
+    }
     let shard = match &a.shard {
         Some(s) => Some(Shard::parse(s)?),
         None => Shard::from_slurm()?,

@@ -405,7 +405,7 @@ pub fn write_report(dir: &Path) -> Result<String, ExperimentError> {
     let _ = writeln!(
         md,
         "\n### ω_I and interventions\n\nω_I's cap (`--omega-max`): {}.\n\n| arm | ω_I mean (runs' mean) | episodes where ω_I hit its cap | intervention rate (guided steps) |\n|---|---|---|---|",
-        if cap > 0.0 { format!("{cap}") } else { "none".into() }
+        if cap > 0.0 && cap.is_finite() { format!("{cap}") } else { "none".into() }
     );
     for a in &arms {
         let rs: Vec<&RunResult> = plan.runs.iter().zip(&results).filter(|(s, _)| &s.arm == a).map(|(_, r)| r).collect();

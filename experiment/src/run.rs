@@ -43,6 +43,17 @@ pub struct Plan {
     pub runs: Vec<RunSpec>,
 }
 
+impl Plan {
+    /// Every run's cap on ω_I (`--omega-max`; ∞ or 0: no cap).
+    #[must_use]
+    pub fn with_omega_max(mut self, omega_max: f32) -> Self {
+        for r in &mut self.runs {
+            r.config.guidance.omega_max = omega_max;
+        }
+        self
+    }
+}
+
 /// One training run of a plan.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -337,7 +348,7 @@ pub fn measure(id: &str, log: &[EpisodeLog], omega_cap: f32) -> RunResult {
             / log.len().max(1) as f64,
         guided_step_reward: step_reward(&mut log.iter().filter(|l| l.metrics.human_steps > 0)),
         unguided_step_reward: step_reward(&mut log.iter().filter(|l| l.metrics.human_steps == 0)),
-        omega_cap_share: if omega_cap > 0.0 && !updated.is_empty() {
+        omega_cap_share: if omega_cap > 0.0 && omega_cap.is_finite() && !updated.is_empty() {
             updated.iter().filter(|l| l.omega_max >= omega_cap * (1.0 - 1e-6)).count() as f64 / updated.len() as f64
         } else {
             0.0
@@ -422,6 +433,11 @@ mod tests {
         prepare(&dir, &plan(2, 1)).unwrap();
         prepare(&dir, &plan(2, 1)).expect("the same plan again: a shard or a resume");
         assert!(matches!(prepare(&dir, &plan(3, 1)), Err(ExperimentError::OtherPlan(_))));
+        assert!(matches!(prepare(&dir, &plan(2, 1).with_omega_max(5.0)), Err(ExperimentError::OtherPlan(_))));
+        let uncapped = tmp("uncapped");
+        prepare(&uncapped, &plan(2, 1).with_omega_max(f32::INFINITY)).unwrap();
+        prepare(&uncapped, &plan(2, 1).with_omega_max(f32::INFINITY)).expect("∞ reads back as ∞");
+        std::fs::remove_dir_all(uncapped).unwrap();
         let text = std::fs::read_to_string(dir.join("experiment.toml")).unwrap();
         std::fs::write(dir.join("experiment.toml"), text.replace(FORMAT, "hugdrl-experiment/0")).unwrap();
         assert!(matches!(prepare(&dir, &plan(2, 1)), Err(ExperimentError::Format { .. })));
