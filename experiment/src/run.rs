@@ -216,16 +216,35 @@ pub fn run_dir(dir: &Path, id: &str) -> PathBuf {
 }
 
 fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ExperimentError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ExperimentError::Io {
+    parse_toml(path, &read_text(path)?)
+}
+
+fn read_text(path: &Path) -> Result<String, ExperimentError> {
+    std::fs::read_to_string(path).map_err(|source| ExperimentError::Io {
         what: "reading",
         path: path.to_path_buf(),
         source,
-    })?;
-    toml::from_str(&text).map_err(|e| ExperimentError::Toml {
+    })
+}
+
+fn parse_toml<T: serde::de::DeserializeOwned>(path: &Path, text: &str) -> Result<T, ExperimentError> {
+    toml::from_str(text).map_err(|e| ExperimentError::Toml {
         path: path.to_path_buf(),
         line: e.span().map_or(0, |s| text[..s.start.min(text.len())].matches('\n').count() + 1),
         message: e.message().to_string(),
     })
+}
+
+/// An `experiment.toml`, refused when it is of another format (checked
+/// before parsing, so another version's fields give this error, not a
+/// parser's).
+fn read_plan(path: &Path) -> Result<Plan, ExperimentError> {
+    let text = read_text(path)?;
+    let format = text.lines().find_map(|l| l.strip_prefix("format = ")).unwrap_or("").trim_matches('"');
+    if format != FORMAT {
+        return Err(ExperimentError::Format { path: path.to_path_buf(), found: format.to_string() });
+    }
+    parse_toml(path, &text)
 }
 
 /// Writes `plan` to `DIR/experiment.toml`, or checks that the one there is
@@ -237,17 +256,7 @@ fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, Experimen
 pub fn prepare(dir: &Path, plan: &Plan) -> Result<(), ExperimentError> {
     let path = dir.join("experiment.toml");
     if path.exists() {
-        let text = std::fs::read_to_string(&path).map_err(|source| ExperimentError::Io {
-            what: "reading",
-            path: path.clone(),
-            source,
-        })?;
-        let format = text.lines().find_map(|l| l.strip_prefix("format = ")).unwrap_or("").trim_matches('"');
-        if format != FORMAT {
-            return Err(ExperimentError::Format { path, found: format.to_string() });
-        }
-        let there: Plan = read_toml(&path)?;
-        if &there != plan {
+        if &read_plan(&path)? != plan {
             return Err(ExperimentError::OtherPlan(path));
         }
         return Ok(());
@@ -366,16 +375,7 @@ pub fn collect(dir: &Path) -> Result<(Plan, Vec<RunResult>), ExperimentError> {
     if !path.exists() {
         return Err(ExperimentError::NoPlan(dir.to_path_buf()));
     }
-    let text = std::fs::read_to_string(&path).map_err(|source| ExperimentError::Io {
-        what: "reading",
-        path: path.clone(),
-        source,
-    })?;
-    let format = text.lines().find_map(|l| l.strip_prefix("format = ")).unwrap_or("").trim_matches('"');
-    if format != FORMAT {
-        return Err(ExperimentError::Format { path, found: format.to_string() });
-    }
-    let plan: Plan = read_toml(&path)?;
+    let plan = read_plan(&path)?;
     let missing: Vec<String> =
         plan.runs.iter().filter(|r| !run_dir(dir, &r.id).join("result.toml").exists()).map(|r| r.id.clone()).collect();
     if !missing.is_empty() {
