@@ -1,10 +1,12 @@
-//! `hugdrl experiment a | report`.
+//! `hugdrl experiment a | b | c | d | e | f | report`.
 
 use anyhow::Result;
 use clap::{Args, Subcommand};
 use hugdrl_experiment::cohort::Cohort;
-use hugdrl_experiment::protocol::{Preset, EXPERIMENT_A_PARTICIPANTS, EXPERIMENT_A_PROFILE, EXPERIMENT_C_PARTICIPANTS};
-use hugdrl_experiment::run::{execute, plan_a, plan_b, plan_c, plan_e, prepare, Plan, Shard};
+use hugdrl_experiment::protocol::{
+    Preset, EXPERIMENT_A_PARTICIPANTS, EXPERIMENT_A_PROFILE, EXPERIMENT_C_PARTICIPANTS, EXPERIMENT_D_PARTICIPANTS,
+};
+use hugdrl_experiment::run::{adopt, execute, plan_a, plan_b, plan_c, plan_d, plan_e, plan_f, prepare, Plan, Shard};
 use std::path::PathBuf;
 
 /// Participants of a `--quick` cohort.
@@ -30,12 +32,24 @@ pub enum ExperimentCommand {
     ///
     /// Example: hugdrl experiment c --quick --out out/exp-c
     C(RunArgs),
+    /// Experiment D: a TD3 policy trained without a human, fine-tuned online
+    /// by each participant under Hug-DRL, IA-RL and HI-RL (10 guided
+    /// episodes, then 20 without); paired t-tests (paper: Fig. 5).
+    ///
+    /// Example: hugdrl experiment d --quick --out out/exp-d
+    D(RunArgs),
     /// Experiment E: Hug-DRL with and without pre-initialisation (paired
     /// t-test) and under no, potential-based or NGU reward shaping (ANOVA)
     /// (paper: Supplementary Fig. 5).
     ///
     /// Example: hugdrl experiment e --quick --out out/exp-e
     E(RunArgs),
+    /// Experiment F: each participant's policy under Hug-DRL, IA-RL, HI-RL,
+    /// TD3, Vanilla-IL and DAgger on the test scenarios 1–5, float and int8;
+    /// success heat map, dynamics in scenario 1 (paper: Fig. 6).
+    ///
+    /// Example: hugdrl experiment f --quick --out out/exp-f --from out/exp-a
+    F(RunArgs),
     /// Merges the runs in DIR (every shard's) into report.md, runs.csv and
     /// reward.png; says which runs are missing.
     Report {
@@ -47,11 +61,11 @@ pub enum ExperimentCommand {
 #[derive(Args)]
 pub struct RunArgs {
     /// Output directory (experiment.toml, runs/, report.md) [default:
-    /// out/experiment-a, -b, -c, -e].
+    /// out/experiment-a, -b, …, -f].
     #[arg(long)]
     out: Option<PathBuf>,
     /// Participants in the cohort, per group in C (default: the paper's: 10
-    /// in A and B, 5 in C and E; 2 with --quick).
+    /// in A, B and F, 5 in C and E, 15 in D; 2 with --quick).
     #[arg(long)]
     participants: Option<u32>,
     /// Seed of the cohort (the participants' parameters and run seeds).
@@ -70,6 +84,11 @@ pub struct RunArgs {
     /// SLURM_ARRAY_TASK_COUNT). Without it: every run, then the report.
     #[arg(long)]
     shard: Option<String>,
+    /// Take the finished runs of another experiment's directory whose
+    /// settings equal this plan's runs instead of training them again
+    /// (F's DRL arms are A's runs: `--from out/experiment-a`).
+    #[arg(long)]
+    from: Option<PathBuf>,
 }
 
 pub fn run(cmd: ExperimentCommand) -> Result<()> {
@@ -77,7 +96,9 @@ pub fn run(cmd: ExperimentCommand) -> Result<()> {
         ExperimentCommand::A(a) => start(&a, "a", plan_a)?,
         ExperimentCommand::B(a) => start(&a, "b", plan_b)?,
         ExperimentCommand::C(a) => start(&a, "c", plan_c)?,
+        ExperimentCommand::D(a) => start(&a, "d", plan_d)?,
         ExperimentCommand::E(a) => start(&a, "e", plan_e)?,
+        ExperimentCommand::F(a) => start(&a, "f", plan_f)?,
         ExperimentCommand::Report { dir } => print!("{}", hugdrl_experiment::report::write_report(&dir)?),
     }
     Ok(())
@@ -86,7 +107,11 @@ pub fn run(cmd: ExperimentCommand) -> Result<()> {
 /// Plans, runs (this shard) and, unsharded, reports experiment `name`.
 fn start(a: &RunArgs, name: &str, plan_of: fn(Cohort, Preset, bool) -> Plan) -> Result<()> {
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from(format!("out/experiment-{name}")));
-    let paper_n = if matches!(name, "c" | "e") { EXPERIMENT_C_PARTICIPANTS } else { EXPERIMENT_A_PARTICIPANTS };
+    let paper_n = match name {
+        "c" | "e" => EXPERIMENT_C_PARTICIPANTS,
+        "d" => EXPERIMENT_D_PARTICIPANTS,
+        _ => EXPERIMENT_A_PARTICIPANTS,
+    };
     let n = a.participants.unwrap_or(if a.quick { QUICK_PARTICIPANTS } else { paper_n });
     let cohort = Cohort::draw(n, a.cohort_seed, EXPERIMENT_A_PROFILE)?;
     let mut plan = plan_of(cohort, a.preset, a.quick);
@@ -98,6 +123,10 @@ fn start(a: &RunArgs, name: &str, plan_of: fn(Cohort, Preset, bool) -> Plan) -> 
         None => Shard::from_slurm()?,
     };
     prepare(&out, &plan)?;
+    if let Some(from) = &a.from {
+        let taken = adopt(&out, &plan, from)?;
+        eprintln!("{} of {} runs taken from {}", taken.len(), plan.runs.len(), from.display());
+    }
     hugdrl_rl::train::set_tensor_threads(&plan.runs[0].config, 0);
     let bar = indicatif::ProgressBar::new(plan.runs.len() as u64);
     bar.set_style(indicatif::ProgressStyle::with_template(

@@ -83,3 +83,48 @@ fn quick_experiments_b_c_and_e_compare_their_groups() {
         std::fs::remove_dir_all(dir).unwrap();
     }
 }
+
+#[test]
+fn quick_experiment_d_fine_tunes_one_base_under_every_arm() {
+    let dir = tmp("d");
+    let d = dir.to_str().expect("utf-8 path");
+    hugdrl(&["experiment", "d", "--quick", "--participants", "2", "--out", d]);
+    let report = String::from_utf8(read(&dir, "report.md")).expect("utf-8");
+    for want in [
+        "a base run of 1000 steps and 6 fine-tuning runs of 12 episodes",
+        "## The base",
+        "mean episode reward after fine-tuning (no human)",
+        "| hug-drl − ia-rl |",
+        "| hug-drl | 2 |",
+        "| 0.92 | 0.35 |",
+    ] {
+        assert!(report.contains(want), "{want} missing:\n{report}");
+    }
+    let csv = String::from_utf8(read(&dir, "runs.csv")).expect("utf-8");
+    let header = csv.lines().next().unwrap().split(',').count();
+    assert!(csv.lines().all(|l| l.split(',').count() == header), "{csv}");
+    std::fs::remove_dir_all(dir).unwrap();
+}
+
+/// Experiment F takes A's finished runs (`--from`) and reports what training
+/// them again would: runs are deterministic.
+#[test]
+fn quick_experiment_f_tests_experiment_a_policies_float_and_int8() {
+    let (a, adopted, fresh) = (tmp("f-a"), tmp("f-adopted"), tmp("f-fresh"));
+    let s = |d: &PathBuf| d.to_str().expect("utf-8 path").to_string();
+    let common = ["--quick", "--participants", "1", "--cohort-seed", "9"];
+    hugdrl(&[&["experiment", "a"][..], &common, &["--out", &s(&a)]].concat());
+    let out = hugdrl(&[&["experiment", "f"][..], &common, &["--out", &s(&adopted), "--from", &s(&a)]].concat());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("4 of 6 runs taken from"), "{err}");
+    hugdrl(&[&["experiment", "f"][..], &common, &["--out", &s(&fresh)]].concat());
+    assert_eq!(read(&adopted, "report.md"), read(&fresh, "report.md"));
+    assert_eq!(read(&adopted, "success.png"), read(&fresh, "success.png"));
+    let report = String::from_utf8(read(&fresh, "report.md")).expect("utf-8");
+    for want in ["| scenario 5 |", "| dagger |", "| vanilla-il |", "## int8 against float", "(m/s²)", "| 100 % |"] {
+        assert!(report.contains(want), "{want} missing:\n{report}");
+    }
+    for d in [a, adopted, fresh] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
+}

@@ -6,7 +6,7 @@
 //! writes `report.md` beside the paper's figures, and [`stats`] holds the
 //! tests its tables report, as scipy.stats computes them.
 //!
-//! Built so far: experiments A, B, C and E.
+//! Experiments A–F.
 
 #![deny(unsafe_code)]
 

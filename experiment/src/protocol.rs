@@ -145,6 +145,53 @@ pub const EXPERIMENT_E: [(&str, bool, Shaping); 4] = [
     ("ngu", true, Shaping::Ngu),
 ];
 
+/// Experiment D (paper: Results, "The improved online fine-tuning
+/// performance"; Methods "Experiment D"; Fig. 5): a TD3 policy trained
+/// without a human (the base, one run: [`EXPERIMENT_D_BASE`]) is fine-tuned
+/// online by each participant under Hug-DRL, IA-RL and HI-RL, every arm from
+/// the same base: [`FINETUNE_EPISODES`] episodes in scenario 0, the
+/// participant guiding in the first 10 (`GuidanceMode::FineTuning`), the
+/// agent learning at every step of all 30 as in training.
+pub const EXPERIMENT_D: [Arm; 3] = [
+    Arm { name: "hug-drl", method: Method::HugDrl, omega: OmegaVariant::Paper, guided: true },
+    Arm { name: "ia-rl", method: Method::IaRl, omega: OmegaVariant::Paper, guided: true },
+    Arm { name: "hi-rl", method: Method::HiRl, omega: OmegaVariant::Paper, guided: true },
+];
+
+/// Experiment D's base: "the initial training with the cold-start had been
+/// completed by the agent under the standard DRL algorithm" (Methods), so
+/// TD3 without a human and without pre-initialisation.
+pub const EXPERIMENT_D_BASE: Arm = Arm { name: "base", method: Method::Td3, omega: OmegaVariant::Paper, guided: false };
+
+/// Episodes of a fine-tuning session (Methods, "Experiment D": "set to 30
+/// episodes in total"), the first `FINETUNE_GUIDED_EPISODES` guided.
+pub const FINETUNE_EPISODES: u64 = 30;
+
+/// A fine-tuning run's step limit: no limit within its 30 episodes (the
+/// simulator's time limit ends each episode first).
+pub const FINETUNE_MAX_STEPS: u64 = 1_000_000;
+
+/// The paper's cohort in experiment D ("Fifteen new participants").
+pub const EXPERIMENT_D_PARTICIPANTS: u32 = 15;
+
+/// Experiment F (paper: Results; Methods "Experiment F"; Fig. 6): one
+/// policy per participant and method, Hug-DRL, IA-RL, HI-RL, TD3 (trained as
+/// in experiment A), Vanilla-IL (on the participant's noise-injected
+/// demonstrations) and DAgger (guided by the participant), each evaluated
+/// without a human in scenarios 1–5, float and int8.
+pub const EXPERIMENT_F: [Arm; 6] = [
+    EXPERIMENT_A[0],
+    EXPERIMENT_A[2],
+    EXPERIMENT_A[3],
+    EXPERIMENT_A[4],
+    Arm { name: "vanilla-il", method: Method::VanillaIl, omega: OmegaVariant::Paper, guided: true },
+    Arm { name: "dagger", method: Method::Dagger, omega: OmegaVariant::Paper, guided: true },
+];
+
+/// Randomised spawns per scenario in a `--quick` experiment F (the full one
+/// uses the evaluation's [`hugdrl_rl::eval::EVAL_EPISODES`]).
+pub const QUICK_EVAL_EPISODES: u32 = 5;
+
 /// The paper's cohort per group in experiment C (5 + 5 new participants).
 pub const EXPERIMENT_C_PARTICIPANTS: u32 = 5;
 

@@ -12,13 +12,17 @@
 
 use crate::cohort::Cohort;
 use crate::protocol::{
-    run_config, Arm, Preset, EXPERIMENT_A, EXPERIMENT_A_PROFILE, EXPERIMENT_B, EXPERIMENT_C, EXPERIMENT_E,
+    run_config, Arm, Preset, EXPERIMENT_A, EXPERIMENT_A_PROFILE, EXPERIMENT_B, EXPERIMENT_C, EXPERIMENT_D,
+    EXPERIMENT_D_BASE, EXPERIMENT_E, EXPERIMENT_F, FINETUNE_EPISODES, FINETUNE_MAX_STEPS, QUICK_EVAL_EPISODES,
 };
 use crate::ExperimentError;
 use hugdrl_rl::config::TrainConfig;
+use hugdrl_rl::eval::{evaluate, EvalConfig, Int8Policy, EVAL_EPISODES};
 use hugdrl_rl::log::EpisodeLog;
 use hugdrl_rl::train::Trainer;
+use hugdrl_sim::human::{GuidanceMode, FINETUNE_GUIDED_EPISODES};
 use hugdrl_sim::io::write_atomic;
+use hugdrl_sim::rng::Rng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -64,6 +68,14 @@ pub struct RunSpec {
     pub arm: String,
     /// The participant's index in the cohort.
     pub participant: u32,
+    /// The run whose finished checkpoint this one starts from
+    /// ([`Trainer::from_base`]: experiment D's base).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base: Option<String>,
+    /// Randomised spawns per test scenario (1–5) the finished policy is
+    /// evaluated on, float and int8 (experiment F).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub eval_episodes: Option<u32>,
     /// The whole configuration.
     pub config: TrainConfig,
 }
@@ -100,6 +112,46 @@ pub struct RunResult {
     pub omega_cap_share: f64,
     /// Mean ω_I over the episodes with actor updates.
     pub omega_mean: f64,
+    /// A fine-tuning run's two stages (experiment D).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub finetune: Option<FinetuneStages>,
+    /// The finished policy on the test scenarios (experiment F).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub tests: Vec<ScenarioScore>,
+}
+
+/// A fine-tuning session's stages: the guided one (the first
+/// `FINETUNE_GUIDED_EPISODES` episodes) and the one after, without a human
+/// (the paper's Fig. 5b "fine-tuning" and "post-fine-tuning").
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FinetuneStages {
+    /// Mean episode reward in the guided stage.
+    pub guided_episode_reward: f64,
+    /// Mean episode reward after it.
+    pub post_episode_reward: f64,
+    /// Mean episode length in the guided stage, steps.
+    pub guided_length: f64,
+    /// Mean episode length after it, steps.
+    pub post_length: f64,
+    /// Share of the episodes after it that reached the finish line.
+    pub post_success: f64,
+}
+
+/// A policy on one test scenario (experiment F), no human, the paper's 50 Hz.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioScore {
+    /// The scenario (1–5).
+    pub scenario: usize,
+    /// The float policy's success rate in [0, 1].
+    pub success: f64,
+    /// The int8 policy's (firmware-core's inference of the exported blob).
+    pub int8_success: f64,
+    /// The float policy's mean |yaw rate|, rad/s.
+    pub yaw_rate_rps: f64,
+    /// The float policy's mean |lateral acceleration|, m/s².
+    pub lat_acc_mps2: f64,
 }
 
 /// A slice of a plan's runs: run k belongs to shard k mod count.
@@ -200,11 +252,48 @@ pub fn plan_e(cohort: Cohort, preset: Preset, quick: bool) -> Plan {
     })
 }
 
+/// The plan of experiment D for a cohort: the TD3 base first (run 0, seeded
+/// from the cohort seed), then each participant fine-tuning it under each
+/// arm of [`EXPERIMENT_D`] for [`FINETUNE_EPISODES`] episodes (a `--quick`
+/// plan: 12, two after the guided stage).
+#[must_use]
+pub fn plan_d(cohort: Cohort, preset: Preset, quick: bool) -> Plan {
+    let base_seed = Rng::substream(cohort.seed, 0x4241_5345).next_u64();
+    let mut base = run_spec(&EXPERIMENT_D_BASE, 0, base_seed, preset, quick);
+    base.config.pretrain = false;
+    let mut plan = plan_of("d", cohort, (preset, quick), &EXPERIMENT_D, |_, c| {
+        c.pretrain = false;
+        c.guidance_mode = GuidanceMode::FineTuning;
+        c.episodes = if quick { FINETUNE_GUIDED_EPISODES + 2 } else { FINETUNE_EPISODES };
+        c.max_steps = FINETUNE_MAX_STEPS;
+    });
+    for r in &mut plan.runs {
+        r.base = Some(base.id.clone());
+    }
+    plan.runs.insert(0, base);
+    plan
+}
+
+/// The plan of experiment F for a cohort: each participant's policy under
+/// each method of [`EXPERIMENT_F`], trained as in experiment A (the DRL
+/// arms' runs are experiment A's: [`adopt`] takes them from its directory),
+/// then tested on scenarios 1–5.
+#[must_use]
+pub fn plan_f(cohort: Cohort, preset: Preset, quick: bool) -> Plan {
+    let mut plan = plan_of("f", cohort, (preset, quick), &EXPERIMENT_F, |_, _| {});
+    for r in &mut plan.runs {
+        r.eval_episodes = Some(if quick { QUICK_EVAL_EPISODES } else { EVAL_EPISODES });
+    }
+    plan
+}
+
 fn run_spec(arm: &Arm, participant: u32, seed: u64, preset: Preset, quick: bool) -> RunSpec {
     RunSpec {
         id: format!("{}/p{participant:02}", arm.name),
         arm: arm.name.into(),
         participant,
+        base: None,
+        eval_episodes: None,
         config: run_config(preset, arm, seed, EXPERIMENT_A_PROFILE, quick),
     }
 }
@@ -304,17 +393,130 @@ pub fn execute(
                 return Err(ExperimentError::OtherPlan(ckpt));
             }
             t
+        } else if let Some(base) = &spec.base {
+            wait_for_base(dir, base, shard);
+            let path = run_dir(dir, base).join("checkpoint.bin");
+            let state = hugdrl_rl::checkpoint::load_checkpoint(&path).map_err(|e| fail(e.into()))?;
+            Trainer::from_base(&state, spec.config.clone(), &device).map_err(fail)?
         } else {
             Trainer::new(spec.config.clone(), &device).map_err(fail)?
         };
         t.set_checkpoint(ckpt);
         t.run(&mut |st| progress(done, mine.len(), spec, st.steps)).map_err(fail)?;
         hugdrl_rl::job::write_log(&rd.join("episodes.csv"), &t.state.log).map_err(fail)?;
-        let result = measure(&spec.id, &t.state.log, spec.config.guidance.omega_max);
+        let mut result = measure(&spec.id, &t.state.log, spec.config.guidance.omega_max);
+        if spec.base.is_some() {
+            result.finetune = Some(stages(&t.state.log));
+        }
+        if let Some(episodes) = spec.eval_episodes {
+            result.tests = test_policy(&t, episodes, &rd).map_err(fail)?;
+        }
         write_atomic(&rd.join("result.toml"), toml::to_string(&result)?.as_bytes())?;
         progress(done + 1, mine.len(), spec, t.state.steps);
     }
     Ok(())
+}
+
+/// Waits for `base`'s result when another shard trains it (a Slurm array's
+/// tasks start together); an unsharded run trains its base first and never
+/// waits.
+fn wait_for_base(dir: &Path, base: &str, shard: Shard) {
+    let done = run_dir(dir, base).join("result.toml");
+    if !done.exists() {
+        eprintln!(
+            "{}: waiting for {base}, which shard 0/{} trains (start it, or stop this one and run unsharded)",
+            dir.display(),
+            shard.count
+        );
+    }
+    while !done.exists() {
+        std::thread::sleep(std::time::Duration::from_secs(BASE_POLL_S));
+    }
+}
+
+/// How often a shard waiting for its base run looks for it, s.
+const BASE_POLL_S: u64 = 10;
+
+/// A fine-tuning log's two stages.
+#[must_use]
+pub fn stages(log: &[EpisodeLog]) -> FinetuneStages {
+    let (guided, post): (Vec<&EpisodeLog>, Vec<&EpisodeLog>) =
+        log.iter().partition(|l| l.episode < FINETUNE_GUIDED_EPISODES);
+    let mean = |eps: &[&EpisodeLog], f: fn(&EpisodeLog) -> f64| {
+        if eps.is_empty() {
+            f64::NAN
+        } else {
+            eps.iter().map(|l| f(l)).sum::<f64>() / eps.len() as f64
+        }
+    };
+    FinetuneStages {
+        guided_episode_reward: mean(&guided, |l| l.metrics.reward),
+        post_episode_reward: mean(&post, |l| l.metrics.reward),
+        guided_length: mean(&guided, |l| f64::from(l.metrics.length)),
+        post_length: mean(&post, |l| f64::from(l.metrics.length)),
+        post_success: mean(&post, |l| f64::from(u8::from(l.metrics.success))),
+    }
+}
+
+/// Exports the run's policy to int8 (`policy.hgdl` in `rd`) and evaluates
+/// the float and the int8 policy on scenarios 1–5, `episodes` spawns each.
+fn test_policy(t: &Trainer, episodes: u32, rd: &Path) -> Result<Vec<ScenarioScore>, hugdrl_rl::error::RlError> {
+    let net = t.float_policy();
+    let (blob, _) = hugdrl_rl::job::export(&net, &t.state, &rd.join("policy.hgdl"))?;
+    let cfg = EvalConfig { episodes, ..EvalConfig::default() };
+    let float = evaluate(&mut net.clone(), t.state.config.observation, &cfg)?;
+    let int8 = evaluate(&mut Int8Policy::new(&blob)?, t.state.config.observation, &cfg)?;
+    Ok(float
+        .iter()
+        .zip(&int8)
+        .map(|(f, q)| ScenarioScore {
+            scenario: f.scenario,
+            success: f.success_rate(),
+            int8_success: q.success_rate(),
+            yaw_rate_rps: f.mean_abs_yaw_rate_rps,
+            lat_acc_mps2: f.mean_abs_lat_acc_mps2,
+        })
+        .collect())
+}
+
+/// Copies into `dir` the finished runs of the experiment in `from` whose
+/// configuration equals one of `plan`'s runs (experiment F's DRL arms are
+/// experiment A's runs), so they are evaluated instead of trained again;
+/// runs `dir` already has are left alone. Gives back the ids taken.
+///
+/// # Errors
+/// No or another format of plan in `from`, I/O.
+pub fn adopt(dir: &Path, plan: &Plan, from: &Path) -> Result<Vec<String>, ExperimentError> {
+    let path = from.join("experiment.toml");
+    if !path.exists() {
+        return Err(ExperimentError::NoPlan(from.to_path_buf()));
+    }
+    let theirs = read_plan(&path)?;
+    let mut taken = Vec::new();
+    for spec in &plan.runs {
+        let rd = run_dir(dir, &spec.id);
+        if rd.join("checkpoint.bin").exists() {
+            continue;
+        }
+        let Some(src) = theirs.runs.iter().find(|r| r.config == spec.config && r.base.is_none()) else { continue };
+        let sd = run_dir(from, &src.id);
+        if !sd.join("result.toml").exists() {
+            continue;
+        }
+        std::fs::create_dir_all(&rd).map_err(|source| ExperimentError::Io {
+            what: "creating",
+            path: rd.clone(),
+            source,
+        })?;
+        let ckpt = std::fs::read(sd.join("checkpoint.bin")).map_err(|source| ExperimentError::Io {
+            what: "reading",
+            path: sd.join("checkpoint.bin"),
+            source,
+        })?;
+        write_atomic(&rd.join("checkpoint.bin"), &ckpt)?;
+        taken.push(spec.id.clone());
+    }
+    Ok(taken)
 }
 
 /// The paper's training metrics of one run's log.
@@ -363,6 +565,8 @@ pub fn measure(id: &str, log: &[EpisodeLog], omega_cap: f32) -> RunResult {
             0.0
         },
         omega_mean: mean(&mut updated.iter().map(|l| f64::from(l.omega_mean))),
+        finetune: None,
+        tests: Vec::new(),
     }
 }
 
@@ -390,6 +594,7 @@ pub fn collect(dir: &Path) -> Result<(Plan, Vec<RunResult>), ExperimentError> {
 mod tests {
     use super::*;
     use crate::protocol::EXPERIMENT_A_PROFILE;
+    use hugdrl_rl::td3::Method;
 
     fn tmp(name: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("hugdrl-exp-{name}-{}", std::process::id()));
@@ -413,6 +618,51 @@ mod tests {
             assert!(seeds.windows(2).all(|w| w[0] == w[1]), "{seeds:?}");
         }
         assert!(matches!(Cohort::draw(0, 1, EXPERIMENT_A_PROFILE), Err(ExperimentError::EmptyCohort)));
+    }
+
+    #[test]
+    fn experiment_d_fine_tunes_one_base_under_every_arm() {
+        let p = plan_d(Cohort::draw(3, 2, EXPERIMENT_A_PROFILE).unwrap(), Preset::Project, false);
+        let (base, tuned) = p.runs.split_first().unwrap();
+        assert_eq!((base.id.as_str(), base.base.as_deref(), base.config.method), ("base/p00", None, Method::Td3));
+        assert!(!base.config.pretrain, "a standard-DRL base: no human data");
+        assert_eq!(tuned.len(), 3 * EXPERIMENT_D.len());
+        for r in tuned {
+            assert_eq!(r.base.as_deref(), Some("base/p00"));
+            assert_eq!(r.config.td3, base.config.td3, "the base's networks fit every arm");
+            assert_eq!(r.config.guidance_mode, GuidanceMode::FineTuning);
+            assert_eq!((r.config.episodes, r.config.pretrain), (FINETUNE_EPISODES, false));
+        }
+        // The same participant under each arm.
+        for k in 0..3 {
+            let seeds: Vec<u64> = tuned.iter().filter(|r| r.participant == k).map(|r| r.config.seed).collect();
+            assert!(seeds.len() == 3 && seeds.windows(2).all(|w| w[0] == w[1]), "{seeds:?}");
+        }
+    }
+
+    #[test]
+    fn experiment_f_tests_the_runs_of_experiment_a() {
+        let cohort = Cohort::draw(2, 4, EXPERIMENT_A_PROFILE).unwrap();
+        let (a, f) = (plan_a(cohort.clone(), Preset::Project, true), plan_f(cohort, Preset::Project, true));
+        assert_eq!(f.runs.len(), 2 * EXPERIMENT_F.len());
+        assert!(f.runs.iter().all(|r| r.eval_episodes == Some(QUICK_EVAL_EPISODES)));
+        let shared = f.runs.iter().filter(|r| a.runs.iter().any(|x| x.config == r.config)).count();
+        assert_eq!(shared, 2 * 4, "Hug-DRL, IA-RL, HI-RL and TD3 are A's runs");
+        // adopt() takes the finished ones only.
+        let (da, df) = (tmp("adopt-a"), tmp("adopt-f"));
+        prepare(&da, &a).unwrap();
+        prepare(&df, &f).unwrap();
+        for (k, id) in ["hug-drl/p00", "td3/p01"].iter().enumerate() {
+            std::fs::create_dir_all(run_dir(&da, id)).unwrap();
+            std::fs::write(run_dir(&da, id).join("checkpoint.bin"), format!("ckpt {k}")).unwrap();
+        }
+        std::fs::write(run_dir(&da, "hug-drl/p00").join("result.toml"), "").unwrap();
+        assert_eq!(adopt(&df, &f, &da).unwrap(), vec!["hug-drl/p00".to_string()]);
+        assert_eq!(std::fs::read(run_dir(&df, "hug-drl/p00").join("checkpoint.bin")).unwrap(), b"ckpt 0");
+        assert!(adopt(&df, &f, &da).unwrap().is_empty(), "a run the directory has is left alone");
+        assert!(matches!(adopt(&df, &f, &tmp("adopt-none")), Err(ExperimentError::NoPlan(_))));
+        std::fs::remove_dir_all(da).unwrap();
+        std::fs::remove_dir_all(df).unwrap();
     }
 
     #[test]

@@ -224,12 +224,30 @@ pub fn one_way_anova(groups: &[&[f64]]) -> Result<Anova, StatsError> {
     let mut pairs = Vec::new();
     for i in 0..groups.len() {
         for j in i + 1..groups.len() {
-            let r = t_test(groups[i], groups[j])?;
+            // Two groups without spread have no t (scipy: nan): no row.
+            let Ok(r) = t_test(groups[i], groups[j]) else { continue };
             pairs.push(Pair { i, j, diff: mean(groups[i]) - mean(groups[j]), t: r.statistic, p: r.p, p_holm: r.p });
         }
     }
     holm(&mut pairs);
     Ok(Anova { f, df_between, df_within, p: f_sf(f, df_between, df_within), pairs })
+}
+
+/// Paired t-tests between every two groups (value k of one against value k
+/// of the other: the same participant), Holm-adjusted; a pair that cannot be
+/// tested (unequal lengths, no spread in the differences) is left out.
+#[must_use]
+pub fn paired_comparisons(groups: &[&[f64]]) -> Vec<Pair> {
+    let mut pairs = Vec::new();
+    for i in 0..groups.len() {
+        for j in i + 1..groups.len() {
+            if let Ok(r) = paired_t_test(groups[i], groups[j]) {
+                pairs.push(Pair { i, j, diff: mean(groups[i]) - mean(groups[j]), t: r.statistic, p: r.p, p_holm: r.p });
+            }
+        }
+    }
+    holm(&mut pairs);
+    pairs
 }
 
 /// Holm's step-down adjustment: the i-th smallest of m p-values times

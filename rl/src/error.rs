@@ -53,6 +53,16 @@ pub enum RlError {
         /// Why it cannot be used.
         reason: &'static str,
     },
+    /// A fine-tuning run whose settings do not fit its base run's networks.
+    #[error("fine-tuning from a base run: its {field} differs from the base run's ({base} there, {run} here)")]
+    BaseMismatch {
+        /// The setting (`observation`, `td3`).
+        field: &'static str,
+        /// The base run's value.
+        base: String,
+        /// This run's.
+        run: String,
+    },
     /// A resume with other settings than the checkpoint's.
     #[error(
         "{}: the checkpoint was made with different settings; resume with the same flags (see {})",

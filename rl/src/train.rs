@@ -174,6 +174,49 @@ impl Trainer {
         Ok(Self { state, agent, checkpoint: None })
     }
 
+    /// A run that starts from a finished run's agent (Experiment D's
+    /// pre-trained policy): its networks, optimiser moments, replay buffer,
+    /// normalisation and exploration σ, under `config` (method, participant,
+    /// seed, episodes); the episode and step counters and the log start from
+    /// zero, so `config`'s limits count the fine-tuning alone and ω_I's k
+    /// (Eq. 9) is the fine-tuning episode.
+    ///
+    /// # Errors
+    /// A `config` whose environment, observation or TD3 settings (networks,
+    /// buffer) differ from the base run's, one with pre-initialisation (it
+    /// would replace the base's actor), or network construction.
+    pub fn from_base(base: &TrainState, config: TrainConfig, device: &Device) -> Result<Self> {
+        let b = &base.config;
+        let mismatch = |field, base: String, run: String| Err(RlError::BaseMismatch { field, base, run });
+        if b.env != config.env {
+            return mismatch("environment", format!("{:?}", b.env), format!("{:?}", config.env));
+        }
+        if b.observation != config.observation {
+            return mismatch("observation", format!("{:?}", b.observation), format!("{:?}", config.observation));
+        }
+        if b.td3 != config.td3 {
+            return mismatch("TD3 settings", format!("{:?}", b.td3), format!("{:?}", config.td3));
+        }
+        if config.pretrain || !config.method.is_drl() {
+            return Err(RlError::Setting {
+                flag: "--pretrain/--method",
+                value: format!("{}/{:?}", config.pretrain, config.method),
+                reason: "a fine-tuning run is a DRL method starting from its base run's networks, without pre-initialisation",
+            });
+        }
+        let mut t = Self::new(config, device)?;
+        t.agent.restore(base.agent.clone()).map_err(|source| RlError::BaseMismatch {
+            field: "networks",
+            base: "the base run's".into(),
+            run: source.to_string(),
+        })?;
+        t.state.agent = base.agent.clone();
+        t.state.replay = base.replay.clone();
+        t.state.norm = base.norm.clone();
+        t.state.explore_sd = base.explore_sd;
+        Ok(t)
+    }
+
     /// Continues the run saved in `path`.
     ///
     /// # Errors

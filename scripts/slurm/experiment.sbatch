@@ -12,8 +12,8 @@
 #SBATCH --cpus-per-task=1
 #SBATCH --output=%x-%A_%a.out
 set -euo pipefail
-EXPERIMENT=${1:?usage: sbatch --array=0-(n-1) experiment.sbatch a|b|c|e OUT [flags]}
-OUT=${2:?usage: sbatch --array=0-(n-1) experiment.sbatch a|b|c|e OUT [flags]}
+EXPERIMENT=${1:?usage: sbatch --array=0-(n-1) experiment.sbatch a|b|c|d|e|f OUT [flags]}
+OUT=${2:?usage: sbatch --array=0-(n-1) experiment.sbatch a|b|c|d|e|f OUT [flags]}
 shift 2
 HUGDRL=${HUGDRL:-target/release/hugdrl}
 exec "$HUGDRL" experiment "$EXPERIMENT" --out "$OUT" "$@"

@@ -146,7 +146,15 @@ pub enum GuidanceMode {
     Continuous,
     /// The participant takes part in 30 of every 100 episodes.
     Intermittent,
+    /// The participant takes part in the first [`FINETUNE_GUIDED_EPISODES`]
+    /// episodes only (Experiment D's fine-tuning stage).
+    FineTuning,
 }
+
+/// Episodes with a participant in the fine-tuning mode (Methods,
+/// "Experiment D": guidance "only … within the first 10 episodes", then 20
+/// without).
+pub const FINETUNE_GUIDED_EPISODES: u64 = 10;
 
 /// Episodes per block in intermittent mode.
 pub const INTERMITTENT_BLOCK: u64 = 100;
@@ -350,6 +358,7 @@ impl SimulatedParticipant {
     pub fn active_in(mode: GuidanceMode, seed: u64, episode: u64) -> bool {
         match mode {
             GuidanceMode::Continuous => true,
+            GuidanceMode::FineTuning => episode < FINETUNE_GUIDED_EPISODES,
             GuidanceMode::Intermittent => {
                 let block = episode / INTERMITTENT_BLOCK;
                 let mut order: Vec<u64> = (0..INTERMITTENT_BLOCK).collect();

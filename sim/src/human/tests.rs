@@ -67,6 +67,15 @@ fn participant_never_intervenes_while_idle() {
 }
 
 #[test]
+fn fine_tuning_mode_guides_the_first_ten_episodes_only() {
+    for seed in [1, 2] {
+        let on: Vec<u64> =
+            (0..40).filter(|&e| SimulatedParticipant::active_in(GuidanceMode::FineTuning, seed, e)).collect();
+        assert_eq!(on, (0..FINETUNE_GUIDED_EPISODES).collect::<Vec<_>>());
+    }
+}
+
+#[test]
 fn intermittent_mode_is_30_of_every_100() {
     for seed in [1, 2, 3] {
         for block in 0..3 {

@@ -3,12 +3,20 @@
 //! whether the ordering and the significance agree.
 
 use crate::run::{collect, run_dir, Plan, RunResult};
-use crate::stats::{kruskal_wallis, mann_whitney_u, one_way_anova, paired_t_test, Anova, MwuMethod, TestResult};
+use crate::stats::{
+    kruskal_wallis, mann_whitney_u, one_way_anova, paired_comparisons, paired_t_test, Anova, MwuMethod, TestResult,
+};
 use crate::ExperimentError;
 use hugdrl_rl::plot::{line_chart_png, mean_sd, Series};
 use hugdrl_sim::io::write_atomic;
 use std::fmt::Write as _;
 use std::path::Path;
+
+mod finetune;
+mod scenarios;
+
+pub use finetune::{PAPER_D_GUIDED, PAPER_D_POST};
+pub use scenarios::{INT8_TOLERANCE_POINTS, PAPER_F_LAT_ACC, PAPER_F_SUCCESS};
 
 /// Significance level of every test in the reports.
 pub const ALPHA: f64 = 0.05;
@@ -60,8 +68,9 @@ type Section = (&'static str, fn(&RunResult) -> f64, &'static [(&'static str, f6
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Test {
     /// One-way ANOVA with Holm-adjusted pairs; the paper's F (NaN: none
-    /// printed) and whether the paper found the difference significant.
-    Anova { paper_f: f64, paper_significant: bool },
+    /// printed) and whether the paper found the difference significant
+    /// (None: it did not say).
+    Anova { paper_f: f64, paper_significant: Option<bool> },
     /// Mann-Whitney U between the first two arms; the paper's p, if printed.
     MannWhitney { paper_p: Option<f64> },
     /// Kruskal-Wallis over the arms; the paper's p, if printed.
@@ -69,6 +78,8 @@ enum Test {
     /// The paired t-test between the first two arms (run k of one against
     /// run k of the other: the same participant); the paper's p.
     Paired { paper_p: Option<f64> },
+    /// The paired t-test between every two arms, raw and Holm-adjusted.
+    PairedAll,
 }
 
 /// A p-value as reports print it.
@@ -104,6 +115,8 @@ pub struct MetricTable {
     pub kruskal: Option<TestResult>,
     /// The paired t-test between the first two arms (None: not computable).
     pub paired: Option<TestResult>,
+    /// Each arm's values, in the plan's run order (participant order).
+    pub values: Vec<Vec<f64>>,
 }
 
 fn mean_sd_of(v: &[f64]) -> (f64, f64) {
@@ -166,6 +179,7 @@ fn grouped_table(
             [a, b, ..] => paired_t_test(a, b).ok(),
             _ => None,
         },
+        values,
     }
 }
 
@@ -200,7 +214,7 @@ fn agreement(
         return;
     }
     let yes = |b: bool| if b { "yes" } else { "no" };
-    let _ = writeln!(md, "\n| ordering, best first | this run | paper | agrees |\n|---|---|---|---|");
+    let _ = writeln!(md, "\n| ordering, highest mean first | this run | paper | agrees |\n|---|---|---|---|");
     if ordered {
         let _ =
             writeln!(md, "| {} | {} | {} | {} |", t.name, ours.join(" > "), theirs.join(" > "), yes(ours == theirs));
@@ -235,6 +249,10 @@ fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], te
         Test::Kruskal { paper_p } => Some((t.kruskal, paper_p, "Kruskal-Wallis H", "H")),
         Test::Paired { paper_p } => Some((t.paired, paper_p, "Paired t-test", "t")),
         Test::Anova { .. } => None,
+        Test::PairedAll => {
+            write_paired_all(md, t, (&ours, &theirs, !paper.is_empty()));
+            return;
+        }
     };
     if let Some((result, paper_p, test_name, stat)) = rank_test {
         let paper_sig = paper_p.map(|p| p < ALPHA);
@@ -265,11 +283,12 @@ fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], te
         return;
     }
     let Test::Anova { paper_f, paper_significant } = test else { return };
-    let paper_text = format!(
-        "{}{}",
-        if paper_f.is_finite() { format!("F(4,36) = {paper_f} ") } else { String::new() },
-        if paper_significant { "(significant)" } else { "(not significant)" }
-    );
+    let paper_text = match (paper_f.is_finite(), paper_significant) {
+        (true, Some(s)) => format!("F(4,36) = {paper_f} ({})", if s { "significant" } else { "not significant" }),
+        (_, Some(true)) => "significant".into(),
+        (_, Some(false)) => "not significant".into(),
+        (_, None) => "no test printed".into(),
+    };
     match &t.anova {
         Some(a) => {
             let sig = a.p < ALPHA;
@@ -283,7 +302,7 @@ fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], te
                 p_text(a.p),
                 if sig { "significant" } else { "not significant" }
             );
-            agreement(md, t, (&ours, &theirs, !paper.is_empty()), (sig, Some(paper_significant)));
+            agreement(md, t, (&ours, &theirs, !paper.is_empty()), (sig, paper_significant));
             let _ = writeln!(
                 md,
                 "\nPairwise Student t-tests, Holm-adjusted:\n\n| pair | difference | t | p (Holm) |\n|---|---|---|---|"
@@ -307,6 +326,39 @@ fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], te
     let _ = writeln!(md);
 }
 
+/// Paired t-tests between every two arms (run k against run k: the same
+/// participant), raw and Holm-adjusted, and the ordering beside the paper's.
+fn write_paired_all(md: &mut String, t: &MetricTable, order: (&[String], &[String], bool)) {
+    let refs: Vec<&[f64]> = t.values.iter().map(Vec::as_slice).collect();
+    let pairs = paired_comparisons(&refs);
+    if pairs.is_empty() {
+        let _ = writeln!(
+            md,
+            "No paired t-test: each arm needs two or more participants, and the differences some spread.\n"
+        );
+        return;
+    }
+    let _ = writeln!(
+        md,
+        "Paired t-tests (participant k under one arm against the same participant under the other), two-sided:\n\n\
+         | pair | difference | t | p | p (Holm) |\n|---|---|---|---|---|"
+    );
+    for p in &pairs {
+        let _ = writeln!(
+            md,
+            "| {} − {} | {:.4} | {:.3} | {} | {} |",
+            t.arms[p.i].0,
+            t.arms[p.j].0,
+            p.diff,
+            p.t,
+            p_text(p.p),
+            p_text(p.p_holm)
+        );
+    }
+    agreement(md, t, order, (false, None));
+    let _ = writeln!(md);
+}
+
 /// Writes `report.md`, `runs.csv` and `reward.png` for the experiment in
 /// `dir` from its runs, and gives back the report's text.
 ///
@@ -315,18 +367,32 @@ fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], te
 pub fn write_report(dir: &Path) -> Result<String, ExperimentError> {
     let (plan, results) = collect(dir)?;
     let arms = arms(&plan);
+    let runs_text = if plan.experiment == "d" {
+        let tuned = plan.runs.iter().filter(|r| r.base.is_some());
+        format!(
+            "a base run of {} steps and {} fine-tuning runs of {} episodes",
+            plan.runs.first().map_or(0, |r| r.config.max_steps),
+            tuned.clone().count(),
+            tuned.map(|r| r.config.episodes).next().unwrap_or(0)
+        )
+    } else {
+        format!("{} runs of {} steps each", plan.runs.len(), plan.runs.first().map_or(0, |r| r.config.max_steps))
+    };
     let mut md = format!(
-        "# Experiment {}: {} preset{}\n\n{} participants (cohort seed {}), {} runs of {} steps each. \
+        "# Experiment {}: {} preset{}\n\n{} participants (cohort seed {}), {runs_text}. \
          Generated by `hugdrl experiment report`; the numbers beside ours are the paper's.\n\n",
         plan.experiment.to_uppercase(),
         plan.preset.name(),
         if plan.quick { ", quick (a smoke test: too short to learn; no ordering is expected)" } else { "" },
         plan.cohort.participants.len(),
         plan.cohort.seed,
-        plan.runs.len(),
-        plan.runs.first().map_or(0, |r| r.config.max_steps),
     );
-    if plan.experiment == "b" {
+    let mut heat = None;
+    if plan.experiment == "d" {
+        finetune::write(&mut md, &plan, &results, &arms);
+    } else if plan.experiment == "f" {
+        heat = Some(scenarios::write(&mut md, &plan, &results, &arms));
+    } else if plan.experiment == "b" {
         let rate = table("intervention rate by step (%)", &arms, &plan, &results, |r| 100.0 * r.step_intervention_rate);
         write_metric(&mut md, &rate, &PAPER_B_RATE, Test::MannWhitney { paper_p: None });
         let by_episode =
@@ -350,10 +416,15 @@ pub fn write_report(dir: &Path) -> Result<String, ExperimentError> {
         let _ = writeln!(md, "## Reward shaping\n");
         let shaping = vec![g("none", &["pre-initialised"]), g("potential", &["potential"]), g("ngu", &["ngu"])];
         let length = grouped_table("mean episode length (steps)", &shaping, &plan, &results, |r| r.mean_length);
-        write_metric(&mut md, &length, &PAPER_E_LENGTH, Test::Anova { paper_f: f64::NAN, paper_significant: false });
+        write_metric(
+            &mut md,
+            &length,
+            &PAPER_E_LENGTH,
+            Test::Anova { paper_f: f64::NAN, paper_significant: Some(false) },
+        );
         let reward =
             grouped_table("mean step reward over the session", &shaping, &plan, &results, |r| r.mean_step_reward);
-        write_metric(&mut md, &reward, &[], Test::Anova { paper_f: f64::NAN, paper_significant: false });
+        write_metric(&mut md, &reward, &[], Test::Anova { paper_f: f64::NAN, paper_significant: Some(false) });
     } else if plan.experiment == "c" {
         let g = |label: &str, members: &[&str]| (label.to_string(), members.iter().map(|m| m.to_string()).collect());
         let np = ["non-proficient-qualified", "non-proficient-unqualified"];
@@ -394,8 +465,18 @@ pub fn write_report(dir: &Path) -> Result<String, ExperimentError> {
         let asym = table("asymptotic reward (mean episode reward, last tenth)", &arms, &plan, &results, |r| {
             r.asymptotic_reward
         });
-        write_metric(&mut md, &reward, &PAPER_A_REWARD, Test::Anova { paper_f: PAPER_A_F.0, paper_significant: true });
-        write_metric(&mut md, &length, &PAPER_A_LENGTH, Test::Anova { paper_f: PAPER_A_F.1, paper_significant: true });
+        write_metric(
+            &mut md,
+            &reward,
+            &PAPER_A_REWARD,
+            Test::Anova { paper_f: PAPER_A_F.0, paper_significant: Some(true) },
+        );
+        write_metric(
+            &mut md,
+            &length,
+            &PAPER_A_LENGTH,
+            Test::Anova { paper_f: PAPER_A_F.1, paper_significant: Some(true) },
+        );
         let _ = writeln!(md, "### {}\n\n| arm | n | mean | SD |\n|---|---|---|---|", asym.name);
         for (a, m, sd, n) in &asym.arms {
             let _ = writeln!(md, "| {a} | {n} | {m:.3} | {sd:.3} |");
@@ -429,7 +510,7 @@ pub fn write_report(dir: &Path) -> Result<String, ExperimentError> {
     for (s, r) in plan.runs.iter().zip(&results) {
         let _ = writeln!(
             csv,
-            "{},{},{},{},{},{:.6},{:.3},{:.4},{:.5},{:.6},{:.5}",
+            "{},{},{},{},{},{:.6},{:.3},{:.4},{:.5},{:.5},{:.5},{:.6},{:.6},{:.6},{:.5}",
             s.id,
             s.arm,
             s.participant,
@@ -439,19 +520,35 @@ pub fn write_report(dir: &Path) -> Result<String, ExperimentError> {
             r.mean_length,
             r.asymptotic_reward,
             r.intervention_rate,
+            r.step_intervention_rate,
+            r.episode_intervention_rate,
+            r.guided_step_reward,
+            r.unguided_step_reward,
             r.omega_mean,
             r.omega_cap_share
         );
     }
     write_atomic(&dir.join("runs.csv"), csv.as_bytes())?;
-    write_atomic(&dir.join("reward.png"), &reward_curves(dir, &plan, &arms)?)?;
+    if let Some(rows) = &heat {
+        let scenarios: Vec<usize> =
+            results.first().map(|r| r.tests.iter().map(|s| s.scenario).collect()).unwrap_or_default();
+        write_atomic(&dir.join("success.png"), &scenarios::heat_map(rows, &scenarios)?)?;
+    }
+    // D's curves are its 30 fine-tuning episodes one by one, without the base.
+    let (curve_arms, window): (Vec<String>, usize) = if plan.experiment == "d" {
+        (arms.iter().filter(|a| a.as_str() != "base").cloned().collect(), 1)
+    } else {
+        (arms.clone(), 10)
+    };
+    write_atomic(&dir.join("reward.png"), &reward_curves(dir, &plan, &curve_arms, window)?)?;
     let _ = writeln!(md, "\n![reward per episode, mean ± SD over the runs of each arm](reward.png)");
     write_atomic(&dir.join("report.md"), md.as_bytes())?;
     Ok(md)
 }
 
-/// Episode reward (10-episode moving average), mean ± SD over each arm's runs.
-fn reward_curves(dir: &Path, plan: &Plan, arms: &[String]) -> Result<Vec<u8>, ExperimentError> {
+/// Episode reward (a `window`-episode moving average), mean ± SD over each
+/// arm's runs.
+fn reward_curves(dir: &Path, plan: &Plan, arms: &[String], window: usize) -> Result<Vec<u8>, ExperimentError> {
     let mut series = Vec::new();
     for a in arms {
         let mut runs = Vec::new();
@@ -461,8 +558,12 @@ fn reward_curves(dir: &Path, plan: &Plan, arms: &[String]) -> Result<Vec<u8>, Ex
             runs.push(log.iter().map(|l| l.metrics.reward).collect::<Vec<f64>>());
         }
         let shortest = runs.iter().map(Vec::len).min().unwrap_or(0);
+        if shortest == 0 {
+            // Vanilla-IL trains offline: no episodes to draw.
+            continue;
+        }
         runs.iter_mut().for_each(|r| r.truncate(shortest));
-        let (mean, sd) = mean_sd(&runs, 10);
+        let (mean, sd) = mean_sd(&runs, window);
         series.push(Series { label: a.clone(), x: (0..mean.len()).map(|i| i as f64).collect(), mean, sd });
     }
     line_chart_png("EPISODE REWARD, MEAN +- SD OVER RUNS", "EPISODE", "REWARD", &series)
