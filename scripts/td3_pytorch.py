@@ -7,7 +7,11 @@ Adam, batch 128, clipped double-Q target with smoothing noise, actor and
 Polyak updates every second critic update. Prints one JSON line per case:
 {"case": ..., "ms_per_update": ...}. Random data: only the time counts.
 
-Usage: python td3_pytorch.py --case mlp|cnn --updates N [--threads T]
+Usage: python td3_pytorch.py --case mlp|cnn --updates N [--threads T] [--compile]
+
+--compile wraps the five networks in torch.compile (the optimiser and the
+Polyak step stay eager); set OMP_WAIT_POLICY=passive in the environment to
+stop OpenMP's threads spinning between operations (they slow a busy machine).
 """
 
 import argparse
@@ -53,6 +57,7 @@ def main():
     ap.add_argument("--case", choices=["mlp", "cnn"], required=True)
     ap.add_argument("--updates", type=int, default=200)
     ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument("--compile", action="store_true")
     a = ap.parse_args()
     if a.threads > 0:
         torch.set_num_threads(a.threads)
@@ -71,6 +76,12 @@ def main():
     actor_t, q1_t, q2_t = copy.deepcopy(actor), copy.deepcopy(q1), copy.deepcopy(q2)
     opt_a = torch.optim.Adam(actor.parameters(), lr=5e-4)
     opt_q = torch.optim.Adam(list(q1.parameters()) + list(q2.parameters()), lr=2e-4)
+    # The optimisers and the Polyak step hold the parameters; compiling wraps
+    # the same modules, so they share them.
+    f_actor, f_q1, f_q2, f_actor_t, f_q1_t, f_q2_t = actor, q1, q2, actor_t, q1_t, q2_t
+    if a.compile:
+        f_actor, f_q1, f_q2, f_actor_t, f_q1_t, f_q2_t = (
+            torch.compile(m) for m in (actor, q1, q2, actor_t, q1_t, q2_t))
     s = torch.rand((n,) + obs_shape)
     s2 = torch.rand((n,) + obs_shape)
     act = torch.rand(n, 1)
@@ -82,20 +93,20 @@ def main():
     def update(k):
         with torch.no_grad():
             eps = (torch.randn(n, 1) * 0.2).clamp(-0.5, 0.5)
-            a2 = (actor_t(s2) + eps).clamp(0.0, 1.0)
+            a2 = (f_actor_t(s2) + eps).clamp(0.0, 1.0)
             s2f = s2.reshape(n, flat)
-            qn = torch.min(q1_t(torch.cat([s2f, a2], 1)), q2_t(torch.cat([s2f, a2], 1)))
+            qn = torch.min(f_q1_t(torch.cat([s2f, a2], 1)), f_q2_t(torch.cat([s2f, a2], 1)))
             y = r + gamma * nd * qn
         sf = s.reshape(n, flat)
         sa = torch.cat([sf, act], 1)
-        loss = ((q1(sa) - y) ** 2).mean() + ((q2(sa) - y) ** 2).mean()
+        loss = ((f_q1(sa) - y) ** 2).mean() + ((f_q2(sa) - y) ** 2).mean()
         opt_q.zero_grad()
         loss.backward()
         opt_q.step()
         if k % 2 == 1:
-            mu = actor(s)
+            mu = f_actor(s)
             # Hug-DRL's actor loss with a fixed omega (the cost is the same).
-            la = (-q1(torch.cat([sf, mu], 1)) + 1.5 * human * (act - mu) ** 2).mean()
+            la = (-f_q1(torch.cat([sf, mu], 1)) + 1.5 * human * (act - mu) ** 2).mean()
             opt_a.zero_grad()
             la.backward()
             opt_a.step()
@@ -111,7 +122,7 @@ def main():
         update(k)
     dt = (time.perf_counter() - t0) / a.updates
     print(json.dumps({"case": a.case, "ms_per_update": dt * 1e3, "threads": torch.get_num_threads(),
-                      "torch": torch.__version__}))
+                      "torch": torch.__version__, "compile": a.compile}))
 
 
 if __name__ == "__main__":

@@ -252,8 +252,9 @@ enum SimCommand {
 
 #[derive(Subcommand)]
 enum BenchCommand {
-    /// Time per TD3 update of hugdrl against the PyTorch reference
-    /// (scripts/td3_pytorch.py), both in this run.
+    /// Time per TD3 update of hugdrl against PyTorch (eager and
+    /// torch.compile) and JAX (jax.jit) at 1 and every thread
+    /// (scripts/td3_pytorch.py, scripts/td3_jax.py), all in this run.
     ///
     /// Example: cargo run --release -p hugdrl -- bench td3 --python target/py-torch/bin/python --write docs/benchmarks.md
     Td3 {
@@ -261,14 +262,14 @@ enum BenchCommand {
         #[arg(long, default_value_t = 300)]
         updates: usize,
         /// CNN updates to time.
-        #[arg(long, default_value_t = 10)]
+        #[arg(long, default_value_t = 40)]
         cnn_updates: usize,
-        /// Rounds, each timing hugdrl and then PyTorch on every case; the
+        /// Rounds, each timing hugdrl and then every peer on every case; the
         /// median round's ratio is reported (a burst of load on this
         /// machine then hits one round, not one side).
-        #[arg(long, default_value_t = 5)]
+        #[arg(long, default_value_t = 3)]
         rounds: usize,
-        /// Python with torch installed (scripts/bench-setup.sh makes one).
+        /// Python with torch and jax installed (scripts/bench-setup.sh makes one).
         #[arg(long, default_value = "python3")]
         python: String,
         /// Update this Markdown file's TD3 section.
@@ -563,8 +564,10 @@ fn policy_info(file: &std::path::Path) -> Result<()> {
 }
 
 fn bench_td3(updates: usize, cnn_updates: usize, rounds: usize, python: &str, write: Option<PathBuf>) -> Result<()> {
-    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/td3_pytorch.py");
-    let cfg = hugdrl_rl::bench::Td3Bench { updates, cnn_updates, rounds, python: python.into(), script };
+    let scripts = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts");
+    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+    let peers = hugdrl_rl::bench::peers(&scripts.join("td3_pytorch.py"), &scripts.join("td3_jax.py"), cores);
+    let cfg = hugdrl_rl::bench::Td3Bench { updates, cnn_updates, rounds, python: python.into(), peers };
     let report = hugdrl_rl::bench::td3_bench(&cfg, |line| println!("{line}"))?;
     let body = report.to_string();
     print!("{body}");

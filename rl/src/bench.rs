@@ -1,10 +1,11 @@
 //! The TD3 update's time, the figure `hugdrl bench td3` sets beside
-//! PyTorch's and JAX's.
+//! PyTorch's and JAX's, each at its best setting.
 
 use crate::error::{Result, RlError};
 use crate::replay::{Batch, Replay, Transition};
 use crate::td3::{Agent, GuidanceConfig, Method, ObsShape, Td3Config};
 use hugdrl_sim::rng::Rng;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Milliseconds per TD3 update (critic every call, actor and targets every
@@ -46,8 +47,60 @@ pub fn td3_update_ms(obs: ObsShape, updates: usize) -> Result<f64> {
     Ok(start.elapsed().as_secs_f64() * 1e3 / updates.max(1) as f64)
 }
 
-/// `hugdrl bench td3`: hugdrl's update against PyTorch's
-/// (`scripts/td3_pytorch.py`) in interleaved rounds.
+/// A peer of `hugdrl bench td3`: a reference script under one setting.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Peer {
+    /// How the report names it ("PyTorch eager, 1 thread").
+    pub name: String,
+    /// The script (`scripts/td3_pytorch.py`, `scripts/td3_jax.py`).
+    pub script: PathBuf,
+    /// Its arguments besides `--case` and `--updates`.
+    pub args: Vec<String>,
+    /// Environment it runs with.
+    pub env: Vec<(String, String)>,
+}
+
+/// The peers at their best settings on `cores` cores: PyTorch eager and
+/// `torch.compile` at 1 and at every thread, the latter with OpenMP's
+/// threads passive too (spinning ones ran 10–55× slower on a loaded
+/// machine), and JAX's `jax.jit` at 1 and at every thread.
+#[must_use]
+pub fn peers(torch: &Path, jax: &Path, cores: usize) -> Vec<Peer> {
+    let peer = |name: String, script: &Path, args: &[&str], passive: bool| Peer {
+        name,
+        script: script.to_path_buf(),
+        args: args.iter().map(|a| (*a).to_string()).collect(),
+        env: if passive { vec![("OMP_WAIT_POLICY".into(), "passive".into())] } else { Vec::new() },
+    };
+    let all = cores.to_string();
+    let mut v = Vec::new();
+    for (compile, label) in [(false, "PyTorch eager"), (true, "torch.compile")] {
+        let c: &[&str] = if compile { &["--compile"] } else { &[] };
+        v.push(peer(format!("{label}, 1 thread"), torch, &[&["--threads", "1"], c].concat(), false));
+        if cores > 1 {
+            v.push(peer(
+                format!("{label}, {cores} threads"),
+                torch,
+                &[&["--threads", all.as_str()], c].concat(),
+                false,
+            ));
+            v.push(peer(
+                format!("{label}, {cores} threads, OMP_WAIT_POLICY=passive"),
+                torch,
+                &[&["--threads", all.as_str()], c].concat(),
+                true,
+            ));
+        }
+    }
+    v.push(peer("JAX jax.jit, 1 thread".into(), jax, &["--threads", "1"], false));
+    if cores > 1 {
+        v.push(peer(format!("JAX jax.jit, {cores} threads"), jax, &[], false));
+    }
+    v
+}
+
+/// `hugdrl bench td3`: hugdrl's update against every peer in interleaved
+/// rounds.
 #[derive(Clone, Debug)]
 pub struct Td3Bench {
     /// MLP updates per side and round.
@@ -56,19 +109,33 @@ pub struct Td3Bench {
     pub cnn_updates: usize,
     /// Rounds.
     pub rounds: usize,
-    /// The Python with PyTorch.
-    pub python: std::path::PathBuf,
-    /// The reference script.
-    pub script: std::path::PathBuf,
+    /// The Python with PyTorch and JAX.
+    pub python: PathBuf,
+    /// The peers.
+    pub peers: Vec<Peer>,
 }
 
-/// Per case, each round's (hugdrl ms, PyTorch ms).
+/// One case's timings: each round's hugdrl ms and each peer's (NaN: the
+/// peer did not run, [`CaseTimes::failed`] says why).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CaseTimes {
+    /// hugdrl, per round.
+    pub hugdrl: Vec<f64>,
+    /// Per peer (in [`Td3Bench::peers`]' order), per round.
+    pub peers: Vec<Vec<f64>>,
+    /// Per peer, why it did not run (None: it ran).
+    pub failed: Vec<Option<String>>,
+}
+
+/// What `hugdrl bench td3` measured.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Td3BenchReport {
+    /// The peers' names.
+    pub peers: Vec<String>,
     /// The compact MLP.
-    pub mlp: Vec<(f64, f64)>,
+    pub mlp: CaseTimes,
     /// The paper CNN.
-    pub cnn: Vec<(f64, f64)>,
+    pub cnn: CaseTimes,
     /// Updates per side and round (MLP, CNN).
     pub updates: (usize, usize),
     /// Logical cores.
@@ -81,17 +148,19 @@ struct TorchTiming {
     ms_per_update: f64,
 }
 
-fn torch_ms(cfg: &Td3Bench, case: &str, n: usize, threads: usize) -> Result<f64> {
-    let command = format!("{} {} --case {case}", cfg.python.display(), cfg.script.display());
+fn peer_ms(python: &Path, peer: &Peer, case: &str, n: usize) -> Result<f64> {
+    let command = format!("{} {} --case {case} {}", python.display(), peer.script.display(), peer.args.join(" "));
     let failed = |message: String| RlError::Reference { command: command.clone(), message };
-    let out = std::process::Command::new(&cfg.python)
-        .arg(&cfg.script)
+    let out = std::process::Command::new(python)
+        .arg(&peer.script)
         .args(["--case", case, "--updates", &n.to_string()])
-        .env("RAYON_NUM_THREADS", threads.to_string())
+        .args(&peer.args)
+        .envs(peer.env.iter().map(|(k, v)| (k, v)))
         .output()
         .map_err(|e| failed(format!("could not run: {e}")))?;
     if !out.status.success() {
-        return Err(failed(String::from_utf8_lossy(&out.stderr).into_owned()));
+        let err = String::from_utf8_lossy(&out.stderr);
+        return Err(failed(err.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or_default().to_string()));
     }
     let text = String::from_utf8_lossy(&out.stdout);
     let line = text.lines().rev().find(|l| l.trim_start().starts_with('{')).unwrap_or_default();
@@ -112,57 +181,145 @@ fn hugdrl_ms(threads: usize, obs: ObsShape, n: usize) -> Result<f64> {
     pool.install(|| td3_update_ms(obs, n))
 }
 
-/// Runs the rounds, reporting each through `log`.
+/// Runs the rounds, reporting each through `log`. A peer that fails (its
+/// package missing, say) is dropped with its reason, which the report prints.
 ///
 /// # Errors
-/// The Python side fails or prints no timing, or a network error.
+/// A network error on hugdrl's side.
 pub fn td3_bench(cfg: &Td3Bench, mut log: impl FnMut(&str)) -> Result<Td3BenchReport> {
     let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
     let rounds = cfg.rounds.max(1);
-    log(&format!("TD3 update, batch 128, {cores} cores: hugdrl (candle) and PyTorch in this run, {rounds} rounds"));
-    let mut r = Td3BenchReport { updates: (cfg.updates, cfg.cnn_updates), cores, ..Td3BenchReport::default() };
+    log(&format!(
+        "TD3 update, batch 128, {cores} cores: hugdrl and {} peer settings in this run, {rounds} rounds",
+        cfg.peers.len()
+    ));
+    let n = cfg.peers.len();
+    let empty = || CaseTimes { peers: vec![Vec::new(); n], failed: vec![None; n], ..CaseTimes::default() };
+    let mut r = Td3BenchReport {
+        peers: cfg.peers.iter().map(|p| p.name.clone()).collect(),
+        mlp: empty(),
+        cnn: empty(),
+        updates: (cfg.updates, cfg.cnn_updates),
+        cores,
+    };
+    let cases = [
+        ("mlp", ObsShape::Vector(27), 1, cfg.updates),
+        ("cnn", ObsShape::Image { rows: 45, cols: 80 }, cores, cfg.cnn_updates),
+    ];
     for round in 1..=rounds {
-        let h = hugdrl_ms(1, ObsShape::Vector(27), cfg.updates)?;
-        let t = torch_ms(cfg, "mlp", cfg.updates, cores)?;
-        log(&format!("round {round} MLP: hugdrl {h:.2} ms, PyTorch {t:.2} ms ({:.2}×)", t / h));
-        r.mlp.push((h, t));
-        let h = hugdrl_ms(cores, ObsShape::Image { rows: 45, cols: 80 }, cfg.cnn_updates)?;
-        let t = torch_ms(cfg, "cnn", cfg.cnn_updates, cores)?;
-        log(&format!("round {round} CNN: hugdrl {h:.1} ms, PyTorch {t:.1} ms ({:.2}×)", t / h));
-        r.cnn.push((h, t));
+        for (case, obs, threads, updates) in cases {
+            let times = if case == "mlp" { &mut r.mlp } else { &mut r.cnn };
+            let h = hugdrl_ms(threads, obs, updates)?;
+            times.hugdrl.push(h);
+            log(&format!("round {round} {case}: hugdrl {h:.2} ms"));
+            for (i, peer) in cfg.peers.iter().enumerate() {
+                if times.failed[i].is_some() {
+                    times.peers[i].push(f64::NAN);
+                    continue;
+                }
+                match peer_ms(&cfg.python, peer, case, updates) {
+                    Ok(t) => {
+                        log(&format!("round {round} {case}: {} {t:.2} ms ({:.2}× hugdrl)", peer.name, t / h));
+                        times.peers[i].push(t);
+                    }
+                    Err(e) => {
+                        log(&format!("round {round} {case}: {} failed: {e}", peer.name));
+                        times.failed[i] = Some(e.to_string());
+                        times.peers[i].push(f64::NAN);
+                    }
+                }
+            }
+        }
     }
     Ok(r)
 }
 
-/// The round with the median ratio (PyTorch ÷ hugdrl), and every round's ratio.
-fn median_round(v: &[(f64, f64)]) -> ((f64, f64), String) {
-    let mut v = v.to_vec();
-    v.sort_by(|a, b| (a.1 / a.0).total_cmp(&(b.1 / b.0)));
-    let all = v.iter().map(|(h, t)| format!("{:.2}×", t / h)).collect::<Vec<_>>().join(", ");
-    (v.get(v.len() / 2).copied().unwrap_or((f64::NAN, f64::NAN)), all)
+fn median(v: &[f64]) -> f64 {
+    let mut v: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        f64::NAN
+    } else if v.len() % 2 == 1 {
+        v[v.len() / 2]
+    } else {
+        0.5 * (v[v.len() / 2 - 1] + v[v.len() / 2])
+    }
 }
+
+impl CaseTimes {
+    /// Each round's speed-up over the fastest peer of that round (its ms ÷
+    /// hugdrl's).
+    #[must_use]
+    pub fn round_speedups(&self) -> Vec<f64> {
+        (0..self.hugdrl.len())
+            .map(|k| {
+                let fastest = self.peers.iter().filter_map(|p| p.get(k)).copied().filter(|t| t.is_finite());
+                fastest.fold(f64::INFINITY, f64::min) / self.hugdrl[k]
+            })
+            .filter(|x| x.is_finite())
+            .collect()
+    }
+
+    /// The peer with the lowest median time.
+    #[must_use]
+    pub fn fastest(&self) -> Option<usize> {
+        (0..self.peers.len())
+            .filter(|&i| median(&self.peers[i]).is_finite())
+            .min_by(|&a, &b| median(&self.peers[a]).total_cmp(&median(&self.peers[b])))
+    }
+}
+
+/// Speed-up over the fastest peer that the targets ask for, both cases.
+pub const TD3_SPEEDUP_TARGET: f64 = 1.5;
 
 impl std::fmt::Display for Td3BenchReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let ((mlp_h, mlp_t), mlp_all) = median_round(&self.mlp);
-        let ((cnn_h, cnn_t), cnn_all) = median_round(&self.cnn);
-        let verdict = |r: f64, target: f64| if r >= target { "met" } else { "not met" };
-        let (cores, rounds, (updates, cnn_updates)) = (self.cores, self.mlp.len(), self.updates);
-        write!(
+        let (cores, (updates, cnn_updates)) = (self.cores, self.updates);
+        let cases = [
+            ("compact MLP (actor 27-64-64-1, critics 28-256-256-1), hugdrl on 1 thread", &self.mlp),
+            (
+                &*format!("paper CNN (actor conv 6/16, critics 3601-256-256-256-1), hugdrl on {cores} threads"),
+                &self.cnn,
+            ),
+        ];
+        for (name, t) in cases {
+            let h = median(&t.hugdrl);
+            writeln!(f, "**{name}**\n\n| implementation | ms/update, median round | ÷ hugdrl |\n|---|---|---|")?;
+            writeln!(f, "| hugdrl | {h:.2} | 1.00 |")?;
+            for (i, p) in self.peers.iter().enumerate() {
+                match &t.failed[i] {
+                    Some(why) => writeln!(f, "| {p} | not measured: {} | |", why.replace('|', "/"))?,
+                    None => {
+                        let m = median(&t.peers[i]);
+                        writeln!(f, "| {p} | {m:.2} | {:.2} |", m / h)?;
+                    }
+                }
+            }
+            let speedups = t.round_speedups();
+            let every = speedups.iter().map(|x| format!("{x:.2}×")).collect::<Vec<_>>().join(", ");
+            let s = median(&speedups);
+            match t.fastest() {
+                Some(i) => writeln!(
+                    f,
+                    "\nFastest peer: {} ({:.2} ms). hugdrl's speed-up over the fastest peer of each round: {s:.2}× \
+                     by the median round (every round: {every}); target ≥ {TD3_SPEEDUP_TARGET}×: {}.\n",
+                    self.peers[i],
+                    median(&t.peers[i]),
+                    if s >= TD3_SPEEDUP_TARGET { "met" } else { "not met" }
+                )?,
+                None => writeln!(f, "\nNo peer ran.\n")?,
+            }
+        }
+        writeln!(
             f,
-            "| case | hugdrl (candle-core) ms/update | PyTorch ms/update | speed-up (PyTorch ÷ hugdrl) | every round | target | verdict |\n|---|---|---|---|---|---|---|\n\
-             | compact MLP (actor 27-64-64-1, critics 28-256-256-1) | {mlp_h:.2} | {mlp_t:.2} | {:.2}× | {mlp_all} | ≥ 2× | {} |\n\
-             | paper CNN (actor conv 6/16, critics 3601-256-256-256-1) | {cnn_h:.1} | {cnn_t:.1} | {:.2}× | {cnn_all} | ≥ 1.25× | {} |\n\n\
-             Measured with `cargo run --release -p hugdrl -- bench td3 --write docs/benchmarks.md` on {cores} cores, \
-             both implementations in the same run: {rounds} rounds, each timing hugdrl and then PyTorch on both cases \
-             ({updates} MLP and {cnn_updates} CNN updates per side and round, after warm-up); the row is the round with \
-             the median ratio. hugdrl on one thread for the MLP and {cores} for the CNN, PyTorch on its default of {cores}. \
-             An update is one critic step on both critics plus, every second update, the actor step and the \
-             Polyak averaging, as in `rl/src/td3.rs`; the reference is `scripts/td3_pytorch.py`.\n",
-            mlp_t / mlp_h,
-            verdict(mlp_t / mlp_h, 2.0),
-            cnn_t / cnn_h,
-            verdict(cnn_t / cnn_h, 1.25)
+            "Measured with `cargo run --release -p hugdrl -- bench td3 --python target/py-torch/bin/python --write \
+             docs/benchmarks.md` (`scripts/bench-setup.sh` installs the peers) on {cores} cores, every implementation \
+             in the same run: {} rounds, each timing hugdrl and then every peer on both cases ({updates} MLP and \
+             {cnn_updates} CNN updates per side and round, after warm-up; a peer's compilation is outside its \
+             timing). An update is one critic step on both critics plus, every second update, the actor step and \
+             the Polyak averaging, as in `rl/src/td3.rs`; the peers are `scripts/td3_pytorch.py` and \
+             `scripts/td3_jax.py`.",
+            self.mlp.hugdrl.len()
         )
     }
 }
@@ -174,5 +331,20 @@ mod tests {
         let t: super::TorchTiming =
             serde_json::from_str(r#"{"case": "mlp", "ms_per_update": 1.25, "threads": 2}"#).unwrap();
         assert!((t.ms_per_update - 1.25).abs() < 1e-12);
+    }
+
+    /// The speed-up of a round is over that round's fastest peer that ran;
+    /// the fastest peer is the one with the lowest median.
+    #[test]
+    fn speedups_are_over_each_rounds_fastest_peer() {
+        let t = super::CaseTimes {
+            hugdrl: vec![1.0, 2.0, 1.0],
+            peers: vec![vec![3.0, 4.0, 3.0], vec![1.5, f64::NAN, 2.5]],
+            failed: vec![None, None],
+        };
+        assert_eq!(t.round_speedups(), vec![1.5, 2.0, 2.5]);
+        assert_eq!(t.fastest(), Some(1));
+        let none = super::CaseTimes { hugdrl: vec![1.0], peers: vec![vec![f64::NAN]], failed: vec![Some("x".into())] };
+        assert!(none.round_speedups().is_empty() && none.fastest().is_none());
     }
 }
