@@ -89,6 +89,10 @@ pub struct RunArgs {
     /// (F's DRL arms are A's runs: `--from out/experiment-a`).
     #[arg(long)]
     from: Option<PathBuf>,
+    /// Experiment D: fine-tune on an empty replay buffer, the session's own
+    /// transitions alone, instead of the base's (the default keeps it).
+    #[arg(long)]
+    fresh_replay: bool,
 }
 
 pub fn run(cmd: ExperimentCommand) -> Result<()> {
@@ -117,6 +121,10 @@ fn start(a: &RunArgs, name: &str, plan_of: fn(Cohort, Preset, bool) -> Plan) -> 
     let mut plan = plan_of(cohort, a.preset, a.quick);
     if let Some(cap) = a.omega_max {
         plan = plan.with_omega_max(cap);
+    }
+    if a.fresh_replay {
+        anyhow::ensure!(name == "d", "--fresh-replay: only experiment d fine-tunes from a base run");
+        plan = plan.with_fresh_replay();
     }
     let shard = match &a.shard {
         Some(s) => Some(Shard::parse(s)?),

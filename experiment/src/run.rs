@@ -48,6 +48,16 @@ pub struct Plan {
 }
 
 impl Plan {
+    /// Every fine-tuning run starts with an empty replay buffer instead of
+    /// its base's (experiment D's `--fresh-replay`).
+    #[must_use]
+    pub fn with_fresh_replay(mut self) -> Self {
+        for r in self.runs.iter_mut().filter(|r| r.base.is_some()) {
+            r.fresh_replay = true;
+        }
+        self
+    }
+
     /// Every run's cap on ω_I (`--omega-max`; ∞ or 0: no cap).
     #[must_use]
     pub fn with_omega_max(mut self, omega_max: f32) -> Self {
@@ -72,6 +82,10 @@ pub struct RunSpec {
     /// ([`Trainer::from_base`]: experiment D's base).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub base: Option<String>,
+    /// A run from a base starts with an empty replay buffer instead of the
+    /// base's (`--fresh-replay`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub fresh_replay: bool,
     /// Randomised spawns per test scenario (1–5) the finished policy is
     /// evaluated on, float and int8 (experiment F).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -293,6 +307,7 @@ fn run_spec(arm: &Arm, participant: u32, seed: u64, preset: Preset, quick: bool)
         arm: arm.name.into(),
         participant,
         base: None,
+        fresh_replay: false,
         eval_episodes: None,
         config: run_config(preset, arm, seed, EXPERIMENT_A_PROFILE, quick),
     }
@@ -397,7 +412,7 @@ pub fn execute(
             wait_for_base(dir, base, shard);
             let path = run_dir(dir, base).join("checkpoint.bin");
             let state = hugdrl_rl::checkpoint::load_checkpoint(&path).map_err(|e| fail(e.into()))?;
-            Trainer::from_base(&state, spec.config.clone(), &device).map_err(fail)?
+            Trainer::from_base(&state, spec.config.clone(), !spec.fresh_replay, &device).map_err(fail)?
         } else {
             Trainer::new(spec.config.clone(), &device).map_err(fail)?
         };
@@ -498,7 +513,8 @@ pub fn adopt(dir: &Path, plan: &Plan, from: &Path) -> Result<Vec<String>, Experi
         if rd.join("checkpoint.bin").exists() {
             continue;
         }
-        let Some(src) = theirs.runs.iter().find(|r| r.config == spec.config && r.base.is_none()) else { continue };
+        let same = |r: &&RunSpec| r.config == spec.config && r.base == spec.base && r.fresh_replay == spec.fresh_replay;
+        let Some(src) = theirs.runs.iter().find(same) else { continue };
         let sd = run_dir(from, &src.id);
         if !sd.join("result.toml").exists() {
             continue;
@@ -638,6 +654,9 @@ mod tests {
             let seeds: Vec<u64> = tuned.iter().filter(|r| r.participant == k).map(|r| r.config.seed).collect();
             assert!(seeds.len() == 3 && seeds.windows(2).all(|w| w[0] == w[1]), "{seeds:?}");
         }
+        assert!(p.runs.iter().all(|r| !r.fresh_replay));
+        let fresh = p.clone().with_fresh_replay();
+        assert!(!fresh.runs[0].fresh_replay && fresh.runs[1..].iter().all(|r| r.fresh_replay));
     }
 
     #[test]

@@ -175,17 +175,18 @@ impl Trainer {
     }
 
     /// A run that starts from a finished run's agent (Experiment D's
-    /// pre-trained policy): its networks, optimiser moments, replay buffer,
-    /// normalisation and exploration σ, under `config` (method, participant,
-    /// seed, episodes); the episode and step counters and the log start from
-    /// zero, so `config`'s limits count the fine-tuning alone and ω_I's k
-    /// (Eq. 9) is the fine-tuning episode.
+    /// pre-trained policy): its networks, optimiser moments, normalisation
+    /// and exploration σ, and its replay buffer if `keep_replay` (else an
+    /// empty one: the fine-tuning learns from its own transitions alone),
+    /// under `config` (method, participant, seed, episodes); the episode and
+    /// step counters and the log start from zero, so `config`'s limits count
+    /// the fine-tuning alone and ω_I's k (Eq. 9) is the fine-tuning episode.
     ///
     /// # Errors
     /// A `config` whose environment, observation or TD3 settings (networks,
     /// buffer) differ from the base run's, one with pre-initialisation (it
     /// would replace the base's actor), or network construction.
-    pub fn from_base(base: &TrainState, config: TrainConfig, device: &Device) -> Result<Self> {
+    pub fn from_base(base: &TrainState, config: TrainConfig, keep_replay: bool, device: &Device) -> Result<Self> {
         let b = &base.config;
         let mismatch = |field, base: String, run: String| Err(RlError::BaseMismatch { field, base, run });
         if b.env != config.env {
@@ -211,7 +212,9 @@ impl Trainer {
             run: source.to_string(),
         })?;
         t.state.agent = base.agent.clone();
-        t.state.replay = base.replay.clone();
+        if keep_replay {
+            t.state.replay = base.replay.clone();
+        }
         t.state.norm = base.norm.clone();
         t.state.explore_sd = base.explore_sd;
         Ok(t)

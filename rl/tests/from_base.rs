@@ -24,9 +24,11 @@ fn a_fine_tuning_run_continues_its_base_and_counts_from_zero() {
         max_steps: 1_000_000,
         ..base_cfg.clone()
     };
-    let t = Trainer::from_base(&base.state, tune.clone(), &device).unwrap();
+    let t = Trainer::from_base(&base.state, tune.clone(), true, &device).unwrap();
     assert_eq!(t.state.agent.nets, base.state.agent.nets, "the base's networks");
     assert_eq!(t.state.replay.len(), base.state.replay.len(), "the base's replay");
+    let fresh = Trainer::from_base(&base.state, tune.clone(), false, &device).unwrap();
+    assert_eq!((fresh.state.replay.len(), &fresh.state.agent.nets), (0, &base.state.agent.nets));
     assert_eq!(t.state.norm, base.state.norm, "the base's normalisation, not one drawn from the new seed");
     assert_eq!((t.state.episode, t.state.steps, t.state.log.len()), (0, 0, 0));
     assert_eq!(t.float_policy().alpha(&vec![0.3; t.float_policy().input_len()]), {
@@ -41,9 +43,9 @@ fn a_fine_tuning_run_continues_its_base_and_counts_from_zero() {
 
     let image = TrainConfig { observation: ObsKind::Image, ..tune.clone() };
     assert!(matches!(
-        Trainer::from_base(&base.state, image, &device),
+        Trainer::from_base(&base.state, image, true, &device),
         Err(RlError::BaseMismatch { field: "observation", .. })
     ));
     let pre = TrainConfig { pretrain: true, ..tune };
-    assert!(matches!(Trainer::from_base(&base.state, pre, &device), Err(RlError::Setting { .. })));
+    assert!(matches!(Trainer::from_base(&base.state, pre, true, &device), Err(RlError::Setting { .. })));
 }

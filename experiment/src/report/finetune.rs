@@ -20,8 +20,18 @@ pub(super) fn write(md: &mut String, plan: &Plan, results: &[RunResult], arms: &
         let _ = writeln!(
             md,
             "## The base\n\nTD3 without a human (`{}`), {} steps, {} episodes: mean episode reward over its last tenth \
-             {:.2} (the base level), mean episode length {:.1} steps. Every fine-tuning run starts from it.\n",
-            spec.id, base.steps, base.episodes, base.asymptotic_reward, base.mean_length
+             {:.2} (the base level), mean episode length {:.1} steps. Every fine-tuning run starts from its \
+             networks, {}.\n",
+            spec.id,
+            base.steps,
+            base.episodes,
+            base.asymptotic_reward,
+            base.mean_length,
+            if plan.runs.iter().any(|r| r.fresh_replay) {
+                "with an empty replay buffer (`--fresh-replay`): it learns from its own transitions alone"
+            } else {
+                "with its replay buffer (the fine-tuning's transitions join the base's)"
+            }
         );
     }
     let tuned: Vec<String> = arms.iter().filter(|a| a.as_str() != "base").cloned().collect();

@@ -1,7 +1,7 @@
 //! The kernels under the network passes: matrix products through `gemm`,
-//! direct register-blocked convolutions (built for AVX-512 where the CPU has
-//! it, portable otherwise), their weight and input gradients, and max
-//! pooling. The crate's only `unsafe` code lives here.
+//! direct register-blocked convolutions (built for AVX-512 or for AVX2 with
+//! FMA where the CPU has them, portable otherwise), their weight and input
+//! gradients, and max pooling. The crate's only `unsafe` code lives here.
 //!
 //! Layouts: dense W `[in, out]` row-major, conv W `[out, in, k, k]`,
 //! activations per sample contiguous (NCHW).
@@ -24,12 +24,29 @@ impl Avx512 {
     }
 }
 
+/// Proof that this CPU executes AVX2 and FMA: [`Avx2Fma::detect`] is the
+/// only way to make one (most x86-64 CPUs without AVX-512 have both).
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Avx2Fma(());
+
+#[cfg(target_arch = "x86_64")]
+impl Avx2Fma {
+    /// `Some` where the CPU has AVX2 and FMA.
+    pub(crate) fn detect() -> Option<Self> {
+        (std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")).then_some(Self(()))
+    }
+}
+
 /// The instruction set a kernel runs on.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) enum Isa {
     /// The crate's baseline (SSE2 on x86-64), no fused multiply-adds.
     Portable,
-    /// AVX-512F with fused multiply-adds.
+    /// AVX2 with fused multiply-adds (8 lanes).
+    #[cfg(target_arch = "x86_64")]
+    Avx2Fma(Avx2Fma),
+    /// AVX-512F with fused multiply-adds (16 lanes).
     #[cfg(target_arch = "x86_64")]
     Avx512(Avx512),
 }
@@ -37,11 +54,20 @@ pub(crate) enum Isa {
 impl Isa {
     /// The best this CPU has.
     pub(crate) fn detect() -> Self {
+        Self::available().pop().unwrap_or(Self::Portable)
+    }
+
+    /// Every instruction set this CPU runs, the portable one first and the
+    /// widest last.
+    pub(crate) fn available() -> Vec<Self> {
+        #[allow(unused_mut)]
+        let mut v = vec![Self::Portable];
         #[cfg(target_arch = "x86_64")]
-        if let Some(token) = Avx512::detect() {
-            return Self::Avx512(token);
+        {
+            v.extend(Avx2Fma::detect().map(Self::Avx2Fma));
+            v.extend(Avx512::detect().map(Self::Avx512));
         }
-        Self::Portable
+        v
     }
 }
 
@@ -210,8 +236,10 @@ fn conv_direct_on(isa: Isa, step: &Step, wm: &[f32], bias: &[f32], xs: &[f32], o
     match (isa, relu) {
         #[cfg(target_arch = "x86_64")]
         (Isa::Avx512(cpu), _) => conv_direct_avx512(cpu, step, wm, bias, xs, os, relu),
-        (Isa::Portable, true) => conv_direct_kernel::<false, true>(step, wm, bias, xs, os),
-        (Isa::Portable, false) => conv_direct_kernel::<false, false>(step, wm, bias, xs, os),
+        #[cfg(target_arch = "x86_64")]
+        (Isa::Avx2Fma(cpu), _) => conv_direct_avx2(cpu, step, wm, bias, xs, os, relu),
+        (Isa::Portable, true) => conv_direct_kernel::<false, true, true>(step, wm, bias, xs, os),
+        (Isa::Portable, false) => conv_direct_kernel::<false, false, true>(step, wm, bias, xs, os),
     }
 }
 
@@ -221,16 +249,32 @@ fn conv_direct_avx512(_cpu: Avx512, step: &Step, wm: &[f32], bias: &[f32], xs: &
     #[target_feature(enable = "avx512f")]
     fn inner(step: &Step, wm: &[f32], bias: &[f32], xs: &[f32], os: &mut [f32], relu: bool) {
         if relu {
-            conv_direct_kernel::<true, true>(step, wm, bias, xs, os);
+            conv_direct_kernel::<true, true, true>(step, wm, bias, xs, os);
         } else {
-            conv_direct_kernel::<true, false>(step, wm, bias, xs, os);
+            conv_direct_kernel::<true, false, true>(step, wm, bias, xs, os);
         }
     }
     // SAFETY: an `Avx512` exists only where the CPU has AVX-512F.
     unsafe { inner(step, wm, bias, xs, os, relu) };
 }
 
-/// `FUSED`: multiply-adds as FMA instructions; `RELU`: max(0, ·) on the way out.
+/// [`conv_direct_kernel`] compiled for AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+fn conv_direct_avx2(_cpu: Avx2Fma, step: &Step, wm: &[f32], bias: &[f32], xs: &[f32], os: &mut [f32], relu: bool) {
+    #[target_feature(enable = "avx2,fma")]
+    fn inner(step: &Step, wm: &[f32], bias: &[f32], xs: &[f32], os: &mut [f32], relu: bool) {
+        if relu {
+            conv_direct_kernel::<true, true, false>(step, wm, bias, xs, os);
+        } else {
+            conv_direct_kernel::<true, false, false>(step, wm, bias, xs, os);
+        }
+    }
+    // SAFETY: an `Avx2Fma` exists only where the CPU has AVX2 and FMA.
+    unsafe { inner(step, wm, bias, xs, os, relu) };
+}
+
+/// `FUSED`: multiply-adds as FMA instructions; `RELU`: max(0, ·) on the way
+/// out; `WIDE`: 32-column blocks where a row has them (else 16, for AVX2).
 /// Tiles output rows into blocks of `CB` channels × `NB` columns, whose
 /// `CB·NB` accumulators stay in registers over all `cin·k²` taps (6 × 32
 /// = 12 AVX-512 vectors: enough independent FMA chains to hide their
@@ -238,7 +282,7 @@ fn conv_direct_avx512(_cpu: Avx512, step: &Step, wm: &[f32], bias: &[f32], xs: &
 /// ending at the row's end (it recomputes a few columns); channels past the
 /// last full block by one-channel blocks.
 #[inline(always)]
-fn conv_direct_kernel<const FUSED: bool, const RELU: bool>(
+fn conv_direct_kernel<const FUSED: bool, const RELU: bool, const WIDE: bool>(
     step: &Step,
     wm: &[f32],
     bias: &[f32],
@@ -255,7 +299,15 @@ fn conv_direct_kernel<const FUSED: bool, const RELU: bool>(
                 // Whole 32-column blocks, then one block of 16 (or 32)
                 // columns ending at the row's end.
                 let left = ow - x0;
-                let (nb, at) = if left >= 32 {
+                let (nb, at) = if !WIDE && ow >= 16 {
+                    // 16 lanes × 6 channels = 12 accumulators of 8 lanes:
+                    // AVX2's 16 registers hold them, 32 columns would spill.
+                    if left >= 16 {
+                        (16, x0)
+                    } else {
+                        (16, ow - 16)
+                    }
+                } else if left >= 32 {
                     (32, x0)
                 } else if left <= 16 && ow >= 16 {
                     (16, ow - 16)
@@ -485,8 +537,22 @@ fn weight_grad_on(isa: Isa, step: &Step, xp: &[f32], gp: &[f32], owp: usize, wp:
     match isa {
         #[cfg(target_arch = "x86_64")]
         Isa::Avx512(cpu) => weight_grad_avx512(cpu, step, xp, gp, owp, wp, dw),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2Fma(cpu) => weight_grad_avx2(cpu, step, xp, gp, owp, wp, dw),
         Isa::Portable => weight_grad_kernel(step, xp, gp, owp, wp, dw),
     }
+}
+
+/// [`weight_grad_kernel`] compiled for AVX2 (wider vectors, the same sums:
+/// the loop has no fused multiply-adds).
+#[cfg(target_arch = "x86_64")]
+fn weight_grad_avx2(_cpu: Avx2Fma, step: &Step, xp: &[f32], gp: &[f32], owp: usize, wp: usize, dw: &mut [f32]) {
+    #[target_feature(enable = "avx2,fma")]
+    fn inner(step: &Step, xp: &[f32], gp: &[f32], owp: usize, wp: usize, dw: &mut [f32]) {
+        weight_grad_kernel(step, xp, gp, owp, wp, dw);
+    }
+    // SAFETY: an `Avx2Fma` exists only where the CPU has AVX2 and FMA.
+    unsafe { inner(step, xp, gp, owp, wp, dw) };
 }
 
 /// The weight gradient with AVX-512 intrinsics: blocks of 6 (or 4, or 1)
@@ -577,6 +643,8 @@ unsafe fn wg_block_avx512<const CB: usize>(
 /// The portable weight gradient (CPUs without AVX-512), in the same blocks
 /// as [`weight_grad_avx512`]: `CB` channels × 2 neighbouring taps (kx,
 /// kx + 1), their accumulators over all rows reduced once per block.
+/// Inlined, so that [`weight_grad_avx2`] compiles it for AVX2.
+#[inline(always)]
 fn weight_grad_kernel(step: &Step, xp: &[f32], gp: &[f32], owp: usize, wp: usize, dw: &mut [f32]) {
     let Step::Conv { cin, cout, k, h, oh, .. } = *step else { return };
     let dims = (cin, k, h, oh, owp, wp);
@@ -729,8 +797,21 @@ impl AdamStep {
         match isa {
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512(token) => self.apply_avx512(token, p, m, v, g),
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2Fma(token) => self.apply_avx2(token, p, m, v, g),
             Isa::Portable => self.kernel(p, m, v, g),
         }
+    }
+
+    /// The same loop compiled for AVX2 (8 lanes).
+    #[cfg(target_arch = "x86_64")]
+    fn apply_avx2(self, _cpu: Avx2Fma, p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32]) {
+        #[target_feature(enable = "avx2,fma")]
+        fn inner(k: AdamStep, p: &mut [f32], m: &mut [f32], v: &mut [f32], g: &[f32]) {
+            k.kernel(p, m, v, g);
+        }
+        // SAFETY: an `Avx2Fma` exists only where the CPU has AVX2 and FMA.
+        unsafe { inner(self, p, m, v, g) };
     }
 
     /// The same loop compiled for AVX-512 (16 lanes; the crate's baseline is

@@ -61,13 +61,12 @@ fn values(n: usize, seed: u32) -> Vec<f32> {
         .collect()
 }
 
-/// Both instruction sets this CPU runs (AVX-512 where it has it).
+/// Every instruction set this CPU runs (AVX2 with FMA, AVX-512 where it has
+/// them).
 fn isas() -> Vec<Isa> {
-    let mut v = vec![Isa::Portable];
-    if Isa::detect() != Isa::Portable {
-        v.push(Isa::detect());
-    } else {
-        eprintln!("this CPU has no AVX-512F: only the portable kernels ran");
+    let v = Isa::available();
+    if v.len() == 1 {
+        eprintln!("this CPU has neither AVX2 with FMA nor AVX-512F: only the portable kernels ran");
     }
     v
 }
