@@ -303,27 +303,32 @@ fn write_metric(md: &mut String, t: &MetricTable, paper: &[(&str, f64, f64)], te
                 if sig { "significant" } else { "not significant" }
             );
             agreement(md, t, (&ours, &theirs, !paper.is_empty()), (sig, paper_significant));
-            let _ = writeln!(
-                md,
-                "\nPairwise Student t-tests, Holm-adjusted:\n\n| pair | difference | t | p (Holm) |\n|---|---|---|---|"
-            );
-            for p in &a.pairs {
-                let _ = writeln!(
-                    md,
-                    "| {} − {} | {:.4} | {:.3} | {} |",
-                    t.arms[p.i].0,
-                    t.arms[p.j].0,
-                    p.diff,
-                    p.t,
-                    p_text(p.p_holm)
-                );
-            }
+            let _ = writeln!(md, "\nPairwise Student t-tests:\n");
+            write_pairs(md, t, &a.pairs);
         }
         None => {
             let _ = writeln!(md, "No ANOVA: each arm needs at least two runs with some spread.");
         }
     }
     let _ = writeln!(md);
+}
+
+/// A table of pairwise comparisons: the difference of the means, t, the raw
+/// and the Holm-adjusted p.
+fn write_pairs(md: &mut String, t: &MetricTable, pairs: &[crate::stats::Pair]) {
+    let _ = writeln!(md, "| pair | difference | t | p | p (Holm) |\n|---|---|---|---|---|");
+    for p in pairs {
+        let _ = writeln!(
+            md,
+            "| {} − {} | {:.4} | {:.3} | {} | {} |",
+            t.arms[p.i].0,
+            t.arms[p.j].0,
+            p.diff,
+            p.t,
+            p_text(p.p),
+            p_text(p.p_holm)
+        );
+    }
 }
 
 /// Paired t-tests between every two arms (run k against run k: the same
@@ -340,21 +345,9 @@ fn write_paired_all(md: &mut String, t: &MetricTable, order: (&[String], &[Strin
     }
     let _ = writeln!(
         md,
-        "Paired t-tests (participant k under one arm against the same participant under the other), two-sided:\n\n\
-         | pair | difference | t | p | p (Holm) |\n|---|---|---|---|---|"
+        "Paired t-tests (participant k under one arm against the same participant under the other), two-sided:\n"
     );
-    for p in &pairs {
-        let _ = writeln!(
-            md,
-            "| {} − {} | {:.4} | {:.3} | {} | {} |",
-            t.arms[p.i].0,
-            t.arms[p.j].0,
-            p.diff,
-            p.t,
-            p_text(p.p),
-            p_text(p.p_holm)
-        );
-    }
+    write_pairs(md, t, &pairs);
     agreement(md, t, order, (false, None));
     let _ = writeln!(md);
 }
