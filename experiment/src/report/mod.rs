@@ -183,6 +183,11 @@ fn grouped_table(
     }
 }
 
+/// The results of one arm's runs, in the plan's order.
+fn arm_results<'a>(plan: &Plan, results: &'a [RunResult], arm: &str) -> Vec<&'a RunResult> {
+    plan.runs.iter().zip(results).filter(|(s, _)| s.arm == arm).map(|(_, r)| r).collect()
+}
+
 /// The arms in the plan's order.
 fn arms(plan: &Plan) -> Vec<String> {
     let mut v: Vec<String> = Vec::new();
@@ -483,7 +488,7 @@ pub fn write_report(dir: &Path) -> Result<String, ExperimentError> {
         if cap > 0.0 && cap.is_finite() { format!("{cap}") } else { "none".into() }
     );
     for a in &arms {
-        let rs: Vec<&RunResult> = plan.runs.iter().zip(&results).filter(|(s, _)| &s.arm == a).map(|(_, r)| r).collect();
+        let rs = arm_results(&plan, &results, a);
         let m = |f: fn(&RunResult) -> f64| {
             mean_sd_of(&rs.iter().map(|r| f(r)).filter(|v| v.is_finite()).collect::<Vec<_>>()).0
         };

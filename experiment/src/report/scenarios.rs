@@ -2,7 +2,7 @@
 //! 1–5 (the success heat map of Fig. 6a), the dynamics in scenario 1
 //! (Fig. 6b), and the int8 policies against their float ones.
 
-use super::{grouped_table, or_dash, write_metric, Test};
+use super::{arm_results, grouped_table, or_dash, write_metric, Test};
 use crate::run::{Plan, RunResult};
 use crate::ExperimentError;
 use std::fmt::Write as _;
@@ -57,7 +57,7 @@ pub(super) fn write(md: &mut String, plan: &Plan, results: &[RunResult], arms: &
         writeln!(md, " all | worst policy, all | paper, all |\n|---|{}---|---|---|", "---|".repeat(scenarios.len()));
     let mut heat = Vec::new();
     for a in arms {
-        let rs: Vec<&RunResult> = plan.runs.iter().zip(results).filter(|(s, _)| &s.arm == a).map(|(_, r)| r).collect();
+        let rs = arm_results(plan, results, a);
         let per: Vec<f64> = scenarios
             .iter()
             .map(|sc| {
@@ -99,7 +99,7 @@ pub(super) fn write(md: &mut String, plan: &Plan, results: &[RunResult], arms: &
          |---|---|---|---|---|---|"
     );
     for a in arms {
-        let rs: Vec<&RunResult> = plan.runs.iter().zip(results).filter(|(s, _)| &s.arm == a).map(|(_, r)| r).collect();
+        let rs = arm_results(plan, results, a);
         let n = rs.len().max(1) as f64;
         let float = rs.iter().map(|r| overall(r, |s| s.success)).sum::<f64>() / n;
         let int8 = rs.iter().map(|r| overall(r, |s| s.int8_success)).sum::<f64>() / n;
