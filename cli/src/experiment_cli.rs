@@ -135,7 +135,7 @@ fn start(a: &RunArgs, name: &str, plan_of: fn(Cohort, Preset, bool) -> Plan) -> 
         let taken = adopt(&out, &plan, from)?;
         eprintln!("{} of {} runs taken from {}", taken.len(), plan.runs.len(), from.display());
     }
-    hugdrl_rl::train::set_tensor_threads(&plan.runs[0].config, 0);
+    hugdrl_rl::train::set_tensor_threads(0);
     let bar = indicatif::ProgressBar::new(plan.runs.len() as u64);
     bar.set_style(indicatif::ProgressStyle::with_template(
         "{elapsed_precise} {bar:30} {pos}/{len} runs, ETA {eta} {msg}",

@@ -438,6 +438,7 @@ fn main() -> Result<()> {
             eval_episodes,
             seed,
         } => {
+            hugdrl_rl::train::set_tensor_threads(0);
             let cfg = hugdrl_session::finetune::FinetuneConfig {
                 session,
                 base: policy,

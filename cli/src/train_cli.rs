@@ -29,9 +29,8 @@ pub struct TrainArgs {
     /// Train on CUDA device 0 (needs a build with --features cuda).
     #[arg(long)]
     pub cuda: bool,
-    /// Threads for tensor operations (0: one for the compact networks, whose
-    /// per-operation threading overhead exceeds the gain (measured), every
-    /// core for the image networks). RAYON_NUM_THREADS, if set, wins.
+    /// Threads for tensor operations (0: every core; the compact networks'
+    /// twin critics run side by side). RAYON_NUM_THREADS, if set, wins.
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
     /// Evaluation episodes per test scenario.
@@ -403,7 +402,7 @@ fn progress_bar(c: &TrainConfig) -> indicatif::ProgressBar {
 /// Everything the job can fail with.
 pub fn train(args: &TrainArgs) -> Result<()> {
     let config = args.config()?;
-    hugdrl_rl::train::set_tensor_threads(&config, args.threads);
+    hugdrl_rl::train::set_tensor_threads(args.threads);
     let dev = device(args.cuda)?;
     let eval = EvalConfig { episodes: args.eval_episodes, ..EvalConfig::default() };
     println!(

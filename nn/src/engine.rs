@@ -438,11 +438,25 @@ fn contiguous<'a>(s: &'a CpuStorage, l: &Layout) -> candle_core::Result<&'a [f32
     }
 }
 
+std::thread_local! {
+    /// Set while this thread runs one of several passes side by side.
+    static SIDE_BY_SIDE: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f` as one of several passes side by side (the twin critics of
+/// `Agent::update`, one thread each): the passes it makes on this thread
+/// do not split their work over threads.
+pub fn side_by_side<R>(f: impl FnOnce() -> R) -> R {
+    let outer = SIDE_BY_SIDE.with(|c| c.replace(true));
+    let r = f();
+    SIDE_BY_SIDE.with(|c| c.set(outer));
+    r
+}
+
 /// Threads for one pass: candle's setting (RAYON_NUM_THREADS, else the
-/// cores), or one for a pass that already runs on a pool thread (the twin
-/// critics, side by side: see `Agent::update`).
+/// cores), or one inside [`side_by_side`].
 fn threads() -> usize {
-    if rayon::current_thread_index().is_some() {
+    if SIDE_BY_SIDE.with(std::cell::Cell::get) {
         1
     } else {
         candle_core::utils::get_num_threads()

@@ -169,10 +169,13 @@ fn peer_ms(python: &Path, peer: &Peer, case: &str, n: usize) -> Result<f64> {
     Ok(t.ms_per_update)
 }
 
-/// hugdrl's update in a pool of `threads` (as `hugdrl train` chooses: one
-/// for the compact networks, every core for the CNN). The engine sizes its
-/// passes from RAYON_NUM_THREADS, so it is set to the pool's size.
+/// hugdrl's update in a pool of `threads`, as `hugdrl train` sets it up
+/// ([`set_tensor_threads`](crate::train::set_tensor_threads)). The engine
+/// sizes its passes from RAYON_NUM_THREADS, so it is set to the pool's size.
 fn hugdrl_ms(threads: usize, obs: ObsShape, n: usize) -> Result<f64> {
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        std::env::set_var("CANDLE_NUM_THREADS", "1");
+    }
     std::env::set_var("RAYON_NUM_THREADS", threads.to_string());
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -203,7 +206,7 @@ pub fn td3_bench(cfg: &Td3Bench, mut log: impl FnMut(&str)) -> Result<Td3BenchRe
         cores,
     };
     let cases = [
-        ("mlp", ObsShape::Vector(27), 1, cfg.updates),
+        ("mlp", ObsShape::Vector(27), cores, cfg.updates),
         ("cnn", ObsShape::Image { rows: 45, cols: 80 }, cores, cfg.cnn_updates),
     ];
     for round in 1..=rounds {
@@ -276,7 +279,7 @@ impl std::fmt::Display for Td3BenchReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let (cores, (updates, cnn_updates)) = (self.cores, self.updates);
         let cases = [
-            ("compact MLP (actor 27-64-64-1, critics 28-256-256-1), hugdrl on 1 thread", &self.mlp),
+            (&*format!("compact MLP (actor 27-64-64-1, critics 28-256-256-1), hugdrl on {cores} threads"), &self.mlp),
             (
                 &*format!("paper CNN (actor conv 6/16, critics 3601-256-256-256-1), hugdrl on {cores} threads"),
                 &self.cnn,

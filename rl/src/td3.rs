@@ -9,6 +9,7 @@
 
 use super::replay::Batch;
 use candle_core::{Device, Tensor};
+use hugdrl_nn::engine::side_by_side;
 use hugdrl_nn::{mlp_specs, paper_cnn_specs, Adam, Head, LayerSpec, Net, NnError};
 use hugdrl_sim::rng::Rng;
 use serde::{Deserialize, Serialize};
@@ -266,11 +267,12 @@ pub struct UpdateStats {
 
 pub use super::env::ObsShape;
 
-/// `a` and `b` side by side on the rayon pool if it has more than one
-/// thread, else one after the other (no hand-off to a pool thread).
+/// `a` and `b` side by side on the rayon pool, each pass on one thread, if
+/// the pool has more than one thread; else one after the other (no hand-off
+/// to a pool thread).
 fn both<RA: Send, RB: Send>(a: impl FnOnce() -> RA + Send, b: impl FnOnce() -> RB + Send) -> (RA, RB) {
     if rayon::current_num_threads() > 1 {
-        rayon::join(a, b)
+        rayon::join(|| side_by_side(a), || side_by_side(b))
     } else {
         (a(), b())
     }

@@ -87,20 +87,38 @@ pub fn build_env(c: &TrainConfig, norm: &Normaliser) -> Result<Box<dyn RlEnv>> {
 }
 
 /// Threads for tensor operations, unless RAYON_NUM_THREADS is set already:
-/// `requested`, or for 0 one for the compact networks (their per-operation
-/// threading costs more than it gains, measured) and every core for the
-/// image networks. Candle's CPU matmul and the engine read the variable on
-/// every call, so this runs before any thread starts.
-pub fn set_tensor_threads(c: &TrainConfig, requested: usize) {
-    if std::env::var_os("RAYON_NUM_THREADS").is_some() {
-        return;
+/// `requested`, or for 0 every core (the compact networks' twin critics
+/// side by side, one thread each; the image networks' products split over
+/// the cores). Candle's CPU matmul and the engine read the variable on every
+/// call, so this runs before any thread starts.
+///
+/// Candle's own pool for large element-wise operations is turned off
+/// (CANDLE_NUM_THREADS=1, unless set): its worker spins between calls and
+/// took a core from the critics (measured: the compact update ran 1.5× slower
+/// on 2 threads than on 1 with it, `hugdrl bench td3`), and the update's
+/// arithmetic is all in the engine's passes.
+///
+/// The calling thread joins rayon's global pool as its thread 0, so that
+/// the update's side-by-side passes start from a pool thread instead of
+/// being handed to the pool and waited for (measured: 1.1–1.3× faster
+/// main job with it than without, at 2 threads). Where the global pool
+/// exists already, it stays as it is.
+pub fn set_tensor_threads(requested: usize) {
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        std::env::set_var("CANDLE_NUM_THREADS", "1");
     }
-    let n = match (requested, c.observation, c.env) {
-        (0, ObsKind::Compact, _) | (0, _, EnvKind::Pendulum) => 1,
-        (0, ObsKind::Image, _) => std::thread::available_parallelism().map_or(1, std::num::NonZero::get),
-        (n, _, _) => n,
+    let n = match std::env::var("RAYON_NUM_THREADS").ok().and_then(|v| v.parse::<usize>().ok()) {
+        Some(n) if n > 0 => n,
+        _ => match requested {
+            0 => std::thread::available_parallelism().map_or(1, std::num::NonZero::get),
+            n => n,
+        },
     };
     std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+    if n > 1 {
+        // An Err is a pool built already: it stays as it is.
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(n).use_current_thread().build_global();
+    }
 }
 
 /// The device of a run: CPU, or CUDA 0 with the `cuda` feature.

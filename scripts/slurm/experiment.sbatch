@@ -16,4 +16,7 @@ EXPERIMENT=${1:?usage: sbatch --array=0-(n-1) experiment.sbatch a|b|c|d|e|f OUT 
 OUT=${2:?usage: sbatch --array=0-(n-1) experiment.sbatch a|b|c|d|e|f OUT [flags]}
 shift 2
 HUGDRL=${HUGDRL:-target/release/hugdrl}
+# One tensor thread per allotted CPU: hugdrl would otherwise take every core
+# of the node, whatever the task was given.
+export RAYON_NUM_THREADS=${RAYON_NUM_THREADS:-${SLURM_CPUS_PER_TASK:-1}}
 exec "$HUGDRL" experiment "$EXPERIMENT" --out "$OUT" "$@"
