@@ -64,6 +64,12 @@ for pkg in munge slurm-wlm; do
     apt_install "$pkg"
 done
 
+# Headless Chromium and its WebDriver for the `hugdrl drive` page test
+# (cli/tests/drive.rs).
+for pkg in chromium chromium-driver; do
+    apt_install "$pkg"
+done
+
 # Python with cantools (the DBC check) and scipy (the statistics), in a virtual
 # environment under target/.
 if ! command -v python3 >/dev/null; then

@@ -15,6 +15,7 @@ use hugdrl_sim::topview::EpisodeRecord;
 use hugdrl_sim::{Env, Outcome, SimConfig, World};
 use std::path::PathBuf;
 
+mod drive_cli;
 mod experiment_cli;
 mod train_cli;
 
@@ -70,6 +71,8 @@ enum Command {
         #[arg(long, default_value = "policy.hgdl")]
         out: PathBuf,
     },
+    /// Drive a policy yourself, the road in the browser (docs/drive.md).
+    Drive(Box<drive_cli::DriveArgs>),
     /// The paper's experiments with simulated cohorts, and their reports.
     #[command(subcommand)]
     Experiment(experiment_cli::ExperimentCommand),
@@ -487,6 +490,7 @@ fn main() -> Result<()> {
         Command::Policy(PolicyCommand::Info { file }) => policy_info(&file)?,
         Command::Train(args) => train_cli::train(&args)?,
         Command::Experiment(cmd) => experiment_cli::run(cmd)?,
+        Command::Drive(args) => drive_cli::drive(&args)?,
         Command::Plot { runs, label, out } => {
             let logs = runs
                 .iter()

@@ -200,6 +200,7 @@ pub fn manifest(
         detector: "paper".into(),
         frames: hugdrl_session::FrameIds::default(),
         steering_clock: hugdrl_session::SteeringClock::Counter,
+        input: Some("can".into()),
         episodes: vec![hugdrl_session::EpisodeManifest {
             index: 0,
             seed,

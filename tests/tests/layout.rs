@@ -7,7 +7,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-const HOST_CRATES: [&str; 7] = ["sim", "policy", "nn", "rl", "session", "experiment", "cli"];
+const HOST_CRATES: [&str; 8] = ["sim", "policy", "nn", "rl", "session", "experiment", "drive", "cli"];
 
 /// Longest source file a reader is asked to hold, outside tests.
 const MAX_LINES: usize = 800;
