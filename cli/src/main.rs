@@ -455,7 +455,7 @@ fn main() -> Result<()> {
             };
             let r = hugdrl_session::finetune::finetune(&cfg, &candle_core::Device::Cpu)?;
             println!("{r}");
-            println!("wrote {}/policy.bin, finetune.csv, finetune.png, lengths.png, report.md", out.display());
+            println!("wrote {}/policy.hgdl, finetune.csv, finetune.png, lengths.png, report.md", out.display());
         }
         Command::Sim(SimCommand::Scenario { index }) => {
             let text = Scenario::built_in_text(index)

@@ -396,12 +396,28 @@ fn progress_bar(c: &TrainConfig) -> indicatif::ProgressBar {
     bar
 }
 
+/// The configuration's first setting out of range, named by its flag (and
+/// its `config.toml` field).
+///
+/// # Errors
+/// That setting.
+pub fn check(c: &hugdrl_rl::config::TrainConfig) -> Result<()> {
+    let Err(e) = c.validate() else { return Ok(()) };
+    let flag = FLAG_FIELDS.iter().find(|(_, f)| f.replace(' ', "") == e.field).map(|(flag, _)| flag.replace('_', "-"));
+    match flag {
+        Some(flag) => anyhow::bail!("--{flag} {}: {} (config.toml: {})", e.value, e.rule, e.field),
+        None => anyhow::bail!("config.toml: {e}"),
+    }
+}
+
 /// `hugdrl train`.
 ///
 /// # Errors
 /// Everything the job can fail with.
 pub fn train(args: &TrainArgs) -> Result<()> {
     let config = args.config()?;
+    check(&config)?;
+    anyhow::ensure!(args.eval_episodes >= 1, "--eval-episodes 0: must be at least 1 (the evaluation of the policy)");
     hugdrl_rl::train::set_tensor_threads(args.threads);
     let dev = device(args.cuda)?;
     let eval = EvalConfig { episodes: args.eval_episodes, ..EvalConfig::default() };

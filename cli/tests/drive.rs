@@ -253,6 +253,24 @@ fn a_person_drives_in_the_browser_and_the_session_fine_tunes() {
         .await
         .unwrap();
         tokio::time::sleep(Duration::from_millis(1500)).await;
+        // The gamepad comes back without axes: it cannot steer, and the one
+        // that steered is lost, so the input is stale and the agent drives.
+        c.execute(
+            "const pad = { id: 'No axes', connected: true, axes: [], buttons: [] };
+                   navigator.getGamepads = () => [pad]; return true;",
+            vec![],
+        )
+        .await
+        .unwrap();
+        let s = wait_for(&c, "the steering time-out after the lost gamepad", Duration::from_secs(5), |s| {
+            s["faults"].as_array().is_some_and(|f| f.iter().any(|f| f == "steering-timeout"))
+                && s["authority"] == "agent"
+        })
+        .await;
+        let warned = |what: &str| {
+            s["warnings"].as_array().is_some_and(|w| w.iter().any(|w| w.as_str().is_some_and(|w| w.contains(what))))
+        };
+        assert!(warned("has no axes") && warned("gamepad was lost"), "{s}");
         let fps = s["fps"].as_f64().unwrap_or(0.0);
         eprintln!("page: {fps:.0} frames/s drawn, {} frames received", s["frames"]);
         let _ = c.close().await;
@@ -318,5 +336,5 @@ fn a_person_drives_in_the_browser_and_the_session_fine_tunes() {
         .status()
         .unwrap();
     assert!(st.success(), "hugdrl finetune takes the drive");
-    assert!(dir.join("finetune").join("policy.bin").exists());
+    assert!(dir.join("finetune").join("policy.hgdl").exists());
 }

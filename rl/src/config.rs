@@ -235,3 +235,125 @@ pub fn training_reward() -> RewardConfig {
         ..RewardConfig::default()
     }
 }
+
+/// A setting outside the range where training can work: the field (its
+/// path in `config.toml`), the value and the rule.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{field} = {value}: {rule}")]
+pub struct Invalid {
+    /// Dotted path of the field (`td3.gamma`).
+    pub field: &'static str,
+    /// The value as given.
+    pub value: String,
+    /// What it must be.
+    pub rule: &'static str,
+}
+
+impl TrainConfig {
+    /// Checks every numeric setting against the range where training can
+    /// work (a discount above 1 diverges, an empty batch or a zero-width
+    /// layer cannot be computed); the first one outside it.
+    ///
+    /// # Errors
+    /// [`Invalid`] naming the field.
+    pub fn validate(&self) -> Result<(), Invalid> {
+        fn bad(field: &'static str, value: impl std::fmt::Display, rule: &'static str) -> Invalid {
+            Invalid { field, value: value.to_string(), rule }
+        }
+        let unit = |field, v: f64| {
+            (v.is_finite() && (0.0..=1.0).contains(&v)).then_some(()).ok_or_else(|| bad(field, v, "must be in [0, 1]"))
+        };
+        let nonneg = |field, v: f64| {
+            (v.is_finite() && v >= 0.0).then_some(()).ok_or_else(|| bad(field, v, "must be finite and ≥ 0"))
+        };
+        let pos = |field, v: f64| {
+            (v.is_finite() && v > 0.0).then_some(()).ok_or_else(|| bad(field, v, "must be finite and > 0"))
+        };
+        let at_least_1 = |field, v: u64| (v >= 1).then_some(()).ok_or_else(|| bad(field, v, "must be at least 1"));
+        let t = &self.td3;
+        at_least_1("episodes", self.episodes)?;
+        at_least_1("max_steps", self.max_steps)?;
+        unit("mirror", self.mirror)?;
+        let a = &self.augment;
+        unit("augment.obstacle_dropout", a.obstacle_dropout)?;
+        unit("augment.lane_flip", a.lane_flip)?;
+        unit("augment.kind_swap", a.kind_swap)?;
+        unit("augment.ped_presence", a.ped_presence)?;
+        nonneg("augment.ego_speed_jitter_mps", a.ego_speed_jitter_mps)?;
+        nonneg("augment.traffic_speed_mps", a.traffic_speed_mps)?;
+        nonneg("augment.ped_speed_jitter_mps", a.ped_speed_jitter_mps)?;
+        nonneg("augment.ped_trigger_jitter_m", a.ped_trigger_jitter_m)?;
+        nonneg("augment.position_jitter_m", a.position_jitter_m)?;
+        at_least_1("td3.batch", t.batch as u64)?;
+        if t.buffer < t.batch {
+            return Err(bad("td3.buffer", t.buffer, "must hold at least one batch (td3.batch)"));
+        }
+        pos("td3.lr_actor", f64::from(t.lr_actor))?;
+        pos("td3.lr_critic", f64::from(t.lr_critic))?;
+        if !(t.gamma.is_finite() && t.gamma > 0.0 && t.gamma <= 1.0) {
+            return Err(bad("td3.gamma", t.gamma, "must be in (0, 1]"));
+        }
+        if !(t.tau.is_finite() && t.tau > 0.0 && t.tau <= 1.0) {
+            return Err(bad("td3.tau", t.tau, "must be in (0, 1]"));
+        }
+        nonneg("td3.policy_noise", f64::from(t.policy_noise))?;
+        nonneg("td3.noise_clip", f64::from(t.noise_clip))?;
+        at_least_1("td3.policy_delay", u64::from(t.policy_delay))?;
+        at_least_1("td3.n_step", t.n_step as u64)?;
+        nonneg("td3.explore_sd_start", f64::from(t.explore_sd_start))?;
+        nonneg("td3.explore_sd_end", f64::from(t.explore_sd_end))?;
+        unit("td3.explore_decay", f64::from(t.explore_decay))?;
+        at_least_1("td3.updates_per_step", u64::from(t.updates_per_step))?;
+        nonneg("td3.smooth_weight", f64::from(t.smooth_weight))?;
+        nonneg("td3.smooth_sd", f64::from(t.smooth_sd))?;
+        for (field, widths) in [("td3.actor_hidden", &t.actor_hidden), ("td3.critic_hidden", &t.critic_hidden)] {
+            if widths.contains(&0) {
+                return Err(bad(field, format!("{widths:?}"), "every hidden width must be at least 1"));
+            }
+        }
+        let g = &self.guidance;
+        unit("guidance.lambda", f64::from(g.lambda))?;
+        nonneg("guidance.fixed_weight", f64::from(g.fixed_weight))?;
+        if g.omega_max.is_nan() || g.omega_max <= 0.0 {
+            return Err(bad("guidance.omega_max", g.omega_max, "must be > 0 (inf: no cap)"));
+        }
+        nonneg("guidance.q_norm", f64::from(g.q_norm))?;
+        let i = &self.imitation;
+        nonneg("imitation.demo_noise", f64::from(i.demo_noise))?;
+        pos("imitation.lr", f64::from(i.lr))?;
+        unit("imitation.dagger_beta", f64::from(i.dagger_beta))?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod validate_tests {
+    use super::*;
+
+    #[test]
+    fn the_defaults_are_valid_and_each_bad_value_names_its_field() {
+        TrainConfig::default().validate().unwrap();
+        TrainConfig::pendulum().validate().unwrap();
+        type Case = (fn(&mut TrainConfig), &'static str);
+        let cases: [Case; 10] = [
+            (|c| c.td3.gamma = 2.0, "td3.gamma"),
+            (|c| c.td3.buffer = 0, "td3.buffer"),
+            (|c| c.td3.batch = 0, "td3.batch"),
+            (|c| c.td3.lr_actor = f32::NAN, "td3.lr_actor"),
+            (|c| c.max_steps = 0, "max_steps"),
+            (|c| c.augment.obstacle_dropout = 2.0, "augment.obstacle_dropout"),
+            (|c| c.td3.actor_hidden = vec![0], "td3.actor_hidden"),
+            (|c| c.td3.tau = 0.0, "td3.tau"),
+            (|c| c.guidance.omega_max = f32::NAN, "guidance.omega_max"),
+            (|c| c.mirror = -0.1, "mirror"),
+        ];
+        for (set, field) in cases {
+            let mut c = TrainConfig::default();
+            set(&mut c);
+            assert_eq!(c.validate().unwrap_err().field, field);
+        }
+        let mut c = TrainConfig::default();
+        c.guidance.omega_max = f32::INFINITY;
+        c.validate().unwrap();
+    }
+}

@@ -43,6 +43,9 @@ pub enum RlError {
     /// The float-vs-int8 comparison could not run.
     #[error(transparent)]
     Compare(#[from] hugdrl_policy::CompareError),
+    /// A setting outside the range where training can work.
+    #[error("invalid training setting: {0}")]
+    Invalid(#[from] crate::config::Invalid),
     /// A setting that cannot be used, named by its flag.
     #[error("{flag} {value}: {reason}")]
     Setting {

@@ -256,6 +256,11 @@ pub fn run(
     progress: &mut dyn FnMut(&TrainState),
 ) -> Result<JobReport> {
     std::fs::create_dir_all(dir).map_err(|source| RlError::Io { what: "creating", path: dir.to_path_buf(), source })?;
+    hugdrl_sim::io::remove_stale_temporaries(dir).map_err(|source| RlError::Io {
+        what: "cleaning",
+        path: dir.to_path_buf(),
+        source,
+    })?;
     let ckpt = dir.join(files::CHECKPOINT);
     let mut trainer = if resume {
         let t = Trainer::resume(&ckpt, device)?;

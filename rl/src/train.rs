@@ -150,8 +150,9 @@ impl Trainer {
     /// A new run.
     ///
     /// # Errors
-    /// Network construction.
+    /// A setting out of range ([`TrainConfig::validate`]), network construction.
     pub fn new(config: TrainConfig, device: &Device) -> Result<Self> {
+        config.validate()?;
         if config.env == EnvKind::Pendulum && config.mirror > 0.0 {
             return Err(RlError::Setting {
                 flag: "--mirror",

@@ -27,7 +27,7 @@
 //! 5. **Report**: `finetune.csv`, `finetune.png` (reward during the guided
 //!    stage and after, against the base level), `lengths.png` (episode
 //!    lengths after fine-tuning, the paper's Fig. 5), `report.md`, the new
-//!    `policy.bin` and `checkpoint.bin`.
+//!    `policy.hgdl` and `checkpoint.bin`.
 
 use crate::error::{Result, SessionError};
 use crate::{record_us, LogReceiver, Manifest};
@@ -572,7 +572,7 @@ pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> Result<Fi
     })?;
     t.set_checkpoint(cfg.out.join("checkpoint.bin"));
     t.save()?;
-    let (blob, _) = hugdrl_rl::job::export(&t.float_policy(), &t.state, &cfg.out.join("policy.bin"))?;
+    let (blob, _) = hugdrl_rl::job::export(&t.float_policy(), &t.state, &cfg.out.join("policy.hgdl"))?;
     let report = FinetuneReport { rows, issues, transitions, blob, base_level, final_level };
     write_report(&cfg.out, &report)?;
     Ok(report)

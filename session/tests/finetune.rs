@@ -92,7 +92,7 @@ fn the_same_log_and_seed_give_identical_weights() {
     let rb = finetune(&config(&b), &candle_core::Device::Cpu).expect("fine-tune b");
     assert_eq!(ra.blob, rb.blob, "identical blobs");
     assert_eq!(std::fs::read(a.join("checkpoint.bin")).ok(), std::fs::read(b.join("checkpoint.bin")).ok());
-    for f in ["finetune.csv", "finetune.png", "lengths.png", "report.md", "policy.bin"] {
+    for f in ["finetune.csv", "finetune.png", "lengths.png", "report.md", "policy.hgdl"] {
         assert!(a.join(f).exists(), "{f} written");
     }
     assert!(ra.transitions > 0);

@@ -25,6 +25,37 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     result.map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))
 }
 
+/// Removes what interrupted [`write_atomic`]s left in `dir`: `.NAME.tmp.PID`
+/// files of processes that no longer run (a `kill -9` mid-write). Returns
+/// how many it removed; a missing directory has none.
+///
+/// # Errors
+/// Listing the directory or removing a file.
+pub fn remove_stale_temporaries(dir: &Path) -> std::io::Result<usize> {
+    let entries = match std::fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(0),
+        Err(e) => return Err(e),
+    };
+    let mut removed = 0;
+    for entry in entries {
+        let entry = entry?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Some(pid) =
+            name.strip_prefix('.').and_then(|n| n.rsplit_once(".tmp.")).and_then(|(_, p)| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        // A live writer's file stays (another run into the same directory).
+        let alive = pid == std::process::id() || Path::new("/proc").join(pid.to_string()).exists();
+        if !alive && entry.file_type()?.is_file() {
+            std::fs::remove_file(entry.path())?;
+            removed += 1;
+        }
+    }
+    Ok(removed)
+}
+
 /// Replaces the text between `<!-- {tag}:start -->` and `<!-- {tag}:end -->`
 /// in `doc` (appending the section if absent).
 #[must_use]
@@ -39,6 +70,33 @@ pub fn replace_section(doc: &str, tag: &str, body: &str) -> String {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn stale_temporaries_of_dead_writers_are_removed_live_ones_kept() {
+        let d = std::env::temp_dir().join(format!("hugdrl-io-stale-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        let mine = format!(".checkpoint.bin.tmp.{}", std::process::id());
+        // PIDs above the kernel's pid_max (4 194 304) never run.
+        for name in [
+            ".checkpoint.bin.tmp.4999999",
+            ".episodes.csv.tmp.4999998",
+            mine.as_str(),
+            "checkpoint.bin",
+            ".x.tmp.notapid",
+        ] {
+            std::fs::write(d.join(name), b"x").unwrap();
+        }
+        assert_eq!(super::remove_stale_temporaries(&d).unwrap(), 2);
+        let mut left: Vec<String> =
+            std::fs::read_dir(&d).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        left.sort();
+        let mut want = vec![".x.tmp.notapid".to_string(), mine, "checkpoint.bin".to_string()];
+        want.sort();
+        assert_eq!(left, want);
+        assert_eq!(super::remove_stale_temporaries(&d.join("missing")).unwrap(), 0);
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
     #[test]
     fn replaces_whole_file() {
         let dir = std::env::temp_dir().join(format!("hugdrl-io-{}", std::process::id()));

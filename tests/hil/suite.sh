@@ -156,7 +156,7 @@ run_loop() { # name steering-log sample-wait-ms
     L=$R/$1; mkdir -p $L
     can-bridge run --interface vcan0 --record $L/bridge.log > $L/bridge.out 2>&1 & BR=$!
     bridge_up $L/bridge.out
-    ecu --interface vcan0 --policy /hil/loop/policy.bin --clock sim --hz 20 --trace $L/ecu.csv \
+    ecu --interface vcan0 --policy /hil/loop/policy.hgdl --clock sim --hz 20 --trace $L/ecu.csv \
         --episodes 1 --sample-wait-ms $3 > $L/ecu.out 2>&1 & ECU=$!
     sleep 1
     hil-sim run $L --max-steps 240 > $L/sim.out 2>&1 & SIM=$!

@@ -43,8 +43,8 @@ struct Cli {
 }
 
 const EXAMPLES: &str = "Examples:
-  ecu --interface can0 --policy policy.bin --hz 50
-  ecu --interface vcan0 --policy policy.bin --clock sim --hz 20 --trace ecu.csv --episodes 1";
+  ecu --interface can0 --policy policy.hgdl --hz 50
+  ecu --interface vcan0 --policy policy.hgdl --clock sim --hz 20 --trace ecu.csv --episodes 1";
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();

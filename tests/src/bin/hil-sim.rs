@@ -36,7 +36,7 @@ struct Episode {
 
 #[derive(Subcommand, Debug)]
 enum Cmd {
-    /// Write policy.bin, expected.csv and steering.log into DIR.
+    /// Write policy.hgdl, expected.csv and steering.log into DIR.
     Prepare {
         dir: PathBuf,
         #[command(flatten)]
@@ -82,7 +82,7 @@ fn main() -> anyhow::Result<()> {
         Cmd::Prepare { dir, episode: Episode { seed, scenario, max_steps }, interface } => {
             std::fs::create_dir_all(&dir)?;
             let blob = hil::make_policy(seed);
-            std::fs::write(dir.join("policy.bin"), &blob)?;
+            std::fs::write(dir.join("policy.hgdl"), &blob)?;
             let (rows, log, hashes) = hil::reference_episode(&blob, hil::participant(seed), scenario, seed, max_steps)?;
             let (again, _, _) = hil::reference_episode(
                 &blob,
