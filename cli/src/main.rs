@@ -373,7 +373,26 @@ impl RunArgs {
     }
 }
 
+/// Exit status of a process that a closed pipe stopped (128 + SIGPIPE).
+const EXIT_BROKEN_PIPE: i32 = 141;
+
+/// A write to a closed pipe (`hugdrl sim guide … | head -3`) ends the
+/// process quietly with [`EXIT_BROKEN_PIPE`], as Unix tools end, instead of
+/// panicking in `println!` (Rust ignores SIGPIPE, so the write fails).
+fn quiet_on_broken_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let p = info.payload();
+        let msg = p.downcast_ref::<String>().map(String::as_str).or_else(|| p.downcast_ref::<&str>().copied());
+        if msg.is_some_and(|m| m.contains("Broken pipe")) {
+            std::process::exit(EXIT_BROKEN_PIPE);
+        }
+        default(info);
+    }));
+}
+
 fn main() -> Result<()> {
+    quiet_on_broken_pipe();
     let cmd = Cli::command().mut_subcommand("train", train_cli::with_defaults);
     let cli = Cli::from_arg_matches(&cmd.get_matches())?;
     match cli.command {
@@ -406,7 +425,16 @@ fn main() -> Result<()> {
                 "live" => {
                     let wheel = hugdrl_session::LiveWheel::new(&prefix)?;
                     println!("live wheel on {prefix}/steering: the session runs in real time");
-                    hugdrl_session::record(&out, &blob, wheel, &plan)?
+                    let m = hugdrl_session::record(&out, &blob, wheel, &plan)?;
+                    // An episode has a human only if the bridge delivered a sample.
+                    if m.episodes.iter().all(|e| !e.human) {
+                        bail!(
+                            "--human live: no STEERING sample arrived on {prefix}/steering in any episode: is \
+                             `can-bridge run` up with --prefix {prefix}? (the session in {} was driven by the agent alone)",
+                            out.display()
+                        );
+                    }
+                    m
                 }
                 "log" => {
                     let path = wheel_log.context("--human log needs --wheel-log FILE|DIR")?;

@@ -53,3 +53,55 @@ fn each_bad_input_names_its_flag_quickly_and_nothing_panics() {
     }
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn a_closed_pipe_ends_the_process_quietly() {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hugdrl"))
+        .args(["sim", "guide", "--episodes", "2000"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The reader goes away before the first line (`… | head -0`).
+    drop(child.stdout.take());
+    let t = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(t.elapsed() < Duration::from_secs(120), "still running with its reader gone");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(status.code(), Some(141), "128 + SIGPIPE, as a Unix tool ends: {err}");
+}
+
+#[test]
+fn a_live_session_without_a_bridge_says_so_instead_of_claiming_a_human() {
+    let dir = std::env::temp_dir().join(format!("hugdrl-live-nobody-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let hugdrl = || Command::new(env!("CARGO_BIN_EXE_hugdrl"));
+    let st = hugdrl()
+        .args(["train", "--max-steps", "300", "--episodes", "50", "--eval-episodes", "1", "--out"])
+        .arg(dir.join("base"))
+        .env("RAYON_NUM_THREADS", "1")
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let prefix = format!("hugdrl-nobody-{}", std::process::id());
+    let out = hugdrl()
+        .args(["session", "--human", "live", "--episodes", "1", "--max-steps", "10", "--prefix", &prefix, "--policy"])
+        .arg(dir.join("base").join("policy.hgdl"))
+        .arg("--out")
+        .arg(dir.join("session"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("no STEERING sample") && err.contains(&prefix), "{err}");
+    let m = std::fs::read_to_string(dir.join("session").join("manifest.toml")).unwrap();
+    assert!(m.contains("human = false") && !m.contains("human = true"), "{m}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -331,6 +331,8 @@ pub struct LiveWheel {
     latest: Option<f32>,
     /// Samples taken, and samples refused (E2E or validity).
     pub counts: (u64, u64),
+    /// `counts.0` when the episode began.
+    taken_before: u64,
 }
 
 impl std::fmt::Debug for LiveWheel {
@@ -349,7 +351,7 @@ impl LiveWheel {
         let shm = |e: anyhow::Error| SessionError::Shm { service: name.clone(), message: format!("{e:#}") };
         let node = can_bridge::shm::node("hugdrl-session").map_err(shm)?;
         let sub = can_bridge::shm::subscriber::<can_bridge::shm::SteeringSample>(&node, &name).map_err(shm)?;
-        Ok(Self { _node: node, sub, start: std::time::Instant::now(), latest: None, counts: (0, 0) })
+        Ok(Self { _node: node, sub, start: std::time::Instant::now(), latest: None, counts: (0, 0), taken_before: 0 })
     }
 }
 
@@ -357,9 +359,12 @@ impl HumanInput for LiveWheel {
     fn begin_episode(&mut self, _: u64, _: u64) {
         self.start = std::time::Instant::now();
         self.latest = None;
+        self.taken_before = self.counts.0;
     }
+    /// A human took part in this episode if the bridge delivered a sample
+    /// in it (none running: nobody steered, whatever the manifest would say).
     fn available(&self) -> bool {
-        true
+        self.counts.0 > self.taken_before
     }
     fn handwheel(&mut self, _: &HumanView<'_>, t_us: u64) -> Option<HandwheelReading> {
         let due = self.start + std::time::Duration::from_micros(t_us);
