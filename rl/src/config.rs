@@ -236,18 +236,7 @@ pub fn training_reward() -> RewardConfig {
     }
 }
 
-/// A setting outside the range where training can work: the field (its
-/// path in `config.toml`), the value and the rule.
-#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("{field} = {value}: {rule}")]
-pub struct Invalid {
-    /// Dotted path of the field (`td3.gamma`).
-    pub field: &'static str,
-    /// The value as given.
-    pub value: String,
-    /// What it must be.
-    pub rule: &'static str,
-}
+pub use crate::error::Invalid;
 
 impl TrainConfig {
     /// Checks every numeric setting against the range where training can

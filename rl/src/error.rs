@@ -45,7 +45,7 @@ pub enum RlError {
     Compare(#[from] hugdrl_policy::CompareError),
     /// A setting outside the range where training can work.
     #[error("invalid training setting: {0}")]
-    Invalid(#[from] crate::config::Invalid),
+    Invalid(#[from] Invalid),
     /// A setting that cannot be used, named by its flag.
     #[error("{flag} {value}: {reason}")]
     Setting {
@@ -184,3 +184,16 @@ pub enum CheckpointError {
 
 /// The crate's result.
 pub type Result<T, E = RlError> = std::result::Result<T, E>;
+
+/// A setting outside the range where training can work: the field (its
+/// path in `config.toml`), the value and the rule.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{field} = {value}: {rule}")]
+pub struct Invalid {
+    /// Dotted path of the field (`td3.gamma`).
+    pub field: &'static str,
+    /// The value as given.
+    pub value: String,
+    /// What it must be.
+    pub rule: &'static str,
+}

@@ -225,6 +225,38 @@ fn line_of(text: &str, offset: usize) -> usize {
     text.get(..offset.min(text.len())).map_or(1, |s| s.matches('\n').count() + 1)
 }
 
+/// Fastest ego a scenario may ask for, m/s (108 km/h: past a two-lane
+/// road's limits; the built-in scenarios drive 5–12 m/s). Beyond it the
+/// 100 Hz bicycle model's step grows past a car length.
+pub const EGO_SPEED_MAX_MPS: f64 = 30.0;
+/// Farthest finish line, m: the longest episode a person or a run can use
+/// (the built-in roads end at 100–220 m); the simulator's road, the top view
+/// and the time limit scale with it.
+pub const FINISH_MAX_M: f64 = 2_000.0;
+/// Longest time limit, s (the built-in scenarios use 30–45 s).
+pub const TIME_LIMIT_MAX_S: f64 = 600.0;
+/// Farthest a pedestrian may start walking ahead of the ego, m.
+pub const TRIGGER_MAX_M: f64 = 200.0;
+
+/// The line of `key = …` in the table that starts at `span` of `text` (the
+/// key's own line, not the table's header): from there to the next header;
+/// the span's line if the key is absent.
+fn key_line(text: &str, span: &std::ops::Range<usize>, key: &str) -> usize {
+    let table = text.get(span.start..).unwrap_or("");
+    let mut offset = 0;
+    for (i, l) in table.split_inclusive('\n').enumerate() {
+        let t = l.trim_start();
+        if i > 0 && t.starts_with('[') {
+            break;
+        }
+        if t.strip_prefix(key).is_some_and(|rest| rest.trim_start().starts_with('=')) {
+            return line_of(text, span.start + offset);
+        }
+        offset += l.len();
+    }
+    line_of(text, span.start)
+}
+
 impl Scenario {
     /// Built-in scenario `index` (0 = training, 1–5 = tests).
     ///
@@ -261,19 +293,22 @@ impl Scenario {
             let line = e.span().map_or(1, |s| line_of(text, s.start));
             invalid(line, e.message().trim().to_string())
         })?;
+        // `what` starts with the field's path (`ego.speed_mps = …`, `vehicle[2].x_m = …`):
+        // the error names the line of that key.
         let check = |ok: bool, span: std::ops::Range<usize>, what: String| -> Result<(), ScenarioError> {
             if ok {
-                Ok(())
-            } else {
-                Err(invalid(line_of(text, span.start), what))
+                return Ok(());
             }
+            let path = what.split([' ', ':']).next().unwrap_or("");
+            let key = path.rsplit('.').next().unwrap_or(path);
+            Err(invalid(key_line(text, &span, key), what))
         };
         let ego_span = raw.ego.span();
         let ego = raw.ego.into_inner();
         check(
-            ego.speed_mps.is_finite() && ego.speed_mps > 0.0,
+            ego.speed_mps.is_finite() && ego.speed_mps > 0.0 && ego.speed_mps <= EGO_SPEED_MAX_MPS,
             ego_span.clone(),
-            format!("ego.speed_mps = {}: must be > 0", ego.speed_mps),
+            format!("ego.speed_mps = {}: must be within (0, {EGO_SPEED_MAX_MPS}]", ego.speed_mps),
         )?;
         check(
             (0.0..=1.5).contains(&ego.lateral_jitter_m),
@@ -288,14 +323,14 @@ impl Scenario {
         let ep_span = raw.episode.span();
         let episode = raw.episode.into_inner();
         check(
-            episode.finish_x_m.is_finite() && episode.finish_x_m > 10.0,
+            episode.finish_x_m.is_finite() && episode.finish_x_m > 10.0 && episode.finish_x_m <= FINISH_MAX_M,
             ep_span.clone(),
-            format!("episode.finish_x_m = {}: must be > 10", episode.finish_x_m),
+            format!("episode.finish_x_m = {}: must be within (10, {FINISH_MAX_M}]", episode.finish_x_m),
         )?;
         check(
-            episode.time_limit_s.is_finite() && episode.time_limit_s > 0.0,
+            episode.time_limit_s.is_finite() && episode.time_limit_s > 0.0 && episode.time_limit_s <= TIME_LIMIT_MAX_S,
             ep_span.clone(),
-            format!("episode.time_limit_s = {}: must be > 0", episode.time_limit_s),
+            format!("episode.time_limit_s = {}: must be within (0, {TIME_LIMIT_MAX_S}]", episode.time_limit_s),
         )?;
         let mut vehicles = Vec::new();
         for (k, v) in raw.vehicle.into_iter().enumerate() {
@@ -333,7 +368,7 @@ impl Scenario {
             check(
                 p.x_min_m.is_finite() && p.x_min_m > 5.0 && p.x_min_m <= p.x_max_m,
                 span.clone(),
-                format!("pedestrian[{k}]: x_min_m = {} must be > 5 and <= x_max_m = {}", p.x_min_m, p.x_max_m),
+                format!("pedestrian[{k}].x_min_m = {}: must be > 5 and <= x_max_m = {}", p.x_min_m, p.x_max_m),
             )?;
             check(
                 p.x_max_m < episode.finish_x_m,
@@ -346,9 +381,12 @@ impl Scenario {
                 format!("pedestrian[{k}].speed_mps = {}: must be within (0, 4]", p.speed_mps),
             )?;
             check(
-                p.trigger_distance_m.is_finite() && p.trigger_distance_m >= 0.0,
+                p.trigger_distance_m.is_finite() && (0.0..=TRIGGER_MAX_M).contains(&p.trigger_distance_m),
                 span.clone(),
-                format!("pedestrian[{k}].trigger_distance_m = {}: must be >= 0", p.trigger_distance_m),
+                format!(
+                    "pedestrian[{k}].trigger_distance_m = {}: must be within 0..={TRIGGER_MAX_M}",
+                    p.trigger_distance_m
+                ),
             )?;
             check(
                 (0.0..=1.0).contains(&p.probability),
@@ -402,8 +440,40 @@ mod tests {
         let base = Scenario::built_in_text(0).unwrap();
         let bad = base.replacen("speed_mps = 0.0", "speed_mps = -1.0", 1);
         let e = Scenario::from_toml(&bad, "s.toml").unwrap_err().to_string();
-        let line = base.lines().position(|l| l.starts_with("[[vehicle]]")).unwrap() + 1;
+        // The key's own line, not its table's header.
+        let header = bad.lines().position(|l| l.starts_with("[[vehicle]]")).unwrap();
+        let line = header + bad.lines().skip(header).position(|l| l.starts_with("speed_mps")).unwrap() + 1;
         assert_eq!(e, format!("s.toml:{line}: vehicle[0].speed_mps = -1: must be within 0..5 (slower than the ego, which must pass it)"));
+        // Values far outside the documented ranges, each at its key's line.
+        for (from, to, names) in [
+            (
+                "finish_x_m = ",
+                "finish_x_m = 1e300 #",
+                format!("episode.finish_x_m = {}: must be within (10, 2000]", 1e300),
+            ),
+            (
+                "time_limit_s = ",
+                "time_limit_s = 1e308 #",
+                format!("episode.time_limit_s = {}: must be within (0, 600]", 1e308),
+            ),
+            (
+                "[ego]\nspeed_mps = ",
+                "[ego]\nspeed_mps = 1e30 #",
+                format!("ego.speed_mps = {}: must be within (0, 30]", 1e30),
+            ),
+            (
+                "trigger_distance_m = ",
+                "trigger_distance_m = 1e9 #",
+                "pedestrian[0].trigger_distance_m = 1000000000: must be within 0..=200".into(),
+            ),
+        ] {
+            let bad = base.replacen(from, to, 1);
+            let e = Scenario::from_toml(&bad, "s.toml").unwrap_err().to_string();
+            let key = to.split(" = ").next().unwrap().rsplit('\n').next().unwrap();
+            let at = bad.find(&format!("{key} = {}", to.split(" = ").nth(1).unwrap())).unwrap();
+            let line = bad[..at].matches('\n').count() + 1;
+            assert_eq!(e, format!("s.toml:{line}: {names}"));
+        }
         let typo = base.replacen("x_jitter_m", "x_jiter_m", 1);
         let e = Scenario::from_toml(&typo, "s.toml").unwrap_err().to_string();
         assert!(e.starts_with("s.toml:") && e.contains("x_jiter_m"), "{e}");
