@@ -94,7 +94,7 @@ pub fn build_env(c: &TrainConfig, norm: &Normaliser) -> Result<Box<dyn RlEnv>> {
 ///
 /// Candle's own pool for large element-wise operations is turned off
 /// (CANDLE_NUM_THREADS=1, unless set): its worker spins between calls and
-/// took a core from the critics (measured: the compact update ran 1.5× slower
+/// took a core from the critics (measured: the compact update ran 1.4× slower
 /// on 2 threads than on 1 with it, `hugdrl bench td3`), and the update's
 /// arithmetic is all in the engine's passes.
 ///
