@@ -1,8 +1,11 @@
 //! Bad input to the `hugdrl` binary: each case exits non-zero within a time
 //! bound, with a message that names the flag, and without a panic.
 
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Stdio;
+use std::time::Duration;
+
+mod common;
+use common::{hugdrl, quick_policy, wait_within};
 
 /// (arguments, what the message must name).
 const CASES: &[(&[&str], &str)] = &[
@@ -26,25 +29,9 @@ const CASES: &[(&[&str], &str)] = &[
 fn each_bad_input_names_its_flag_quickly_and_nothing_panics() {
     let out = std::env::temp_dir().join(format!("hugdrl-bad-{}", std::process::id()));
     for (args, names) in CASES {
-        let t = Instant::now();
-        let mut child = Command::new(env!("CARGO_BIN_EXE_hugdrl"))
-            .args(*args)
-            .arg("--out")
-            .arg(&out)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let status = loop {
-            if let Some(s) = child.try_wait().unwrap() {
-                break s;
-            }
-            if t.elapsed() > Duration::from_secs(30) {
-                let _ = child.kill();
-                panic!("hugdrl {args:?} still running after 30 s");
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        };
+        let mut child =
+            hugdrl().args(*args).arg("--out").arg(&out).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+        let status = wait_within(&mut child, Duration::from_secs(30), &format!("hugdrl {args:?}"));
         let mut err = String::new();
         std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
         assert!(!status.success(), "hugdrl {args:?} was accepted");
@@ -56,7 +43,7 @@ fn each_bad_input_names_its_flag_quickly_and_nothing_panics() {
 
 #[test]
 fn a_closed_pipe_ends_the_process_quietly() {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_hugdrl"))
+    let mut child = hugdrl()
         .args(["sim", "guide", "--episodes", "2000"])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -64,14 +51,7 @@ fn a_closed_pipe_ends_the_process_quietly() {
         .unwrap();
     // The reader goes away before the first line (`… | head -0`).
     drop(child.stdout.take());
-    let t = Instant::now();
-    let status = loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            break s;
-        }
-        assert!(t.elapsed() < Duration::from_secs(120), "still running with its reader gone");
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let status = wait_within(&mut child, Duration::from_secs(120), "hugdrl sim guide with its reader gone");
     let mut err = String::new();
     std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
     assert!(!err.contains("panicked"), "{err}");
@@ -82,19 +62,11 @@ fn a_closed_pipe_ends_the_process_quietly() {
 fn a_live_session_without_a_bridge_says_so_instead_of_claiming_a_human() {
     let dir = std::env::temp_dir().join(format!("hugdrl-live-nobody-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let hugdrl = || Command::new(env!("CARGO_BIN_EXE_hugdrl"));
-    let st = hugdrl()
-        .args(["train", "--max-steps", "300", "--episodes", "50", "--eval-episodes", "1", "--out"])
-        .arg(dir.join("base"))
-        .env("RAYON_NUM_THREADS", "1")
-        .stdout(Stdio::null())
-        .status()
-        .unwrap();
-    assert!(st.success());
+    let (_, blob) = quick_policy(&dir.join("base"));
     let prefix = format!("hugdrl-nobody-{}", std::process::id());
     let out = hugdrl()
         .args(["session", "--human", "live", "--episodes", "1", "--max-steps", "10", "--prefix", &prefix, "--policy"])
-        .arg(dir.join("base").join("policy.hgdl"))
+        .arg(&blob)
         .arg("--out")
         .arg(dir.join("session"))
         .output()

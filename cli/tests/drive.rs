@@ -15,9 +15,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-fn hugdrl() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_hugdrl"))
-}
+mod common;
+use common::{hugdrl, quick_policy, wait_within};
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("hugdrl-drive-{}-{name}", std::process::id()));
@@ -41,19 +40,6 @@ fn chromedriver() -> Option<PathBuf> {
 
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
-
-/// A short training run's checkpoint and blob.
-fn policy(dir: &Path) -> (PathBuf, PathBuf) {
-    let st = hugdrl()
-        .args(["train", "--max-steps", "300", "--episodes", "50", "--seed", "5", "--eval-episodes", "1", "--out"])
-        .arg(dir)
-        .env("RAYON_NUM_THREADS", "1")
-        .stdout(Stdio::null())
-        .status()
-        .unwrap();
-    assert!(st.success(), "hugdrl train");
-    (dir.join("checkpoint.bin"), dir.join("policy.hgdl"))
 }
 
 async fn state(c: &Client) -> Value {
@@ -125,7 +111,7 @@ fn a_person_drives_in_the_browser_and_the_session_fine_tunes() {
         return;
     };
     let dir = tmp("run");
-    let (checkpoint, blob) = policy(&dir.join("base"));
+    let (checkpoint, blob) = quick_policy(&dir.join("base"));
     let session = dir.join("session");
 
     // A port in use is named.
@@ -277,14 +263,7 @@ fn a_person_drives_in_the_browser_and_the_session_fine_tunes() {
     });
 
     // The session ends by itself after its two episodes.
-    let t = Instant::now();
-    let status = loop {
-        if let Some(st) = drive.0.try_wait().unwrap() {
-            break st;
-        }
-        assert!(t.elapsed() < Duration::from_secs(60), "hugdrl drive did not finish");
-        std::thread::sleep(Duration::from_millis(200));
-    };
+    let status = wait_within(&mut drive.0, Duration::from_secs(60), "hugdrl drive");
     let mut err = String::new();
     std::io::Read::read_to_string(&mut drive.0.stderr.take().unwrap(), &mut err).unwrap();
     let printed = printed.join().unwrap();

@@ -211,7 +211,7 @@ impl HumanInput for BrowserWheel {
             let decoded = self.through_the_codec(a)?;
             if seq > self.last_seq {
                 self.last_seq = seq;
-                self.shared.latency_sampled(seq, sent_ms);
+                self.shared.latency_sampled(sent_ms);
             }
             Some(decoded)
         });

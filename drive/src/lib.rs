@@ -206,10 +206,9 @@ pub fn drive(cfg: &DriveConfig, blob: &[u8], ready: impl FnOnce(SocketAddr)) -> 
     let recorded = match &cfg.input {
         DriveInput::Browser => {
             let wheel = BrowserWheel::new(Arc::clone(&shared), cfg.mapping);
-            let device = Arc::clone(&shared);
             let m = hugdrl_session::record_with(&cfg.out, blob, wheel, &cfg.plan, Some("browser".into()), &mut view);
             m.map(|mut m| {
-                let i = device.input();
+                let i = shared.input();
                 m.input = Some(match i.kind {
                     shared::InputKind::Keyboard => "browser-keyboard".into(),
                     shared::InputKind::Gamepad => format!("browser-gamepad {:?}", i.device),

@@ -202,9 +202,9 @@ impl Shared {
         *lock(&self.wheel)
     }
 
-    /// A STEERING sample carried the page's input change `_seq`, made at
-    /// `sent_ms` (changes from before the episode's start are left out).
-    pub fn latency_sampled(&self, _seq: u64, sent_ms: f64) {
+    /// A STEERING sample carried the page's input change made at `sent_ms`
+    /// (changes from before the episode's start are left out).
+    pub fn latency_sampled(&self, sent_ms: f64) {
         let since = *lock(&self.clock_epoch_ms);
         let mut l = lock(&self.latency);
         let now = epoch_ms();

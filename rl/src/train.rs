@@ -160,13 +160,6 @@ impl Trainer {
                 reason: "the pendulum has no left-right mirror here; use --mirror 0",
             });
         }
-        if !(0.0..=1.0).contains(&config.mirror) {
-            return Err(RlError::Setting {
-                flag: "--mirror",
-                value: config.mirror.to_string(),
-                reason: "a probability must lie in [0, 1]",
-            });
-        }
         let norm = match config.env {
             EnvKind::Driving => driving_normaliser(config.observation, config.seed),
             EnvKind::Pendulum => Normaliser::default(),
