@@ -54,6 +54,10 @@ pub struct BridgeStats {
     pub reopened: u64,
     /// Lines logged.
     pub logged: u64,
+    /// Writes of the log that failed (a full disk, an I/O error).
+    pub log_errors: u64,
+    /// Frames the log lost to those failures (bridged all the same).
+    pub unrecorded: u64,
     /// Samples taken from shared memory that could not be encoded.
     pub encode_errors: u64,
 }
@@ -62,7 +66,7 @@ impl std::fmt::Display for BridgeStats {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "rx {} tx {} tx_failed {} foreign {} e2e_errors {} error_frames {} bus_off {} link_down {} reopened {} logged {} encode_errors {}",
+            "rx {} tx {} tx_failed {} foreign {} e2e_errors {} error_frames {} bus_off {} link_down {} reopened {} logged {} log_errors {} unrecorded {} encode_errors {}",
             self.rx,
             self.tx,
             self.tx_failed,
@@ -73,6 +77,8 @@ impl std::fmt::Display for BridgeStats {
             self.link_down,
             self.reopened,
             self.logged,
+            self.log_errors,
+            self.unrecorded,
             self.encode_errors
         )
     }
@@ -173,8 +179,24 @@ impl Bridge {
     /// not an error).
     ///
     /// # Errors
-    /// The CPU set, iceoryx2 or the log file failed.
+    /// The CPU set, iceoryx2 or the log file failed, or the interface can
+    /// never open (the kernel has no SocketCAN, or it is not CAN).
     pub fn new(cfg: BridgeConfig) -> anyhow::Result<Self> {
+        Self::build(cfg, true)
+    }
+
+    /// A bridge that opens no interface: its services, receivers and log
+    /// without a bus, for tests of the paths behind the socket (they hand
+    /// it frames directly) on any kernel, one without SocketCAN too.
+    ///
+    /// # Errors
+    /// As [`Bridge::new`], less the interface's.
+    #[doc(hidden)]
+    pub fn detached(cfg: BridgeConfig) -> anyhow::Result<Self> {
+        Self::build(cfg, false)
+    }
+
+    fn build(cfg: BridgeConfig, attach: bool) -> anyhow::Result<Self> {
         if !cfg.cpus.is_empty() {
             crate::affinity::pin_current_thread(&cfg.cpus).map_err(|e| anyhow::anyhow!("cpus: {e}"))?;
         }
@@ -215,7 +237,7 @@ impl Bridge {
         let m = cfg.messages;
         let rx = KINDS.map(|k| Receiver::new(m.get(k).receiver(k.spec().len)));
         let prot = KINDS.map(|k| Protector::new(m.get(k).data_ids()));
-        let port = open_port(&cfg);
+        let port = if attach { open_port(&cfg)? } else { None };
         Ok(Self {
             cfg,
             _node: node,
@@ -251,8 +273,21 @@ impl Bridge {
         let messages = &self.cfg.messages;
         if let Some(r) = &mut self.recorder {
             let loggable = frames.into_iter().filter(|raw| foreign_too || !is_foreign(messages, raw));
-            if let Ok(n) = r.log_frames(&self.cfg.interface, loggable) {
-                self.stats.logged += n;
+            let _ = r.log_frames(&self.cfg.interface, loggable);
+            self.log_health();
+        }
+    }
+
+    /// The log's counters into the stats, and its notices (a gap in the
+    /// recording opened or closed) to stderr: the frames are bridged all
+    /// the same, and the operator learns which were not recorded.
+    fn log_health(&mut self) {
+        if let Some(r) = &mut self.recorder {
+            self.stats.logged = r.lines();
+            self.stats.log_errors = r.failed_writes();
+            self.stats.unrecorded = r.lost_lines();
+            if let Some(notice) = r.take_notice() {
+                eprintln!("can-bridge: log {notice}");
             }
         }
     }
@@ -417,10 +452,11 @@ impl Bridge {
     fn housekeeping(&mut self) {
         if let Some(r) = &mut self.recorder {
             let _ = r.flush();
+            self.log_health();
         }
         if self.port.is_none() && self.last_reopen.elapsed() >= Duration::from_millis(100) {
             self.last_reopen = Instant::now();
-            if let Some(p) = open_port(&self.cfg) {
+            if let Ok(Some(p)) = open_port(&self.cfg) {
                 self.port = Some(p);
                 self.stats.reopened += 1;
             }
@@ -521,14 +557,21 @@ fn is_foreign(messages: &crate::config::Messages, raw: &RawFrame) -> bool {
     messages.by_id(raw.can_id).is_none() && raw.can_id & crate::candump::CAN_ERR_FLAG == 0
 }
 
-/// Opens the configured interface with its receive queue; `None` while it
-/// does not exist (retried by the bridge).
-fn open_port(cfg: &BridgeConfig) -> Option<CanPort> {
-    let p = CanPort::open(&cfg.interface).ok()?;
+/// Opens the configured interface with its receive queue; `Ok(None)` while
+/// it does not exist (retried by the bridge), an error where it never will
+/// ([`crate::link::never_opens`]: no SocketCAN, not a CAN interface).
+fn open_port(cfg: &BridgeConfig) -> anyhow::Result<Option<CanPort>> {
+    let p = match CanPort::open(&cfg.interface) {
+        Ok(p) => p,
+        Err(e) if e.kind() == std::io::ErrorKind::Unsupported => {
+            return Err(anyhow::anyhow!("interface {}: {e}", cfg.interface))
+        }
+        Err(_) => return Ok(None),
+    };
     if let Err(e) = p.set_rx_buffer(cfg.rx_buffer_bytes) {
         eprintln!("can-bridge: {}: receive queue of {} bytes: {e}", cfg.interface, cfg.rx_buffer_bytes);
     }
-    Some(p)
+    Ok(Some(p))
 }
 
 #[cfg(test)]
@@ -545,7 +588,7 @@ mod tests {
         cfg.node_name = format!("bridge-{tag}");
         cfg.raw_rx = true;
         cfg.record = Some(RecordConfig { path: dir.join("b.log"), max_bytes: 0, flush: Flush::Frame, foreign: false });
-        (Bridge::new(cfg).expect("bridge without an interface"), dir, prefix)
+        (Bridge::detached(cfg).expect("bridge without an interface"), dir, prefix)
     }
 
     #[test]
@@ -622,14 +665,14 @@ mod tests {
             cfg.service_prefix = prefix;
             cfg.node_name = "bridge-cpus".into();
             cfg.cpus = vec![last];
-            let b = Bridge::new(cfg.clone()).expect("bridge on an allowed CPU");
+            let b = Bridge::detached(cfg.clone()).expect("bridge on an allowed CPU");
             assert_eq!(crate::affinity::current_thread_cpus().expect("getaffinity"), vec![last]);
             drop(b);
             crate::affinity::pin_current_thread(&allowed).expect("back to every CPU");
             let missing = crate::affinity::MAX_CPUS - 1;
             if !allowed.contains(&missing) {
                 cfg.cpus = vec![missing];
-                let Err(e) = Bridge::new(cfg) else { panic!("a bridge on CPU {missing}, which is not there") };
+                let Err(e) = Bridge::detached(cfg) else { panic!("a bridge on CPU {missing}, which is not there") };
                 assert!(e.to_string().starts_with("cpus: sched_setaffinity([1023])"), "{e}");
             }
         })

@@ -95,7 +95,12 @@ pub enum Flush {
     Batch,
 }
 
-/// Per-message settings (defaults: `docs/frames.md`).
+/// Longest accepted message period, ms: a cyclic message slower than
+/// 0.1 Hz is no control message, and the E2E time-out counts in periods.
+pub const PERIOD_MAX_MS: u32 = 10_000;
+
+/// Per-message settings (defaults: `docs/frames.md`). Each value is checked
+/// while parsing, so that an error carries the key's line.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MessageConfig {
@@ -103,12 +108,75 @@ pub struct MessageConfig {
     pub id: u16,
     /// First E2E DataID (the list is base, base+1, …, base+15).
     pub data_id_base: u8,
-    /// Nominal period, ms.
+    /// Nominal period, 1 to [`PERIOD_MAX_MS`] ms (the ECU's clock counts in
+    /// it: 0 would stop it).
+    #[serde(deserialize_with = "period_ms")]
     pub period_ms: u32,
-    /// E2E receiver time-out, in periods.
+    /// E2E receiver time-out, in periods, at least 1 (0 would time out at
+    /// the first late frame).
+    #[serde(deserialize_with = "timeout_cycles")]
     pub timeout_cycles: u16,
-    /// Largest accepted counter step.
+    /// Largest accepted counter step, 1 to 15 (E2E Profile 2's counter
+    /// runs modulo 16: a step of 0 is a repetition, 16 a full turn).
+    #[serde(deserialize_with = "max_delta_counter")]
     pub max_delta_counter: u8,
+}
+
+fn in_range<'de, D, T>(d: D, key: &str, range: std::ops::RangeInclusive<T>, why: &str) -> Result<T, D::Error>
+where
+    D: serde::Deserializer<'de>,
+    T: Deserialize<'de> + PartialOrd + std::fmt::Display,
+{
+    let v = T::deserialize(d)?;
+    if range.contains(&v) {
+        Ok(v)
+    } else {
+        Err(serde::de::Error::custom(format!("{key} = {v}: expected {} to {} ({why})", range.start(), range.end())))
+    }
+}
+
+fn period_ms<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u32, D::Error> {
+    in_range(d, "period_ms", 1..=PERIOD_MAX_MS, "ms")
+}
+
+fn timeout_cycles<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u16, D::Error> {
+    in_range(d, "timeout_cycles", 1..=u16::MAX, "periods without a usable frame")
+}
+
+fn max_delta_counter<'de, D: serde::Deserializer<'de>>(d: D) -> Result<u8, D::Error> {
+    let top = firmware_core::e2e::COUNTER_MODULO - 1;
+    in_range(d, "max_delta_counter", 1..=top, "the alive counter runs modulo 16")
+}
+
+fn interface<'de, D: serde::Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+    let name = String::deserialize(d)?;
+    crate::link::check_interface_name(&name)
+        .map_err(|e| serde::de::Error::custom(format!("interface {name:?}: {e}")))?;
+    Ok(name)
+}
+
+fn non_empty<'de, D: serde::Deserializer<'de>>(d: D, key: &str) -> Result<String, D::Error> {
+    let s = String::deserialize(d)?;
+    if s.is_empty() {
+        return Err(serde::de::Error::custom(format!("{key} cannot be empty")));
+    }
+    Ok(s)
+}
+
+fn prefix<'de, D: serde::Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+    non_empty(d, "service_prefix")
+}
+
+fn node<'de, D: serde::Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+    non_empty(d, "node_name")
+}
+
+fn log_path<'de, D: serde::Deserializer<'de>>(d: D) -> Result<PathBuf, D::Error> {
+    let p = PathBuf::deserialize(d)?;
+    if p.as_os_str().is_empty() {
+        return Err(serde::de::Error::custom("path cannot be empty"));
+    }
+    Ok(p)
 }
 
 impl MessageConfig {
@@ -197,6 +265,7 @@ impl Messages {
 #[serde(deny_unknown_fields)]
 pub struct RecordConfig {
     /// Log file (`candump -L` format).
+    #[serde(deserialize_with = "log_path")]
     pub path: PathBuf,
     /// Rotate beyond this many bytes (0: never).
     #[serde(default = "default_max_bytes")]
@@ -209,21 +278,25 @@ pub struct RecordConfig {
     pub foreign: bool,
 }
 
+/// A log file's size before it rotates, bytes (100 MiB).
+pub const DEFAULT_MAX_BYTES: u64 = 100 << 20;
+
 fn default_max_bytes() -> u64 {
-    100 << 20
+    DEFAULT_MAX_BYTES
 }
 
 /// The bridge configuration.
 #[derive(Clone, Debug, PartialEq, Eq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BridgeConfig {
-    /// SocketCAN interface.
+    /// SocketCAN interface (a Linux interface name: 1 to 15 bytes).
+    #[serde(deserialize_with = "interface")]
     pub interface: String,
     /// iceoryx2 service prefix.
-    #[serde(default = "default_prefix")]
+    #[serde(default = "default_prefix", deserialize_with = "prefix")]
     pub service_prefix: String,
     /// iceoryx2 node name.
-    #[serde(default = "default_node")]
+    #[serde(default = "default_node", deserialize_with = "node")]
     pub node_name: String,
     /// Messages decoded from CAN into shared memory.
     #[serde(default = "default_decode")]
@@ -384,5 +457,50 @@ mod tests {
         assert!(e.to_string().starts_with("e.toml:3: cpus: CPU 4096"), "{e}");
         let c = BridgeConfig::parse("interface = \"v\"\ncpus = [1, 0]\n", "f.toml").expect("valid");
         assert_eq!(c.cpus, vec![1, 0]);
+    }
+
+    #[test]
+    fn values_that_cannot_work_are_refused_at_their_line() {
+        let message = |key: &str, v: &str| {
+            let mut keys = vec![
+                ("id", "0x0C1"),
+                ("data_id_base", "16"),
+                ("period_ms", "10"),
+                ("timeout_cycles", "10"),
+                ("max_delta_counter", "3"),
+            ];
+            for k in &mut keys {
+                if k.0 == key {
+                    k.1 = v;
+                }
+            }
+            let body: String = keys.iter().map(|(k, v)| format!("{k} = {v}\n")).collect();
+            format!("interface = \"vcan0\"\n[messages.steering]\n{body}")
+        };
+        for (key, v, line) in [
+            ("period_ms", "0", 5),
+            ("period_ms", "10001", 5),
+            ("timeout_cycles", "0", 6),
+            ("max_delta_counter", "0", 7),
+            ("max_delta_counter", "16", 7),
+        ] {
+            let e = BridgeConfig::parse(&message(key, v), "m.toml").expect_err(key).to_string();
+            assert!(e.starts_with(&format!("m.toml:{line}: {key} = {v}: expected")), "{e}");
+        }
+        assert!(BridgeConfig::parse(&message("period_ms", "10000"), "m.toml").is_ok());
+        for (text, want) in [
+            ("interface = \"\"\n", "t.toml:1: interface \"\": an interface name cannot be empty"),
+            (
+                "interface = \"vcan0123456789ab\"\n",
+                "t.toml:1: interface \"vcan0123456789ab\": an interface name has at most 15",
+            ),
+            ("interface = \"vcan 0\"\n", "t.toml:1: interface \"vcan 0\": an interface name cannot be"),
+            ("interface = \"vcan0\"\nservice_prefix = \"\"\n", "t.toml:2: service_prefix cannot be empty"),
+            ("interface = \"vcan0\"\nnode_name = \"\"\n", "t.toml:2: node_name cannot be empty"),
+            ("interface = \"vcan0\"\n[record]\npath = \"\"\n", "t.toml:3: path cannot be empty"),
+        ] {
+            let e = BridgeConfig::parse(text, "t.toml").expect_err(text).to_string();
+            assert!(e.starts_with(want), "{e}");
+        }
     }
 }

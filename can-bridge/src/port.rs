@@ -6,7 +6,7 @@ use crate::candump::{CanId, LogFrame, Record, Timestamp, CAN_EFF_FLAG, CAN_EFF_M
 use crate::shm::{raw_flags, RawFrame};
 use embedded_can::Frame as _;
 use socketcan::frame::{can_frame_default, canfd_frame_default};
-use socketcan::{CanAnyFrame, CanFdSocket, CanInterface, Frame as _, Socket, SocketOptions};
+use socketcan::{CanAnyFrame, CanFdSocket, Frame as _, Socket, SocketOptions};
 use std::io;
 use std::os::fd::{AsRawFd, RawFd};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
@@ -54,8 +54,10 @@ impl CanPort {
     /// # Errors
     /// The interface does not exist or the socket cannot be configured.
     pub fn open(ifname: &str) -> io::Result<Self> {
-        let sock = CanFdSocket::open(ifname)
-            .map_err(|e| io::Error::new(e.kind(), format!("opening CAN interface {ifname}: {e}")))?;
+        let sock = CanFdSocket::open(ifname).map_err(|e| match crate::link::never_opens(ifname) {
+            Some(why) => io::Error::new(io::ErrorKind::Unsupported, why),
+            None => io::Error::new(e.kind(), format!("opening CAN interface {ifname}: {e}")),
+        })?;
         sock.set_nonblocking(true)?;
         sock.set_recv_timestamp(true)?;
         sock.set_error_filter_accept_all()?;
@@ -245,31 +247,6 @@ impl AsRawFd for CanPort {
     fn as_raw_fd(&self) -> RawFd {
         self.sock.as_raw_fd()
     }
-}
-
-/// Creates a virtual CAN interface (`ip link add NAME type vcan`), sets the
-/// CAN FD MTU when `fd` is true, and brings it up. Needs `CAP_NET_ADMIN`.
-///
-/// # Errors
-/// Netlink refused (no vcan module, no permission).
-pub fn create_vcan(name: &str, fd: bool) -> anyhow::Result<()> {
-    let iface = match CanInterface::open(name) {
-        Ok(i) => i,
-        Err(_) => CanInterface::create_vcan(name, None).map_err(|e| anyhow::anyhow!("creating {name}: {e}"))?,
-    };
-    if fd {
-        iface.set_mtu(socketcan::nl::Mtu::Fd).map_err(|e| anyhow::anyhow!("{name}: setting the CAN FD MTU: {e}"))?;
-    }
-    iface.bring_up().map_err(|e| anyhow::anyhow!("{name}: up: {e}"))
-}
-
-/// Brings an interface up or down (`ip link set NAME up|down`).
-///
-/// # Errors
-/// Netlink refused.
-pub fn set_link(name: &str, up: bool) -> anyhow::Result<()> {
-    let iface = CanInterface::open(name).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
-    if up { iface.bring_up() } else { iface.bring_down() }.map_err(|e| anyhow::anyhow!("{name}: {e}"))
 }
 
 /// Nanoseconds since the epoch.

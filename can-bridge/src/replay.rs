@@ -55,20 +55,24 @@ pub struct ReplayStats {
     pub max_late_us: u64,
 }
 
-/// Replays `log` into `sink(interface, frame)` with the log's timing.
+/// Replays `log` into `sink(interface, frame)` with the log's timing. The
+/// sink gives `Ok(true)` for a frame sent, `Ok(false)` for one refused
+/// (counted in [`ReplayStats::failed`]: a full queue, a bus that is down),
+/// and an error where no later frame can go either (an interface that does
+/// not exist): the replay stops there.
 ///
 /// # Errors
-/// A line of the log cannot be read (line number and reason).
+/// A line of the log cannot be read, or the sink's error (with the line).
 pub fn replay<R: BufRead>(
     log: R,
     cfg: &ReplayConfig,
-    mut sink: impl FnMut(&str, &RawFrame) -> bool,
+    mut sink: impl FnMut(&str, &RawFrame) -> anyhow::Result<bool>,
 ) -> anyhow::Result<ReplayStats> {
     let mut stats = ReplayStats::default();
     let start = Instant::now();
     let mut t0: Option<u128> = None;
     for rec in Reader::new(log, OnError::Fail) {
-        let (_line, rec): (usize, Record) = rec?;
+        let (line, rec): (usize, Record) = rec?;
         let iface = match cfg.map.get(&rec.interface) {
             Some(to) => to.clone(),
             None if cfg.only_mapped => {
@@ -89,7 +93,7 @@ pub fn replay<R: BufRead>(
             }
         }
         let raw = from_log_frame(&rec.frame);
-        if sink(&iface, &raw) {
+        if sink(&iface, &raw).map_err(|e| anyhow::anyhow!("line {line}: {e}"))? {
             stats.sent += 1;
         } else {
             stats.failed += 1;
@@ -110,7 +114,7 @@ mod tests {
         let mut got = Vec::new();
         let stats = replay(log.as_bytes(), &cfg, |i, f| {
             got.push((i.to_owned(), f.can_id, start.elapsed()));
-            true
+            Ok(true)
         })
         .expect("replays");
         assert_eq!(stats.sent, 2);
@@ -119,8 +123,20 @@ mod tests {
         // 100 ms of log at speed 2 is 50 ms.
         assert!(got[1].2 >= Duration::from_millis(49), "{:?}", got[1].2);
         let bad = "(1.000000) vcan0 0C1#00\nnot a line\n";
-        let e = replay(bad.as_bytes(), &ReplayConfig { speed: 0.0, ..ReplayConfig::default() }, |_, _| true)
+        let e = replay(bad.as_bytes(), &ReplayConfig { speed: 0.0, ..ReplayConfig::default() }, |_, _| Ok(true))
             .expect_err("bad line");
         assert!(e.to_string().contains("line 2"), "{e}");
+        // A sink that cannot go on stops the replay at the frame's line.
+        let mut calls = 0;
+        let e = replay(log.as_bytes(), &ReplayConfig { speed: 0.0, ..ReplayConfig::default() }, |i, _| {
+            calls += 1;
+            if i == "vcan1" {
+                anyhow::bail!("no such interface {i}")
+            }
+            Ok(true)
+        })
+        .expect_err("a missing interface");
+        assert_eq!(e.to_string(), "line 2: no such interface vcan1");
+        assert_eq!(calls, 2, "nothing after the failing frame");
     }
 }

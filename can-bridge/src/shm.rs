@@ -414,6 +414,24 @@ pub fn listener(
     open_event(node, name)?.listener_builder().create().map_err(|e| anyhow::anyhow!("listener on {name}: {e:?}"))
 }
 
+/// iceoryx2's global configuration, looked up once. Without a config file
+/// iceoryx2 warns "No config file was loaded" at every start, though its
+/// defaults are what hugdrl's services are sized for; that lookup runs with
+/// the log level at `Error` unless `IOX2_LOG_LEVEL` asks for more (a file
+/// that exists but cannot be read is reported then).
+pub fn config() -> &'static Config {
+    static LOOKED_UP: std::sync::Once = std::sync::Once::new();
+    LOOKED_UP.call_once(|| {
+        let asked = std::env::var_os("IOX2_LOG_LEVEL").is_some();
+        if !asked {
+            set_log_level(LogLevel::Error);
+        }
+        let _ = Config::global_config();
+        set_log_level_from_env_or(LogLevel::Info);
+    });
+    Config::global_config()
+}
+
 /// Removes the shared-memory resources of iceoryx2 nodes whose process died
 /// (a crashed peer), so that services can be opened again. Returns how many
 /// dead nodes were cleaned.
@@ -422,7 +440,7 @@ pub fn listener(
 /// Listing the nodes failed.
 pub fn clean_stale_nodes() -> anyhow::Result<usize> {
     let mut cleaned = 0;
-    Node::<ipc::Service>::list(Config::global_config(), |state| {
+    Node::<ipc::Service>::list(config(), |state| {
         if let NodeState::<ipc::Service>::Dead(view) = state {
             if view.try_remove_stale_resources().is_ok() {
                 cleaned += 1;
@@ -448,6 +466,7 @@ pub fn node(name: &str) -> anyhow::Result<Node<ipc::Service>> {
 /// # Errors
 /// iceoryx2's.
 pub fn node_after_cleanup(name: &str) -> anyhow::Result<(Node<ipc::Service>, usize)> {
+    let _ = config();
     let cleaned = clean_stale_nodes().unwrap_or(0);
     let nname: NodeName = name.try_into().map_err(|e| anyhow::anyhow!("node name {name}: {e:?}"))?;
     let node = NodeBuilder::new()

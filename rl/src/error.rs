@@ -35,7 +35,7 @@ pub enum RlError {
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
     /// A weight blob does not validate.
-    #[error("weight blob: {0}")]
+    #[error(transparent)]
     Blob(#[from] firmware_core::policy::BlobError),
     /// The int8 policy refused an observation.
     #[error("int8 inference: {0}")]

@@ -53,7 +53,7 @@ pub enum SessionError {
     #[error(transparent)]
     Log(#[from] can_bridge::candump::LogError),
     /// The policy blob does not validate.
-    #[error("policy blob: {0}")]
+    #[error(transparent)]
     Blob(#[from] firmware_core::policy::BlobError),
     /// The policy refused an observation.
     #[error("policy input: {0}")]

@@ -239,5 +239,35 @@ wait $CG
 sleep 0.3
 kill $CD
 
+# 7. The log's disk fills up and frees again: bridged all along, the gap named
+step "full disk"
+D=$R/full; mkdir -p $D /full
+mount -t tmpfs -o size=64k tmpfs /full
+candump -L vcan0 > $D/candump.log & CD=$!
+can-bridge run --interface vcan0 --record /full/bridge.log --raw-rx > $D/bridge.out 2>&1 & BR=$!
+bridge_up $D/bridge.out
+can-bridge listen > $D/listen.log 2> $D/listen.err & L=$!
+wait_for $D/listen.err 'stdout'
+i=0
+while [ $i -lt 20 ]; do cansend vcan0 $(printf '0C1#%016X' $i); i=$((i+1)); done
+dd if=/dev/zero of=/full/fill bs=1024 2>/dev/null
+# The log's last page may still take some lines: send until the bridge says.
+while ! grep -q 'not recorded' $D/bridge.out && [ $i -lt 2000 ]; do
+    cansend vcan0 $(printf '0C1#%016X' $i); i=$((i+1))
+done
+j=$((i+20))
+while [ $i -lt $j ]; do cansend vcan0 $(printf '0C1#%016X' $i); i=$((i+1)); done
+rm /full/fill
+j=$((i+20))
+while [ $i -lt $j ]; do cansend vcan0 $(printf '0C1#%016X' $i); i=$((i+1)); done
+wait_for $D/bridge.out 'recording again'
+wait_lines $D/listen.log $i
+sleep 0.3
+kill $BR; wait $BR; echo "bridge exit $?" >> $D/bridge.out
+kill $L $CD
+echo $i > $D/sent
+cp /full/bridge.log $D/bridge.log
+umount /full
+
 step "done"
 exit $fail

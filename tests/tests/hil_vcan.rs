@@ -159,3 +159,45 @@ fn a_session_recorded_over_vcan_rebuilds_exactly_on_the_host() {
     assert_eq!(issues.intervention_mismatches, vec![], "I recomputed from the vcan log");
     assert!(issues.foreign > 0, "POLICY_STATUS frames are foreign to a session");
 }
+
+/// `(secs.frac)` as nanoseconds.
+fn parse_time(t: &str) -> u128 {
+    let inner = t.trim_start_matches('(').trim_end_matches(')');
+    let (s, f) = inner.split_once('.').unwrap_or_else(|| panic!("time {t}"));
+    let frac: u128 = format!("{f:0<9}").parse().unwrap_or_else(|e| panic!("time {t}: {e}"));
+    s.parse::<u128>().unwrap_or_else(|e| panic!("time {t}: {e}")) * 1_000_000_000 + frac
+}
+
+#[test]
+fn a_full_disk_loses_log_lines_not_frames_and_names_the_gap() {
+    let d = results().join("full");
+    let sent: usize = text(&d.join("sent")).trim().parse().expect("frames sent");
+    let dumped = frames(&d.join("candump.log"));
+    assert_eq!(dumped.len(), sent, "candump saw every frame");
+    assert_eq!(frames(&d.join("listen.log")), dumped, "the bridge published every frame while its disk was full");
+    let log = text(&d.join("bridge.log"));
+    let logged: Vec<_> = Reader::new(log.as_bytes(), OnError::Fail).map(|r| r.expect("a whole line").1).collect();
+    // One gap: a run of the bus's frames that the log lacks, nothing else.
+    let first_missing = logged.iter().zip(&dumped).position(|(a, b)| a.frame != *b).expect("a gap");
+    let gap = dumped.len() - logged.len();
+    assert!(gap >= 20, "{gap} frames missing");
+    assert_eq!(
+        logged[first_missing..].iter().map(|r| &r.frame).collect::<Vec<_>>(),
+        dumped[first_missing + gap..].iter().collect::<Vec<_>>()
+    );
+    let out = text(&d.join("bridge.out"));
+    assert!(out.contains("No space left on device: frames from ("), "{out}");
+    let notice = out.lines().find(|l| l.contains("recording again")).unwrap_or_else(|| panic!("{out}"));
+    let (_, tail) =
+        notice.split_once(&format!("recording again; {gap} frames from ")).unwrap_or_else(|| panic!("{notice}"));
+    let (t1, t2) = tail.trim_end_matches(" were not recorded").split_once(" to ").unwrap_or_else(|| panic!("{notice}"));
+    let (t1, t2) = (parse_time(t1), parse_time(t2));
+    assert!(t1 <= t2, "{notice}");
+    assert!(
+        logged[first_missing - 1].timestamp.as_nanos() < t1,
+        "{notice}: the gap starts after the last logged frame"
+    );
+    assert!(logged[first_missing].timestamp.as_nanos() > t2, "{notice}: the gap ends before the next logged frame");
+    assert!(out.contains(&format!("unrecorded {gap} ")), "{out}");
+    assert!(out.contains(&format!("rx {sent} ")) && out.contains("bridge exit 0"), "{out}");
+}

@@ -2,7 +2,8 @@
 
 use anyhow::Context as _;
 use can_bridge::bridge::{install_stop_handler, Bridge, STOP};
-use can_bridge::config::{BridgeConfig, Flush, Latency, RecordConfig};
+use can_bridge::config::{BridgeConfig, Flush, Latency, RecordConfig, DEFAULT_MAX_BYTES};
+use can_bridge::link;
 use can_bridge::port::{self, CanPort};
 use can_bridge::replay::{parse_map, replay, ReplayConfig};
 use can_bridge::shm;
@@ -23,7 +24,9 @@ struct Cli {
     cmd: Cmd,
 }
 
-const EXAMPLES: &str = "Examples:
+const EXAMPLES: &str = "The bridge, its configuration file and its logs: docs/can-bridge.md
+
+Examples:
   can-bridge run --interface vcan0 --record logs/session.log
   can-bridge run --config bridge.toml
   can-bridge replay logs/session.log --map vcan0=can0 --speed 1
@@ -35,16 +38,18 @@ const EXAMPLES: &str = "Examples:
 enum Cmd {
     /// Run the bridge until SIGINT/SIGTERM; prints its counters on exit.
     Run {
-        /// TOML configuration (see the crate docs); flags below override it.
+        /// TOML configuration (docs/can-bridge.md); the flags below override
+        /// it, and without it their defaults apply.
         #[arg(long)]
         config: Option<PathBuf>,
-        /// SocketCAN interface.
-        #[arg(long)]
+        /// SocketCAN interface (required without --config).
+        #[arg(long, value_parser = interface_name)]
         interface: Option<String>,
-        /// candump log to record every frame into.
+        /// candump log to record every frame into [default: none].
         #[arg(long)]
         record: Option<PathBuf>,
-        /// Rotate the log beyond this many bytes.
+        /// Rotate the log beyond this many bytes (0: never) [default:
+        /// 104857600].
         #[arg(long)]
         max_bytes: Option<u64>,
         /// Log frames with unconfigured ids too.
@@ -57,19 +62,21 @@ enum Cmd {
         /// for an ECU running on the host side of the bus.
         #[arg(long)]
         ecu_side: bool,
-        /// iceoryx2 service prefix.
+        /// iceoryx2 service prefix [default: hugdrl].
         #[arg(long)]
         prefix: Option<String>,
         /// How the event loop waits: `event` (block on the socket and the
-        /// tx event) or `poll` (spin: lowest latency, one core busy).
+        /// tx event) or `poll` (spin: lowest latency, one core busy)
+        /// [default: event].
         #[arg(long)]
         latency: Option<Latency>,
         /// The socket's receive queue in bytes (`rx_buffer_bytes`; 0: the
-        /// kernel's default).
+        /// kernel's default) [default: 33554432].
         #[arg(long)]
         rx_buffer_bytes: Option<u32>,
         /// CPUs the bridge runs on, e.g. `0` or `0,1` (`cpus`; the same CPU
-        /// as its clients saves a cross-CPU wake-up per hand-over).
+        /// as its clients saves a cross-CPU wake-up per hand-over)
+        /// [default: any].
         #[arg(long, value_delimiter = ',')]
         cpus: Option<Vec<usize>>,
     },
@@ -118,6 +125,7 @@ enum Cmd {
     /// Create a vcan interface and bring it up (needs CAP_NET_ADMIN).
     Vcan {
         /// Name.
+        #[arg(value_parser = interface_name)]
         name: String,
         /// Set the CAN FD MTU.
         #[arg(long)]
@@ -126,6 +134,7 @@ enum Cmd {
     /// Bring an interface up or down.
     Link {
         /// Name.
+        #[arg(value_parser = interface_name)]
         name: String,
         /// up or down.
         state: String,
@@ -154,7 +163,7 @@ enum Cmd {
         #[arg(long, default_value = "event")]
         wait: Latency,
         /// CAN interface (rtt-socket).
-        #[arg(long, default_value = "vcan0")]
+        #[arg(long, default_value = "vcan0", value_parser = interface_name)]
         interface: String,
         /// Rounds of the publish comparison (shm): each times the atomic
         /// baseline, iceoryx2's own benchmark, a `SteeringSample` hop
@@ -169,7 +178,42 @@ enum Cmd {
     },
 }
 
-fn main() -> anyhow::Result<()> {
+/// `--interface` and the interface arguments: a name Linux takes.
+fn interface_name(s: &str) -> Result<String, String> {
+    link::check_interface_name(s)?;
+    Ok(s.to_owned())
+}
+
+/// The error as one line, each cause after a colon, a cause whose text its
+/// parent already shows left out (errors that print their source and also
+/// return it from `source()` would otherwise say it twice); the backtrace
+/// too under `RUST_BACKTRACE`.
+fn report(e: &anyhow::Error) -> String {
+    let mut msg = e.to_string();
+    for cause in e.chain().skip(1) {
+        let text = cause.to_string();
+        if !msg.contains(&text) {
+            msg.push_str(": ");
+            msg.push_str(&text);
+        }
+    }
+    if std::env::var_os("RUST_BACKTRACE").is_some_and(|v| v != "0") {
+        msg.push_str(&format!("\n{}", e.backtrace()));
+    }
+    msg
+}
+
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("can-bridge: {}", report(&e));
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
         Cmd::Run {
@@ -195,7 +239,8 @@ fn main() -> anyhow::Result<()> {
                 cfg.interface = i;
             }
             if let Some(path) = record {
-                cfg.record = Some(RecordConfig { path, max_bytes: 100 << 20, flush: Flush::Frame, foreign: false });
+                cfg.record =
+                    Some(RecordConfig { path, max_bytes: DEFAULT_MAX_BYTES, flush: Flush::Frame, foreign: false });
             }
             if let Some(r) = &mut cfg.record {
                 if let Some(m) = max_bytes {
@@ -243,9 +288,10 @@ fn main() -> anyhow::Result<()> {
                 let mut publisher = shm::loan_ahead::<shm::RawFrame>(&node, &names.of(shm::service::RAW_TX))?;
                 let notifier = shm::notifier(&node, &names.of(shm::service::TX_EVENT))?;
                 let stats = replay(file, &cfg, |_, f| {
+                    anyhow::ensure!(!STOP.load(Ordering::SeqCst), "stopped by a signal");
                     let ok = publisher.send(*f).is_ok();
                     let _ = notifier.notify();
-                    ok && !STOP.load(Ordering::SeqCst)
+                    Ok(ok)
                 });
                 // The publisher (and its samples) must outlive the
                 // subscribers' receive: iceoryx2 rejects the samples of a
@@ -257,18 +303,16 @@ fn main() -> anyhow::Result<()> {
             } else {
                 let mut ports: HashMap<String, CanPort> = HashMap::new();
                 replay(file, &cfg, |iface, f| {
+                    anyhow::ensure!(!STOP.load(Ordering::SeqCst), "stopped by a signal");
                     if !ports.contains_key(iface) {
-                        match CanPort::open(iface) {
-                            Ok(p) => {
-                                ports.insert(iface.to_owned(), p);
-                            }
-                            Err(e) => {
-                                eprintln!("can-bridge replay: {e}");
-                                return false;
-                            }
-                        }
+                        link::check_interface_name(iface).map_err(|e| anyhow::anyhow!("{iface:?}: {e}"))?;
+                        let port = CanPort::open(iface).map_err(|e| match e.to_string() {
+                            m if m.contains(iface) => anyhow::anyhow!(m),
+                            m => anyhow::anyhow!("interface {iface}: {m}"),
+                        })?;
+                        ports.insert(iface.to_owned(), port);
                     }
-                    ports.get(iface).is_some_and(|p| p.send(f).is_ok())
+                    Ok(ports.get(iface).is_some_and(|p| p.send(f).is_ok()))
                 })
             }
             .with_context(|| format!("replaying {}", log.display()))?;
@@ -280,10 +324,10 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Cmd::Listen { prefix, interface, count } => listen(&prefix, &interface, count),
-        Cmd::Vcan { name, fd } => port::create_vcan(&name, fd),
+        Cmd::Vcan { name, fd } => link::create_vcan(&name, fd),
         Cmd::Link { name, state } => match state.as_str() {
-            "up" => port::set_link(&name, true),
-            "down" => port::set_link(&name, false),
+            "up" => link::set_link(&name, true),
+            "down" => link::set_link(&name, false),
             other => anyhow::bail!("link state {other:?}: expected up or down"),
         },
         Cmd::Bench { what, n, prefix, wait, interface, rounds, cpus } => {
@@ -428,4 +472,27 @@ fn listen(prefix: &str, interface: &str, count: u64) -> anyhow::Result<()> {
         out.write_all(&line).and_then(|()| out.flush()).context("writing to stdout")?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    #[test]
+    fn run_help_states_the_configuration_defaults() {
+        let mut cmd = Cli::command();
+        let run = cmd.find_subcommand_mut("run").expect("run");
+        let help = run.render_long_help().to_string().split_whitespace().collect::<Vec<_>>().join(" ");
+        let d = BridgeConfig::for_interface("vcan0");
+        for want in [
+            format!("[default: {DEFAULT_MAX_BYTES}]"),
+            format!("[default: {}]", d.rx_buffer_bytes),
+            format!("[default: {}]", d.service_prefix),
+            "[default: event]".to_owned(),
+        ] {
+            assert!(help.contains(&want), "{want} not in: {help}");
+        }
+        assert!(Cli::command().render_long_help().to_string().contains("docs/can-bridge.md"));
+    }
 }
