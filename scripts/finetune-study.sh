@@ -14,6 +14,6 @@ OUT=${OUT:-out/finetune-study}
 mkdir -p "$(dirname "$OUT")"
 for s in $SEEDS; do
     "$BIN" session --policy "$BASE/policy.hgdl" --out "$OUT/s$s/session" --episodes 10 --seed "$s" > "$OUT.s$s.session.txt"
-    "$BIN" finetune --policy "$BASE/checkpoint.bin" --session "$OUT/s$s/session" --out "$OUT/s$s" --seed "$s" | tee "$OUT.s$s.txt"
+    "$BIN" finetune --checkpoint "$BASE/checkpoint.bin" --session "$OUT/s$s/session" --out "$OUT/s$s" --seed "$s" | tee "$OUT.s$s.txt"
 done
 grep -h 'base level' "$OUT".s*.txt

@@ -136,12 +136,13 @@ enum Command {
     /// from the CAN log, train on them with Hug-DRL, continue online without
     /// guidance, export the new blob, and report (docs/finetune.md).
     ///
-    /// Example: hugdrl finetune --policy out/train/checkpoint.bin --session out/session --out out/finetune
+    /// Example: hugdrl finetune --checkpoint out/train/checkpoint.bin --session out/session --out out/finetune
     #[command(verbatim_doc_comment)]
     Finetune {
-        /// The base checkpoint (the deployed policy's training run).
+        /// The base checkpoint: the training run the session's policy was
+        /// exported from (its weights id must match the manifest's).
         #[arg(long)]
-        policy: PathBuf,
+        checkpoint: PathBuf,
         /// Session directory (session.log, manifest.toml).
         #[arg(long)]
         session: PathBuf,
@@ -488,7 +489,7 @@ fn run() -> Result<()> {
             println!("session written to {} (session.log, manifest.toml)", out.display());
         }
         Command::Finetune {
-            policy,
+            checkpoint,
             session,
             out,
             method,
@@ -501,7 +502,7 @@ fn run() -> Result<()> {
             hugdrl_rl::train::set_tensor_threads(0);
             let cfg = hugdrl_session::finetune::FinetuneConfig {
                 session,
-                base: policy,
+                base: checkpoint,
                 out: out.clone(),
                 method,
                 updates_per_transition,

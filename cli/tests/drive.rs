@@ -304,7 +304,7 @@ fn a_person_drives_in_the_browser_and_the_session_fine_tunes() {
     };
     assert_eq!(hashes(&session), hashes(&again), "the replay re-drives every step");
     let st = hugdrl()
-        .args(["finetune", "--online-episodes", "1", "--eval-episodes", "1", "--policy"])
+        .args(["finetune", "--online-episodes", "1", "--eval-episodes", "1", "--checkpoint"])
         .arg(&checkpoint)
         .arg("--session")
         .arg(&session)

@@ -199,15 +199,21 @@ pub fn export(net: &FloatNet, state: &TrainState, path: &Path) -> Result<(Vec<u8
     }
     let mut q = quantize(net, &calib);
     let method = format!("{:?}", state.config.method).to_lowercase();
-    // The weights' identity: CRC-32 of the actor's parameters as trained.
-    let id = firmware_core::crc::crc32(
-        &state.agent.nets.first().into_iter().flatten().flatten().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>(),
-    );
-    q.provenance = (method, state.config.seed, state.steps, id);
+    q.provenance = (method, state.config.seed, state.steps, weights_id(state));
     let blob = q.to_blob();
     let report = compare::<18_000>(net, &blob, &test)?;
     write_atomic(path, &blob)?;
     Ok((blob, report))
+}
+
+/// The weights' identity a blob exported from `state` carries (and a
+/// session's manifest records as `policy_id`): CRC-32 of the actor's
+/// parameters as trained.
+#[must_use]
+pub fn weights_id(state: &TrainState) -> u32 {
+    firmware_core::crc::crc32(
+        &state.agent.nets.first().into_iter().flatten().flatten().flat_map(|v| v.to_le_bytes()).collect::<Vec<u8>>(),
+    )
 }
 
 /// Raw observations every `stride`-th step of `episodes` episodes per

@@ -91,6 +91,23 @@ pub enum SessionError {
         /// What is missing or wrong.
         message: String,
     },
+    /// A base checkpoint that is not the session's policy's training run.
+    #[error(
+        "--checkpoint {}: its weights id is 0x{base_id:08X}, and session {} was driven by the policy with weights id 0x{session_id:08X} \
+         (manifest.toml policy_id); fine-tune from the checkpoint that policy was exported from",
+        base.display(),
+        session.display()
+    )]
+    OtherBase {
+        /// The session directory.
+        session: PathBuf,
+        /// The checkpoint given.
+        base: PathBuf,
+        /// The manifest's `policy_id`.
+        session_id: u32,
+        /// The checkpoint's weights id.
+        base_id: u32,
+    },
     /// A rebuilt step that differs from the recorded one.
     #[error("episode {episode} step {step} (log time {}.{:06}): the rebuilt state differs from the recorded one", log_us / 1_000_000, log_us % 1_000_000)]
     Diverged {

@@ -494,7 +494,18 @@ pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> Result<Fi
     let base = load_checkpoint(&cfg.base)?;
     let c = base.config.clone();
     let sim = SimConfig { reward: c.reward, ..SimConfig::default() };
-    let (_m, episodes, issues) = rebuild(&cfg.session, sim, c.observation, &base.norm)?;
+    let (m, episodes, issues) = rebuild(&cfg.session, sim, c.observation, &base.norm)?;
+    // The session's transitions are the deployed policy's: fine-tuning
+    // another run's networks on them would train on someone else's actions.
+    let base_id = hugdrl_rl::job::weights_id(&base);
+    if base_id != m.policy_id {
+        return Err(SessionError::OtherBase {
+            session: cfg.session.clone(),
+            base: cfg.base.clone(),
+            session_id: m.policy_id,
+            base_id,
+        });
+    }
     let mut t = Trainer::resume(&cfg.base, device)?;
     t.state.config.method = cfg.method;
     t.state.config.seed = cfg.seed;

@@ -62,7 +62,7 @@ use firmware_core::wire::observation::{Observation, ObservationRepr};
 use firmware_core::wire::steering::{Steering, SteeringRepr};
 use firmware_core::wire::{ClassicFrame, EncodeError, GUIDANCE, OBSERVATION, STEERING};
 use hugdrl_sim::human::{HandwheelReading, HumanInput, HumanView};
-use hugdrl_sim::{Env, OBS_DIM, OBS_LAYOUT_ID};
+use hugdrl_sim::{Env, SimConfig, OBS_DIM, OBS_LAYOUT_ID};
 pub use record::{record, record_with, Observer, RecordedStep, SessionPlan, StepView};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -112,8 +112,47 @@ pub struct EpisodeManifest {
     /// Whether a human took part.
     pub human: bool,
     /// FNV-1a 64 of each step's observation (f32 little-endian bytes, after
-    /// the OBSERVATION codec), hex.
+    /// the OBSERVATION codec), 16 hex digits each.
+    #[serde(deserialize_with = "state_hashes")]
     pub state_hashes: Vec<String>,
+}
+
+/// `state_hashes`: each 16 hex digits, refused while parsing (with the
+/// line) rather than found unequal to every rebuilt state.
+fn state_hashes<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Vec<String>, D::Error> {
+    let v = Vec::<String>::deserialize(d)?;
+    if let Some((k, h)) = v.iter().enumerate().find(|(_, h)| h.len() != 16 || u64::from_str_radix(h, 16).is_err()) {
+        return Err(serde::de::Error::custom(format!(
+            "state_hashes[{k}] = {h:?}: expected 16 hex digits (FNV-1a 64 of the step's observation)"
+        )));
+    }
+    Ok(v)
+}
+
+/// `control_hz`: a rate the simulator steps at (a whole number of physics
+/// steps per control step: 100, 50, 25, 20, 10 … Hz).
+fn control_hz<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    let hz = f64::deserialize(d)?;
+    SimConfig { control_hz: hz, ..SimConfig::default() }
+        .substeps()
+        .map_err(|e| serde::de::Error::custom(format!("control_hz = {hz}: {e}")))?;
+    Ok(hz)
+}
+
+/// Shortest and longest STEERING period a session takes, µs: the bridge's
+/// `period_ms` range (1 ms to `can_bridge::config::PERIOD_MAX_MS`).
+pub const STEERING_PERIOD_US: std::ops::RangeInclusive<u64> = 1_000..=can_bridge::config::PERIOD_MAX_MS as u64 * 1_000;
+
+fn steering_period_us<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<u64, D::Error> {
+    let us = u64::deserialize(d)?;
+    if !STEERING_PERIOD_US.contains(&us) {
+        return Err(serde::de::Error::custom(format!(
+            "steering_period_us = {us}: expected {} to {} µs",
+            STEERING_PERIOD_US.start(),
+            STEERING_PERIOD_US.end()
+        )));
+    }
+    Ok(us)
 }
 
 /// `manifest.toml`.
@@ -125,8 +164,10 @@ pub struct Manifest {
     /// Built-in scenario.
     pub scenario: usize,
     /// Control rate, Hz.
+    #[serde(deserialize_with = "control_hz")]
     pub control_hz: f64,
     /// STEERING period, µs.
+    #[serde(deserialize_with = "steering_period_us")]
     pub steering_period_us: u64,
     /// Interface name in the log.
     pub interface: String,

@@ -151,6 +151,51 @@ fn defects_of_real_logs_are_handled_and_counted() {
 }
 
 #[test]
+fn manifest_values_that_cannot_work_are_refused_at_their_line() {
+    let (base, session) = fixture();
+    let norm = load_checkpoint(base).expect("base").norm;
+    let text = std::fs::read_to_string(session.join("manifest.toml")).expect("manifest");
+    let line_of = |key: &str| 1 + text.lines().position(|l| l.starts_with(key)).expect(key);
+    let first_hash = text.lines().find(|l| l.starts_with("state_hashes")).expect("hashes").to_owned();
+    for (key, from, to, want) in [
+        ("control_hz", "control_hz = 20.0", "control_hz = 0.0", "control_hz = 0: control rate 0 Hz"),
+        ("control_hz", "control_hz = 20.0", "control_hz = 30.0", "control_hz = 30: control rate 30 Hz"),
+        (
+            "steering_period_us",
+            "steering_period_us = 10000",
+            "steering_period_us = 0",
+            "steering_period_us = 0: expected 1000 to",
+        ),
+        ("state_hashes", "state_hashes = [\"", "state_hashes = [\"zz", "state_hashes[0] = \"zz"),
+    ] {
+        let dir = tmp(&format!("manifest-{key}-{}", to.len()));
+        std::fs::copy(session.join("session.log"), dir.join("session.log")).expect("log");
+        let line = if key == "state_hashes" { first_hash.replacen(from, to, 1) } else { to.to_owned() };
+        let bad = if key == "state_hashes" { text.replacen(&first_hash, &line, 1) } else { text.replacen(from, to, 1) };
+        assert_ne!(bad, text, "{key}: nothing replaced");
+        std::fs::write(dir.join("manifest.toml"), bad).expect("write");
+        let e = rebuild(&dir, sim(), ObsKind::Compact, &norm).expect_err(key).to_string();
+        let at = format!("{}:{}: {want}", dir.join("manifest.toml").display(), line_of(key));
+        assert!(e.starts_with(&at), "{e}\nwanted {at}");
+    }
+}
+
+#[test]
+fn a_base_checkpoint_that_did_not_drive_the_session_is_refused() {
+    let (_, session) = fixture();
+    let dir = tmp("otherbase");
+    let cfg = TrainConfig { max_steps: 200, episodes: 50, seed: 6, ..TrainConfig::default() };
+    let mut t = Trainer::new(cfg, &candle_core::Device::Cpu).expect("trainer");
+    t.set_checkpoint(dir.join("checkpoint.bin"));
+    t.run(&mut |_| {}).expect("another run");
+    let cfg = FinetuneConfig { base: dir.join("checkpoint.bin"), ..config(&dir.join("out")) };
+    let e = finetune(&cfg, &candle_core::Device::Cpu).expect_err("another run's networks").to_string();
+    assert!(e.starts_with(&format!("--checkpoint {}: its weights id is 0x", cfg.base.display())), "{e}");
+    assert!(e.contains(&format!("session {} was driven by the policy with weights id 0x", session.display())), "{e}");
+    assert!(!dir.join("out").exists(), "nothing written");
+}
+
+#[test]
 fn a_log_that_cannot_be_aligned_says_where() {
     let (base, session) = fixture();
     let norm = load_checkpoint(base).expect("base").norm;
