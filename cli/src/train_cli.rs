@@ -23,9 +23,14 @@ pub struct TrainArgs {
     /// Output directory (checkpoint, CSV, plots, blob, evaluation).
     #[arg(long, default_value = "out/train")]
     pub out: PathBuf,
-    /// Continue from OUT/checkpoint.bin (same settings required).
+    /// Continue from OUT/checkpoint.bin with the run's settings (read from
+    /// OUT/config.toml; flags may only raise --max-steps or --episodes).
     #[arg(long)]
     pub resume: bool,
+    /// Start over in an --out that already holds a run (its files are
+    /// replaced as training writes them).
+    #[arg(long, conflicts_with = "resume")]
+    pub force: bool,
     /// Train on CUDA device 0 (needs a build with --features cuda).
     #[arg(long)]
     pub cuda: bool,
@@ -329,7 +334,14 @@ impl TrainArgs {
     /// # Errors
     /// An unreadable or invalid TOML file, named with the parser's line.
     pub fn config(&self) -> Result<TrainConfig> {
-        let mut c = match &self.config {
+        // A resume's base is the run's own configuration.
+        let run_config = self.out.join(job::files::CONFIG);
+        let file = match &self.config {
+            Some(p) => Some(p.clone()),
+            None if self.resume && run_config.exists() => Some(run_config),
+            None => None,
+        };
+        let mut c = match &file {
             Some(p) => {
                 let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
                 toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
@@ -396,6 +408,27 @@ fn progress_bar(c: &TrainConfig) -> indicatif::ProgressBar {
     bar
 }
 
+/// Episodes between the plain progress lines written where stderr is no
+/// terminal (a log file, CI, Slurm), after one for the first episode run: the
+/// bar draws nothing there.
+pub const PLAIN_PROGRESS_EPISODES: u64 = 25;
+
+/// The progress message: recent reward, success and ω_I.
+fn progress_message(st: &hugdrl_rl::checkpoint::TrainState) -> String {
+    let tail: Vec<_> = st.log.iter().rev().take(20).collect();
+    let n = tail.len().max(1) as f64;
+    let reward = tail.iter().map(|l| l.metrics.reward).sum::<f64>() / n;
+    let success = tail.iter().filter(|l| l.metrics.success).count() as f64 / n;
+    let omega = tail.iter().map(|l| f64::from(l.omega_mean)).sum::<f64>() / n;
+    format!("ep {} | last 20: reward {reward:.2}, success {:.0} %, ω {omega:.3}", st.episode, 100.0 * success)
+}
+
+/// Why training into `out` without `--resume` or `--force` would mix two
+/// runs: the files of one already there.
+fn holds_a_run(out: &Path) -> Option<&'static str> {
+    [job::files::CHECKPOINT, job::files::EPISODES, job::files::POLICY].into_iter().find(|f| out.join(f).exists())
+}
+
 /// The configuration's first setting out of range, named by its flag (and
 /// its `config.toml` field).
 ///
@@ -418,6 +451,23 @@ pub fn train(args: &TrainArgs) -> Result<()> {
     let config = args.config()?;
     check(&config)?;
     anyhow::ensure!(args.eval_episodes >= 1, "--eval-episodes 0: must be at least 1 (the evaluation of the policy)");
+    if args.resume {
+        let ckpt = args.out.join(job::files::CHECKPOINT);
+        anyhow::ensure!(
+            ckpt.exists(),
+            "--resume: {} does not exist (nothing to resume in --out {})",
+            ckpt.display(),
+            args.out.display()
+        );
+        let st = hugdrl_rl::checkpoint::load_checkpoint(&ckpt)?;
+        eprintln!("resuming {} at step {} of {}, episode {}", ckpt.display(), st.steps, config.max_steps, st.episode);
+    } else if let Some(file) = holds_a_run(&args.out) {
+        anyhow::ensure!(
+            args.force,
+            "--out {} already holds a run ({file}); --resume continues it, --force starts over in it",
+            args.out.display()
+        );
+    }
     hugdrl_rl::train::set_tensor_threads(args.threads);
     let dev = device(args.cuda)?;
     let eval = EvalConfig { episodes: args.eval_episodes, ..EvalConfig::default() };
@@ -432,18 +482,16 @@ pub fn train(args: &TrainArgs) -> Result<()> {
         args.out.display()
     );
     let bar = progress_bar(&config);
+    let plain = !std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let t0 = std::time::Instant::now();
+    let mut started = false;
     let report = job::run(config.clone(), &args.out, args.resume, &eval, &dev, &mut |st| {
         bar.set_position(st.steps);
-        let tail: Vec<_> = st.log.iter().rev().take(20).collect();
-        let n = tail.len().max(1) as f64;
-        let reward = tail.iter().map(|l| l.metrics.reward).sum::<f64>() / n;
-        let success = tail.iter().filter(|l| l.metrics.success).count() as f64 / n;
-        let omega = tail.iter().map(|l| f64::from(l.omega_mean)).sum::<f64>() / n;
-        bar.set_message(format!(
-            "ep {} | last 20: reward {reward:.2}, success {:.0} %, ω {omega:.3}",
-            st.episode,
-            100.0 * success
-        ));
+        bar.set_message(progress_message(st));
+        if plain && (!std::mem::replace(&mut started, true) || st.episode.is_multiple_of(PLAIN_PROGRESS_EPISODES)) {
+            let rate = st.steps as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+            eprintln!("step {}/{} ({:.0} steps/s) {}", st.steps, st.config.max_steps, rate, progress_message(st));
+        }
     })?;
     bar.finish_and_clear();
     println!("{report}");
@@ -495,7 +543,7 @@ mod tests {
 
     /// Flags that choose how a run is executed or where it writes, not what
     /// it trains: they map to no [`TrainConfig`] field.
-    const RUN_FLAGS: &[&str] = &["config", "out", "resume", "cuda", "threads", "eval_episodes"];
+    const RUN_FLAGS: &[&str] = &["config", "out", "resume", "force", "cuda", "threads", "eval_episodes"];
 
     /// Presence flags: each sets one field when given.
     const PRESENCE_FLAGS: &[&str] = &["non_proficient", "unqualified", "pretrain"];

@@ -90,18 +90,38 @@ fn killed_and_resumed_run_ends_with_identical_weights() {
     let _ = child.wait();
     assert!(still_running, "the run finished before it could be killed");
     assert_ne!(read(&b.join("checkpoint.bin")), read(&a.join("checkpoint.bin")), "killed after the end");
-    let out = train(&b, &["--resume"]).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // `--resume` alone: the settings come from the run's config.toml.
+    let out = Command::new(env!("CARGO_BIN_EXE_hugdrl"))
+        .args(["train", "--resume", "--out"])
+        .arg(&b)
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains(&format!("resuming {} at step ", b.join("checkpoint.bin").display())), "{err}");
+    // Stderr is no terminal here: plain progress lines instead of the bar.
+    assert!(err.lines().any(|l| l.starts_with("step ") && l.contains("last 20: reward")), "{err}");
 
     // Networks, optimiser moments, replay, RNG states, counters and the log.
     assert!(read(&a.join("checkpoint.bin")) == read(&b.join("checkpoint.bin")), "final checkpoints differ");
     assert_eq!(read(&a.join("policy.hgdl")), read(&b.join("policy.hgdl")));
     assert_eq!(read(&a.join("episodes.csv")), read(&b.join("episodes.csv")));
 
-    // A resume with other settings is refused, naming the checkpoint.
+    // A resume with other settings is refused, naming the checkpoint and the setting.
     let out = train(&b, &["--resume", "--gamma", "0.9"]).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("checkpoint.bin") && err.contains("different settings"), "{err}");
+    assert!(!out.status.success() && err.contains("checkpoint.bin"), "{err}");
+    assert!(err.contains("trained with td3.gamma = 0.99") && err.contains("asks for 0.9"), "{err}");
+    // Training again into a finished run's directory needs --resume or --force.
+    let out = train(&b, &[]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("already holds a run (checkpoint.bin)"), "{err}");
+    // A larger budget extends the run.
+    let out = train_n(&b, 10, &["--resume"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let csv = String::from_utf8_lossy(&read(&b.join("episodes.csv"))).into_owned();
+    assert_eq!(csv.lines().count(), 11, "{csv}");
 
     // A corrupted checkpoint is refused with the CRC named.
     let mut bytes = read(&b.join("checkpoint.bin"));
@@ -118,6 +138,8 @@ fn export_and_eval_read_a_checkpoint() {
     let d = tmp("export");
     let out = train_n(&d, 2, &["--method", "ia-rl"]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = train_n(&d, 2, &["--method", "ia-rl", "--force"]).output().unwrap();
+    assert!(out.status.success(), "--force starts over: {}", String::from_utf8_lossy(&out.stderr));
     let blob = d.join("again.hgdl");
     let out = Command::new(env!("CARGO_BIN_EXE_hugdrl"))
         .args(["export"])

@@ -67,16 +67,22 @@ pub enum RlError {
         run: String,
     },
     /// A resume with other settings than the checkpoint's.
-    #[error(
-        "{}: the checkpoint was made with different settings; resume with the same flags (see {})",
-        checkpoint.display(),
-        config.display()
-    )]
+    #[error("{}: {diff}", checkpoint.display())]
     Resume {
         /// The checkpoint.
         checkpoint: PathBuf,
-        /// The run's `config.toml`.
-        config: PathBuf,
+        /// What differs (boxed: the error stays small).
+        diff: Box<ResumeDiff>,
+    },
+    /// A resume whose step budget is below what the run has trained.
+    #[error("{}: the run has trained {trained} steps; a resume can extend max_steps, not cut it to {asked}", checkpoint.display())]
+    ResumeShorter {
+        /// The checkpoint.
+        checkpoint: PathBuf,
+        /// Steps trained.
+        trained: u64,
+        /// The `max_steps` asked for.
+        asked: u64,
     },
     /// A malformed `episodes.csv` line.
     #[error("{}:{line}: column {column} ({name}) is not a number", path.display())]
@@ -196,4 +202,22 @@ pub struct Invalid {
     pub value: String,
     /// What it must be.
     pub rule: &'static str,
+}
+
+/// The first setting of a resume that differs from the checkpoint's.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "the run was trained with {field} = {trained}, this resume asks for {asked}; resume with the run's settings \
+     (`--resume` alone reads them from {})",
+    config.display()
+)]
+pub struct ResumeDiff {
+    /// The run's `config.toml`.
+    pub config: PathBuf,
+    /// The setting (dotted, as in `config.toml`).
+    pub field: String,
+    /// Its value in the checkpoint.
+    pub trained: String,
+    /// The value asked for.
+    pub asked: String,
 }

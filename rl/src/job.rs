@@ -248,6 +248,40 @@ pub fn policy_states(net: &FloatNet, kind: ObsKind, episodes: u64, stride: usize
     Ok(out)
 }
 
+/// The first setting (dotted path, as in `config.toml`) whose value differs
+/// between two configurations, with both values.
+#[must_use]
+pub fn first_difference(a: &TrainConfig, b: &TrainConfig) -> Option<(String, String, String)> {
+    fn walk(path: &str, a: &toml::Value, b: &toml::Value) -> Option<(String, String, String)> {
+        match (a, b) {
+            (toml::Value::Table(x), toml::Value::Table(y)) => {
+                let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+                keys.into_iter().find_map(|k| {
+                    let p = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
+                    match (x.get(k), y.get(k)) {
+                        (Some(u), Some(v)) => walk(&p, u, v),
+                        (u, v) => Some((p, show(u), show(v))),
+                    }
+                })
+            }
+            _ if a == b => None,
+            _ => Some((path.to_owned(), value(a), value(b))),
+        }
+    }
+    // An `f32` field widened to f64 prints as the f32 it is.
+    fn value(v: &toml::Value) -> String {
+        match v {
+            toml::Value::Float(x) if f64::from(*x as f32) == *x => (*x as f32).to_string(),
+            other => other.to_string(),
+        }
+    }
+    fn show(v: Option<&toml::Value>) -> String {
+        v.map_or_else(|| "(none)".into(), value)
+    }
+    let (x, y) = (toml::Value::try_from(a).ok()?, toml::Value::try_from(b).ok()?);
+    walk("", &x, &y)
+}
+
 /// Trains in `dir` (resuming from its checkpoint if `resume`), then exports
 /// and evaluates. `progress` is called after every episode.
 ///
@@ -269,10 +303,17 @@ pub fn run(
     })?;
     let ckpt = dir.join(files::CHECKPOINT);
     let mut trainer = if resume {
-        let t = Trainer::resume(&ckpt, device)?;
-        if t.state.config != config {
-            return Err(RlError::Resume { checkpoint: ckpt, config: dir.join(files::CONFIG) });
+        let mut t = Trainer::resume(&ckpt, device)?;
+        // A larger budget extends the run; every other setting must match.
+        let budget = |c: &TrainConfig| TrainConfig { max_steps: 0, episodes: 0, ..c.clone() };
+        if let Some((field, trained, asked)) = first_difference(&budget(&t.state.config), &budget(&config)) {
+            let diff = Box::new(crate::error::ResumeDiff { config: dir.join(files::CONFIG), field, trained, asked });
+            return Err(RlError::Resume { checkpoint: ckpt, diff });
         }
+        if config.max_steps < t.state.steps {
+            return Err(RlError::ResumeShorter { checkpoint: ckpt, trained: t.state.steps, asked: config.max_steps });
+        }
+        t.state.config = config.clone();
         t
     } else {
         Trainer::new(config.clone(), device)?
