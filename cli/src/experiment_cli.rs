@@ -140,10 +140,19 @@ fn start(a: &RunArgs, name: &str, plan_of: fn(Cohort, Preset, bool) -> Plan) -> 
     bar.set_style(indicatif::ProgressStyle::with_template(
         "{elapsed_precise} {bar:30} {pos}/{len} runs, ETA {eta} {msg}",
     )?);
+    // Where stderr is no terminal (a log, Slurm) the bar draws nothing: a
+    // plain line as each run ends instead, with the time so far.
+    let plain = !std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let t0 = std::time::Instant::now();
+    let mut last = 0;
     execute(&out, &plan, shard.unwrap_or(Shard::ALL), &mut |done, total, spec, steps| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
         bar.set_message(format!("{}: {steps}/{} steps", spec.id, spec.config.max_steps));
+        if plain && done != last {
+            eprintln!("{done}/{total} runs done ({} last), {:.1} min", spec.id, t0.elapsed().as_secs_f64() / 60.0);
+            last = done;
+        }
     })?;
     bar.finish_and_clear();
     match shard {

@@ -31,7 +31,10 @@ fn a_sharded_quick_experiment_reports_once_every_shard_is_done() {
     let sharded = tmp("sharded");
     let common = ["experiment", "a", "--quick", "--participants", "2", "--cohort-seed", "5"];
     let s = |d: &PathBuf| d.to_str().expect("utf-8 path").to_string();
-    hugdrl(&[&common[..], &["--out", &s(&sharded), "--shard", "0/2"]].concat());
+    let first = hugdrl(&[&common[..], &["--out", &s(&sharded), "--shard", "0/2"]].concat());
+    // Stderr is no terminal here: a plain line per finished run.
+    let err = String::from_utf8_lossy(&first.stderr);
+    assert!(err.contains("1/5 runs done (") && err.contains("5/5 runs done ("), "{err}");
     let early = hugdrl(&["experiment", "report", &s(&sharded)]);
     let err = String::from_utf8_lossy(&early.stderr);
     assert!(!early.status.success() && err.contains("5 of 10 runs have no result yet"), "{err}");
