@@ -484,11 +484,17 @@ impl<'a> Checked<'a> {
     /// The decision for the network's int8 output `q`: dequantised, mapped
     /// to α and the handwheel angle by the blob's action mapping.
     fn finish(&self, q: i8) -> Inference {
-        let last = self.model.layers.iter().last();
-        let oq = match last {
-            Some(Layer::Dense { output, .. } | Layer::Conv2d { output, .. } | Layer::Lut { output, .. }) => *output,
-            _ => self.model.input.quant,
-        };
+        // MaxPool2d and Flatten keep their input's quantisation.
+        let oq = self
+            .model
+            .layers
+            .iter()
+            .filter_map(|l| match *l {
+                Layer::Dense { output, .. } | Layer::Conv2d { output, .. } | Layer::Lut { output, .. } => Some(output),
+                Layer::MaxPool2d { .. } | Layer::Flatten => None,
+            })
+            .last()
+            .unwrap_or(self.model.input.quant);
         let y = oq.scale * (f32::from(q) - f32::from(oq.zero_point));
         let a = self.model.action;
         let alpha = crate::units::clamp_finite(a.alpha_scale * y + a.alpha_offset, 0.0, 1.0);

@@ -84,6 +84,24 @@ fn model(o: &Owned) -> Model<'_> {
 }
 
 #[test]
+fn the_output_is_dequantised_with_the_last_requantising_layer_s_params() {
+    // Dense then Flatten: Flatten keeps the Dense output's QParams (0.1,
+    // 5), which the output uses, not the input's (0.5, −1).
+    let o = owned();
+    let mut m = model(&o);
+    let mut layers = LayerTable::new();
+    layers.push(m.layers.iter().next().copied().unwrap()).unwrap();
+    layers.push(Layer::Flatten).unwrap();
+    m.layers = layers;
+    let blob = seal(&m);
+    let p = Policy::<16>::from_bytes(&blob).unwrap();
+    let r = p.infer(&[2.0, 1.0], &mut Scratch::<16>::new()).unwrap();
+    // q = 10 as in `hand_computed_dense_and_lut`; y = 0.1·(10 − 5).
+    assert_eq!(r.output_q, 10);
+    assert!((r.y - 0.5).abs() < 1e-7, "{}", r.y);
+}
+
+#[test]
 fn hand_computed_dense_and_lut() {
     let o = owned();
     let blob = seal(&model(&o));
