@@ -25,6 +25,7 @@
 use crate::kernels::{conv_backward, conv_forward, matmul, pool_forward, resize, Step, View};
 use crate::spec::{Head, LayerSpec, NnError};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Storage, Tensor};
+use hugdrl_sim::math as M;
 use std::ops::Range;
 use std::sync::{Arc, Mutex};
 
@@ -160,7 +161,7 @@ impl Plan {
         tape.y.clear();
         match self.head {
             Head::Linear => tape.y.extend_from_slice(z),
-            Head::Alpha => tape.y.extend(z.iter().map(|v| 0.5 + 0.5 * v.tanh())),
+            Head::Alpha => tape.y.extend(z.iter().map(|v| 0.5 + 0.5 * M::tanhf(*v))),
         }
         &tape.y
     }

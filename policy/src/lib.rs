@@ -17,6 +17,7 @@ use firmware_core::{DetectorConfig, SwitchConfig};
 use hugdrl_sim::agents::lane_keeper;
 use hugdrl_sim::guided::GuidedEnv;
 use hugdrl_sim::human::{GuidanceMode, ParticipantParams, Proficiency, Qualification, SimulatedParticipant};
+use hugdrl_sim::math as M;
 use hugdrl_sim::rng::Rng;
 use hugdrl_sim::scenario::Scenario;
 use hugdrl_sim::{Env, ObsKind, SimConfig, IMAGE_LEN, OBS_DIM};
@@ -248,7 +249,7 @@ impl FloatNet {
                     shape = Shape3 { c: shape.c * shape.h * shape.w, h: 1, w: 1 };
                     a
                 }
-                FloatLayer::Tanh => a.iter().map(|v| v.tanh()).collect(),
+                FloatLayer::Tanh => a.iter().map(|&v| M::tanhf(v)).collect(),
             };
             hook(i + 1, &mut a);
         }

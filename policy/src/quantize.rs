@@ -11,6 +11,7 @@ use firmware_core::policy::format::{
     ActionMap, InputSpec, Layer, LayerTable, LutFunction, Model, ModelKind, Provenance, QParams, FORMAT_VERSION, MAGIC,
 };
 use firmware_core::policy::quant::quantize_multiplier;
+use hugdrl_sim::math as M;
 use hugdrl_sim::OBS_LAYOUT_ID;
 
 /// The pre-tanh range is clipped to ±this (tanh(4) = 0.9993): the 256
@@ -243,7 +244,7 @@ pub fn quantize_with(net: &FloatNet, calib: &[Vec<f32>], rounding: WeightRoundin
                 let table = (-128_i32..=127)
                     .map(|q| {
                         let x = prev.scale * (q - i32::from(prev.zero_point)) as f32;
-                        let y = (x.tanh() / output.scale).round() + f32::from(output.zero_point);
+                        let y = (M::tanhf(x) / output.scale).round() + f32::from(output.zero_point);
                         (y.clamp(-128.0, 127.0) as i8) as u8
                     })
                     .collect();

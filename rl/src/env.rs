@@ -6,6 +6,7 @@ use crate::error::Result;
 use firmware_core::{DetectorConfig, SwitchConfig};
 use hugdrl_sim::guided::GuidedEnv;
 use hugdrl_sim::human::Human;
+use hugdrl_sim::math as M;
 use hugdrl_sim::rng::Rng;
 use hugdrl_sim::{observe_env, Env, Normaliser, ObsKind, Outcome, SpawnAugment, IMAGE_COLS, IMAGE_ROWS, OBS_DIM};
 use serde::{Deserialize, Serialize};
@@ -261,7 +262,7 @@ impl RlEnv for Pendulum {
 
     fn observe(&mut self, out: &mut Vec<f32>) {
         out.clear();
-        out.extend_from_slice(&[self.theta.cos() as f32, self.theta.sin() as f32, self.theta_dot as f32]);
+        out.extend_from_slice(&[M::cos(self.theta) as f32, M::sin(self.theta) as f32, self.theta_dot as f32]);
     }
 
     /// No human: `control` has nothing to combine.
@@ -270,7 +271,8 @@ impl RlEnv for Pendulum {
         let u = Self::torque(agent_alpha);
         let th = self.theta;
         let cost = angle_normalize(th).powi(2) + 0.1 * self.theta_dot.powi(2) + 0.001 * u * u;
-        let new_dot = (self.theta_dot + (3.0 * g / (2.0 * l) * th.sin() + 3.0 / (m * l * l) * u) * dt).clamp(-8.0, 8.0);
+        let new_dot =
+            (self.theta_dot + (3.0 * g / (2.0 * l) * M::sin(th) + 3.0 / (m * l * l) * u) * dt).clamp(-8.0, 8.0);
         self.theta = th + new_dot * dt;
         self.theta_dot = new_dot;
         self.steps += 1;

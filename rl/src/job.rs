@@ -12,6 +12,7 @@ use crate::train::Trainer;
 use candle_core::Device;
 use hugdrl_policy::{calibration_set, compare, quantize, FloatNet, QuantReport};
 use hugdrl_sim::io::write_atomic;
+use hugdrl_sim::math as M;
 use hugdrl_sim::ObsKind;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -404,7 +405,7 @@ pub fn pendulum_calibration() -> Vec<Vec<f32>> {
         for j in 0..17 {
             let th = -std::f32::consts::PI + 2.0 * std::f32::consts::PI * i as f32 / 63.0;
             let w = -8.0 + j as f32;
-            v.push(vec![th.cos(), th.sin(), w]);
+            v.push(vec![M::cosf(th), M::sinf(th), w]);
         }
     }
     v

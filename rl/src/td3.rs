@@ -11,6 +11,7 @@ use super::replay::Batch;
 use candle_core::{Device, Tensor};
 use hugdrl_nn::engine::side_by_side;
 use hugdrl_nn::{mlp_specs, paper_cnn_specs, Adam, Head, LayerSpec, Net, NnError};
+use hugdrl_sim::math as M;
 use hugdrl_sim::rng::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -202,7 +203,7 @@ pub struct QValues<'a> {
 #[must_use]
 pub fn actor_weights(method: Method, g: &GuidanceConfig, episode: u64, q: QValues<'_>) -> ActorWeights {
     let n = q.human.len();
-    let decay = g.lambda.powf(episode as f32);
+    let decay = M::powf(g.lambda, episode as f32);
     let cap = |w: f32| if g.omega_max > 0.0 { w.min(g.omega_max) } else { w };
     let is_h = |i: usize| q.human[i] > 0.5;
     match method {
@@ -217,7 +218,7 @@ pub fn actor_weights(method: Method, g: &GuidanceConfig, episode: u64, q: QValue
         Method::HugDrl => match g.omega {
             OmegaVariant::Paper => {
                 // Eq. 9: sup over the minibatch's human samples.
-                let sup = (0..n).filter(|&i| is_h(i)).map(|i| (q.q_a[i] - q.q_mu[i]).exp()).fold(None, |m, v| {
+                let sup = (0..n).filter(|&i| is_h(i)).map(|i| M::expf(q.q_a[i] - q.q_mu[i])).fold(None, |m, v| {
                     Some(match m {
                         None => v,
                         Some(m) if v > m => v,
@@ -235,7 +236,7 @@ pub fn actor_weights(method: Method, g: &GuidanceConfig, episode: u64, q: QValue
                         if !is_h(i) {
                             return 0.0;
                         }
-                        let w = (q.qt_a[i] - q.qt_mu[i]).exp().max(1.0) - 1.0;
+                        let w = M::expf(q.qt_a[i] - q.qt_mu[i]).max(1.0) - 1.0;
                         let eff = cap(decay * (g.fixed_weight * decay + g.fixed_weight * (1.0 - decay) * w));
                         sum += eff;
                         count += 1;

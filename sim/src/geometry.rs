@@ -3,6 +3,7 @@
 //! Road frame: x forward along the road (m), y to the left (m), heading ψ
 //! counter-clockwise from +x (rad).
 
+use crate::math as M;
 /// An oriented rectangle: centre, heading, half extents.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Obb {
@@ -22,7 +23,7 @@ impl Obb {
     /// The four corners, counter-clockwise from front-left.
     #[must_use]
     pub fn corners(&self) -> [(f64, f64); 4] {
-        let (s, c) = self.heading_rad.sin_cos();
+        let (s, c) = M::sin_cos(self.heading_rad);
         let (l, w) = (self.half_length_m, self.half_width_m);
         let p = |a: f64, b: f64| (self.x_m + a * c - b * s, self.y_m + a * s + b * c);
         [p(l, w), p(-l, w), p(-l, -w), p(l, -w)]
@@ -31,7 +32,7 @@ impl Obb {
     /// Whether a point lies inside (or on the boundary).
     #[must_use]
     pub fn contains(&self, x_m: f64, y_m: f64) -> bool {
-        let (s, c) = self.heading_rad.sin_cos();
+        let (s, c) = M::sin_cos(self.heading_rad);
         let (dx, dy) = (x_m - self.x_m, y_m - self.y_m);
         let a = dx * c + dy * s;
         let b = -dx * s + dy * c;
@@ -52,7 +53,7 @@ impl Obb {
         let a = self.corners();
         let b = other.corners();
         for heading in [self.heading_rad, other.heading_rad] {
-            let (s, c) = heading.sin_cos();
+            let (s, c) = M::sin_cos(heading);
             for (ax, ay) in [(c, s), (-s, c)] {
                 let proj = |pts: &[(f64, f64); 4]| {
                     let mut lo = f64::INFINITY;
@@ -124,14 +125,14 @@ mod tests {
             let mut sampled = false;
             for i in 0..=20 {
                 for j in 0..=20 {
-                    let (s, c) = b.heading_rad.sin_cos();
+                    let (s, c) = M::sin_cos(b.heading_rad);
                     let u = (i as f64 / 10.0 - 1.0) * l2;
                     let v = (j as f64 / 10.0 - 1.0) * w2;
                     if a.contains(b.x_m + u * c - v * s, b.y_m + u * s + v * c) { sampled = true; }
                 }
             }
             if sampled { prop_assert!(hit); }
-            let (s, c) = rot.sin_cos();
+            let (s, c) = M::sin_cos(rot);
             let m = |o: Obb| obb(o.x_m * c - o.y_m * s + tx, o.x_m * s + o.y_m * c, o.heading_rad + rot, o.half_length_m, o.half_width_m);
             prop_assert_eq!(m(a).intersects(&m(b)), hit);
         }

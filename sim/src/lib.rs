@@ -23,6 +23,7 @@ pub mod geometry;
 pub mod guided;
 pub mod human;
 pub mod io;
+pub mod math;
 pub mod ngu;
 pub mod observe;
 pub mod oracle;

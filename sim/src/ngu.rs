@@ -14,6 +14,7 @@
 //! simulator at a million steps per second. The predictor learns with SGD at
 //! the paper's NGU learning rate 1e-4.
 
+use crate::math as M;
 use crate::rng::Rng;
 use crate::OBS_DIM;
 
@@ -52,7 +53,7 @@ impl Mlp {
     fn forward(&self, x: &[f64; OBS_DIM], h: &mut [f64; HIDDEN], y: &mut [f64; EMBED]) {
         for (j, hj) in h.iter_mut().enumerate() {
             let row = &self.w1[j * OBS_DIM..(j + 1) * OBS_DIM];
-            *hj = (self.b1[j] + row.iter().zip(x).map(|(w, v)| w * v).sum::<f64>()).tanh();
+            *hj = M::tanh(self.b1[j] + row.iter().zip(x).map(|(w, v)| w * v).sum::<f64>());
         }
         for (k, yk) in y.iter_mut().enumerate() {
             let row = &self.w2[k * HIDDEN..(k + 1) * HIDDEN];

@@ -67,6 +67,7 @@
 use super::scenario::Lane;
 use super::{Env, PedPhase, ROAD_HALF_WIDTH_M};
 use crate::geometry::Obb;
+use crate::math as M;
 use serde::{Deserialize, Serialize};
 
 /// Compact vector length.
@@ -183,11 +184,11 @@ impl Env {
         let body = self.ego_body();
         let (ylo, yhi) = body.y_extent();
         let (xr, xf) = body.x_extent();
-        let v_ego = e.speed_mps * e.heading_rad.cos();
+        let v_ego = e.speed_mps * M::cos(e.heading_rad);
         out[0] = e.y_m as f32;
         out[1] = e.heading_rad as f32;
         out[2] = e.speed_mps as f32;
-        out[3] = (e.speed_mps * e.heading_rad.sin()) as f32;
+        out[3] = (e.speed_mps * M::sin(e.heading_rad)) as f32;
         out[4] = (w.alpha - 0.5) as f32;
         out[5] = (ROAD_HALF_WIDTH_M - yhi) as f32;
         out[6] = (ylo + ROAD_HALF_WIDTH_M) as f32;
@@ -259,7 +260,7 @@ impl Env {
     pub fn render_image(&self, out: &mut [f32; IMAGE_LEN]) {
         let w = &self.world;
         let e = &w.ego;
-        let (s, c) = e.heading_rad.sin_cos();
+        let (s, c) = M::sin_cos(e.heading_rad);
         // Pixel (r, col) centre in the camera frame: forward f, left l.
         let f0 = VIEW_AHEAD_M - 0.5 * ROW_M;
         let l0 = (IMAGE_COLS as f64 / 2.0 - 0.5) * COL_M;
@@ -305,7 +306,7 @@ impl Env {
     /// Fills the pixels whose centres lie in `b`.
     fn paint(&self, out: &mut [f32; IMAGE_LEN], b: &Obb, value: f32) {
         let e = &self.world.ego;
-        let (s, c) = e.heading_rad.sin_cos();
+        let (s, c) = M::sin_cos(e.heading_rad);
         // Corners in the camera frame → row/column bounds.
         let (mut rmin, mut rmax, mut cmin, mut cmax) =
             (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);

@@ -36,6 +36,7 @@
 //! [`super::ngu`].
 
 use super::scenario::LANE_WIDTH_M;
+use crate::math as M;
 use serde::{Deserialize, Serialize};
 
 /// Which shaping term is added to Eq. 14.
@@ -153,7 +154,7 @@ impl RewardTerms {
 /// f_sig(x; θ) = 2/(1 + e^(−θx)) − 1, for x ≥ 0 in [0, 1).
 #[must_use]
 pub fn f_sig(x: f64, theta: f64) -> f64 {
-    2.0 / (1.0 + (-theta * x.max(0.0)).exp()) - 1.0
+    2.0 / (1.0 + M::exp(-theta * x.max(0.0))) - 1.0
 }
 
 /// Inputs of Eq. 15–18 for one step.

@@ -6,6 +6,7 @@
 //! pseudorandom number generators", 2021) rather than taken from a crate
 //! whose streams may change between versions.
 
+use crate::math as M;
 use serde::{Deserialize, Serialize};
 
 /// xoshiro256** generator. `Clone` forks the stream; the state serialises.
@@ -79,7 +80,7 @@ impl Rng {
             let v = 2.0 * self.uniform() - 1.0;
             let s = u * u + v * v;
             if s > 0.0 && s < 1.0 {
-                return u * (-2.0 * s.ln() / s).sqrt();
+                return u * (-2.0 * M::ln(s) / s).sqrt();
             }
         }
     }

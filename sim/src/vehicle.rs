@@ -5,6 +5,7 @@
 //! circular arc, so the integration has no step-size error. The handwheel
 //! angle maps to δ by a fixed steering ratio.
 
+use crate::math as M;
 use serde::{Deserialize, Serialize};
 
 /// Vehicle parameters (a mid-size passenger car, e.g. CARLA's Tesla Model 3).
@@ -35,9 +36,9 @@ impl VehicleParams {
         preview_m: f64,
         max_bearing_rad: f64,
     ) -> f64 {
-        let bearing = (target_y_m - ego.y_m).atan2(preview_m).clamp(-max_bearing_rad, max_bearing_rad);
+        let bearing = M::atan2(target_y_m - ego.y_m, preview_m).clamp(-max_bearing_rad, max_bearing_rad);
         let eta = bearing - ego.heading_rad;
-        (2.0 * self.wheelbase_m * eta.sin() / preview_m).atan()
+        M::atan(2.0 * self.wheelbase_m * M::sin(eta) / preview_m)
     }
 }
 
@@ -74,7 +75,7 @@ impl EgoState {
     /// Yaw rate v·tan δ / L for a handwheel angle, rad/s.
     #[must_use]
     pub fn yaw_rate_for(&self, p: &VehicleParams, handwheel_deg: f64) -> f64 {
-        self.speed_mps * Self::road_wheel_rad(p, handwheel_deg).tan() / p.wheelbase_m
+        self.speed_mps * M::tan(Self::road_wheel_rad(p, handwheel_deg)) / p.wheelbase_m
     }
 
     /// Advances `n` steps of `dt_s` at yaw rate `omega` (an exact arc per
@@ -88,8 +89,8 @@ impl EgoState {
         mut on_step: impl FnMut(&Self, f64, f64) -> bool,
     ) -> (f64, f64) {
         let v = self.speed_mps;
-        let (mut s, mut c) = self.heading_rad.sin_cos();
-        let (sd, cd) = (omega * dt_s).sin_cos();
+        let (mut s, mut c) = M::sin_cos(self.heading_rad);
+        let (sd, cd) = M::sin_cos(omega * dt_s);
         self.yaw_rate_rps = omega;
         self.lat_acc_mps2 = v * omega;
         for _ in 0..n {
@@ -115,16 +116,16 @@ impl EgoState {
     pub fn advance(&mut self, p: &VehicleParams, handwheel_deg: f64, dt_s: f64) {
         let delta = Self::road_wheel_rad(p, handwheel_deg);
         let v = self.speed_mps;
-        let omega = v * delta.tan() / p.wheelbase_m;
+        let omega = v * M::tan(delta) / p.wheelbase_m;
         let h0 = self.heading_rad;
         if omega.abs() < 1e-9 {
-            self.x_m += v * h0.cos() * dt_s;
-            self.y_m += v * h0.sin() * dt_s;
+            self.x_m += v * M::cos(h0) * dt_s;
+            self.y_m += v * M::sin(h0) * dt_s;
         } else {
             let h1 = h0 + omega * dt_s;
             let r = v / omega;
-            self.x_m += r * (h1.sin() - h0.sin());
-            self.y_m += r * (h0.cos() - h1.cos());
+            self.x_m += r * (M::sin(h1) - M::sin(h0));
+            self.y_m += r * (M::cos(h0) - M::cos(h1));
             self.heading_rad = h1;
         }
         self.yaw_rate_rps = omega;
@@ -146,7 +147,7 @@ mod tests {
                 s.advance(&p, hw, 0.01);
             }
             let delta = (hw / 13.5_f64).to_radians();
-            let want = 7.0 * delta.tan() / 2.875;
+            let want = 7.0 * M::tan(delta) / 2.875;
             assert!((s.yaw_rate_rps - want).abs() < 1e-12);
             assert!((s.heading_rad - want * 5.0).abs() < 1e-9, "heading after 5 s");
             // The path is a circle of radius v/ω about the start's turn centre.

@@ -3,10 +3,23 @@
 //! FMA where the CPU has them, portable otherwise), their weight and input
 //! gradients, and max pooling. The crate's only `unsafe` code lives here.
 //!
+//! **The same bits on every CPU.** Each kernel sums in one fixed order, the
+//! same for every instruction set: every output of a matrix product or a
+//! convolution is a chain of fused multiply-adds in its reduction order
+//! (the portable forms call `f32::mul_add`, a hardware FMA on aarch64 and
+//! on x86-64 builds with FMA, libm's correctly rounded `fmaf` elsewhere);
+//! the weight gradient's lanes are [`WG_LANES`] wide whatever the vector
+//! width, and summed left to right; Adam has no fused operations at all.
+//! No order depends on the vector width, the cache sizes or the thread
+//! count, so a seed gives the same networks on any x86-64 CPU with FMA
+//! (`kernels::tests` checks every instruction set the CPU has against the
+//! portable form, bit for bit). `gemm` itself sums with plain
+//! multiply-adds on CPUs without FMA (before Haswell and Piledriver):
+//! there, results differ in the last bits.
+//!
 //! Layouts: dense W `[in, out]` row-major, conv W `[out, in, k, k]`,
 //! activations per sample contiguous (NCHW).
 
-use gemm::Parallelism;
 use rayon::prelude::*;
 
 /// Proof that this CPU executes AVX-512F: [`Avx512::detect`] is the only
@@ -68,93 +81,6 @@ impl Isa {
             v.extend(Avx512::detect().map(Self::Avx512));
         }
         v
-    }
-}
-
-/// Smallest product m·n·k (multiply-accumulates) that `gemm` splits over
-/// threads: below it the hand-off costs more than it saves (measured with
-/// `hugdrl bench td3`: the compact networks' 128×256×256 products run
-/// fastest on one thread, the image critic's 128×3601×256 on two).
-const PAR_MACS: usize = 1 << 23;
-
-/// A strided matrix view over a slice.
-#[derive(Clone, Copy)]
-pub(crate) struct View<'a> {
-    data: &'a [f32],
-    rows: usize,
-    cols: usize,
-    row_stride: usize,
-    col_stride: usize,
-}
-
-impl<'a> View<'a> {
-    /// Row-major `rows × cols`: the only constructor, and it checks that
-    /// every element the view names lies inside `data` ([`View::t`] keeps
-    /// that), which is what [`matmul`]'s call into `gemm` relies on.
-    ///
-    /// # Panics
-    /// If `data` is shorter than `rows × cols`.
-    pub(crate) fn rm(data: &'a [f32], rows: usize, cols: usize) -> Self {
-        let v = Self { data, rows, cols, row_stride: cols, col_stride: 1 };
-        assert!(v.fits(), "engine: a {rows}×{cols} view over {} values", data.len());
-        v
-    }
-
-    /// The transpose (no copy).
-    pub(crate) fn t(self) -> Self {
-        Self { rows: self.cols, cols: self.rows, row_stride: self.col_stride, col_stride: self.row_stride, ..self }
-    }
-
-    /// Every element the view names lies inside `data`.
-    fn fits(&self) -> bool {
-        self.rows == 0
-            || self.cols == 0
-            || (self.rows - 1) * self.row_stride + (self.cols - 1) * self.col_stride < self.data.len()
-    }
-}
-
-/// `dst` (row-major `a.rows × b.cols`) = a·b, or `dst + a·b` if `acc`.
-pub(crate) fn matmul(dst: &mut [f32], acc: bool, a: View<'_>, b: View<'_>, threads: usize) {
-    let (m, k, n) = (a.rows, a.cols, b.cols);
-    // The views lie inside their data (checked by `View::rm`); the shapes
-    // must agree and `dst` hold the product.
-    assert!(b.rows == k && dst.len() >= m * n, "engine: matmul extents");
-    if m == 0 || n == 0 {
-        return;
-    }
-    if k == 0 {
-        if !acc {
-            dst[..m * n].fill(0.0);
-        }
-        return;
-    }
-    let par = if threads > 1 && m * n * k >= PAR_MACS { Parallelism::Rayon(threads) } else { Parallelism::None };
-    // SAFETY: every element gemm reads lies inside a and b (their
-    // constructor, `View::rm`) and every one it writes inside dst (m·n
-    // row-major elements, asserted above);
-    // `dst` is a unique borrow, so it aliases neither input.
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            dst.as_mut_ptr(),
-            1,
-            n as isize,
-            acc,
-            a.data.as_ptr(),
-            a.col_stride as isize,
-            a.row_stride as isize,
-            b.data.as_ptr(),
-            b.col_stride as isize,
-            b.row_stride as isize,
-            1.0,
-            1.0,
-            false,
-            false,
-            false,
-            par,
-        );
     }
 }
 
@@ -230,16 +156,16 @@ fn conv_direct(step: &Step, wm: &[f32], bias: &[f32], xs: &[f32], os: &mut [f32]
     conv_direct_on(Isa::detect(), step, wm, bias, xs, os, relu);
 }
 
-/// [`conv_direct`] on `isa`: AVX-512 computes with fused multiply-adds, so
-/// its sums differ from the portable ones in the last bits.
+/// [`conv_direct`] on `isa` (the same sums on each: every output is one
+/// chain of fused multiply-adds over its taps, from the bias).
 fn conv_direct_on(isa: Isa, step: &Step, wm: &[f32], bias: &[f32], xs: &[f32], os: &mut [f32], relu: bool) {
     match (isa, relu) {
         #[cfg(target_arch = "x86_64")]
         (Isa::Avx512(cpu), _) => conv_direct_avx512(cpu, step, wm, bias, xs, os, relu),
         #[cfg(target_arch = "x86_64")]
         (Isa::Avx2Fma(cpu), _) => conv_direct_avx2(cpu, step, wm, bias, xs, os, relu),
-        (Isa::Portable, true) => conv_direct_kernel::<false, true, true>(step, wm, bias, xs, os),
-        (Isa::Portable, false) => conv_direct_kernel::<false, false, true>(step, wm, bias, xs, os),
+        (Isa::Portable, true) => conv_direct_kernel::<true, true, true>(step, wm, bias, xs, os),
+        (Isa::Portable, false) => conv_direct_kernel::<true, false, true>(step, wm, bias, xs, os),
     }
 }
 
@@ -273,7 +199,8 @@ fn conv_direct_avx2(_cpu: Avx2Fma, step: &Step, wm: &[f32], bias: &[f32], xs: &[
     unsafe { inner(step, wm, bias, xs, os, relu) };
 }
 
-/// `FUSED`: multiply-adds as FMA instructions; `RELU`: max(0, ·) on the way
+/// `FUSED`: multiply-adds fused (every caller: the sums are the same on
+/// every CPU); `RELU`: max(0, ·) on the way
 /// out; `WIDE`: 32-column blocks where a row has them (else 16, for AVX2).
 /// Tiles output rows into blocks of `CB` channels × `NB` columns, whose
 /// `CB·NB` accumulators stay in registers over all `cin·k²` taps (6 × 32
@@ -373,8 +300,8 @@ fn conv_block<const CB: usize, const NB: usize, const FUSED: bool, const RELU: b
                 for (j, a) in acc.iter_mut().enumerate() {
                     let wv = wb[j * taps + t];
                     for (a, x) in a.iter_mut().zip(xv) {
-                        // A fused multiply-add only where the CPU has one
-                        // (elsewhere mul_add is a libm call per element).
+                        // Fused: an FMA instruction where the CPU has one
+                        // (elsewhere mul_add is libm's exact fmaf).
                         *a = if FUSED { x.mul_add(wv, *a) } else { *a + x * wv };
                     }
                 }
@@ -532,7 +459,7 @@ fn conv_weight_grad_on(isa: Isa, step: &Step, xs: &[f32], gs: &[f32], pads: &mut
     weight_grad_on(isa, step, &pads.x, &pads.g, owp, wp, dw);
 }
 
-/// The padded weight gradient on `isa` (AVX-512 with fused multiply-adds).
+/// The padded weight gradient on `isa` (the same sums on each).
 fn weight_grad_on(isa: Isa, step: &Step, xp: &[f32], gp: &[f32], owp: usize, wp: usize, dw: &mut [f32]) {
     match isa {
         #[cfg(target_arch = "x86_64")]
@@ -543,8 +470,7 @@ fn weight_grad_on(isa: Isa, step: &Step, xp: &[f32], gp: &[f32], owp: usize, wp:
     }
 }
 
-/// [`weight_grad_kernel`] compiled for AVX2 (wider vectors, the same sums:
-/// the loop has no fused multiply-adds).
+/// [`weight_grad_kernel`] compiled for AVX2 and FMA (the same sums).
 #[cfg(target_arch = "x86_64")]
 fn weight_grad_avx2(_cpu: Avx2Fma, step: &Step, xp: &[f32], gp: &[f32], owp: usize, wp: usize, dw: &mut [f32]) {
     #[target_feature(enable = "avx2,fma")]
@@ -614,7 +540,7 @@ unsafe fn wg_block_avx512<const CB: usize>(
     (c0, ci, ky, kx): (usize, usize, usize, usize),
     two: bool,
 ) {
-    use std::arch::x86_64::{_mm512_fmadd_ps, _mm512_loadu_ps, _mm512_reduce_add_ps, _mm512_setzero_ps};
+    use std::arch::x86_64::{_mm512_fmadd_ps, _mm512_loadu_ps, _mm512_setzero_ps, _mm512_storeu_ps};
     let mut a0 = [_mm512_setzero_ps(); CB];
     let mut a1 = [_mm512_setzero_ps(); CB];
     let (x, g) = (xp.as_ptr(), gp.as_ptr());
@@ -632,18 +558,27 @@ unsafe fn wg_block_avx512<const CB: usize>(
         }
     }
     let t = (ci * k + ky) * k + kx;
+    // The lanes summed left to right, as the portable kernel sums them (a
+    // reduction tree would round differently).
+    let lanes = |v| {
+        let mut l = [0.0_f32; WG_LANES];
+        // SAFETY: `l` holds 16 floats.
+        unsafe { _mm512_storeu_ps(l.as_mut_ptr(), v) };
+        l.iter().sum::<f32>()
+    };
     for j in 0..CB {
-        dw[(c0 + j) * taps + t] += _mm512_reduce_add_ps(a0[j]);
+        dw[(c0 + j) * taps + t] += lanes(a0[j]);
         if two {
-            dw[(c0 + j) * taps + t + 1] += _mm512_reduce_add_ps(a1[j]);
+            dw[(c0 + j) * taps + t + 1] += lanes(a1[j]);
         }
     }
 }
 
 /// The portable weight gradient (CPUs without AVX-512), in the same blocks
-/// as [`weight_grad_avx512`]: `CB` channels × 2 neighbouring taps (kx,
-/// kx + 1), their accumulators over all rows reduced once per block.
-/// Inlined, so that [`weight_grad_avx2`] compiles it for AVX2.
+/// and sums as [`weight_grad_avx512`]: `CB` channels × 2 neighbouring taps
+/// (kx, kx + 1), [`WG_LANES`] fused chains each over all rows, summed left
+/// to right once per block. Inlined, so that [`weight_grad_avx2`] compiles
+/// it for AVX2 and FMA.
 #[inline(always)]
 fn weight_grad_kernel(step: &Step, xp: &[f32], gp: &[f32], owp: usize, wp: usize, dw: &mut [f32]) {
     let Step::Conv { cin, cout, k, h, oh, .. } = *step else { return };
@@ -694,7 +629,7 @@ fn wg_block<const CB: usize, const TB: usize>(
                 let gv: &[f32; L] = gp[((c0 + j) * oh + oy) * owp + xb..][..L].try_into().unwrap_or(&[0.0; L]);
                 for (a, x) in a.iter_mut().zip(&xv) {
                     for ((a, g), x) in a.iter_mut().zip(gv).zip(x) {
-                        *a += g * x;
+                        *a = g.mul_add(*x, *a);
                     }
                 }
             }
@@ -761,6 +696,8 @@ pub(crate) fn pool_forward(step: &Step, x: &[f32], out: &mut [f32], argmax: &mut
 
 mod adam;
 pub(crate) use adam::AdamStep;
+pub(crate) mod matmul;
+pub(crate) use matmul::{matmul, View};
 
 #[cfg(test)]
 mod tests;

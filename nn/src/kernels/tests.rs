@@ -161,3 +161,87 @@ fn adam_steps_are_bit_identical_on_every_instruction_set() {
     }
     assert!(results.windows(2).all(|w| w[0] == w[1]), "the AVX-512 Adam step differs from the portable one");
 }
+
+/// Bitwise equality of two results (NaN-free here).
+fn same_bits(a: &[f32], b: &[f32]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
+#[test]
+fn convolutions_and_their_weight_gradients_are_bit_identical_on_every_instruction_set() {
+    for (si, &(cin, cout, k, h, w)) in SHAPES.iter().enumerate() {
+        let step = conv_step(cin, cout, k, h, w);
+        let (oh, ow) = (h - k + 1, w - k + 1);
+        let (wm, bias, x) = (values(cout * cin * k * k, 41 + si as u32), values(cout, 43), values(cin * h * w, 47));
+        let g = values(cout * oh * ow, 53);
+        let mut outs = Vec::new();
+        for isa in isas() {
+            let mut out = vec![f32::NAN; cout * oh * ow];
+            conv_direct_on(isa, &step, &wm, &bias, &x, &mut out, true);
+            let mut pads = Pads { x: Vec::new(), g: Vec::new(), full: Vec::new() };
+            let mut dw = vec![0.0_f32; cout * cin * k * k];
+            conv_weight_grad_on(isa, &step, &x, &g, &mut pads, &mut dw);
+            outs.push((isa, out, dw));
+        }
+        for (isa, out, dw) in &outs[1..] {
+            assert!(same_bits(out, &outs[0].1), "{isa:?} conv {si} differs from the portable one");
+            assert!(same_bits(dw, &outs[0].2), "{isa:?} dW {si} differs from the portable one");
+        }
+    }
+}
+
+/// The documented order: per output, fused multiply-adds in k order from
+/// zero within blocks of `K_BLOCK`, each block added to `dst`.
+fn fma_chains(a: View<'_>, b: View<'_>, dst: &mut [f32], acc: bool) {
+    for i in 0..a.rows {
+        for j in 0..b.cols {
+            let d = &mut dst[i * b.cols + j];
+            for k0 in (0..a.cols).step_by(matmul::K_BLOCK) {
+                let mut s = 0.0_f32;
+                for kk in k0..a.cols.min(k0 + matmul::K_BLOCK) {
+                    s = a.data[i * a.row_stride + kk * a.col_stride]
+                        .mul_add(b.data[kk * b.row_stride + j * b.col_stride], s);
+                }
+                *d = if acc || k0 > 0 { *d + s } else { s };
+            }
+        }
+    }
+}
+
+#[test]
+fn matrix_products_sum_in_the_documented_order_on_every_path() {
+    // The networks' shapes (batch 128 and 1; 256-wide layers; one-output
+    // heads; the image critic's 3601 inputs), each way round, with
+    // accumulation: gemm's kernel and the fixed-order one alike.
+    let shapes =
+        [(128, 256, 256), (128, 256, 1), (1, 256, 256), (1, 256, 1), (128, 3601, 64), (5, 7, 3), (256, 128, 2)];
+    for (si, &(m, k, n)) in shapes.iter().enumerate() {
+        let (a, b) = (values(m * k, 59 + si as u32), values(k * n, 61 + si as u32));
+        let (at, bt) = (values(k * m, 67), values(n * k, 71));
+        for (vi, (av, bv)) in
+            [(View::rm(&a, m, k), View::rm(&b, k, n)), (View::rm(&at, k, m).t(), View::rm(&bt, n, k).t())]
+                .into_iter()
+                .enumerate()
+        {
+            for acc in [false, true] {
+                let start = values(m * n, 73);
+                let mut want = start.clone();
+                fma_chains(av, bv, &mut want, acc);
+                for threads in [1, 2] {
+                    let mut got = start.clone();
+                    matmul(&mut got, acc, av, bv, threads);
+                    assert!(same_bits(&got, &want), "{m}×{k}×{n} view {vi} acc {acc} threads {threads}");
+                }
+                for isa in isas() {
+                    let mut got = start.clone();
+                    for k0 in (0..k).step_by(matmul::K_BLOCK) {
+                        let kb = matmul::K_BLOCK.min(k - k0);
+                        let (ab, bb) = (av.cols_from(k0, kb), bv.rows_from(k0, kb));
+                        matmul::ordered(isa, &mut got, acc || k0 > 0, ab, bb);
+                    }
+                    assert!(same_bits(&got, &want), "{isa:?} fixed-order {m}×{k}×{n} view {vi} acc {acc}");
+                }
+            }
+        }
+    }
+}

@@ -34,6 +34,7 @@
 //!   paper's "30 episodes per 100"), in *continuous* mode in all.
 
 use crate::geometry::Obb;
+use crate::math as M;
 use crate::rng::Rng;
 use crate::scenario::{Lane, LANE_WIDTH_M};
 use crate::{Env, PedPhase, World, ROAD_HALF_WIDTH_M};
@@ -391,13 +392,13 @@ impl SimulatedParticipant {
             let tt = t.min(TURN_PREDICTION_S);
             let h = e.heading_rad + e.yaw_rate_rps * tt;
             let (xt, yt) = if e.yaw_rate_rps.abs() < 1e-9 {
-                (e.x_m + e.speed_mps * tt * e.heading_rad.cos(), e.y_m + e.speed_mps * tt * e.heading_rad.sin())
+                (e.x_m + e.speed_mps * tt * M::cos(e.heading_rad), e.y_m + e.speed_mps * tt * M::sin(e.heading_rad))
             } else {
                 let r = e.speed_mps / e.yaw_rate_rps;
-                (e.x_m + r * (h.sin() - e.heading_rad.sin()), e.y_m + r * (e.heading_rad.cos() - h.cos()))
+                (e.x_m + r * (M::sin(h) - M::sin(e.heading_rad)), e.y_m + r * (M::cos(e.heading_rad) - M::cos(h)))
             };
             let rest = t - tt;
-            let (x, y) = (xt + e.speed_mps * rest * h.cos(), yt + e.speed_mps * rest * h.sin());
+            let (x, y) = (xt + e.speed_mps * rest * M::cos(h), yt + e.speed_mps * rest * M::sin(h));
             let ego = Obb {
                 x_m: x,
                 y_m: y,
@@ -527,9 +528,9 @@ impl SimulatedParticipant {
                 return t;
             }
             let delta = p.pursuit_wheel_angle_rad(&e, y_t, d, lim);
-            let yaw_rate = e.speed_mps * delta.tan() / p.wheelbase_m;
-            e.x_m += e.speed_mps * MANOEUVRE_DT_S * e.heading_rad.cos();
-            e.y_m += e.speed_mps * MANOEUVRE_DT_S * e.heading_rad.sin();
+            let yaw_rate = e.speed_mps * M::tan(delta) / p.wheelbase_m;
+            e.x_m += e.speed_mps * MANOEUVRE_DT_S * M::cos(e.heading_rad);
+            e.y_m += e.speed_mps * MANOEUVRE_DT_S * M::sin(e.heading_rad);
             e.heading_rad += yaw_rate * MANOEUVRE_DT_S;
             t += MANOEUVRE_DT_S;
         }
