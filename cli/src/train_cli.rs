@@ -577,8 +577,7 @@ mod tests {
 
     #[test]
     fn flags_override_the_file_which_overrides_the_defaults() {
-        let dir = std::env::temp_dir().join(format!("hugdrl-cli-config-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = hugdrl_sim::io::scratch_dir("cli-config").unwrap();
         let file = dir.join("c.toml");
         std::fs::write(&file, "seed = 7\nmax_steps = 1234\n[augment]\nlane_flip = 0.9\n").unwrap();
         let parse = |extra: &[&str]| {

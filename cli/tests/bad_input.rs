@@ -27,7 +27,7 @@ const CASES: &[(&[&str], &str)] = &[
 
 #[test]
 fn each_bad_input_names_its_flag_quickly_and_nothing_panics() {
-    let out = std::env::temp_dir().join(format!("hugdrl-bad-{}", std::process::id()));
+    let out = hugdrl_sim::io::scratch_dir("bad").expect("scratch dir").join("out");
     for (args, names) in CASES {
         let mut child =
             hugdrl().args(*args).arg("--out").arg(&out).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
@@ -60,8 +60,7 @@ fn a_closed_pipe_ends_the_process_quietly() {
 
 #[test]
 fn a_live_session_without_a_bridge_says_so_instead_of_claiming_a_human() {
-    let dir = std::env::temp_dir().join(format!("hugdrl-live-nobody-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let dir = hugdrl_sim::io::scratch_dir("live-nobody").expect("scratch dir");
     let (_, blob) = quick_policy(&dir.join("base"));
     let prefix = format!("hugdrl-nobody-{}", std::process::id());
     let out = hugdrl()

@@ -9,9 +9,7 @@ fn hugdrl() -> Command {
 }
 
 fn tmp(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("hugdrl-cli-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    hugdrl_sim::io::scratch_dir(&format!("cli-{name}")).expect("scratch dir")
 }
 
 #[test]

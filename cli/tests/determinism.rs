@@ -49,8 +49,7 @@ fn a_short_run_gives_the_pinned_bytes_at_one_and_two_threads() {
         return;
     }
     for threads in ["1", "2"] {
-        let dir = std::env::temp_dir().join(format!("hugdrl-determinism-{}-{threads}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+        let dir = hugdrl_sim::io::scratch_dir(&format!("determinism-{threads}")).expect("scratch dir");
         let st = Command::new(env!("CARGO_BIN_EXE_hugdrl"))
             .args(ARGS)
             .args(["--threads", threads, "--out"])

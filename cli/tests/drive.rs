@@ -19,10 +19,7 @@ mod common;
 use common::{hugdrl, quick_policy, wait_within};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hugdrl-drive-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    hugdrl_sim::io::scratch_dir(&format!("drive-{name}")).expect("scratch dir")
 }
 
 /// Ends a child process when dropped (a failed assertion leaves none behind).

@@ -17,8 +17,9 @@ fn hugdrl(args: &[&str]) -> std::process::Output {
 }
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hugdrl-cli-exp-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
+    // Absent: each test's experiment creates it.
+    let d = hugdrl_sim::io::scratch_dir(&format!("exp-{name}")).expect("scratch dir");
+    std::fs::remove_dir(&d).expect("empty");
     d
 }
 

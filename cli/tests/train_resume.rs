@@ -7,10 +7,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hugdrl-train-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    hugdrl_sim::io::scratch_dir(&format!("train-{name}")).expect("scratch dir")
 }
 
 /// A small but real Hug-DRL run: scenario 0, the simulated participant,

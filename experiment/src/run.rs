@@ -613,8 +613,8 @@ mod tests {
     use hugdrl_rl::td3::Method;
 
     fn tmp(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("hugdrl-exp-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
+        let d = hugdrl_sim::io::scratch_dir(&format!("exp-{name}")).expect("scratch dir");
+        std::fs::remove_dir(&d).expect("empty");
         d
     }
 

@@ -14,10 +14,7 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hugdrl-ft-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("tmp dir");
-    d
+    hugdrl_sim::io::scratch_dir(&format!("ft-{name}")).expect("scratch dir")
 }
 
 fn plan(seed: u64, episodes: u64, max_steps: u32) -> hugdrl_session::SessionPlan {

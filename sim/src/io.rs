@@ -2,7 +2,45 @@
 //! file in the same directory, flush it to disk, then rename over the target.
 
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// The root of every process's scratch directories, under the system's
+/// temporary directory: `hugdrl-scratch.PID`.
+const SCRATCH_PREFIX: &str = "hugdrl-scratch.";
+
+/// Removes the scratch roots of processes that no longer run.
+fn sweep_scratch() {
+    let Ok(entries) = std::fs::read_dir(std::env::temp_dir()) else { return };
+    for e in entries.flatten() {
+        let n = e.file_name().to_string_lossy().into_owned();
+        let Some(pid) = n.strip_prefix(SCRATCH_PREFIX).and_then(|p| p.parse::<u32>().ok()) else { continue };
+        if pid != std::process::id() && !Path::new("/proc").join(pid.to_string()).exists() {
+            let _ = std::fs::remove_dir_all(e.path());
+        }
+    }
+}
+
+/// An empty scratch directory `name` of this process
+/// (`$TMPDIR/hugdrl-scratch.PID/name`), for tests and benchmarks. The first
+/// call in a process removes the scratch roots of processes that are gone:
+/// a fixture shared by a whole test binary (a `OnceLock`) is never dropped,
+/// and a failed test's files stay for a look until the next run, but runs
+/// do not pile up (a test suite used to leave some 40 directories, up to
+/// 80 MB each, per run).
+///
+/// # Errors
+/// Creating or emptying the directory.
+pub fn scratch_dir(name: &str) -> std::io::Result<PathBuf> {
+    static SWEPT: std::sync::Once = std::sync::Once::new();
+    SWEPT.call_once(sweep_scratch);
+    let dir = std::env::temp_dir().join(format!("{SCRATCH_PREFIX}{}", std::process::id())).join(name);
+    match std::fs::remove_dir_all(&dir) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+        _ => {}
+    }
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir)
+}
 
 /// Writes `bytes` to `path` atomically.
 ///
@@ -71,10 +109,24 @@ pub fn replace_section(doc: &str, tag: &str, body: &str) -> String {
 #[cfg(test)]
 mod tests {
     #[test]
+    fn scratch_roots_of_dead_processes_are_swept_this_one_s_kept() {
+        // A PID above the kernel's pid_max (4 194 304) never runs.
+        let dead = std::env::temp_dir().join(format!("{}4999997", super::SCRATCH_PREFIX));
+        std::fs::create_dir_all(dead.join("left")).unwrap();
+        let a = super::scratch_dir("io-a").unwrap();
+        std::fs::write(a.join("f"), b"x").unwrap();
+        super::sweep_scratch();
+        assert!(!dead.exists(), "the dead process's scratch root was swept");
+        assert!(a.join("f").exists(), "this process's is kept");
+        let again = super::scratch_dir("io-a").unwrap();
+        assert_eq!(again, a);
+        assert_eq!(std::fs::read_dir(&again).unwrap().count(), 0, "emptied for the new use");
+        std::fs::remove_dir_all(a).unwrap();
+    }
+
+    #[test]
     fn stale_temporaries_of_dead_writers_are_removed_live_ones_kept() {
-        let d = std::env::temp_dir().join(format!("hugdrl-io-stale-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
+        let d = super::scratch_dir("io-stale").unwrap();
         let mine = format!(".checkpoint.bin.tmp.{}", std::process::id());
         // PIDs above the kernel's pid_max (4 194 304) never run.
         for name in [
