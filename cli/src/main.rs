@@ -574,16 +574,21 @@ fn check_scenarios(file: Option<&std::path::Path>, spawns: u32, seed: u64, budge
     };
     println!("| scenario | spawns | solvable | unsolvable | undecided (budget) |");
     println!("|---|---|---|---|---|");
-    let mut bad = 0;
+    let (mut unsolvable, mut unknown) = (0, 0);
     for sc in scenarios {
         let name = sc.name.clone();
         let mut env = hugdrl_sim::Env::new(sc, hugdrl_sim::SimConfig::default())?;
         let f = hugdrl_sim::oracle::feasibility(&mut env, seed, spawns, budget)?;
         println!("| {name} | {} | {} | {} | {} |", f.spawns, f.solved, f.unsolvable, f.unknown);
-        bad += f.spawns - f.solved;
+        (unsolvable, unknown) = (unsolvable + f.unsolvable, unknown + f.unknown);
     }
-    if bad > 0 {
-        bail!("{bad} spawns without a solution: move the obstacles or pedestrians apart in time (docs/simulator.md)");
+    if unsolvable > 0 {
+        bail!(
+            "{unsolvable} spawns without a solution: move the obstacles or pedestrians apart in time (docs/simulator.md)"
+        );
+    }
+    if unknown > 0 {
+        bail!("{unknown} spawns undecided within --budget {budget} plans: raise --budget (a long or slow episode has more decisions)");
     }
     Ok(())
 }
