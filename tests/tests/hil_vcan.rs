@@ -186,7 +186,7 @@ fn a_full_disk_loses_log_lines_not_frames_and_names_the_gap() {
         dumped[first_missing + gap..].iter().collect::<Vec<_>>()
     );
     let out = text(&d.join("bridge.out"));
-    assert!(out.contains("No space left on device: frames from ("), "{out}");
+    assert!(out.contains("No space left on device (os error 28): frames from ("), "{out}");
     let notice = out.lines().find(|l| l.contains("recording again")).unwrap_or_else(|| panic!("{out}"));
     let (_, tail) =
         notice.split_once(&format!("recording again; {gap} frames from ")).unwrap_or_else(|| panic!("{notice}"));
