@@ -17,6 +17,7 @@ use std::path::PathBuf;
 
 mod drive_cli;
 mod experiment_cli;
+mod raster;
 mod train_cli;
 
 #[derive(Parser)]
@@ -78,13 +79,13 @@ enum Command {
     Experiment(experiment_cli::ExperimentCommand),
     /// Reward and length curves, mean ± SD across runs (the paper's Fig. 3).
     ///
-    /// Example: hugdrl plot out/seed-1 out/seed-2 out/seed-3 --label HUG-DRL --out out/fig3
+    /// Example: hugdrl plot out/seed-1 out/seed-2 out/seed-3 --label Hug-DRL --out out/fig3
     Plot {
         /// Run directories (each with episodes.csv).
         #[arg(required = true)]
         runs: Vec<PathBuf>,
         /// Legend label.
-        #[arg(long, default_value = "RUNS")]
+        #[arg(long, default_value = "runs")]
         label: String,
         /// Output directory for reward.png/.svg and length.png/.svg.
         #[arg(long, default_value = "out/plot")]
@@ -524,7 +525,10 @@ fn run() -> Result<()> {
             let mut g = GuidedEnv::new(run.env()?, run.human(), DetectorConfig::PAPER, SwitchConfig::PAPER)?;
             let agent = run.agent();
             let rec = EpisodeRecord::drive(&mut g, agent, seed)?;
-            let files = rec.write(&out, png_every).with_context(|| format!("writing {}", out.display()))?;
+            let mut files = rec.write(&out, png_every).with_context(|| format!("writing {}", out.display()))?;
+            let png = out.join("topview.png");
+            hugdrl_sim::io::write_atomic(&png, &raster::svg_to_png(&rec.svg())?)?;
+            files.push(png);
             let st = g.stats();
             println!(
                 "{}: {:?} after {} steps; human steered {} steps ({:.1} %) in {} take-overs",
@@ -535,7 +539,11 @@ fn run() -> Result<()> {
                 100.0 * st.rate_by_step(),
                 st.takeovers
             );
-            println!("wrote {} files to {} (topview.svg, view.gif, frame_*.png)", files.len(), out.display());
+            println!(
+                "wrote {} files to {} (topview.svg and .png, view.gif, frame_*.png, view_*.png)",
+                files.len(),
+                out.display()
+            );
         }
         Command::Sim(SimCommand::Guide { run, episodes, seed }) => guide(&run, episodes, seed)?,
         Command::Sim(SimCommand::Check { scenario_file, spawns, seed, budget }) => {
@@ -554,6 +562,15 @@ fn run() -> Result<()> {
                 .iter()
                 .map(|r| hugdrl_rl::job::read_log(&r.join("episodes.csv")))
                 .collect::<Result<Vec<_>, _>>()?;
+            for (r, l) in runs.iter().zip(&logs) {
+                anyhow::ensure!(!l.is_empty(), "{}: no episodes to plot", r.join("episodes.csv").display());
+            }
+            // The curves are averaged over the runs episode by episode: the
+            // shortest run sets their length.
+            let shortest = logs.iter().map(Vec::len).min().unwrap_or(0);
+            for (r, l) in runs.iter().zip(&logs).filter(|(_, l)| l.len() > shortest) {
+                eprintln!("{}: {} episodes, drawn up to episode {shortest} (the shortest run's)", r.display(), l.len());
+            }
             let refs: Vec<&[hugdrl_rl::log::EpisodeLog]> = logs.iter().map(Vec::as_slice).collect();
             hugdrl_rl::job::write_curves(&out, &label, &refs)?;
             println!("wrote {}/reward.png, length.png (+ .svg) from {} runs", out.display(), runs.len());

@@ -53,6 +53,15 @@ fn sim_scenario_and_render() {
     assert_eq!(&gif[..6], b"GIF89a");
     let png = std::fs::read(dir.join("frame_0000.png")).unwrap();
     assert_eq!(&png[1..4], b"PNG");
+    // The views for a person: the top view and the 8× frames, decoded.
+    let size = |f: &str| {
+        let d = png::Decoder::new(std::io::Cursor::new(std::fs::read(dir.join(f)).unwrap()));
+        let r = d.read_info().unwrap();
+        (r.info().width, r.info().height)
+    };
+    let (w, h) = size("topview.png");
+    assert!(svg.contains(&format!("width=\"{w}\"")) && svg.contains(&format!("height=\"{h}\"")), "{w}×{h}");
+    assert_eq!(size("view_0000.png"), (640, 360));
     // A bad scenario file names its line.
     let f = dir.join("bad.toml");
     std::fs::write(&f, "name = \"x\"\ndescription = \"y\"\n[ego]\nspeed_mps = 5.0\nlane = \"middle\"\n").unwrap();

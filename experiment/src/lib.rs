@@ -91,6 +91,6 @@ pub enum ExperimentError {
         /// Which figure.
         what: &'static str,
         /// The encoder's error.
-        source: png::EncodingError,
+        source: hugdrl_rl::plot::PlotError,
     },
 }

@@ -102,7 +102,7 @@ pub enum RlError {
         /// Which plot.
         what: &'static str,
         /// The encoder's error.
-        source: png::EncodingError,
+        source: crate::plot::PlotError,
     },
     /// Encoding the configuration as TOML.
     #[error("encoding the configuration: {0}")]

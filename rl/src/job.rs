@@ -156,16 +156,16 @@ pub fn write_curves(dir: &Path, label: &str, runs: &[&[EpisodeLog]]) -> Result<(
         let (mean, sd) = mean_sd(&vals, 10);
         let x: Vec<f64> = (0..mean.len()).map(|i| i as f64).collect();
         let series = [Series { label: label.to_string(), x, mean, sd: if runs.len() > 1 { sd } else { Vec::new() } }];
-        let title = format!(
-            "{} ({} RUN{})",
-            name.to_uppercase(),
-            runs.len(),
-            if runs.len() > 1 { "S, MEAN +- SD" } else { "" }
-        );
-        let png = line_chart_png(&title, "EPISODE", &name.to_uppercase(), &series)
+        let runs_note = if runs.len() > 1 { format!(", {} runs, mean ± SD", runs.len()) } else { String::new() };
+        let (title, ylabel) = match name {
+            "reward" => (format!("Episode reward{runs_note} (10-episode moving average)"), "reward per episode"),
+            _ => (format!("Episode length{runs_note} (10-episode moving average)"), "length (steps of 50 ms)"),
+        };
+        let png = line_chart_png(&title, "episode", ylabel, &series)
             .map_err(|source| RlError::Plot { what: "a plot", source })?;
         write_atomic(&dir.join(format!("{name}.png")), &png)?;
-        let svg = line_chart_svg(&title, "episode", name, &series);
+        let svg = line_chart_svg(&title, "episode", ylabel, &series)
+            .map_err(|source| RlError::Plot { what: "a plot", source })?;
         write_atomic(&dir.join(format!("{name}.svg")), svg.as_bytes())?;
     }
     Ok(())
@@ -334,8 +334,7 @@ pub fn run(
     let st = &trainer.state;
     write_log(&log_path, &st.log)?;
     if !st.log.is_empty() {
-        let label = format!("{:?}", st.config.method).to_uppercase();
-        write_curves(dir, &label, &[&st.log])?;
+        write_curves(dir, st.config.method.display_name(), &[&st.log])?;
     }
     let net = trainer.float_policy();
     let mut report = JobReport {
@@ -381,13 +380,13 @@ pub fn write_eval(dir: &Path, r: &JobReport) -> Result<()> {
     md.push_str(&table(&[("float", &r.float_eval), ("int8", &r.int8_eval)]));
     write_atomic(&dir.join(files::EVAL), md.as_bytes())?;
     let cols: Vec<String> =
-        r.float_eval.iter().map(|s| format!("S{}", s.scenario)).chain(["ALL".to_string()]).collect();
+        r.float_eval.iter().map(|s| format!("scenario {}", s.scenario)).chain(["all".to_string()]).collect();
     let row = |e: &[ScenarioResult]| -> Vec<f64> {
         e.iter().map(ScenarioResult::success_rate).chain([overall_success(e)]).collect()
     };
     let png = heatmap_png(
-        "SUCCESS RATE",
-        &["FLOAT".to_string(), "INT8".to_string()],
+        "Success rate, randomised spawns at 50 Hz",
+        &["float".to_string(), "int8".to_string()],
         &cols,
         &[row(&r.float_eval), row(&r.int8_eval)],
     )

@@ -34,6 +34,19 @@ pub enum Method {
 }
 
 impl Method {
+    /// The name as the paper writes it (plots, tables).
+    #[must_use]
+    pub fn display_name(self) -> &'static str {
+        match self {
+            Self::HugDrl => "Hug-DRL",
+            Self::IaRl => "IA-RL",
+            Self::HiRl => "HI-RL",
+            Self::Td3 => "TD3",
+            Self::VanillaIl => "Vanilla-IL",
+            Self::Dagger => "DAgger",
+        }
+    }
+
     /// Whether a human guides the training episodes.
     #[must_use]
     pub fn uses_human(self) -> bool {

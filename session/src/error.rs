@@ -140,7 +140,7 @@ pub enum SessionError {
         /// Which plot.
         what: &'static str,
         /// The encoder's error.
-        source: png::EncodingError,
+        source: hugdrl_rl::plot::PlotError,
     },
 }
 

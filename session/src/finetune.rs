@@ -603,7 +603,7 @@ fn mean(v: impl Iterator<Item = f64>) -> f64 {
 /// # Errors
 /// I/O or encoding.
 pub fn write_report(dir: &Path, r: &FinetuneReport) -> Result<()> {
-    use hugdrl_rl::plot::{line_chart_png, Series};
+    use hugdrl_rl::plot::{histogram_png, line_chart_png, Series};
     let mut csv = String::from("stage,episode,reward,length,success,human_steps\n");
     for x in &r.rows {
         let _ = writeln!(
@@ -631,8 +631,9 @@ pub fn write_report(dir: &Path, r: &FinetuneReport) -> Result<()> {
         Series { label: "base level".into(), x: xs.clone(), mean: vec![r.base_level; xs.len()], sd: vec![] },
         Series { label: "after fine-tuning".into(), x: xs.clone(), mean: vec![r.final_level; xs.len()], sd: vec![] },
     ];
-    let png = line_chart_png("fine-tuning: guided episodes, then without guidance", "episode", "reward", &series)
-        .map_err(|source| SessionError::Plot { what: "finetune.png", source })?;
+    let png =
+        line_chart_png("Fine-tuning: guided episodes, then without guidance", "episode", "reward per episode", &series)
+            .map_err(|source| SessionError::Plot { what: "finetune.png", source })?;
     hugdrl_sim::io::write_atomic(&dir.join("finetune.png"), &png)?;
     // Episode lengths after fine-tuning (online and final evaluation).
     let lens: Vec<u32> =
@@ -644,12 +645,13 @@ pub fn write_report(dir: &Path, r: &FinetuneReport) -> Result<()> {
     for l in &lens {
         counts[((l / width) as usize).min(bins as usize - 1)] += 1.0;
     }
-    let hx: Vec<f64> = (0..bins).map(|b| f64::from(b * width + width / 2)).collect();
-    let hist = line_chart_png(
-        "episode lengths after fine-tuning",
-        "length (steps, bin centre)",
+    let edges: Vec<(f64, f64, f64)> =
+        (0..bins).map(|b| (f64::from(b * width), f64::from((b + 1) * width), counts[b as usize])).collect();
+    let hist = histogram_png(
+        "Episode lengths after fine-tuning (online and final evaluation)",
+        "length (steps of 50 ms)",
         "episodes",
-        &[Series { label: "episodes per bin".into(), x: hx, mean: counts, sd: vec![] }],
+        &edges,
     )
     .map_err(|source| SessionError::Plot { what: "lengths.png", source })?;
     hugdrl_sim::io::write_atomic(&dir.join("lengths.png"), &hist)?;

@@ -204,7 +204,9 @@ impl EpisodeRecord {
     }
 
     /// Writes `topview.svg`, `view.gif` (the semantic frames, 4× scaled) and
-    /// every `png_every`-th semantic frame as `frame_NNNN.png` into `dir`.
+    /// every `png_every`-th semantic frame as `frame_NNNN.png` (45×80, the
+    /// values the agent sees, as grey levels) and `view_NNNN.png` (8×, in
+    /// the GIF's colours, for a person to look at) into `dir`.
     ///
     /// # Errors
     /// I/O or encoding errors, naming the file.
@@ -227,6 +229,10 @@ impl EpisodeRecord {
         for (k, img) in self.images.iter().enumerate().step_by(png_every.max(1)) {
             let p = dir.join(format!("frame_{k:04}.png"));
             let png = png_bytes(img).map_err(|e| e.to_string()).map_err(encoding(&p))?;
+            write_atomic(&p, &png)?;
+            written.push(p);
+            let p = dir.join(format!("view_{k:04}.png"));
+            let png = view_png_bytes(img, VIEW_SCALE).map_err(|e| e.to_string()).map_err(encoding(&p))?;
             write_atomic(&p, &png)?;
             written.push(p);
         }
@@ -271,12 +277,46 @@ pub fn png_bytes(img: &[f32; IMAGE_LEN]) -> Result<Vec<u8>, png::EncodingError> 
     Ok(out)
 }
 
+/// The semantic image's six categories (value·5), as RGB: grey levels,
+/// with colour for the objects.
+const PALETTE: [u8; 18] = [30, 30, 30, 120, 120, 120, 240, 240, 240, 40, 40, 40, 31, 78, 156, 214, 39, 40];
+
+/// The palette index of a semantic value.
+fn category(v: f32) -> u8 {
+    ((v * 5.0).round() as usize).min(5) as u8
+}
+
+/// How much `view_NNNN.png` enlarges the 45×80 image (to 360×640).
+pub const VIEW_SCALE: usize = 8;
+
+/// A semantic image `scale`× enlarged, in the palette's colours, as an RGB
+/// PNG.
+///
+/// # Errors
+/// Encoding errors.
+pub fn view_png_bytes(img: &[f32; IMAGE_LEN], scale: usize) -> Result<Vec<u8>, png::EncodingError> {
+    let (w, h) = (IMAGE_COLS * scale, IMAGE_ROWS * scale);
+    let mut data = Vec::with_capacity(w * h * 3);
+    for r in 0..h {
+        for c in 0..w {
+            let k = usize::from(category(img[(r / scale) * IMAGE_COLS + c / scale]));
+            data.extend_from_slice(&PALETTE[3 * k..3 * k + 3]);
+        }
+    }
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, w as u32, h as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.write_header()?.write_image_data(&data)?;
+    }
+    Ok(out)
+}
+
 fn gif_bytes(images: &[Box<[f32; IMAGE_LEN]>]) -> Result<Vec<u8>, gif::EncodingError> {
     const SCALE: usize = 4;
     let (w, h) = (IMAGE_COLS * SCALE, IMAGE_ROWS * SCALE);
-    // Palette: the six categories, grey levels, with colour for objects.
-    let palette: [u8; 18] = [30, 30, 30, 120, 120, 120, 240, 240, 240, 40, 40, 40, 31, 78, 156, 214, 39, 40];
-    let index = |v: f32| ((v * 5.0).round() as usize).min(5) as u8;
+    let (palette, index) = (PALETTE, category);
     let mut out = Vec::new();
     {
         let mut enc = gif::Encoder::new(&mut out, w as u16, h as u16, &palette)?;

@@ -563,8 +563,22 @@ fn reward_curves(dir: &Path, plan: &Plan, arms: &[String], window: usize) -> Res
         }
         runs.iter_mut().for_each(|r| r.truncate(shortest));
         let (mean, sd) = mean_sd(&runs, window);
-        series.push(Series { label: a.clone(), x: (0..mean.len()).map(|i| i as f64).collect(), mean, sd });
+        series.push(Series { label: arm_label(a), x: (0..mean.len()).map(|i| i as f64).collect(), mean, sd });
     }
-    line_chart_png("EPISODE REWARD, MEAN +- SD OVER RUNS", "EPISODE", "REWARD", &series)
+    let title = format!("Episode reward, mean ± SD over each arm's runs ({window}-episode moving average)");
+    line_chart_png(&title, "episode", "reward per episode", &series)
         .map_err(|source| ExperimentError::Plot { what: "reward.png", source })
+}
+
+/// An arm's name in plots: a method as the paper writes it ("Hug-DRL"),
+/// other arms as they are named.
+pub(super) fn arm_label(arm: &str) -> String {
+    use hugdrl_rl::td3::Method;
+    if arm == "hug-drl-authors" {
+        return "Hug-DRL (authors' ω_I)".into();
+    }
+    [Method::HugDrl, Method::IaRl, Method::HiRl, Method::Td3, Method::VanillaIl, Method::Dagger]
+        .into_iter()
+        .find(|m| m.display_name().to_lowercase() == arm)
+        .map_or_else(|| arm.to_string(), |m| m.display_name().to_string())
 }

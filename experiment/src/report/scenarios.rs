@@ -119,9 +119,9 @@ pub(super) fn write(md: &mut String, plan: &Plan, results: &[RunResult], arms: &
 
 /// The success heat map (methods × scenarios).
 pub(super) fn heat_map(rows: &[(String, Vec<f64>)], scenarios: &[usize]) -> Result<Vec<u8>, ExperimentError> {
-    let names: Vec<String> = rows.iter().map(|r| r.0.to_uppercase()).collect();
-    let cols: Vec<String> = scenarios.iter().map(|s| format!("S{s}")).collect();
+    let names: Vec<String> = rows.iter().map(|r| super::arm_label(&r.0)).collect();
+    let cols: Vec<String> = scenarios.iter().map(|s| format!("scenario {s}")).collect();
     let values: Vec<Vec<f64>> = rows.iter().map(|r| r.1.clone()).collect();
-    hugdrl_rl::plot::heatmap_png("SUCCESS RATE, MEAN OVER POLICIES", &names, &cols, &values)
+    hugdrl_rl::plot::heatmap_png("Success rate, mean over each method's policies", &names, &cols, &values)
         .map_err(|source| ExperimentError::Plot { what: "success.png", source })
 }
