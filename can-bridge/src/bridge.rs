@@ -119,6 +119,7 @@ pub struct Bridge {
     rx_batch: Vec<RawFrame>,
     /// When the shared-memory services were last drained.
     last_tx_drain: Instant,
+    last_health: Instant,
 }
 
 /// The wait set's interval, and the longest a sample published without a
@@ -250,6 +251,7 @@ impl Bridge {
             last_reopen: Instant::now(),
             rx_batch: Vec::with_capacity(crate::port::RX_BATCH),
             last_tx_drain: Instant::now(),
+            last_health: Instant::now(),
         })
     }
 
@@ -453,6 +455,11 @@ impl Bridge {
         if let Some(r) = &mut self.recorder {
             let _ = r.flush();
             self.log_health();
+        }
+        let every = u64::from(self.cfg.health_every_s);
+        if every > 0 && self.last_health.elapsed() >= Duration::from_secs(every) {
+            self.last_health = Instant::now();
+            eprintln!("can-bridge: health: {}", self.stats);
         }
         if self.port.is_none() && self.last_reopen.elapsed() >= Duration::from_millis(100) {
             self.last_reopen = Instant::now();

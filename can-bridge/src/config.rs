@@ -10,6 +10,7 @@
 //! latency = "event"            # "event": block on iceoryx2 events; "poll": spin
 //! rx_buffer_bytes = 33554432   # the socket's receive queue (SO_RCVBUF), bytes
 //! cpus = [0]                   # CPUs the bridge runs on (sched_setaffinity); [] : any
+//! health_every_s = 0           # counters to stderr every N s (0: on exit only)
 //!
 //! [record]                     # candump -L log of every frame the bridge sees
 //! path = "bridge.log"
@@ -329,6 +330,10 @@ pub struct BridgeConfig {
     /// Recording (none: no log).
     #[serde(default)]
     pub record: Option<RecordConfig>,
+    /// Print the counters to stderr every this many seconds, a health line
+    /// a supervisor or a person can watch (0: only on exit).
+    #[serde(default)]
+    pub health_every_s: u32,
     /// Message ids, DataIDs, rates and time-outs.
     #[serde(default)]
     pub messages: Messages,
@@ -389,6 +394,7 @@ impl BridgeConfig {
             latency: Latency::Event,
             rx_buffer_bytes: DEFAULT_RX_BUFFER_BYTES,
             cpus: Vec::new(),
+            health_every_s: 0,
             record: None,
             messages: Messages::default(),
         }

@@ -244,7 +244,7 @@ step "full disk"
 D=$R/full; mkdir -p $D /full
 mount -t tmpfs -o size=64k tmpfs /full
 candump -L vcan0 > $D/candump.log & CD=$!
-can-bridge run --interface vcan0 --record /full/bridge.log --raw-rx > $D/bridge.out 2>&1 & BR=$!
+can-bridge run --interface vcan0 --record /full/bridge.log --raw-rx --health-every-s 1 > $D/bridge.out 2>&1 & BR=$!
 bridge_up $D/bridge.out
 can-bridge listen > $D/listen.log 2> $D/listen.err & L=$!
 wait_for $D/listen.err 'stdout'
@@ -262,7 +262,8 @@ j=$((i+20))
 while [ $i -lt $j ]; do cansend vcan0 $(printf '0C1#%016X' $i); i=$((i+1)); done
 wait_for $D/bridge.out 'recording again'
 wait_lines $D/listen.log $i
-sleep 0.3
+# A health line (every 1 s) after the gap.
+sleep 1.5
 kill $BR; wait $BR; echo "bridge exit $?" >> $D/bridge.out
 kill $L $CD
 echo $i > $D/sent

@@ -199,5 +199,7 @@ fn a_full_disk_loses_log_lines_not_frames_and_names_the_gap() {
     );
     assert!(logged[first_missing].timestamp.as_nanos() > t2, "{notice}: the gap ends before the next logged frame");
     assert!(out.contains(&format!("unrecorded {gap} ")), "{out}");
+    // The health lines show the gap while the bridge runs.
+    assert!(out.lines().any(|l| l.starts_with("can-bridge: health: ") && !l.contains("log_errors 0 ")), "{out}");
     assert!(out.contains(&format!("rx {sent} ")) && out.contains("bridge exit 0"), "{out}");
 }

@@ -79,6 +79,11 @@ enum Cmd {
         /// [default: any].
         #[arg(long, value_delimiter = ',')]
         cpus: Option<Vec<usize>>,
+        /// Print the counters (log errors and unrecorded frames among them)
+        /// to stderr every this many seconds (`health_every_s`; 0: on exit
+        /// only) [default: 0].
+        #[arg(long)]
+        health_every_s: Option<u32>,
     },
     /// Replay a candump log with its timing (like canplayer).
     Replay {
@@ -228,6 +233,7 @@ fn run() -> anyhow::Result<()> {
             latency,
             rx_buffer_bytes,
             cpus,
+            health_every_s,
         } => {
             let mut cfg = match &config {
                 Some(p) => BridgeConfig::load(p)?,
@@ -260,6 +266,9 @@ fn run() -> anyhow::Result<()> {
             }
             if let Some(c) = cpus {
                 cfg.cpus = c;
+            }
+            if let Some(h) = health_every_s {
+                cfg.health_every_s = h;
             }
             if ecu_side {
                 use can_bridge::config::MessageKind as K;
