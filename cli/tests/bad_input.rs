@@ -5,7 +5,11 @@ use std::process::Stdio;
 use std::time::Duration;
 
 mod common;
-use common::{hugdrl, quick_policy, wait_within};
+use common::{hugdrl, quick_policy, wait_within, wait_within_peak};
+
+/// The most memory a refused input may take, KiB: parsing and refusing
+/// needs none of a run's buffers (a replay buffer alone is tens of MB).
+const BAD_INPUT_PEAK_KIB: u64 = 256 * 1024;
 
 /// (arguments, what the message must name).
 const CASES: &[(&[&str], &str)] = &[
@@ -31,14 +35,47 @@ fn each_bad_input_names_its_flag_quickly_and_nothing_panics() {
     for (args, names) in CASES {
         let mut child =
             hugdrl().args(*args).arg("--out").arg(&out).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
-        let status = wait_within(&mut child, Duration::from_secs(30), &format!("hugdrl {args:?}"));
+        let (status, peak_kib) = wait_within_peak(&mut child, Duration::from_secs(30), &format!("hugdrl {args:?}"));
         let mut err = String::new();
         std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
         assert!(!status.success(), "hugdrl {args:?} was accepted");
+        assert!(peak_kib < BAD_INPUT_PEAK_KIB, "hugdrl {args:?} took {peak_kib} KiB to refuse");
         assert!(!err.contains("panicked"), "hugdrl {args:?} panicked: {err}");
         assert!(err.contains(names), "hugdrl {args:?}: the message should name {names:?}: {err}");
     }
     let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn scenario_values_far_outside_their_ranges_are_refused_at_once() {
+    let dir = hugdrl_sim::io::scratch_dir("bad-scenario").expect("scratch dir");
+    let base = hugdrl_sim::scenario::Scenario::built_in_text(0).expect("scenario 0");
+    for (from, to, key) in [
+        ("finish_x_m = 130.0", "finish_x_m = 1e300", "episode.finish_x_m = 1e300"),
+        ("time_limit_s = 40.0", "time_limit_s = 1e308", "episode.time_limit_s = 1e308"),
+        ("speed_mps = 5.0", "speed_mps = 1e30", "ego.speed_mps = 1e30"),
+    ] {
+        assert!(base.contains(from), "scenario 0 has no {from:?}");
+        let file = dir.join("s.toml");
+        let text = base.replacen(from, to, 1);
+        std::fs::write(&file, &text).unwrap();
+        let line = 1 + text.lines().position(|l| l == to).unwrap();
+        for sub in [&["sim", "check"][..], &["sim", "guide", "--episodes", "1"], &["sim", "render", "--out"]] {
+            let mut cmd = hugdrl();
+            cmd.args(sub);
+            if sub.contains(&"--out") {
+                cmd.arg(dir.join("render"));
+            }
+            let mut child =
+                cmd.arg("--scenario-file").arg(&file).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
+            let (status, peak_kib) = wait_within_peak(&mut child, Duration::from_secs(20), &format!("{sub:?} {to}"));
+            let mut err = String::new();
+            std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+            assert!(!status.success() && !err.contains("panicked"), "{sub:?} {to}: {err}");
+            assert!(err.contains(&format!("s.toml:{line}: {key}")), "{sub:?} {to}: {err}");
+            assert!(peak_kib < BAD_INPUT_PEAK_KIB, "{sub:?} {to} took {peak_kib} KiB");
+        }
+    }
 }
 
 #[test]

@@ -241,6 +241,15 @@ pub const TRIGGER_MAX_M: f64 = 200.0;
 /// The line of `key = …` in the table that starts at `span` of `text` (the
 /// key's own line, not the table's header): from there to the next header;
 /// the span's line if the key is absent.
+/// A value as an error shows it: plain where short, `1e300` where not.
+fn show(x: f64) -> String {
+    if x.is_finite() && x != 0.0 && !(1e-4..1e15).contains(&x.abs()) {
+        format!("{x:e}")
+    } else {
+        x.to_string()
+    }
+}
+
 fn key_line(text: &str, span: &std::ops::Range<usize>, key: &str) -> usize {
     let table = text.get(span.start..).unwrap_or("");
     let mut offset = 0;
@@ -308,29 +317,29 @@ impl Scenario {
         check(
             ego.speed_mps.is_finite() && ego.speed_mps > 0.0 && ego.speed_mps <= EGO_SPEED_MAX_MPS,
             ego_span.clone(),
-            format!("ego.speed_mps = {}: must be within (0, {EGO_SPEED_MAX_MPS}]", ego.speed_mps),
+            format!("ego.speed_mps = {}: must be within (0, {EGO_SPEED_MAX_MPS}]", show(ego.speed_mps)),
         )?;
         check(
             (0.0..=1.5).contains(&ego.lateral_jitter_m),
             ego_span.clone(),
-            format!("ego.lateral_jitter_m = {}: must be within 0..=1.5", ego.lateral_jitter_m),
+            format!("ego.lateral_jitter_m = {}: must be within 0..=1.5", show(ego.lateral_jitter_m)),
         )?;
         check(
             (0.0..=20.0).contains(&ego.heading_jitter_deg),
             ego_span,
-            format!("ego.heading_jitter_deg = {}: must be within 0..=20", ego.heading_jitter_deg),
+            format!("ego.heading_jitter_deg = {}: must be within 0..=20", show(ego.heading_jitter_deg)),
         )?;
         let ep_span = raw.episode.span();
         let episode = raw.episode.into_inner();
         check(
             episode.finish_x_m.is_finite() && episode.finish_x_m > 10.0 && episode.finish_x_m <= FINISH_MAX_M,
             ep_span.clone(),
-            format!("episode.finish_x_m = {}: must be within (10, {FINISH_MAX_M}]", episode.finish_x_m),
+            format!("episode.finish_x_m = {}: must be within (10, {FINISH_MAX_M}]", show(episode.finish_x_m)),
         )?;
         check(
             episode.time_limit_s.is_finite() && episode.time_limit_s > 0.0 && episode.time_limit_s <= TIME_LIMIT_MAX_S,
             ep_span.clone(),
-            format!("episode.time_limit_s = {}: must be within (0, {TIME_LIMIT_MAX_S}]", episode.time_limit_s),
+            format!("episode.time_limit_s = {}: must be within (0, {TIME_LIMIT_MAX_S}]", show(episode.time_limit_s)),
         )?;
         let mut vehicles = Vec::new();
         for (k, v) in raw.vehicle.into_iter().enumerate() {
@@ -339,25 +348,30 @@ impl Scenario {
             check(
                 v.x_m.is_finite() && v.x_m > 5.0,
                 span.clone(),
-                format!("vehicle[{k}].x_m = {}: must be > 5 (ahead of the ego)", v.x_m),
+                format!("vehicle[{k}].x_m = {}: must be > 5 (ahead of the ego)", show(v.x_m)),
             )?;
             check(
                 v.x_m < episode.finish_x_m,
                 span.clone(),
-                format!("vehicle[{k}].x_m = {}: must be before episode.finish_x_m = {}", v.x_m, episode.finish_x_m),
+                format!(
+                    "vehicle[{k}].x_m = {}: must be before episode.finish_x_m = {}",
+                    show(v.x_m),
+                    show(episode.finish_x_m)
+                ),
             )?;
             check(
                 v.speed_mps.is_finite() && v.speed_mps >= 0.0 && v.speed_mps < ego.speed_mps,
                 span.clone(),
                 format!(
                     "vehicle[{k}].speed_mps = {}: must be within 0..{} (slower than the ego, which must pass it)",
-                    v.speed_mps, ego.speed_mps
+                    show(v.speed_mps),
+                    show(ego.speed_mps)
                 ),
             )?;
             check(
                 (0.0..=10.0).contains(&v.x_jitter_m),
                 span,
-                format!("vehicle[{k}].x_jitter_m = {}: must be within 0..=10", v.x_jitter_m),
+                format!("vehicle[{k}].x_jitter_m = {}: must be within 0..=10", show(v.x_jitter_m)),
             )?;
             vehicles.push(v);
         }
@@ -368,30 +382,34 @@ impl Scenario {
             check(
                 p.x_min_m.is_finite() && p.x_min_m > 5.0 && p.x_min_m <= p.x_max_m,
                 span.clone(),
-                format!("pedestrian[{k}].x_min_m = {}: must be > 5 and <= x_max_m = {}", p.x_min_m, p.x_max_m),
+                format!(
+                    "pedestrian[{k}].x_min_m = {}: must be > 5 and <= x_max_m = {}",
+                    show(p.x_min_m),
+                    show(p.x_max_m)
+                ),
             )?;
             check(
                 p.x_max_m < episode.finish_x_m,
                 span.clone(),
-                format!("pedestrian[{k}].x_max_m = {}: must be before the finish line", p.x_max_m),
+                format!("pedestrian[{k}].x_max_m = {}: must be before the finish line", show(p.x_max_m)),
             )?;
             check(
                 p.speed_mps.is_finite() && p.speed_mps > 0.0 && p.speed_mps <= 4.0,
                 span.clone(),
-                format!("pedestrian[{k}].speed_mps = {}: must be within (0, 4]", p.speed_mps),
+                format!("pedestrian[{k}].speed_mps = {}: must be within (0, 4]", show(p.speed_mps)),
             )?;
             check(
                 p.trigger_distance_m.is_finite() && (0.0..=TRIGGER_MAX_M).contains(&p.trigger_distance_m),
                 span.clone(),
                 format!(
                     "pedestrian[{k}].trigger_distance_m = {}: must be within 0..={TRIGGER_MAX_M}",
-                    p.trigger_distance_m
+                    show(p.trigger_distance_m)
                 ),
             )?;
             check(
                 (0.0..=1.0).contains(&p.probability),
                 span,
-                format!("pedestrian[{k}].probability = {}: must be within 0..=1", p.probability),
+                format!("pedestrian[{k}].probability = {}: must be within 0..=1", show(p.probability)),
             )?;
             pedestrians.push(p);
         }
@@ -449,17 +467,17 @@ mod tests {
             (
                 "finish_x_m = ",
                 "finish_x_m = 1e300 #",
-                format!("episode.finish_x_m = {}: must be within (10, 2000]", 1e300),
+                "episode.finish_x_m = 1e300: must be within (10, 2000]".to_string(),
             ),
             (
                 "time_limit_s = ",
                 "time_limit_s = 1e308 #",
-                format!("episode.time_limit_s = {}: must be within (0, 600]", 1e308),
+                "episode.time_limit_s = 1e308: must be within (0, 600]".to_string(),
             ),
             (
                 "[ego]\nspeed_mps = ",
                 "[ego]\nspeed_mps = 1e30 #",
-                format!("ego.speed_mps = {}: must be within (0, 30]", 1e30),
+                "ego.speed_mps = 1e30: must be within (0, 30]".to_string(),
             ),
             (
                 "trigger_distance_m = ",

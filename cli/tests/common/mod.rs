@@ -11,10 +11,28 @@ pub fn hugdrl() -> Command {
 
 /// Waits for `child`; kills it and fails the test past `limit`.
 pub fn wait_within(child: &mut Child, limit: Duration, what: &str) -> ExitStatus {
+    wait_within_peak(child, limit, what).0
+}
+
+/// [`wait_within`], also giving the child's peak resident memory in KiB as
+/// sampled every 20 ms (`VmHWM`, a high-water mark: a lower bound of the
+/// peak that misses at most the last 20 ms of growth).
+pub fn wait_within_peak(child: &mut Child, limit: Duration, what: &str) -> (ExitStatus, u64) {
     let t = Instant::now();
+    let status = format!("/proc/{}/status", child.id());
+    let mut peak_kib = 0;
     loop {
+        if let Ok(s) = std::fs::read_to_string(&status) {
+            if let Some(kib) = s
+                .lines()
+                .find_map(|l| l.strip_prefix("VmHWM:"))
+                .and_then(|v| v.trim().trim_end_matches(" kB").trim().parse::<u64>().ok())
+            {
+                peak_kib = peak_kib.max(kib);
+            }
+        }
         if let Some(s) = child.try_wait().unwrap() {
-            return s;
+            return (s, peak_kib);
         }
         if t.elapsed() > limit {
             let _ = child.kill();
