@@ -25,6 +25,7 @@ pub mod candump;
 pub mod codec;
 pub mod config;
 pub mod ecu;
+pub mod exit;
 pub mod link;
 pub mod port;
 pub mod recorder;

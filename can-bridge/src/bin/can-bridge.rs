@@ -189,33 +189,8 @@ fn interface_name(s: &str) -> Result<String, String> {
     Ok(s.to_owned())
 }
 
-/// The error as one line, each cause after a colon, a cause whose text its
-/// parent already shows left out (errors that print their source and also
-/// return it from `source()` would otherwise say it twice); the backtrace
-/// too under `RUST_BACKTRACE`.
-fn report(e: &anyhow::Error) -> String {
-    let mut msg = e.to_string();
-    for cause in e.chain().skip(1) {
-        let text = cause.to_string();
-        if !msg.contains(&text) {
-            msg.push_str(": ");
-            msg.push_str(&text);
-        }
-    }
-    if std::env::var_os("RUST_BACKTRACE").is_some_and(|v| v != "0") {
-        msg.push_str(&format!("\n{}", e.backtrace()));
-    }
-    msg
-}
-
 fn main() -> std::process::ExitCode {
-    match run() {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("can-bridge: {}", report(&e));
-            std::process::ExitCode::FAILURE
-        }
-    }
+    can_bridge::exit::run_main("can-bridge", run)
 }
 
 fn run() -> anyhow::Result<()> {
