@@ -70,8 +70,8 @@ for pkg in chromium chromium-driver; do
     apt_install "$pkg"
 done
 
-# Python with cantools (the DBC check) and scipy (the statistics), in a virtual
-# environment under target/.
+# Python with cantools (the DBC check), scipy (the statistics) and python-can
+# (the ASC check), in a virtual environment under target/.
 if ! command -v python3 >/dev/null; then
     apt_install python3 python3-venv
 fi
@@ -88,5 +88,10 @@ fi
 if ! "$VENV/bin/python" -c 'import scipy' 2>/dev/null; then
     log "pip install scipy"
     "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check 'scipy>=1.11,<2'
+fi
+# python-can: the reference the ASC reader and writer are checked against.
+if ! "$VENV/bin/python" -c 'import can' 2>/dev/null; then
+    log "pip install python-can"
+    "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check 'python-can>=4.5,<5'
 fi
 log "ready"

@@ -55,24 +55,27 @@ panic_proof() {
 }
 
 fuzz_smoke() {
-    (
-        cd firmware-core/fuzz || exit 1
-        export RUSTC_BOOTSTRAP=1
-        cargo fuzz build -O || exit 1
-        for target in $(cargo fuzz list); do
-            mkdir -p "corpus/$target"
-            echo "fuzz $target for ${FUZZ_SECONDS}s"
-            local log="artifacts/$target.log"
-            mkdir -p artifacts
-            if ! cargo fuzz run -O "$target" "corpus/$target" "seeds/$target" -- \
-                -max_total_time="$FUZZ_SECONDS" -rss_limit_mb=2048 >"$log" 2>&1; then
-                tail -40 "$log"
-                echo "fuzz $target FAILED; the crashing input is under firmware-core/fuzz/artifacts/$target/"
-                exit 1
-            fi
-            grep -E '^Done [0-9]+ runs' "$log" || tail -3 "$log"
-        done
-    )
+    local dir
+    for dir in firmware-core/fuzz can-log/fuzz; do
+        (
+            cd "$dir" || exit 1
+            export RUSTC_BOOTSTRAP=1
+            cargo fuzz build -O || exit 1
+            for target in $(cargo fuzz list); do
+                mkdir -p "corpus/$target"
+                echo "fuzz $dir $target for ${FUZZ_SECONDS}s"
+                local log="artifacts/$target.log"
+                mkdir -p artifacts
+                if ! cargo fuzz run -O "$target" "corpus/$target" "seeds/$target" -- \
+                    -max_total_time="$FUZZ_SECONDS" -rss_limit_mb=2048 >"$log" 2>&1; then
+                    tail -40 "$log"
+                    echo "fuzz $target FAILED; the crashing input is under $dir/artifacts/$target/"
+                    exit 1
+                fi
+                grep -E '^Done [0-9]+ runs' "$log" || tail -3 "$log"
+            done
+        ) || return 1
+    done
 }
 
 check "cargo fmt" cargo fmt --all -- --check
@@ -88,7 +91,7 @@ check "fuzz smoke (${FUZZ_SECONDS}s per target)" fuzz_smoke
 
 echo
 # What the run left on disk, so that a machine with little of it can be sized.
-du -sh target firmware-core/fuzz/target 2>/dev/null | sed 's/^/disk: /'
+du -sh target firmware-core/fuzz/target can-log/fuzz/target 2>/dev/null | sed 's/^/disk: /'
 if [ "$failed" -gt 0 ]; then
     printf 'failed: %s\n' "${failures[@]}"
 fi

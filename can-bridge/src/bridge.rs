@@ -309,7 +309,7 @@ impl Bridge {
     fn handle_rx(&mut self, raw: &RawFrame) -> bool {
         self.stats.rx += 1;
         let kind = self.cfg.messages.by_id(raw.can_id);
-        let is_error = raw.can_id & crate::candump::CAN_ERR_FLAG != 0;
+        let is_error = raw.can_id & can_log::candump::CAN_ERR_FLAG != 0;
         if is_error {
             self.stats.error_frames += 1;
             if raw.can_id & CAN_ERR_BUSOFF != 0 {
@@ -561,7 +561,7 @@ impl Bridge {
 /// A frame whose id is not configured (error frames are not foreign): it
 /// is counted, logged only when asked, never acted on.
 fn is_foreign(messages: &crate::config::Messages, raw: &RawFrame) -> bool {
-    messages.by_id(raw.can_id).is_none() && raw.can_id & crate::candump::CAN_ERR_FLAG == 0
+    messages.by_id(raw.can_id).is_none() && raw.can_id & can_log::candump::CAN_ERR_FLAG == 0
 }
 
 /// Opens the configured interface with its receive queue; `Ok(None)` while
@@ -621,7 +621,8 @@ mod tests {
         // The first two in one batch, the rest in another.
         assert!(b.receive(&batch[..2]));
         let foreign = RawFrame { can_id: 0x123, len: 2, ..RawFrame::default() };
-        let busoff = RawFrame { can_id: crate::candump::CAN_ERR_FLAG | CAN_ERR_BUSOFF, len: 8, ..RawFrame::default() };
+        let busoff =
+            RawFrame { can_id: can_log::candump::CAN_ERR_FLAG | CAN_ERR_BUSOFF, len: 8, ..RawFrame::default() };
         assert!(b.receive(&[batch[2], foreign, busoff]));
         let got: Vec<SteeringSample> =
             std::iter::from_fn(|| sub.receive().ok().flatten().map(|s| *s.payload())).collect();

@@ -252,7 +252,7 @@ impl Messages {
     /// Which message has this 11-bit id (extended ids are never ours).
     #[must_use]
     pub fn by_id(&self, can_id: u32) -> Option<MessageKind> {
-        if can_id & (crate::candump::CAN_EFF_FLAG | crate::port::CAN_RTR_FLAG | crate::candump::CAN_ERR_FLAG) != 0 {
+        if can_id & (can_log::candump::CAN_EFF_FLAG | crate::port::CAN_RTR_FLAG | can_log::candump::CAN_ERR_FLAG) != 0 {
             return None;
         }
         [MessageKind::Steering, MessageKind::Guidance, MessageKind::Observation, MessageKind::PolicyStatus]
@@ -445,7 +445,7 @@ mod tests {
         assert_eq!(c, BridgeConfig::for_interface("vcan0"));
         assert_eq!(c.messages.steering.id, 0x0C1);
         assert_eq!(c.messages.by_id(0x3A0), Some(MessageKind::Observation));
-        assert_eq!(c.messages.by_id(0x3A0 | crate::candump::CAN_EFF_FLAG), None);
+        assert_eq!(c.messages.by_id(0x3A0 | can_log::candump::CAN_EFF_FLAG), None);
     }
 
     #[test]

@@ -5,7 +5,7 @@
 //! reading, writing and replay, and the `ecu` process (firmware-core on
 //! Linux). The frame layouts are `firmware_core::wire`, shared with the ECU.
 //!
-//! * [`candump`]: can-utils log files (reader, writer), shared with the trainer.
+//! * candump logs: the `can-log` crate, shared with the trainer.
 //! * [`shm`]: the `#[repr(C)]` payloads and service names other iceoryx2
 //!   clients use.
 //! * [`config`]: the bridge's TOML configuration.
@@ -21,7 +21,6 @@
 pub mod affinity;
 pub mod bench;
 pub mod bridge;
-pub mod candump;
 pub mod codec;
 pub mod config;
 pub mod ecu;

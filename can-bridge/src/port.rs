@@ -2,8 +2,8 @@
 //! kernel's receive timestamps, error frames, and conversions between
 //! SocketCAN frames, [`RawFrame`] (shared memory) and [`LogFrame`] (candump).
 
-use crate::candump::{CanId, LogFrame, Record, Timestamp, CAN_EFF_FLAG, CAN_EFF_MASK, CAN_ERR_FLAG, CAN_SFF_MASK};
 use crate::shm::{raw_flags, RawFrame};
+use can_log::candump::{CanId, LogFrame, Record, Timestamp, CAN_EFF_FLAG, CAN_EFF_MASK, CAN_ERR_FLAG, CAN_SFF_MASK};
 use embedded_can::Frame as _;
 use socketcan::frame::{can_frame_default, canfd_frame_default};
 use socketcan::{CanAnyFrame, CanFdSocket, Frame as _, Socket, SocketOptions};
@@ -341,7 +341,7 @@ fn to_socketcan(raw: &RawFrame) -> io::Result<CanAnyFrame> {
     let len = usize::from(raw.len);
     let bad = |m: &str| io::Error::new(io::ErrorKind::InvalidInput, format!("frame 0x{:X}: {m}", raw.can_id));
     if raw.flags & raw_flags::FDF != 0 {
-        if len > 64 || crate::candump::FD_LENGTHS.binary_search(&len).is_err() {
+        if len > 64 || can_log::candump::FD_LENGTHS.binary_search(&len).is_err() {
             return Err(bad("not a CAN FD length"));
         }
         let mut f = canfd_frame_default();
@@ -472,9 +472,10 @@ pub fn to_log_frame(raw: &RawFrame) -> LogFrame {
     }
 }
 
-/// A candump frame as a [`RawFrame`] (time 0).
+/// A candump frame as a [`RawFrame`] (time 0); `None` for a CAN XL frame,
+/// which a classic or FD socket cannot carry.
 #[must_use]
-pub fn from_log_frame(f: &LogFrame) -> RawFrame {
+pub fn from_log_frame(f: &LogFrame) -> Option<RawFrame> {
     let mut raw = RawFrame::default();
     let id_word = |id: &CanId| match id {
         CanId::Standard(v) => u32::from(*v),
@@ -505,19 +506,16 @@ pub fn from_log_frame(f: &LogFrame) -> RawFrame {
             raw.can_id = (class & CAN_EFF_MASK) | CAN_ERR_FLAG;
             put(&mut raw, data);
         }
+        LogFrame::Xl(_) => return None,
     }
-    raw
+    Some(raw)
 }
 
 /// A log record of a frame seen on `interface` at `time_ns`.
 #[must_use]
 pub fn record(interface: &str, raw: &RawFrame) -> Record {
     Record {
-        timestamp: Timestamp {
-            secs: raw.time_ns / 1_000_000_000,
-            nanos: (raw.time_ns % 1_000_000_000) as u32,
-            digits: 6,
-        },
+        timestamp: Timestamp::from_nanos(raw.time_ns, 6),
         interface: interface.to_owned(),
         frame: to_log_frame(raw),
         direction: None,
@@ -570,8 +568,10 @@ mod tests {
             LogFrame::Error { class: 0x40, data: vec![0, 0, 0, 0, 0, 0, 0, 0] },
         ];
         for f in frames {
-            assert_eq!(to_log_frame(&from_log_frame(&f)), f);
+            assert_eq!(to_log_frame(&from_log_frame(&f).expect("a classic or FD frame")), f);
         }
+        let xl = can_log::candump::XlFrame { prio: 0x123, vcid: 0x45, flags: 0x81, sdt: 0, af: 0, data: vec![1] };
+        assert_eq!(from_log_frame(&LogFrame::Xl(xl)), None, "no classic or FD socket carries CAN XL");
     }
 
     #[test]
@@ -582,7 +582,7 @@ mod tests {
             LogFrame::Remote { id: CanId::Extended(0x1ABC), len: 3, len8_dlc: None },
         ];
         for f in frames {
-            let raw = from_log_frame(&f);
+            let raw = from_log_frame(&f).expect("a classic or FD frame");
             let sc = to_socketcan(&raw).expect("valid frame");
             assert_eq!(to_log_frame(&from_socketcan(&sc)), f);
         }
@@ -631,7 +631,8 @@ mod tests {
                 }
                 3 => {
                     raw.flags = raw_flags::FDF | ((v >> 10) as u8 & 3);
-                    raw.len = crate::candump::FD_LENGTHS[(v >> 12) as usize % crate::candump::FD_LENGTHS.len()] as u8;
+                    raw.len =
+                        can_log::candump::FD_LENGTHS[(v >> 12) as usize % can_log::candump::FD_LENGTHS.len()] as u8;
                 }
                 _ => {
                     raw.can_id = CAN_ERR_FLAG | ((v >> 20) as u32 & 0x1FF);
@@ -645,7 +646,7 @@ mod tests {
             }
             buf.clear();
             append_log_line(&mut buf, "vcan0", &raw);
-            let want = crate::candump::format_record(&record("vcan0", &raw)) + "\n";
+            let want = can_log::candump::format_record(&record("vcan0", &raw)) + "\n";
             assert_eq!(String::from_utf8(buf.clone()).unwrap(), want, "{raw:?}");
         }
     }

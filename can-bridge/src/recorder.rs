@@ -21,8 +21,8 @@
 //! first and last frame times [`Recorder::take_notice`] reports when it
 //! opens and again, with its count, when writing works again.
 
-use crate::candump::{format_record, Record};
 use crate::config::Flush;
+use can_log::candump::{format_record, Record};
 use std::fs::{File, OpenOptions};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -324,11 +324,11 @@ pub fn read_all(base: &Path) -> std::io::Result<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::candump::{parse_line, CanId, LogFrame, Timestamp};
+    use can_log::candump::{parse_line, CanId, LogFrame, Timestamp};
 
     fn rec(i: u32) -> Record {
         Record {
-            timestamp: Timestamp { secs: 100 + u64::from(i), nanos: 1000 * i, digits: 6 },
+            timestamp: Timestamp::from_micros((100 + u64::from(i)) * 1_000_000 + u64::from(i)),
             interface: "vcan0".into(),
             frame: LogFrame::Data { id: CanId::Standard(0x0C1), data: i.to_le_bytes().to_vec(), len8_dlc: None },
             direction: None,

@@ -2,9 +2,9 @@
 //! interface mapping (`vcan0=can1`), a speed factor, onto CAN interfaces or
 //! into shared memory.
 
-use crate::candump::{OnError, Reader, Record};
 use crate::port::from_log_frame;
 use crate::shm::RawFrame;
+use can_log::candump::{OnError, Reader, Record};
 use std::collections::HashMap;
 use std::io::BufRead;
 use std::time::{Duration, Instant};
@@ -51,6 +51,10 @@ pub struct ReplayStats {
     pub skipped: u64,
     /// Frames the sink refused.
     pub failed: u64,
+    /// CAN XL frames, not sent (a classic or FD socket cannot carry them).
+    pub xl_skipped: u64,
+    /// Frames the log itself says were lost (its DROPCOUNT notices).
+    pub log_dropped: u64,
     /// Largest lateness behind the log's schedule, µs.
     pub max_late_us: u64,
 }
@@ -71,7 +75,8 @@ pub fn replay<R: BufRead>(
     let mut stats = ReplayStats::default();
     let start = Instant::now();
     let mut t0: Option<u128> = None;
-    for rec in Reader::new(log, OnError::Fail) {
+    let mut reader = Reader::new(log, OnError::Fail);
+    for rec in reader.by_ref() {
         let (line, rec): (usize, Record) = rec?;
         let iface = match cfg.map.get(&rec.interface) {
             Some(to) => to.clone(),
@@ -92,13 +97,17 @@ pub fn replay<R: BufRead>(
                 stats.max_late_us = stats.max_late_us.max(u64::try_from((now - due).as_micros()).unwrap_or(u64::MAX));
             }
         }
-        let raw = from_log_frame(&rec.frame);
+        let Some(raw) = from_log_frame(&rec.frame) else {
+            stats.xl_skipped += 1;
+            continue;
+        };
         if sink(&iface, &raw).map_err(|e| anyhow::anyhow!("line {line}: {e}"))? {
             stats.sent += 1;
         } else {
             stats.failed += 1;
         }
     }
+    stats.log_dropped = reader.dropped_frames();
     Ok(stats)
 }
 

@@ -51,7 +51,7 @@ pub enum SessionError {
     Decode(#[from] firmware_core::wire::DecodeError),
     /// A candump line that does not parse.
     #[error(transparent)]
-    Log(#[from] can_bridge::candump::LogError),
+    Log(#[from] can_log::candump::LogError),
     /// The policy blob does not validate.
     #[error(transparent)]
     Blob(#[from] firmware_core::policy::BlobError),

@@ -31,7 +31,7 @@
 
 use crate::error::{Result, SessionError};
 use crate::{record_us, LogReceiver, Manifest};
-use can_bridge::candump::{CanId, LogFrame, OnError, Reader, Record};
+use can_log::candump::{CanId, LogFrame, OnError, Reader, Record};
 use firmware_core::detector::HandwheelSample;
 use firmware_core::units::alpha_from_angle_deg;
 use firmware_core::wire::guidance::{Guidance, GuidanceRepr};
@@ -84,12 +84,24 @@ pub struct FinetuneConfig {
 pub struct LogIssues {
     /// Lines read.
     pub lines: usize,
-    /// Lines skipped, with their number and reason.
+    /// Lines skipped, with their number and reason (the first
+    /// [`can_log::candump::MAX_KEPT`]).
     pub skipped: Vec<(usize, String)>,
+    /// Lines skipped in all.
+    pub skipped_lines: usize,
     /// Lines whose timestamp was earlier than the line before (sorted).
     pub out_of_order: usize,
     /// Frames with other ids.
     pub foreign: usize,
+    /// CAN XL frames (no session frame is one).
+    pub xl_frames: usize,
+    /// The log's own drop notices (candump's DROPCOUNT lines): line, frames
+    /// lost, interface (the first [`can_log::candump::MAX_KEPT`]).
+    pub log_drops: Vec<(usize, u64, String)>,
+    /// Frames lost by the logger, by all its drop notices.
+    pub logger_lost: u64,
+    /// Blank lines.
+    pub blank_lines: usize,
     /// Frames failing the E2E CRC or length check.
     pub crc_errors: usize,
     /// Frames repeating the last counter (not used).
@@ -163,12 +175,9 @@ struct Frames {
 /// # Errors
 /// The file cannot be read, or no line in it can be.
 fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> Result<Frames> {
-    let text = std::fs::read_to_string(path).map_err(|source| SessionError::Io {
-        what: "reading",
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let mut reader = Reader::new(text.as_bytes(), OnError::Skip);
+    let text =
+        std::fs::read(path).map_err(|source| SessionError::Io { what: "reading", path: path.to_path_buf(), source })?;
+    let mut reader = Reader::new(&text[..], OnError::Skip);
     let mut recs: Vec<Record> = Vec::new();
     let mut last = 0;
     for item in reader.by_ref() {
@@ -181,7 +190,11 @@ fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> Result<Frames>
         recs.push(r);
     }
     issues.skipped = reader.skipped().iter().map(|(l, e)| (*l, e.to_string())).collect();
-    issues.lines = recs.len() + issues.skipped.len();
+    issues.skipped_lines = reader.skipped_count();
+    issues.logger_lost = reader.dropped_frames();
+    issues.log_drops = reader.drops().iter().map(|(l, d)| (*l, d.dropped, d.interface.clone())).collect();
+    issues.blank_lines = reader.blank_lines();
+    issues.lines = reader.lines_read();
     if recs.is_empty() {
         return Err(SessionError::Content {
             path: path.to_path_buf(),
@@ -197,6 +210,10 @@ fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> Result<Frames>
         let (id, data) = match &r.frame {
             LogFrame::Data { id: CanId::Standard(id), data, .. }
             | LogFrame::Fd { id: CanId::Standard(id), data, .. } => (*id, data.as_slice()),
+            LogFrame::Xl(_) => {
+                issues.xl_frames += 1;
+                continue;
+            }
             _ => {
                 issues.foreign += 1;
                 continue;
@@ -440,10 +457,11 @@ impl std::fmt::Display for FinetuneReport {
         let i = &self.issues;
         writeln!(
             f,
-            "rebuilt {} transitions; log: {} lines, {} skipped, {} foreign, {} CRC errors, {} repeated, {} out of order, {} steps without GUIDANCE, {} I mismatches",
+            "rebuilt {} transitions; log: {} lines, {} skipped, {} frames lost by the logger, {} foreign, {} CRC errors, {} repeated, {} out of order, {} steps without GUIDANCE, {} I mismatches",
             self.transitions,
             i.lines,
-            i.skipped.len(),
+            i.skipped_lines,
+            i.logger_lost,
             i.foreign,
             i.crc_errors,
             i.repeated,
@@ -664,9 +682,13 @@ pub fn write_report(dir: &Path, r: &FinetuneReport) -> Result<()> {
         r.base_level, r.final_level
     );
     let _ = writeln!(md, "## The log\n\n| finding | count |\n|---|---|");
+    let logger_lost = usize::try_from(i.logger_lost).unwrap_or(usize::MAX);
     for (name, n) in [
         ("lines", i.lines),
-        ("lines skipped (unreadable)", i.skipped.len()),
+        ("blank lines", i.blank_lines),
+        ("lines skipped (unreadable)", i.skipped_lines),
+        ("frames lost by the logger (its DROPCOUNT notices)", logger_lost),
+        ("CAN XL frames (not read)", i.xl_frames),
         ("lines out of time order (sorted)", i.out_of_order),
         ("foreign ids", i.foreign),
         ("E2E CRC/length errors (dropped)", i.crc_errors),
@@ -682,6 +704,9 @@ pub fn write_report(dir: &Path, r: &FinetuneReport) -> Result<()> {
     }
     for (l, e) in &i.skipped {
         let _ = writeln!(md, "\n- line {l} skipped: {e}");
+    }
+    for (l, n, interface) in &i.log_drops {
+        let _ = writeln!(md, "- line {l}: the logger dropped {n} frames on {interface}");
     }
     for (e, k, at, _) in i.missing_guidance.iter().map(|&(e, k, at)| (e, k, at, ())) {
         let _ = writeln!(

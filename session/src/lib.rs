@@ -52,7 +52,7 @@ pub mod error;
 pub mod finetune;
 mod record;
 
-use can_bridge::candump::{format_record, CanId, LogFrame, Record, Timestamp};
+use can_log::candump::{format_record, CanId, LogFrame, Record, Timestamp};
 pub use error::{Result, SessionError};
 use firmware_core::authority::{Faults, SwitchOutput};
 use firmware_core::e2e::Protector;
@@ -502,20 +502,17 @@ impl LoggedWheel {
     /// # Errors
     /// Unreadable files, or a log without one usable STEERING frame.
     pub fn open(path: &Path, steering_id: u16, control_hz: f64) -> Result<Self> {
-        use can_bridge::candump::{OnError, Reader};
+        use can_log::candump::{OnError, Reader};
         let (log, manifest) = if path.is_dir() {
             (path.join("session.log"), Some(Manifest::load(&path.join("manifest.toml"))?))
         } else {
             (path.to_path_buf(), None)
         };
         let id = manifest.as_ref().map_or(steering_id, |m| m.frames.steering);
-        let text = std::fs::read_to_string(&log).map_err(|source| SessionError::Io {
-            what: "reading",
-            path: log.clone(),
-            source,
-        })?;
+        let text =
+            std::fs::read(&log).map_err(|source| SessionError::Io { what: "reading", path: log.clone(), source })?;
         let mut frames: Vec<(u64, Vec<u8>)> = Vec::new();
-        for item in Reader::new(text.as_bytes(), OnError::Skip) {
+        for item in Reader::new(&text[..], OnError::Skip) {
             let (_, r) = item?;
             let t = record_us(&r);
             if let LogFrame::Data { id: CanId::Standard(i), data, .. } = r.frame {
@@ -596,7 +593,7 @@ impl HumanInput for LoggedWheel {
 }
 
 fn ts(us: u64) -> Timestamp {
-    Timestamp { secs: us / 1_000_000, nanos: ((us % 1_000_000) * 1000) as u32, digits: 6 }
+    Timestamp::from_micros(us)
 }
 
 /// Appends one `candump -L` line for `frame` on `iface` at log time `us` (µs).

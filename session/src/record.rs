@@ -5,7 +5,7 @@ use crate::{
     state_hash, steering_frames, wire_alpha, wire_guidance, wire_observation, write_line, EpisodeManifest, FrameIds,
     Manifest, Recorded, Result, SessionError, SteeringClock, EPISODE_SPACING_US, EPOCH_US, FORMAT, SCRATCH,
 };
-use can_bridge::candump::{CanId, LogFrame};
+use can_log::candump::{CanId, LogFrame};
 use firmware_core::authority::SwitchOutput;
 use firmware_core::e2e::Protector;
 use firmware_core::policy::{Policy, Scratch};

@@ -108,8 +108,13 @@ fn defects_of_real_logs_are_handled_and_counted() {
     let text = std::fs::read_to_string(session.join("session.log")).expect("log");
     let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
     let m = hugdrl_session::Manifest::load(&session.join("manifest.toml")).expect("manifest");
-    // A foreign id.
+    // A foreign id, a CAN XL frame, the logger's own drop notice, a blank
+    // line and a line that is not UTF-8 (written below).
     lines.insert(5, "(1700000000.000500) vcan0 7DF#0201".into());
+    lines.insert(6, "(1700000000.000600) vcan0 45123#81:00:12345678#11223344".into());
+    lines.insert(7, "DROPCOUNT: dropped 3 CAN frames on 'vcan0' socket (total drops 3)".into());
+    lines.insert(8, String::new());
+    lines.insert(9, "NOT-UTF8".into());
     // A STEERING frame with a broken CRC (byte 0).
     let i = lines.iter().position(|l| l.contains(" 0C1#") && l.starts_with("(1700000000.5")).expect("steering line");
     let mut bad = lines[i].clone();
@@ -132,14 +137,22 @@ fn defects_of_real_logs_are_handled_and_counted() {
     let mut out = lines.join("\n");
     out.push('\n');
     out.push_str(&last[..last.len() / 2]);
-    std::fs::write(dir.join("session.log"), out).expect("write");
+    let out = out.replace("NOT-UTF8", "(1700000000.000700) vcan\u{FFFD}0 7DF#00").replace('\u{FFFD}', "\u{0}");
+    let mut bytes = out.into_bytes();
+    let nul = bytes.iter().position(|&b| b == 0).expect("marker");
+    bytes[nul] = 0xFF;
+    std::fs::write(dir.join("session.log"), bytes).expect("write");
 
     let (_, eps, issues) = rebuild(&dir, sim(), ObsKind::Compact, &norm).expect("still rebuilds");
     assert_eq!(issues.foreign, 1);
+    assert_eq!(issues.xl_frames, 1);
+    assert_eq!(issues.log_drops, [(8, 3, "vcan0".to_string())]);
+    assert_eq!(issues.blank_lines, 1);
     assert_eq!(issues.crc_errors, 1);
     assert_eq!(issues.repeated, 1);
     assert!(issues.out_of_order >= 1);
-    assert_eq!(issues.skipped.len(), 1, "{:?}", issues.skipped);
+    assert_eq!(issues.skipped.len(), 2, "{:?}", issues.skipped);
+    assert_eq!(issues.skipped[0], (10, "column 25: byte 0xFF after '(1700000000.000700) vcan' is not UTF-8".into()));
     assert_eq!(issues.missing_guidance.len(), 1);
     assert_eq!(issues.missing_guidance[0].0, 1);
     assert_eq!(issues.missing_guidance[0].1, 10);

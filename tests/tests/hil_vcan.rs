@@ -3,7 +3,7 @@
 //! TCG), which runs `tests/hil/suite.sh` with the real `can-bridge`, `ecu`
 //! and `hil-sim` binaries and can-utils, and checks what came back.
 
-use can_bridge::candump::{LogFrame, OnError, Reader};
+use can_log::candump::{LogFrame, OnError, Reader};
 use hugdrl_tests::hil::{read_rows, StepRow};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -89,7 +89,7 @@ fn bridge_survives_the_interface_going_down_and_up_and_a_bus_off() {
     let d = results().join("updown");
     let logged = frames(&d.join("bridge.log"));
     let data = |i: u64| LogFrame::Data {
-        id: can_bridge::candump::CanId::Standard(0x0C1),
+        id: can_log::candump::CanId::Standard(0x0C1),
         data: i.to_be_bytes().to_vec(),
         len8_dlc: None,
     };
@@ -107,7 +107,7 @@ fn bridge_survives_the_interface_going_down_and_up_and_a_bus_off() {
 fn the_bridge_outlives_a_shared_memory_client_killed_with_sigkill() {
     let d = results().join("client");
     let data = |i: u64| LogFrame::Data {
-        id: can_bridge::candump::CanId::Standard(0x0C1),
+        id: can_log::candump::CanId::Standard(0x0C1),
         data: i.to_be_bytes().to_vec(),
         len8_dlc: None,
     };

@@ -156,7 +156,7 @@ fn the_import_scan_sees_a_loop() {
 #[test]
 fn no_source_file_outside_tests_is_longer_than_800_lines() {
     let mut long = Vec::new();
-    for krate in HOST_CRATES.iter().chain(&["firmware-core", "can-bridge", "tests"]) {
+    for krate in HOST_CRATES.iter().chain(&["firmware-core", "can-log", "can-bridge", "tests"]) {
         let mut files = Vec::new();
         rust_files(&root().join(krate).join("src"), &mut files);
         for f in files.into_iter().filter(|f| !is_test_file(f)) {

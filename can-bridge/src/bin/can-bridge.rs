@@ -304,6 +304,15 @@ fn run() -> anyhow::Result<()> {
                 "can-bridge replay: sent {} skipped {} failed {} max late {} us",
                 stats.sent, stats.skipped, stats.failed, stats.max_late_us
             );
+            if stats.xl_skipped > 0 {
+                eprintln!("can-bridge replay: {} CAN XL frames not sent (no CAN XL socket)", stats.xl_skipped);
+            }
+            if stats.log_dropped > 0 {
+                eprintln!(
+                    "can-bridge replay: the log says {} frames were dropped when it was recorded",
+                    stats.log_dropped
+                );
+            }
             anyhow::ensure!(stats.failed == 0, "{} frames could not be sent", stats.failed);
             Ok(())
         }
