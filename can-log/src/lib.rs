@@ -8,9 +8,13 @@
 //! * [`candump`]: can-utils `candump -L` text (classic, FD and XL frames,
 //!   error frames, drop notices).
 //! * [`asc`]: Vector ASC (CANoe, CANalyzer, python-can), read and written.
+//! * [`open`](mod@open): one reader front for every format.
+//! * [`summary`]: what a log holds (`hugdrl log info`).
 
 pub mod asc;
 pub mod candump;
 mod lines;
+pub mod open;
+pub mod summary;
 
 pub use lines::{shown, LogError, OnError, ParseError, MAX_KEPT, MAX_LINE_BYTES};

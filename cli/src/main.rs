@@ -17,6 +17,7 @@ use std::path::PathBuf;
 
 mod drive_cli;
 mod experiment_cli;
+mod log_cli;
 mod raster;
 mod train_cli;
 
@@ -77,6 +78,9 @@ enum Command {
     /// The paper's experiments with simulated cohorts, and their reports.
     #[command(subcommand)]
     Experiment(experiment_cli::ExperimentCommand),
+    /// CAN logs (candump, Vector ASC): what one holds.
+    #[command(subcommand)]
+    Log(log_cli::LogCommand),
     /// Reward and length curves, mean ± SD across runs (the paper's Fig. 3).
     ///
     /// Example: hugdrl plot out/seed-1 out/seed-2 out/seed-3 --label Hug-DRL --out out/fig3
@@ -531,6 +535,7 @@ fn run() -> Result<()> {
         Command::Policy(PolicyCommand::Info { file }) => policy_info(&file)?,
         Command::Train(args) => train_cli::train(&args)?,
         Command::Experiment(cmd) => experiment_cli::run(cmd)?,
+        Command::Log(cmd) => log_cli::run(cmd)?,
         Command::Drive(args) => drive_cli::drive(&args)?,
         Command::Plot { runs, label, out } => {
             let logs = runs
