@@ -86,7 +86,8 @@ fn at(byte: usize, reason: impl Into<String>) -> At {
 }
 
 fn tokens(line: &str) -> Vec<Tok<'_>> {
-    let mut out = Vec::new();
+    // One allocation for a CANFD line of 64 bytes and its tail.
+    let mut out = Vec::with_capacity(96);
     let mut start = None;
     for (i, c) in line.char_indices() {
         match (c.is_whitespace(), start) {
@@ -171,8 +172,8 @@ impl<R: BufRead> AscReader<R> {
 }
 
 impl State {
-    fn interface(&self, channel: u32) -> String {
-        self.interfaces.get(&channel).cloned().unwrap_or_else(|| format!("can{}", channel - 1))
+    fn interface(&mut self, channel: u32) -> String {
+        self.interfaces.entry(channel).or_insert_with(|| format!("can{}", channel - 1)).clone()
     }
 
     /// A header line: its settings taken; `true` if it was one.

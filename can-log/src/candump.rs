@@ -329,24 +329,33 @@ fn parse_timestamp(s: &str, base: usize) -> Result<Timestamp, At> {
     Ok(Timestamp { secs, nanos, digits: digits as u8, secs_width })
 }
 
-/// Whitespace-separated fields with their byte offsets.
-fn fields(line: &str) -> Vec<(usize, &str)> {
-    let mut out = Vec::new();
-    let mut start = None;
-    for (i, c) in line.char_indices() {
-        match (c.is_ascii_whitespace(), start) {
-            (true, Some(s)) => {
-                out.push((s, &line[s..i]));
-                start = None;
+/// Fields a frame line has at most; more are only counted.
+const MAX_FIELDS: usize = 4;
+
+/// Whitespace-separated fields with their byte offsets (the first
+/// [`MAX_FIELDS`], without allocating), and how many there are.
+fn fields(line: &str) -> ([(usize, &str); MAX_FIELDS], usize) {
+    let mut out = [(0, ""); MAX_FIELDS];
+    let mut n = 0;
+    let b = line.as_bytes();
+    let mut i = 0;
+    while i < b.len() {
+        while i < b.len() && b[i].is_ascii_whitespace() {
+            i += 1;
+        }
+        let s = i;
+        while i < b.len() && !b[i].is_ascii_whitespace() {
+            i += 1;
+        }
+        if i > s {
+            if n < MAX_FIELDS {
+                // ASCII whitespace never splits a UTF-8 sequence.
+                out[n] = (s, &line[s..i]);
             }
-            (false, None) => start = Some(i),
-            _ => {}
+            n += 1;
         }
     }
-    if let Some(s) = start {
-        out.push((s, &line[s..]));
-    }
-    out
+    (out, n)
 }
 
 /// Parses one line of a `candump -L` log: a frame or a drop notice.
@@ -373,13 +382,13 @@ fn parse_at(line: &str) -> Result<Entry, At> {
     if let Some(rest) = line.strip_prefix(DROPCOUNT) {
         return parse_drops(rest, DROPCOUNT.len()).map(Entry::Drops);
     }
-    let f = fields(line);
-    let (ts, ifc, frame, dir) = match f.as_slice() {
-        [t, i, fr] => (t, i, fr, None),
-        [t, i, fr, d] => (t, i, fr, Some(d)),
-        [] => return Err(at(0, "empty line")),
+    let (f, n) = fields(line);
+    let (ts, ifc, frame, dir) = match (n, &f) {
+        (3, [t, i, fr, _]) => (t, i, fr, None),
+        (4, [t, i, fr, d]) => (t, i, fr, Some(d)),
+        (0, _) => return Err(at(0, "empty line")),
         _ => {
-            let found = format!("found {} fields in '{}'", f.len(), shown(line));
+            let found = format!("found {n} fields in '{}'", shown(line));
             return Err(at(0, format!("expected '(time) interface frame [R|T]', {found}")));
         }
     };

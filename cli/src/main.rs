@@ -15,6 +15,7 @@ use hugdrl_sim::topview::EpisodeRecord;
 use hugdrl_sim::{Env, Outcome, SimConfig, World};
 use std::path::PathBuf;
 
+mod bench_logs;
 mod drive_cli;
 mod experiment_cli;
 mod log_cli;
@@ -285,6 +286,24 @@ enum BenchCommand {
         #[arg(long)]
         write: Option<PathBuf>,
     },
+    /// CAN log reading speed on one core, candump and Vector ASC, against
+    /// python-can's readers on the same files (scripts/bench_logs.py).
+    ///
+    /// Example: cargo run --release -p hugdrl -- bench logs --python target/py/bin/python --write docs/benchmarks.md
+    Logs {
+        /// Frames in each file.
+        #[arg(long, default_value_t = 1_000_000)]
+        frames: usize,
+        /// Rounds (the median round's ratio is reported).
+        #[arg(long, default_value_t = 3)]
+        rounds: usize,
+        /// Python with python-can installed.
+        #[arg(long, default_value = "python3")]
+        python: String,
+        /// Update this Markdown file's log-reading section.
+        #[arg(long)]
+        write: Option<PathBuf>,
+    },
     /// Simulator steps per second per core, vector and image observations.
     ///
     /// Example: cargo run --release -p hugdrl -- bench sim --write docs/benchmarks.md
@@ -529,6 +548,13 @@ fn run() -> Result<()> {
             check_scenarios(scenario_file.as_deref(), spawns, seed, budget)?;
         }
         Command::Bench(BenchCommand::Sim { seconds, repetitions, write }) => bench_sim(seconds, repetitions, write)?,
+        Command::Bench(BenchCommand::Logs { frames, rounds, python, write }) => {
+            let body = bench_logs::bench_logs(frames, rounds, &python)?;
+            print!("{body}");
+            if let Some(path) = write {
+                write_section(&path, "log-bench", &body)?;
+            }
+        }
         Command::Bench(BenchCommand::Td3 { updates, cnn_updates, rounds, python, write }) => {
             bench_td3(updates, cnn_updates, rounds, &python, write)?;
         }
