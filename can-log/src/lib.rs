@@ -8,10 +8,12 @@
 //! * [`candump`]: can-utils `candump -L` text (classic, FD and XL frames,
 //!   error frames, drop notices).
 //! * [`asc`]: Vector ASC (CANoe, CANalyzer, python-can), read and written.
+//! * [`blf`]: Vector BLF, binary, read and written.
 //! * [`open`](mod@open): one reader front for every format.
 //! * [`summary`]: what a log holds (`hugdrl log info`).
 
 pub mod asc;
+pub mod blf;
 pub mod candump;
 mod lines;
 pub mod open;

@@ -38,6 +38,9 @@ pub enum LogError {
         /// The problem.
         source: ParseError,
     },
+    /// A binary log's object (BLF).
+    #[error(transparent)]
+    Object(#[from] crate::blf::ObjectError),
     /// I/O.
     #[error("line {line}: {source}")]
     Io {
@@ -172,4 +175,11 @@ impl Skips {
             self.kept.push((line, e));
         }
     }
+}
+
+/// The 1-based channel number of interface `canN` or `vcanN`: N + 1 (ASC
+/// and BLF count channels from 1).
+pub(crate) fn channel_of(name: &str) -> Option<u32> {
+    let n = name.strip_prefix("vcan").or_else(|| name.strip_prefix("can"))?;
+    (!n.is_empty() && n.bytes().all(|c| c.is_ascii_digit())).then(|| n.parse::<u32>().ok()).flatten()?.checked_add(1)
 }

@@ -1,6 +1,7 @@
 //! One reader front for every supported format.
 
 use crate::asc::AscReader;
+use crate::blf::BlfReader;
 use crate::candump::{Reader, Record};
 use crate::{LogError, OnError, ParseError};
 use std::fs::File;
@@ -14,15 +15,22 @@ pub enum Format {
     Candump,
     /// Vector ASC.
     Asc,
+    /// Vector BLF.
+    Blf,
 }
 
 impl Format {
-    /// The format of a file: by its extension (`.asc`, `.log`), else by its
-    /// first line (an ASC header starts `date`, `base` or `//`).
+    /// The format of a file: BLF by its signature (`LOGG`), else by its
+    /// extension (`.asc`, `.blf`, `.log`), else by its first line (an ASC
+    /// header starts `date`, `base` or `//`).
     #[must_use]
     pub fn detect(path: &Path, head: &[u8]) -> Self {
+        if head.starts_with(&crate::blf::FILE_SIGNATURE) {
+            return Self::Blf;
+        }
         match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
             Some("asc") => Self::Asc,
+            Some("blf") => Self::Blf,
             Some("log" | "candump") => Self::Candump,
             _ => {
                 let first = head.split(|&b| b == b'\n').find(|l| !l.iter().all(u8::is_ascii_whitespace));
@@ -42,6 +50,16 @@ impl Format {
         match self {
             Self::Candump => "candump",
             Self::Asc => "Vector ASC",
+            Self::Blf => "Vector BLF",
+        }
+    }
+
+    /// What its readers count: lines, or BLF's objects.
+    #[must_use]
+    pub fn unit(self) -> &'static str {
+        match self {
+            Self::Candump | Self::Asc => "line",
+            Self::Blf => "object",
         }
     }
 }
@@ -53,6 +71,8 @@ pub enum AnyReader<R> {
     Candump(Reader<R>),
     /// Vector ASC.
     Asc(AscReader<R>),
+    /// Vector BLF.
+    Blf(BlfReader<R>),
 }
 
 /// Opens `path` in its [`Format`].
@@ -72,15 +92,18 @@ impl<R: BufRead> AnyReader<R> {
         match format {
             Format::Candump => Self::Candump(Reader::new(input, on_error)),
             Format::Asc => Self::Asc(AscReader::new(input, on_error)),
+            Format::Blf => Self::Blf(BlfReader::new(input, on_error)),
         }
     }
 
-    /// The first skipped lines, with why.
+    /// The first skipped lines (or BLF objects), with their number and why.
     #[must_use]
-    pub fn skipped(&self) -> &[(usize, ParseError)] {
+    pub fn skipped(&self) -> Vec<(usize, String)> {
+        let text = |k: &[(usize, ParseError)]| k.iter().map(|(l, e)| (*l, format!("line {l}: {e}"))).collect();
         match self {
-            Self::Candump(r) => r.skipped(),
-            Self::Asc(r) => r.skipped(),
+            Self::Candump(r) => text(r.skipped()),
+            Self::Asc(r) => text(r.skipped()),
+            Self::Blf(r) => r.skipped().iter().map(|e| (e.object, e.to_string())).collect(),
         }
     }
 
@@ -90,25 +113,28 @@ impl<R: BufRead> AnyReader<R> {
         match self {
             Self::Candump(r) => r.skipped_count(),
             Self::Asc(r) => r.skipped_count(),
+            Self::Blf(r) => r.skipped_count(),
         }
     }
 
     /// Lines that are neither frames nor skipped (blank lines, ASC's other
-    /// events and header, candump's drop notices).
+    /// events and header, candump's drop notices; BLF's other objects).
     #[must_use]
     pub fn other_lines(&self) -> usize {
         match self {
             Self::Candump(r) => r.blank_lines() + r.drop_notices(),
             Self::Asc(r) => r.other_lines(),
+            Self::Blf(r) => r.other_objects().values().sum::<u64>() as usize,
         }
     }
 
-    /// Lines read.
+    /// Lines (BLF: objects) read.
     #[must_use]
     pub fn lines_read(&self) -> usize {
         match self {
             Self::Candump(r) => r.lines_read(),
             Self::Asc(r) => r.lines_read(),
+            Self::Blf(r) => r.objects_read(),
         }
     }
 
@@ -117,7 +143,7 @@ impl<R: BufRead> AnyReader<R> {
     pub fn dropped_frames(&self) -> u64 {
         match self {
             Self::Candump(r) => r.dropped_frames(),
-            Self::Asc(_) => 0,
+            Self::Asc(_) | Self::Blf(_) => 0,
         }
     }
 
@@ -126,7 +152,7 @@ impl<R: BufRead> AnyReader<R> {
     pub fn drop_notices(&self) -> usize {
         match self {
             Self::Candump(r) => r.drop_notices(),
-            Self::Asc(_) => 0,
+            Self::Asc(_) | Self::Blf(_) => 0,
         }
     }
 }
@@ -138,6 +164,7 @@ impl<R: BufRead> Iterator for AnyReader<R> {
         match self {
             Self::Candump(r) => r.next(),
             Self::Asc(r) => r.next(),
+            Self::Blf(r) => r.next(),
         }
     }
 }

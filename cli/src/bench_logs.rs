@@ -1,8 +1,9 @@
-//! `hugdrl bench logs`: frames read per second on one core, candump and
-//! ASC, against python-can's readers on the same files in the same run.
+//! `hugdrl bench logs`: frames read per second on one core, candump, ASC
+//! and BLF, against python-can's readers on the same files in the same run.
 
 use anyhow::{bail, Context, Result};
 use can_log::asc::{AscReader, AscWriter};
+use can_log::blf::{BlfReader, BlfWriter};
 use can_log::candump::{CanId, Direction, LogFrame, Reader, Record, Timestamp, Writer};
 use can_log::OnError;
 use std::fmt::Write as _;
@@ -42,7 +43,7 @@ fn traffic(n: usize) -> Vec<Record> {
         .collect()
 }
 
-fn write_files(dir: &Path, records: &[Record]) -> Result<(PathBuf, PathBuf)> {
+fn write_files(dir: &Path, records: &[Record]) -> Result<(PathBuf, PathBuf, PathBuf)> {
     let dump = dir.join("bench.log");
     let mut w = Writer::new(std::io::BufWriter::new(std::fs::File::create(&dump)?), false);
     for r in records {
@@ -55,7 +56,13 @@ fn write_files(dir: &Path, records: &[Record]) -> Result<(PathBuf, PathBuf)> {
         w.write(r)?;
     }
     w.finish()?;
-    Ok((dump, asc))
+    let blf = dir.join("bench.blf");
+    let mut w = BlfWriter::new(std::io::BufWriter::new(std::fs::File::create(&blf)?), records[0].timestamp)?;
+    for r in records {
+        w.write(r)?;
+    }
+    w.finish()?;
+    Ok((dump, asc, blf))
 }
 
 /// Seconds to read every frame of `path`, and the frames.
@@ -64,6 +71,8 @@ fn ours(kind: &str, path: &Path) -> Result<(usize, f64)> {
     let start = Instant::now();
     let n = if kind == "asc" {
         AscReader::new(input, OnError::Fail).map(|r| r.map(|_| ())).collect::<Result<Vec<()>, _>>()?.len()
+    } else if kind == "blf" {
+        BlfReader::new(input, OnError::Fail).map(|r| r.map(|_| ())).collect::<Result<Vec<()>, _>>()?.len()
     } else {
         Reader::new(input, OnError::Fail).map(|r| r.map(|_| ())).collect::<Result<Vec<()>, _>>()?.len()
     };
@@ -93,7 +102,7 @@ pub fn bench_logs(frames: usize, rounds: usize, python: &str) -> Result<String> 
     anyhow::ensure!(frames > 0 && rounds > 0, "--frames and --rounds must be at least 1");
     let dir = hugdrl_sim::io::scratch_dir("bench-logs")?;
     let records = traffic(frames);
-    let (dump, asc) = write_files(&dir, &records)?;
+    let (dump, asc, blf) = write_files(&dir, &records)?;
     let mut body = String::new();
     let _ = writeln!(
         body,
@@ -106,7 +115,7 @@ pub fn bench_logs(frames: usize, rounds: usize, python: &str) -> Result<String> 
         "| format | file | hugdrl frames/s | python-can frames/s | hugdrl ÷ python-can | target ≥ 1 M frames/s |"
     );
     let _ = writeln!(body, "|---|---|---|---|---|---|");
-    for (kind, path) in [("candump", &dump), ("asc", &asc)] {
+    for (kind, path) in [("candump", &dump), ("asc", &asc), ("blf", &blf)] {
         let mut ratios = Vec::new();
         for round in 0..rounds {
             let (n, s) = ours(kind, path)?;

@@ -9,11 +9,11 @@ use std::path::{Path, PathBuf};
 #[derive(Subcommand)]
 pub enum LogCommand {
     /// Frames per interface and id, time span, rates, gaps, error frames and
-    /// what the logger lost, for a candump or Vector ASC log (docs/logs.md).
+    /// what the logger lost, for a candump, Vector ASC or BLF log (docs/logs.md).
     ///
     /// Example: hugdrl log info out/session/session.log
     Info {
-        /// The log (`.asc`: Vector ASC; otherwise by its first line).
+        /// The log (BLF by its signature, `.asc`: Vector ASC; otherwise by its first line).
         file: PathBuf,
         /// List silences on an interface longer than this, ms.
         #[arg(long, default_value_t = DEFAULT_GAP_MS)]
@@ -36,17 +36,18 @@ fn info(file: &Path, gap_ms: f64) -> Result<()> {
         let (_, record) = item.with_context(|| format!("reading {}", file.display()))?;
         summary.add(&record);
     }
-    println!("{}: {}, {} lines", file.display(), format.name(), reader.lines_read());
+    let unit = format.unit();
+    println!("{}: {}, {} {unit}s", file.display(), format.name(), reader.lines_read());
     println!(
-        "lines skipped {}, other lines {}, frames lost by the logger {} (in {} notice{})",
+        "{unit}s skipped {}, other {unit}s {}, frames lost by the logger {} (in {} notice{})",
         reader.skipped_count(),
         reader.other_lines(),
         reader.dropped_frames(),
         reader.drop_notices(),
         if reader.drop_notices() == 1 { "" } else { "s" }
     );
-    for (line, e) in reader.skipped().iter().take(5) {
-        println!("  line {line} skipped: {e}");
+    for (_, e) in reader.skipped().iter().take(5) {
+        println!("  skipped: {e}");
     }
     if reader.skipped_count() > 5 {
         println!("  … and {} more", reader.skipped_count() - 5);

@@ -286,7 +286,7 @@ enum BenchCommand {
         #[arg(long)]
         write: Option<PathBuf>,
     },
-    /// CAN log reading speed on one core, candump and Vector ASC, against
+    /// CAN log reading speed on one core, candump, Vector ASC and BLF, against
     /// python-can's readers on the same files (scripts/bench_logs.py).
     ///
     /// Example: cargo run --release -p hugdrl -- bench logs --python target/py/bin/python --write docs/benchmarks.md

@@ -1,4 +1,4 @@
-//! `hugdrl log info` on candump and Vector ASC logs of the same frames.
+//! `hugdrl log info` on candump, Vector ASC and BLF logs of the same frames.
 
 use std::process::Command;
 
@@ -17,7 +17,7 @@ DROPCOUNT: dropped 3 CAN frames on 'can0' socket (total drops 3)
 not a frame
 ";
 
-fn info(name: &str, text: &str, extra: &[&str]) -> String {
+fn info(name: &str, text: impl AsRef<[u8]>, extra: &[&str]) -> String {
     let dir = hugdrl_sim::io::scratch_dir(name).expect("scratch");
     let path = dir.join(name);
     std::fs::write(&path, text).expect("write");
@@ -33,7 +33,7 @@ fn candump_and_asc_logs_summarised_alike() {
     for want in [
         "candump, 9 lines",
         "lines skipped 1, other lines 1, frames lost by the logger 3 (in 1 notice)",
-        "line 9 skipped: column 1: timestamp must be (seconds.fraction)",
+        "skipped: line 9: column 1: timestamp must be (seconds.fraction)",
         "7 frames on 2 interfaces from 1700000000.000000 to 1700000000.508000 (0.508 s)",
         "error frames 1, remote frames 1, out of time order 0",
         "can0         CAN          0C1          4       6.00      166.667      480.000         8",
@@ -59,6 +59,18 @@ fn candump_and_asc_logs_summarised_alike() {
     let table = |s: &str| s[s.find("\ninterface").expect("table")..s.find("silences").expect("gaps")].to_string();
     assert_eq!(table(&asc_info), table(&dump), "the same frames, the same table");
     assert!(asc_info.contains("1 silences over 400.0 ms"), "{asc_info}");
+    // And as BLF, under a name that does not say so (found by its signature).
+    let start = can_log::candump::Timestamp::from_micros(1_700_000_000_000_000);
+    let mut w = can_log::blf::BlfWriter::new(std::io::Cursor::new(Vec::new()), start).expect("header");
+    for line in CANDUMP.lines().filter(|l| l.starts_with('(')) {
+        let mut r = can_log::candump::parse_line(line).expect("a frame");
+        r.direction = Some(can_log::candump::Direction::Rx);
+        w.write(&r).expect("a BLF object");
+    }
+    let blf_info = info("frames.bin", w.finish().expect("end").into_inner(), &[]);
+    assert!(blf_info.contains("Vector BLF, 7 objects"), "{blf_info}");
+    assert!(blf_info.contains("objects skipped 0, other objects 0"), "{blf_info}");
+    assert_eq!(table(&blf_info), table(&dump), "the same frames, the same table");
 }
 
 #[test]

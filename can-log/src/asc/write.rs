@@ -2,6 +2,7 @@
 
 use super::{format_date, FD_FLAG_BRS, FD_FLAG_EDL, FD_FLAG_ESI};
 use crate::candump::{CanId, Direction, LogFrame, Record, Timestamp};
+use crate::lines::channel_of;
 use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::io::Write;
@@ -34,12 +35,6 @@ pub struct AscWriter<W: Write> {
     out: W,
     start_ns: u128,
     channels: HashMap<String, u32>,
-}
-
-/// `canN` or `vcanN` → N + 1.
-fn channel_of(name: &str) -> Option<u32> {
-    let n = name.strip_prefix("vcan").or_else(|| name.strip_prefix("can"))?;
-    (!n.is_empty() && n.bytes().all(|c| c.is_ascii_digit())).then(|| n.parse::<u32>().ok()).flatten()?.checked_add(1)
 }
 
 /// `{: 9.6f}` of Python: a space for the sign, 9 characters at least.

@@ -1,14 +1,16 @@
-//! Vector ASC against python-can: python-can reads what `AscWriter` writes,
-//! and `AscReader` reads what python-can's `ASCWriter` writes, frame for
-//! frame (the test venv has python-can; `PYTHON` names its Python).
+//! Vector ASC and BLF against python-can: python-can reads what `AscWriter`
+//! and `BlfWriter` write, and `AscReader` and `BlfReader` read what
+//! python-can's `ASCWriter` and `BLFWriter` write, frame for frame (the test
+//! venv has python-can; `PYTHON` names its Python).
 
 use can_log::asc::{AscReader, AscWriter};
+use can_log::blf::{BlfReader, BlfWriter};
 use can_log::candump::{format_record, parse_line, CanId, Direction, LogFrame, Record, Timestamp, FD_LENGTHS};
 use can_log::OnError;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// Frames of every kind python-can's ASC dialect holds: standard and
+/// Frames of every kind python-can's ASC and BLF dialects hold: standard and
 /// extended data frames of 0 to 8 bytes, remote frames, CAN FD of every
 /// non-zero length with BRS and ESI, error frames, on three channels, both
 /// directions. (Left out: a raw DLC above 8, which python-can reads as a
@@ -57,7 +59,7 @@ fn frames() -> Vec<Record> {
 
 fn python(args: &[&Path], mode: &str) -> String {
     let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/check_asc.py");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/check_logs.py");
     let out = Command::new(&python)
         .env("TZ", "UTC")
         .arg(script)
@@ -111,4 +113,53 @@ fn we_read_what_python_can_writes() {
         assert_eq!(g, want, "frame {k}: read {} for {}", format_record(g), format_record(want));
     }
     assert_eq!(reader.skipped_count(), 0);
+}
+
+/// A record with its time rounded to the microsecond: python-can carries
+/// times as float seconds, and its `BLFWriter` truncates to the nanosecond.
+fn to_micros(mut r: Record) -> Record {
+    r.timestamp = Timestamp::from_micros(u64::try_from((r.timestamp.as_nanos() + 500) / 1000).expect("a time"));
+    r
+}
+
+#[test]
+fn python_can_reads_the_blf_we_write() {
+    let d = dir("blf-to-python-can");
+    let records = frames();
+    let mut w = BlfWriter::new(std::io::Cursor::new(Vec::new()), records[0].timestamp).expect("header");
+    for r in &records {
+        w.write(r).expect("a BLF frame");
+    }
+    let blf = d.join("ours.blf");
+    std::fs::write(&blf, w.finish().expect("end").into_inner()).expect("write");
+    let back = d.join("python-can.log");
+    println!("{}", python(&[&blf, &back], "read"));
+    let text = std::fs::read_to_string(&back).expect("python-can's lines");
+    let got: Vec<Record> = text.lines().map(|l| parse_line(l).unwrap_or_else(|e| panic!("{l}: {e}"))).collect();
+    assert_eq!(got.len(), records.len(), "frames python-can read");
+    for (k, (g, want)) in got.iter().zip(&records).enumerate() {
+        assert_eq!(g, want, "frame {k}: python-can read {} for {}", format_record(g), format_record(want));
+    }
+}
+
+#[test]
+fn we_read_the_blf_python_can_writes() {
+    let d = dir("blf-from-python-can");
+    let records = frames();
+    let lines: String = records.iter().map(|r| format_record(r) + "\n").collect();
+    let src = d.join("frames.log");
+    std::fs::write(&src, lines).expect("write");
+    let blf = d.join("python-can.blf");
+    println!("{}", python(&[&src, &blf], "write"));
+    let file = std::io::BufReader::new(std::fs::File::open(&blf).expect("python-can's BLF"));
+    let mut reader = BlfReader::new(file, OnError::Fail);
+    let got: Vec<Record> = reader.by_ref().map(|x| to_micros(x.unwrap_or_else(|e| panic!("{e}")).1)).collect();
+    assert_eq!(got.len(), records.len(), "frames read");
+    for (k, (g, want)) in got.iter().zip(&records).enumerate() {
+        assert_eq!(g, want, "frame {k}: read {} for {}", format_record(g), format_record(want));
+    }
+    assert_eq!(reader.skipped_count(), 0);
+    let h = reader.header().expect("a header");
+    assert_eq!(h.objects as usize, records.len(), "python-can's object count");
+    assert_eq!(h.start_ns, records[0].timestamp.as_nanos() / 1_000_000 * 1_000_000, "the start, to the ms");
 }

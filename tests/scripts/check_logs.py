@@ -1,9 +1,10 @@
-"""python-can's side of the ASC check (tests/tests/asc_python_can.rs).
+"""python-can's side of the ASC and BLF checks (tests/tests/python_can_logs.rs).
 
-    check_asc.py read FILE.asc OUT.log    python-can reads the ASC, writes candump lines
-    check_asc.py write IN.log FILE.asc    python-can writes the candump lines' frames as ASC
+    check_logs.py read FILE.asc|FILE.blf OUT.log    python-can reads the log, writes candump lines
+    check_logs.py write IN.log FILE.asc|FILE.blf    python-can writes the candump lines' frames
 
-Run with TZ=UTC: python-can reads and writes ASC dates in local time.
+The format is the file's extension. Run with TZ=UTC: python-can reads and
+writes ASC dates in local time.
 """
 import re
 import sys
@@ -55,10 +56,11 @@ def main() -> None:
     mode, src, dst = sys.argv[1:4]
     if mode == "read":
         with open(dst, "w") as out:
-            for m in can.ASCReader(src, relative_timestamp=False):
+            reader = can.ASCReader(src, relative_timestamp=False) if src.endswith(".asc") else can.BLFReader(src)
+            for m in reader:
                 out.write(candump(m) + "\n")
     elif mode == "write":
-        writer = can.ASCWriter(dst)
+        writer = can.ASCWriter(dst) if dst.endswith(".asc") else can.BLFWriter(dst)
         with open(src) as f:
             for line in f:
                 writer.on_message_received(message(line.rstrip("\n")))
