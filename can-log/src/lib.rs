@@ -9,12 +9,14 @@
 //!   error frames, drop notices).
 //! * [`asc`]: Vector ASC (CANoe, CANalyzer, python-can), read and written.
 //! * [`blf`]: Vector BLF, binary, read and written.
+//! * [`dbc`]: a signal of a car's own DBC, decoded from logged frames.
 //! * [`open`](mod@open): one reader front for every format.
 //! * [`summary`]: what a log holds (`hugdrl log info`).
 
 pub mod asc;
 pub mod blf;
 pub mod candump;
+pub mod dbc;
 mod lines;
 pub mod open;
 pub mod summary;

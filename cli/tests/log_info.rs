@@ -81,3 +81,29 @@ fn a_gap_threshold_that_cannot_work_is_refused() {
     let out = hugdrl().args(["log", "info", "surely-missing.log"]).output().expect("hugdrl");
     assert!(String::from_utf8_lossy(&out.stderr).contains("opening surely-missing.log"), "{out:?}");
 }
+
+#[test]
+fn signals_of_a_dbc_decoded_with_their_ranges() {
+    let dbc = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/data/car.dbc");
+    // LWI_01 (0x86): angle 12.3 deg left (sign bit 1), then 45.6 deg right;
+    // MUXED (0x200) page 1: Angle_A -1.00 deg.
+    let log = "(1.000000) can0 086#00007B2000000000
+(1.010000) can0 086#0000C80100000000
+(1.020000) can0 200#019CFF0000000000
+";
+    let out = info("car.log", log, &["--dbc", dbc]);
+    let rows: Vec<String> = out.lines().map(|l| l.split_whitespace().collect::<Vec<_>>().join(" ")).collect();
+    for want in [
+        "LWI_01 LWI_Lenkradwinkel 2 12.3 45.6 deg",
+        "LWI_01 LWI_VZ_Lenkradwinkel 2 0 1",
+        "MUXED Angle_A 1 -1 -1 deg",
+        "MUXED Page 1 1 1",
+    ] {
+        assert!(rows.iter().any(|r| r == want), "missing {want:?} in\n{out}");
+    }
+    assert!(out.contains("in the log: 7"), "{out}");
+    assert!(!out.contains("Angle_B"), "page 2 never seen: {out}");
+    let out = hugdrl().args(["log", "info", "x.log", "--dbc", "surely-missing.dbc"]).output().expect("hugdrl");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("surely-missing.dbc"), "{out:?}");
+}
