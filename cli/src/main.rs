@@ -20,6 +20,7 @@ mod drive_cli;
 mod experiment_cli;
 mod log_cli;
 mod raster;
+mod steering_args;
 mod train_cli;
 
 #[derive(Parser)]
@@ -123,14 +124,17 @@ enum Command {
         non_proficient: bool,
         /// Who steers: `participant` (simulated), `live` (a wheel on CAN:
         /// STEERING samples from can-bridge on `PREFIX/steering`; the session
-        /// then runs in real time) or `log` (the STEERING frames of
+        /// then runs in real time) or `log` (the handwheel angle of
         /// `--wheel-log`, replayed at simulated time).
         #[arg(long, default_value = "participant")]
         human: String,
-        /// A candump log, or a session directory, whose STEERING frames steer
-        /// (`--human log`; a session directory re-drives its episodes).
+        /// A log (candump, ASC, BLF), or a session directory, whose STEERING
+        /// frames or `--steering-signal` steer (`--human log`; a session
+        /// directory re-drives its episodes).
         #[arg(long)]
         wheel_log: Option<PathBuf>,
+        #[command(flatten)]
+        steering: steering_args::SteeringArgs,
         /// iceoryx2 service prefix of the bridge (`--human live`).
         #[arg(long, default_value = "hugdrl")]
         prefix: String,
@@ -152,6 +156,17 @@ enum Command {
         /// Session directory (session.log, manifest.toml).
         #[arg(long)]
         session: PathBuf,
+        /// The drive's log in place of the session's session.log: candump,
+        /// Vector ASC or BLF (a car's log, with --steering-signal).
+        #[arg(long)]
+        log: Option<PathBuf>,
+        #[command(flatten)]
+        steering: steering_args::SteeringArgs,
+        /// The deployed int8 blob, which recomputes the agent's commands
+        /// where the log has no GUIDANCE frame (a car's log); default: the
+        /// policy.hgdl beside --checkpoint.
+        #[arg(long)]
+        policy: Option<PathBuf>,
         /// Output directory.
         #[arg(long, default_value = "out/finetune")]
         out: PathBuf,
@@ -434,6 +449,7 @@ fn run() -> Result<()> {
             non_proficient,
             human,
             wheel_log,
+            steering,
             prefix,
             max_steps,
         } => {
@@ -467,13 +483,14 @@ fn run() -> Result<()> {
                 }
                 "log" => {
                     let path = wheel_log.context("--human log needs --wheel-log FILE|DIR")?;
-                    let wheel = hugdrl_session::LoggedWheel::open(
+                    let wheel = hugdrl_session::LoggedWheel::open_with(
                         &path,
+                        &steering.source()?,
                         hugdrl_session::FrameIds::default().steering,
                         sim.control_hz,
                     )?;
                     println!(
-                        "wheel replayed from {}: {} STEERING samples ({} frames refused)",
+                        "wheel replayed from {}: {} samples ({} frames refused)",
                         path.display(),
                         wheel.counts.0,
                         wheel.counts.1
@@ -490,6 +507,9 @@ fn run() -> Result<()> {
         Command::Finetune {
             checkpoint,
             session,
+            log,
+            steering,
+            policy,
             out,
             method,
             updates_per_transition,
@@ -499,8 +519,14 @@ fn run() -> Result<()> {
             seed,
         } => {
             hugdrl_rl::train::set_tensor_threads(0);
+            let policy = match policy {
+                Some(p) => Some(std::fs::read(&p).with_context(|| format!("--policy {}", p.display()))?),
+                None => None,
+            };
+            let input = hugdrl_session::finetune::LogInput { log, steering: steering.source()?, policy };
             let cfg = hugdrl_session::finetune::FinetuneConfig {
                 session,
+                input,
                 base: checkpoint,
                 out: out.clone(),
                 method,

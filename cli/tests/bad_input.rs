@@ -27,7 +27,37 @@ const CASES: &[(&[&str], &str)] = &[
     (&["train", "--mirror", "1.5"], "--mirror 1.5"),
     (&["drive", "--policy", "/nonexistent/policy.hgdl"], "--policy"),
     (&["drive", "--policy", "/dev/null", "--input", "bogus"], "--input \"bogus\""),
+    (
+        &["finetune", "--checkpoint", "c.bin", "--session", "s", "--steering-signal", "car.dbc"],
+        "'car.dbc' is not FILE.dbc:MESSAGE.SIGNAL",
+    ),
+    (
+        &["finetune", "--checkpoint", "c.bin", "--session", "s", "--steering-signal", "/nonexistent/car.dbc:A.B"],
+        "--steering-signal /nonexistent/car.dbc:A.B",
+    ),
+    (
+        &["finetune", "--checkpoint", "c.bin", "--session", "s", "--steering-signal", DBC_NO_MESSAGE],
+        "no message LWI_02 (messages: LWI_01, CHASSIS_X, MUXED)",
+    ),
+    (
+        &[
+            "finetune",
+            "--checkpoint",
+            "c.bin",
+            "--session",
+            "s",
+            "--steering-signal",
+            DBC_ANGLE,
+            "--steering-counter",
+            "MUXED.Page",
+        ],
+        "the counter MUXED.Page is not in the angle's message LWI_01",
+    ),
+    (&["finetune", "--checkpoint", "c.bin", "--session", "s", "--steering-sign", "A.B"], "--steering-signal"),
 ];
+
+const DBC_NO_MESSAGE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/data/car.dbc:LWI_02.LWI_Lenkradwinkel");
+const DBC_ANGLE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../tests/data/car.dbc:LWI_01.LWI_Lenkradwinkel");
 
 #[test]
 fn each_bad_input_names_its_flag_quickly_and_nothing_panics() {

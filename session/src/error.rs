@@ -83,6 +83,14 @@ pub enum SessionError {
         /// iceoryx2's message.
         message: String,
     },
+    /// A DBC signal that cannot be used.
+    #[error("{what}: {source}")]
+    Signal {
+        /// Which signal (the angle, its sign, its counter).
+        what: &'static str,
+        /// Why it cannot be used.
+        source: can_log::dbc::DbcError,
+    },
     /// A log or session that does not hold what it must.
     #[error("{}: {message}", path.display())]
     Content {

@@ -2,11 +2,13 @@
 //! the paper's Experiment D: human-guided episodes (here: read back from the
 //! session's CAN log), then episodes without guidance, online.
 //!
-//! 1. **Read** `session.log` with the candump reader, skipping and counting
-//!    lines it cannot take (a truncated last line); sort by time (counting
-//!    out-of-order lines); check every STEERING, OBSERVATION and GUIDANCE
+//! 1. **Read** the log in any format `can_log::open` takes (candump, ASC,
+//!    BLF), skipping and counting what it cannot take; sort by time (counting
+//!    out-of-order records); check every STEERING, OBSERVATION and GUIDANCE
 //!    frame with its E2E receiver (CRC errors, repeated counters, counter
-//!    jumps are counted; only usable frames are used); count foreign ids.
+//!    jumps are counted; only usable frames are used); count foreign ids. The
+//!    handwheel angle may instead be a signal of the car's DBC
+//!    ([`crate::steering`]).
 //! 2. **Align** with the manifest's time mapping: GUIDANCE k at
 //!    `start + (k+1)·T` (its `ControlStep` must be k mod 256), OBSERVATION k
 //!    at `start + k·T`, handwheel samples at `start + t`.
@@ -18,7 +20,9 @@
 //!    steering and the logged agent command, and compared with GUIDANCE's I
 //!    (mismatches are reported with their times; replay stores the logged I,
 //!    what the vehicle actually did). An episode whose GUIDANCE for a step is
-//!    missing is rebuilt up to that step and the gap reported.
+//!    missing is rebuilt up to that step and the gap reported. A log without
+//!    any GUIDANCE (a car's) has the deployed policy recompute the agent's
+//!    command and the detector decide I.
 //! 4. **Fine-tune**: the base checkpoint's agent and replay buffer with the
 //!    session's transitions added (n-step, as the base run stored its own;
 //!    `fresh_replay`: the session's alone), `updates_per_transition` updates per transition
@@ -30,9 +34,12 @@
 //!    `policy.hgdl` and `checkpoint.bin`.
 
 use crate::error::{Result, SessionError};
+use crate::steering::{read_log, SignalCounts, SteeringSource};
+use crate::SCRATCH;
 use crate::{record_us, LogReceiver, Manifest};
-use can_log::candump::{CanId, LogFrame, OnError, Reader, Record};
+use can_log::candump::{CanId, LogFrame};
 use firmware_core::detector::HandwheelSample;
+use firmware_core::policy::{Policy, Scratch};
 use firmware_core::units::alpha_from_angle_deg;
 use firmware_core::wire::guidance::{Guidance, GuidanceRepr};
 use firmware_core::wire::observation::{Observation as ObsView, ObservationRepr};
@@ -49,14 +56,30 @@ use hugdrl_sim::scenario::Scenario;
 use hugdrl_sim::{episode_seed, observe_env, ObsKind};
 use hugdrl_sim::{Env, SimConfig};
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+
+/// Where a session's drive is read from.
+#[derive(Clone, Debug, Default)]
+pub struct LogInput {
+    /// The log, in any format `can_log::open` reads; `None`: the session
+    /// directory's `session.log`.
+    pub log: Option<PathBuf>,
+    /// The handwheel angle's source.
+    pub steering: SteeringSource,
+    /// The deployed int8 blob: it recomputes the agent's command where the
+    /// log has no GUIDANCE frame (a car's log). Its CRC must be the
+    /// manifest's.
+    pub policy: Option<Vec<u8>>,
+}
 
 /// Fine-tuning settings.
 #[derive(Clone, Debug)]
 pub struct FinetuneConfig {
     /// Session directory (`session.log`, `manifest.toml`).
     pub session: PathBuf,
+    /// The log and its steering signal. Without a policy blob, the base
+    /// checkpoint's `policy.hgdl` beside it, if there is one.
+    pub input: LogInput,
     /// Base checkpoint (the deployed policy's training run).
     pub base: PathBuf,
     /// Output directory.
@@ -82,7 +105,11 @@ pub struct FinetuneConfig {
 /// Everything unusual found in a log.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct LogIssues {
-    /// Lines read.
+    /// The log's format (`candump`, `Vector ASC`, `Vector BLF`).
+    pub format: &'static str,
+    /// What it counts in (`line`, BLF's `object`).
+    pub unit: &'static str,
+    /// Lines (BLF: objects) read.
     pub lines: usize,
     /// Lines skipped, with their number and reason (the first
     /// [`can_log::candump::MAX_KEPT`]).
@@ -118,6 +145,11 @@ pub struct LogIssues {
     pub missing_guidance: Vec<(u64, u32, u64)>,
     /// (episode, step, log time µs, logged I, recomputed I).
     pub intervention_mismatches: Vec<(u64, u32, u64, bool, bool)>,
+    /// What the DBC steering signal's frames gave, if the angle came from one.
+    pub signal: Option<SignalCounts>,
+    /// The log had no GUIDANCE frame (a car's log): I came from the
+    /// detector and the agent's command from the deployed policy.
+    pub detector_only: bool,
 }
 
 /// One rebuilt transition.
@@ -168,46 +200,51 @@ struct Frames {
     steering: Vec<SteeringFrame>,
     observation: Vec<(u64, ObservationRepr)>,
     guidance: Vec<(u64, GuidanceRepr)>,
+    /// GUIDANCE frames in the log, usable or not.
+    guidance_frames: usize,
 }
 
-/// Reads and checks a session log.
+/// Reads and checks a session's log (any format `can_log::open` takes).
 ///
 /// # Errors
 /// The file cannot be read, or no line in it can be.
-fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> Result<Frames> {
-    let text =
-        std::fs::read(path).map_err(|source| SessionError::Io { what: "reading", path: path.to_path_buf(), source })?;
-    let mut reader = Reader::new(&text[..], OnError::Skip);
-    let mut recs: Vec<Record> = Vec::new();
-    let mut last = 0;
-    for item in reader.by_ref() {
-        let (_, r) = item?;
-        let t = record_us(&r);
-        if t < last {
-            issues.out_of_order += 1;
-        }
-        last = last.max(t);
-        recs.push(r);
-    }
-    issues.skipped = reader.skipped().iter().map(|(l, e)| (*l, e.to_string())).collect();
-    issues.skipped_lines = reader.skipped_count();
-    issues.logger_lost = reader.dropped_frames();
-    issues.log_drops = reader.drops().iter().map(|(l, d)| (*l, d.dropped, d.interface.clone())).collect();
-    issues.blank_lines = reader.blank_lines();
-    issues.lines = reader.lines_read();
+fn read_frames(path: &Path, m: &Manifest, steering: &SteeringSource, issues: &mut LogIssues) -> Result<Frames> {
+    let log = read_log(path)?;
+    issues.format = log.format.name();
+    issues.unit = log.format.unit();
+    issues.out_of_order = log.out_of_order;
+    issues.skipped = log.skipped;
+    issues.skipped_lines = log.skipped_count;
+    issues.logger_lost = log.logger_lost;
+    issues.log_drops = log.drops;
+    issues.blank_lines = log.blank_lines;
+    issues.lines = log.lines;
+    let recs = log.records;
     if recs.is_empty() {
         return Err(SessionError::Content {
             path: path.to_path_buf(),
-            message: format!("no readable frame in {} lines", issues.lines),
+            message: format!("no readable frame in {} {}s", issues.lines, issues.unit),
         });
     }
-    recs.sort_by_key(record_us);
+    let mut f = Frames::default();
+    let signal = match steering {
+        SteeringSource::Frames => None,
+        SteeringSource::Signal(s) => {
+            let (samples, n) = s.samples(&recs);
+            f.steering = samples
+                .into_iter()
+                .map(|(t_us, angle_deg)| SteeringFrame { t_us, counter: 0, usable: true, angle_deg })
+                .collect();
+            issues.signal = Some(n);
+            Some(s)
+        }
+    };
     let mut rx_s = LogReceiver::new(&STEERING);
     let mut rx_o = LogReceiver::new(&OBSERVATION);
     let mut rx_g = LogReceiver::new(&GUIDANCE);
-    let mut f = Frames::default();
     for r in &recs {
         let (id, data) = match &r.frame {
+            LogFrame::Data { id, .. } | LogFrame::Fd { id, .. } if signal.is_some_and(|s| s.uses(*id)) => continue,
             LogFrame::Data { id: CanId::Standard(id), data, .. }
             | LogFrame::Fd { id: CanId::Standard(id), data, .. } => (*id, data.as_slice()),
             LogFrame::Xl(_) => {
@@ -219,11 +256,12 @@ fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> Result<Frames>
                 continue;
             }
         };
-        let rx = if id == m.frames.steering {
+        let rx = if id == m.frames.steering && signal.is_none() {
             &mut rx_s
         } else if id == m.frames.observation {
             &mut rx_o
         } else if id == m.frames.guidance {
+            f.guidance_frames += 1;
             &mut rx_g
         } else {
             issues.foreign += 1;
@@ -250,7 +288,7 @@ fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> Result<Frames>
         // sample clock needs to know which were in sequence.
         let usable = status.is_usable();
         let counter = data.get(1).copied().unwrap_or(0) & 0x0F;
-        let ok = if id == m.frames.steering {
+        let ok = if id == m.frames.steering && signal.is_none() {
             Steering::new_checked(data)
                 .and_then(|v| SteeringRepr::parse(&v))
                 .map(|s| f.steering.push(SteeringFrame { t_us: t, counter, usable, angle_deg: s.angle_deg }))
@@ -273,16 +311,54 @@ fn read_log(path: &Path, m: &Manifest, issues: &mut LogIssues) -> Result<Frames>
 /// (the error names the episode, the step and the log time).
 pub fn rebuild(
     dir: &Path,
+    input: &LogInput,
     sim: SimConfig,
     observation: ObsKind,
     norm: &hugdrl_sim::Normaliser,
 ) -> Result<(Manifest, Vec<RebuiltEpisode>, LogIssues)> {
     let m = Manifest::load(&dir.join("manifest.toml"))?;
     let mut issues = LogIssues::default();
-    let frames = read_log(&dir.join("session.log"), &m, &mut issues)?;
+    let log_path = input.log.clone().unwrap_or_else(|| dir.join("session.log"));
+    let frames = read_frames(&log_path, &m, &input.steering, &mut issues)?;
     if observation != ObsKind::Compact {
         return Err(SessionError::Observation);
     }
+    // A car's log has no GUIDANCE: the deployed policy recomputes the
+    // agent's command from each rebuilt state, the detector decides I.
+    issues.detector_only = frames.guidance_frames == 0;
+    let policy = match (&input.policy, issues.detector_only) {
+        (_, false) => None,
+        (None, true) => {
+            return Err(SessionError::Content {
+                path: log_path,
+                message: format!(
+                    "no GUIDANCE frame (id 0x{:03X}): the agent's commands must be recomputed by the deployed \
+                     policy blob, which was not given",
+                    m.frames.guidance
+                ),
+            })
+        }
+        (Some(blob), true) => {
+            let p = Policy::<'_, SCRATCH>::from_bytes(blob)?;
+            if p.blob_crc() != m.policy_crc {
+                return Err(SessionError::Content {
+                    path: dir.join("manifest.toml"),
+                    message: format!(
+                        "the session was driven by the blob with CRC-32 {:08x}, the policy given has {:08x}",
+                        m.policy_crc,
+                        p.blob_crc()
+                    ),
+                });
+            }
+            Some(p)
+        }
+    };
+    let mut scratch = Box::new(Scratch::new());
+    let steering_clock = match input.steering {
+        SteeringSource::Frames => m.steering_clock,
+        // A DBC signal has no sample counter to time it by.
+        SteeringSource::Signal(_) => crate::SteeringClock::LogTime,
+    };
     let period = m.period_us();
     let sp = m.steering_period_us;
     let sim = SimConfig { control_hz: m.control_hz, ..sim };
@@ -297,7 +373,10 @@ pub fn rebuild(
             starts.push(i);
         }
     }
-    if starts.len() < m.episodes.len() {
+    if frames.observation.is_empty() {
+        // No OBSERVATION (a car's log): the manifest's start times cut the
+        // episodes, each state checked by its hash alone.
+    } else if starts.len() < m.episodes.len() {
         return Err(SessionError::Content {
             path: dir.to_path_buf(),
             message: format!(
@@ -311,17 +390,20 @@ pub fn rebuild(
     for (ei, e) in m.episodes.iter().enumerate() {
         env.reset(e.seed);
         let mut core: ControlCore = ControlCore::new(DetectorConfig::PAPER, SwitchConfig::PAPER)?;
-        let lo = starts[ei];
-        let hi = starts.get(ei + 1).copied().unwrap_or(frames.observation.len());
-        let t_lo = frames.observation[lo].0;
-        let t_hi = frames.observation.get(hi).map_or(u64::MAX, |o| o.0);
+        let (lo, hi, t_lo, t_hi) = match starts.get(ei) {
+            Some(&lo) => {
+                let hi = starts.get(ei + 1).copied().unwrap_or(frames.observation.len());
+                (lo, hi, frames.observation[lo].0, frames.observation.get(hi).map_or(u64::MAX, |o| o.0))
+            }
+            None => (0, 0, e.start_us, m.episodes.get(ei + 1).map_or(u64::MAX, |n| n.start_us)),
+        };
         // The first copy of each step's observation, with its time.
         let mut first_obs: BTreeMap<u32, (u64, ObservationRepr)> = BTreeMap::new();
         for (t, o) in &frames.observation[lo..hi] {
             first_obs.entry(o.step).or_insert((*t, *o));
         }
         // Steering samples in simulated time.
-        let samples: Vec<(u64, f32)> = match m.steering_clock {
+        let samples: Vec<(u64, f32)> = match steering_clock {
             crate::SteeringClock::LogTime => frames
                 .steering
                 .iter()
@@ -365,15 +447,27 @@ pub fn rebuild(
                 return Err(SessionError::Diverged { episode: e.index, step: k, log_us: at });
             }
             // GUIDANCE k: the first with ControlStep k mod 256 after
-            // OBSERVATION k and before the next step's observation.
-            let until = first_obs.range(k + 1..).next().map_or(t_hi, |(_, o)| o.0);
-            let from = logged.map_or(t_lo, |o| o.0);
-            let g =
-                frames.guidance.iter().find(|(t, g)| *t >= from && *t <= until && g.step == k as u8).map(|(_, g)| *g);
-            let Some(g) = g else {
-                issues.missing_guidance.push((e.index, k, at));
-                ep.complete = false;
-                break;
+            // OBSERVATION k and before the next step's observation; without
+            // GUIDANCE in the log, the deployed policy's command (Eq. 2a as
+            // the ECU computes it).
+            let logged_g = match &policy {
+                Some(_) => None,
+                None => {
+                    let until = first_obs.range(k + 1..).next().map_or(t_hi, |(_, o)| o.0);
+                    let from = logged.map_or(t_lo, |o| o.0);
+                    let g = frames.guidance.iter().find(|(t, g)| *t >= from && *t <= until && g.step == k as u8);
+                    let Some(&(_, g)) = g else {
+                        issues.missing_guidance.push((e.index, k, at));
+                        ep.complete = false;
+                        break;
+                    };
+                    Some(g)
+                }
+            };
+            let agent = match (&policy, &logged_g) {
+                (_, Some(g)) => alpha_from_angle_deg(g.agent_angle_deg),
+                (Some(p), None) => crate::wire_alpha(p.infer(wire.features(), &mut scratch)?.alpha)?,
+                (None, None) => break,
             };
             // I recomputed from the logged steering and agent command.
             while let Some(&(t, a)) = samples.get(si) {
@@ -383,8 +477,14 @@ pub fn rebuild(
                 core.on_steering(HandwheelSample { timestamp_us: t, angle_deg: a });
                 si += 1;
             }
-            let _ = core.on_agent(t_step, alpha_from_angle_deg(g.agent_angle_deg));
+            let _ = core.on_agent(t_step, agent);
             let out_sw = core.step(t_step);
+            // The logged GUIDANCE is what the vehicle did; without it, the
+            // switch's output as the frame would have carried it.
+            let g = match logged_g {
+                Some(g) => g,
+                None => crate::wire_guidance(&out_sw, k as u8)?.1,
+            };
             if out_sw.intervention != g.intervention {
                 issues.intervention_mismatches.push((e.index, k, at, g.intervention, out_sw.intervention));
             }
@@ -416,65 +516,6 @@ pub fn rebuild(
         });
     }
     Ok((m, out, issues))
-}
-
-/// One evaluated or trained episode of the report.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ReportRow {
-    /// `guided`, `online`, `base-eval`, `final-eval`.
-    pub stage: &'static str,
-    /// Episode within the stage.
-    pub episode: u64,
-    /// Episodic reward.
-    pub reward: f64,
-    /// Steps.
-    pub length: u32,
-    /// Success.
-    pub success: bool,
-    /// Steps with I = 1.
-    pub human_steps: u32,
-}
-
-/// What a fine-tune produced.
-#[derive(Clone, Debug)]
-pub struct FinetuneReport {
-    /// Rows.
-    pub rows: Vec<ReportRow>,
-    /// Log findings.
-    pub issues: LogIssues,
-    /// Transitions rebuilt from the session.
-    pub transitions: usize,
-    /// The new blob.
-    pub blob: Vec<u8>,
-    /// Mean noise-free reward of the base policy.
-    pub base_level: f64,
-    /// Mean noise-free reward after fine-tuning.
-    pub final_level: f64,
-}
-
-impl std::fmt::Display for FinetuneReport {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let i = &self.issues;
-        writeln!(
-            f,
-            "rebuilt {} transitions; log: {} lines, {} skipped, {} frames lost by the logger, {} foreign, {} CRC errors, {} repeated, {} out of order, {} steps without GUIDANCE, {} I mismatches",
-            self.transitions,
-            i.lines,
-            i.skipped_lines,
-            i.logger_lost,
-            i.foreign,
-            i.crc_errors,
-            i.repeated,
-            i.out_of_order,
-            i.missing_guidance.len(),
-            i.intervention_mismatches.len()
-        )?;
-        write!(
-            f,
-            "base level {:.2}, after fine-tuning {:.2} (mean noise-free episodic reward)",
-            self.base_level, self.final_level
-        )
-    }
 }
 
 fn evaluate(t: &Trainer, env: &mut dyn RlEnv, seed: u64, n: u64, stage: &'static str) -> Result<Vec<ReportRow>> {
@@ -512,7 +553,12 @@ pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> Result<Fi
     let base = load_checkpoint(&cfg.base)?;
     let c = base.config.clone();
     let sim = SimConfig { reward: c.reward, ..SimConfig::default() };
-    let (m, episodes, issues) = rebuild(&cfg.session, sim, c.observation, &base.norm)?;
+    let policy = match &cfg.input.policy {
+        Some(p) => Some(p.clone()),
+        None => std::fs::read(cfg.base.with_file_name("policy.hgdl")).ok(),
+    };
+    let input = LogInput { policy, ..cfg.input.clone() };
+    let (m, episodes, issues) = rebuild(&cfg.session, &input, sim, c.observation, &base.norm)?;
     // The session's transitions are the deployed policy's: fine-tuning
     // another run's networks on them would train on someone else's actions.
     let base_id = hugdrl_rl::job::weights_id(&base);
@@ -607,123 +653,6 @@ pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> Result<Fi
     Ok(report)
 }
 
-fn mean(v: impl Iterator<Item = f64>) -> f64 {
-    let (s, n) = v.fold((0.0, 0_usize), |(s, n), x| (s + x, n + 1));
-    if n == 0 {
-        f64::NAN
-    } else {
-        s / n as f64
-    }
-}
-
-/// Writes `finetune.csv`, `finetune.png`, `lengths.png` and `report.md`.
-///
-/// # Errors
-/// I/O or encoding.
-pub fn write_report(dir: &Path, r: &FinetuneReport) -> Result<()> {
-    use hugdrl_rl::plot::{histogram_png, line_chart_png, Series};
-    let mut csv = String::from("stage,episode,reward,length,success,human_steps\n");
-    for x in &r.rows {
-        let _ = writeln!(
-            csv,
-            "{},{},{:.4},{},{},{}",
-            x.stage,
-            x.episode,
-            x.reward,
-            x.length,
-            u8::from(x.success),
-            x.human_steps
-        );
-    }
-    hugdrl_sim::io::write_atomic(&dir.join("finetune.csv"), csv.as_bytes())?;
-    // Reward per fine-tuning episode: guided stage, then online; base level.
-    let trained: Vec<&ReportRow> = r.rows.iter().filter(|x| x.stage == "guided" || x.stage == "online").collect();
-    let xs: Vec<f64> = (0..trained.len()).map(|i| i as f64 + 1.0).collect();
-    let series = vec![
-        Series {
-            label: "episodic reward".into(),
-            x: xs.clone(),
-            mean: trained.iter().map(|x| x.reward).collect(),
-            sd: vec![],
-        },
-        Series { label: "base level".into(), x: xs.clone(), mean: vec![r.base_level; xs.len()], sd: vec![] },
-        Series { label: "after fine-tuning".into(), x: xs.clone(), mean: vec![r.final_level; xs.len()], sd: vec![] },
-    ];
-    let png =
-        line_chart_png("Fine-tuning: guided episodes, then without guidance", "episode", "reward per episode", &series)
-            .map_err(|source| SessionError::Plot { what: "finetune.png", source })?;
-    hugdrl_sim::io::write_atomic(&dir.join("finetune.png"), &png)?;
-    // Episode lengths after fine-tuning (online and final evaluation).
-    let lens: Vec<u32> =
-        r.rows.iter().filter(|x| x.stage == "online" || x.stage == "final-eval").map(|x| x.length).collect();
-    let max = lens.iter().copied().max().unwrap_or(1).max(1);
-    let bins = 10_u32;
-    let width = max.div_ceil(bins).max(1);
-    let mut counts = vec![0_f64; bins as usize];
-    for l in &lens {
-        counts[((l / width) as usize).min(bins as usize - 1)] += 1.0;
-    }
-    let edges: Vec<(f64, f64, f64)> =
-        (0..bins).map(|b| (f64::from(b * width), f64::from((b + 1) * width), counts[b as usize])).collect();
-    let hist = histogram_png(
-        "Episode lengths after fine-tuning (online and final evaluation)",
-        "length (steps of 50 ms)",
-        "episodes",
-        &edges,
-    )
-    .map_err(|source| SessionError::Plot { what: "lengths.png", source })?;
-    hugdrl_sim::io::write_atomic(&dir.join("lengths.png"), &hist)?;
-    let i = &r.issues;
-    let mut md = String::from("# Fine-tuning report\n\n");
-    let _ = writeln!(md, "Transitions rebuilt from the session: {}.\n", r.transitions);
-    let _ = writeln!(
-        md,
-        "Base level (noise-free, mean episodic reward): {:.2}; after fine-tuning: {:.2}.\n",
-        r.base_level, r.final_level
-    );
-    let _ = writeln!(md, "## The log\n\n| finding | count |\n|---|---|");
-    let logger_lost = usize::try_from(i.logger_lost).unwrap_or(usize::MAX);
-    for (name, n) in [
-        ("lines", i.lines),
-        ("blank lines", i.blank_lines),
-        ("lines skipped (unreadable)", i.skipped_lines),
-        ("frames lost by the logger (its DROPCOUNT notices)", logger_lost),
-        ("CAN XL frames (not read)", i.xl_frames),
-        ("lines out of time order (sorted)", i.out_of_order),
-        ("foreign ids", i.foreign),
-        ("E2E CRC/length errors (dropped)", i.crc_errors),
-        ("repeated counters (dropped)", i.repeated),
-        ("counter jumps", i.sequence_jumps),
-        ("frames lost (counter steps)", i.lost_frames),
-        ("decode errors", i.decode_errors),
-        ("gaps in the steering samples", i.steering_gaps),
-        ("steps without a usable GUIDANCE", i.missing_guidance.len()),
-        ("I mismatches (logged vs recomputed)", i.intervention_mismatches.len()),
-    ] {
-        let _ = writeln!(md, "| {name} | {n} |");
-    }
-    for (l, e) in &i.skipped {
-        let _ = writeln!(md, "\n- line {l} skipped: {e}");
-    }
-    for (l, n, interface) in &i.log_drops {
-        let _ = writeln!(md, "- line {l}: the logger dropped {n} frames on {interface}");
-    }
-    for (e, k, at, _) in i.missing_guidance.iter().map(|&(e, k, at)| (e, k, at, ())) {
-        let _ = writeln!(
-            md,
-            "- episode {e} step {k}: no usable GUIDANCE at {}.{:06}; rebuilt up to it",
-            at / 1_000_000,
-            at % 1_000_000
-        );
-    }
-    for (e, k, at, logged, re) in &i.intervention_mismatches {
-        let _ = writeln!(
-            md,
-            "- episode {e} step {k} at {}.{:06}: GUIDANCE I = {logged}, recomputed {re}",
-            at / 1_000_000,
-            at % 1_000_000
-        );
-    }
-    hugdrl_sim::io::write_atomic(&dir.join("report.md"), md.as_bytes())?;
-    Ok(())
-}
+mod report;
+use report::mean;
+pub use report::{write_report, FinetuneReport, ReportRow};

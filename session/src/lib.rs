@@ -51,6 +51,7 @@ pub mod error;
 #[cfg(feature = "finetune")]
 pub mod finetune;
 mod record;
+pub mod steering;
 
 use can_log::candump::{format_record, CanId, LogFrame, Record, Timestamp};
 pub use error::{Result, SessionError};
@@ -67,6 +68,7 @@ pub use record::{record, record_with, Observer, RecordedStep, SessionPlan, StepV
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::Path;
+pub use steering::SteeringSource;
 
 /// Manifest format tag.
 pub const FORMAT: &str = "hugdrl-session/1";
@@ -426,10 +428,12 @@ impl HumanInput for LiveWheel {
     }
 }
 
-/// A log record's time stamp, µs.
+/// A log record's time stamp to the nearest µs (a BLF writer that keeps
+/// time in floating-point seconds, as python-can's does, puts a frame of a
+/// whole µs some ns either side of it).
 #[must_use]
 pub fn record_us(r: &Record) -> u64 {
-    r.timestamp.secs.saturating_mul(1_000_000) + u64::from(r.timestamp.nanos / 1000)
+    r.timestamp.secs.saturating_mul(1_000_000) + u64::from((r.timestamp.nanos + 500) / 1000)
 }
 
 /// An E2E receiver for frames read from a log: one that heard nothing for
@@ -464,10 +468,11 @@ impl LogReceiver {
     }
 }
 
-/// A handwheel replayed from a candump log: the STEERING frames of a
-/// recorded wheel (a rig, a car, an earlier session), decoded and E2E-checked
-/// as a receiver on the bus would (a receiver that heard nothing for its
-/// time-out starts a new sequence), then held sample by sample like
+/// A handwheel replayed from a CAN log (candump, ASC, BLF): the STEERING
+/// frames of a recorded wheel (a rig, a car, an earlier session), decoded and
+/// E2E-checked as a receiver on the bus would (a receiver that heard nothing
+/// for its time-out starts a new sequence), or a signal of the car's DBC
+/// ([`steering::SignalSteering`]), then held sample by sample like
 /// [`LiveWheel`], but at simulated time: the session does not wait.
 ///
 /// * From a **session directory** (`session.log` + `manifest.toml`) each
@@ -495,55 +500,42 @@ pub struct LoggedWheel {
 }
 
 impl LoggedWheel {
-    /// Reads `path`: a session directory or a candump file. `steering_id`
-    /// is the STEERING frame's id (a session's manifest overrides it);
-    /// `control_hz` spaces a plain log's episodes.
+    /// Reads `path`: a session directory or a log file (candump, ASC,
+    /// BLF). `steering_id` is the STEERING frame's id (a session's manifest
+    /// overrides it); `control_hz` spaces a plain log's episodes.
     ///
     /// # Errors
     /// Unreadable files, or a log without one usable STEERING frame.
     pub fn open(path: &Path, steering_id: u16, control_hz: f64) -> Result<Self> {
-        use can_log::candump::{OnError, Reader};
+        Self::open_with(path, &SteeringSource::Frames, steering_id, control_hz)
+    }
+
+    /// [`LoggedWheel::open`] with the angle from `source`: the STEERING
+    /// frames, or a signal of the car's DBC.
+    ///
+    /// # Errors
+    /// Unreadable files, or a log without one usable sample.
+    pub fn open_with(path: &Path, source: &SteeringSource, steering_id: u16, control_hz: f64) -> Result<Self> {
         let (log, manifest) = if path.is_dir() {
             (path.join("session.log"), Some(Manifest::load(&path.join("manifest.toml"))?))
         } else {
             (path.to_path_buf(), None)
         };
         let id = manifest.as_ref().map_or(steering_id, |m| m.frames.steering);
-        let text =
-            std::fs::read(&log).map_err(|source| SessionError::Io { what: "reading", path: log.clone(), source })?;
-        let mut frames: Vec<(u64, Vec<u8>)> = Vec::new();
-        for item in Reader::new(&text[..], OnError::Skip) {
-            let (_, r) = item?;
-            let t = record_us(&r);
-            if let LogFrame::Data { id: CanId::Standard(i), data, .. } = r.frame {
-                if i == id {
-                    frames.push((t, data));
-                }
+        let read = steering::read_log(&log)?;
+        let (samples, counts) = match source {
+            SteeringSource::Frames => steering_samples(&read.records, id),
+            SteeringSource::Signal(s) => {
+                let (samples, n) = s.samples(&read.records);
+                (samples, (n.used, n.refused + n.repeated))
             }
-        }
-        frames.sort_by_key(|f| f.0);
-        let mut rx = LogReceiver::new(&STEERING);
-        let (mut samples, mut counts) = (Vec::new(), (0_u64, 0_u64));
-        for (t, data) in frames {
-            let reading = rx
-                .check(t, &data)
-                .is_usable()
-                .then(|| Steering::new_checked(&data[..]).ok().and_then(|v| SteeringRepr::parse(&v).ok()))
-                .flatten()
-                .filter(|s| s.angle_valid && s.angle_deg.is_finite());
-            match reading {
-                Some(s) => {
-                    samples.push((t, s.angle_deg));
-                    counts.0 += 1;
-                }
-                None => counts.1 += 1,
-            }
-        }
+        };
         if samples.is_empty() {
-            return Err(SessionError::Content {
-                path: log,
-                message: format!("no STEERING frame (id 0x{id:03X}) passed the E2E check ({} refused)", counts.1),
-            });
+            let what = match source {
+                SteeringSource::Frames => format!("no STEERING frame (id 0x{id:03X}) passed the E2E check"),
+                SteeringSource::Signal(s) => format!("no frame of {} gave {}", s.angle.message, s.angle.name),
+            };
+            return Err(SessionError::Content { path: log, message: format!("{what} ({} refused)", counts.1) });
         }
         let episodes = manifest.map(|m| m.episodes.iter().map(|e| (e.start_us, e.human)).collect());
         Ok(Self {
@@ -558,6 +550,33 @@ impl LoggedWheel {
             counts,
         })
     }
+}
+
+/// `(log time µs, angle °)` of the STEERING frames with `id` that pass
+/// E2E and validity, and (used, refused) counts.
+fn steering_samples(records: &[Record], id: u16) -> (Vec<(u64, f32)>, (u64, u64)) {
+    let mut rx = LogReceiver::new(&STEERING);
+    let (mut samples, mut counts) = (Vec::new(), (0_u64, 0_u64));
+    for r in records {
+        let LogFrame::Data { id: CanId::Standard(i), data, .. } = &r.frame else { continue };
+        if *i != id {
+            continue;
+        }
+        let reading = rx
+            .check(record_us(r), data)
+            .is_usable()
+            .then(|| Steering::new_checked(&data[..]).ok().and_then(|v| SteeringRepr::parse(&v).ok()))
+            .flatten()
+            .filter(|s| s.angle_valid && s.angle_deg.is_finite());
+        match reading {
+            Some(s) => {
+                samples.push((record_us(r), s.angle_deg));
+                counts.0 += 1;
+            }
+            None => counts.1 += 1,
+        }
+    }
+    (samples, counts)
 }
 
 impl HumanInput for LoggedWheel {

@@ -6,7 +6,7 @@ use hugdrl_rl::checkpoint::load_checkpoint;
 use hugdrl_rl::config::{training_reward, TrainConfig};
 use hugdrl_rl::td3::Method;
 use hugdrl_rl::train::Trainer;
-use hugdrl_session::finetune::{finetune, rebuild, FinetuneConfig};
+use hugdrl_session::finetune::{finetune, rebuild, FinetuneConfig, LogInput};
 use hugdrl_sim::human::{GuidanceMode, ParticipantParams, Proficiency, Qualification, SimulatedParticipant};
 use hugdrl_sim::ObsKind;
 use hugdrl_sim::SimConfig;
@@ -52,6 +52,7 @@ fn config(out: &Path) -> FinetuneConfig {
     let (base, session) = fixture();
     FinetuneConfig {
         session: session.clone(),
+        input: LogInput::default(),
         base: base.clone(),
         out: out.to_path_buf(),
         method: Method::HugDrl,
@@ -67,7 +68,7 @@ fn config(out: &Path) -> FinetuneConfig {
 fn rebuilt_states_equal_the_recorded_ones_step_by_step() {
     let (base, session) = fixture();
     let norm = load_checkpoint(base).expect("base").norm;
-    let (m, eps, issues) = rebuild(session, sim(), ObsKind::Compact, &norm).expect("rebuild");
+    let (m, eps, issues) = rebuild(session, &LogInput::default(), sim(), ObsKind::Compact, &norm).expect("rebuild");
     assert_eq!(eps.len(), 2);
     for (e, r) in m.episodes.iter().zip(&eps) {
         assert!(r.complete, "episode {} complete", e.index);
@@ -143,7 +144,7 @@ fn defects_of_real_logs_are_handled_and_counted() {
     bytes[nul] = 0xFF;
     std::fs::write(dir.join("session.log"), bytes).expect("write");
 
-    let (_, eps, issues) = rebuild(&dir, sim(), ObsKind::Compact, &norm).expect("still rebuilds");
+    let (_, eps, issues) = rebuild(&dir, &LogInput::default(), sim(), ObsKind::Compact, &norm).expect("still rebuilds");
     assert_eq!(issues.foreign, 1);
     assert_eq!(issues.xl_frames, 1);
     assert_eq!(issues.log_drops, [(8, 3, "vcan0".to_string())]);
@@ -184,7 +185,7 @@ fn manifest_values_that_cannot_work_are_refused_at_their_line() {
         let bad = if key == "state_hashes" { text.replacen(&first_hash, &line, 1) } else { text.replacen(from, to, 1) };
         assert_ne!(bad, text, "{key}: nothing replaced");
         std::fs::write(dir.join("manifest.toml"), bad).expect("write");
-        let e = rebuild(&dir, sim(), ObsKind::Compact, &norm).expect_err(key).to_string();
+        let e = rebuild(&dir, &LogInput::default(), sim(), ObsKind::Compact, &norm).expect_err(key).to_string();
         let at = format!("{}:{}: {want}", dir.join("manifest.toml").display(), line_of(key));
         assert!(e.starts_with(&at), "{e}\nwanted {at}");
     }
@@ -212,11 +213,25 @@ fn a_log_that_cannot_be_aligned_says_where() {
     let dir = tmp("noalign");
     std::fs::copy(session.join("manifest.toml"), dir.join("manifest.toml")).expect("manifest");
     let text = std::fs::read_to_string(session.join("session.log")).expect("log");
-    let kept: Vec<&str> = text.lines().filter(|l| !l.contains(" 1A0#")).collect();
-    std::fs::write(dir.join("session.log"), kept.join("\n") + "\n").expect("write");
-    let e = rebuild(&dir, sim(), ObsKind::Compact, &norm).expect_err("no GUIDANCE at all");
+    // Every GUIDANCE frame's CRC broken: none usable.
+    let broken: Vec<String> = text
+        .lines()
+        .map(|l| match l.split_once(" 1A0#") {
+            Some((head, data)) => {
+                format!("{head} 1A0#{}{}", if data.starts_with("00") { "FF" } else { "00" }, &data[2..])
+            }
+            None => l.to_owned(),
+        })
+        .collect();
+    std::fs::write(dir.join("session.log"), broken.join("\n") + "\n").expect("write");
+    let e = rebuild(&dir, &LogInput::default(), sim(), ObsKind::Compact, &norm).expect_err("no usable GUIDANCE");
     let s = format!("{e:#}");
     assert!(s.contains("no step could be aligned") && s.contains("1700000000"), "{s}");
+    // No GUIDANCE at all, and no policy to recompute the agent's commands.
+    let kept: Vec<&str> = text.lines().filter(|l| !l.contains(" 1A0#")).collect();
+    std::fs::write(dir.join("session.log"), kept.join("\n") + "\n").expect("write");
+    let e = rebuild(&dir, &LogInput::default(), sim(), ObsKind::Compact, &norm).expect_err("no GUIDANCE at all");
+    assert!(e.to_string().contains("no GUIDANCE frame (id 0x1A0)"), "{e}");
 }
 
 #[test]
@@ -272,7 +287,7 @@ fn a_live_wheel_over_shared_memory_drives_a_real_time_session() {
     let log = std::fs::read_to_string(dir.join("session.log")).expect("log");
     assert!(log.lines().filter(|l| l.contains(" 0C1#")).count() > 100);
     let norm = load_checkpoint(base).expect("base").norm;
-    let (_, eps, issues) = rebuild(&dir, sim(), ObsKind::Compact, &norm).expect("rebuild");
+    let (_, eps, issues) = rebuild(&dir, &LogInput::default(), sim(), ObsKind::Compact, &norm).expect("rebuild");
     assert_eq!(eps[0].steps.len(), 30);
     assert_eq!(issues.intervention_mismatches, vec![]);
 }
@@ -334,4 +349,98 @@ fn a_replayed_wheel_log_re_drives_the_session_exactly() {
     std::fs::write(&bad, broken).expect("write");
     let err = hugdrl_session::LoggedWheel::open(&bad, ids.steering, hz).expect_err("refused").to_string();
     assert!(err.contains("passed the E2E check"), "{err}");
+}
+
+/// A car's log: the session's drive as a BLF written by python-can whose
+/// handwheel angle is only in a VW-style `LWI_01` (magnitude, sign bit,
+/// alive counter; no STEERING, OBSERVATION or GUIDANCE), among other
+/// traffic and with one frame sent twice, rebuilds to the same transitions
+/// as the session's own candump log and fine-tunes to the same weights.
+#[test]
+fn a_car_blf_with_the_angle_in_its_dbc_signal_gives_the_sessions_transitions() {
+    use can_log::candump::{parse_line, CanId, LogFrame};
+    use firmware_core::wire::steering::{Steering, SteeringRepr};
+    use hugdrl_session::steering::SignalSteering;
+    use hugdrl_session::SteeringSource;
+    let (base, session) = fixture();
+    let norm = load_checkpoint(base).expect("base").norm;
+    let blob = std::fs::read(base.with_file_name("policy.hgdl")).expect("blob");
+    let dir = tmp("car");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+
+    let text = std::fs::read_to_string(session.join("session.log")).expect("log");
+    let mut frames: Vec<(u64, u16, [u8; 8])> = Vec::new();
+    for line in text.lines() {
+        let r = parse_line(line).expect("a session line");
+        let LogFrame::Data { id: CanId::Standard(0x0C1), data, .. } = &r.frame else { continue };
+        let s = SteeringRepr::parse(&Steering::new_checked(&data[..]).expect("frame")).expect("STEERING");
+        let t = hugdrl_session::record_us(&r);
+        let raw = (f64::from(s.angle_deg).abs() * 10.0).round() as u64;
+        let v = u64::from(data[1] & 0x0F) << 8 | raw << 16 | u64::from(s.angle_deg < 0.0) << 29;
+        frames.push((t, 0x086, v.to_le_bytes()));
+        if frames.len().is_multiple_of(2) {
+            frames.push((t + 3000, 0x0FD, [0x11, 0x22, 0, 0, 0, 0, 0, 0])); // a speed message
+        }
+    }
+    let lwi = frames.iter().filter(|f| f.1 == 0x086).count();
+    let foreign = frames.len() - lwi;
+    // A frame sent twice (the counter repeats): not a second sample.
+    let twice = frames.iter().filter(|f| f.1 == 0x086).nth(lwi / 2).copied().expect("a frame");
+    frames.push((twice.0 + 1000, twice.1, twice.2));
+    frames.sort_by_key(|f| f.0);
+    let mut lines = String::new();
+    for (t, id, d) in &frames {
+        let hex: String = d.iter().map(|b| format!("{b:02X}")).collect();
+        lines.push_str(&format!("({}.{:06}) can0 {id:03X}#{hex} R\n", t / 1_000_000, t % 1_000_000));
+    }
+    std::fs::write(dir.join("car.log"), lines).expect("write");
+    let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
+    let out = std::process::Command::new(&python)
+        .arg(root.join("tests/scripts/check_logs.py"))
+        .args(["write".as_ref(), dir.join("car.log").as_os_str(), dir.join("car.blf").as_os_str()])
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {python}: {e} (the README test command installs python-can)"));
+    assert!(out.status.success(), "python-can: {}", String::from_utf8_lossy(&out.stderr));
+
+    let dbc = root.join("tests/data/car.dbc");
+    let signal = SignalSteering::load(
+        &format!("{}:LWI_01.LWI_Lenkradwinkel", dbc.display()),
+        Some("LWI_01.LWI_VZ_Lenkradwinkel"),
+        Some("LWI_01.LWI_BZ"),
+        1.0,
+    )
+    .expect("the DBC's signals");
+    let car = LogInput {
+        log: Some(dir.join("car.blf")),
+        steering: SteeringSource::Signal(Box::new(signal)),
+        policy: Some(blob.clone()),
+    };
+    let (_, own, _) = rebuild(session, &LogInput::default(), sim(), ObsKind::Compact, &norm).expect("own log");
+    let (_, from_car, issues) = rebuild(session, &car, sim(), ObsKind::Compact, &norm).expect("car log");
+    assert!(own.iter().flat_map(|e| &e.steps).any(|s| s.human), "the participant intervened");
+    assert_eq!(from_car, own, "the same transitions");
+    assert!(issues.detector_only);
+    assert_eq!(issues.format, "Vector BLF");
+    let n = issues.signal.expect("signal counts");
+    assert_eq!((n.used, n.repeated, n.refused), (lwi as u64, 1, 0), "{n:?}");
+    assert_eq!(issues.foreign, foreign);
+
+    // Fine-tuned from the car's log: the weights of the session's own.
+    let ft_car = finetune(&FinetuneConfig { input: car.clone(), ..config(&tmp("car-ft")) }, &candle_core::Device::Cpu)
+        .expect("fine-tune from the car's log");
+    let ft_own = finetune(&config(&tmp("own-ft")), &candle_core::Device::Cpu).expect("fine-tune");
+    assert_eq!(ft_car.transitions, ft_own.transitions);
+    assert_eq!(ft_car.blob, ft_own.blob, "identical weights");
+
+    // Without the deployed policy the agent's commands cannot be known; a
+    // blob that did not drive the session is refused.
+    let e = rebuild(session, &LogInput { policy: None, ..car.clone() }, sim(), ObsKind::Compact, &norm)
+        .expect_err("no policy");
+    assert!(e.to_string().contains("no GUIDANCE frame (id 0x1A0)"), "{e}");
+    let mut other = blob;
+    let last = other.len() - 1;
+    other[last] ^= 1;
+    let e = rebuild(session, &LogInput { policy: Some(other), ..car }, sim(), ObsKind::Compact, &norm)
+        .expect_err("another blob");
+    assert!(format!("{e}").contains("CRC") || format!("{e}").contains("crc"), "{e}");
 }

@@ -147,7 +147,8 @@ fn a_session_recorded_over_vcan_rebuilds_exactly_on_the_host() {
     std::fs::copy(r.join("prepared/manifest.toml"), dir.join("manifest.toml")).expect("manifest");
     let norm = hugdrl_rl::train::driving_normaliser(ObsKind::Compact, 1);
     let sim = hugdrl_sim::SimConfig::default();
-    let (m, eps, issues) = hugdrl_session::finetune::rebuild(&dir, sim, ObsKind::Compact, &norm).expect("rebuild");
+    let (m, eps, issues) =
+        hugdrl_session::finetune::rebuild(&dir, &Default::default(), sim, ObsKind::Compact, &norm).expect("rebuild");
     // Every state hashed as recorded (rebuild checks each step), all steps.
     assert_eq!(eps.len(), 1);
     assert!(eps[0].complete, "{issues:?}");
