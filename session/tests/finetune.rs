@@ -424,6 +424,12 @@ fn a_car_blf_with_the_angle_in_its_dbc_signal_gives_the_sessions_transitions() {
     let n = issues.signal.expect("signal counts");
     assert_eq!((n.used, n.repeated, n.refused), (lwi as u64, 1, 0), "{n:?}");
     assert_eq!(issues.foreign, foreign);
+    let steps: Vec<_> = own.iter().flat_map(|e| &e.steps).collect();
+    println!(
+        "{lwi} LWI_01 frames, {foreign} others; {} transitions equal, {} of them human",
+        steps.len(),
+        steps.iter().filter(|s| s.human).count()
+    );
 
     // Fine-tuned from the car's log: the weights of the session's own.
     let ft_car = finetune(&FinetuneConfig { input: car.clone(), ..config(&tmp("car-ft")) }, &candle_core::Device::Cpu)
