@@ -2,7 +2,7 @@
 
 #![deny(unsafe_code)]
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, ensure, Context, Result};
 use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
 use firmware_core::{DetectorConfig, SwitchConfig};
 use hugdrl_sim::guided::GuidedEnv;
@@ -135,6 +135,11 @@ enum Command {
         wheel_log: Option<PathBuf>,
         #[command(flatten)]
         steering: steering_args::SteeringArgs,
+        /// Cut a plain --wheel-log into episodes at its silences longer than
+        /// this, ms: each stretch of samples one episode with a human (by
+        /// default one stream, each episode going on where the last stopped).
+        #[arg(long)]
+        wheel_gap_ms: Option<f64>,
         /// iceoryx2 service prefix of the bridge (`--human live`).
         #[arg(long, default_value = "hugdrl")]
         prefix: String,
@@ -450,6 +455,7 @@ fn run() -> Result<()> {
             human,
             wheel_log,
             steering,
+            wheel_gap_ms,
             prefix,
             max_steps,
         } => {
@@ -483,12 +489,20 @@ fn run() -> Result<()> {
                 }
                 "log" => {
                     let path = wheel_log.context("--human log needs --wheel-log FILE|DIR")?;
-                    let wheel = hugdrl_session::LoggedWheel::open_with(
+                    let mut wheel = hugdrl_session::LoggedWheel::open_with(
                         &path,
                         &steering.source()?,
                         hugdrl_session::FrameIds::default().steering,
                         sim.control_hz,
                     )?;
+                    if let Some(gap_ms) = wheel_gap_ms {
+                        ensure!(
+                            gap_ms.is_finite() && gap_ms > 0.0,
+                            "--wheel-gap-ms {gap_ms}: must be a positive number of ms"
+                        );
+                        let n = wheel.cut_at_gaps((gap_ms * 1000.0).round() as u64).context("--wheel-gap-ms")?;
+                        println!("{n} stretches of steering apart by more than {gap_ms} ms: one episode each");
+                    }
                     println!(
                         "wheel replayed from {}: {} samples ({} frames refused)",
                         path.display(),

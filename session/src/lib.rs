@@ -67,7 +67,7 @@ use hugdrl_sim::{Env, SimConfig, OBS_DIM, OBS_LAYOUT_ID};
 pub use record::{record, record_with, Observer, RecordedStep, SessionPlan, StepView};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 pub use steering::SteeringSource;
 
 /// Manifest format tag.
@@ -489,6 +489,11 @@ pub struct LoggedWheel {
     samples: Vec<(u64, f32)>,
     /// Recorded episodes: (start µs, had a human).
     episodes: Option<Vec<(u64, bool)>>,
+    /// The last sample of each episode cut at the log's silences.
+    ends: Vec<u64>,
+    /// What was opened.
+    path: PathBuf,
+    until_us: u64,
     period_us: u64,
     offset_us: u64,
     last_t_us: u64,
@@ -541,6 +546,9 @@ impl LoggedWheel {
         Ok(Self {
             samples,
             episodes,
+            ends: Vec::new(),
+            path: path.to_path_buf(),
+            until_us: u64::MAX,
             period_us: (1e6 / control_hz).round() as u64,
             offset_us: 0,
             last_t_us: 0,
@@ -579,6 +587,37 @@ fn steering_samples(records: &[Record], id: u16) -> (Vec<(u64, f32)>, (u64, u64)
     (samples, counts)
 }
 
+impl LoggedWheel {
+    /// Cuts a plain log into episodes at its silences: each stretch of
+    /// samples no more than `gap_us` apart is one episode with a human,
+    /// starting at its first sample; past its last the reading is held, as a
+    /// wheel let go. Returns the number of episodes.
+    ///
+    /// # Errors
+    /// A session directory, whose episodes are its manifest's.
+    pub fn cut_at_gaps(&mut self, gap_us: u64) -> Result<usize> {
+        if self.episodes.is_some() {
+            return Err(SessionError::Content {
+                path: self.path.clone(),
+                message: "a session directory's episodes are its manifest's: cut a plain log".into(),
+            });
+        }
+        let (mut starts, mut ends) = (Vec::new(), Vec::new());
+        for (i, &(t, _)) in self.samples.iter().enumerate() {
+            if i == 0 || t - self.samples[i - 1].0 > gap_us {
+                if i > 0 {
+                    ends.push(self.samples[i - 1].0);
+                }
+                starts.push((t, true));
+            }
+        }
+        ends.extend(self.samples.last().map(|s| s.0));
+        let n = starts.len();
+        (self.episodes, self.ends) = (Some(starts), ends);
+        Ok(n)
+    }
+}
+
 impl HumanInput for LoggedWheel {
     fn begin_episode(&mut self, episode: u64, _: u64) {
         let first = self.samples.first().map_or(0, |s| s.0);
@@ -590,6 +629,7 @@ impl HumanInput for LoggedWheel {
                 (next, self.samples.last().is_some_and(|s| s.0 >= next))
             }
         };
+        self.until_us = usize::try_from(episode).ok().and_then(|e| self.ends.get(e)).copied().unwrap_or(u64::MAX);
         self.cursor = self.samples.partition_point(|s| s.0 < self.offset_us);
         self.latest = None;
         self.last_t_us = 0;
@@ -601,7 +641,7 @@ impl HumanInput for LoggedWheel {
         self.last_t_us = t_us;
         let now = self.offset_us.saturating_add(t_us);
         while let Some(&(t, a)) = self.samples.get(self.cursor) {
-            if t > now {
+            if t > now || t > self.until_us {
                 break;
             }
             self.latest = Some(a);

@@ -332,6 +332,18 @@ fn a_replayed_wheel_log_re_drives_the_session_exactly() {
     let one = hugdrl_session::record(&tmp("plain-out"), &blob, wheel, &plan(9, 1, u32::MAX)).expect("plain session");
     assert_eq!(one.episodes[0].state_hashes, recorded.episodes[0].state_hashes);
 
+    // Cut at its silences (the episodes are 1000 s apart): each stretch
+    // re-drives its episode; a session directory keeps its manifest's.
+    let mut wheel = hugdrl_session::LoggedWheel::open(&plain, ids.steering, hz).expect("wheel from a file");
+    assert_eq!(wheel.cut_at_gaps(1_000_000).expect("a plain log"), 2);
+    let cut = hugdrl_session::record(&tmp("cut-out"), &blob, wheel, &plan(9, 3, u32::MAX)).expect("cut session");
+    for (a, b) in cut.episodes.iter().zip(&recorded.episodes) {
+        assert_eq!(a.state_hashes, b.state_hashes, "episode {}", a.index);
+    }
+    assert!(!cut.episodes[2].human, "no third stretch, no human");
+    let mut dir_wheel = hugdrl_session::LoggedWheel::open(session, ids.steering, hz).expect("wheel");
+    assert!(dir_wheel.cut_at_gaps(1_000_000).is_err());
+
     // Every STEERING frame's CRC broken: nothing to steer with.
     let broken: String = std::fs::read_to_string(&plain)
         .expect("log")
