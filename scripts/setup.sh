@@ -89,7 +89,8 @@ if ! "$VENV/bin/python" -c 'import scipy' 2>/dev/null; then
     log "pip install scipy"
     "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check 'scipy>=1.11,<2'
 fi
-# python-can: the reference the ASC reader and writer are checked against.
+# python-can: the reference the ASC and BLF readers and writers are checked
+# against, and the writer of the car log the fine-tune test reads.
 if ! "$VENV/bin/python" -c 'import can' 2>/dev/null; then
     log "pip install python-can"
     "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check 'python-can>=4.5,<5'

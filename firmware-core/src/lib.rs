@@ -16,6 +16,7 @@
 //! | [`control`] | detector + switch wired as every runtime uses them | |
 //! | [`crc`] | CRC-8H2F (AUTOSAR), CRC-32 (IEEE) | AUTOSAR SWS CRC Library |
 //! | [`e2e`] | E2E Profile 2 protect / check state machine | AUTOSAR E2E Protocol Spec., Profile 2 |
+//! | [`isotp`] | ISO-TP transport: single, first, consecutive and flow-control frames on CAN and CAN FD | ISO 15765-2 |
 //! | [`policy`] | int8 policy inference from a checksummed weight blob | TFLite int8 scheme |
 //! | [`wire`] | STEERING, GUIDANCE, OBSERVATION, POLICY_STATUS frames | `docs/frames.md` |
 //!
@@ -48,6 +49,7 @@ pub mod crc;
 pub mod detector;
 pub mod e2e;
 pub mod flags;
+pub mod isotp;
 pub mod policy;
 pub mod units;
 pub mod wire;

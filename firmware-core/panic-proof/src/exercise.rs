@@ -6,6 +6,7 @@ use firmware_core::control::ControlCore;
 use firmware_core::crc::{crc32, crc8_h2f, Crc32, Crc8H2f};
 use firmware_core::detector::{AngleRule, DetectorConfig, HandwheelSample, InterventionDetector};
 use firmware_core::e2e::{compute_crc, protect_with_counter, verify, DataIdList, Protector, Receiver};
+use firmware_core::isotp::{self, IsoTpConfig, Pci, RxEvent, StMin, TxStep};
 use firmware_core::units;
 use firmware_core::wire::{
     self, classic_payload, fd_dlc, fd_payload, raw_id, ClassicFrame, FdFrame, FdFrameBuf, Frame, Guidance,
@@ -54,6 +55,7 @@ pub fn all() -> u32 {
     frames(&mut m);
     control(&mut m);
     policy(&mut m);
+    iso_tp(&mut m);
     #[cfg(feature = "canary")]
     {
         // A reachable bounds-check panic: the proof's link must fail.
@@ -319,4 +321,41 @@ fn policy(m: &mut Mix) {
     }
     m.add(quant::rounding_divide_by_pot(i32::from(bytes[9]) - 128, u32::from(bytes[10] % 40)) as u32);
     m.add(quant::saturating_rounding_doubling_high_mul(i32::from(bytes[11]) << 24, i32::from(bytes[12]) << 23) as u32);
+}
+
+fn iso_tp(m: &mut Mix) {
+    let b = bytes();
+    let cfg = IsoTpConfig {
+        tx_dl: black_box(64),
+        block_size: black_box(b[2]) & 7,
+        st_min: StMin::from_us(u32::from(black_box(b[3]))),
+        ..IsoTpConfig::CLASSIC
+    };
+    m.flag(cfg.validate().is_ok());
+    m.add(StMin(black_box(b[4])).as_us());
+    let mut rx = isotp::Receiver::<512>::new(cfg);
+    for k in 0..black_box(48_usize) {
+        let off = k % 16;
+        let frame = b.get(off..off + usize::from(b[k % 64] & 63)).unwrap_or(&[]);
+        m.flag(Pci::parse(frame).is_ok());
+        let step = rx.on_frame(k as u64, frame);
+        m.flag(step.event == RxEvent::Complete || step.interrupted);
+        m.add(step.send.map_or(0, |f| u32::from(f.data().first().copied().unwrap_or(0))));
+        m.flag(rx.poll(k as u64 * 100_000).is_some());
+        m.add(rx.message().len() as u32);
+        m.flag(rx.busy());
+    }
+    let msg = b.get(..usize::from(black_box(b[5]) & 63)).unwrap_or(&[]);
+    if let Ok(mut tx) = isotp::Sender::new(cfg, msg) {
+        for k in 0..black_box(16_u64) {
+            match tx.poll(k * 1000) {
+                TxStep::Send(f) => m.add(u32::from(f.data().first().copied().unwrap_or(0))),
+                TxStep::AwaitFlowControl { until_us } | TxStep::Sleep { until_us } => m.add(until_us as u32),
+                TxStep::Done => m.add(1),
+                TxStep::Failed(_) => m.add(2),
+            }
+            m.flag(tx.on_flow_control(k * 1000, b.get(k as usize..k as usize + 3).unwrap_or(&[])).is_ok());
+            m.add(tx.sent() as u32);
+        }
+    }
 }
