@@ -18,6 +18,7 @@
 //! | [`e2e`] | E2E Profile 2 protect / check state machine | AUTOSAR E2E Protocol Spec., Profile 2 |
 //! | [`isotp`] | ISO-TP transport: single, first, consecutive and flow-control frames on CAN and CAN FD | ISO 15765-2 |
 //! | [`policy`] | int8 policy inference from a checksummed weight blob | TFLite int8 scheme |
+//! | [`uds`] | UDS server: a signed weight download into A/B slots | ISO 14229-1 |
 //! | [`wire`] | STEERING, GUIDANCE, OBSERVATION, POLICY_STATUS frames | `docs/frames.md` |
 //!
 //! Physical units are in every name: `angle_deg`, `rate_dps` (degrees per
@@ -51,6 +52,7 @@ pub mod e2e;
 pub mod flags;
 pub mod isotp;
 pub mod policy;
+pub mod uds;
 pub mod units;
 pub mod wire;
 

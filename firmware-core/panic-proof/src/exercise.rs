@@ -7,6 +7,7 @@ use firmware_core::crc::{crc32, crc8_h2f, Crc32, Crc8H2f};
 use firmware_core::detector::{AngleRule, DetectorConfig, HandwheelSample, InterventionDetector};
 use firmware_core::e2e::{compute_crc, protect_with_counter, verify, DataIdList, Protector, Receiver};
 use firmware_core::isotp::{self, IsoTpConfig, Pci, RxEvent, StMin, TxStep};
+use firmware_core::uds::{ImageVerifier, Slot, SlotStore, StoreError, UdsConfig, UdsServer};
 use firmware_core::units;
 use firmware_core::wire::{
     self, classic_payload, fd_dlc, fd_payload, raw_id, ClassicFrame, FdFrame, FdFrameBuf, Frame, Guidance,
@@ -56,6 +57,7 @@ pub fn all() -> u32 {
     control(&mut m);
     policy(&mut m);
     iso_tp(&mut m);
+    uds(&mut m);
     #[cfg(feature = "canary")]
     {
         // A reachable bounds-check panic: the proof's link must fail.
@@ -358,4 +360,71 @@ fn iso_tp(m: &mut Mix) {
             m.add(tx.sent() as u32);
         }
     }
+}
+
+/// Two slots in RAM.
+struct Slots([[u8; 256]; 2]);
+
+impl Slots {
+    fn slot(&mut self, slot: Slot) -> &mut [u8; 256] {
+        let [a, b] = &mut self.0;
+        match slot {
+            Slot::A => a,
+            Slot::B => b,
+        }
+    }
+}
+
+impl SlotStore for Slots {
+    fn capacity(&self) -> usize {
+        256
+    }
+    fn erase(&mut self, slot: Slot) -> Result<(), StoreError> {
+        self.slot(slot).fill(0xFF);
+        Ok(())
+    }
+    fn write(&mut self, slot: Slot, offset: usize, data: &[u8]) -> Result<(), StoreError> {
+        let dst = self.slot(slot).get_mut(offset..).ok_or(StoreError)?;
+        if data.len() > dst.len() {
+            return Err(StoreError);
+        }
+        for (d, s) in dst.iter_mut().zip(data) {
+            *d = *s;
+        }
+        Ok(())
+    }
+    fn read(&self, slot: Slot) -> &[u8] {
+        let [a, b] = &self.0;
+        match slot {
+            Slot::A => a,
+            Slot::B => b,
+        }
+    }
+}
+
+/// The proof's stand-in for a signature: the blob's CRC-32 in the first four bytes.
+struct CrcCheck;
+
+impl ImageVerifier for CrcCheck {
+    fn verify(&self, blob: &[u8], signature: &[u8; 64]) -> bool {
+        let [a, b, c, d, ..] = *signature;
+        u32::from_le_bytes([a, b, c, d]) == crc32(blob)
+    }
+}
+
+fn uds(m: &mut Mix) {
+    let b = bytes();
+    let mut s: UdsServer<Slots, CrcCheck, 512> =
+        UdsServer::new(UdsConfig::DEFAULT, Slots([[0; 256]; 2]), CrcCheck, black_box(Slot::A));
+    for k in 0..black_box(64_usize) {
+        let off = k % 32;
+        let req = b.get(off..off + usize::from(b[k % 64] & 31)).unwrap_or(&[]);
+        let r = s.handle(k as u64 * 1000, req, black_box(k as u32));
+        m.add(r.map_or(0, |r| u32::from(r.nrc().unwrap_or(0)) ^ r.data().len() as u32));
+        s.poll(k as u64 * 1_000_000);
+        m.add(s.take_activation().map_or(7, |(_, len)| len as u32));
+    }
+    m.flag(s.active() == Slot::B);
+    m.add(s.stats.negative ^ s.stats.activations);
+    m.flag(s.store().read(Slot::A).len() == 256);
 }
