@@ -16,6 +16,7 @@
 //! * [`affinity`]: the CPUs the bridge (or a client) runs on.
 //! * [`replay`]: canplayer-style replay onto CAN or into shared memory.
 //! * [`ecu`]: the ECU logic of the `ecu` binary.
+//! * [`diag`]: UDS over ISO-TP, the ECU's end and the tester's (`hugdrl flash`).
 //! * [`bench`](mod@bench): latency figures (`can-bridge bench`).
 
 pub mod affinity;
@@ -23,6 +24,7 @@ pub mod bench;
 pub mod bridge;
 pub mod codec;
 pub mod config;
+pub mod diag;
 pub mod ecu;
 pub mod exit;
 pub mod link;

@@ -17,6 +17,7 @@ use std::path::PathBuf;
 
 mod bench_logs;
 mod drive_cli;
+mod ecu_cli;
 mod experiment_cli;
 mod log_cli;
 mod raster;
@@ -74,7 +75,20 @@ enum Command {
         /// Blob to write.
         #[arg(long, default_value = "policy.hgdl")]
         out: PathBuf,
+        /// Also write OUT.signed, the blob signed with this key (`hugdrl key
+        /// new`), for `hugdrl flash`.
+        #[arg(long)]
+        sign: Option<PathBuf>,
     },
+    /// Signing keys for the ECU's weights (docs/ecu-update.md).
+    #[command(subcommand)]
+    Key(ecu_cli::KeyCommand),
+    /// Download a signed image into the ECU over CAN (UDS over ISO-TP), have
+    /// it checked and activated at the ECU's next boundary.
+    ///
+    /// Example: hugdrl flash policy.hgdl.signed --interface vcan0 --slot b --secret c0ffee00
+    #[command(verbatim_doc_comment)]
+    Flash(Box<ecu_cli::FlashArgs>),
     /// Drive a policy yourself, the road in the browser (docs/drive.md).
     Drive(Box<drive_cli::DriveArgs>),
     /// The paper's experiments with simulated cohorts, and their reports.
@@ -214,6 +228,17 @@ enum PolicyCommand {
     Info {
         /// The blob file.
         file: PathBuf,
+    },
+    /// Sign a blob for the ECU: writes BLOB.signed (the blob, then its
+    /// Ed25519 signature).
+    ///
+    /// Example: hugdrl policy sign out/finetune/policy.hgdl --key ecu.key
+    Sign {
+        /// The blob file.
+        blob: PathBuf,
+        /// The key (`hugdrl key new`).
+        #[arg(long)]
+        key: PathBuf,
     },
 }
 
@@ -599,6 +624,9 @@ fn run() -> Result<()> {
             bench_td3(updates, cnn_updates, rounds, &python, write)?;
         }
         Command::Policy(PolicyCommand::Info { file }) => policy_info(&file)?,
+        Command::Policy(PolicyCommand::Sign { blob, key }) => ecu_cli::sign(&blob, &key, &ecu_cli::signed_path(&blob))?,
+        Command::Key(cmd) => ecu_cli::key(cmd)?,
+        Command::Flash(args) => ecu_cli::flash(&args)?,
         Command::Train(args) => train_cli::train(&args)?,
         Command::Experiment(cmd) => experiment_cli::run(cmd)?,
         Command::Log(cmd) => log_cli::run(cmd)?,
@@ -625,7 +653,12 @@ fn run() -> Result<()> {
             let cfg = hugdrl_rl::eval::EvalConfig { scenarios, episodes, control_hz: hz, seed };
             train_cli::eval(&policy, &cfg)?;
         }
-        Command::Export { checkpoint, out } => train_cli::export(&checkpoint, &out)?,
+        Command::Export { checkpoint, out, sign } => {
+            train_cli::export(&checkpoint, &out)?;
+            if let Some(key) = sign {
+                ecu_cli::sign(&out, &key, &ecu_cli::signed_path(&out))?;
+            }
+        }
     }
     Ok(())
 }

@@ -224,6 +224,16 @@ impl Response {
     }
 }
 
+/// The SecurityAccess key for `seed` under `secret`: CRC-32 of the
+/// secret's four bytes then the seed's, big-endian (a tester computes it
+/// the same way).
+#[must_use]
+pub fn security_key(secret: u32, seed: u32) -> u32 {
+    let [a, b, c, d] = secret.to_be_bytes();
+    let [e, f, g, h] = seed.to_be_bytes();
+    crc32(&[a, b, c, d, e, f, g, h])
+}
+
 /// The diagnostic session.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Session {
@@ -416,12 +426,6 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize> UdsServer<S, V, N> {
         Ok((sub & 0x80 == 0).then(|| Response::of(&[0x51, 1])))
     }
 
-    fn key(&self, seed: u32) -> u32 {
-        let [a, b, c, d] = self.cfg.secret.to_be_bytes();
-        let [e, f, g, h] = seed.to_be_bytes();
-        crc32(&[a, b, c, d, e, f, g, h])
-    }
-
     fn security_access(&mut self, now_us: u64, body: &[u8], entropy: u32) -> Result<Option<Response>, Nrc> {
         if self.session == Session::Default {
             return Err(Nrc::ServiceNotSupportedInActiveSession);
@@ -441,7 +445,7 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize> UdsServer<S, V, N> {
             }
             [2, a, b, c, d] => {
                 let Security::SeedSent(seed) = self.security else { return Err(Nrc::RequestSequenceError) };
-                if u32::from_be_bytes([*a, *b, *c, *d]) == self.key(seed) {
+                if u32::from_be_bytes([*a, *b, *c, *d]) == security_key(self.cfg.secret, seed) {
                     self.security = Security::Unlocked;
                     self.attempts = 0;
                     return Ok(Some(Response::of(&[0x67, 2])));

@@ -76,8 +76,7 @@ fn server() -> UdsServer<Ram, Ed25519, SCRATCH> {
 }
 
 fn key(seed: [u8; 4]) -> [u8; 4] {
-    let s = SECRET.to_be_bytes();
-    crate::crc::crc32(&[s[0], s[1], s[2], s[3], seed[0], seed[1], seed[2], seed[3]]).to_be_bytes()
+    security_key(SECRET, u32::from_be_bytes(seed)).to_be_bytes()
 }
 
 fn ask(s: &mut UdsServer<Ram, Ed25519, SCRATCH>, t: u64, req: &[u8]) -> Vec<u8> {

@@ -1,0 +1,421 @@
+//! UDS diagnostics over ISO-TP on a CAN link, both ends: the ECU's
+//! ([`EcuDiag`]: firmware-core's ISO-TP receiver and UDS server) and the
+//! tester's ([`Tester`]: the flash sequence `hugdrl flash` runs), over any
+//! [`FrameLink`]: a SocketCAN port, or channels in a test.
+//!
+//! Addressing is ISO 15765-4's physical addressing of the first ECU:
+//! requests on 0x7E0, responses on 0x7E8 (docs/ecu-update.md).
+
+use crate::port::{payload, CanPort};
+use crate::shm::{raw_flags, RawFrame};
+use firmware_core::isotp::{IsoTpConfig, IsoTpError, Receiver, RxEvent, Sender, TxStep};
+use firmware_core::uds::{self, ImageVerifier, Slot, SlotStore, UdsServer};
+use std::io;
+use std::time::{Duration, Instant};
+
+/// The tester's requests (ISO 15765-4: physical request to ECU #1).
+pub const REQUEST_ID: u32 = 0x7E0;
+/// The ECU's responses.
+pub const RESPONSE_ID: u32 = 0x7E8;
+/// The longest request the ECU reassembles: a TransferData block of the
+/// size its RequestDownload response announces.
+pub const MAX_REQUEST: usize = 4095;
+/// How long a tester waits for a response (P2*server, 5 s: a busy ECU
+/// answers 0x78 first, and an ECU under a loaded host can be late).
+pub const RESPONSE_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Frames to and from one peer.
+pub trait FrameLink {
+    /// Sends one frame's data.
+    ///
+    /// # Errors
+    /// The link failed.
+    fn send(&mut self, data: &[u8]) -> io::Result<()>;
+    /// The next frame from the peer within `timeout`.
+    ///
+    /// # Errors
+    /// The link failed.
+    fn recv(&mut self, timeout: Duration) -> io::Result<Option<Vec<u8>>>;
+}
+
+/// A SocketCAN port as a link: sends on `tx_id`, takes frames of `rx_id`.
+#[derive(Debug)]
+pub struct CanLink {
+    port: CanPort,
+    tx_id: u32,
+    rx_id: u32,
+}
+
+impl CanLink {
+    /// Opens `ifname` as the tester (`tx_id` [`REQUEST_ID`], `rx_id`
+    /// [`RESPONSE_ID`]) or as the ECU (the other way round).
+    ///
+    /// # Errors
+    /// The interface cannot be opened or filtered.
+    pub fn open(ifname: &str, tx_id: u32, rx_id: u32) -> io::Result<Self> {
+        let port = CanPort::open(ifname)?;
+        port.set_id_filter(&[rx_id])?;
+        Ok(Self { port, tx_id, rx_id })
+    }
+}
+
+impl FrameLink for CanLink {
+    fn send(&mut self, data: &[u8]) -> io::Result<()> {
+        let mut raw =
+            RawFrame { can_id: self.tx_id, len: u8::try_from(data.len()).unwrap_or(64), ..RawFrame::default() };
+        if data.len() > 8 {
+            raw.flags = raw_flags::FDF | raw_flags::BRS;
+        }
+        raw.data.iter_mut().zip(data).for_each(|(d, s)| *d = *s);
+        self.port.send(&raw)
+    }
+
+    fn recv(&mut self, timeout: Duration) -> io::Result<Option<Vec<u8>>> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(raw) = self.port.recv()? {
+                if raw.can_id == self.rx_id {
+                    return Ok(Some(payload(&raw).to_vec()));
+                }
+                continue;
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() || !self.port.wait_readable(left)? {
+                return Ok(None);
+            }
+        }
+    }
+}
+
+/// Signs `blob` with the key of `seed` (32 bytes): the image to download,
+/// the blob followed by its Ed25519 signature.
+#[must_use]
+pub fn sign_image(blob: &[u8], seed: &[u8; 32]) -> Vec<u8> {
+    let kp = ed25519_compact::KeyPair::from_seed(ed25519_compact::Seed::new(*seed));
+    let mut image = blob.to_vec();
+    image.extend_from_slice(kp.sk.sign(blob, None).as_ref());
+    image
+}
+
+/// The public key of `seed`.
+#[must_use]
+pub fn public_key(seed: &[u8; 32]) -> [u8; 32] {
+    *ed25519_compact::KeyPair::from_seed(ed25519_compact::Seed::new(*seed)).pk
+}
+
+/// A new random key seed (the operating system's randomness).
+#[must_use]
+pub fn new_key_seed() -> [u8; 32] {
+    *ed25519_compact::Seed::generate()
+}
+
+/// The host ECU's signature check: Ed25519 under its configured key.
+#[derive(Clone, Copy, Debug)]
+pub struct Ed25519Verifier(pub [u8; 32]);
+
+impl ImageVerifier for Ed25519Verifier {
+    fn verify(&self, blob: &[u8], signature: &[u8; uds::SIGNATURE_LEN]) -> bool {
+        ed25519_compact::PublicKey::new(self.0).verify(blob, &ed25519_compact::Signature::new(*signature)).is_ok()
+    }
+}
+
+/// Two slots in memory (the host `ecu`'s; the ECU image's are flash).
+#[derive(Clone, Debug)]
+pub struct RamSlots {
+    slots: [Vec<u8>; 2],
+}
+
+impl RamSlots {
+    /// Two erased slots of `capacity` bytes each.
+    #[must_use]
+    pub fn new(capacity: usize) -> Self {
+        Self { slots: [vec![0xFF; capacity], vec![0xFF; capacity]] }
+    }
+
+    fn index(slot: Slot) -> usize {
+        match slot {
+            Slot::A => 0,
+            Slot::B => 1,
+        }
+    }
+}
+
+impl SlotStore for RamSlots {
+    fn capacity(&self) -> usize {
+        self.slots[0].len()
+    }
+    fn erase(&mut self, slot: Slot) -> Result<(), uds::StoreError> {
+        self.slots[Self::index(slot)].fill(0xFF);
+        Ok(())
+    }
+    fn write(&mut self, slot: Slot, offset: usize, data: &[u8]) -> Result<(), uds::StoreError> {
+        let s = &mut self.slots[Self::index(slot)];
+        s.get_mut(offset..offset.saturating_add(data.len())).ok_or(uds::StoreError)?.copy_from_slice(data);
+        Ok(())
+    }
+    fn read(&self, slot: Slot) -> &[u8] {
+        &self.slots[Self::index(slot)]
+    }
+}
+
+/// The ECU's side: reassembles requests, answers them (every response
+/// here fits a single frame).
+#[derive(Debug)]
+pub struct EcuDiag<S, V, const N: usize> {
+    cfg: IsoTpConfig,
+    rx: Box<Receiver<MAX_REQUEST>>,
+    /// The UDS server.
+    pub server: UdsServer<S, V, N>,
+    /// ISO-TP errors seen (a lost or repeated consecutive frame, a time-out).
+    pub transport_errors: u32,
+}
+
+impl<S: SlotStore, V: ImageVerifier, const N: usize> EcuDiag<S, V, N> {
+    /// The ECU's endpoint with `cfg` (its block size and STmin answer a
+    /// first frame) around `server`.
+    pub fn new(cfg: IsoTpConfig, server: UdsServer<S, V, N>) -> Self {
+        Self { cfg, rx: Box::new(Receiver::new(cfg)), server, transport_errors: 0 }
+    }
+
+    /// One received frame at `now_us`; returns the frames to send.
+    pub fn on_frame(&mut self, now_us: u64, data: &[u8], entropy: u32) -> Vec<Vec<u8>> {
+        let mut out = Vec::new();
+        if self.rx.poll(now_us).is_some() {
+            self.transport_errors += 1;
+        }
+        let step = self.rx.on_frame(now_us, data);
+        if let Some(fc) = step.send {
+            out.push(fc.data().to_vec());
+        }
+        match step.event {
+            RxEvent::Complete => {
+                if let Some(r) = self.server.handle(now_us, self.rx.message(), entropy) {
+                    if let Ok(mut s) = Sender::new(self.cfg, r.data()) {
+                        if let TxStep::Send(f) = s.poll(now_us) {
+                            out.push(f.data().to_vec());
+                        }
+                    }
+                }
+            }
+            RxEvent::Failed(_) => self.transport_errors += 1,
+            RxEvent::Ignored | RxEvent::InProgress => {}
+        }
+        self.server.poll(now_us);
+        out
+    }
+}
+
+/// Why a flash failed.
+#[derive(Debug, thiserror::Error)]
+pub enum FlashError {
+    /// The link failed.
+    #[error("CAN link: {0}")]
+    Io(#[from] io::Error),
+    /// The transport failed.
+    #[error("{service}: {source}")]
+    Transport {
+        /// The request under way.
+        service: &'static str,
+        /// ISO-TP's error.
+        source: IsoTpError,
+    },
+    /// No response in time.
+    #[error("{service}: no response within {} s (is the ECU on the bus, on ids 0x7E0/0x7E8?)", RESPONSE_TIMEOUT.as_secs())]
+    Timeout {
+        /// The request under way.
+        service: &'static str,
+    },
+    /// A negative response.
+    #[error("{service}: the ECU refused with 0x{nrc:02X} {}", nrc_meaning(*nrc))]
+    Negative {
+        /// The request.
+        service: &'static str,
+        /// The negative response code.
+        nrc: u8,
+    },
+    /// A response that is not the request's.
+    #[error("{service}: unexpected response {bytes:02X?}")]
+    Unexpected {
+        /// The request.
+        service: &'static str,
+        /// What came.
+        bytes: Vec<u8>,
+    },
+    /// The check routine found the image bad.
+    #[error("the ECU's check refused the image: {0} (the active weights keep driving)")]
+    Check(&'static str),
+}
+
+/// What a negative response code means (ISO 14229-1 Annex A), as a tester
+/// prints it.
+#[must_use]
+pub fn nrc_meaning(nrc: u8) -> &'static str {
+    match nrc {
+        0x11 => "serviceNotSupported",
+        0x12 => "subFunctionNotSupported",
+        0x13 => "incorrectMessageLengthOrInvalidFormat",
+        0x22 => "conditionsNotCorrect",
+        0x24 => "requestSequenceError",
+        0x31 => "requestOutOfRange",
+        0x33 => "securityAccessDenied (no valid key was sent)",
+        0x35 => "invalidKey (is --secret the ECU's?)",
+        0x36 => "exceededNumberOfAttempts",
+        0x37 => "requiredTimeDelayNotExpired (wait 10 s after three wrong keys)",
+        0x70 => "uploadDownloadNotAccepted (the active slot, an image too big, or an activation pending)",
+        0x71 => "transferDataSuspended",
+        0x72 => "generalProgrammingFailure",
+        0x73 => "wrongBlockSequenceCounter",
+        0x78 => "requestCorrectlyReceived-ResponsePending",
+        0x7E => "subFunctionNotSupportedInActiveSession",
+        0x7F => "serviceNotSupportedInActiveSession",
+        _ => "(not an ISO 14229-1 code this ECU sends)",
+    }
+}
+
+/// What a flash did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FlashReport {
+    /// Image bytes sent.
+    pub bytes: usize,
+    /// TransferData requests.
+    pub blocks: usize,
+    /// CAN frames sent.
+    pub frames: usize,
+    /// The time it took.
+    pub elapsed: Duration,
+}
+
+/// The tester's side: UDS requests over ISO-TP.
+#[derive(Debug)]
+pub struct Tester<L> {
+    link: L,
+    cfg: IsoTpConfig,
+    start: Instant,
+    frames: usize,
+}
+
+impl<L: FrameLink> Tester<L> {
+    /// A tester sending frames of `cfg.tx_dl` bytes over `link`.
+    pub fn new(link: L, cfg: IsoTpConfig) -> Self {
+        Self { link, cfg, start: Instant::now(), frames: 0 }
+    }
+
+    fn now_us(&self) -> u64 {
+        u64::try_from(self.start.elapsed().as_micros()).unwrap_or(u64::MAX)
+    }
+
+    /// One request and its response (waiting out 0x78 response-pending).
+    ///
+    /// # Errors
+    /// [`FlashError`]; a negative response is [`FlashError::Negative`].
+    pub fn request(&mut self, service: &'static str, req: &[u8]) -> Result<Vec<u8>, FlashError> {
+        let transport = |source| FlashError::Transport { service, source };
+        let mut s = Sender::new(self.cfg, req).map_err(transport)?;
+        loop {
+            match s.poll(self.now_us()) {
+                TxStep::Send(f) => {
+                    self.link.send(f.data())?;
+                    self.frames += 1;
+                }
+                TxStep::AwaitFlowControl { until_us } => {
+                    let wait = Duration::from_micros(until_us.saturating_sub(self.now_us()));
+                    match self.link.recv(wait)? {
+                        Some(fc) => s.on_flow_control(self.now_us(), &fc).map_err(transport)?,
+                        None => continue, // the next poll reports N_Bs
+                    }
+                }
+                TxStep::Sleep { until_us } => {
+                    std::thread::sleep(Duration::from_micros(until_us.saturating_sub(self.now_us())));
+                }
+                TxStep::Done => break,
+                TxStep::Failed(e) => return Err(transport(e)),
+            }
+        }
+        let mut rx = Receiver::<64>::new(self.cfg);
+        let deadline = Instant::now() + RESPONSE_TIMEOUT;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let Some(frame) = self.link.recv(left)? else { return Err(FlashError::Timeout { service }) };
+            if rx.on_frame(self.now_us(), &frame).event != RxEvent::Complete {
+                continue;
+            }
+            let r = rx.message().to_vec();
+            match r.as_slice() {
+                [uds::sid::NEGATIVE, _, 0x78] => continue,
+                [uds::sid::NEGATIVE, s, nrc] if Some(s) == req.first() => {
+                    return Err(FlashError::Negative { service, nrc: *nrc })
+                }
+                [sid, ..] if Some(&sid.wrapping_sub(0x40)) == req.first() => return Ok(r),
+                _ => return Err(FlashError::Unexpected { service, bytes: r }),
+            }
+        }
+    }
+
+    /// Downloads `image` (blob + signature) into `slot`, has the ECU check
+    /// it and activate it at its next boundary; `progress(done, total)`
+    /// after each block.
+    ///
+    /// # Errors
+    /// [`FlashError`] naming the step.
+    pub fn flash(
+        &mut self,
+        image: &[u8],
+        slot: Slot,
+        secret: u32,
+        mut progress: impl FnMut(usize, usize),
+    ) -> Result<FlashReport, FlashError> {
+        let start = Instant::now();
+        self.frames = 0;
+        self.request("DiagnosticSessionControl (programming)", &[uds::sid::SESSION, 0x02])?;
+        let seed = self.request("SecurityAccess (seed)", &[uds::sid::SECURITY, 0x01])?;
+        let seed = match seed.as_slice() {
+            [0x67, 0x01, a, b, c, d] => u32::from_be_bytes([*a, *b, *c, *d]),
+            _ => return Err(FlashError::Unexpected { service: "SecurityAccess (seed)", bytes: seed }),
+        };
+        if seed != 0 {
+            let k = uds::security_key(secret, seed).to_be_bytes();
+            self.request("SecurityAccess (key)", &[uds::sid::SECURITY, 0x02, k[0], k[1], k[2], k[3]])?;
+        }
+        let address = match slot {
+            Slot::A => 0_u32,
+            Slot::B => 1,
+        };
+        let size = u32::try_from(image.len()).unwrap_or(u32::MAX).to_be_bytes();
+        let a = address.to_be_bytes();
+        let mut req = vec![uds::sid::DOWNLOAD, 0x00, 0x44];
+        req.extend_from_slice(&a);
+        req.extend_from_slice(&size);
+        let r = self.request("RequestDownload", &req)?;
+        let max = match r.as_slice() {
+            [0x74, 0x20, hi, lo] => usize::from(u16::from_be_bytes([*hi, *lo])),
+            _ => return Err(FlashError::Unexpected { service: "RequestDownload", bytes: r }),
+        };
+        let chunk = max.saturating_sub(2).max(1);
+        let mut counter = 1_u8;
+        let mut blocks = 0;
+        for (k, part) in image.chunks(chunk).enumerate() {
+            let mut req = Vec::with_capacity(part.len() + 2);
+            req.extend_from_slice(&[uds::sid::TRANSFER, counter]);
+            req.extend_from_slice(part);
+            self.request("TransferData", &req)?;
+            counter = counter.wrapping_add(1);
+            blocks += 1;
+            progress((k * chunk + part.len()).min(image.len()), image.len());
+        }
+        self.request("RequestTransferExit", &[uds::sid::EXIT])?;
+        let [hi, lo] = uds::routine::CHECK.to_be_bytes();
+        let r = self.request("RoutineControl (check)", &[uds::sid::ROUTINE, 0x01, hi, lo])?;
+        match r.last() {
+            Some(0) => {}
+            Some(1) => return Err(FlashError::Check("its signature does not verify under the ECU's key")),
+            Some(2) => return Err(FlashError::Check("the blob fails its CRC or layout checks")),
+            _ => return Err(FlashError::Unexpected { service: "RoutineControl (check)", bytes: r }),
+        }
+        let [hi, lo] = uds::routine::ACTIVATE.to_be_bytes();
+        self.request("RoutineControl (activate)", &[uds::sid::ROUTINE, 0x01, hi, lo])?;
+        Ok(FlashReport { bytes: image.len(), blocks, frames: self.frames, elapsed: start.elapsed() })
+    }
+}
+
+#[cfg(test)]
+mod tests;
