@@ -103,6 +103,16 @@ pub fn public_key(seed: &[u8; 32]) -> [u8; 32] {
     *ed25519_compact::KeyPair::from_seed(ed25519_compact::Seed::new(*seed)).pk
 }
 
+/// `a` or `b` (either case).
+#[must_use]
+pub fn parse_slot(s: &str) -> Option<Slot> {
+    match s {
+        "a" | "A" => Some(Slot::A),
+        "b" | "B" => Some(Slot::B),
+        _ => None,
+    }
+}
+
 /// A new random key seed (the operating system's randomness).
 #[must_use]
 pub fn new_key_seed() -> [u8; 32] {

@@ -216,6 +216,17 @@ impl Ecu {
         self.stats
     }
 
+    /// Replaces the policy with `blob` (new weights activated at a
+    /// control-step boundary); an invalid blob gives `BLOB_INVALID` as at
+    /// start-up. Returns the new weights id.
+    ///
+    /// # Errors
+    /// The blob's validation error; the ECU then has no policy.
+    pub fn set_policy(&mut self, blob: &'static [u8]) -> Result<u32, BlobError> {
+        self.policy = Policy::from_bytes(blob);
+        self.policy.as_ref().map(|p| p.provenance().weights_id).map_err(Clone::clone)
+    }
+
     /// The policy load error, if any.
     #[must_use]
     pub fn policy_error(&self) -> Option<&BlobError> {

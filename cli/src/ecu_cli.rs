@@ -4,7 +4,6 @@
 use anyhow::{bail, Context, Result};
 use can_bridge::diag::{self, CanLink, Tester};
 use firmware_core::isotp::IsoTpConfig;
-use firmware_core::uds::Slot;
 use std::path::{Path, PathBuf};
 
 /// Signing keys.
@@ -105,11 +104,7 @@ pub fn signed_path(blob: &Path) -> PathBuf {
 }
 
 pub fn flash(args: &FlashArgs) -> Result<()> {
-    let slot = match args.slot.as_str() {
-        "a" | "A" => Slot::A,
-        "b" | "B" => Slot::B,
-        other => bail!("--slot {other:?}: expected a or b"),
-    };
+    let Some(slot) = diag::parse_slot(&args.slot) else { bail!("--slot {:?}: expected a or b", args.slot) };
     let secret = u32::from_str_radix(args.secret.trim_start_matches("0x"), 16)
         .with_context(|| format!("--secret {:?}: expected up to 8 hex digits", args.secret))?;
     let image = std::fs::read(&args.image).with_context(|| format!("reading {}", args.image.display()))?;

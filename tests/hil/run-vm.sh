@@ -41,7 +41,7 @@ rustup target list --installed | grep -qx x86_64-unknown-linux-musl || rustup ta
 
 # 1. The kernel and its CAN modules, from Debian's linux-image package.
 KDIR=$CACHE/kernel
-if [ ! -f "$KDIR/vmlinuz" ]; then
+if [ ! -f "$KDIR/vmlinuz" ] || [ ! -f "$KDIR/can-isotp.ko" ]; then
     pkg=$(apt-cache depends linux-image-amd64 2>/dev/null | awk '/Depends: linux-image-[0-9]/{print $2; exit}')
     if [ -z "$pkg" ]; then
         DEBIAN_FRONTEND=noninteractive apt-get update -qq
@@ -53,7 +53,7 @@ if [ ! -f "$KDIR/vmlinuz" ]; then
     rm -rf "$KDIR.tmp" && mkdir -p "$KDIR.tmp"
     dpkg-deb -x "$CACHE"/"$pkg"_*.deb "$KDIR.tmp/x"
     cp "$KDIR.tmp"/x/boot/vmlinuz-* "$KDIR.tmp/vmlinuz"
-    for m in net/can/can.ko net/can/can-raw.ko drivers/net/can/dev/can-dev.ko drivers/net/can/vcan.ko; do
+    for m in net/can/can.ko net/can/can-raw.ko net/can/can-isotp.ko drivers/net/can/dev/can-dev.ko drivers/net/can/vcan.ko; do
         f=$(find "$KDIR.tmp/x/lib/modules" -path "*/kernel/$m" -o -path "*/kernel/$m.xz" | head -1)
         [ -n "$f" ] || { log "module $m not in $pkg"; exit 2; }
         case "$f" in *.xz) xz -dc "$f" > "$KDIR.tmp/$(basename "$m")" ;; *) cp "$f" "$KDIR.tmp/" ;; esac
@@ -73,7 +73,7 @@ rm -rf "$IR" && mkdir -p "$IR"/{bin,sbin,lib,lib64,usr/bin,proc,sys,dev,tmp,dev/
 cp "$(command -v busybox)" "$IR/bin/busybox"
 cp "$KDIR"/*.ko "$IR/modules/"
 for t in can-bridge ecu hil-sim; do strip -o "$IR/usr/bin/$t" "$BIN/$t"; done
-for t in candump canplayer cansend canfdtest cangen; do
+for t in candump canplayer cansend canfdtest cangen isotpsend isotprecv; do
     cp "$(command -v $t)" "$IR/usr/bin/"
     for lib in $(ldd "$(command -v $t)" | awk '/=>/{print $3} /ld-linux/{print $1}'); do
         [ -f "$lib" ] || continue
@@ -85,14 +85,16 @@ printf 'root:x:0:0:root:/root:/bin/sh\n' > "$IR/etc/passwd"
 printf 'root:x:0:\n' > "$IR/etc/group"
 # Inputs prepared on the host (the reference episode and its steering log).
 "$BIN/hil-sim" prepare "$IR/hil/loop" --max-steps 240 >&2
+"$BIN/hil-sim" flash-images "$IR/hil/flash" >&2
 cp -r "$IR/hil/loop" "$RESULTS/prepared"
+cp "$IR/hil/flash/good.id" "$RESULTS/flash-id"
 cat > "$IR/init" <<EOF
 #!/bin/busybox sh
 /bin/busybox --install -s /bin
 export PATH=/usr/bin:/bin:/sbin
 mount -t proc proc /proc; mount -t sysfs sys /sys; mount -t devtmpfs dev /dev
 mkdir -p /dev/shm; mount -t tmpfs tmpfs /dev/shm; mount -t tmpfs tmpfs /tmp
-for m in can can-raw can-dev vcan; do insmod /modules/\$m.ko || echo "insmod \$m failed"; done
+for m in can can-raw can-isotp can-dev vcan; do insmod /modules/\$m.ko || echo "insmod \$m failed"; done
 cd /hil
 sh /hil/suite.sh /results $* > /results/suite.log 2>&1
 status=\$?

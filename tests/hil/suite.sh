@@ -270,5 +270,32 @@ echo $i > $D/sent
 cp /full/bridge.log $D/bridge.log
 umount /full
 
+# 8. Weights over CAN: the kernel's ISO-TP as a tester, then signed downloads
+step "weights over CAN"
+D=$R/flash; mkdir -p $D
+F=/hil/flash
+candump -L vcan0,3F0:7FF > $D/status.log & CD=$!
+ecu --interface vcan0 --policy /hil/loop/policy.hgdl --hz 20 --uds-key $F/ecu.key.pub --uds-secret c0ffee00 \
+    > $D/ecu.out 2>&1 & ECU=$!
+sleep 1
+# A single frame, then a request in a first and consecutive frames (the
+# ECU's endpoint sends the flow control the kernel waits for).
+# (isotprecv takes one message per run: its output is written at exit.)
+for req in "10 03" "34 00 44 00 00 00 01 00 00 01 00 00 00 00 00 00 00 00 00 00"; do
+    timeout 5 isotprecv -s 7E0 -d 7E8 vcan0 >> $D/isotp.txt & RX=$!
+    sleep 0.2
+    echo "$req" | isotpsend -s 7E0 -d 7E8 vcan0
+    wait $RX
+done
+# A forged image (refused; slot A keeps driving), then a good one.
+can-bridge flash $F/forged.img --interface vcan0 --slot b --secret c0ffee00 > $D/forged.out 2>&1
+echo "exit $?" >> $D/forged.out
+can-bridge flash $F/good.img --interface vcan0 --slot b --secret c0ffee00 > $D/good.out 2>&1
+echo "exit $?" >> $D/good.out
+sleep 0.5
+kill $ECU; wait $ECU
+kill $CD
+cat $D/good.out
+
 step "done"
 exit $fail

@@ -100,6 +100,10 @@ pub fn read_rows(path: &std::path::Path, ecu_trace: bool) -> anyhow::Result<Vec<
         .collect()
 }
 
+/// The seed of the policy the HIL suite flashes over CAN (the loop's is the
+/// episode seed).
+pub const SECOND_POLICY_SEED: u64 = 0x005E_C00D;
+
 /// An untrained compact MLP with the calibrated input normalisation,
 /// quantised into a blob (the HIL checks transport, not driving).
 #[must_use]

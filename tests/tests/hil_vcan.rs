@@ -204,3 +204,38 @@ fn a_full_disk_loses_log_lines_not_frames_and_names_the_gap() {
     assert!(out.lines().any(|l| l.starts_with("can-bridge: health: ") && !l.contains("log_errors 0 ")), "{out}");
     assert!(out.contains(&format!("rx {sent} ")) && out.contains("bridge exit 0"), "{out}");
 }
+
+/// Weights over CAN in the VM: the kernel's ISO-TP sockets (can-utils'
+/// `isotpsend`/`isotprecv`) talk to the `ecu`'s endpoint, a single frame
+/// and a request in first and consecutive frames; a forged image is refused
+/// and the running ECU keeps its weights; a signed one is downloaded,
+/// checked and activated, and POLICY_STATUS carries its weights id.
+#[test]
+fn new_weights_reach_the_running_ecu_over_can() {
+    let d = results().join("flash");
+    let isotp: Vec<String> = text(&d.join("isotp.txt"))
+        .lines()
+        .map(|l| l.split_whitespace().collect::<Vec<_>>().join(" ").to_uppercase())
+        .filter(|l| !l.is_empty())
+        .collect();
+    assert_eq!(isotp, ["50 03 00 32 01 F4", "7F 34 13"], "the kernel's ISO-TP received");
+    let forged = text(&d.join("forged.out"));
+    assert!(forged.contains("its signature does not verify") && forged.contains("exit 1"), "{forged}");
+    let good = text(&d.join("good.out"));
+    assert!(good.contains("checked and activated") && good.contains("exit 0"), "{good}");
+    let id = text(&results().join("flash-id")).trim().to_string();
+    let ecu = text(&d.join("ecu.out"));
+    assert!(ecu.contains(&format!("slot B active: weights id {id}")), "{ecu}");
+    let ids: Vec<String> = frames(&d.join("status.log"))
+        .iter()
+        .filter_map(|f| match f {
+            LogFrame::Data { data, .. } | LogFrame::Fd { data, .. } if data.len() >= 6 => {
+                Some(format!("{:08x}", u32::from_le_bytes([data[2], data[3], data[4], data[5]])))
+            }
+            _ => None,
+        })
+        .collect();
+    assert!(ids.len() > 10, "POLICY_STATUS frames: {ids:?}");
+    assert_ne!(ids.first(), Some(&id), "the loop's weights first");
+    assert_eq!(ids.last(), Some(&id), "the flashed weights last");
+}

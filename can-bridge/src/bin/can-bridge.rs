@@ -146,6 +146,24 @@ enum Cmd {
     },
     /// Remove stale iceoryx2 resources of crashed processes.
     Clean,
+    /// Download a signed image into an ECU over UDS on ISO-TP (what `hugdrl
+    /// flash` does, for a machine without hugdrl; docs/ecu-update.md).
+    Flash {
+        /// The signed image (blob + Ed25519 signature).
+        image: std::path::PathBuf,
+        /// Interface.
+        #[arg(long, default_value = "vcan0", value_parser = interface_name)]
+        interface: String,
+        /// The inactive slot: a or b.
+        #[arg(long, default_value = "b")]
+        slot: String,
+        /// The ECU's SecurityAccess secret (hex).
+        #[arg(long, default_value = "0")]
+        secret: String,
+        /// CAN FD frames of 64 bytes.
+        #[arg(long)]
+        fd: bool,
+    },
     /// Latency figures: `shm` (one iceoryx2 hop per payload, poll and event
     /// waits, each after the atomic baseline and iceoryx2's own benchmark;
     /// loan-ahead against `send_copy` in `--rounds`; a hop's steps on one
@@ -318,6 +336,28 @@ fn run() -> anyhow::Result<()> {
         }
         Cmd::Listen { prefix, interface, count } => listen(&prefix, &interface, count),
         Cmd::Vcan { name, fd } => link::create_vcan(&name, fd),
+        Cmd::Flash { image, interface, slot, secret, fd } => {
+            use can_bridge::diag::{self, CanLink, Tester};
+            let slot = diag::parse_slot(&slot).with_context(|| format!("--slot {slot:?}: expected a or b"))?;
+            let secret = u32::from_str_radix(secret.trim_start_matches("0x"), 16)
+                .with_context(|| format!("--secret {secret:?}: expected up to 8 hex digits"))?;
+            let bytes = std::fs::read(&image).with_context(|| format!("reading {}", image.display()))?;
+            let link = CanLink::open(&interface, diag::REQUEST_ID, diag::RESPONSE_ID)
+                .with_context(|| format!("--interface {interface}"))?;
+            let cfg =
+                if fd { firmware_core::isotp::IsoTpConfig::FD64 } else { firmware_core::isotp::IsoTpConfig::CLASSIC };
+            let r = Tester::new(link, cfg)
+                .flash(&bytes, slot, secret, |_, _| {})
+                .with_context(|| format!("flashing {} over {interface}", image.display()))?;
+            println!(
+                "flashed {} bytes into slot {slot:?} in {} blocks, {} frames, {:.3} s: checked and activated",
+                r.bytes,
+                r.blocks,
+                r.frames,
+                r.elapsed.as_secs_f64()
+            );
+            Ok(())
+        }
         Cmd::Link { name, state } => match state.as_str() {
             "up" => link::set_link(&name, true),
             "down" => link::set_link(&name, false),

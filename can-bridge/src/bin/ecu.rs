@@ -5,10 +5,13 @@
 
 use anyhow::Context as _;
 use can_bridge::bridge::{install_stop_handler, STOP};
+use can_bridge::diag::{self, EcuDiag, Ed25519Verifier, RamSlots};
 use can_bridge::ecu::{Clock, Ecu, EcuConfig};
-use can_bridge::port::{now_ns, CanPort};
+use can_bridge::port::{now_ns, payload, CanPort};
 use can_bridge::shm::RawFrame;
 use clap::Parser;
+use firmware_core::isotp::IsoTpConfig;
+use firmware_core::uds::{Slot, SlotStore, UdsConfig, UdsServer};
 use std::collections::VecDeque;
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -40,11 +43,70 @@ struct Cli {
     /// Exit after this many terminal observations (sim clock).
     #[arg(long)]
     episodes: Option<u32>,
+    /// Answer UDS on 0x7E0/0x7E8 (a weight download into the inactive slot,
+    /// docs/ecu-update.md), accepting images signed for this public key
+    /// (`hugdrl key new`'s FILE.pub). New weights take over at the next
+    /// episode (sim clock) or control step (wall clock).
+    #[arg(long)]
+    uds_key: Option<PathBuf>,
+    /// The SecurityAccess secret (hex) of the UDS download.
+    #[arg(long, default_value = "0", requires = "uds_key")]
+    uds_secret: String,
+}
+
+/// The UDS end of the ECU: its endpoint, server and slots.
+type Diag = EcuDiag<RamSlots, Ed25519Verifier, { can_bridge::ecu::SCRATCH }>;
+
+/// The largest image a slot takes: the paper CNN's blob (about 508 kB) with
+/// room to spare, and its signature.
+const SLOT_BYTES: usize = 1 << 20;
+
+fn uds(cli: &Cli) -> anyhow::Result<Option<Diag>> {
+    let Some(path) = &cli.uds_key else { return Ok(None) };
+    let text = std::fs::read_to_string(path).with_context(|| format!("--uds-key {}", path.display()))?;
+    let t = text.trim();
+    let key: Option<Vec<u8>> =
+        (0..t.len()).step_by(2).map(|i| t.get(i..i + 2).and_then(|h| u8::from_str_radix(h, 16).ok())).collect();
+    let key: [u8; 32] = key
+        .and_then(|k| k.try_into().ok())
+        .with_context(|| format!("--uds-key {}: not a public key (64 hex digits)", path.display()))?;
+    let secret = u32::from_str_radix(cli.uds_secret.trim_start_matches("0x"), 16)
+        .with_context(|| format!("--uds-secret {:?}: expected up to 8 hex digits", cli.uds_secret))?;
+    let cfg = UdsConfig { secret, ..UdsConfig::DEFAULT };
+    let server = UdsServer::new(cfg, RamSlots::new(SLOT_BYTES), Ed25519Verifier(key), Slot::A);
+    Ok(Some(EcuDiag::new(IsoTpConfig::CLASSIC, server)))
+}
+
+/// Answers one UDS frame.
+fn on_uds(diag: &mut Diag, port: &CanPort, raw: &RawFrame, start: Instant) {
+    let now_us = u64::try_from(start.elapsed().as_micros()).unwrap_or(u64::MAX);
+    // The seed's entropy: the receive time's low bits and the frame's.
+    let entropy = (raw.time_ns as u32) ^ (raw.time_ns >> 32) as u32 ^ u32::from(raw.data[0]) << 24;
+    for data in diag.on_frame(now_us, payload(raw), entropy) {
+        let mut f = RawFrame { can_id: diag::RESPONSE_ID, len: data.len() as u8, ..RawFrame::default() };
+        f.data.iter_mut().zip(&data).for_each(|(d, s)| *d = *s);
+        if let Err(e) = port.send(&f) {
+            eprintln!("ecu: send UDS response: {e}");
+        }
+    }
+}
+
+/// New weights activated by UDS, at a control-step boundary.
+fn activate(diag: &mut Option<Diag>, ecu: &mut Ecu) {
+    let Some(d) = diag else { return };
+    let Some((slot, len)) = d.server.take_activation() else { return };
+    let bytes = d.server.store().read(slot).get(..len).unwrap_or(&[]).to_vec();
+    // One copy per activation lives for the process, as the start-up blob.
+    match ecu.set_policy(Vec::leak(bytes)) {
+        Ok(id) => eprintln!("ecu: slot {slot:?} active: weights id {id:08x}"),
+        Err(e) => eprintln!("ecu: slot {slot:?} active but its blob is invalid ({e}): POLICY_FAULT"),
+    }
 }
 
 const EXAMPLES: &str = "Examples:
   ecu --interface can0 --policy policy.hgdl --hz 50
-  ecu --interface vcan0 --policy policy.hgdl --clock sim --hz 20 --trace ecu.csv --episodes 1";
+  ecu --interface vcan0 --policy policy.hgdl --clock sim --hz 20 --trace ecu.csv --episodes 1
+  ecu --interface vcan0 --policy policy.hgdl --uds-key ecu.key.pub --uds-secret c0ffee00";
 
 fn main() -> std::process::ExitCode {
     can_bridge::exit::run_main("ecu", run)
@@ -61,6 +123,7 @@ fn run() -> anyhow::Result<()> {
     if let Some(e) = ecu.policy_error() {
         eprintln!("ecu: no usable policy ({e}): POLICY_FAULT until restarted with a valid blob");
     }
+    let mut diag = uds(&cli)?;
     let port = CanPort::open(&cli.interface)?;
     let mut trace = match &cli.trace {
         Some(p) => {
@@ -84,17 +147,20 @@ fn run() -> anyhow::Result<()> {
             eprintln!("ecu: send 0x{:X}: {e}", f.can_id);
         }
     };
-    let receive = |ecu: &mut Ecu, port: &CanPort, wait: Duration, obs_q: &mut VecDeque<RawFrame>| {
-        if port.wait_readable(wait).unwrap_or(false) {
-            while let Ok(Some(raw)) = port.recv() {
-                if raw.can_id == u32::from(cfg.messages.observation.id) && cfg.clock == Clock::Sim {
-                    obs_q.push_back(raw);
-                } else {
-                    let _ = ecu.on_frame(&raw);
+    let receive =
+        |ecu: &mut Ecu, diag: &mut Option<Diag>, port: &CanPort, wait: Duration, obs_q: &mut VecDeque<RawFrame>| {
+            if port.wait_readable(wait).unwrap_or(false) {
+                while let Ok(Some(raw)) = port.recv() {
+                    if let Some(d) = diag.as_mut().filter(|_| raw.can_id == diag::REQUEST_ID) {
+                        on_uds(d, port, &raw, start);
+                    } else if raw.can_id == u32::from(cfg.messages.observation.id) && cfg.clock == Clock::Sim {
+                        obs_q.push_back(raw);
+                    } else {
+                        let _ = ecu.on_frame(&raw);
+                    }
                 }
             }
-        }
-    };
+        };
     while !STOP.load(Ordering::SeqCst) {
         let now = Instant::now();
         if now >= next_status {
@@ -104,6 +170,7 @@ fn run() -> anyhow::Result<()> {
         match cfg.clock {
             Clock::Wall => {
                 if now >= next_step {
+                    activate(&mut diag, &mut ecu);
                     let now_us = u64::try_from(start.elapsed().as_micros()).unwrap_or(u64::MAX);
                     let fresh = ecu
                         .latest_observation()
@@ -119,13 +186,14 @@ fn run() -> anyhow::Result<()> {
                     }
                 }
                 let wait = next_step.min(next_status).saturating_duration_since(Instant::now());
-                receive(&mut ecu, &port, wait, &mut observations);
+                receive(&mut ecu, &mut diag, &port, wait, &mut observations);
             }
             Clock::Sim => {
                 if let Some(raw) = observations.pop_front() {
                     let Some(obs) = ecu.on_frame(&raw) else { continue };
                     if obs.terminal {
                         ecu.reset_episode()?;
+                        activate(&mut diag, &mut ecu);
                         terminals += 1;
                         if cli.episodes.is_some_and(|n| terminals >= n) {
                             break;
@@ -135,7 +203,7 @@ fn run() -> anyhow::Result<()> {
                     let t_us = ecu.step_time_us(obs.step);
                     let deadline = Instant::now() + Duration::from_millis(cli.sample_wait_ms);
                     while ecu.latest_sample_us().is_none_or(|t| t < t_us) && Instant::now() < deadline {
-                        receive(&mut ecu, &port, Duration::from_millis(5), &mut observations);
+                        receive(&mut ecu, &mut diag, &port, Duration::from_millis(5), &mut observations);
                         if STOP.load(Ordering::SeqCst) {
                             break;
                         }
@@ -148,7 +216,7 @@ fn run() -> anyhow::Result<()> {
                     }
                 } else {
                     let wait = next_status.saturating_duration_since(Instant::now()).min(Duration::from_millis(50));
-                    receive(&mut ecu, &port, wait, &mut observations);
+                    receive(&mut ecu, &mut diag, &port, wait, &mut observations);
                 }
             }
         }

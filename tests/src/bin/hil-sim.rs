@@ -58,6 +58,10 @@ enum Cmd {
         #[arg(long, default_value_t = 10_000)]
         timeout_ms: u64,
     },
+    /// Write the weights-over-CAN inputs into DIR: ecu.key.pub, good.img (a
+    /// second policy signed with that key), forged.img (the same blob signed
+    /// with another key) and good.id (the new blob's weights id, hex).
+    FlashImages { dir: PathBuf },
     /// Compare two row files (the second may be an ECU trace with --ecu-trace).
     Compare {
         expected: PathBuf,
@@ -111,6 +115,24 @@ fn main() -> anyhow::Result<()> {
             )?;
             write_rows(&dir.join("closed_loop.csv"), &rows)?;
             println!("hil-sim: closed loop {} steps, {resent} observations re-sent", rows.len());
+            Ok(())
+        }
+        Cmd::FlashImages { dir } => {
+            use can_bridge::diag::{public_key, sign_image};
+            std::fs::create_dir_all(&dir)?;
+            // Test keys, fixed so that a run reproduces byte for byte.
+            let (key, other) = ([0x5A_u8; 32], [0xA5_u8; 32]);
+            let blob = hil::make_policy(hil::SECOND_POLICY_SEED);
+            let id = firmware_core::policy::Policy::<'_, { can_bridge::ecu::SCRATCH }>::from_bytes(&blob)
+                .map_err(|e| anyhow::anyhow!("the second policy: {e}"))?
+                .provenance()
+                .weights_id;
+            let hex: String = public_key(&key).iter().map(|b| format!("{b:02x}")).collect();
+            std::fs::write(dir.join("ecu.key.pub"), format!("{hex}\n"))?;
+            std::fs::write(dir.join("good.img"), sign_image(&blob, &key))?;
+            std::fs::write(dir.join("forged.img"), sign_image(&blob, &other))?;
+            std::fs::write(dir.join("good.id"), format!("{id:08x}\n"))?;
+            println!("hil-sim: flash images for weights id {id:08x}");
             Ok(())
         }
         Cmd::Compare { expected, got, ecu_trace } => {
