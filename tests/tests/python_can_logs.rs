@@ -76,6 +76,33 @@ fn dir(name: &str) -> PathBuf {
     hugdrl_sim::io::scratch_dir(name).expect("scratch dir")
 }
 
+/// Asserts that `got` are the `want` records, frame for frame.
+fn same_frames(got: &[Record], want: &[Record], who: &str) {
+    assert_eq!(got.len(), want.len(), "frames {who} read");
+    for (k, (g, w)) in got.iter().zip(want).enumerate() {
+        assert_eq!(g, w, "frame {k}: {who} read {} for {}", format_record(g), format_record(w));
+    }
+}
+
+/// python-can reads `log` (ours) in `d`; its frames must be `want`.
+fn python_can_reads(d: &Path, log: &Path, want: &[Record]) {
+    let back = d.join("python-can.log");
+    println!("{}", python(&[log, &back], "read"));
+    let text = std::fs::read_to_string(&back).expect("python-can's lines");
+    let got: Vec<Record> = text.lines().map(|l| parse_line(l).unwrap_or_else(|e| panic!("{l}: {e}"))).collect();
+    same_frames(&got, want, "python-can");
+}
+
+/// python-can writes `records` as `name` in `d`; returns the file.
+fn python_can_writes(d: &Path, records: &[Record], name: &str) -> PathBuf {
+    let lines: String = records.iter().map(|r| format_record(r) + "\n").collect();
+    let src = d.join("frames.log");
+    std::fs::write(&src, lines).expect("write");
+    let out = d.join(name);
+    println!("{}", python(&[&src, &out], "write"));
+    out
+}
+
 #[test]
 fn python_can_reads_what_we_write() {
     let d = dir("asc-to-python-can");
@@ -86,32 +113,18 @@ fn python_can_reads_what_we_write() {
     }
     let asc = d.join("ours.asc");
     std::fs::write(&asc, w.finish().expect("end")).expect("write");
-    let back = d.join("python-can.log");
-    println!("{}", python(&[&asc, &back], "read"));
-    let text = std::fs::read_to_string(&back).expect("python-can's lines");
-    let got: Vec<Record> = text.lines().map(|l| parse_line(l).unwrap_or_else(|e| panic!("{l}: {e}"))).collect();
-    assert_eq!(got.len(), records.len(), "frames python-can read");
-    for (k, (g, want)) in got.iter().zip(&records).enumerate() {
-        assert_eq!(g, want, "frame {k}: python-can read {} for {}", format_record(g), format_record(want));
-    }
+    python_can_reads(&d, &asc, &records);
 }
 
 #[test]
 fn we_read_what_python_can_writes() {
     let d = dir("asc-from-python-can");
     let records = frames();
-    let lines: String = records.iter().map(|r| format_record(r) + "\n").collect();
-    let src = d.join("frames.log");
-    std::fs::write(&src, lines).expect("write");
-    let asc = d.join("python-can.asc");
-    println!("{}", python(&[&src, &asc], "write"));
+    let asc = python_can_writes(&d, &records, "python-can.asc");
     let file = std::io::BufReader::new(std::fs::File::open(&asc).expect("python-can's ASC"));
     let mut reader = AscReader::new(file, OnError::Fail);
     let got: Vec<Record> = reader.by_ref().map(|x| x.unwrap_or_else(|e| panic!("{e}")).1).collect();
-    assert_eq!(got.len(), records.len(), "frames read");
-    for (k, (g, want)) in got.iter().zip(&records).enumerate() {
-        assert_eq!(g, want, "frame {k}: read {} for {}", format_record(g), format_record(want));
-    }
+    same_frames(&got, &records, "AscReader");
     assert_eq!(reader.skipped_count(), 0);
 }
 
@@ -132,32 +145,18 @@ fn python_can_reads_the_blf_we_write() {
     }
     let blf = d.join("ours.blf");
     std::fs::write(&blf, w.finish().expect("end").into_inner()).expect("write");
-    let back = d.join("python-can.log");
-    println!("{}", python(&[&blf, &back], "read"));
-    let text = std::fs::read_to_string(&back).expect("python-can's lines");
-    let got: Vec<Record> = text.lines().map(|l| parse_line(l).unwrap_or_else(|e| panic!("{l}: {e}"))).collect();
-    assert_eq!(got.len(), records.len(), "frames python-can read");
-    for (k, (g, want)) in got.iter().zip(&records).enumerate() {
-        assert_eq!(g, want, "frame {k}: python-can read {} for {}", format_record(g), format_record(want));
-    }
+    python_can_reads(&d, &blf, &records);
 }
 
 #[test]
 fn we_read_the_blf_python_can_writes() {
     let d = dir("blf-from-python-can");
     let records = frames();
-    let lines: String = records.iter().map(|r| format_record(r) + "\n").collect();
-    let src = d.join("frames.log");
-    std::fs::write(&src, lines).expect("write");
-    let blf = d.join("python-can.blf");
-    println!("{}", python(&[&src, &blf], "write"));
+    let blf = python_can_writes(&d, &records, "python-can.blf");
     let file = std::io::BufReader::new(std::fs::File::open(&blf).expect("python-can's BLF"));
     let mut reader = BlfReader::new(file, OnError::Fail);
     let got: Vec<Record> = reader.by_ref().map(|x| to_micros(x.unwrap_or_else(|e| panic!("{e}")).1)).collect();
-    assert_eq!(got.len(), records.len(), "frames read");
-    for (k, (g, want)) in got.iter().zip(&records).enumerate() {
-        assert_eq!(g, want, "frame {k}: read {} for {}", format_record(g), format_record(want));
-    }
+    same_frames(&got, &records, "BlfReader");
     assert_eq!(reader.skipped_count(), 0);
     let h = reader.header().expect("a header");
     assert_eq!(h.objects as usize, records.len(), "python-can's object count");
