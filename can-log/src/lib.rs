@@ -22,3 +22,6 @@ pub mod open;
 pub mod summary;
 
 pub use lines::{shown, LogError, OnError, ParseError, MAX_KEPT, MAX_LINE_BYTES};
+
+#[cfg(test)]
+mod strategies;

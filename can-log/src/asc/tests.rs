@@ -139,24 +139,11 @@ End TriggerBlock
 }
 
 fn frame_strategy() -> impl Strategy<Value = LogFrame> {
-    let id = prop_oneof![(0_u16..=0x7FF).prop_map(CanId::Standard), (0_u32..=CAN_EFF_MASK).prop_map(CanId::Extended)];
+    use crate::strategies as st;
     prop_oneof![
-        (id.clone(), proptest::collection::vec(any::<u8>(), 0..=8), 9_u8..=15, any::<bool>()).prop_map(
-            |(id, data, d, use_d)| {
-                let len8_dlc = (use_d && data.len() == 8).then_some(d);
-                LogFrame::Data { id, data, len8_dlc }
-            }
-        ),
-        (id.clone(), 0_u8..=8, 9_u8..=15, any::<bool>()).prop_map(|(id, len, d, use_d)| LogFrame::Remote {
-            id,
-            len,
-            len8_dlc: (use_d && len == 8).then_some(d)
-        }),
-        (id, 0_u8..4, 0_usize..16, any::<u8>()).prop_map(|(id, f, k, fill)| LogFrame::Fd {
-            id,
-            flags: FD_FLAG_FDF | f,
-            data: vec![fill; FD_LENGTHS[k]]
-        }),
+        st::data(),
+        st::remote(),
+        st::fd((0_u8..4).prop_map(|f| FD_FLAG_FDF | f)),
         Just(LogFrame::Error { class: 0, data: vec![] }),
     ]
 }
