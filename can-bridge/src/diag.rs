@@ -230,10 +230,12 @@ pub enum FlashError {
         source: IsoTpError,
     },
     /// No response in time.
-    #[error("{service}: no response within {} s (is the ECU on the bus, on ids 0x7E0/0x7E8?)", RESPONSE_TIMEOUT.as_secs())]
+    #[error("{service}: no response within {:.1} s (is the ECU on the bus, on ids 0x7E0/0x7E8?)", waited.as_secs_f64())]
     Timeout {
         /// The request under way.
         service: &'static str,
+        /// How long the tester waited.
+        waited: Duration,
     },
     /// A negative response.
     #[error("{service}: the ECU refused with 0x{nrc:02X} {}", nrc_meaning(*nrc))]
@@ -302,12 +304,19 @@ pub struct Tester<L> {
     cfg: IsoTpConfig,
     start: Instant,
     frames: usize,
+    timeout: Duration,
 }
 
 impl<L: FrameLink> Tester<L> {
     /// A tester sending frames of `cfg.tx_dl` bytes over `link`.
     pub fn new(link: L, cfg: IsoTpConfig) -> Self {
-        Self { link, cfg, start: Instant::now(), frames: 0 }
+        Self { link, cfg, start: Instant::now(), frames: 0, timeout: RESPONSE_TIMEOUT }
+    }
+
+    /// Waits `timeout` for each response instead of [`RESPONSE_TIMEOUT`].
+    #[must_use]
+    pub fn with_timeout(self, timeout: Duration) -> Self {
+        Self { timeout, ..self }
     }
 
     fn now_us(&self) -> u64 {
@@ -342,10 +351,12 @@ impl<L: FrameLink> Tester<L> {
             }
         }
         let mut rx = Receiver::<64>::new(self.cfg);
-        let deadline = Instant::now() + RESPONSE_TIMEOUT;
+        let deadline = Instant::now() + self.timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
-            let Some(frame) = self.link.recv(left)? else { return Err(FlashError::Timeout { service }) };
+            let Some(frame) = self.link.recv(left)? else {
+                return Err(FlashError::Timeout { service, waited: self.timeout });
+            };
             if rx.on_frame(self.now_us(), &frame).event != RxEvent::Complete {
                 continue;
             }

@@ -107,3 +107,86 @@ fn each_refusal_reaches_the_tester_with_its_meaning() {
     let mut diag = ecu.join().unwrap();
     assert_eq!((diag.server.take_activation(), diag.server.active()), (None, Slot::A));
 }
+
+/// A link that does something to one frame the tester sends: loses it,
+/// sends it twice, or flips a bit in it; and can turn the ECU's flow
+/// controls into WAITs.
+struct Faulty {
+    inner: Chan,
+    sent: usize,
+    at: usize,
+    fault: Fault,
+    waits: usize,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Fault {
+    Lose,
+    Twice,
+    Flip,
+    Wait,
+}
+
+impl FrameLink for Faulty {
+    fn send(&mut self, data: &[u8]) -> io::Result<()> {
+        self.sent += 1;
+        match self.fault {
+            Fault::Lose if self.sent == self.at => Ok(()),
+            Fault::Twice if self.sent == self.at => {
+                self.inner.send(data)?;
+                self.inner.send(data)
+            }
+            Fault::Flip if self.sent == self.at => {
+                let mut d = data.to_vec();
+                d[5] ^= 0x01;
+                self.inner.send(&d)
+            }
+            _ => self.inner.send(data),
+        }
+    }
+    fn recv(&mut self, timeout: Duration) -> io::Result<Option<Vec<u8>>> {
+        // After the first flow control, a storm of WAITs.
+        if self.waits > 0 {
+            self.waits -= 1;
+            return Ok(Some(vec![0x31, 0, 0, 0xCC, 0xCC, 0xCC, 0xCC, 0xCC]));
+        }
+        let got = self.inner.recv(timeout)?;
+        Ok(match got {
+            Some(mut f) if self.fault == Fault::Wait && f.first() == Some(&0x30) => {
+                f[0] = 0x31;
+                self.waits = 20;
+                Some(f)
+            }
+            other => other,
+        })
+    }
+}
+
+/// The third frame of the first TransferData request: after the session,
+/// seed and key requests (a single frame each) and RequestDownload (a first
+/// and a consecutive frame), a consecutive frame.
+const IN_TRANSFER: usize = 8;
+
+#[test]
+fn faults_in_transit_end_the_download_and_the_active_slot_keeps_driving() {
+    let cfg = IsoTpConfig::CLASSIC;
+    let image = sign_image(&blob(), &KEY_SEED);
+    for (fault, want) in [
+        (Fault::Lose, "TransferData: no response within 0.5 s"),
+        (Fault::Twice, "TransferData: no response within 0.5 s"),
+        (Fault::Flip, "its signature does not verify"),
+        (Fault::Wait, "RequestDownload: ISO-TP: 11 WAIT flow controls in a row"),
+    ] {
+        let (link, ecu) = ecu(cfg);
+        let faulty = Faulty { inner: link, sent: 0, at: IN_TRANSFER, fault, waits: 0 };
+        let mut tester = Tester::new(faulty, cfg).with_timeout(Duration::from_millis(500));
+        let e = tester.flash(&image, Slot::B, SECRET, |_, _| {}).unwrap_err().to_string();
+        assert!(e.contains(want), "{e}");
+        drop(tester);
+        let mut diag = ecu.join().unwrap();
+        assert_eq!((diag.server.take_activation(), diag.server.active()), (None, Slot::A));
+        if matches!(fault, Fault::Lose | Fault::Twice) {
+            assert!(diag.transport_errors > 0, "the ECU counted the broken sequence");
+        }
+    }
+}
