@@ -103,6 +103,37 @@ pub fn public_key(seed: &[u8; 32]) -> [u8; 32] {
     *ed25519_compact::KeyPair::from_seed(ed25519_compact::Seed::new(*seed)).pk
 }
 
+/// A 32-byte key written as 64 hex digits (a key file's text, surrounding
+/// whitespace allowed).
+#[must_use]
+pub fn parse_key(text: &str) -> Option<[u8; 32]> {
+    let t = text.trim();
+    let bytes: Option<Vec<u8>> =
+        (0..t.len()).step_by(2).map(|i| t.get(i..i + 2).and_then(|h| u8::from_str_radix(h, 16).ok())).collect();
+    bytes.and_then(|b| b.try_into().ok())
+}
+
+/// Bytes as lowercase hex digits (the key files' form).
+#[must_use]
+pub fn key_hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// A SecurityAccess secret: up to 8 hex digits, `0x` allowed.
+#[must_use]
+pub fn parse_secret(s: &str) -> Option<u32> {
+    u32::from_str_radix(s.trim_start_matches("0x"), 16).ok()
+}
+
+/// A tester on `ifname` (classic frames, or 64-byte CAN FD ones).
+///
+/// # Errors
+/// The interface cannot be opened or filtered.
+pub fn open_tester(ifname: &str, fd: bool) -> io::Result<Tester<CanLink>> {
+    let link = CanLink::open(ifname, REQUEST_ID, RESPONSE_ID)?;
+    Ok(Tester::new(link, if fd { IsoTpConfig::FD64 } else { IsoTpConfig::CLASSIC }))
+}
+
 /// `a` or `b` (either case).
 #[must_use]
 pub fn parse_slot(s: &str) -> Option<Slot> {

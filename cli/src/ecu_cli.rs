@@ -2,8 +2,7 @@
 //! flash` (UDS over ISO-TP on a CAN interface; docs/ecu-update.md).
 
 use anyhow::{bail, Context, Result};
-use can_bridge::diag::{self, CanLink, Tester};
-use firmware_core::isotp::IsoTpConfig;
+use can_bridge::diag;
 use std::path::{Path, PathBuf};
 
 /// Signing keys.
@@ -44,8 +43,8 @@ pub fn key(cmd: KeyCommand) -> Result<()> {
     let KeyCommand::New { out } = cmd;
     anyhow::ensure!(!out.exists(), "--out {}: exists (a key is not overwritten)", out.display());
     let seed = diag::new_key_seed();
-    write_private(&out, &hex(&seed))?;
-    let pk = hex(&diag::public_key(&seed));
+    write_private(&out, &diag::key_hex(&seed))?;
+    let pk = diag::key_hex(&diag::public_key(&seed));
     let pub_path = PathBuf::from(format!("{}.pub", out.display()));
     std::fs::write(&pub_path, format!("{pk}\n")).with_context(|| format!("writing {}", pub_path.display()))?;
     println!("wrote {} (secret) and {} (public key {pk})", out.display(), pub_path.display());
@@ -64,17 +63,10 @@ fn write_private(path: &Path, text: &str) -> Result<()> {
     writeln!(f, "{text}").with_context(|| format!("writing {}", path.display()))
 }
 
-fn hex(b: &[u8]) -> String {
-    b.iter().map(|x| format!("{x:02x}")).collect()
-}
-
 /// The 32-byte seed in a key file.
 fn load_key(path: &Path) -> Result<[u8; 32]> {
     let text = std::fs::read_to_string(path).with_context(|| format!("--key {}", path.display()))?;
-    let t = text.trim();
-    let bytes: Option<Vec<u8>> =
-        (0..t.len()).step_by(2).map(|i| t.get(i..i + 2).and_then(|h| u8::from_str_radix(h, 16).ok())).collect();
-    match bytes.and_then(|b| <[u8; 32]>::try_from(b).ok()) {
+    match diag::parse_key(&text) {
         Some(seed) => Ok(seed),
         None => bail!("--key {}: not a key file (64 hex digits, from `hugdrl key new`)", path.display()),
     }
@@ -92,7 +84,7 @@ pub fn sign(blob_path: &Path, key: &Path, out: &Path) -> Result<()> {
         "wrote {} ({} bytes: the blob and its Ed25519 signature under {})",
         out.display(),
         image.len(),
-        hex(&diag::public_key(&seed))
+        diag::key_hex(&diag::public_key(&seed))
     );
     Ok(())
 }
@@ -105,7 +97,7 @@ pub fn signed_path(blob: &Path) -> PathBuf {
 
 pub fn flash(args: &FlashArgs) -> Result<()> {
     let Some(slot) = diag::parse_slot(&args.slot) else { bail!("--slot {:?}: expected a or b", args.slot) };
-    let secret = u32::from_str_radix(args.secret.trim_start_matches("0x"), 16)
+    let secret = diag::parse_secret(&args.secret)
         .with_context(|| format!("--secret {:?}: expected up to 8 hex digits", args.secret))?;
     let image = std::fs::read(&args.image).with_context(|| format!("reading {}", args.image.display()))?;
     anyhow::ensure!(
@@ -117,15 +109,14 @@ pub fn flash(args: &FlashArgs) -> Result<()> {
     if let Some(why) = can_bridge::link::never_opens(&args.interface) {
         bail!("--interface {}: {why}", args.interface);
     }
-    let link = CanLink::open(&args.interface, diag::REQUEST_ID, diag::RESPONSE_ID)
-        .with_context(|| format!("--interface {}", args.interface))?;
-    let cfg = if args.fd { IsoTpConfig::FD64 } else { IsoTpConfig::CLASSIC };
+    let mut tester =
+        diag::open_tester(&args.interface, args.fd).with_context(|| format!("--interface {}", args.interface))?;
     let bar = indicatif::ProgressBar::new(image.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:40} {bytes}/{total_bytes} {bytes_per_sec} {eta}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let report = Tester::new(link, cfg).flash(&image, slot, secret, |done, _| bar.set_position(done as u64));
+    let report = tester.flash(&image, slot, secret, |done, _| bar.set_position(done as u64));
     bar.finish_and_clear();
     let r = report.with_context(|| format!("flashing {} over {}", args.image.display(), args.interface))?;
     println!(

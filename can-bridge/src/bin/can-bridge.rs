@@ -337,16 +337,13 @@ fn run() -> anyhow::Result<()> {
         Cmd::Listen { prefix, interface, count } => listen(&prefix, &interface, count),
         Cmd::Vcan { name, fd } => link::create_vcan(&name, fd),
         Cmd::Flash { image, interface, slot, secret, fd } => {
-            use can_bridge::diag::{self, CanLink, Tester};
+            use can_bridge::diag;
             let slot = diag::parse_slot(&slot).with_context(|| format!("--slot {slot:?}: expected a or b"))?;
-            let secret = u32::from_str_radix(secret.trim_start_matches("0x"), 16)
+            let secret = diag::parse_secret(&secret)
                 .with_context(|| format!("--secret {secret:?}: expected up to 8 hex digits"))?;
             let bytes = std::fs::read(&image).with_context(|| format!("reading {}", image.display()))?;
-            let link = CanLink::open(&interface, diag::REQUEST_ID, diag::RESPONSE_ID)
-                .with_context(|| format!("--interface {interface}"))?;
-            let cfg =
-                if fd { firmware_core::isotp::IsoTpConfig::FD64 } else { firmware_core::isotp::IsoTpConfig::CLASSIC };
-            let r = Tester::new(link, cfg)
+            let r = diag::open_tester(&interface, fd)
+                .with_context(|| format!("--interface {interface}"))?
                 .flash(&bytes, slot, secret, |_, _| {})
                 .with_context(|| format!("flashing {} over {interface}", image.display()))?;
             println!(

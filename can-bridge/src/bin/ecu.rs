@@ -64,13 +64,9 @@ const SLOT_BYTES: usize = 1 << 20;
 fn uds(cli: &Cli) -> anyhow::Result<Option<Diag>> {
     let Some(path) = &cli.uds_key else { return Ok(None) };
     let text = std::fs::read_to_string(path).with_context(|| format!("--uds-key {}", path.display()))?;
-    let t = text.trim();
-    let key: Option<Vec<u8>> =
-        (0..t.len()).step_by(2).map(|i| t.get(i..i + 2).and_then(|h| u8::from_str_radix(h, 16).ok())).collect();
-    let key: [u8; 32] = key
-        .and_then(|k| k.try_into().ok())
+    let key = diag::parse_key(&text)
         .with_context(|| format!("--uds-key {}: not a public key (64 hex digits)", path.display()))?;
-    let secret = u32::from_str_radix(cli.uds_secret.trim_start_matches("0x"), 16)
+    let secret = diag::parse_secret(&cli.uds_secret)
         .with_context(|| format!("--uds-secret {:?}: expected up to 8 hex digits", cli.uds_secret))?;
     let cfg = UdsConfig { secret, ..UdsConfig::DEFAULT };
     let server = UdsServer::new(cfg, RamSlots::new(SLOT_BYTES), Ed25519Verifier(key), Slot::A);

@@ -662,4 +662,4 @@ impl<'a, const N: usize> Prepared<'_, 'a, N> {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

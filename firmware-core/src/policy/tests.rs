@@ -273,6 +273,11 @@ fn conv_and_pool_match_a_naive_reference() {
     }
 }
 
+/// The blob `docs/weights.md` shows (a valid one for other modules' tests).
+pub(crate) fn example_blob() -> Vec<u8> {
+    seal(&model(&owned()))
+}
+
 /// `docs/weights.md` shows this blob byte for byte; keep them equal.
 #[test]
 fn documented_example_blob() {

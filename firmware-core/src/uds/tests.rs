@@ -52,14 +52,7 @@ fn keys() -> ed25519_compact::KeyPair {
 
 /// The valid blob `docs/weights.md` shows.
 fn blob() -> Vec<u8> {
-    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/weights.md")).unwrap();
-    let start = doc.find("<!-- example-blob:start -->").unwrap();
-    let end = doc.find("<!-- example-blob:end -->").unwrap();
-    doc[start..end]
-        .lines()
-        .filter(|l| l.starts_with("    "))
-        .flat_map(|l| l.split_whitespace().map(|h| u8::from_str_radix(h, 16).unwrap()).collect::<Vec<_>>())
-        .collect()
+    crate::policy::tests::example_blob()
 }
 
 fn image(blob: &[u8]) -> Vec<u8> {

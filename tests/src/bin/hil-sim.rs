@@ -118,7 +118,7 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Cmd::FlashImages { dir } => {
-            use can_bridge::diag::{public_key, sign_image};
+            use can_bridge::diag::{key_hex, public_key, sign_image};
             std::fs::create_dir_all(&dir)?;
             // Test keys, fixed so that a run reproduces byte for byte.
             let (key, other) = ([0x5A_u8; 32], [0xA5_u8; 32]);
@@ -127,8 +127,7 @@ fn main() -> anyhow::Result<()> {
                 .map_err(|e| anyhow::anyhow!("the second policy: {e}"))?
                 .provenance()
                 .weights_id;
-            let hex: String = public_key(&key).iter().map(|b| format!("{b:02x}")).collect();
-            std::fs::write(dir.join("ecu.key.pub"), format!("{hex}\n"))?;
+            std::fs::write(dir.join("ecu.key.pub"), format!("{}\n", key_hex(&public_key(&key))))?;
             std::fs::write(dir.join("good.img"), sign_image(&blob, &key))?;
             std::fs::write(dir.join("forged.img"), sign_image(&blob, &other))?;
             std::fs::write(dir.join("good.id"), format!("{id:08x}\n"))?;
