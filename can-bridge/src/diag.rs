@@ -150,15 +150,9 @@ pub fn new_key_seed() -> [u8; 32] {
     *ed25519_compact::Seed::generate()
 }
 
-/// The host ECU's signature check: Ed25519 under its configured key.
-#[derive(Clone, Copy, Debug)]
-pub struct Ed25519Verifier(pub [u8; 32]);
-
-impl ImageVerifier for Ed25519Verifier {
-    fn verify(&self, blob: &[u8], signature: &[u8; uds::SIGNATURE_LEN]) -> bool {
-        ed25519_compact::PublicKey::new(self.0).verify(blob, &ed25519_compact::Signature::new(*signature)).is_ok()
-    }
-}
+/// The ECU's signature check, the host's and the target's one: firmware-core's
+/// panic-free Ed25519.
+pub use firmware_core::ed25519::Ed25519Verifier;
 
 /// Two slots in memory (the host `ecu`'s; the ECU image's are flash).
 #[derive(Clone, Debug)]

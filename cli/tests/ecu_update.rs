@@ -48,7 +48,7 @@ fn a_signed_image_verifies_under_the_new_key() {
         assert_eq!(image.len(), blob.len() + 64);
         assert_eq!(&image[..blob.len()], &blob[..]);
         let sig: [u8; 64] = image[blob.len()..].try_into().unwrap();
-        let verifier = can_bridge::diag::Ed25519Verifier(pk);
+        let verifier = can_bridge::diag::Ed25519Verifier::new(pk);
         assert!(verifier.verify(&blob, &sig), "{}: the signature verifies", b.display());
         let mut flipped = blob.clone();
         flipped[10] ^= 1;

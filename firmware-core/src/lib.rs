@@ -15,6 +15,7 @@
 //! | [`authority`] | control-authority switch with watchdogs | paper Eq. 2a |
 //! | [`control`] | detector + switch wired as every runtime uses them | |
 //! | [`crc`] | CRC-8H2F (AUTOSAR), CRC-32 (IEEE) | AUTOSAR SWS CRC Library |
+//! | [`ed25519`] | Ed25519 check of a signed weight image | RFC 8032 §5.1.7 |
 //! | [`e2e`] | E2E Profile 2 protect / check state machine | AUTOSAR E2E Protocol Spec., Profile 2 |
 //! | [`isotp`] | ISO-TP transport: single, first, consecutive and flow-control frames on CAN and CAN FD | ISO 15765-2 |
 //! | [`policy`] | int8 policy inference from a checksummed weight blob | TFLite int8 scheme |
@@ -49,6 +50,7 @@ pub mod control;
 pub mod crc;
 pub mod detector;
 pub mod e2e;
+pub mod ed25519;
 pub mod flags;
 pub mod isotp;
 pub mod policy;

@@ -69,7 +69,7 @@ fn uds(cli: &Cli) -> anyhow::Result<Option<Diag>> {
     let secret = diag::parse_secret(&cli.uds_secret)
         .with_context(|| format!("--uds-secret {:?}: expected up to 8 hex digits", cli.uds_secret))?;
     let cfg = UdsConfig { secret, ..UdsConfig::DEFAULT };
-    let server = UdsServer::new(cfg, RamSlots::new(SLOT_BYTES), Ed25519Verifier(key), Slot::A);
+    let server = UdsServer::new(cfg, RamSlots::new(SLOT_BYTES), Ed25519Verifier::new(key), Slot::A);
     Ok(Some(EcuDiag::new(IsoTpConfig::CLASSIC, server)))
 }
 

@@ -33,7 +33,7 @@ fn ecu(cfg: IsoTpConfig) -> (Chan, std::thread::JoinHandle<Diag>) {
         // Small blocks: many TransferData requests, each in several frames.
         UdsConfig { secret: SECRET, max_block: 40, ..UdsConfig::DEFAULT },
         RamSlots::new(8192),
-        Ed25519Verifier(public_key(&KEY_SEED)),
+        Ed25519Verifier::new(public_key(&KEY_SEED)),
         Slot::A,
     );
     let handle = std::thread::spawn(move || {

@@ -6,8 +6,9 @@ use firmware_core::control::ControlCore;
 use firmware_core::crc::{crc32, crc8_h2f, Crc32, Crc8H2f};
 use firmware_core::detector::{AngleRule, DetectorConfig, HandwheelSample, InterventionDetector};
 use firmware_core::e2e::{compute_crc, protect_with_counter, verify, DataIdList, Protector, Receiver};
+use firmware_core::ed25519::{self, Ed25519Verifier};
 use firmware_core::isotp::{self, IsoTpConfig, Pci, RxEvent, StMin, TxStep};
-use firmware_core::uds::{ImageVerifier, Slot, SlotStore, StoreError, UdsConfig, UdsServer};
+use firmware_core::uds::{Slot, SlotStore, StoreError, UdsConfig, UdsServer};
 use firmware_core::units;
 use firmware_core::wire::{
     self, classic_payload, fd_dlc, fd_payload, raw_id, ClassicFrame, FdFrame, FdFrameBuf, Frame, Guidance,
@@ -58,6 +59,7 @@ pub fn all() -> u32 {
     policy(&mut m);
     iso_tp(&mut m);
     uds(&mut m);
+    signature(&mut m);
     #[cfg(feature = "canary")]
     {
         // A reachable bounds-check panic: the proof's link must fail.
@@ -402,20 +404,11 @@ impl SlotStore for Slots {
     }
 }
 
-/// The proof's stand-in for a signature: the blob's CRC-32 in the first four bytes.
-struct CrcCheck;
-
-impl ImageVerifier for CrcCheck {
-    fn verify(&self, blob: &[u8], signature: &[u8; 64]) -> bool {
-        let [a, b, c, d, ..] = *signature;
-        u32::from_le_bytes([a, b, c, d]) == crc32(blob)
-    }
-}
-
 fn uds(m: &mut Mix) {
     let b = bytes();
-    let mut s: UdsServer<Slots, CrcCheck, 512> =
-        UdsServer::new(UdsConfig::DEFAULT, Slots([[0; 256]; 2]), CrcCheck, black_box(Slot::A));
+    let key: [u8; 32] = black_box(*BYTES.first_chunk().unwrap_or(&[0; 32]));
+    let mut s: UdsServer<Slots, Ed25519Verifier, 512> =
+        UdsServer::new(UdsConfig::DEFAULT, Slots([[0; 256]; 2]), Ed25519Verifier::new(key), black_box(Slot::A));
     for k in 0..black_box(64_usize) {
         let off = k % 32;
         let req = b.get(off..off + usize::from(b[k % 64] & 31)).unwrap_or(&[]);
@@ -427,4 +420,11 @@ fn uds(m: &mut Mix) {
     m.flag(s.active() == Slot::B);
     m.add(s.stats.negative ^ s.stats.activations);
     m.flag(s.store().read(Slot::A).len() == 256);
+}
+
+fn signature(m: &mut Mix) {
+    let b = bytes();
+    let key: [u8; 32] = black_box(*b.first_chunk().unwrap_or(&[0; 32]));
+    let n = usize::from(b[3]);
+    m.flag(ed25519::verify(&key, b.get(..n).unwrap_or(&[]), b));
 }
