@@ -8,6 +8,7 @@
 
 use crate::port::{payload, CanPort};
 use crate::shm::{raw_flags, RawFrame};
+use firmware_core::diag::Endpoint;
 use firmware_core::isotp::{IsoTpConfig, IsoTpError, Receiver, RxEvent, Sender, TxStep};
 use firmware_core::uds::{self, ImageVerifier, Slot, SlotStore, UdsServer};
 use std::io;
@@ -193,50 +194,34 @@ impl SlotStore for RamSlots {
     }
 }
 
-/// The ECU's side: reassembles requests, answers them (every response
-/// here fits a single frame).
+/// The ECU's side: firmware-core's endpoint (ISO-TP reassembly and the UDS
+/// server), its frames as vectors.
 #[derive(Debug)]
-pub struct EcuDiag<S, V, const N: usize> {
-    cfg: IsoTpConfig,
-    rx: Box<Receiver<MAX_REQUEST>>,
-    /// The UDS server.
-    pub server: UdsServer<S, V, N>,
-    /// ISO-TP errors seen (a lost or repeated consecutive frame, a time-out).
-    pub transport_errors: u32,
-}
+pub struct EcuDiag<S, V, const N: usize>(Box<Endpoint<S, V, N, MAX_REQUEST>>);
 
 impl<S: SlotStore, V: ImageVerifier, const N: usize> EcuDiag<S, V, N> {
     /// The ECU's endpoint with `cfg` (its block size and STmin answer a
     /// first frame) around `server`.
     pub fn new(cfg: IsoTpConfig, server: UdsServer<S, V, N>) -> Self {
-        Self { cfg, rx: Box::new(Receiver::new(cfg)), server, transport_errors: 0 }
+        Self(Box::new(Endpoint::new(cfg, server)))
     }
 
     /// One received frame at `now_us`; returns the frames to send.
     pub fn on_frame(&mut self, now_us: u64, data: &[u8], entropy: u32) -> Vec<Vec<u8>> {
-        let mut out = Vec::new();
-        if self.rx.poll(now_us).is_some() {
-            self.transport_errors += 1;
-        }
-        let step = self.rx.on_frame(now_us, data);
-        if let Some(fc) = step.send {
-            out.push(fc.data().to_vec());
-        }
-        match step.event {
-            RxEvent::Complete => {
-                if let Some(r) = self.server.handle(now_us, self.rx.message(), entropy) {
-                    if let Ok(mut s) = Sender::new(self.cfg, r.data()) {
-                        if let TxStep::Send(f) = s.poll(now_us) {
-                            out.push(f.data().to_vec());
-                        }
-                    }
-                }
-            }
-            RxEvent::Failed(_) => self.transport_errors += 1,
-            RxEvent::Ignored | RxEvent::InProgress => {}
-        }
-        self.server.poll(now_us);
-        out
+        self.0.on_frame(now_us, data, entropy).iter().map(|f| f.data().to_vec()).collect()
+    }
+}
+
+impl<S, V, const N: usize> std::ops::Deref for EcuDiag<S, V, N> {
+    type Target = Endpoint<S, V, N, MAX_REQUEST>;
+    fn deref(&self) -> &Self::Target {
+        &self.0
+    }
+}
+
+impl<S, V, const N: usize> std::ops::DerefMut for EcuDiag<S, V, N> {
+    fn deref_mut(&mut self) -> &mut Self::Target {
+        &mut self.0
     }
 }
 

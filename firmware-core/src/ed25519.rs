@@ -46,7 +46,10 @@ pub fn verify(public_key: &[u8; PUBLIC_KEY_LEN], message: &[u8], signature: &[u8
         Sha512::new().chain_update(r_bytes).chain_update(public_key).chain_update(message).finalize().into();
     let k = Scalar::from_bytes_mod_order_wide(&digest);
     // [s]B = R + [k]A  ⇔  [s]B − [k]A = R, compared encoded as RFC 8032 does.
-    #[allow(clippy::arithmetic_side_effects, reason = "curve group operations, not integer arithmetic: nothing to overflow")]
+    #[allow(
+        clippy::arithmetic_side_effects,
+        reason = "curve group operations, not integer arithmetic: nothing to overflow"
+    )]
     let check = EdwardsPoint::mul_base(&s) - a * k;
     check.compress().0 == r_bytes
 }

@@ -16,9 +16,11 @@
 //! | [`control`] | detector + switch wired as every runtime uses them | |
 //! | [`crc`] | CRC-8H2F (AUTOSAR), CRC-32 (IEEE) | AUTOSAR SWS CRC Library |
 //! | [`ed25519`] | Ed25519 check of a signed weight image | RFC 8032 §5.1.7 |
+//! | [`diag`] | the ECU's diagnostic endpoint: ISO-TP in front of the UDS server | |
 //! | [`e2e`] | E2E Profile 2 protect / check state machine | AUTOSAR E2E Protocol Spec., Profile 2 |
 //! | [`isotp`] | ISO-TP transport: single, first, consecutive and flow-control frames on CAN and CAN FD | ISO 15765-2 |
 //! | [`policy`] | int8 policy inference from a checksummed weight blob | TFLite int8 scheme |
+//! | [`slcan`] | CAN frames as text lines on a serial link | Lawicel CANUSB; CANable 2 for CAN FD |
 //! | [`uds`] | UDS server: a signed weight download into A/B slots | ISO 14229-1 |
 //! | [`wire`] | STEERING, GUIDANCE, OBSERVATION, POLICY_STATUS frames | `docs/frames.md` |
 //!
@@ -49,11 +51,13 @@ pub mod authority;
 pub mod control;
 pub mod crc;
 pub mod detector;
+pub mod diag;
 pub mod e2e;
 pub mod ed25519;
 pub mod flags;
 pub mod isotp;
 pub mod policy;
+pub mod slcan;
 pub mod uds;
 pub mod units;
 pub mod wire;

@@ -300,6 +300,7 @@ pub struct UdsServer<S, V, const N: usize> {
     download: Download,
     active: Slot,
     pending: Option<(Slot, usize)>,
+    reset: bool,
     /// What it has seen.
     pub stats: UdsStats,
 }
@@ -320,6 +321,7 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize> UdsServer<S, V, N> {
             download: Download::None,
             active,
             pending: None,
+            reset: false,
             stats: UdsStats::default(),
         }
     }
@@ -356,6 +358,12 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize> UdsServer<S, V, N> {
         self.active = slot;
         self.stats.activations = self.stats.activations.saturating_add(1);
         Some((slot, len))
+    }
+
+    /// Whether an ECUReset was accepted since the last call: the runtime
+    /// resets after sending its response (ISO 14229-1 §11.2).
+    pub fn take_reset(&mut self) -> bool {
+        core::mem::take(&mut self.reset)
     }
 
     /// Handles one request received at `now_us`; `entropy` seeds a
@@ -423,6 +431,7 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize> UdsServer<S, V, N> {
         }
         self.fall_back();
         self.pending = None;
+        self.reset = true;
         Ok((sub & 0x80 == 0).then(|| Response::of(&[0x51, 1])))
     }
 

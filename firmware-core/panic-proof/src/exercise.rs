@@ -5,9 +5,11 @@ use firmware_core::authority::{Authority, AuthoritySwitch, Faults, SwitchConfig}
 use firmware_core::control::ControlCore;
 use firmware_core::crc::{crc32, crc8_h2f, Crc32, Crc8H2f};
 use firmware_core::detector::{AngleRule, DetectorConfig, HandwheelSample, InterventionDetector};
+use firmware_core::diag::Endpoint;
 use firmware_core::e2e::{compute_crc, protect_with_counter, verify, DataIdList, Protector, Receiver};
 use firmware_core::ed25519::{self, Ed25519Verifier};
 use firmware_core::isotp::{self, IsoTpConfig, Pci, RxEvent, StMin, TxStep};
+use firmware_core::slcan::{self, CanFrame, LineReader, Pushed};
 use firmware_core::uds::{Slot, SlotStore, StoreError, UdsConfig, UdsServer};
 use firmware_core::units;
 use firmware_core::wire::{
@@ -60,6 +62,8 @@ pub fn all() -> u32 {
     iso_tp(&mut m);
     uds(&mut m);
     signature(&mut m);
+    endpoint(&mut m);
+    serial(&mut m);
     #[cfg(feature = "canary")]
     {
         // A reachable bounds-check panic: the proof's link must fail.
@@ -427,4 +431,40 @@ fn signature(m: &mut Mix) {
     let key: [u8; 32] = black_box(*b.first_chunk().unwrap_or(&[0; 32]));
     let n = usize::from(b[3]);
     m.flag(ed25519::verify(&key, b.get(..n).unwrap_or(&[]), b));
+}
+
+fn endpoint(m: &mut Mix) {
+    let b = bytes();
+    let key: [u8; 32] = black_box(*b.first_chunk().unwrap_or(&[0; 32]));
+    let server =
+        UdsServer::new(UdsConfig::DEFAULT, Slots([[0; 256]; 2]), Ed25519Verifier::new(key), black_box(Slot::A));
+    let mut e: Endpoint<Slots, Ed25519Verifier, 512, 300> = Endpoint::new(black_box(IsoTpConfig::CLASSIC), server);
+    for k in 0..black_box(64_usize) {
+        let off = k % 32;
+        let frame = b.get(off..off + usize::from(b[k % 64] & 15)).unwrap_or(&[]);
+        for f in e.on_frame(k as u64 * 1000, frame, black_box(k as u32)) {
+            m.add(f.data().len() as u32);
+        }
+        e.poll(k as u64 * 1_000_000);
+        m.flag(e.server.take_reset());
+    }
+    m.add(e.transport_errors);
+}
+
+fn serial(m: &mut Mix) {
+    let b = bytes();
+    let mut r = LineReader::new();
+    let mut out = [0_u8; slcan::MAX_LINE + 1];
+    for &byte in b.iter().chain(b.iter()) {
+        if r.push(byte) == Pushed::Line {
+            if let Ok(slcan::Line::Frame(f, _)) = slcan::parse(r.line()) {
+                m.add(slcan::emit(&f, &mut out).map_or(0, |n| n as u32));
+            }
+        }
+    }
+    m.add(slcan::parse(b).map_or(1, |_| 2));
+    let n = usize::from(b[5] & 63);
+    if let Some(f) = CanFrame::new(u32::from(b[6]), b[7] & 1 == 1, b.get(..n).unwrap_or(&[])) {
+        m.add(slcan::emit(&f, &mut out).map_or(0, |n| n as u32));
+    }
 }

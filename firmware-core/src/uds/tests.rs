@@ -195,7 +195,10 @@ fn a_reset_or_a_power_loss_mid_download_leaves_the_active_slot() {
     let n = (img.len() as u32).to_be_bytes();
     ask(&mut s, 0, &[0x34, 0x00, 0x44, 0, 0, 0, 1, n[0], n[1], n[2], n[3]]);
     ask(&mut s, 0, &[0x36, 1, 1, 2, 3]);
+    assert!(!s.take_reset());
     assert_eq!(ask(&mut s, 0, &[0x11, 0x01]), [0x51, 0x01]);
+    assert!(s.take_reset(), "the runtime is told to reset, once");
+    assert!(!s.take_reset());
     assert_eq!((s.session(), s.active(), s.stats.dropped), (Session::Default, Slot::A, 1));
     assert_eq!(ask(&mut s, 0, &[0x36, 2, 4]), [0x7F, 0x36, 0x7F]);
     // Power lost: a new server over the same store, the slot half written.
