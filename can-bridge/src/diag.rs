@@ -8,6 +8,7 @@
 
 use crate::port::{payload, CanPort};
 use crate::shm::{raw_flags, RawFrame};
+use crate::slcan_link::SlcanLink;
 use firmware_core::diag::Endpoint;
 use firmware_core::isotp::{IsoTpConfig, IsoTpError, Receiver, RxEvent, Sender, TxStep};
 use firmware_core::uds::{self, ImageVerifier, Slot, SlotStore, UdsServer};
@@ -126,13 +127,42 @@ pub fn parse_secret(s: &str) -> Option<u32> {
     u32::from_str_radix(s.trim_start_matches("0x"), 16).ok()
 }
 
-/// A tester on `ifname` (classic frames, or 64-byte CAN FD ones).
+/// A tester on `ifname` (classic frames, or 64-byte CAN FD ones): a
+/// SocketCAN interface, or `slcan:SPEC` for an slcan line
+/// ([`SlcanLink::open`]).
 ///
 /// # Errors
-/// The interface cannot be opened or filtered.
-pub fn open_tester(ifname: &str, fd: bool) -> io::Result<Tester<CanLink>> {
-    let link = CanLink::open(ifname, REQUEST_ID, RESPONSE_ID)?;
+/// The interface or line cannot be opened.
+pub fn open_tester(ifname: &str, fd: bool) -> io::Result<Tester<AnyLink>> {
+    let link = match ifname.strip_prefix("slcan:") {
+        Some(spec) => AnyLink::Slcan(SlcanLink::open(spec, REQUEST_ID, RESPONSE_ID, fd)?),
+        None => AnyLink::Can(CanLink::open(ifname, REQUEST_ID, RESPONSE_ID)?),
+    };
     Ok(Tester::new(link, if fd { IsoTpConfig::FD64 } else { IsoTpConfig::CLASSIC }))
+}
+
+/// A SocketCAN interface or an slcan line.
+#[derive(Debug)]
+pub enum AnyLink {
+    /// A SocketCAN interface.
+    Can(CanLink),
+    /// An slcan serial line.
+    Slcan(SlcanLink),
+}
+
+impl FrameLink for AnyLink {
+    fn send(&mut self, data: &[u8]) -> io::Result<()> {
+        match self {
+            Self::Can(l) => l.send(data),
+            Self::Slcan(l) => l.send(data),
+        }
+    }
+    fn recv(&mut self, timeout: Duration) -> io::Result<Option<Vec<u8>>> {
+        match self {
+            Self::Can(l) => l.recv(timeout),
+            Self::Slcan(l) => l.recv(timeout),
+        }
+    }
 }
 
 /// `a` or `b` (either case).

@@ -25,7 +25,7 @@ pub enum KeyCommand {
 pub struct FlashArgs {
     /// The signed image (`hugdrl export --sign`, `hugdrl policy sign`).
     pub image: PathBuf,
-    /// The CAN interface the ECU is on.
+    /// The CAN interface the ECU is on, or an slcan line: `slcan:/dev/ttyACM0`, `slcan:unix:PATH`, `slcan:tcp:HOST:PORT`.
     #[arg(long, default_value = "vcan0")]
     pub interface: String,
     /// The slot to download into: the inactive one (`a` or `b`).
@@ -106,7 +106,8 @@ pub fn flash(args: &FlashArgs) -> Result<()> {
         args.image.display(),
         image.len()
     );
-    if let Some(why) = can_bridge::link::never_opens(&args.interface) {
+    if let Some(why) = can_bridge::link::never_opens(&args.interface).filter(|_| !args.interface.starts_with("slcan:"))
+    {
         bail!("--interface {}: {why}", args.interface);
     }
     let mut tester =

@@ -141,6 +141,12 @@ pub trait ImageVerifier {
     fn verify(&self, blob: &[u8], signature: &[u8; SIGNATURE_LEN]) -> bool;
 }
 
+impl<V: ImageVerifier + ?Sized> ImageVerifier for &V {
+    fn verify(&self, blob: &[u8], signature: &[u8; SIGNATURE_LEN]) -> bool {
+        (**self).verify(blob, signature)
+    }
+}
+
 /// Bytes of the signature closing an image.
 pub const SIGNATURE_LEN: usize = 64;
 
@@ -342,6 +348,11 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize> UdsServer<S, V, N> {
     #[must_use]
     pub const fn store(&self) -> &S {
         &self.store
+    }
+
+    /// The store, the server ended (the runtime reads the activated slot).
+    pub fn into_store(self) -> S {
+        self.store
     }
 
     /// Applies S3 at `now_us`: a silent non-default session ends.

@@ -277,3 +277,87 @@ mod tests {
         assert_eq!(super::demangle("hugdrl_mac_4x1"), "hugdrl_mac_4x1");
     }
 }
+
+/// The diagnostic mode's run: the image answered a tester on its UART.
+#[derive(Debug)]
+pub struct DiagnosticRun<T> {
+    /// What the tester's session returned.
+    pub session: T,
+    /// QEMU's exit status, console and records, as [`run`]'s.
+    pub run: Run,
+}
+
+/// Boots `image` with `blob` in slot A, the provisioning record
+/// (`public_key`, `secret`) and `inputs`, its UART0 on a Unix socket; runs
+/// `session` with a tester on that socket (an slcan line); then waits for
+/// the image, which runs the inputs on the slot that drives once the tester
+/// resets it. With `icount`, SysTick counts instructions (one tick per
+/// 40) and the image's clock runs at the emulation's speed.
+///
+/// # Errors
+/// I/O errors, QEMU missing, or no socket within 20 s.
+#[allow(clippy::too_many_arguments)]
+pub fn run_diagnostic<T>(
+    image: &Path,
+    dir: &Path,
+    blob: &[u8],
+    public_key: &[u8; 32],
+    secret: u32,
+    inputs: &[Vec<f32>],
+    icount: bool,
+    session: impl FnOnce(&mut can_bridge::diag::Tester<can_bridge::diag::AnyLink>) -> T,
+) -> anyhow::Result<DiagnosticRun<T>> {
+    write_partition(dir, blob)?;
+    let mut provision = public_key.to_vec();
+    provision.extend_from_slice(&secret.to_le_bytes());
+    std::fs::write(dir.join("uds.bin"), provision)?;
+    let raw: Vec<u8> = inputs.iter().flatten().flat_map(|v| v.to_le_bytes()).collect();
+    std::fs::write(dir.join("inputs.bin"), raw)?;
+    let _ = std::fs::remove_file(dir.join("outputs.bin"));
+    let sock = dir.join("uart0.sock");
+    let _ = std::fs::remove_file(&sock);
+    let start = std::time::Instant::now();
+    let mut cmd = Command::new("qemu-system-arm");
+    cmd.current_dir(dir)
+        .args(["-M", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor", "none", "-serial"])
+        .arg(format!("unix:{},server=on,wait=on", sock.display()))
+        .args(["-semihosting-config", "enable=on,target=native", "-kernel"])
+        .arg(image)
+        .args(["-device", "loader,file=weights.bin,addr=0x00100000"]);
+    if icount {
+        cmd.args(["-icount", "shift=0"]);
+    }
+    let child = cmd
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .map_err(|e| anyhow::anyhow!("qemu-system-arm: {e} (scripts/setup.sh installs it)"))?;
+    // QEMU waits for the line's client before it starts the image.
+    let mut tester = loop {
+        match can_bridge::diag::open_tester(&format!("slcan:unix:{}", sock.display()), false) {
+            Ok(t) => break t,
+            Err(_) if start.elapsed() < std::time::Duration::from_secs(20) => {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+            Err(e) => anyhow::bail!("{}: no UART socket from QEMU: {e}", sock.display()),
+        }
+    };
+    let session = session(&mut tester);
+    drop(tester);
+    let out = child.wait_with_output()?;
+    let console = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let bytes = std::fs::read(dir.join("outputs.bin")).unwrap_or_default();
+    let word = |r: &[u8], i: usize| u32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]]);
+    let records = bytes
+        .chunks_exact(RECORD)
+        .map(|r| Record {
+            output_q: r[0] as i8,
+            alpha_bits: word(r, 1),
+            angle_bits: word(r, 5),
+            ticks: word(r, 9),
+            portable_ticks: word(r, 13),
+        })
+        .collect();
+    let run = Run { status: out.status.code(), console, records, wall_s: start.elapsed().as_secs_f64() };
+    Ok(DiagnosticRun { session, run })
+}

@@ -232,3 +232,75 @@ fn every_prepared_kernel_is_bit_exact_on_the_emulated_cortex_m4() {
         run_case(name, &blob, &inputs);
     }
 }
+
+/// New weights over UDS into the ECU image on the emulated Cortex-M4: its
+/// UART carries the bus as slcan, `hugdrl flash`'s tester talks to it, the
+/// image's own (panic-free) Ed25519 check refuses an image signed with
+/// another key and accepts the right one, and after the tester's ECUReset
+/// the image runs its inputs on the downloaded slot, bit for bit as the
+/// host computes them with the new blob.
+#[test]
+fn new_weights_reach_the_ecu_image_over_uds() {
+    use can_bridge::diag::{public_key, sign_image};
+    use firmware_core::uds::Slot;
+    let calib = calibration_set(ObsKind::Compact, 2000, 3, 1);
+    let inputs = calibration_set(ObsKind::Compact, 200, 2, 79);
+    let blob_of = |seed| {
+        let mut net = FloatNet::mlp(&[64, 64], seed);
+        net.fit_normalisation(&calib);
+        quantize(&net, &calib).to_blob()
+    };
+    let (old, new) = (blob_of(11), blob_of(12));
+    let (key, other_key, secret) = ([0x42_u8; 32], [0x24_u8; 32], 0xC0FF_EE00_u32);
+    let image = ecu::build_image().unwrap();
+    let dir = ecu::repo().join("target/ecu-qemu/uds");
+    let r = ecu::run_diagnostic(&image, &dir, &old, &public_key(&key), secret, &inputs, true, |tester| {
+        let forged = tester.flash(&sign_image(&new, &other_key), Slot::B, secret, |_, _| {}).map_err(|e| e.to_string());
+        tester.request("DiagnosticSessionControl (default)", &[0x10, 0x01]).unwrap();
+        let good = tester.flash(&sign_image(&new, &key), Slot::B, secret, |_, _| {});
+        let reset = tester.request("ECUReset", &[0x11, 0x01]);
+        (forged, good, reset)
+    })
+    .unwrap();
+    let (forged, good, reset) = r.session;
+    let console = &r.run.console;
+    assert_eq!(
+        forged.unwrap_err(),
+        "the ECU's check refused the image: its signature does not verify under the ECU's key (the active weights keep driving)"
+    );
+    let report = good.unwrap_or_else(|e| panic!("{e}\n{console}"));
+    assert_eq!(reset.unwrap(), [0x51, 0x01]);
+    println!(
+        "uds: {} bytes in {} blocks, {} frames, {:.2} s\n{console}",
+        report.bytes,
+        report.blocks,
+        report.frames,
+        report.elapsed.as_secs_f64()
+    );
+    assert_eq!(r.run.status, Some(0), "{console}");
+    assert!(console.contains("reset; slot B drives"), "{console}");
+    // Neither the diagnostic mode's stack nor the inference's after it
+    // reaches the end of RAM's free part.
+    let marks: Vec<(usize, usize)> = console
+        .lines()
+        .filter_map(|l| l.strip_prefix("ecu: stack high-water mark "))
+        .filter_map(|l| {
+            let w: Vec<&str> = l.split_whitespace().collect();
+            Some((w.first()?.parse().ok()?, w.get(3)?.parse().ok()?))
+        })
+        .collect();
+    assert_eq!(marks.len(), 2, "{console}");
+    assert!(marks.iter().all(|(used, free)| used < free), "{marks:?}");
+    let crc = Policy::<SCRATCH>::from_bytes(&new).unwrap().blob_crc();
+    assert!(console.contains(&format!("crc {crc:08x}")), "the downloaded blob drives\n{console}");
+    let p = Policy::<SCRATCH>::from_bytes(&new).unwrap();
+    let mut s = Box::new(Scratch::<SCRATCH>::new());
+    assert_eq!(r.run.records.len(), inputs.len());
+    for (x, got) in inputs.iter().zip(&r.run.records) {
+        let want = p.infer(x, &mut s).unwrap();
+        assert_eq!(
+            (got.output_q, got.alpha_bits, got.angle_bits),
+            (want.output_q, want.alpha.to_bits(), want.angle_deg.to_bits())
+        );
+    }
+}

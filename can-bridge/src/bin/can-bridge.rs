@@ -151,8 +151,8 @@ enum Cmd {
     Flash {
         /// The signed image (blob + Ed25519 signature).
         image: std::path::PathBuf,
-        /// Interface.
-        #[arg(long, default_value = "vcan0", value_parser = interface_name)]
+        /// Interface, or an slcan line (`slcan:/dev/ttyACM0`, `slcan:unix:PATH`, `slcan:tcp:HOST:PORT`).
+        #[arg(long, default_value = "vcan0", value_parser = flash_link)]
         interface: String,
         /// The inactive slot: a or b.
         #[arg(long, default_value = "b")]
@@ -205,6 +205,14 @@ enum Cmd {
 fn interface_name(s: &str) -> Result<String, String> {
     link::check_interface_name(s)?;
     Ok(s.to_owned())
+}
+
+/// `flash --interface`: an interface name, or `slcan:` and a line.
+fn flash_link(s: &str) -> Result<String, String> {
+    if s.strip_prefix("slcan:").is_some_and(|spec| !spec.is_empty()) {
+        return Ok(s.to_owned());
+    }
+    interface_name(s)
 }
 
 fn main() -> std::process::ExitCode {

@@ -15,10 +15,19 @@
 //! Built for the host (`cargo run -p ecu-image -- DIR`), the same code reads
 //! `DIR/weights.bin` and the files with std, so the host and the target run
 //! one program.
+//!
+//! With a provisioning record (`uds.bin`, over semihosting or in `DIR`:
+//! the 32-byte Ed25519 public key, then the u32 LE SecurityAccess secret)
+//! the image first answers UDS (src/uds.rs) on its serial line, UART0 on
+//! the target and stdin/stdout on the host, until the tester resets it;
+//! then the test vectors run on the slot that drives, the downloaded one
+//! where the tester activated it.
 #![cfg_attr(target_os = "none", no_std)]
 #![cfg_attr(target_os = "none", no_main)]
 
 mod run;
+#[cfg(not(feature = "deploy"))]
+mod uds;
 
 #[cfg(target_os = "none")]
 mod target;
@@ -26,11 +35,19 @@ mod target;
 #[cfg(not(target_os = "none"))]
 mod host {
     use super::run::{self, Io};
+    use super::uds;
+    use firmware_core::uds::{Slot, SlotStore, StoreError};
     use std::io::{Read, Write};
+
+    enum Console {
+        Stdout,
+        Stderr,
+    }
 
     struct Files {
         inputs: std::fs::File,
         outputs: std::io::BufWriter<std::fs::File>,
+        console: Console,
     }
 
     impl Io for Files {
@@ -45,7 +62,10 @@ mod host {
             self.outputs.write_all(buf).map_err(|_| ())
         }
         fn print(&mut self, s: &str) {
-            print!("{s}");
+            match self.console {
+                Console::Stdout => print!("{s}"),
+                Console::Stderr => eprint!("{s}"),
+            }
         }
         fn ticks(&mut self) -> u32 {
             0
@@ -53,12 +73,93 @@ mod host {
         fn start_ticks(&mut self) {}
     }
 
+    /// The diagnostic mode's line: slcan on stdin and stdout.
+    struct Stdio {
+        input: std::io::Bytes<std::io::StdinLock<'static>>,
+        start: std::time::Instant,
+    }
+
+    impl uds::Serial for Stdio {
+        fn read(&mut self) -> Option<u8> {
+            self.input.next()?.ok()
+        }
+        fn write(&mut self, bytes: &[u8]) {
+            let mut out = std::io::stdout().lock();
+            let _ = out.write_all(bytes).and_then(|()| out.flush());
+        }
+        fn now_us(&mut self) -> u64 {
+            u64::try_from(self.start.elapsed().as_micros()).unwrap_or(u64::MAX)
+        }
+    }
+
+    /// Two slots in memory, slot A holding the partition's blob.
+    struct Ram([Vec<u8>; 2]);
+
+    impl Ram {
+        fn index(slot: Slot) -> usize {
+            match slot {
+                Slot::A => 0,
+                Slot::B => 1,
+            }
+        }
+    }
+
+    impl SlotStore for Ram {
+        fn capacity(&self) -> usize {
+            self.0[0].len()
+        }
+        fn erase(&mut self, slot: Slot) -> Result<(), StoreError> {
+            self.0[Self::index(slot)].fill(0xFF);
+            Ok(())
+        }
+        fn write(&mut self, slot: Slot, offset: usize, data: &[u8]) -> Result<(), StoreError> {
+            let s = &mut self.0[Self::index(slot)];
+            s.get_mut(offset..offset.saturating_add(data.len())).ok_or(StoreError)?.copy_from_slice(data);
+            Ok(())
+        }
+        fn read(&self, slot: Slot) -> &[u8] {
+            &self.0[Self::index(slot)]
+        }
+    }
+
+    /// `DIR/uds.bin` present: the diagnostic mode on stdin/stdout (the
+    /// console on stderr), then the test vectors on the slot that drives.
+    fn diagnostic(dir: &std::path::Path, provision: &[u8], part: &[u8]) -> Result<i32, String> {
+        let p = uds::Provision::parse(provision).ok_or("uds.bin: not a provisioning record")?;
+        let len = part.get(..4).map_or(0, |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize);
+        let mut a = part.get(4..4 + len).ok_or("weights.bin: shorter than its header says")?.to_vec();
+        a.resize(1 << 19, 0xFF);
+        let mut line = Stdio { input: std::io::stdin().lock().bytes(), start: std::time::Instant::now() };
+        let (served, slots) = uds::serve(&mut line, Ram([a, vec![0xFF; 1 << 19]]), p, Slot::A, || 0);
+        eprintln!("ecu: uds: {served:?}");
+        let blob = match served.activated_len {
+            Some(n) => slots.read(served.active)[..n].to_vec(),
+            None => part[4..4 + len].to_vec(),
+        };
+        let mut io = Files {
+            inputs: std::fs::File::open(dir.join("inputs.bin")).map_err(|e| format!("inputs.bin: {e}"))?,
+            outputs: std::io::BufWriter::new(
+                std::fs::File::create(dir.join("outputs.bin")).map_err(|e| format!("outputs.bin: {e}"))?,
+            ),
+            console: Console::Stderr,
+        };
+        let mut scratch = Box::new(firmware_core::policy::Scratch::<{ run::SCRATCH }>::new());
+        let mut input = vec![0.0_f32; run::MAX_INPUT];
+        let code = run::run_blob(&mut io, &blob, &mut scratch, &mut input);
+        io.outputs.flush().map_err(|e| format!("outputs.bin: {e}"))?;
+        Ok(code)
+    }
+
     pub fn main() {
         let dir = std::env::args().nth(1).unwrap_or_else(|| ".".into());
         let dir = std::path::Path::new(&dir);
         let code = (|| -> Result<i32, String> {
             let part = std::fs::read(dir.join("weights.bin")).map_err(|e| format!("weights.bin: {e}"))?;
+            if let Ok(provision) = std::fs::read(dir.join("uds.bin")) {
+                return diagnostic(dir, &provision, &part);
+            }
             let mut io = Files {
+                console: Console::Stdout,
                 inputs: std::fs::File::open(dir.join("inputs.bin")).map_err(|e| format!("inputs.bin: {e}"))?,
                 outputs: std::io::BufWriter::new(
                     std::fs::File::create(dir.join("outputs.bin")).map_err(|e| format!("outputs.bin: {e}"))?,

@@ -53,10 +53,10 @@ impl core::fmt::Write for Line {
 /// what a production image's inference costs in flash, without
 /// `core::fmt`).
 #[cfg(feature = "deploy")]
-fn say(_io: &mut impl Io, _args: core::fmt::Arguments<'_>) {}
+pub(crate) fn say(_io: &mut impl Io, _args: core::fmt::Arguments<'_>) {}
 
 #[cfg(not(feature = "deploy"))]
-fn say(io: &mut impl Io, args: core::fmt::Arguments<'_>) {
+pub(crate) fn say(io: &mut impl Io, args: core::fmt::Arguments<'_>) {
     let mut l = Line { buf: [0; 160], len: 0 };
     let _ = l.write_fmt(args);
     let _ = l.write_str("\n");
@@ -83,17 +83,30 @@ pub fn stack_line(used: usize, free: usize, buf: &mut [u8; 64]) -> &str {
     core::str::from_utf8(&buf[..n]).unwrap_or("ecu: stack\n")
 }
 
-/// Runs every input in the inputs through the policy in `partition`
-/// (u32 LE length, then the blob); returns the exit status.
-pub fn run(io: &mut impl Io, partition: &[u8], scratch: &mut Scratch<SCRATCH>, input: &mut [f32]) -> i32 {
+/// The blob in a weight partition (u32 LE length, then the blob).
+pub fn partition_blob<'a>(io: &mut impl Io, partition: &'a [u8]) -> Option<&'a [u8]> {
     let len = partition.get(..4).map_or(0, |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize);
-    let Some(blob) = partition.get(4..4 + len) else {
+    let blob = partition.get(4..4 + len);
+    if blob.is_none() {
         say(
             io,
             format_args!("ecu: weight partition holds {} bytes, header says {len}", partition.len().saturating_sub(4)),
         );
-        return 2;
-    };
+    }
+    blob
+}
+
+/// Runs every input in the inputs through the policy in `partition`
+/// (u32 LE length, then the blob); returns the exit status.
+pub fn run(io: &mut impl Io, partition: &[u8], scratch: &mut Scratch<SCRATCH>, input: &mut [f32]) -> i32 {
+    match partition_blob(io, partition) {
+        Some(blob) => run_blob(io, blob, scratch, input),
+        None => 2,
+    }
+}
+
+/// Runs every input through the policy of `blob`; returns the exit status.
+pub fn run_blob(io: &mut impl Io, blob: &[u8], scratch: &mut Scratch<SCRATCH>, input: &mut [f32]) -> i32 {
     let policy = match Policy::<SCRATCH>::from_bytes(blob) {
         Ok(p) => p,
         Err(e) => {

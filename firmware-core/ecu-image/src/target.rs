@@ -1,8 +1,12 @@
-//! Cortex-M4F platform: semihosting for I/O and exit, SysTick for ticks.
+//! Cortex-M4F platform: semihosting for I/O and exit, SysTick for ticks,
+//! the CMSDK UART for the diagnostic mode's serial line, the weight
+//! partition's two halves as its slots.
 
 use super::run::{self, Io};
 use cortex_m_rt::entry;
 use firmware_core::policy::Scratch;
+#[cfg(not(feature = "deploy"))]
+use firmware_core::uds::{Slot, SlotStore, StoreError};
 
 const SYS_OPEN: u32 = 0x01;
 const SYS_WRITE0: u32 = 0x04;
@@ -175,6 +179,12 @@ fn main() -> ! {
     if cfg!(not(feature = "deploy")) {
         io.print(run::calibration_line(t, &mut line));
     }
+    #[cfg(not(feature = "deploy"))]
+    let code = match provision() {
+        Some(p) => diagnostic(&mut io, p, SCRATCH, INPUT),
+        None => run::run(&mut io, partition, SCRATCH, INPUT),
+    };
+    #[cfg(feature = "deploy")]
     let code = run::run(&mut io, partition, SCRATCH, INPUT);
     if cfg!(not(feature = "deploy")) {
         let free = core::ptr::addr_of!(_stack_start) as usize - core::ptr::addr_of!(__sheap) as usize;
@@ -186,4 +196,205 @@ fn main() -> ! {
 #[panic_handler]
 fn panic(_info: &core::panic::PanicInfo<'_>) -> ! {
     exit(101);
+}
+
+/// The provisioning record over semihosting (`uds.bin`: [`crate::uds::PROVISION_LEN`]
+/// bytes, QEMU's stand-in for the ECU's provisioning sector); without one
+/// the image runs its test vectors only.
+#[cfg(not(feature = "deploy"))]
+fn provision() -> Option<crate::uds::Provision> {
+    let h = open(b"uds.bin\0", 1)?;
+    let mut buf = [0_u8; crate::uds::PROVISION_LEN];
+    let block = [h, buf.as_mut_ptr() as u32, buf.len() as u32];
+    if semihost(SYS_READ, block.as_ptr() as usize) != 0 {
+        return None;
+    }
+    crate::uds::Provision::parse(&buf)
+}
+
+/// SysTick's clock under QEMU's mps2 boards (SYSCLK, 25 MHz: QEMU's
+/// `hw/arm/mps2.c`).
+#[cfg(not(feature = "deploy"))]
+const SYSTICK_HZ: u64 = 25_000_000;
+
+/// The CMSDK APB UART0 of mps2-an386 (QEMU's first `-serial`).
+#[cfg(not(feature = "deploy"))]
+const UART0: usize = 0x4000_4000;
+
+/// The diagnostic mode's serial line and clock.
+#[cfg(not(feature = "deploy"))]
+struct Uart {
+    last_cvr: u32,
+    ticks: u64,
+}
+
+#[cfg(not(feature = "deploy"))]
+impl Uart {
+    const DATA: *mut u32 = UART0 as *mut u32;
+    const STATE: *mut u32 = (UART0 + 0x4) as *mut u32;
+    const CTRL: *mut u32 = (UART0 + 0x8) as *mut u32;
+    const BAUDDIV: *mut u32 = (UART0 + 0x10) as *mut u32;
+
+    /// Enables the UART (transmit and receive) and a free-running SysTick.
+    fn new() -> Self {
+        // SAFETY: the UART's and SysTick's architected registers; this
+        // program is their only user.
+        unsafe {
+            // The CMSDK UART needs a divider of at least 16.
+            core::ptr::write_volatile(Self::BAUDDIV, 16);
+            core::ptr::write_volatile(Self::CTRL, 0b11);
+            core::ptr::write_volatile(SYST_CSR, 0);
+            core::ptr::write_volatile(SYST_RVR, SYST_MAX);
+            core::ptr::write_volatile(SYST_CVR, 0);
+            core::ptr::write_volatile(SYST_CSR, 0b101);
+        }
+        Self { last_cvr: SYST_MAX, ticks: 0 }
+    }
+
+    /// Adds the SysTick ticks since the last call (called far more often
+    /// than the 24-bit counter wraps, 0.67 s).
+    fn tick(&mut self) {
+        // SAFETY: as in `new`.
+        let cvr = unsafe { core::ptr::read_volatile(SYST_CVR) };
+        self.ticks += u64::from(self.last_cvr.wrapping_sub(cvr) & SYST_MAX);
+        self.last_cvr = cvr;
+    }
+}
+
+#[cfg(not(feature = "deploy"))]
+impl crate::uds::Serial for Uart {
+    fn read(&mut self) -> Option<u8> {
+        loop {
+            self.tick();
+            // SAFETY: as in `new`; bit 1 of STATE: a received byte waits.
+            unsafe {
+                if core::ptr::read_volatile(Self::STATE) & 0b10 != 0 {
+                    return Some(core::ptr::read_volatile(Self::DATA) as u8);
+                }
+            }
+        }
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            // SAFETY: as in `new`; bit 0 of STATE: the transmit buffer is full.
+            unsafe {
+                while core::ptr::read_volatile(Self::STATE) & 0b01 != 0 {}
+                core::ptr::write_volatile(Self::DATA, u32::from(b));
+            }
+        }
+    }
+    fn now_us(&mut self) -> u64 {
+        self.tick();
+        self.ticks * 1_000_000 / SYSTICK_HZ
+    }
+}
+
+/// SysTick as a 24-bit up-counter.
+#[cfg(not(feature = "deploy"))]
+fn systick() -> u32 {
+    // SAFETY: reads SysTick's current value.
+    SYST_MAX.wrapping_sub(unsafe { core::ptr::read_volatile(SYST_CVR) })
+}
+
+/// Bytes of one slot: half the weight partition, less its length word.
+#[cfg(not(feature = "deploy"))]
+const SLOT_BYTES: usize = (1 << 19) - 4;
+
+/// The weight partition's halves as the two slots: slot A is the
+/// partition the loader writes (its length word, then the blob), slot B
+/// the half after it; each slot's bytes start after its length word.
+/// QEMU's board maps the region as RAM, so writes go straight to it where a
+/// real part would drive its flash controller.
+#[cfg(not(feature = "deploy"))]
+#[derive(Clone, Copy)]
+struct FlashSlots;
+
+#[cfg(not(feature = "deploy"))]
+impl FlashSlots {
+    fn base(slot: Slot) -> *mut u8 {
+        let start = core::ptr::addr_of!(__weights_start) as usize;
+        let half = match slot {
+            Slot::A => 0,
+            Slot::B => 1 << 19,
+        };
+        (start + half + 4) as *mut u8
+    }
+}
+
+#[cfg(not(feature = "deploy"))]
+impl SlotStore for FlashSlots {
+    fn capacity(&self) -> usize {
+        SLOT_BYTES
+    }
+    fn erase(&mut self, slot: Slot) -> Result<(), StoreError> {
+        let p = Self::base(slot);
+        for i in 0..SLOT_BYTES {
+            // SAFETY: within the slot's SLOT_BYTES inside the weight
+            // partition, which no reference covers while the server writes.
+            unsafe { core::ptr::write_volatile(p.add(i), 0xFF) };
+        }
+        Ok(())
+    }
+    fn write(&mut self, slot: Slot, offset: usize, data: &[u8]) -> Result<(), StoreError> {
+        if offset.checked_add(data.len()).is_none_or(|end| end > SLOT_BYTES) {
+            return Err(StoreError);
+        }
+        let p = Self::base(slot);
+        for (i, &b) in data.iter().enumerate() {
+            // SAFETY: offset + i < SLOT_BYTES, checked above.
+            unsafe { core::ptr::write_volatile(p.add(offset + i), b) };
+        }
+        Ok(())
+    }
+    fn read(&self, slot: Slot) -> &[u8] {
+        // SAFETY: the slot's SLOT_BYTES of the weight partition; the server
+        // reads them only between its writes.
+        unsafe { core::slice::from_raw_parts(Self::base(slot), SLOT_BYTES) }
+    }
+}
+
+/// The diagnostic mode, then the test vectors on the slot that drives.
+#[cfg(not(feature = "deploy"))]
+fn diagnostic(
+    io: &mut Semihosting,
+    provision: crate::uds::Provision,
+    scratch: &mut Scratch<{ run::SCRATCH }>,
+    input: &mut [f32],
+) -> i32 {
+    io.print("ecu: diagnostic mode: slcan on UART0, requests 0x7E0, responses 0x7E8\n");
+    let mut uart = Uart::new();
+    let (served, slots) = crate::uds::serve(&mut uart, FlashSlots, provision, Slot::A, systick);
+    let mut line = [0_u8; 64];
+    let free = core::ptr::addr_of!(_stack_start) as usize - core::ptr::addr_of!(__sheap) as usize;
+    io.print(run::stack_line(stack_high_water(), free, &mut line));
+    let blob = match served.activated_len {
+        Some(len) => slots.read(served.active).get(..len),
+        None => {
+            // SAFETY: as for the partition in `main`.
+            let partition = unsafe {
+                core::slice::from_raw_parts(
+                    core::ptr::addr_of!(__weights_start),
+                    core::ptr::addr_of!(__weights_length) as usize,
+                )
+            };
+            run::partition_blob(io, partition)
+        }
+    };
+    run::say(
+        io,
+        format_args!(
+            "ecu: uds: {} frames, {} negative, {} transport errors, {} bad lines, {}; slot {:?} drives; check {} ticks",
+            served.frames,
+            served.negative,
+            served.transport_errors,
+            served.bad_lines,
+            if served.reset { "reset" } else { "line closed" },
+            served.active,
+            served.check_ticks
+        ),
+    );
+    match blob {
+        Some(b) => run::run_blob(io, b, scratch, input),
+        None => 2,
+    }
 }
