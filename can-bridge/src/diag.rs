@@ -353,6 +353,11 @@ impl<L: FrameLink> Tester<L> {
         Self { link, cfg, start: Instant::now(), frames: 0, timeout: RESPONSE_TIMEOUT }
     }
 
+    /// The link, the tester done.
+    pub fn into_link(self) -> L {
+        self.link
+    }
+
     /// Waits `timeout` for each response instead of [`RESPONSE_TIMEOUT`].
     #[must_use]
     pub fn with_timeout(self, timeout: Duration) -> Self {

@@ -285,6 +285,30 @@ pub struct DiagnosticRun<T> {
     pub session: T,
     /// QEMU's exit status, console and records, as [`run`]'s.
     pub run: Run,
+    /// Every frame's data on the line in order, `true` for the tester's.
+    pub frames: Vec<(bool, Vec<u8>)>,
+}
+
+/// A tester's link that keeps every frame it sends and receives.
+#[derive(Debug)]
+pub struct Recorded {
+    link: can_bridge::slcan_link::SlcanLink,
+    /// The frames, `true` for those sent.
+    pub frames: Vec<(bool, Vec<u8>)>,
+}
+
+impl can_bridge::diag::FrameLink for Recorded {
+    fn send(&mut self, data: &[u8]) -> std::io::Result<()> {
+        self.frames.push((true, data.to_vec()));
+        self.link.send(data)
+    }
+    fn recv(&mut self, timeout: std::time::Duration) -> std::io::Result<Option<Vec<u8>>> {
+        let r = self.link.recv(timeout)?;
+        if let Some(f) = &r {
+            self.frames.push((false, f.clone()));
+        }
+        Ok(r)
+    }
 }
 
 /// Boots `image` with `blob` in slot A, the provisioning record
@@ -305,7 +329,7 @@ pub fn run_diagnostic<T>(
     secret: u32,
     inputs: &[Vec<f32>],
     icount: bool,
-    session: impl FnOnce(&mut can_bridge::diag::Tester<can_bridge::diag::AnyLink>) -> T,
+    session: impl FnOnce(&mut can_bridge::diag::Tester<Recorded>) -> T,
 ) -> anyhow::Result<DiagnosticRun<T>> {
     write_partition(dir, blob)?;
     let mut provision = public_key.to_vec();
@@ -333,9 +357,13 @@ pub fn run_diagnostic<T>(
         .spawn()
         .map_err(|e| anyhow::anyhow!("qemu-system-arm: {e} (scripts/setup.sh installs it)"))?;
     // QEMU waits for the line's client before it starts the image.
+    let spec = format!("unix:{}", sock.display());
     let mut tester = loop {
-        match can_bridge::diag::open_tester(&format!("slcan:unix:{}", sock.display()), false) {
-            Ok(t) => break t,
+        match can_bridge::slcan_link::SlcanLink::open(&spec, 0x7E0, 0x7E8, false) {
+            Ok(link) => {
+                let link = Recorded { link, frames: Vec::new() };
+                break can_bridge::diag::Tester::new(link, firmware_core::isotp::IsoTpConfig::CLASSIC);
+            }
             Err(_) if start.elapsed() < std::time::Duration::from_secs(20) => {
                 std::thread::sleep(std::time::Duration::from_millis(50));
             }
@@ -343,7 +371,7 @@ pub fn run_diagnostic<T>(
         }
     };
     let session = session(&mut tester);
-    drop(tester);
+    let frames = tester.into_link().frames;
     let out = child.wait_with_output()?;
     let console = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     let bytes = std::fs::read(dir.join("outputs.bin")).unwrap_or_default();
@@ -359,5 +387,5 @@ pub fn run_diagnostic<T>(
         })
         .collect();
     let run = Run { status: out.status.code(), console, records, wall_s: start.elapsed().as_secs_f64() };
-    Ok(DiagnosticRun { session, run })
+    Ok(DiagnosticRun { session, run, frames })
 }

@@ -293,6 +293,7 @@ fn new_weights_reach_the_ecu_image_over_uds() {
     assert!(marks.iter().all(|(used, free)| used < free), "{marks:?}");
     let crc = Policy::<SCRATCH>::from_bytes(&new).unwrap().blob_crc();
     assert!(console.contains(&format!("crc {crc:08x}")), "the downloaded blob drives\n{console}");
+    same_bytes_as_the_host_endpoint(&r.frames, &key, secret);
     let p = Policy::<SCRATCH>::from_bytes(&new).unwrap();
     let mut s = Box::new(Scratch::<SCRATCH>::new());
     assert_eq!(r.run.records.len(), inputs.len());
@@ -303,4 +304,42 @@ fn new_weights_reach_the_ecu_image_over_uds() {
             (want.output_q, want.alpha.to_bits(), want.angle_deg.to_bits())
         );
     }
+}
+
+/// The tester's frames of the QEMU run fed to firmware-core's endpoint on
+/// the host: every frame the host answers equals the image's, in order.
+/// The seeds are the image's own (its entropy is its clock's), read from
+/// its SecurityAccess responses; nothing else in the exchange depends on
+/// time or chance.
+fn same_bytes_as_the_host_endpoint(frames: &[(bool, Vec<u8>)], key: &[u8; 32], secret: u32) {
+    use can_bridge::diag::{public_key, Ed25519Verifier, RamSlots};
+    use firmware_core::diag::Endpoint;
+    use firmware_core::isotp::IsoTpConfig;
+    use firmware_core::uds::{Slot, UdsConfig, UdsServer};
+    let cfg = UdsConfig { secret, max_block: 1024, ..UdsConfig::DEFAULT };
+    let server = UdsServer::new(cfg, RamSlots::new((1 << 19) - 4), Ed25519Verifier::new(public_key(key)), Slot::A);
+    let mut host: Box<Endpoint<RamSlots, Ed25519Verifier, SCRATCH, 1024>> =
+        Box::new(Endpoint::new(IsoTpConfig::CLASSIC, server));
+    // The image's seeds, in order: single frames 06 67 01 s s s s.
+    let mut seeds = frames
+        .iter()
+        .filter(|(t, f)| !t && f.len() >= 7 && f[..3] == [0x06, 0x67, 0x01])
+        .map(|(_, f)| u32::from_be_bytes([f[3], f[4], f[5], f[6]]));
+    let (mut sent, mut compared) = (0, 0);
+    let mut k = 0;
+    while k < frames.len() {
+        let (to_ecu, frame) = &frames[k];
+        assert!(to_ecu, "frame {k}: the image answered before the tester asked");
+        let seed_request = frame.len() >= 3 && frame[..3] == [0x02, 0x27, 0x01];
+        let entropy = if seed_request { seeds.next().unwrap_or(0) } else { 0 };
+        let want: Vec<Vec<u8>> = host.on_frame(0, frame, entropy).iter().map(|f| f.data().to_vec()).collect();
+        let got: Vec<Vec<u8>> = frames[k + 1..].iter().take_while(|(t, _)| !t).map(|(_, f)| f.clone()).collect();
+        assert_eq!(got, want, "frame {k} {frame:02X?}: the image's answer differs from the host endpoint's");
+        sent += 1;
+        compared += got.len();
+        k += 1 + got.len();
+    }
+    println!("uds: {sent} tester frames; the image's {compared} answers bit for bit the host endpoint's, silence where it is silent");
+    // Two downloads' flow controls and responses.
+    assert!(sent > 2000 && compared > 40, "{sent} frames, {compared} answers");
 }
