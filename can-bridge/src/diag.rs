@@ -46,6 +46,7 @@ pub struct CanLink {
     port: CanPort,
     tx_id: u32,
     rx_id: u32,
+    fd: bool,
 }
 
 impl CanLink {
@@ -57,7 +58,15 @@ impl CanLink {
     pub fn open(ifname: &str, tx_id: u32, rx_id: u32) -> io::Result<Self> {
         let port = CanPort::open(ifname)?;
         port.set_id_filter(&[rx_id])?;
-        Ok(Self { port, tx_id, rx_id })
+        Ok(Self { port, tx_id, rx_id, fd: false })
+    }
+
+    /// Sends every frame as CAN FD (with bit-rate switch), the short ones
+    /// too: one connection keeps one frame format, and a peer on CAN FD (the
+    /// kernel's ISO-TP socket among them) takes no classic frame.
+    #[must_use]
+    pub fn fd(self, fd: bool) -> Self {
+        Self { fd, ..self }
     }
 }
 
@@ -65,7 +74,7 @@ impl FrameLink for CanLink {
     fn send(&mut self, data: &[u8]) -> io::Result<()> {
         let mut raw =
             RawFrame { can_id: self.tx_id, len: u8::try_from(data.len()).unwrap_or(64), ..RawFrame::default() };
-        if data.len() > 8 {
+        if self.fd || data.len() > 8 {
             raw.flags = raw_flags::FDF | raw_flags::BRS;
         }
         raw.data.iter_mut().zip(data).for_each(|(d, s)| *d = *s);
@@ -128,41 +137,22 @@ pub fn parse_secret(s: &str) -> Option<u32> {
 }
 
 /// A tester on `ifname` (classic frames, or 64-byte CAN FD ones): a
-/// SocketCAN interface, or `slcan:SPEC` for an slcan line
-/// ([`SlcanLink::open`]).
+/// SocketCAN interface through the project's ISO-TP, `isotp:IFACE` through
+/// the kernel's ISO-TP sockets (`can-isotp`, Linux ≥ 5.10), or `slcan:SPEC`
+/// for an slcan line ([`SlcanLink::open`]).
 ///
 /// # Errors
 /// The interface or line cannot be opened.
-pub fn open_tester(ifname: &str, fd: bool) -> io::Result<Tester<AnyLink>> {
-    let link = match ifname.strip_prefix("slcan:") {
-        Some(spec) => AnyLink::Slcan(SlcanLink::open(spec, REQUEST_ID, RESPONSE_ID, fd)?),
-        None => AnyLink::Can(CanLink::open(ifname, REQUEST_ID, RESPONSE_ID)?),
+pub fn open_tester(ifname: &str, fd: bool) -> io::Result<Tester<Box<dyn Transport>>> {
+    let cfg = if fd { IsoTpConfig::FD64 } else { IsoTpConfig::CLASSIC };
+    let transport: Box<dyn Transport> = if let Some(spec) = ifname.strip_prefix("slcan:") {
+        Box::new(Frames::new(SlcanLink::open(spec, REQUEST_ID, RESPONSE_ID, fd)?, cfg))
+    } else if let Some(iface) = ifname.strip_prefix("isotp:") {
+        Box::new(crate::kernel_isotp::KernelIsoTp::open(iface, REQUEST_ID, RESPONSE_ID, cfg)?)
+    } else {
+        Box::new(Frames::new(CanLink::open(ifname, REQUEST_ID, RESPONSE_ID)?.fd(fd), cfg))
     };
-    Ok(Tester::new(link, if fd { IsoTpConfig::FD64 } else { IsoTpConfig::CLASSIC }))
-}
-
-/// A SocketCAN interface or an slcan line.
-#[derive(Debug)]
-pub enum AnyLink {
-    /// A SocketCAN interface.
-    Can(CanLink),
-    /// An slcan serial line.
-    Slcan(SlcanLink),
-}
-
-impl FrameLink for AnyLink {
-    fn send(&mut self, data: &[u8]) -> io::Result<()> {
-        match self {
-            Self::Can(l) => l.send(data),
-            Self::Slcan(l) => l.send(data),
-        }
-    }
-    fn recv(&mut self, timeout: Duration) -> io::Result<Option<Vec<u8>>> {
-        match self {
-            Self::Can(l) => l.recv(timeout),
-            Self::Slcan(l) => l.recv(timeout),
-        }
-    }
+    Ok(Tester::over(transport))
 }
 
 /// `a` or `b` (either case).
@@ -337,25 +327,121 @@ pub struct FlashReport {
     pub elapsed: Duration,
 }
 
-/// The tester's side: UDS requests over ISO-TP.
+/// Why a message did not get across.
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    /// The link failed.
+    #[error("CAN link: {0}")]
+    Io(#[from] io::Error),
+    /// ISO-TP failed.
+    #[error("{0}")]
+    IsoTp(#[from] IsoTpError),
+}
+
+/// How a tester's requests and the ECU's responses travel: whole messages.
+pub trait Transport {
+    /// Sends one request; returns the CAN frames it took.
+    ///
+    /// # Errors
+    /// [`TransportError`].
+    fn send_message(&mut self, msg: &[u8]) -> Result<usize, TransportError>;
+    /// The next whole message from the ECU within `timeout`.
+    ///
+    /// # Errors
+    /// [`TransportError`].
+    fn recv_message(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError>;
+}
+
+impl<T: Transport + ?Sized> Transport for Box<T> {
+    fn send_message(&mut self, msg: &[u8]) -> Result<usize, TransportError> {
+        (**self).send_message(msg)
+    }
+    fn recv_message(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
+        (**self).recv_message(timeout)
+    }
+}
+
+/// firmware-core's ISO-TP over a [`FrameLink`].
 #[derive(Debug)]
-pub struct Tester<L> {
+pub struct Frames<L> {
     link: L,
     cfg: IsoTpConfig,
     start: Instant,
+}
+
+impl<L: FrameLink> Frames<L> {
+    /// Messages over `link` in frames of `cfg.tx_dl` bytes.
+    pub fn new(link: L, cfg: IsoTpConfig) -> Self {
+        Self { link, cfg, start: Instant::now() }
+    }
+
+    fn now_us(&self) -> u64 {
+        u64::try_from(self.start.elapsed().as_micros()).unwrap_or(u64::MAX)
+    }
+}
+
+impl<L: FrameLink> Transport for Frames<L> {
+    fn send_message(&mut self, msg: &[u8]) -> Result<usize, TransportError> {
+        let mut s = Sender::new(self.cfg, msg)?;
+        let mut frames = 0;
+        loop {
+            match s.poll(self.now_us()) {
+                TxStep::Send(f) => {
+                    self.link.send(f.data())?;
+                    frames += 1;
+                }
+                TxStep::AwaitFlowControl { until_us } => {
+                    let wait = Duration::from_micros(until_us.saturating_sub(self.now_us()));
+                    if let Some(fc) = self.link.recv(wait)? {
+                        s.on_flow_control(self.now_us(), &fc)?;
+                    } // else the next poll reports N_Bs
+                }
+                TxStep::Sleep { until_us } => {
+                    std::thread::sleep(Duration::from_micros(until_us.saturating_sub(self.now_us())));
+                }
+                TxStep::Done => return Ok(frames),
+                TxStep::Failed(e) => return Err(e.into()),
+            }
+        }
+    }
+
+    fn recv_message(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
+        let mut rx = Receiver::<64>::new(self.cfg);
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let Some(frame) = self.link.recv(left)? else { return Ok(None) };
+            if rx.on_frame(self.now_us(), &frame).event == RxEvent::Complete {
+                return Ok(Some(rx.message().to_vec()));
+            }
+        }
+    }
+}
+
+/// The tester's side: UDS requests over a [`Transport`].
+#[derive(Debug)]
+pub struct Tester<T> {
+    transport: T,
     frames: usize,
     timeout: Duration,
 }
 
-impl<L: FrameLink> Tester<L> {
+impl<L: FrameLink> Tester<Frames<L>> {
     /// A tester sending frames of `cfg.tx_dl` bytes over `link`.
     pub fn new(link: L, cfg: IsoTpConfig) -> Self {
-        Self { link, cfg, start: Instant::now(), frames: 0, timeout: RESPONSE_TIMEOUT }
+        Self::over(Frames::new(link, cfg))
     }
 
     /// The link, the tester done.
     pub fn into_link(self) -> L {
-        self.link
+        self.transport.link
+    }
+}
+
+impl<T: Transport> Tester<T> {
+    /// A tester over `transport`.
+    pub fn over(transport: T) -> Self {
+        Self { transport, frames: 0, timeout: RESPONSE_TIMEOUT }
     }
 
     /// Waits `timeout` for each response instead of [`RESPONSE_TIMEOUT`].
@@ -364,48 +450,22 @@ impl<L: FrameLink> Tester<L> {
         Self { timeout, ..self }
     }
 
-    fn now_us(&self) -> u64 {
-        u64::try_from(self.start.elapsed().as_micros()).unwrap_or(u64::MAX)
-    }
-
     /// One request and its response (waiting out 0x78 response-pending).
     ///
     /// # Errors
     /// [`FlashError`]; a negative response is [`FlashError::Negative`].
     pub fn request(&mut self, service: &'static str, req: &[u8]) -> Result<Vec<u8>, FlashError> {
-        let transport = |source| FlashError::Transport { service, source };
-        let mut s = Sender::new(self.cfg, req).map_err(transport)?;
-        loop {
-            match s.poll(self.now_us()) {
-                TxStep::Send(f) => {
-                    self.link.send(f.data())?;
-                    self.frames += 1;
-                }
-                TxStep::AwaitFlowControl { until_us } => {
-                    let wait = Duration::from_micros(until_us.saturating_sub(self.now_us()));
-                    match self.link.recv(wait)? {
-                        Some(fc) => s.on_flow_control(self.now_us(), &fc).map_err(transport)?,
-                        None => continue, // the next poll reports N_Bs
-                    }
-                }
-                TxStep::Sleep { until_us } => {
-                    std::thread::sleep(Duration::from_micros(until_us.saturating_sub(self.now_us())));
-                }
-                TxStep::Done => break,
-                TxStep::Failed(e) => return Err(transport(e)),
-            }
-        }
-        let mut rx = Receiver::<64>::new(self.cfg);
+        let failed = |e: TransportError| match e {
+            TransportError::Io(e) => FlashError::Io(e),
+            TransportError::IsoTp(source) => FlashError::Transport { service, source },
+        };
+        self.frames += self.transport.send_message(req).map_err(failed)?;
         let deadline = Instant::now() + self.timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
-            let Some(frame) = self.link.recv(left)? else {
+            let Some(r) = self.transport.recv_message(left).map_err(failed)? else {
                 return Err(FlashError::Timeout { service, waited: self.timeout });
             };
-            if rx.on_frame(self.now_us(), &frame).event != RxEvent::Complete {
-                continue;
-            }
-            let r = rx.message().to_vec();
             match r.as_slice() {
                 [uds::sid::NEGATIVE, _, 0x78] => continue,
                 [uds::sid::NEGATIVE, s, nrc] if Some(s) == req.first() => {
@@ -432,6 +492,9 @@ impl<L: FrameLink> Tester<L> {
     ) -> Result<FlashReport, FlashError> {
         let start = Instant::now();
         self.frames = 0;
+        // The default session first: it drops what an interrupted download
+        // left on the ECU (a transfer under way, an unlocked state).
+        self.request("DiagnosticSessionControl (default)", &[uds::sid::SESSION, 0x01])?;
         self.request("DiagnosticSessionControl (programming)", &[uds::sid::SESSION, 0x02])?;
         let seed = self.request("SecurityAccess (seed)", &[uds::sid::SECURITY, 0x01])?;
         let seed = match seed.as_slice() {

@@ -17,6 +17,7 @@
 //! * [`replay`]: canplayer-style replay onto CAN or into shared memory.
 //! * [`ecu`]: the ECU logic of the `ecu` binary.
 //! * [`diag`]: UDS over ISO-TP, the ECU's end and the tester's (`hugdrl flash`).
+//! * [`kernel_isotp`]: the kernel's ISO-TP sockets as the tester's transport.
 //! * [`slcan_link`]: a CAN link through an slcan serial line (a USB–CAN adapter, the ECU image's UART).
 //! * [`bench`](mod@bench): latency figures (`can-bridge bench`).
 
@@ -28,6 +29,7 @@ pub mod config;
 pub mod diag;
 pub mod ecu;
 pub mod exit;
+pub mod kernel_isotp;
 pub mod link;
 pub mod port;
 pub mod recorder;

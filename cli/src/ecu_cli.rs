@@ -25,7 +25,7 @@ pub enum KeyCommand {
 pub struct FlashArgs {
     /// The signed image (`hugdrl export --sign`, `hugdrl policy sign`).
     pub image: PathBuf,
-    /// The CAN interface the ECU is on, or an slcan line: `slcan:/dev/ttyACM0`, `slcan:unix:PATH`, `slcan:tcp:HOST:PORT`.
+    /// The CAN interface the ECU is on (the project's ISO-TP), `isotp:IFACE` (the kernel's ISO-TP sockets), or an slcan line: `slcan:/dev/ttyACM0`, `slcan:unix:PATH`, `slcan:tcp:HOST:PORT`.
     #[arg(long, default_value = "vcan0")]
     pub interface: String,
     /// The slot to download into: the inactive one (`a` or `b`).

@@ -59,6 +59,9 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize, const R: usize> Endpoint<S,
         if self.rx.poll(now_us).is_some() {
             self.transport_errors = self.transport_errors.saturating_add(1);
         }
+        // S3 runs from the previous request: a session silent too long ends
+        // before this frame's request is taken.
+        self.server.poll(now_us);
         let step = self.rx.on_frame(now_us, data);
         if let Some(fc) = step.send {
             out.push(fc);

@@ -88,6 +88,7 @@ printf 'root:x:0:\n' > "$IR/etc/group"
 "$BIN/hil-sim" flash-images "$IR/hil/flash" >&2
 cp -r "$IR/hil/loop" "$RESULTS/prepared"
 cp "$IR/hil/flash/good.id" "$RESULTS/flash-id"
+cp "$IR/hil/flash/third.id" "$RESULTS/flash-third-id"
 cat > "$IR/init" <<EOF
 #!/bin/busybox sh
 /bin/busybox --install -s /bin

@@ -275,6 +275,7 @@ step "weights over CAN"
 D=$R/flash; mkdir -p $D
 F=/hil/flash
 candump -L vcan0,3F0:7FF > $D/status.log & CD=$!
+candump -L vcan0,7E0:7F0 > $D/uds.log & CDU=$!
 ecu --interface vcan0 --policy /hil/loop/policy.hgdl --hz 20 --uds-key $F/ecu.key.pub --uds-secret c0ffee00 \
     > $D/ecu.out 2>&1 & ECU=$!
 sleep 1
@@ -293,9 +294,35 @@ echo "exit $?" >> $D/forged.out
 can-bridge flash $F/good.img --interface vcan0 --slot b --secret c0ffee00 > $D/good.out 2>&1
 echo "exit $?" >> $D/good.out
 sleep 0.5
+# A third image through the kernel's ISO-TP sockets as the tester's transport,
+# into slot A (B drives now).
+can-bridge flash $F/third.img --interface isotp:vcan0 --slot a --secret c0ffee00 > $D/kernel.out 2>&1
+echo "exit $?" >> $D/kernel.out
+sleep 0.5
 kill $ECU; wait $ECU
-kill $CD
-cat $D/good.out
+kill $CD $CDU
+cat $D/good.out $D/kernel.out
+
+# 9. ISO-TP against the kernel's: a 300-byte message each way, classic and
+# CAN FD, block sizes 0/1/8, STmin 0 and 5 ms (the receiver announces both).
+step "ISO-TP against the kernel's"
+D=$R/isotp; mkdir -p $D
+MSG=$(i=0; while [ $i -lt 300 ]; do printf '%02X ' $((i % 256)); i=$((i+1)); done)
+echo "$MSG" > $D/msg.txt
+for bs in 0 1 8; do for st in 0 5; do for ll in classic fd; do
+    L=""; F=""; [ $ll = fd ] && { L="-L 72:64:1"; F="--fd"; }
+    # The kernel sends, firmware-core's receiver answers with bs and st.
+    hil-sim isotp-recv --bs $bs --st-min-us $((st * 1000)) > $D/k2f.$bs.$st.$ll.txt 2>&1 & RX=$!
+    sleep 0.3
+    echo "$MSG" | isotpsend -s 7E0 -d 7E8 $L vcan0 2>> $D/k2f.$bs.$st.$ll.txt
+    wait $RX; echo "exit $?" >> $D/k2f.$bs.$st.$ll.txt
+    # firmware-core's sender, the kernel receives and announces bs and st.
+    timeout 10 isotprecv -s 7E8 -d 7E0 -b $bs -m $st $L vcan0 > $D/f2k.$bs.$st.$ll.txt 2>&1 & RX=$!
+    sleep 0.3
+    hil-sim isotp-send --tx 7E0 --rx 7E8 $F $MSG > $D/f2k.$bs.$st.$ll.send 2>&1
+    echo "exit $?" >> $D/f2k.$bs.$st.$ll.send
+    wait $RX
+done; done; done
 
 step "done"
 exit $fail

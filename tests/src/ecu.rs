@@ -329,7 +329,7 @@ pub fn run_diagnostic<T>(
     secret: u32,
     inputs: &[Vec<f32>],
     icount: bool,
-    session: impl FnOnce(&mut can_bridge::diag::Tester<Recorded>) -> T,
+    session: impl FnOnce(&mut can_bridge::diag::Tester<can_bridge::diag::Frames<Recorded>>) -> T,
 ) -> anyhow::Result<DiagnosticRun<T>> {
     write_partition(dir, blob)?;
     let mut provision = public_key.to_vec();

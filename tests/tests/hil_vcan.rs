@@ -237,5 +237,68 @@ fn new_weights_reach_the_running_ecu_over_can() {
         .collect();
     assert!(ids.len() > 10, "POLICY_STATUS frames: {ids:?}");
     assert_ne!(ids.first(), Some(&id), "the loop's weights first");
-    assert_eq!(ids.last(), Some(&id), "the flashed weights last");
+    // Then the third image through the kernel's ISO-TP sockets, into slot A.
+    let kernel = text(&d.join("kernel.out"));
+    assert!(kernel.contains("checked and activated") && kernel.contains("exit 0"), "{kernel}");
+    let third = text(&results().join("flash-third-id")).trim().to_string();
+    assert!(ecu.contains(&format!("slot A active: weights id {third}")), "{ecu}");
+    let at = ids.iter().position(|i| *i == id).expect("the second weights drove");
+    assert!(ids[at..].contains(&third), "the third weights after the second: {ids:?}");
+    assert_eq!(ids.last(), Some(&third), "the kernel-flashed weights last");
+}
+
+/// firmware-core's ISO-TP and the kernel's, each way, classic and CAN FD,
+/// block sizes 0/1/8 and STmin 0/5 ms announced by the receiver: the
+/// message arrives whole, the flow controls come as often as the block
+/// size says, and a 5 ms STmin is kept by the sender.
+#[test]
+fn iso_tp_interoperates_with_the_kernels() {
+    let d = results().join("isotp");
+    let msg: String = text(&d.join("msg.txt")).split_whitespace().collect::<Vec<_>>().join(" ");
+    assert_eq!(msg.split(' ').count(), 300);
+    let field = |line: &str, after: &str| -> u64 {
+        let i = line.find(after).unwrap_or_else(|| panic!("no {after:?} in {line:?}")) + after.len();
+        line[i..].split_whitespace().next().unwrap().parse().unwrap()
+    };
+    for bs in [0_u64, 1, 8] {
+        for st in [0_u64, 5] {
+            for ll in ["classic", "fd"] {
+                let case = format!("bs {bs}, STmin {st} ms, {ll}");
+                // The kernel sends, firmware-core receives.
+                let k2f = text(&d.join(format!("k2f.{bs}.{st}.{ll}.txt")));
+                let mut lines = k2f.lines();
+                assert_eq!(lines.next().unwrap_or(""), msg, "{case}: kernel → firmware-core\n{k2f}");
+                let stats = lines.next().unwrap_or("");
+                assert!(k2f.contains("exit 0"), "{case}\n{k2f}");
+                let (frames, fcs, gap) =
+                    (field(stats, "bytes in "), field(stats, "frames; "), field(stats, "min gap "));
+                let cfs = frames - 1;
+                let want_fcs = 1 + (cfs - 1).checked_div(bs).unwrap_or(0);
+                assert_eq!(fcs, want_fcs, "{case}: flow controls sent\n{k2f}");
+                if st == 5 && bs != 1 {
+                    // The kernel's receive times of the frames.
+                    assert!(gap >= 4_900, "{case}: the kernel kept STmin: {gap} us\n{k2f}");
+                }
+                // firmware-core sends, the kernel receives.
+                let got = text(&d.join(format!("f2k.{bs}.{st}.{ll}.txt")));
+                let got: String = got.split_whitespace().collect::<Vec<_>>().join(" ").to_uppercase();
+                assert_eq!(got, msg, "{case}: firmware-core → kernel");
+                let send = text(&d.join(format!("f2k.{bs}.{st}.{ll}.send")));
+                assert!(send.contains("exit 0"), "{case}\n{send}");
+                let (frames, fcs, gap) =
+                    (field(&send, "bytes in "), field(&send, "frames; "), field(&send, "min gap "));
+                let cfs = frames - 1;
+                let want_fcs = 1 + (cfs - 1).checked_div(bs).unwrap_or(0);
+                assert_eq!(fcs, want_fcs, "{case}: flow controls received\n{send}");
+                assert_eq!(
+                    frames,
+                    if ll == "fd" { 1 + (300 - 62_u64).div_ceil(63) } else { 1 + (300 - 6_u64).div_ceil(7) },
+                    "{case}"
+                );
+                if st == 5 && bs != 1 {
+                    assert!(gap >= 4_900, "{case}: firmware-core kept STmin: {gap} us\n{send}");
+                }
+            }
+        }
+    }
 }

@@ -151,7 +151,7 @@ enum Cmd {
     Flash {
         /// The signed image (blob + Ed25519 signature).
         image: std::path::PathBuf,
-        /// Interface, or an slcan line (`slcan:/dev/ttyACM0`, `slcan:unix:PATH`, `slcan:tcp:HOST:PORT`).
+        /// Interface (the project's ISO-TP), `isotp:IFACE` (the kernel's ISO-TP sockets), or an slcan line (`slcan:/dev/ttyACM0`, `slcan:unix:PATH`, `slcan:tcp:HOST:PORT`).
         #[arg(long, default_value = "vcan0", value_parser = flash_link)]
         interface: String,
         /// The inactive slot: a or b.
@@ -207,12 +207,14 @@ fn interface_name(s: &str) -> Result<String, String> {
     Ok(s.to_owned())
 }
 
-/// `flash --interface`: an interface name, or `slcan:` and a line.
+/// `flash --interface`: an interface name, `isotp:` and one, or `slcan:`
+/// and a line.
 fn flash_link(s: &str) -> Result<String, String> {
     if s.strip_prefix("slcan:").is_some_and(|spec| !spec.is_empty()) {
         return Ok(s.to_owned());
     }
-    interface_name(s)
+    interface_name(s.strip_prefix("isotp:").unwrap_or(s))?;
+    Ok(s.to_owned())
 }
 
 fn main() -> std::process::ExitCode {

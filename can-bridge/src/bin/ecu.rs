@@ -8,7 +8,7 @@ use can_bridge::bridge::{install_stop_handler, STOP};
 use can_bridge::diag::{self, EcuDiag, Ed25519Verifier, RamSlots};
 use can_bridge::ecu::{Clock, Ecu, EcuConfig};
 use can_bridge::port::{now_ns, payload, CanPort};
-use can_bridge::shm::RawFrame;
+use can_bridge::shm::{raw_flags, RawFrame};
 use clap::Parser;
 use firmware_core::isotp::IsoTpConfig;
 use firmware_core::uds::{Slot, SlotStore, UdsConfig, UdsServer};
@@ -61,6 +61,12 @@ type Diag = EcuDiag<RamSlots, Ed25519Verifier, { can_bridge::ecu::SCRATCH }>;
 /// room to spare, and its signature.
 const SLOT_BYTES: usize = 1 << 20;
 
+/// The block size the ECU's flow controls announce. With 0 (no further flow
+/// control) a 4095-byte TransferData arrives as one burst of 585 frames,
+/// and a loaded HIL VM dropped some of them from the socket's receive queue
+/// while the ecu was descheduled; blocks of 32 keep each burst far inside it.
+const BLOCK_SIZE: u8 = 32;
+
 fn uds(cli: &Cli) -> anyhow::Result<Option<Diag>> {
     let Some(path) = &cli.uds_key else { return Ok(None) };
     let text = std::fs::read_to_string(path).with_context(|| format!("--uds-key {}", path.display()))?;
@@ -70,7 +76,7 @@ fn uds(cli: &Cli) -> anyhow::Result<Option<Diag>> {
         .with_context(|| format!("--uds-secret {:?}: expected up to 8 hex digits", cli.uds_secret))?;
     let cfg = UdsConfig { secret, ..UdsConfig::DEFAULT };
     let server = UdsServer::new(cfg, RamSlots::new(SLOT_BYTES), Ed25519Verifier::new(key), Slot::A);
-    Ok(Some(EcuDiag::new(IsoTpConfig::CLASSIC, server)))
+    Ok(Some(EcuDiag::new(IsoTpConfig { block_size: BLOCK_SIZE, ..IsoTpConfig::CLASSIC }, server)))
 }
 
 /// Answers one UDS frame.
@@ -80,6 +86,10 @@ fn on_uds(diag: &mut Diag, port: &CanPort, raw: &RawFrame, start: Instant) {
     let entropy = (raw.time_ns as u32) ^ (raw.time_ns >> 32) as u32 ^ u32::from(raw.data[0]) << 24;
     for data in diag.on_frame(now_us, payload(raw), entropy) {
         let mut f = RawFrame { can_id: diag::RESPONSE_ID, len: data.len() as u8, ..RawFrame::default() };
+        // The request's frame format (a CAN FD tester takes no classic frame).
+        if raw.flags & raw_flags::FDF != 0 || data.len() > 8 {
+            f.flags = raw_flags::FDF | raw_flags::BRS;
+        }
         f.data.iter_mut().zip(&data).for_each(|(d, s)| *d = *s);
         if let Err(e) = port.send(&f) {
             eprintln!("ecu: send UDS response: {e}");
@@ -159,6 +169,10 @@ fn run() -> anyhow::Result<()> {
         };
     while !STOP.load(Ordering::SeqCst) {
         let now = Instant::now();
+        if let Some(d) = diag.as_mut() {
+            // N_Cr and S3 while no frame comes.
+            d.poll(u64::try_from(start.elapsed().as_micros()).unwrap_or(u64::MAX));
+        }
         if now >= next_status {
             send(&port, &ecu.status_frame());
             next_status += status_period;

@@ -6,6 +6,9 @@
 //!   log in-process and requires the same rows.
 //! * `run DIR`: the closed loop over iceoryx2 (`closed_loop.csv`).
 //! * `compare A B`: step-for-step equality of two row files.
+//! * `isotp-send`, `isotp-recv`: one message through firmware-core's ISO-TP
+//!   sender or receiver on a CAN interface, against can-utils' `isotprecv`
+//!   and `isotpsend` (the kernel's), with the pacing each side saw.
 
 use anyhow::Context as _;
 use clap::{Parser, Subcommand};
@@ -60,8 +63,50 @@ enum Cmd {
     },
     /// Write the weights-over-CAN inputs into DIR: ecu.key.pub, good.img (a
     /// second policy signed with that key), forged.img (the same blob signed
-    /// with another key) and good.id (the new blob's weights id, hex).
+    /// with another key), good.id (the new blob's weights id, hex), and
+    /// third.img and third.id (a third policy, signed).
     FlashImages { dir: PathBuf },
+    /// Send one message (hex bytes) with firmware-core's ISO-TP sender;
+    /// prints the frames, the flow controls received and the shortest gap
+    /// between consecutive frames of one block.
+    IsotpSend {
+        #[arg(long, default_value = "vcan0")]
+        interface: String,
+        /// Id sent on.
+        #[arg(long, default_value = "7E0", value_parser = hex_id)]
+        tx: u32,
+        /// Id of the flow controls.
+        #[arg(long, default_value = "7E8", value_parser = hex_id)]
+        rx: u32,
+        /// 64-byte CAN FD frames.
+        #[arg(long)]
+        fd: bool,
+        /// The message, hex bytes.
+        #[arg(required = true)]
+        bytes: Vec<String>,
+    },
+    /// Receive one message with firmware-core's ISO-TP receiver, answering
+    /// with a block size and STmin; prints it as hex, then the flow
+    /// controls sent and the shortest gap between consecutive frames.
+    IsotpRecv {
+        #[arg(long, default_value = "vcan0")]
+        interface: String,
+        /// Id of the message's frames.
+        #[arg(long, default_value = "7E0", value_parser = hex_id)]
+        rx: u32,
+        /// Id the flow controls go on.
+        #[arg(long, default_value = "7E8", value_parser = hex_id)]
+        tx: u32,
+        /// Block size announced (0: no further flow control).
+        #[arg(long, default_value_t = 0)]
+        bs: u8,
+        /// STmin announced, µs.
+        #[arg(long, default_value_t = 0)]
+        st_min_us: u32,
+        /// Give up after, ms.
+        #[arg(long, default_value_t = 10_000)]
+        timeout_ms: u64,
+    },
     /// Compare two row files (the second may be an ECU trace with --ecu-trace).
     Compare {
         expected: PathBuf,
@@ -69,6 +114,116 @@ enum Cmd {
         #[arg(long)]
         ecu_trace: bool,
     },
+}
+
+fn hex_id(s: &str) -> Result<u32, String> {
+    u32::from_str_radix(s.trim_start_matches("0x"), 16).map_err(|e| format!("{s:?}: {e}"))
+}
+
+/// The shortest gap between consecutive frames of one block (gaps across a
+/// flow control excluded), µs, by the sender's clock.
+fn min_gap_us(times: &[(std::time::Instant, bool)]) -> u128 {
+    times.windows(2).filter(|w| w[0].1 && w[1].1).map(|w| (w[1].0 - w[0].0).as_micros()).min().unwrap_or(0)
+}
+
+fn isotp_send(interface: &str, tx: u32, rx: u32, fd: bool, bytes: &[String]) -> anyhow::Result<()> {
+    use can_bridge::diag::{CanLink, FrameLink};
+    use firmware_core::isotp::{IsoTpConfig, Sender, TxStep};
+    let msg: Vec<u8> = bytes
+        .iter()
+        .flat_map(|b| b.split_whitespace())
+        .map(|h| u8::from_str_radix(h, 16).with_context(|| format!("{h:?} is not a hex byte")))
+        .collect::<anyhow::Result<_>>()?;
+    let cfg = if fd { IsoTpConfig::FD64 } else { IsoTpConfig::CLASSIC };
+    let mut link = CanLink::open(interface, tx, rx).with_context(|| format!("--interface {interface}"))?.fd(fd);
+    let start = std::time::Instant::now();
+    let now = || u64::try_from(start.elapsed().as_micros()).unwrap_or(u64::MAX);
+    let mut s = Sender::new(cfg, &msg)?;
+    // Each frame's send time, and whether it followed a frame (not a flow control).
+    let (mut times, mut fcs, mut after_frame) = (Vec::new(), 0, false);
+    loop {
+        match s.poll(now()) {
+            TxStep::Send(f) => {
+                link.send(f.data())?;
+                times.push((std::time::Instant::now(), after_frame));
+                after_frame = true;
+            }
+            TxStep::AwaitFlowControl { until_us } => {
+                if let Some(fc) = link.recv(Duration::from_micros(until_us.saturating_sub(now())))? {
+                    s.on_flow_control(now(), &fc)?;
+                    fcs += 1;
+                    after_frame = false;
+                }
+            }
+            TxStep::Sleep { until_us } => std::thread::sleep(Duration::from_micros(until_us.saturating_sub(now()))),
+            TxStep::Done => break,
+            TxStep::Failed(e) => anyhow::bail!("ISO-TP send: {e}"),
+        }
+    }
+    println!(
+        "sent {} bytes in {} frames; {fcs} flow controls; min gap {} us",
+        msg.len(),
+        times.len(),
+        min_gap_us(&times)
+    );
+    Ok(())
+}
+
+fn isotp_recv(interface: &str, rx: u32, tx: u32, bs: u8, st_min_us: u32, timeout_ms: u64) -> anyhow::Result<()> {
+    use can_bridge::port::{payload, CanPort};
+    use can_bridge::shm::{raw_flags, RawFrame};
+    use firmware_core::isotp::{IsoTpConfig, Receiver, RxEvent, StMin};
+    let cfg = IsoTpConfig { block_size: bs, st_min: StMin::from_us(st_min_us), ..IsoTpConfig::CLASSIC };
+    let port = CanPort::open(interface).with_context(|| format!("--interface {interface}"))?;
+    port.set_id_filter(&[rx])?;
+    let mut r = Box::new(Receiver::<4095>::new(cfg));
+    let start = std::time::Instant::now();
+    // The kernel's receive time of each frame, and whether it followed a frame.
+    let (mut times, mut fcs, mut after_frame) = (Vec::<(u64, bool)>::new(), 0, false);
+    let deadline = start + Duration::from_millis(timeout_ms);
+    loop {
+        let Some(raw) = port.recv()? else {
+            let left = deadline.saturating_duration_since(std::time::Instant::now());
+            anyhow::ensure!(!left.is_zero() && port.wait_readable(left)?, "no message within {timeout_ms} ms");
+            continue;
+        };
+        if raw.can_id != rx {
+            continue;
+        }
+        times.push((raw.time_ns, after_frame));
+        after_frame = true;
+        let step = r.on_frame(u64::try_from(start.elapsed().as_micros()).unwrap_or(u64::MAX), payload(&raw));
+        if let Some(fc) = step.send {
+            // In the frame format the message comes in.
+            let mut f = RawFrame {
+                can_id: tx,
+                len: fc.data().len() as u8,
+                flags: raw.flags & raw_flags::FDF,
+                ..RawFrame::default()
+            };
+            if f.flags != 0 {
+                f.flags |= raw_flags::BRS;
+            }
+            f.data.iter_mut().zip(fc.data()).for_each(|(d, s)| *d = *s);
+            port.send(&f)?;
+            fcs += 1;
+            after_frame = false;
+        }
+        match step.event {
+            RxEvent::Complete => break,
+            RxEvent::Failed(e) => anyhow::bail!("ISO-TP receive: {e}"),
+            RxEvent::Ignored | RxEvent::InProgress => {}
+        }
+    }
+    let gap_us = times.windows(2).filter(|w| w[0].1 && w[1].1).map(|w| (w[1].0 - w[0].0) / 1000).min().unwrap_or(0);
+    let hex: Vec<String> = r.message().iter().map(|b| format!("{b:02X}")).collect();
+    println!("{}", hex.join(" "));
+    println!(
+        "received {} bytes in {} frames; {fcs} flow controls; min gap {gap_us} us",
+        r.message().len(),
+        times.len()
+    );
+    Ok(())
 }
 
 fn write_rows(path: &std::path::Path, rows: &[StepRow]) -> anyhow::Result<()> {
@@ -131,8 +286,20 @@ fn main() -> anyhow::Result<()> {
             std::fs::write(dir.join("good.img"), sign_image(&blob, &key))?;
             std::fs::write(dir.join("forged.img"), sign_image(&blob, &other))?;
             std::fs::write(dir.join("good.id"), format!("{id:08x}\n"))?;
+            // A third policy, for the download through the kernel's ISO-TP.
+            let third = hil::make_policy(hil::SECOND_POLICY_SEED + 1);
+            let third_id = firmware_core::policy::Policy::<'_, { can_bridge::ecu::SCRATCH }>::from_bytes(&third)
+                .map_err(|e| anyhow::anyhow!("the third policy: {e}"))?
+                .provenance()
+                .weights_id;
+            std::fs::write(dir.join("third.img"), sign_image(&third, &key))?;
+            std::fs::write(dir.join("third.id"), format!("{third_id:08x}\n"))?;
             println!("hil-sim: flash images for weights id {id:08x}");
             Ok(())
+        }
+        Cmd::IsotpSend { interface, tx, rx, fd, bytes } => isotp_send(&interface, tx, rx, fd, &bytes),
+        Cmd::IsotpRecv { interface, rx, tx, bs, st_min_us, timeout_ms } => {
+            isotp_recv(&interface, rx, tx, bs, st_min_us, timeout_ms)
         }
         Cmd::Compare { expected, got, ecu_trace } => {
             let a = read_rows(&expected, false)?;
