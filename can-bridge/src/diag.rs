@@ -9,6 +9,7 @@
 use crate::port::{payload, CanPort};
 use crate::shm::{raw_flags, RawFrame};
 use crate::slcan_link::SlcanLink;
+pub use crate::transport::{FrameLink, Transport, TransportError};
 use firmware_core::diag::Endpoint;
 use firmware_core::isotp::{IsoTpConfig, IsoTpError, Receiver, RxEvent, Sender, TxStep};
 use firmware_core::uds::{self, ImageVerifier, Slot, SlotStore, UdsServer};
@@ -25,20 +26,6 @@ pub const MAX_REQUEST: usize = 4095;
 /// How long a tester waits for a response (P2*server, 5 s: a busy ECU
 /// answers 0x78 first, and an ECU under a loaded host can be late).
 pub const RESPONSE_TIMEOUT: Duration = Duration::from_secs(5);
-
-/// Frames to and from one peer.
-pub trait FrameLink {
-    /// Sends one frame's data.
-    ///
-    /// # Errors
-    /// The link failed.
-    fn send(&mut self, data: &[u8]) -> io::Result<()>;
-    /// The next frame from the peer within `timeout`.
-    ///
-    /// # Errors
-    /// The link failed.
-    fn recv(&mut self, timeout: Duration) -> io::Result<Option<Vec<u8>>>;
-}
 
 /// A SocketCAN port as a link: sends on `tx_id`, takes frames of `rx_id`.
 #[derive(Debug)]
@@ -325,40 +312,6 @@ pub struct FlashReport {
     pub frames: usize,
     /// The time it took.
     pub elapsed: Duration,
-}
-
-/// Why a message did not get across.
-#[derive(Debug, thiserror::Error)]
-pub enum TransportError {
-    /// The link failed.
-    #[error("CAN link: {0}")]
-    Io(#[from] io::Error),
-    /// ISO-TP failed.
-    #[error("{0}")]
-    IsoTp(#[from] IsoTpError),
-}
-
-/// How a tester's requests and the ECU's responses travel: whole messages.
-pub trait Transport {
-    /// Sends one request; returns the CAN frames it took.
-    ///
-    /// # Errors
-    /// [`TransportError`].
-    fn send_message(&mut self, msg: &[u8]) -> Result<usize, TransportError>;
-    /// The next whole message from the ECU within `timeout`.
-    ///
-    /// # Errors
-    /// [`TransportError`].
-    fn recv_message(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError>;
-}
-
-impl<T: Transport + ?Sized> Transport for Box<T> {
-    fn send_message(&mut self, msg: &[u8]) -> Result<usize, TransportError> {
-        (**self).send_message(msg)
-    }
-    fn recv_message(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
-        (**self).recv_message(timeout)
-    }
 }
 
 /// firmware-core's ISO-TP over a [`FrameLink`].

@@ -3,7 +3,7 @@
 //! the tester sends and receives whole UDS messages. Through the
 //! `socketcan-isotp` crate.
 
-use crate::diag::{Transport, TransportError};
+use crate::transport::{Transport, TransportError};
 use firmware_core::isotp::IsoTpConfig;
 use socketcan_isotp::{
     FlowControlOptions, IsoTpBehaviour, IsoTpOptions, IsoTpSocket, LinkLayerOptions, StandardId, TxFlags,

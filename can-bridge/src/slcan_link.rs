@@ -8,7 +8,7 @@
 //! an adapter's CR and BEL answers, its transmit acknowledgements (`z`,
 //! `Z`) and other ids' frames are skipped while reading.
 
-use crate::diag::FrameLink;
+use crate::transport::FrameLink;
 use firmware_core::slcan::{self, CanFrame, LineReader, Pushed};
 use std::io::{self, Read, Write};
 use std::os::fd::{AsRawFd, RawFd};
