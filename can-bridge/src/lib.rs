@@ -17,6 +17,7 @@
 //! * [`replay`]: canplayer-style replay onto CAN or into shared memory.
 //! * [`ecu`]: the ECU logic of the `ecu` binary.
 //! * [`diag`]: UDS over ISO-TP, the ECU's end and the tester's (`hugdrl flash`).
+//! * [`slots`]: the `ecu`'s weight slots on disk, kept across restarts.
 //! * [`transport`]: the tester's frame links and message transports.
 //! * [`kernel_isotp`]: the kernel's ISO-TP sockets as the tester's transport.
 //! * [`slcan_link`]: a CAN link through an slcan serial line (a USB–CAN adapter, the ECU image's UART).
@@ -37,4 +38,5 @@ pub mod recorder;
 pub mod replay;
 pub mod shm;
 pub mod slcan_link;
+pub mod slots;
 pub mod transport;

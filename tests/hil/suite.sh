@@ -276,8 +276,8 @@ D=$R/flash; mkdir -p $D
 F=/hil/flash
 candump -L vcan0,3F0:7FF > $D/status.log & CD=$!
 candump -L vcan0,7E0:7F0 > $D/uds.log & CDU=$!
-ecu --interface vcan0 --policy /hil/loop/policy.hgdl --hz 20 --uds-key $F/ecu.key.pub --uds-secret c0ffee00 \
-    > $D/ecu.out 2>&1 & ECU=$!
+UDS="--uds-key $F/ecu.key.pub --uds-secret c0ffee00 --uds-slots /tmp/slots"
+ecu --interface vcan0 --policy /hil/loop/policy.hgdl --hz 20 $UDS > $D/ecu.out 2>&1 & ECU=$!
 sleep 1
 # A single frame, then a request in a first and consecutive frames (the
 # ECU's endpoint sends the flow control the kernel waits for).
@@ -302,6 +302,15 @@ sleep 0.5
 kill $ECU; wait $ECU
 kill $CD $CDU
 cat $D/good.out $D/kernel.out
+# A restart: the slot activated last drives again (its image checked anew);
+# then with one byte of that slot damaged, --policy drives instead.
+candump -L -n 5 vcan0,3F0:7FF > $D/restart.log & CD=$!
+ecu --interface vcan0 --policy /hil/loop/policy.hgdl --hz 20 $UDS > $D/restart.out 2>&1 & ECU=$!
+wait $CD; kill $ECU; wait $ECU
+printf '\377' | dd of=/tmp/slots/slot-a.bin bs=1 seek=100 conv=notrunc 2>/dev/null
+candump -L -n 5 vcan0,3F0:7FF > $D/damaged.log & CD=$!
+ecu --interface vcan0 --policy /hil/loop/policy.hgdl --hz 20 $UDS > $D/damaged.out 2>&1 & ECU=$!
+wait $CD; kill $ECU; wait $ECU
 
 # 9. ISO-TP against the kernel's: a 300-byte message each way, classic and
 # CAN FD, block sizes 0/1/8, STmin 0 and 5 ms (the receiver announces both).
@@ -319,9 +328,12 @@ for bs in 0 1 8; do for st in 0 5; do for ll in classic fd; do
     # firmware-core's sender, the kernel receives and announces bs and st.
     timeout 10 isotprecv -s 7E8 -d 7E0 -b $bs -m $st $L vcan0 > $D/f2k.$bs.$st.$ll.txt 2>&1 & RX=$!
     sleep 0.3
+    candump -L vcan0,7E0:7F0 > $D/f2k.$bs.$st.$ll.wire & CDW=$!
+    sleep 0.1
     hil-sim isotp-send --tx 7E0 --rx 7E8 $F $MSG > $D/f2k.$bs.$st.$ll.send 2>&1
     echo "exit $?" >> $D/f2k.$bs.$st.$ll.send
     wait $RX
+    sleep 0.1; kill $CDW
 done; done; done
 
 step "done"

@@ -161,6 +161,27 @@ fn a_session_recorded_over_vcan_rebuilds_exactly_on_the_host() {
     assert!(issues.foreign > 0, "POLICY_STATUS frames are foreign to a session");
 }
 
+/// The shortest gap between two 0x7E0 frames of a candump log with no 0x7E8
+/// frame (a flow control) between them, µs.
+fn wire_gap_us(log: &str) -> u128 {
+    let mut last: Option<u128> = None;
+    let mut min = u128::MAX;
+    for line in log.lines() {
+        let mut w = line.split_whitespace();
+        let (Some(t), Some(_), Some(frame)) = (w.next(), w.next(), w.next()) else { continue };
+        let t = parse_time(t);
+        if frame.starts_with("7E0#") {
+            if let Some(l) = last {
+                min = min.min((t - l) / 1000);
+            }
+            last = Some(t);
+        } else {
+            last = None;
+        }
+    }
+    min
+}
+
 /// `(secs.frac)` as nanoseconds.
 fn parse_time(t: &str) -> u128 {
     let inner = t.trim_start_matches('(').trim_end_matches(')');
@@ -245,6 +266,32 @@ fn new_weights_reach_the_running_ecu_over_can() {
     let at = ids.iter().position(|i| *i == id).expect("the second weights drove");
     assert!(ids[at..].contains(&third), "the third weights after the second: {ids:?}");
     assert_eq!(ids.last(), Some(&third), "the kernel-flashed weights last");
+    // Restarted with the same slots: slot A's image drives from the start.
+    let status_ids = |log: &str| -> Vec<String> {
+        frames(&d.join(log))
+            .iter()
+            .filter_map(|f| match f {
+                LogFrame::Data { data, .. } | LogFrame::Fd { data, .. } if data.len() >= 6 => {
+                    Some(format!("{:08x}", u32::from_le_bytes([data[2], data[3], data[4], data[5]])))
+                }
+                _ => None,
+            })
+            .collect()
+    };
+    let restart = text(&d.join("restart.out"));
+    assert!(restart.contains("ecu: slot A of /tmp/slots drives (activated before)"), "{restart}");
+    let after = status_ids("restart.log");
+    assert!(!after.is_empty() && after.iter().all(|i| *i == third), "{after:?}");
+    // One byte of slot A damaged: the check at start refuses it, --policy drives.
+    let damaged = text(&d.join("damaged.out"));
+    assert!(
+        damaged.contains(
+            "/tmp/slots/slot-a.bin: the image's signature does not verify under the ECU's key: --policy drives instead"
+        ),
+        "{damaged}"
+    );
+    let after = status_ids("damaged.log");
+    assert!(!after.is_empty() && after.iter().all(|i| *i == ids[0]), "the start-up weights: {after:?}");
 }
 
 /// firmware-core's ISO-TP and the kernel's, each way, classic and CAN FD,
@@ -285,8 +332,7 @@ fn iso_tp_interoperates_with_the_kernels() {
                 assert_eq!(got, msg, "{case}: firmware-core → kernel");
                 let send = text(&d.join(format!("f2k.{bs}.{st}.{ll}.send")));
                 assert!(send.contains("exit 0"), "{case}\n{send}");
-                let (frames, fcs, gap) =
-                    (field(&send, "bytes in "), field(&send, "frames; "), field(&send, "min gap "));
+                let (frames, fcs) = (field(&send, "bytes in "), field(&send, "frames; "));
                 let cfs = frames - 1;
                 let want_fcs = 1 + (cfs - 1).checked_div(bs).unwrap_or(0);
                 assert_eq!(fcs, want_fcs, "{case}: flow controls received\n{send}");
@@ -295,8 +341,12 @@ fn iso_tp_interoperates_with_the_kernels() {
                     if ll == "fd" { 1 + (300 - 62_u64).div_ceil(63) } else { 1 + (300 - 6_u64).div_ceil(7) },
                     "{case}"
                 );
+                // On the wire (candump's kernel times): the sender's own clock
+                // reads late when it is descheduled right after a send.
                 if st == 5 && bs != 1 {
-                    assert!(gap >= 4_900, "{case}: firmware-core kept STmin: {gap} us\n{send}");
+                    let wire = text(&d.join(format!("f2k.{bs}.{st}.{ll}.wire")));
+                    let gap = wire_gap_us(&wire);
+                    assert!(gap >= 4_900, "{case}: firmware-core kept STmin on the wire: {gap} us\n{wire}");
                 }
             }
         }

@@ -9,9 +9,10 @@ use can_bridge::diag::{self, EcuDiag, Ed25519Verifier, RamSlots};
 use can_bridge::ecu::{Clock, Ecu, EcuConfig};
 use can_bridge::port::{now_ns, payload, CanPort};
 use can_bridge::shm::{raw_flags, RawFrame};
+use can_bridge::slots::{self, FileSlots};
 use clap::Parser;
 use firmware_core::isotp::IsoTpConfig;
-use firmware_core::uds::{Slot, SlotStore, UdsConfig, UdsServer};
+use firmware_core::uds::{Slot, SlotStore, StoreError, UdsConfig, UdsServer};
 use std::collections::VecDeque;
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -52,10 +53,50 @@ struct Cli {
     /// The SecurityAccess secret (hex) of the UDS download.
     #[arg(long, default_value = "0", requires = "uds_key")]
     uds_secret: String,
+    /// Keep the UDS slots in this directory (slot-a.bin, slot-b.bin, active):
+    /// a download and its activation survive a restart, and at start the
+    /// last activated slot drives instead of --policy once its signature and
+    /// blob check again. Without it the slots are in memory.
+    #[arg(long, requires = "uds_key")]
+    uds_slots: Option<PathBuf>,
+}
+
+/// The slots: in memory, or on disk (`--uds-slots`).
+#[derive(Debug)]
+enum Slots {
+    Ram(RamSlots),
+    Files(FileSlots),
+}
+
+impl SlotStore for Slots {
+    fn capacity(&self) -> usize {
+        match self {
+            Self::Ram(s) => s.capacity(),
+            Self::Files(s) => s.capacity(),
+        }
+    }
+    fn erase(&mut self, slot: Slot) -> Result<(), StoreError> {
+        match self {
+            Self::Ram(s) => s.erase(slot),
+            Self::Files(s) => s.erase(slot),
+        }
+    }
+    fn write(&mut self, slot: Slot, offset: usize, data: &[u8]) -> Result<(), StoreError> {
+        match self {
+            Self::Ram(s) => s.write(slot, offset, data),
+            Self::Files(s) => s.write(slot, offset, data),
+        }
+    }
+    fn read(&self, slot: Slot) -> &[u8] {
+        match self {
+            Self::Ram(s) => s.read(slot),
+            Self::Files(s) => s.read(slot),
+        }
+    }
 }
 
 /// The UDS end of the ECU: its endpoint, server and slots.
-type Diag = EcuDiag<RamSlots, Ed25519Verifier, { can_bridge::ecu::SCRATCH }>;
+type Diag = EcuDiag<Slots, Ed25519Verifier, { can_bridge::ecu::SCRATCH }>;
 
 /// The largest image a slot takes: the paper CNN's blob (about 508 kB) with
 /// room to spare, and its signature.
@@ -67,7 +108,9 @@ const SLOT_BYTES: usize = 1 << 20;
 /// while the ecu was descheduled; blocks of 32 keep each burst far inside it.
 const BLOCK_SIZE: u8 = 32;
 
-fn uds(cli: &Cli) -> anyhow::Result<Option<Diag>> {
+/// The UDS end, and the blob of the slot a previous run activated (with
+/// `--uds-slots`), which drives instead of `--policy`.
+fn uds(cli: &Cli) -> anyhow::Result<Option<(Diag, Option<Vec<u8>>)>> {
     let Some(path) = &cli.uds_key else { return Ok(None) };
     let text = std::fs::read_to_string(path).with_context(|| format!("--uds-key {}", path.display()))?;
     let key = diag::parse_key(&text)
@@ -75,8 +118,26 @@ fn uds(cli: &Cli) -> anyhow::Result<Option<Diag>> {
     let secret = diag::parse_secret(&cli.uds_secret)
         .with_context(|| format!("--uds-secret {:?}: expected up to 8 hex digits", cli.uds_secret))?;
     let cfg = UdsConfig { secret, ..UdsConfig::DEFAULT };
-    let server = UdsServer::new(cfg, RamSlots::new(SLOT_BYTES), Ed25519Verifier::new(key), Slot::A);
-    Ok(Some(EcuDiag::new(IsoTpConfig { block_size: BLOCK_SIZE, ..IsoTpConfig::CLASSIC }, server)))
+    let verifier = Ed25519Verifier::new(key);
+    let (slots, active, blob) = match &cli.uds_slots {
+        None => (Slots::Ram(RamSlots::new(SLOT_BYTES)), Slot::A, None),
+        Some(dir) => {
+            let files = FileSlots::open(dir, SLOT_BYTES).with_context(|| format!("--uds-slots {}", dir.display()))?;
+            match slots::boot::<{ can_bridge::ecu::SCRATCH }>(&files, &verifier) {
+                Ok(Some((slot, blob))) => {
+                    eprintln!("ecu: slot {slot:?} of {} drives (activated before)", dir.display());
+                    (Slots::Files(files), slot, Some(blob))
+                }
+                Ok(None) => (Slots::Files(files), Slot::A, None),
+                Err(e) => {
+                    eprintln!("ecu: {e}: --policy drives instead");
+                    (Slots::Files(files), Slot::A, None)
+                }
+            }
+        }
+    };
+    let server = UdsServer::new(cfg, slots, verifier, active);
+    Ok(Some((EcuDiag::new(IsoTpConfig { block_size: BLOCK_SIZE, ..IsoTpConfig::CLASSIC }, server), blob)))
 }
 
 /// Answers one UDS frame.
@@ -102,6 +163,11 @@ fn activate(diag: &mut Option<Diag>, ecu: &mut Ecu) {
     let Some(d) = diag else { return };
     let Some((slot, len)) = d.server.take_activation() else { return };
     let bytes = d.server.store().read(slot).get(..len).unwrap_or(&[]).to_vec();
+    if let Slots::Files(f) = d.server.store() {
+        if let Err(e) = f.record_activation(slot, len) {
+            eprintln!("ecu: slot {slot:?} active, but not recorded for the next start: {e}");
+        }
+    }
     // One copy per activation lives for the process, as the start-up blob.
     match ecu.set_policy(Vec::leak(bytes)) {
         Ok(id) => eprintln!("ecu: slot {slot:?} active: weights id {id:08x}"),
@@ -112,7 +178,8 @@ fn activate(diag: &mut Option<Diag>, ecu: &mut Ecu) {
 const EXAMPLES: &str = "Examples:
   ecu --interface can0 --policy policy.hgdl --hz 50
   ecu --interface vcan0 --policy policy.hgdl --clock sim --hz 20 --trace ecu.csv --episodes 1
-  ecu --interface vcan0 --policy policy.hgdl --uds-key ecu.key.pub --uds-secret c0ffee00";
+  ecu --interface vcan0 --policy policy.hgdl --uds-key ecu.key.pub --uds-secret c0ffee00
+  ecu --interface vcan0 --policy policy.hgdl --uds-key ecu.key.pub --uds-slots /var/lib/hugdrl/slots";
 
 fn main() -> std::process::ExitCode {
     can_bridge::exit::run_main("ecu", run)
@@ -125,11 +192,16 @@ fn run() -> anyhow::Result<()> {
         None => None,
     };
     let cfg = EcuConfig::at_hz(cli.hz, cli.clock);
+    let (mut diag, booted) = match uds(&cli)? {
+        Some((d, b)) => (Some(d), b),
+        None => (None, None),
+    };
+    // One copy lives for the process, as --policy's.
+    let blob = booted.map(|b| &*Vec::leak(b)).or(blob);
     let mut ecu = Ecu::new(cfg, blob)?;
     if let Some(e) = ecu.policy_error() {
         eprintln!("ecu: no usable policy ({e}): POLICY_FAULT until restarted with a valid blob");
     }
-    let mut diag = uds(&cli)?;
     let port = CanPort::open(&cli.interface)?;
     let mut trace = match &cli.trace {
         Some(p) => {
