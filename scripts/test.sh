@@ -82,6 +82,7 @@ check "cargo fmt" cargo fmt --all -- --check
 check "clippy (host, all targets)" cargo clippy --locked --workspace --all-targets -- -D warnings
 check "clippy (firmware crates on $THUMB)" cargo clippy --locked -p firmware-core -p ecu-image -p panic-proof --target "$THUMB" -- -D warnings
 check "clippy (the ECU image's deploy build)" cargo clippy --locked -p ecu-image --features deploy --target "$THUMB" -- -D warnings
+check "clippy (the deploy build, inference only)" cargo clippy --locked -p ecu-image --no-default-features --features deploy --target "$THUMB" -- -D warnings
 check "tests" cargo test --locked --workspace
 check "experiment A as a Slurm job array" bash tests/slurm/run.sh target/debug/hugdrl
 check "docs" env RUSTDOCFLAGS="-D warnings" cargo doc --locked --workspace --no-deps

@@ -21,13 +21,23 @@ pub fn build_image() -> anyhow::Result<PathBuf> {
     build("ecu-qemu", &[])
 }
 
-/// The `deploy` build of the ECU image: the DSP plan only, no formatted
-/// console (what a production image's inference costs in flash).
+/// The `deploy` build of the ECU image without its diagnostic mode: the DSP
+/// plan only, no formatted console (what a production image's inference
+/// costs in flash).
 ///
 /// # Errors
 /// When cargo cannot be run or the build fails.
 pub fn build_deploy_image() -> anyhow::Result<PathBuf> {
-    build("ecu-deploy", &["--features", "deploy"])
+    build("ecu-deploy", &["--no-default-features", "--features", "deploy"])
+}
+
+/// The `deploy` build with the diagnostic mode: the inference and what takes
+/// new weights over the bus (ISO-TP, UDS, the Ed25519 check, slcan).
+///
+/// # Errors
+/// When cargo cannot be run or the build fails.
+pub fn build_deploy_uds_image() -> anyhow::Result<PathBuf> {
+    build("ecu-deploy-uds", &["--features", "deploy"])
 }
 
 fn build(dir: &str, extra: &[&str]) -> anyhow::Result<PathBuf> {

@@ -26,7 +26,7 @@
 #![cfg_attr(target_os = "none", no_main)]
 
 mod run;
-#[cfg(not(feature = "deploy"))]
+#[cfg(feature = "uds")]
 mod uds;
 
 #[cfg(target_os = "none")]
@@ -35,10 +35,13 @@ mod target;
 #[cfg(not(target_os = "none"))]
 mod host {
     use super::run::{self, Io};
+    #[cfg(feature = "uds")]
     use super::uds;
+    #[cfg(feature = "uds")]
     use firmware_core::uds::{Slot, SlotStore, StoreError};
     use std::io::{Read, Write};
 
+    #[cfg_attr(not(feature = "uds"), allow(dead_code))]
     enum Console {
         Stdout,
         Stderr,
@@ -73,12 +76,14 @@ mod host {
         fn start_ticks(&mut self) {}
     }
 
+    #[cfg(feature = "uds")]
     /// The diagnostic mode's line: slcan on stdin and stdout.
     struct Stdio {
         input: std::io::Bytes<std::io::StdinLock<'static>>,
         start: std::time::Instant,
     }
 
+    #[cfg(feature = "uds")]
     impl uds::Serial for Stdio {
         fn read(&mut self) -> Option<u8> {
             self.input.next()?.ok()
@@ -92,9 +97,11 @@ mod host {
         }
     }
 
+    #[cfg(feature = "uds")]
     /// Two slots in memory, slot A holding the partition's blob.
     struct Ram([Vec<u8>; 2]);
 
+    #[cfg(feature = "uds")]
     impl Ram {
         fn index(slot: Slot) -> usize {
             match slot {
@@ -104,6 +111,7 @@ mod host {
         }
     }
 
+    #[cfg(feature = "uds")]
     impl SlotStore for Ram {
         fn capacity(&self) -> usize {
             self.0[0].len()
@@ -122,6 +130,7 @@ mod host {
         }
     }
 
+    #[cfg(feature = "uds")]
     /// `DIR/uds.bin` present: the diagnostic mode on stdin/stdout (the
     /// console on stderr), then the test vectors on the slot that drives.
     fn diagnostic(dir: &std::path::Path, provision: &[u8], part: &[u8]) -> Result<i32, String> {
@@ -155,6 +164,7 @@ mod host {
         let dir = std::path::Path::new(&dir);
         let code = (|| -> Result<i32, String> {
             let part = std::fs::read(dir.join("weights.bin")).map_err(|e| format!("weights.bin: {e}"))?;
+            #[cfg(feature = "uds")]
             if let Ok(provision) = std::fs::read(dir.join("uds.bin")) {
                 return diagnostic(dir, &provision, &part);
             }

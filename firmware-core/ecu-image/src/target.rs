@@ -5,7 +5,7 @@
 use super::run::{self, Io};
 use cortex_m_rt::entry;
 use firmware_core::policy::Scratch;
-#[cfg(not(feature = "deploy"))]
+#[cfg(feature = "uds")]
 use firmware_core::uds::{Slot, SlotStore, StoreError};
 
 const SYS_OPEN: u32 = 0x01;
@@ -179,12 +179,12 @@ fn main() -> ! {
     if cfg!(not(feature = "deploy")) {
         io.print(run::calibration_line(t, &mut line));
     }
-    #[cfg(not(feature = "deploy"))]
+    #[cfg(feature = "uds")]
     let code = match provision() {
         Some(p) => diagnostic(&mut io, p, SCRATCH, INPUT),
         None => run::run(&mut io, partition, SCRATCH, INPUT),
     };
-    #[cfg(feature = "deploy")]
+    #[cfg(not(feature = "uds"))]
     let code = run::run(&mut io, partition, SCRATCH, INPUT);
     if cfg!(not(feature = "deploy")) {
         let free = core::ptr::addr_of!(_stack_start) as usize - core::ptr::addr_of!(__sheap) as usize;
@@ -201,7 +201,7 @@ fn panic(_info: &core::panic::PanicInfo<'_>) -> ! {
 /// The provisioning record over semihosting (`uds.bin`: [`crate::uds::PROVISION_LEN`]
 /// bytes, QEMU's stand-in for the ECU's provisioning sector); without one
 /// the image runs its test vectors only.
-#[cfg(not(feature = "deploy"))]
+#[cfg(feature = "uds")]
 fn provision() -> Option<crate::uds::Provision> {
     let h = open(b"uds.bin\0", 1)?;
     let mut buf = [0_u8; crate::uds::PROVISION_LEN];
@@ -214,21 +214,21 @@ fn provision() -> Option<crate::uds::Provision> {
 
 /// SysTick's clock under QEMU's mps2 boards (SYSCLK, 25 MHz: QEMU's
 /// `hw/arm/mps2.c`).
-#[cfg(not(feature = "deploy"))]
+#[cfg(feature = "uds")]
 const SYSTICK_HZ: u64 = 25_000_000;
 
 /// The CMSDK APB UART0 of mps2-an386 (QEMU's first `-serial`).
-#[cfg(not(feature = "deploy"))]
+#[cfg(feature = "uds")]
 const UART0: usize = 0x4000_4000;
 
 /// The diagnostic mode's serial line and clock.
-#[cfg(not(feature = "deploy"))]
+#[cfg(feature = "uds")]
 struct Uart {
     last_cvr: u32,
     ticks: u64,
 }
 
-#[cfg(not(feature = "deploy"))]
+#[cfg(feature = "uds")]
 impl Uart {
     const DATA: *mut u32 = UART0 as *mut u32;
     const STATE: *mut u32 = (UART0 + 0x4) as *mut u32;
@@ -261,7 +261,7 @@ impl Uart {
     }
 }
 
-#[cfg(not(feature = "deploy"))]
+#[cfg(feature = "uds")]
 impl crate::uds::Serial for Uart {
     fn read(&mut self) -> Option<u8> {
         loop {
@@ -290,14 +290,14 @@ impl crate::uds::Serial for Uart {
 }
 
 /// SysTick as a 24-bit up-counter.
-#[cfg(not(feature = "deploy"))]
+#[cfg(feature = "uds")]
 fn systick() -> u32 {
     // SAFETY: reads SysTick's current value.
     SYST_MAX.wrapping_sub(unsafe { core::ptr::read_volatile(SYST_CVR) })
 }
 
 /// Bytes of one slot: half the weight partition, less its length word.
-#[cfg(not(feature = "deploy"))]
+#[cfg(feature = "uds")]
 const SLOT_BYTES: usize = (1 << 19) - 4;
 
 /// The weight partition's halves as the two slots: slot A is the
@@ -305,11 +305,11 @@ const SLOT_BYTES: usize = (1 << 19) - 4;
 /// the half after it; each slot's bytes start after its length word.
 /// QEMU's board maps the region as RAM, so writes go straight to it where a
 /// real part would drive its flash controller.
-#[cfg(not(feature = "deploy"))]
+#[cfg(feature = "uds")]
 #[derive(Clone, Copy)]
 struct FlashSlots;
 
-#[cfg(not(feature = "deploy"))]
+#[cfg(feature = "uds")]
 impl FlashSlots {
     fn base(slot: Slot) -> *mut u8 {
         let start = core::ptr::addr_of!(__weights_start) as usize;
@@ -321,7 +321,7 @@ impl FlashSlots {
     }
 }
 
-#[cfg(not(feature = "deploy"))]
+#[cfg(feature = "uds")]
 impl SlotStore for FlashSlots {
     fn capacity(&self) -> usize {
         SLOT_BYTES
@@ -354,7 +354,7 @@ impl SlotStore for FlashSlots {
 }
 
 /// The diagnostic mode, then the test vectors on the slot that drives.
-#[cfg(not(feature = "deploy"))]
+#[cfg(feature = "uds")]
 fn diagnostic(
     io: &mut Semihosting,
     provision: crate::uds::Provision,
@@ -364,9 +364,11 @@ fn diagnostic(
     io.print("ecu: diagnostic mode: slcan on UART0, requests 0x7E0, responses 0x7E8\n");
     let mut uart = Uart::new();
     let (served, slots) = crate::uds::serve(&mut uart, FlashSlots, provision, Slot::A, systick);
-    let mut line = [0_u8; 64];
-    let free = core::ptr::addr_of!(_stack_start) as usize - core::ptr::addr_of!(__sheap) as usize;
-    io.print(run::stack_line(stack_high_water(), free, &mut line));
+    if cfg!(not(feature = "deploy")) {
+        let mut line = [0_u8; 64];
+        let free = core::ptr::addr_of!(_stack_start) as usize - core::ptr::addr_of!(__sheap) as usize;
+        io.print(run::stack_line(stack_high_water(), free, &mut line));
+    }
     let blob = match served.activated_len {
         Some(len) => slots.read(served.active).get(..len),
         None => {

@@ -98,6 +98,8 @@ fn main() -> Result<()> {
     let deploy = ecu::build_deploy_image()?;
     let (d_text, d_rodata, _) = ecu::section_sizes(&deploy)?;
     let deploy_code = d_text + d_rodata;
+    let (u_text, u_rodata, _) = ecu::section_sizes(&ecu::build_deploy_uds_image()?)?;
+    let uds_code = u_text + u_rodata;
     let mut rows = Vec::new();
     let mut instructions_per_tick = 0.0;
     let mut verdicts = Vec::new();
@@ -152,6 +154,21 @@ fn main() -> Result<()> {
                 } else {
                     format!("**does not fit** ({} bytes over; its int8 weights alone are {} bytes, so the paper CNN needs a 1 MiB part such as the STM32F407 or S32K146)", total - flash, weight_bytes(&blob)?)
                 }
+            ));
+            let total = blob.len() as u64 + uds_code;
+            let fits = |flash: u64| {
+                if total <= flash {
+                    format!("fits, {} bytes left", flash - total)
+                } else {
+                    format!("**does not fit** ({} bytes over)", total - flash)
+                }
+            };
+            verdicts.push(format!(
+                "{name}: blob {} bytes + code with the weight updates (ISO-TP, UDS, the Ed25519 check, slcan: the `deploy` build with `uds`) {uds_code} bytes ({} for the updates) = {total} bytes: against 512 KiB of flash {}; against 1 MiB (STM32F407, S32K146) {}",
+                blob.len(),
+                uds_code.saturating_sub(deploy_code),
+                fits(512 * 1024),
+                fits(1024 * 1024)
             ));
         }
         // The MAC loops alone, from an exact instruction trace of one
