@@ -500,4 +500,4 @@ impl<T: Transport> Tester<T> {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

@@ -176,19 +176,8 @@ pub fn boot<const N: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::diag::tests::blob;
     use crate::diag::{public_key, sign_image, Ed25519Verifier};
-
-    /// `docs/weights.md`'s example blob.
-    fn blob() -> Vec<u8> {
-        let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/weights.md")).unwrap();
-        let start = doc.find("<!-- example-blob:start -->").unwrap();
-        let end = doc.find("<!-- example-blob:end -->").unwrap();
-        doc[start..end]
-            .lines()
-            .filter(|l| l.starts_with("    "))
-            .flat_map(|l| l.split_whitespace().map(|h| u8::from_str_radix(h, 16).unwrap()).collect::<Vec<_>>())
-            .collect()
-    }
 
     fn temp_dir(name: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("hugdrl-slots-{name}-{}", std::process::id()));

@@ -111,6 +111,22 @@ fn write_partition(dir: &Path, blob: &[u8]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The records the image wrote to `dir/outputs.bin` (none if it wrote none).
+fn read_records(dir: &Path) -> Vec<Record> {
+    let bytes = std::fs::read(dir.join("outputs.bin")).unwrap_or_default();
+    let word = |r: &[u8], i: usize| u32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]]);
+    bytes
+        .chunks_exact(RECORD)
+        .map(|r| Record {
+            output_q: r[0] as i8,
+            alpha_bits: word(r, 1),
+            angle_bits: word(r, 5),
+            ticks: word(r, 9),
+            portable_ticks: word(r, 13),
+        })
+        .collect()
+}
+
 /// Writes `blob` into the weight partition and `inputs` over semihosting,
 /// boots `image` in QEMU (with `-icount shift=0` when `icount`), and reads
 /// the records back.
@@ -134,18 +150,7 @@ pub fn run(image: &Path, dir: &Path, blob: &[u8], inputs: &[Vec<f32>], icount: b
     }
     let out = cmd.output().map_err(|e| anyhow::anyhow!("qemu-system-arm: {e} (scripts/setup.sh installs it)"))?;
     let console = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    let bytes = std::fs::read(dir.join("outputs.bin")).unwrap_or_default();
-    let word = |r: &[u8], i: usize| u32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]]);
-    let records = bytes
-        .chunks_exact(RECORD)
-        .map(|r| Record {
-            output_q: r[0] as i8,
-            alpha_bits: word(r, 1),
-            angle_bits: word(r, 5),
-            ticks: word(r, 9),
-            portable_ticks: word(r, 13),
-        })
-        .collect();
+    let records = read_records(dir);
     Ok(Run { status: out.status.code(), console, records, wall_s: start.elapsed().as_secs_f64() })
 }
 
@@ -384,18 +389,7 @@ pub fn run_diagnostic<T>(
     let frames = tester.into_link().frames;
     let out = child.wait_with_output()?;
     let console = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    let bytes = std::fs::read(dir.join("outputs.bin")).unwrap_or_default();
-    let word = |r: &[u8], i: usize| u32::from_le_bytes([r[i], r[i + 1], r[i + 2], r[i + 3]]);
-    let records = bytes
-        .chunks_exact(RECORD)
-        .map(|r| Record {
-            output_q: r[0] as i8,
-            alpha_bits: word(r, 1),
-            angle_bits: word(r, 5),
-            ticks: word(r, 9),
-            portable_ticks: word(r, 13),
-        })
-        .collect();
+    let records = read_records(dir);
     let run = Run { status: out.status.code(), console, records, wall_s: start.elapsed().as_secs_f64() };
     Ok(DiagnosticRun { session, run, frames })
 }

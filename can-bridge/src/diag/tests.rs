@@ -53,7 +53,7 @@ fn ecu(cfg: IsoTpConfig) -> (Chan, std::thread::JoinHandle<Diag>) {
 }
 
 /// A valid blob: `docs/weights.md`'s example.
-fn blob() -> Vec<u8> {
+pub(crate) fn blob() -> Vec<u8> {
     let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/weights.md")).unwrap();
     let start = doc.find("<!-- example-blob:start -->").unwrap();
     let end = doc.find("<!-- example-blob:end -->").unwrap();
