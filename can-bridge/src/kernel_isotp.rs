@@ -93,15 +93,7 @@ impl Transport for KernelIsoTp {
     }
 
     fn recv_message(&mut self, timeout: Duration) -> Result<Option<Vec<u8>>, TransportError> {
-        let mut pfd = libc::pollfd { fd: self.socket.as_raw_fd(), events: libc::POLLIN, revents: 0 };
-        let ms = libc::c_int::try_from(timeout.as_millis()).unwrap_or(libc::c_int::MAX);
-        // SAFETY: one valid pollfd for the duration of the call.
-        let n = unsafe { libc::poll(&raw mut pfd, 1, ms) };
-        if n < 0 {
-            let e = io::Error::last_os_error();
-            return if e.kind() == io::ErrorKind::Interrupted { Ok(None) } else { Err(e.into()) };
-        }
-        if n == 0 {
+        if !crate::port::wait_readable(self.socket.as_raw_fd(), timeout)? {
             return Ok(None);
         }
         Ok(Some(self.socket.read()?.to_vec()))

@@ -206,18 +206,7 @@ impl CanPort {
     /// # Errors
     /// poll failed.
     pub fn wait_readable(&self, timeout: Duration) -> io::Result<bool> {
-        let mut pfd = libc::pollfd { fd: self.as_raw_fd(), events: libc::POLLIN, revents: 0 };
-        let ms = libc::c_int::try_from(timeout.as_millis()).unwrap_or(libc::c_int::MAX);
-        // SAFETY: one valid pollfd for the duration of the call.
-        let n = unsafe { libc::poll(&raw mut pfd, 1, ms) };
-        if n < 0 {
-            let e = io::Error::last_os_error();
-            if e.kind() == io::ErrorKind::Interrupted {
-                return Ok(false);
-            }
-            return Err(e);
-        }
-        Ok(n > 0)
+        wait_readable(self.as_raw_fd(), timeout)
     }
 
     /// Sends a frame; `ENOBUFS` (a full transmit queue) is retried for up to
@@ -551,6 +540,26 @@ pub fn raw_from_parts(id: embedded_can::Id, data: &[u8], fd: bool, brs: bool) ->
         raw.flags = raw_flags::FDF | if brs { raw_flags::BRS } else { 0 };
     }
     raw
+}
+
+/// Waits up to `timeout` for `fd` to become readable (`false`: it did not,
+/// or a signal came first).
+///
+/// # Errors
+/// poll failed.
+pub fn wait_readable(fd: RawFd, timeout: Duration) -> io::Result<bool> {
+    let mut pfd = libc::pollfd { fd, events: libc::POLLIN, revents: 0 };
+    let ms = libc::c_int::try_from(timeout.as_millis()).unwrap_or(libc::c_int::MAX);
+    // SAFETY: one valid pollfd for the duration of the call.
+    let n = unsafe { libc::poll(&raw mut pfd, 1, ms) };
+    if n < 0 {
+        let e = io::Error::last_os_error();
+        if e.kind() == io::ErrorKind::Interrupted {
+            return Ok(false);
+        }
+        return Err(e);
+    }
+    Ok(n > 0)
 }
 
 #[cfg(test)]

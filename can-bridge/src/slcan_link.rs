@@ -99,19 +99,6 @@ impl SlcanLink {
         link.stream.write_all(open)?;
         Ok(link)
     }
-
-    /// Waits up to `timeout` for the line to be readable.
-    fn wait(&self, timeout: Duration) -> io::Result<bool> {
-        let mut pfd = libc::pollfd { fd: self.stream.fd(), events: libc::POLLIN, revents: 0 };
-        let ms = libc::c_int::try_from(timeout.as_millis()).unwrap_or(libc::c_int::MAX);
-        // SAFETY: one valid pollfd for the duration of the call.
-        let n = unsafe { libc::poll(&raw mut pfd, 1, ms) };
-        if n < 0 {
-            let e = io::Error::last_os_error();
-            return if e.kind() == io::ErrorKind::Interrupted { Ok(false) } else { Err(e) };
-        }
-        Ok(n > 0)
-    }
 }
 
 impl FrameLink for SlcanLink {
@@ -148,7 +135,7 @@ impl FrameLink for SlcanLink {
                 }
             }
             let left = deadline.saturating_duration_since(Instant::now());
-            if left.is_zero() || !self.wait(left)? {
+            if left.is_zero() || !crate::port::wait_readable(self.stream.fd(), left)? {
                 return Ok(None);
             }
             self.buf.resize(4096, 0);

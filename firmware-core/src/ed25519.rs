@@ -56,16 +56,8 @@ pub fn verify(public_key: &[u8; PUBLIC_KEY_LEN], message: &[u8], signature: &[u8
 
 /// R and s of a signature.
 fn split(signature: &[u8; SIGNATURE_LEN]) -> ([u8; 32], [u8; 32]) {
-    let mut r = [0_u8; 32];
-    let mut s = [0_u8; 32];
-    for (i, b) in signature.iter().enumerate() {
-        if let Some(x) = r.get_mut(i) {
-            *x = *b;
-        } else if let Some(x) = s.get_mut(i.wrapping_sub(32)) {
-            *x = *b;
-        }
-    }
-    (r, s)
+    let (r, s) = signature.split_at(32);
+    (r.try_into().unwrap_or([0; 32]), s.try_into().unwrap_or([0; 32]))
 }
 
 /// The ECU's image check: Ed25519 under the key it was built with.
