@@ -341,6 +341,7 @@ impl<L: FrameLink> Transport for Frames<L> {
             match s.poll(self.now_us()) {
                 TxStep::Send(f) => {
                     self.link.send(f.data())?;
+                    s.confirm(self.now_us());
                     frames += 1;
                 }
                 TxStep::AwaitFlowControl { until_us } => {

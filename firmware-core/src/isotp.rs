@@ -377,6 +377,8 @@ pub struct Sender<'a> {
     block_size: u8,
     waits: u8,
     state: TxState,
+    /// A frame was returned and not yet confirmed.
+    unconfirmed: bool,
 }
 
 impl<'a> Sender<'a> {
@@ -388,11 +390,48 @@ impl<'a> Sender<'a> {
         if msg.is_empty() || u32::try_from(msg.len()).is_err() {
             return Err(IsoTpError::Length);
         }
-        Ok(Self { cfg, msg, sent: 0, sn: 1, st_min_us: 0, block_size: 0, waits: 0, state: TxState::Start })
+        Ok(Self {
+            cfg,
+            msg,
+            sent: 0,
+            sn: 1,
+            st_min_us: 0,
+            block_size: 0,
+            waits: 0,
+            state: TxState::Start,
+            unconfirmed: false,
+        })
+    }
+
+    /// The frame [`poll`](Self::poll) last returned left at `now_us` (ISO
+    /// 15765-2's L_Data.confirm). STmin and N_Bs run from here rather than
+    /// from the poll, so a sender descheduled between the poll and the
+    /// write still keeps STmin on the wire; without a confirmation they run
+    /// from the poll.
+    pub fn confirm(&mut self, now_us: u64) {
+        if !core::mem::take(&mut self.unconfirmed) {
+            return;
+        }
+        self.state = match self.state {
+            TxState::Sending { next_us, block_left } => {
+                let sent_at = now_us.saturating_add(u64::from(self.st_min_us));
+                TxState::Sending { next_us: next_us.max(sent_at), block_left }
+            }
+            TxState::AwaitFc { until_us } => {
+                TxState::AwaitFc { until_us: until_us.max(now_us.saturating_add(u64::from(self.cfg.n_bs_us))) }
+            }
+            other => other,
+        };
     }
 
     /// The next step at time `now_us`.
     pub fn poll(&mut self, now_us: u64) -> TxStep {
+        let step = self.step(now_us);
+        self.unconfirmed = matches!(step, TxStep::Send(_));
+        step
+    }
+
+    fn step(&mut self, now_us: u64) -> TxStep {
         match self.state {
             TxState::Start => {
                 let len = self.msg.len();
@@ -449,6 +488,7 @@ impl<'a> Sender<'a> {
     /// too many WAITs.
     pub fn on_flow_control(&mut self, now_us: u64, frame: &[u8]) -> Result<(), IsoTpError> {
         let TxState::AwaitFc { .. } = self.state else { return Ok(()) };
+        self.unconfirmed = false;
         let Pci::FlowControl { status, block_size, st_min } = Pci::parse(frame)? else { return Ok(()) };
         match status {
             Ok(FlowStatus::Continue) => {

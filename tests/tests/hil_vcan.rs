@@ -341,8 +341,9 @@ fn iso_tp_interoperates_with_the_kernels() {
                     if ll == "fd" { 1 + (300 - 62_u64).div_ceil(63) } else { 1 + (300 - 6_u64).div_ceil(7) },
                     "{case}"
                 );
-                // On the wire (candump's kernel times): the sender's own clock
-                // reads late when it is descheduled right after a send.
+                // On the wire (candump's kernel times): STmin runs from each
+                // write's return (Sender::confirm), so a sender descheduled
+                // between its poll and its write still keeps it.
                 if st == 5 && bs != 1 {
                     let wire = text(&d.join(format!("f2k.{bs}.{st}.{ll}.wire")));
                     let gap = wire_gap_us(&wire);

@@ -357,7 +357,10 @@ fn iso_tp(m: &mut Mix) {
     if let Ok(mut tx) = isotp::Sender::new(cfg, msg) {
         for k in 0..black_box(16_u64) {
             match tx.poll(k * 1000) {
-                TxStep::Send(f) => m.add(u32::from(f.data().first().copied().unwrap_or(0))),
+                TxStep::Send(f) => {
+                    m.add(u32::from(f.data().first().copied().unwrap_or(0)));
+                    tx.confirm(black_box(k * 1000 + 700));
+                }
                 TxStep::AwaitFlowControl { until_us } | TxStep::Sleep { until_us } => m.add(until_us as u32),
                 TxStep::Done => m.add(1),
                 TxStep::Failed(_) => m.add(2),

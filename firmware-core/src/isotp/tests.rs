@@ -104,6 +104,30 @@ fn block_size_and_separation_time_are_kept() {
 }
 
 #[test]
+fn separation_and_n_bs_run_from_the_confirmed_send() {
+    // STmin 5 ms, blocks of 2: FF, FC, CF 1, CF 2, FC, ...
+    let m = msg(40);
+    let mut s = Sender::new(IsoTpConfig::CLASSIC, &m).unwrap();
+    send(&mut s, 0);
+    s.confirm(700); // the FF left late: N_Bs runs from 700
+    assert_eq!(s.poll(700), TxStep::AwaitFlowControl { until_us: 700 + IsoTpConfig::CLASSIC.n_bs_us as u64 });
+    s.on_flow_control(1_000, &[0x30, 0x02, 0x05]).unwrap();
+    send(&mut s, 1_000);
+    // CF 1 polled at 1 ms but written at 4 ms: CF 2 waits for 9 ms, not 6.
+    s.confirm(4_000);
+    assert_eq!(s.poll(6_000), TxStep::Sleep { until_us: 9_000 });
+    // A confirmation with no frame outstanding changes nothing.
+    s.confirm(8_000);
+    assert_eq!(s.poll(8_000), TxStep::Sleep { until_us: 9_000 });
+    // Unconfirmed sends keep the poll's time.
+    send(&mut s, 9_000);
+    assert!(matches!(s.poll(9_000), TxStep::AwaitFlowControl { .. }));
+    s.on_flow_control(9_500, &[0x30, 0x02, 0x05]).unwrap();
+    send(&mut s, 9_500);
+    assert_eq!(s.poll(9_500), TxStep::Sleep { until_us: 14_500 });
+}
+
+#[test]
 fn a_wrong_sequence_number_ends_the_message() {
     let m = msg(30);
     let mut s = Sender::new(IsoTpConfig::CLASSIC, &m).unwrap();

@@ -145,6 +145,7 @@ fn isotp_send(interface: &str, tx: u32, rx: u32, fd: bool, bytes: &[String]) -> 
         match s.poll(now()) {
             TxStep::Send(f) => {
                 link.send(f.data())?;
+                s.confirm(now());
                 times.push((std::time::Instant::now(), after_frame));
                 after_frame = true;
             }
