@@ -11,7 +11,7 @@ use firmware_core::authority::{Authority, Faults};
 use firmware_core::e2e::{E2eError, E2eStatus, Protector, Receiver};
 use firmware_core::wire::guidance::{Guidance, GuidanceRepr};
 use firmware_core::wire::observation::{Observation, ObservationRepr};
-use firmware_core::wire::policy_status::{PolicyFaults, PolicyStatus, PolicyStatusRepr};
+use firmware_core::wire::policy_status::{PolicyFaults, PolicyStatus, PolicyStatusRepr, UpdateStatus};
 use firmware_core::wire::steering::{Steering, SteeringRepr};
 use firmware_core::wire::{DecodeError, EncodeError};
 
@@ -109,6 +109,7 @@ pub fn decode_policy_status(p: &[u8], rx: &mut Receiver, time_ns: u64) -> Policy
             m.weights_crc = r.weights_crc;
             m.inference_time_us = r.inference_time_us;
             m.faults = r.faults.bits();
+            m.update = r.update.to_byte();
         }
         Err(_) if e2e != e2e_code::WRONG_CRC && e2e != e2e_code::WRONG_LENGTH => e2e = e2e_code::DECODE_ERROR,
         Err(_) => {}
@@ -236,6 +237,8 @@ pub fn policy_status_repr(m: &PolicyStatusMsg) -> Result<PolicyStatusRepr, Codec
         inference_time_us: m.inference_time_us,
         faults: PolicyFaults::from_bits(m.faults)
             .ok_or(CodecError::Invalid("POLICY_STATUS.PolicyFaults: reserved bits"))?,
+        update: UpdateStatus::from_byte(m.update)
+            .map_err(|_| CodecError::Invalid("POLICY_STATUS.UpdateResult: reserved code"))?,
     })
 }
 

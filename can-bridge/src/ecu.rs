@@ -38,7 +38,7 @@ use firmware_core::e2e::{Protector, Receiver};
 use firmware_core::policy::{BlobError, Policy, Scratch};
 use firmware_core::wire::guidance::GuidanceRepr;
 use firmware_core::wire::observation::{Observation, ObservationRepr};
-use firmware_core::wire::policy_status::{PolicyFaults, PolicyStatusRepr};
+use firmware_core::wire::policy_status::{PolicyFaults, PolicyStatusRepr, UpdateStatus};
 use firmware_core::wire::steering::{Steering, SteeringRepr};
 use firmware_core::{ControlCore, DetectorConfig, SwitchConfig};
 use std::collections::VecDeque;
@@ -405,9 +405,10 @@ impl Ecu {
         self.observation
     }
 
-    /// The POLICY_STATUS frame.
+    /// The POLICY_STATUS frame, with `update` (the diagnostic server's last
+    /// update event, [`UpdateStatus::NONE`] without one).
     #[must_use]
-    pub fn status_frame(&mut self) -> RawFrame {
+    pub fn status_frame(&mut self, update: UpdateStatus) -> RawFrame {
         let repr = match &self.policy {
             Ok(p) => PolicyStatusRepr {
                 loaded: true,
@@ -416,6 +417,7 @@ impl Ecu {
                 weights_crc: p.blob_crc(),
                 inference_time_us: self.inference_us,
                 faults: PolicyFaults::NONE,
+                update,
             },
             Err(e) => PolicyStatusRepr {
                 loaded: false,
@@ -428,6 +430,7 @@ impl Ecu {
                 } else {
                     PolicyFaults::BLOB_INVALID
                 },
+                update,
             },
         };
         crate::codec::policy_status_frame(&repr, &mut self.status_prot, &self.cfg.messages.policy_status)

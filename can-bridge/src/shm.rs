@@ -159,6 +159,11 @@ pub struct PolicyStatusMsg {
     pub counter: u8,
     /// [`e2e_code`].
     pub e2e: u8,
+    /// POLICY_STATUS byte 15: the last update event (bits 0‥3) and their
+    /// count mod 16 (bits 4‥7), `UpdateStatus::to_byte`.
+    pub update: u8,
+    /// Zero (explicit padding).
+    pub reserved: [u8; 7],
 }
 
 /// Flag bits of [`RawFrame::flags`].
@@ -507,7 +512,7 @@ mod tests {
         // docs/can-bridge.md: what C, C++ and Python clients declare.
         assert_eq!(std::mem::size_of::<SteeringSample>(), 24);
         assert_eq!(std::mem::size_of::<GuidanceMsg>(), 24);
-        assert_eq!(std::mem::size_of::<PolicyStatusMsg>(), 24);
+        assert_eq!(std::mem::size_of::<PolicyStatusMsg>(), 32);
         assert_eq!(std::mem::size_of::<ObservationMsg>(), 128);
         assert_eq!(std::mem::size_of::<RawFrame>(), 80);
         assert_eq!(std::mem::align_of::<RawFrame>(), 8);

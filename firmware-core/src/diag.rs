@@ -57,7 +57,7 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize, const R: usize> Endpoint<S,
     pub fn on_frame(&mut self, now_us: u64, data: &[u8], entropy: u32) -> Replies {
         let mut out = Replies::default();
         if self.rx.poll(now_us).is_some() {
-            self.transport_errors = self.transport_errors.saturating_add(1);
+            self.transport_failed();
         }
         // S3 runs from the previous request: a session silent too long ends
         // before this frame's request is taken.
@@ -76,17 +76,22 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize, const R: usize> Endpoint<S,
                     }
                 }
             }
-            RxEvent::Failed(_) => self.transport_errors = self.transport_errors.saturating_add(1),
+            RxEvent::Failed(_) => self.transport_failed(),
             RxEvent::Ignored | RxEvent::InProgress => {}
         }
         self.server.poll(now_us);
         out
     }
 
+    fn transport_failed(&mut self) {
+        self.transport_errors = self.transport_errors.saturating_add(1);
+        self.server.note_transport_failure();
+    }
+
     /// Applies the time-outs at `now_us` without a frame (N_Cr, S3).
     pub fn poll(&mut self, now_us: u64) {
         if self.rx.poll(now_us).is_some() {
-            self.transport_errors = self.transport_errors.saturating_add(1);
+            self.transport_failed();
         }
         self.server.poll(now_us);
     }

@@ -23,6 +23,7 @@
 //! mid-download leaves it as it was.
 
 use crate::crc::crc32;
+use crate::wire::policy_status::{UpdateResult, UpdateStatus};
 
 /// Service identifiers.
 pub mod sid {
@@ -307,6 +308,7 @@ pub struct UdsServer<S, V, const N: usize> {
     active: Slot,
     pending: Option<(Slot, usize)>,
     reset: bool,
+    update: UpdateStatus,
     /// What it has seen.
     pub stats: UdsStats,
 }
@@ -328,6 +330,7 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize> UdsServer<S, V, N> {
             active,
             pending: None,
             reset: false,
+            update: UpdateStatus::NONE,
             stats: UdsStats::default(),
         }
     }
@@ -336,6 +339,18 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize> UdsServer<S, V, N> {
     #[must_use]
     pub const fn active(&self) -> Slot {
         self.active
+    }
+
+    /// The last update event and their count, for POLICY_STATUS byte 15.
+    #[must_use]
+    pub const fn update_status(&self) -> UpdateStatus {
+        self.update
+    }
+
+    /// Records that a diagnostic request's ISO-TP message failed (the
+    /// endpoint in front of the server calls this).
+    pub fn note_transport_failure(&mut self) {
+        self.update.record(UpdateResult::TransportFailed);
     }
 
     /// The session.
@@ -368,6 +383,7 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize> UdsServer<S, V, N> {
         let (slot, len) = self.pending.take()?;
         self.active = slot;
         self.stats.activations = self.stats.activations.saturating_add(1);
+        self.update.record(UpdateResult::Activated);
         Some((slot, len))
     }
 
@@ -412,6 +428,7 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize> UdsServer<S, V, N> {
         self.security = Security::Locked;
         if let Download::Transferring { .. } = self.download {
             self.stats.dropped = self.stats.dropped.saturating_add(1);
+            self.update.record(UpdateResult::Dropped);
         }
         self.download = Download::None;
     }
@@ -471,6 +488,7 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize> UdsServer<S, V, N> {
                     return Ok(Some(Response::of(&[0x67, 2])));
                 }
                 self.stats.wrong_keys = self.stats.wrong_keys.saturating_add(1);
+                self.update.record(UpdateResult::AccessRefused);
                 self.attempts = self.attempts.saturating_add(1);
                 self.security = Security::Locked;
                 if self.attempts >= self.cfg.max_attempts {
@@ -575,6 +593,11 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize> UdsServer<S, V, N> {
                     return Err(Nrc::RequestSequenceError);
                 };
                 let result = self.check(slot, size);
+                match result {
+                    CheckResult::Valid => {}
+                    CheckResult::BadSignature => self.update.record(UpdateResult::SignatureRefused),
+                    CheckResult::BadBlob => self.update.record(UpdateResult::BlobRefused),
+                }
                 if result != CheckResult::Valid {
                     self.stats.failed_checks = self.stats.failed_checks.saturating_add(1);
                 }

@@ -32,6 +32,46 @@ cat /sys/class/net/vcan0/mtu
 if [ "${2:-}" = bench ]; then
     # Benchmarks (tests/src/bin/bridge-bench.rs reads these), not tests.
     B=$R/bench; mkdir -p $B
+    # "bench flash": new weights over CAN against the kernel's ISO-TP
+    # moving the same bytes (tests/src/bin/flash-bench.rs reads these).
+    if [ "${3:-}" = flash ]; then
+        F=/hil/flash
+        ecu --interface vcan0 --policy /hil/loop/policy.hgdl --hz 20 --uds-key $F/ecu.key.pub \
+            --uds-secret c0ffee00 > $B/flash.ecu.out 2>&1 & ECU=$!
+        sleep 1
+        slot=b
+        flash() { # name tester-interface image fd-flag
+            hil-sim time can-bridge flash $3 --interface $2 --slot $slot --secret c0ffee00 $4 > $B/$1 2>&1
+            # The activated slot drives: the next download goes to the other.
+            if [ $slot = b ]; then slot=a; else slot=b; fi
+        }
+        i=1
+        while [ $i -le ${FLASH_ROUNDS:-5} ]; do
+            for c in cnn.fd mlp.classic; do
+                img=$F/cnn.img; L=""; FD=""
+                [ $c = mlp.classic ] && img=$F/good.img
+                [ $c = cnn.fd ] && { L="-L 72:64:1"; FD="--fd"; }
+                # The whole UDS sequence through firmware-core's ISO-TP, then
+                # through the kernel's (the socket calls isotpsend makes).
+                flash flash.$c.$i.txt vcan0 $img "$FD"
+                flash kernel.$c.$i.txt isotp:vcan0 $img "$FD"
+                # isotpsend itself, one process per TransferData message (this
+                # can-utils has no -l), to isotprecv on ids the ECU ignores.
+                n=$(sed -n 's/.* in \([0-9]*\) blocks.*/\1/p' $B/flash.$c.$i.txt)
+                isotprecv -s 7E9 -d 7E1 -l -b 32 $L vcan0 > /dev/null 2>&1 & RX=$!
+                sleep 0.3
+                hil-sim time sh -c "k=0; while [ \$k -lt ${n:-1} ]; do isotpsend -s 7E1 -d 7E9 -D 4095 -b $L vcan0 || exit 1; k=\$((k+1)); done" \
+                    > $B/isotpsend.$c.$i.txt 2>&1
+                # The same number of processes sending a single frame each: their start-up.
+                hil-sim time sh -c "k=0; while [ \$k -lt ${n:-1} ]; do isotpsend -s 7E1 -d 7E9 -D 7 $L vcan0 || exit 1; k=\$((k+1)); done" \
+                    > $B/isotpsend-sf.$c.$i.txt 2>&1
+                sleep 0.3; kill $RX; wait $RX 2>/dev/null
+            done
+            i=$((i+1))
+        done
+        kill $ECU; wait $ECU
+        exit 0
+    fi
     # "bench load [SECONDS]": the sustained-load rows only (SECONDS each).
     if [ "${3:-}" = load ]; then LOAD_S=${4:-60}; MAX_S=${4:-25}; else
     step "bench: iceoryx2 hops in the VM"
@@ -294,6 +334,12 @@ echo "exit $?" >> $D/forged.out
 can-bridge flash $F/good.img --interface vcan0 --slot b --secret c0ffee00 > $D/good.out 2>&1
 echo "exit $?" >> $D/good.out
 sleep 0.5
+# Downloads broken off (slot B drives on): a TransferData message stalled
+# past N_Cr and then S3, and an ECUReset mid-download.
+hil-sim uds-abort $F/third.img --slot a --secret c0ffee00 --blocks 1 --then stall > $D/stall.out 2>&1
+echo "exit $?" >> $D/stall.out
+hil-sim uds-abort $F/third.img --slot a --secret c0ffee00 --blocks 1 --then reset > $D/reset.out 2>&1
+echo "exit $?" >> $D/reset.out
 # A third image through the kernel's ISO-TP sockets as the tester's transport,
 # into slot A (B drives now).
 can-bridge flash $F/third.img --interface isotp:vcan0 --slot a --secret c0ffee00 > $D/kernel.out 2>&1
@@ -311,6 +357,17 @@ printf '\377' | dd of=/tmp/slots/slot-a.bin bs=1 seek=100 conv=notrunc 2>/dev/nu
 candump -L -n 5 vcan0,3F0:7FF > $D/damaged.log & CD=$!
 ecu --interface vcan0 --policy /hil/loop/policy.hgdl --hz 20 $UDS > $D/damaged.out 2>&1 & ECU=$!
 wait $CD; kill $ECU; wait $ECU
+# Two testers at once on the one physical address (ISO 14229 serves one):
+# each flashes the second image into slot B of an ECU with slots in memory.
+candump -L vcan0,3F0:7FF > $D/two.log & CD=$!
+ecu --interface vcan0 --policy /hil/loop/policy.hgdl --hz 20 --uds-key $F/ecu.key.pub --uds-secret c0ffee00 > $D/two.ecu.out 2>&1 & ECU=$!
+sleep 1
+can-bridge flash $F/good.img --interface vcan0 --slot b --secret c0ffee00 > $D/tester1.out 2>&1 & T1=$!
+can-bridge flash $F/good.img --interface vcan0 --slot b --secret c0ffee00 > $D/tester2.out 2>&1
+echo "exit $?" >> $D/tester2.out
+wait $T1; echo "exit $?" >> $D/tester1.out
+sleep 1
+kill $ECU; wait $ECU; kill $CD
 
 # 9. ISO-TP against the kernel's: a 300-byte message each way, classic and
 # CAN FD, block sizes 0/1/8, STmin 0 and 5 ms (the receiver announces both).

@@ -7,7 +7,7 @@ use firmware_core::authority::{Authority, Faults};
 use firmware_core::e2e::Protector;
 use firmware_core::wire::{
     ClassicFrame, FdFrame, FdFrameBuf, Frame, GuidanceRepr, ObservationRepr, PolicyFaults, PolicyStatusRepr,
-    SteeringRepr, GUIDANCE, MAX_FEATURES, OBSERVATION, POLICY_STATUS, STEERING,
+    SteeringRepr, UpdateResult, UpdateStatus, GUIDANCE, MAX_FEATURES, OBSERVATION, POLICY_STATUS, STEERING,
 };
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -138,6 +138,10 @@ fn frames() -> String {
             weights_crc: rng.next() as u32,
             inference_time_us: rng.next() as u16,
             faults: PolicyFaults::from_bits(rng.int(0, 15) as u8).unwrap(),
+            update: UpdateStatus {
+                result: UpdateResult::from_code(rng.int(0, 6) as u8).unwrap(),
+                events: rng.int(0, 15) as u8,
+            },
         };
         let f: FdFrameBuf = r.to_frame(&mut p).unwrap();
         let mut e = e2e_fields("PolicyStatus", f.data());
@@ -148,6 +152,8 @@ fn frames() -> String {
             ("WeightsCrc".into(), f64::from(r.weights_crc)),
             ("InferenceTime".into(), f64::from(r.inference_time_us)),
             ("PolicyFaults".into(), f64::from(r.faults.bits())),
+            ("UpdateResult".into(), f64::from(r.update.result as u8)),
+            ("UpdateEvents".into(), f64::from(r.update.events)),
         ]);
         record(&mut out, POLICY_STATUS.id, f.data(), &e);
     }

@@ -163,6 +163,17 @@ fn a_session_recorded_over_vcan_rebuilds_exactly_on_the_host() {
 
 /// The shortest gap between two 0x7E0 frames of a candump log with no 0x7E8
 /// frame (a flow control) between them, µs.
+/// Every POLICY_STATUS payload of a candump log, in order.
+fn status_bytes(log: &Path) -> Vec<Vec<u8>> {
+    frames(log)
+        .into_iter()
+        .filter_map(|f| match f {
+            LogFrame::Data { data, .. } | LogFrame::Fd { data, .. } if data.len() == 16 => Some(data),
+            _ => None,
+        })
+        .collect()
+}
+
 fn wire_gap_us(log: &str) -> u128 {
     let mut last: Option<u128> = None;
     let mut min = u128::MAX;
@@ -266,6 +277,35 @@ fn new_weights_reach_the_running_ecu_over_can() {
     let at = ids.iter().position(|i| *i == id).expect("the second weights drove");
     assert!(ids[at..].contains(&third), "the third weights after the second: {ids:?}");
     assert_eq!(ids.last(), Some(&third), "the kernel-flashed weights last");
+    // Downloads broken off between the two: slot B drove through both.
+    let until = at + ids[at..].iter().position(|i| *i == third).unwrap();
+    assert!(ids[at..until].iter().all(|i| *i == id), "the second weights until the third: {ids:?}");
+    let stall = text(&d.join("stall.out"));
+    assert!(
+        stall.contains("stalled after one consecutive frame of block 2")
+            && stall.contains("after the fault: TransferData: the ECU refused with 0x7F")
+            && stall.contains("exit 0"),
+        "{stall}"
+    );
+    let reset = text(&d.join("reset.out"));
+    assert!(
+        reset.contains("ECUReset answered [51, 01]")
+            && reset.contains("after the fault: TransferData: the ECU refused with 0x7F")
+            && reset.contains("exit 0"),
+        "{reset}"
+    );
+    // POLICY_STATUS byte 15 (the last update event, its count in the high
+    // nibble): the forged image refused (2), the second activated (1), the
+    // stalled message (6, at N_Cr) and its download dropped at S3 (4), the
+    // reset's dropped download (4), the third activated (1).
+    let mut updates: Vec<u8> = status_bytes(&d.join("status.log")).iter().map(|b| b[15]).collect();
+    updates.dedup();
+    assert_eq!(updates, [0x00, 0x12, 0x21, 0x36, 0x44, 0x54, 0x61], "{updates:02X?}");
+    assert!(
+        ecu.contains("failed_checks: 1, activations: 2, dropped: 2 }")
+            && ecu.contains("last update event Activated (6 so far"),
+        "{ecu}"
+    );
     // Restarted with the same slots: slot A's image drives from the start.
     let status_ids = |log: &str| -> Vec<String> {
         frames(&d.join(log))
@@ -292,6 +332,20 @@ fn new_weights_reach_the_running_ecu_over_can() {
     );
     let after = status_ids("damaged.log");
     assert!(!after.is_empty() && after.iter().all(|i| *i == ids[0]), "the start-up weights: {after:?}");
+    // Two testers at once: neither breaks the ECU. Whatever a tester is
+    // told, only the signed second image can drive, and it drives once a
+    // tester has finished.
+    let outs = ["tester1.out", "tester2.out"].map(|f| text(&d.join(f)));
+    for o in &outs {
+        assert!((o.contains("checked and activated") && o.contains("exit 0")) || o.contains("exit 1"), "{o}");
+    }
+    let finished = outs.iter().filter(|o| o.contains("exit 0")).count();
+    let two = status_ids("two.log");
+    assert!(two.len() > 10 && two.iter().all(|i| *i == ids[0] || *i == id), "{two:?}\n{}\n{}", outs[0], outs[1]);
+    if finished > 0 {
+        assert_eq!(two.last(), Some(&id), "{}\n{}", outs[0], outs[1]);
+    }
+    println!("two testers at once: {finished} of 2 finished; weights {:?} last", two.last());
 }
 
 /// firmware-core's ISO-TP and the kernel's, each way, classic and CAN FD,

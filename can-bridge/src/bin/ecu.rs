@@ -13,6 +13,7 @@ use can_bridge::slots::{self, FileSlots};
 use clap::Parser;
 use firmware_core::isotp::IsoTpConfig;
 use firmware_core::uds::{Slot, SlotStore, StoreError, UdsConfig, UdsServer};
+use firmware_core::wire::policy_status::UpdateStatus;
 use std::collections::VecDeque;
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -246,7 +247,7 @@ fn run() -> anyhow::Result<()> {
             d.poll(u64::try_from(start.elapsed().as_micros()).unwrap_or(u64::MAX));
         }
         if now >= next_status {
-            send(&port, &ecu.status_frame());
+            send(&port, &ecu.status_frame(diag.as_ref().map_or(UpdateStatus::NONE, |d| d.server.update_status())));
             next_status += status_period;
         }
         match cfg.clock {
@@ -307,6 +308,13 @@ fn run() -> anyhow::Result<()> {
         t.flush()?;
     }
     eprintln!("ecu: stopped: {:?}", ecu.stats());
+    if let Some(d) = &diag {
+        let u = d.server.update_status();
+        eprintln!(
+            "ecu: UDS: {:?}, {} ISO-TP errors, last update event {:?} ({} so far, mod 16)",
+            d.server.stats, d.transport_errors, u.result, u.events
+        );
+    }
     Ok(())
 }
 

@@ -3,6 +3,7 @@
 
 use super::*;
 use firmware_core::uds::UdsConfig;
+use firmware_core::wire::policy_status::UpdateResult;
 use std::sync::mpsc::{channel, Receiver as Rx, Sender as Tx};
 
 /// One end of a pair of channels.
@@ -185,8 +186,16 @@ fn faults_in_transit_end_the_download_and_the_active_slot_keeps_driving() {
         drop(tester);
         let mut diag = ecu.join().unwrap();
         assert_eq!((diag.server.take_activation(), diag.server.active()), (None, Slot::A));
-        if matches!(fault, Fault::Lose | Fault::Twice) {
-            assert!(diag.transport_errors > 0, "the ECU counted the broken sequence");
+        // What POLICY_STATUS byte 15 reports.
+        let update = diag.server.update_status().result;
+        match fault {
+            Fault::Lose | Fault::Twice => {
+                assert!(diag.transport_errors > 0, "the ECU counted the broken sequence");
+                assert_eq!(update, UpdateResult::TransportFailed);
+            }
+            Fault::Flip => assert_eq!(update, UpdateResult::SignatureRefused),
+            // The ECU sent the WAITs (a tester-side failure), nothing to report.
+            Fault::Wait => assert_eq!(update, UpdateResult::None),
         }
     }
 }

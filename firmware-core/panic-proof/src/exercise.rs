@@ -209,6 +209,7 @@ fn frames(m: &mut Mix) {
         weights_crc: 2,
         inference_time_us: 3,
         faults,
+        update: wire::UpdateStatus::from_byte(b[7]).unwrap_or(wire::UpdateStatus::NONE),
     });
     m.flag(r.emit(&mut PolicyStatus::new_unchecked(&mut out[..16])).is_ok());
     m.flag(r.to_frame::<FdFrameBuf>(&mut Protector::new(wire::POLICY_STATUS.data_ids)).is_ok());

@@ -211,6 +211,47 @@ fn a_reset_or_a_power_loss_mid_download_leaves_the_active_slot() {
 }
 
 #[test]
+fn each_update_event_is_recorded_for_policy_status() {
+    use crate::wire::policy_status::{UpdateResult as U, UpdateStatus};
+    let mut s = server();
+    assert_eq!(s.update_status(), UpdateStatus::NONE);
+    let last = |s: &UdsServer<Ram, Ed25519, SCRATCH>| (s.update_status().result, s.update_status().events);
+    ask(&mut s, 0, &[0x10, 0x02]);
+    ask(&mut s, 0, &[0x27, 0x01]);
+    ask(&mut s, 0, &[0x27, 0x02, 0xDE, 0xAD, 0xBE, 0xEF]);
+    assert_eq!(last(&s), (U::AccessRefused, 1));
+    let mut flipped = image(&blob());
+    flipped[3] ^= 0x10;
+    unlock(&mut s);
+    download(&mut s, 1, &flipped);
+    ask(&mut s, 0, &[0x31, 0x01, 0xFF, 0x01]);
+    assert_eq!(last(&s), (U::SignatureRefused, 2));
+    let mut broken = blob();
+    let end = broken.len() - 1;
+    broken[end] ^= 1;
+    download(&mut s, 1, &image(&broken));
+    ask(&mut s, 0, &[0x31, 0x01, 0xFF, 0x01]);
+    assert_eq!(last(&s), (U::BlobRefused, 3));
+    // Half a download, then a reset.
+    let n = (image(&blob()).len() as u32).to_be_bytes();
+    ask(&mut s, 0, &[0x34, 0x00, 0x44, 0, 0, 0, 1, n[0], n[1], n[2], n[3]]);
+    ask(&mut s, 0, &[0x36, 1, 1, 2, 3]);
+    ask(&mut s, 0, &[0x11, 0x01]);
+    assert_eq!(last(&s), (U::Dropped, 4));
+    // A reset with no download under way is no update event.
+    ask(&mut s, 0, &[0x11, 0x01]);
+    assert_eq!(last(&s), (U::Dropped, 4));
+    unlock(&mut s);
+    download(&mut s, 1, &image(&blob()));
+    ask(&mut s, 0, &[0x31, 0x01, 0xFF, 0x01]);
+    ask(&mut s, 0, &[0x31, 0x01, 0x02, 0x01]);
+    assert_eq!(last(&s), (U::Dropped, 4), "activated only at the boundary");
+    s.take_activation();
+    assert_eq!(last(&s), (U::Activated, 5));
+    assert_eq!(s.update_status().to_byte(), 0x51);
+}
+
+#[test]
 fn a_silent_session_falls_back_to_default_after_s3() {
     let mut s = server();
     unlock(&mut s);

@@ -30,7 +30,7 @@ pub mod steering;
 pub use embedded_can::{ExtendedId, Frame, Id, StandardId};
 pub use guidance::{AuthorityCode, Guidance, GuidanceRepr};
 pub use observation::{Observation, ObservationRepr, MAX_FEATURES};
-pub use policy_status::{PolicyFaults, PolicyStatus, PolicyStatusRepr};
+pub use policy_status::{PolicyFaults, PolicyStatus, PolicyStatusRepr, UpdateResult, UpdateStatus};
 pub use steering::{Steering, SteeringRepr};
 
 use crate::e2e::{DataIdList, Protector, ReceiverConfig};

@@ -12,7 +12,8 @@
 //! | 8‥11 | | `WeightsCrc` | u32 LE | the blob's CRC-32 | |
 //! | 12‥13 | | `InferenceTime` | u16 LE | 1 µs/bit, saturating | 0‥65 535 µs |
 //! | 14 | 0‥3 | `PolicyFaults` | bits | [`PolicyFaults`] | 4‥7 reserved |
-//! | 15 | | reserved | | must be 0 | |
+//! | 15 | 0‥3 | `UpdateResult` | u4 | [`UpdateResult`], the last software-update event | 0‥6 |
+//! | 15 | 4‥7 | `UpdateEvents` | u4 | update events since start-up, mod 16 | 0‥15 |
 
 use super::{
     byte, check_buffer, check_len, encode_fd, fd_payload, le_u16, le_u32, set_byte, set_le_bytes, DecodeError,
@@ -34,8 +35,8 @@ pub mod field {
     pub const INFERENCE_TIME: usize = 12;
     /// Fault bits.
     pub const FAULTS: usize = 14;
-    /// Reserved byte.
-    pub const RESERVED: usize = 15;
+    /// Update result and event count.
+    pub const UPDATE: usize = 15;
 }
 
 const FLAG_LOADED: u8 = 0x10;
@@ -52,6 +53,89 @@ crate::flags_u8! {
         OVERRUN = 1 << 2;
         /// The observation was rejected (E2E, layout, range).
         INPUT_INVALID = 1 << 3;
+    }
+}
+
+/// The last software-update event, POLICY_STATUS byte 15 bits 0‥3: why the
+/// active slot still drives after a refused or broken download, or that new
+/// weights do (ISO 14229 downloads, [`crate::uds`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[repr(u8)]
+pub enum UpdateResult {
+    /// No update event since start-up.
+    #[default]
+    None = 0,
+    /// New weights drive (activated at a control-step boundary).
+    Activated = 1,
+    /// An image's signature did not verify under the ECU's key.
+    SignatureRefused = 2,
+    /// An image's blob failed its CRC or layout checks.
+    BlobRefused = 3,
+    /// A download ended before its transfer exit (ECUReset, a session
+    /// change, S3).
+    Dropped = 4,
+    /// A SecurityAccess key was wrong.
+    AccessRefused = 5,
+    /// A diagnostic request's ISO-TP message failed (a lost or repeated
+    /// consecutive frame, N_Cr).
+    TransportFailed = 6,
+}
+
+impl UpdateResult {
+    /// The largest code.
+    pub const MAX: u8 = 6;
+
+    /// The result of a 4-bit code; `None` for 7‥15 (reserved).
+    #[must_use]
+    pub const fn from_code(code: u8) -> Option<Self> {
+        Some(match code {
+            0 => Self::None,
+            1 => Self::Activated,
+            2 => Self::SignatureRefused,
+            3 => Self::BlobRefused,
+            4 => Self::Dropped,
+            5 => Self::AccessRefused,
+            6 => Self::TransportFailed,
+            _ => return None,
+        })
+    }
+}
+
+/// POLICY_STATUS byte 15: the last update event and how many there have
+/// been (mod 16), so that a monitor sees each one, a repeated refusal too.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct UpdateStatus {
+    /// The last event.
+    pub result: UpdateResult,
+    /// Events since start-up, mod 16 (0‥15).
+    pub events: u8,
+}
+
+impl UpdateStatus {
+    /// No event yet.
+    pub const NONE: Self = Self { result: UpdateResult::None, events: 0 };
+
+    /// Records one event.
+    pub fn record(&mut self, result: UpdateResult) {
+        self.result = result;
+        self.events = self.events.wrapping_add(1) & 0x0F;
+    }
+
+    /// The wire byte.
+    #[must_use]
+    pub const fn to_byte(self) -> u8 {
+        (self.events & 0x0F) << 4 | self.result as u8
+    }
+
+    /// The status of a wire byte; the reserved result code otherwise.
+    ///
+    /// # Errors
+    /// The result nibble when it is reserved (7‥15).
+    pub const fn from_byte(b: u8) -> Result<Self, u8> {
+        match UpdateResult::from_code(b & 0x0F) {
+            Some(result) => Ok(Self { result, events: b >> 4 }),
+            None => Err(b & 0x0F),
+        }
     }
 }
 
@@ -117,6 +201,8 @@ pub struct PolicyStatusRepr {
     pub inference_time_us: u16,
     /// Faults.
     pub faults: PolicyFaults,
+    /// The last software-update event.
+    pub update: UpdateStatus,
 }
 
 impl PolicyStatusRepr {
@@ -136,10 +222,13 @@ impl PolicyStatusRepr {
         let raw_faults = byte(buf, field::FAULTS);
         let faults =
             PolicyFaults::from_bits(raw_faults).ok_or(reserved("PolicyFaults", raw_faults & !PolicyFaults::ALL.0))?;
-        let r15 = byte(buf, field::RESERVED);
-        if r15 != 0 {
-            return Err(reserved("PolicyStatusReserved", r15));
-        }
+        let update = UpdateStatus::from_byte(byte(buf, field::UPDATE)).map_err(|raw| DecodeError::OutOfRange {
+            message: Message::PolicyStatus,
+            field: "UpdateResult",
+            raw: i64::from(raw),
+            min: 0,
+            max: i64::from(UpdateResult::MAX),
+        })?;
         Ok(Self {
             loaded: flags & FLAG_LOADED != 0,
             weights_id: p.weights_id(),
@@ -147,6 +236,7 @@ impl PolicyStatusRepr {
             weights_crc: p.weights_crc(),
             inference_time_us: p.inference_time_us(),
             faults,
+            update,
         })
     }
 
@@ -167,7 +257,7 @@ impl PolicyStatusRepr {
         set_le_bytes(buf, field::WEIGHTS_CRC, &self.weights_crc.to_le_bytes());
         set_le_bytes(buf, field::INFERENCE_TIME, &self.inference_time_us.to_le_bytes());
         set_byte(buf, field::FAULTS, self.faults.bits());
-        set_byte(buf, field::RESERVED, 0);
+        set_byte(buf, field::UPDATE, self.update.to_byte());
         Ok(())
     }
 
@@ -198,10 +288,13 @@ mod tests {
 
     proptest! {
         #[test]
-        fn round_trip_over_whole_range(loaded: bool, id: u32, ver: u16, crc: u32, t: u16, faults in 0_u8..16) {
+        fn round_trip_over_whole_range(
+            loaded: bool, id: u32, ver: u16, crc: u32, t: u16, faults in 0_u8..16, result in 0_u8..7, events in 0_u8..16,
+        ) {
             let r = PolicyStatusRepr {
                 loaded, weights_id: id, format_version: ver, weights_crc: crc,
                 inference_time_us: t, faults: PolicyFaults::from_bits(faults).unwrap(),
+                update: UpdateStatus { result: UpdateResult::from_code(result).unwrap(), events },
             };
             let f: FdFrameBuf = r.to_frame(&mut Protector::new(POLICY_STATUS.data_ids)).unwrap();
             prop_assert_eq!(PolicyStatusRepr::from_frame(&f).unwrap(), r);
@@ -215,5 +308,27 @@ mod tests {
                 prop_assert_eq!(out, b);
             }
         }
+    }
+
+    #[test]
+    fn the_update_byte_carries_the_last_event_and_the_count() {
+        let mut u = UpdateStatus::NONE;
+        assert_eq!(u.to_byte(), 0x00);
+        u.record(UpdateResult::SignatureRefused);
+        u.record(UpdateResult::Dropped);
+        u.record(UpdateResult::SignatureRefused);
+        assert_eq!(u.to_byte(), 0x32);
+        for _ in 0..14 {
+            u.record(UpdateResult::Activated);
+        }
+        assert_eq!(u.to_byte(), 0x11, "the count wraps at 16");
+        let mut b = [0_u8; 16];
+        b[field::COUNTER_FLAGS] = FLAG_LOADED;
+        b[field::UPDATE] = 0x26;
+        let r = PolicyStatusRepr::parse(&PolicyStatus::new_unchecked(&b[..])).unwrap();
+        assert_eq!(r.update, UpdateStatus { result: UpdateResult::TransportFailed, events: 2 });
+        b[field::UPDATE] = 0x27;
+        let e = PolicyStatusRepr::parse(&PolicyStatus::new_unchecked(&b[..])).unwrap_err();
+        assert_eq!(std::format!("{e}"), "POLICY_STATUS.UpdateResult: raw value 7 outside 0..=6");
     }
 }

@@ -9,6 +9,8 @@
 //! * `isotp-send`, `isotp-recv`: one message through firmware-core's ISO-TP
 //!   sender or receiver on a CAN interface, against can-utils' `isotprecv`
 //!   and `isotpsend` (the kernel's), with the pacing each side saw.
+//! * `uds-abort`: a signed download broken off mid-way (a stalled ISO-TP
+//!   message and then S3, or an ECUReset), and what the ECU answers after.
 
 use anyhow::Context as _;
 use clap::{Parser, Subcommand};
@@ -66,6 +68,9 @@ enum Cmd {
     /// with another key), good.id (the new blob's weights id, hex), and
     /// third.img and third.id (a third policy, signed).
     FlashImages { dir: PathBuf },
+    /// Write cnn.img into DIR: the paper CNN (1×45×80 → … → 1, int8,
+    /// untrained), signed with flash-images' key, for the transfer bench.
+    BenchImages { dir: PathBuf },
     /// Send one message (hex bytes) with firmware-core's ISO-TP sender;
     /// prints the frames, the flow controls received and the shortest gap
     /// between consecutive frames of one block.
@@ -107,6 +112,30 @@ enum Cmd {
         #[arg(long, default_value_t = 10_000)]
         timeout_ms: u64,
     },
+    /// Start a download of IMAGE into SLOT and break it off after BLOCKS
+    /// TransferData blocks; then print the ECU's answer to the next block.
+    UdsAbort {
+        image: PathBuf,
+        #[arg(long, default_value = "vcan0")]
+        interface: String,
+        /// Slot downloaded into (the inactive one).
+        #[arg(long, default_value = "a")]
+        slot: String,
+        /// SecurityAccess secret, hex.
+        #[arg(long, default_value = "0")]
+        secret: String,
+        /// Blocks sent whole before the fault.
+        #[arg(long, default_value_t = 1)]
+        blocks: usize,
+        /// The fault.
+        #[arg(long, value_enum)]
+        then: Abort,
+    },
+    /// Run a command and print its wall time, µs (busybox's `time` has 10 ms).
+    Time {
+        #[arg(required = true, trailing_var_arg = true, allow_hyphen_values = true)]
+        command: Vec<String>,
+    },
     /// Compare two row files (the second may be an ECU trace with --ecu-trace).
     Compare {
         expected: PathBuf,
@@ -124,6 +153,91 @@ fn hex_id(s: &str) -> Result<u32, String> {
 /// flow control excluded), µs, by the sender's clock.
 fn min_gap_us(times: &[(std::time::Instant, bool)]) -> u128 {
     times.windows(2).filter(|w| w[0].1 && w[1].1).map(|w| (w[1].0 - w[0].0).as_micros()).min().unwrap_or(0)
+}
+
+/// The HIL suite's signing key (fixed, so that a run reproduces byte for
+/// byte).
+const TEST_KEY: [u8; 32] = [0x5A; 32];
+
+/// How `uds-abort` breaks a download off.
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum Abort {
+    /// The next TransferData's first frame and one consecutive frame, then
+    /// silence past the ECU's N_Cr (1 s) and S3 (5 s).
+    Stall,
+    /// ECUReset (11 01).
+    Reset,
+}
+
+fn uds_abort(
+    interface: &str,
+    image: &[u8],
+    slot: &str,
+    secret: &str,
+    blocks: usize,
+    then: Abort,
+) -> anyhow::Result<()> {
+    use can_bridge::diag::{parse_secret, parse_slot, CanLink, FrameLink, Tester, REQUEST_ID, RESPONSE_ID};
+    use firmware_core::isotp::IsoTpConfig;
+    use firmware_core::uds::{security_key, sid, Slot};
+    let slot = parse_slot(slot).with_context(|| format!("--slot {slot:?}: expected a or b"))?;
+    let secret = parse_secret(secret).with_context(|| format!("--secret {secret:?}: expected up to 8 hex digits"))?;
+    let link = CanLink::open(interface, REQUEST_ID, RESPONSE_ID).with_context(|| format!("--interface {interface}"))?;
+    let mut t = Tester::new(link, IsoTpConfig::CLASSIC);
+    t.request("DiagnosticSessionControl (default)", &[sid::SESSION, 0x01])?;
+    t.request("DiagnosticSessionControl (programming)", &[sid::SESSION, 0x02])?;
+    let seed = t.request("SecurityAccess (seed)", &[sid::SECURITY, 0x01])?;
+    let seed = u32::from_be_bytes(seed.get(2..6).and_then(|b| b.try_into().ok()).context("a seed of 4 bytes")?);
+    if seed != 0 {
+        let k = security_key(secret, seed).to_be_bytes();
+        t.request("SecurityAccess (key)", &[sid::SECURITY, 0x02, k[0], k[1], k[2], k[3]])?;
+    }
+    let mut req = vec![sid::DOWNLOAD, 0x00, 0x44, 0, 0, 0, u8::from(slot == Slot::B)];
+    req.extend_from_slice(&u32::try_from(image.len())?.to_be_bytes());
+    let r = t.request("RequestDownload", &req)?;
+    let max = usize::from(u16::from_be_bytes(r.get(2..4).and_then(|b| b.try_into().ok()).context("a block size")?));
+    let chunks: Vec<&[u8]> = image.chunks(max.saturating_sub(2).max(1)).collect();
+    anyhow::ensure!(chunks.len() > blocks, "--blocks {blocks}: the image has only {} blocks", chunks.len());
+    let block = |k: usize| -> Vec<u8> {
+        let mut b = vec![sid::TRANSFER, (k + 1) as u8];
+        b.extend_from_slice(chunks[k]);
+        b
+    };
+    for k in 0..blocks {
+        t.request("TransferData", &block(k))?;
+    }
+    println!("uds-abort: {blocks} of {} blocks sent", chunks.len());
+    let mut t = match then {
+        Abort::Stall => {
+            // A first frame, its flow control, one consecutive frame; then nothing.
+            let mut link = t.into_link();
+            let msg = block(blocks);
+            let len = u16::try_from(msg.len())?;
+            anyhow::ensure!(msg.len() > 13, "a block of {} bytes needs no consecutive frames", msg.len());
+            let mut ff = vec![0x10 | (len >> 8) as u8, len as u8];
+            ff.extend_from_slice(&msg[..6]);
+            link.send(&ff)?;
+            let fc = link.recv(Duration::from_secs(1))?.context("no flow control for the first frame")?;
+            anyhow::ensure!(fc.first() == Some(&0x30), "flow control {fc:02X?}");
+            let mut cf = vec![0x21];
+            cf.extend_from_slice(&msg[6..13]);
+            link.send(&cf)?;
+            println!("uds-abort: stalled after one consecutive frame of block {}", blocks + 1);
+            // Past N_Cr (1 s) and S3 (5 s from the last whole request).
+            std::thread::sleep(Duration::from_millis(6_500));
+            Tester::new(link, IsoTpConfig::CLASSIC)
+        }
+        Abort::Reset => {
+            let r = t.request("ECUReset", &[sid::RESET, 0x01])?;
+            println!("uds-abort: ECUReset answered {r:02X?}");
+            t
+        }
+    };
+    match t.request("TransferData", &block(blocks)) {
+        Ok(r) => anyhow::bail!("TransferData after the fault was accepted: {r:02X?}"),
+        Err(e) => println!("uds-abort: after the fault: {e}"),
+    }
+    Ok(())
 }
 
 fn isotp_send(interface: &str, tx: u32, rx: u32, fd: bool, bytes: &[String]) -> anyhow::Result<()> {
@@ -277,7 +391,7 @@ fn main() -> anyhow::Result<()> {
             use can_bridge::diag::{key_hex, public_key, sign_image};
             std::fs::create_dir_all(&dir)?;
             // Test keys, fixed so that a run reproduces byte for byte.
-            let (key, other) = ([0x5A_u8; 32], [0xA5_u8; 32]);
+            let (key, other) = (TEST_KEY, [0xA5_u8; 32]);
             let blob = hil::make_policy(hil::SECOND_POLICY_SEED);
             let id = firmware_core::policy::Policy::<'_, { can_bridge::ecu::SCRATCH }>::from_bytes(&blob)
                 .map_err(|e| anyhow::anyhow!("the second policy: {e}"))?
@@ -298,9 +412,31 @@ fn main() -> anyhow::Result<()> {
             println!("hil-sim: flash images for weights id {id:08x}");
             Ok(())
         }
+        Cmd::BenchImages { dir } => {
+            use hugdrl_policy::{calibration_set, quantize, FloatNet};
+            std::fs::create_dir_all(&dir)?;
+            let calib = calibration_set(hugdrl_sim::ObsKind::Image, 60, 7, 2);
+            let blob = quantize(&FloatNet::paper_cnn(12), &calib).to_blob();
+            std::fs::write(dir.join("cnn.img"), can_bridge::diag::sign_image(&blob, &TEST_KEY))?;
+            println!("hil-sim: the paper CNN's image, {} bytes", blob.len() + 64);
+            Ok(())
+        }
         Cmd::IsotpSend { interface, tx, rx, fd, bytes } => isotp_send(&interface, tx, rx, fd, &bytes),
         Cmd::IsotpRecv { interface, rx, tx, bs, st_min_us, timeout_ms } => {
             isotp_recv(&interface, rx, tx, bs, st_min_us, timeout_ms)
+        }
+        Cmd::UdsAbort { image, interface, slot, secret, blocks, then } => {
+            let bytes = std::fs::read(&image).with_context(|| format!("{}", image.display()))?;
+            uds_abort(&interface, &bytes, &slot, &secret, blocks, then)
+        }
+        Cmd::Time { command } => {
+            let start = std::time::Instant::now();
+            let status = std::process::Command::new(&command[0])
+                .args(&command[1..])
+                .status()
+                .with_context(|| format!("running {}", command[0]))?;
+            println!("elapsed_us {} exit {}", start.elapsed().as_micros(), status.code().unwrap_or(-1));
+            Ok(())
         }
         Cmd::Compare { expected, got, ecu_trace } => {
             let a = read_rows(&expected, false)?;
