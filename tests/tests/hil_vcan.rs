@@ -280,20 +280,13 @@ fn new_weights_reach_the_running_ecu_over_can() {
     // Downloads broken off between the two: slot B drove through both.
     let until = at + ids[at..].iter().position(|i| *i == third).unwrap();
     assert!(ids[at..until].iter().all(|i| *i == id), "the second weights until the third: {ids:?}");
-    let stall = text(&d.join("stall.out"));
-    assert!(
-        stall.contains("stalled after one consecutive frame of block 2")
-            && stall.contains("after the fault: TransferData: the ECU refused with 0x7F")
-            && stall.contains("exit 0"),
-        "{stall}"
-    );
-    let reset = text(&d.join("reset.out"));
-    assert!(
-        reset.contains("ECUReset answered [51, 01]")
-            && reset.contains("after the fault: TransferData: the ECU refused with 0x7F")
-            && reset.contains("exit 0"),
-        "{reset}"
-    );
+    for (file, fault) in
+        [("stall.out", "stalled after one consecutive frame of block 2"), ("reset.out", "ECUReset answered [51, 01]")]
+    {
+        let out = text(&d.join(file));
+        let refused = "after the fault: TransferData: the ECU refused with 0x7F";
+        assert!(out.contains(fault) && out.contains(refused) && out.contains("exit 0"), "{out}");
+    }
     // POLICY_STATUS byte 15 (the last update event, its count in the high
     // nibble): the forged image refused (2), the second activated (1), the
     // stalled message (6, at N_Cr) and its download dropped at S3 (4), the
