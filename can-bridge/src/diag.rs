@@ -431,6 +431,58 @@ impl<T: Transport> Tester<T> {
         }
     }
 
+    /// The default session, then the programming session unlocked with
+    /// `secret`'s key for the ECU's seed. The default session first: it
+    /// drops what an interrupted download left on the ECU (a transfer under
+    /// way, an unlocked state).
+    ///
+    /// # Errors
+    /// [`FlashError`] naming the step.
+    pub fn unlock(&mut self, secret: u32) -> Result<(), FlashError> {
+        self.request("DiagnosticSessionControl (default)", &[uds::sid::SESSION, 0x01])?;
+        self.request("DiagnosticSessionControl (programming)", &[uds::sid::SESSION, 0x02])?;
+        let seed = self.request("SecurityAccess (seed)", &[uds::sid::SECURITY, 0x01])?;
+        let seed = match seed.as_slice() {
+            [0x67, 0x01, a, b, c, d] => u32::from_be_bytes([*a, *b, *c, *d]),
+            _ => return Err(FlashError::Unexpected { service: "SecurityAccess (seed)", bytes: seed }),
+        };
+        if seed != 0 {
+            let k = uds::security_key(secret, seed).to_be_bytes();
+            self.request("SecurityAccess (key)", &[uds::sid::SECURITY, 0x02, k[0], k[1], k[2], k[3]])?;
+        }
+        Ok(())
+    }
+
+    /// RequestDownload of `size` bytes into `slot`; returns the image bytes
+    /// each TransferData may carry (the ECU's block length less the service
+    /// id and the counter).
+    ///
+    /// # Errors
+    /// [`FlashError`].
+    pub fn request_download(&mut self, slot: Slot, size: usize) -> Result<usize, FlashError> {
+        let address = match slot {
+            Slot::A => 0_u32,
+            Slot::B => 1,
+        };
+        let size = u32::try_from(size).unwrap_or(u32::MAX).to_be_bytes();
+        let mut req = vec![uds::sid::DOWNLOAD, 0x00, 0x44];
+        req.extend_from_slice(&address.to_be_bytes());
+        req.extend_from_slice(&size);
+        let r = self.request("RequestDownload", &req)?;
+        match r.as_slice() {
+            [0x74, 0x20, hi, lo] => Ok(usize::from(u16::from_be_bytes([*hi, *lo])).saturating_sub(2).max(1)),
+            _ => Err(FlashError::Unexpected { service: "RequestDownload", bytes: r }),
+        }
+    }
+
+    /// One TransferData request: block `counter` carrying `part`.
+    ///
+    /// # Errors
+    /// [`FlashError`].
+    pub fn transfer(&mut self, counter: u8, part: &[u8]) -> Result<(), FlashError> {
+        self.request("TransferData", &transfer_request(counter, part)).map(|_| ())
+    }
+
     /// Downloads `image` (blob + signature) into `slot`, has the ECU check
     /// it and activate it at its next boundary; `progress(done, total)`
     /// after each block.
@@ -446,41 +498,12 @@ impl<T: Transport> Tester<T> {
     ) -> Result<FlashReport, FlashError> {
         let start = Instant::now();
         self.frames = 0;
-        // The default session first: it drops what an interrupted download
-        // left on the ECU (a transfer under way, an unlocked state).
-        self.request("DiagnosticSessionControl (default)", &[uds::sid::SESSION, 0x01])?;
-        self.request("DiagnosticSessionControl (programming)", &[uds::sid::SESSION, 0x02])?;
-        let seed = self.request("SecurityAccess (seed)", &[uds::sid::SECURITY, 0x01])?;
-        let seed = match seed.as_slice() {
-            [0x67, 0x01, a, b, c, d] => u32::from_be_bytes([*a, *b, *c, *d]),
-            _ => return Err(FlashError::Unexpected { service: "SecurityAccess (seed)", bytes: seed }),
-        };
-        if seed != 0 {
-            let k = uds::security_key(secret, seed).to_be_bytes();
-            self.request("SecurityAccess (key)", &[uds::sid::SECURITY, 0x02, k[0], k[1], k[2], k[3]])?;
-        }
-        let address = match slot {
-            Slot::A => 0_u32,
-            Slot::B => 1,
-        };
-        let size = u32::try_from(image.len()).unwrap_or(u32::MAX).to_be_bytes();
-        let a = address.to_be_bytes();
-        let mut req = vec![uds::sid::DOWNLOAD, 0x00, 0x44];
-        req.extend_from_slice(&a);
-        req.extend_from_slice(&size);
-        let r = self.request("RequestDownload", &req)?;
-        let max = match r.as_slice() {
-            [0x74, 0x20, hi, lo] => usize::from(u16::from_be_bytes([*hi, *lo])),
-            _ => return Err(FlashError::Unexpected { service: "RequestDownload", bytes: r }),
-        };
-        let chunk = max.saturating_sub(2).max(1);
+        self.unlock(secret)?;
+        let chunk = self.request_download(slot, image.len())?;
         let mut counter = 1_u8;
         let mut blocks = 0;
         for (k, part) in image.chunks(chunk).enumerate() {
-            let mut req = Vec::with_capacity(part.len() + 2);
-            req.extend_from_slice(&[uds::sid::TRANSFER, counter]);
-            req.extend_from_slice(part);
-            self.request("TransferData", &req)?;
+            self.transfer(counter, part)?;
             counter = counter.wrapping_add(1);
             blocks += 1;
             progress((k * chunk + part.len()).min(image.len()), image.len());
@@ -498,6 +521,15 @@ impl<T: Transport> Tester<T> {
         self.request("RoutineControl (activate)", &[uds::sid::ROUTINE, 0x01, hi, lo])?;
         Ok(FlashReport { bytes: image.len(), blocks, frames: self.frames, elapsed: start.elapsed() })
     }
+}
+
+/// A TransferData request: the service id, block `counter`, `part`.
+#[must_use]
+pub fn transfer_request(counter: u8, part: &[u8]) -> Vec<u8> {
+    let mut req = Vec::with_capacity(part.len() + 2);
+    req.extend_from_slice(&[uds::sid::TRANSFER, counter]);
+    req.extend_from_slice(part);
+    req
 }
 
 #[cfg(test)]

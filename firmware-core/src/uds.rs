@@ -593,12 +593,13 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize> UdsServer<S, V, N> {
                     return Err(Nrc::RequestSequenceError);
                 };
                 let result = self.check(slot, size);
-                match result {
-                    CheckResult::Valid => {}
-                    CheckResult::BadSignature => self.update.record(UpdateResult::SignatureRefused),
-                    CheckResult::BadBlob => self.update.record(UpdateResult::BlobRefused),
-                }
-                if result != CheckResult::Valid {
+                let refused = match result {
+                    CheckResult::Valid => None,
+                    CheckResult::BadSignature => Some(UpdateResult::SignatureRefused),
+                    CheckResult::BadBlob => Some(UpdateResult::BlobRefused),
+                };
+                if let Some(r) = refused {
+                    self.update.record(r);
                     self.stats.failed_checks = self.stats.failed_checks.saturating_add(1);
                 }
                 self.download = Download::Checked { slot, size, result };

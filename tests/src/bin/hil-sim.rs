@@ -177,51 +177,38 @@ fn uds_abort(
     blocks: usize,
     then: Abort,
 ) -> anyhow::Result<()> {
-    use can_bridge::diag::{parse_secret, parse_slot, CanLink, FrameLink, Tester, REQUEST_ID, RESPONSE_ID};
-    use firmware_core::isotp::IsoTpConfig;
-    use firmware_core::uds::{security_key, sid, Slot};
+    use can_bridge::diag::{parse_secret, parse_slot, transfer_request, CanLink, FrameLink, Tester};
+    use can_bridge::diag::{REQUEST_ID, RESPONSE_ID};
+    use firmware_core::isotp::{IsoTpConfig, Sender, TxStep};
+    use firmware_core::uds::sid;
     let slot = parse_slot(slot).with_context(|| format!("--slot {slot:?}: expected a or b"))?;
     let secret = parse_secret(secret).with_context(|| format!("--secret {secret:?}: expected up to 8 hex digits"))?;
     let link = CanLink::open(interface, REQUEST_ID, RESPONSE_ID).with_context(|| format!("--interface {interface}"))?;
     let mut t = Tester::new(link, IsoTpConfig::CLASSIC);
-    t.request("DiagnosticSessionControl (default)", &[sid::SESSION, 0x01])?;
-    t.request("DiagnosticSessionControl (programming)", &[sid::SESSION, 0x02])?;
-    let seed = t.request("SecurityAccess (seed)", &[sid::SECURITY, 0x01])?;
-    let seed = u32::from_be_bytes(seed.get(2..6).and_then(|b| b.try_into().ok()).context("a seed of 4 bytes")?);
-    if seed != 0 {
-        let k = security_key(secret, seed).to_be_bytes();
-        t.request("SecurityAccess (key)", &[sid::SECURITY, 0x02, k[0], k[1], k[2], k[3]])?;
-    }
-    let mut req = vec![sid::DOWNLOAD, 0x00, 0x44, 0, 0, 0, u8::from(slot == Slot::B)];
-    req.extend_from_slice(&u32::try_from(image.len())?.to_be_bytes());
-    let r = t.request("RequestDownload", &req)?;
-    let max = usize::from(u16::from_be_bytes(r.get(2..4).and_then(|b| b.try_into().ok()).context("a block size")?));
-    let chunks: Vec<&[u8]> = image.chunks(max.saturating_sub(2).max(1)).collect();
+    t.unlock(secret)?;
+    let chunk = t.request_download(slot, image.len())?;
+    let chunks: Vec<&[u8]> = image.chunks(chunk).collect();
     anyhow::ensure!(chunks.len() > blocks, "--blocks {blocks}: the image has only {} blocks", chunks.len());
-    let block = |k: usize| -> Vec<u8> {
-        let mut b = vec![sid::TRANSFER, (k + 1) as u8];
-        b.extend_from_slice(chunks[k]);
-        b
-    };
-    for k in 0..blocks {
-        t.request("TransferData", &block(k))?;
+    let counter = |k: usize| (k + 1) as u8;
+    for (k, part) in chunks.iter().enumerate().take(blocks) {
+        t.transfer(counter(k), part)?;
     }
     println!("uds-abort: {blocks} of {} blocks sent", chunks.len());
     let mut t = match then {
         Abort::Stall => {
-            // A first frame, its flow control, one consecutive frame; then nothing.
+            // The next block's first frame, its flow control, one
+            // consecutive frame; then nothing.
             let mut link = t.into_link();
-            let msg = block(blocks);
-            let len = u16::try_from(msg.len())?;
-            anyhow::ensure!(msg.len() > 13, "a block of {} bytes needs no consecutive frames", msg.len());
-            let mut ff = vec![0x10 | (len >> 8) as u8, len as u8];
-            ff.extend_from_slice(&msg[..6]);
-            link.send(&ff)?;
+            let msg = transfer_request(counter(blocks), chunks[blocks]);
+            let mut tx = Sender::new(IsoTpConfig::CLASSIC, &msg)?;
+            let frame = |tx: &mut Sender<'_>| match tx.poll(0) {
+                TxStep::Send(f) => Ok(f.data().to_vec()),
+                other => Err(anyhow::anyhow!("block {}: {other:?} instead of a frame", blocks + 1)),
+            };
+            link.send(&frame(&mut tx)?)?;
             let fc = link.recv(Duration::from_secs(1))?.context("no flow control for the first frame")?;
-            anyhow::ensure!(fc.first() == Some(&0x30), "flow control {fc:02X?}");
-            let mut cf = vec![0x21];
-            cf.extend_from_slice(&msg[6..13]);
-            link.send(&cf)?;
+            tx.on_flow_control(0, &fc)?;
+            link.send(&frame(&mut tx)?)?;
             println!("uds-abort: stalled after one consecutive frame of block {}", blocks + 1);
             // Past N_Cr (1 s) and S3 (5 s from the last whole request).
             std::thread::sleep(Duration::from_millis(6_500));
@@ -233,8 +220,8 @@ fn uds_abort(
             t
         }
     };
-    match t.request("TransferData", &block(blocks)) {
-        Ok(r) => anyhow::bail!("TransferData after the fault was accepted: {r:02X?}"),
+    match t.transfer(counter(blocks), chunks[blocks]) {
+        Ok(()) => anyhow::bail!("TransferData after the fault was accepted"),
         Err(e) => println!("uds-abort: after the fault: {e}"),
     }
     Ok(())
