@@ -13,6 +13,7 @@
 //! | [`units`] | handwheel angle ↔ normalised action α, time stamps | paper, Methods, action space |
 //! | [`detector`] | human-intervention detector (I(s_t)) | paper Eq. 22–23 |
 //! | [`authority`] | control-authority switch with watchdogs | paper Eq. 2a |
+//! | [`boot`] | the boot record: which weight slot drives after a reset, checked again at start | |
 //! | [`control`] | detector + switch wired as every runtime uses them | |
 //! | [`crc`] | CRC-8H2F (AUTOSAR), CRC-32 (IEEE) | AUTOSAR SWS CRC Library |
 //! | [`ed25519`] | Ed25519 check of a signed weight image | RFC 8032 §5.1.7 |
@@ -48,6 +49,7 @@
 extern crate std;
 
 pub mod authority;
+pub mod boot;
 pub mod control;
 pub mod crc;
 pub mod detector;

@@ -365,6 +365,12 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize> UdsServer<S, V, N> {
         &self.store
     }
 
+    /// The store, to write beside the slots (the runtime's boot record,
+    /// [`crate::boot`], after [`UdsServer::take_activation`]).
+    pub fn store_mut(&mut self) -> &mut S {
+        &mut self.store
+    }
+
     /// The store, the server ended (the runtime reads the activated slot).
     pub fn into_store(self) -> S {
         self.store

@@ -414,8 +414,16 @@ pub fn rebuild(
                 let mut clock = can_bridge::ecu::SampleClock::default();
                 let mut offset = None;
                 let mut v = Vec::new();
+                // Up to 1 s before the first observation, but none from
+                // before the previous episode's last one: the ECU restarts
+                // its sample clock at that (terminal) observation.
                 let margin = 1_000_000;
-                for s in frames.steering.iter().filter(|s| s.t_us + margin >= t_lo && s.t_us + margin < t_hi) {
+                let after = lo.checked_sub(1).and_then(|i| frames.observation.get(i)).map_or(0, |o| o.0);
+                for s in frames
+                    .steering
+                    .iter()
+                    .filter(|s| s.t_us + margin >= t_lo && s.t_us + margin < t_hi && s.t_us > after)
+                {
                     let idx = clock.index(s.counter, s.t_us * 1000, sp);
                     if s.usable {
                         let off = *offset.get_or_insert(idx);

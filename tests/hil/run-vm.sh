@@ -86,8 +86,11 @@ printf 'root:x:0:\n' > "$IR/etc/group"
 # Inputs prepared on the host (the reference episode and its steering log).
 "$BIN/hil-sim" prepare "$IR/hil/loop" --max-steps 240 >&2
 "$BIN/hil-sim" flash-images "$IR/hil/flash" >&2
+# The same episode driven by the policy flashed between episodes.
+"$BIN/hil-sim" prepare "$IR/hil/swap" --max-steps 240 --policy "$IR/hil/flash/good.hgdl" >&2
 case " $* " in *" flash "*) "$BIN/hil-sim" bench-images "$IR/hil/flash" >&2 ;; esac
 cp -r "$IR/hil/loop" "$RESULTS/prepared"
+cp -r "$IR/hil/swap" "$RESULTS/prepared-swap"
 cp "$IR/hil/flash/good.id" "$RESULTS/flash-id"
 cp "$IR/hil/flash/third.id" "$RESULTS/flash-third-id"
 cat > "$IR/init" <<EOF

@@ -349,14 +349,17 @@ kill $ECU; wait $ECU
 kill $CD $CDU
 cat $D/good.out $D/kernel.out
 # A restart: the slot activated last drives again (its image checked anew);
-# then with one byte of that slot damaged, --policy drives instead.
+# with one byte of that slot damaged, the slot activated before it; with
+# both damaged, --policy.
 candump -L -n 5 vcan0,3F0:7FF > $D/restart.log & CD=$!
 ecu --interface vcan0 --policy /hil/loop/policy.hgdl --hz 20 $UDS > $D/restart.out 2>&1 & ECU=$!
 wait $CD; kill $ECU; wait $ECU
-printf '\377' | dd of=/tmp/slots/slot-a.bin bs=1 seek=100 conv=notrunc 2>/dev/null
-candump -L -n 5 vcan0,3F0:7FF > $D/damaged.log & CD=$!
-ecu --interface vcan0 --policy /hil/loop/policy.hgdl --hz 20 $UDS > $D/damaged.out 2>&1 & ECU=$!
-wait $CD; kill $ECU; wait $ECU
+for s in a b; do
+    printf '\377' | dd of=/tmp/slots/slot-$s.bin bs=1 seek=100 conv=notrunc 2>/dev/null
+    candump -L -n 5 vcan0,3F0:7FF > $D/damaged-$s.log & CD=$!
+    ecu --interface vcan0 --policy /hil/loop/policy.hgdl --hz 20 $UDS > $D/damaged-$s.out 2>&1 & ECU=$!
+    wait $CD; kill $ECU; wait $ECU
+done
 # Two testers at once on the one physical address (ISO 14229 serves one):
 # each flashes the second image into slot B of an ECU with slots in memory.
 candump -L vcan0,3F0:7FF > $D/two.log & CD=$!
@@ -369,7 +372,36 @@ wait $T1; echo "exit $?" >> $D/tester1.out
 sleep 1
 kill $ECU; wait $ECU; kill $CD
 
-# 9. ISO-TP against the kernel's: a 300-byte message each way, classic and
+# 9. New weights between two episodes of a running closed loop: the ECU
+# (slots in memory) takes the download while the bridge and the simulator
+# stay up, and the second episode is driven by the flashed policy.
+step "policy swap between episodes"
+L=$R/swap; mkdir -p $L/1 $L/2
+can-bridge run --interface vcan0 --record $L/bridge.log > $L/bridge.out 2>&1 & BR=$!
+bridge_up $L/bridge.out
+ecu --interface vcan0 --policy /hil/loop/policy.hgdl --clock sim --hz 20 --trace $L/ecu.csv --episodes 2 \
+    --sample-wait-ms 3000 --uds-key /hil/flash/ecu.key.pub --uds-secret c0ffee00 > $L/ecu.out 2>&1 & ECU=$!
+sleep 1
+for ep in 1 2; do
+    if [ $ep = 2 ]; then
+        can-bridge flash /hil/flash/good.img --interface vcan0 --slot b --secret c0ffee00 > $L/flash.out 2>&1
+        echo "exit $?" >> $L/flash.out
+        steering=/hil/swap/steering.log
+    else
+        steering=/hil/loop/steering.log
+    fi
+    hil-sim run $L/$ep --max-steps 240 > $L/$ep/sim.out 2>&1 & SIM=$!
+    sleep 0.2
+    canplayer -I $steering > $L/$ep/canplayer.out 2>&1 & CP=$!
+    wait $SIM; echo "sim exit $?" >> $L/$ep/sim.out
+    wait $CP
+done
+sleep 0.5
+kill $ECU 2>/dev/null; wait $ECU
+kill $BR; wait $BR; echo "bridge exit $?" >> $L/bridge.out
+cat $L/1/sim.out $L/2/sim.out
+
+# 10. ISO-TP against the kernel's: a 300-byte message each way, classic and
 # CAN FD, block sizes 0/1/8, STmin 0 and 5 ms (the receiver announces both).
 step "ISO-TP against the kernel's"
 D=$R/isotp; mkdir -p $D

@@ -100,13 +100,18 @@ impl Run {
     }
 }
 
+/// Bytes of the image's weight partition.
+pub const PARTITION_BYTES: usize = 1 << 20;
+
 /// `dir/weights.bin`: the weight partition's image (u32 LE length, then the
-/// blob), which QEMU's loader places at the WEIGHTS region.
+/// blob, the rest erased flash, `FF`), which QEMU's loader places at the
+/// WEIGHTS region and the image's diagnostic mode writes back to.
 fn write_partition(dir: &Path, blob: &[u8]) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir)?;
     let mut part = u32::try_from(blob.len())?.to_le_bytes().to_vec();
     part.extend_from_slice(blob);
-    anyhow::ensure!(part.len() <= 1 << 20, "{} bytes exceed the 1 MiB weight partition", part.len());
+    anyhow::ensure!(part.len() <= PARTITION_BYTES, "{} bytes exceed the 1 MiB weight partition", part.len());
+    part.resize(PARTITION_BYTES, 0xFF);
     std::fs::write(dir.join("weights.bin"), &part)?;
     Ok(())
 }
@@ -326,12 +331,15 @@ impl can_bridge::diag::FrameLink for Recorded {
     }
 }
 
-/// Boots `image` with `blob` in slot A, the provisioning record
-/// (`public_key`, `secret`) and `inputs`, its UART0 on a Unix socket; runs
-/// `session` with a tester on that socket (an slcan line); then waits for
-/// the image, which runs the inputs on the slot that drives once the tester
-/// resets it. With `icount`, SysTick counts instructions (one tick per
-/// 40) and the image's clock runs at the emulation's speed.
+/// Boots `image` with `blob` in slot A (`None`: the partition as the last
+/// run left it, a power cycle), the provisioning record (`public_key`,
+/// `secret`) and `inputs`, its UART0 on a Unix socket; runs `session` with a
+/// tester on that socket (an slcan line); then waits for the image, which
+/// runs the inputs on the slot that drives once the tester resets it (the
+/// UART has no end of line to see); with `power_off`, QEMU is killed when
+/// the session returns instead (the power lost). With `icount`, SysTick counts
+/// instructions (one tick per 40) and the image's clock runs at the
+/// emulation's speed.
 ///
 /// # Errors
 /// I/O errors, QEMU missing, or no socket within 20 s.
@@ -339,14 +347,18 @@ impl can_bridge::diag::FrameLink for Recorded {
 pub fn run_diagnostic<T>(
     image: &Path,
     dir: &Path,
-    blob: &[u8],
+    blob: Option<&[u8]>,
     public_key: &[u8; 32],
     secret: u32,
     inputs: &[Vec<f32>],
     icount: bool,
+    power_off: bool,
     session: impl FnOnce(&mut can_bridge::diag::Tester<can_bridge::diag::Frames<Recorded>>) -> T,
 ) -> anyhow::Result<DiagnosticRun<T>> {
-    write_partition(dir, blob)?;
+    match blob {
+        Some(b) => write_partition(dir, b)?,
+        None => anyhow::ensure!(dir.join("weights.bin").exists(), "{}: no partition from a run before", dir.display()),
+    }
     let mut provision = public_key.to_vec();
     provision.extend_from_slice(&secret.to_le_bytes());
     std::fs::write(dir.join("uds.bin"), provision)?;
@@ -366,7 +378,7 @@ pub fn run_diagnostic<T>(
     if icount {
         cmd.args(["-icount", "shift=0"]);
     }
-    let child = cmd
+    let mut child = cmd
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -386,6 +398,9 @@ pub fn run_diagnostic<T>(
         }
     };
     let session = session(&mut tester);
+    if power_off {
+        child.kill()?;
+    }
     let frames = tester.into_link().frames;
     let out = child.wait_with_output()?;
     let console = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));

@@ -17,6 +17,9 @@ use hugdrl_tests::ecu;
 
 const SCRATCH: usize = 18_000;
 
+/// The tester of a diagnostic-mode run.
+type PowerTester = can_bridge::diag::Tester<can_bridge::diag::Frames<ecu::Recorded>>;
+
 fn run_case(name: &str, blob: &[u8], inputs: &[Vec<f32>]) {
     let p = Policy::<SCRATCH>::from_bytes(blob).unwrap();
     let mut s = Box::new(Scratch::<SCRATCH>::new());
@@ -254,7 +257,7 @@ fn new_weights_reach_the_ecu_image_over_uds() {
     let (key, other_key, secret) = ([0x42_u8; 32], [0x24_u8; 32], 0xC0FF_EE00_u32);
     let image = ecu::build_image().unwrap();
     let dir = ecu::repo().join("target/ecu-qemu/uds");
-    let r = ecu::run_diagnostic(&image, &dir, &old, &public_key(&key), secret, &inputs, true, |tester| {
+    let r = ecu::run_diagnostic(&image, &dir, Some(&old), &public_key(&key), secret, &inputs, true, false, |tester| {
         let forged = tester.flash(&sign_image(&new, &other_key), Slot::B, secret, |_, _| {}).map_err(|e| e.to_string());
         tester.request("DiagnosticSessionControl (default)", &[0x10, 0x01]).unwrap();
         let good = tester.flash(&sign_image(&new, &key), Slot::B, secret, |_, _| {});
@@ -304,6 +307,102 @@ fn new_weights_reach_the_ecu_image_over_uds() {
             (want.output_q, want.alpha.to_bits(), want.angle_deg.to_bits())
         );
     }
+}
+
+/// The boot record on the emulated part: a slot activated over UDS drives
+/// again after a power cycle (checked anew); a power loss in the middle of
+/// a download into the other slot leaves it driving; a later activation
+/// drives after the next cycle, and with that slot damaged in flash the
+/// one activated before it drives.
+#[test]
+fn the_activated_slot_survives_power_cycles_and_a_power_loss_mid_download() {
+    use can_bridge::diag::{public_key, sign_image};
+    use firmware_core::uds::Slot;
+    let calib = calibration_set(ObsKind::Compact, 2000, 3, 1);
+    let inputs = calibration_set(ObsKind::Compact, 20, 2, 79);
+    let blob_of = |seed| {
+        let mut net = FloatNet::mlp(&[64, 64], seed);
+        net.fit_normalisation(&calib);
+        quantize(&net, &calib).to_blob()
+    };
+    let (start_up, second, third) = (blob_of(21), blob_of(22), blob_of(23));
+    let (key, secret) = ([0x42_u8; 32], 0xC0FF_EE00_u32);
+    let image = ecu::build_image().unwrap();
+    let dir = ecu::repo().join("target/ecu-qemu/uds-power");
+    let pk = public_key(&key);
+    let drives = |run: &ecu::Run, blob: &[u8], what: &str| {
+        let p = Policy::<SCRATCH>::from_bytes(blob).unwrap();
+        let mut s = Box::new(Scratch::<SCRATCH>::new());
+        assert_eq!(run.status, Some(0), "{what}\n{}", run.console);
+        assert_eq!(run.records.len(), inputs.len(), "{what}\n{}", run.console);
+        for (x, got) in inputs.iter().zip(&run.records) {
+            let want = p.infer(x, &mut s).unwrap();
+            assert_eq!((got.output_q, got.alpha_bits), (want.output_q, want.alpha.to_bits()), "{what}");
+        }
+    };
+    let boot = |blob: Option<&[u8]>, power_off: bool, session: &dyn Fn(&mut PowerTester) -> usize| {
+        let r = ecu::run_diagnostic(&image, &dir, blob, &pk, secret, &inputs, true, power_off, session).unwrap();
+        (r.run, r.session)
+    };
+    // The image leaves its diagnostic mode when the tester resets it (its
+    // UART has no end of line to see).
+    let reset = |t: &mut PowerTester| {
+        assert_eq!(t.request("ECUReset", &[0x11, 0x01]).unwrap(), [0x51, 0x01]);
+        0
+    };
+    // 1. The second image into slot B, activated; reset.
+    let signed = sign_image(&second, &key);
+    let (run, _) = boot(Some(&start_up), false, &|t| {
+        t.flash(&signed, Slot::B, secret, |_, _| {}).unwrap();
+        t.request("ECUReset", &[0x11, 0x01]).unwrap();
+        0
+    });
+    assert!(run.console.contains("reset; slot B drives"), "{}", run.console);
+    drives(&run, &second, "after the download");
+    // 2. Power cycled: the record chose slot B, checked again.
+    let (run, _) = boot(None, false, &reset);
+    assert!(run.console.contains("ecu: boot: record 1 chose slot B"), "{}", run.console);
+    drives(&run, &second, "after a power cycle");
+    // 3. The power lost two blocks into a download into slot A.
+    let third_image = sign_image(&third, &key);
+    let (run, chunk) = boot(None, true, &|t| {
+        t.unlock(secret).unwrap();
+        let chunk = t.request_download(Slot::A, third_image.len()).unwrap();
+        for (k, part) in third_image.chunks(chunk).take(2).enumerate() {
+            t.transfer(k as u8 + 1, part).unwrap();
+        }
+        chunk
+    });
+    assert!(run.records.is_empty(), "killed before its inputs\n{}", run.console);
+    // Slot A in flash holds the two blocks, erased after them.
+    let part = std::fs::read(dir.join("weights.bin")).unwrap();
+    let a = &part[4..4 + third_image.len()];
+    assert_eq!(&a[..2 * chunk], &third_image[..2 * chunk], "the two blocks reached flash");
+    assert!(a[2 * chunk..].iter().all(|&b| b == 0xFF), "nothing after them");
+    let (run, _) = boot(None, false, &reset);
+    assert!(run.console.contains("ecu: boot: record 1 chose slot B"), "{}", run.console);
+    drives(&run, &second, "after the power loss");
+    // 4. The third image into slot A, activated; power cycled: record 2.
+    let (run, _) = boot(None, false, &|t| {
+        t.flash(&third_image, Slot::A, secret, |_, _| {}).unwrap();
+        reset(t)
+    });
+    drives(&run, &third, "after the second download");
+    let (run, _) = boot(None, false, &reset);
+    assert!(run.console.contains("ecu: boot: record 2 chose slot A"), "{}", run.console);
+    drives(&run, &third, "after the second power cycle");
+    // 5. One byte of slot A damaged in flash: refused, slot B drives.
+    let mut part = std::fs::read(dir.join("weights.bin")).unwrap();
+    part[4 + 100] ^= 0x01;
+    std::fs::write(dir.join("weights.bin"), &part).unwrap();
+    let (run, _) = boot(None, false, &reset);
+    assert!(
+        run.console.contains("ecu: boot: record 2 (slot A) refused: the image's signature does not verify")
+            && run.console.contains("ecu: boot: record 1 chose slot B"),
+        "{}",
+        run.console
+    );
+    drives(&run, &second, "with slot A damaged");
 }
 
 /// The tester's frames of the QEMU run fed to firmware-core's endpoint on

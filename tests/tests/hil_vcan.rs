@@ -315,15 +315,20 @@ fn new_weights_reach_the_running_ecu_over_can() {
     assert!(restart.contains("ecu: slot A of /tmp/slots drives (activated before)"), "{restart}");
     let after = status_ids("restart.log");
     assert!(!after.is_empty() && after.iter().all(|i| *i == third), "{after:?}");
-    // One byte of slot A damaged: the check at start refuses it, --policy drives.
-    let damaged = text(&d.join("damaged.out"));
+    // One byte of slot A damaged: the check at start refuses it, and slot B,
+    // activated before it (the boot record's other copy), drives.
+    let damaged = text(&d.join("damaged-a.out"));
+    let refused = "/tmp/slots/slot-a.bin: the image's signature does not verify under the ECU's key";
     assert!(
-        damaged.contains(
-            "/tmp/slots/slot-a.bin: the image's signature does not verify under the ECU's key: --policy drives instead"
-        ),
+        damaged.contains(refused) && damaged.contains("ecu: slot B of /tmp/slots drives (activated before)"),
         "{damaged}"
     );
-    let after = status_ids("damaged.log");
+    let after = status_ids("damaged-a.log");
+    assert!(!after.is_empty() && after.iter().all(|i| *i == id), "the weights activated before: {after:?}");
+    // Slot B damaged as well: --policy drives.
+    let damaged = text(&d.join("damaged-b.out"));
+    assert!(damaged.contains("no recorded slot checks: --policy drives instead"), "{damaged}");
+    let after = status_ids("damaged-b.log");
     assert!(!after.is_empty() && after.iter().all(|i| *i == ids[0]), "the start-up weights: {after:?}");
     // Two testers at once: neither breaks the ECU. Whatever a tester is
     // told, only the signed second image can drive, and it drives once a
@@ -339,6 +344,69 @@ fn new_weights_reach_the_running_ecu_over_can() {
         assert_eq!(two.last(), Some(&id), "{}\n{}", outs[0], outs[1]);
     }
     println!("two testers at once: {finished} of 2 finished; weights {:?} last", two.last());
+}
+
+/// A policy replaced between two episodes of a running closed loop: the
+/// bridge and the simulator stay up, the ECU takes the signed download
+/// between the episodes, the first episode is the start-up policy's and the
+/// second the flashed one's (every GUIDANCE's agent action equal to the
+/// in-process reference of that policy), and the bridge's recording of both
+/// rebuilds on the host as a two-episode session, every state as logged.
+#[test]
+fn a_policy_flashed_between_episodes_drives_the_next_one() {
+    use hugdrl_sim::ObsKind;
+    let r = results();
+    let d = r.join("swap");
+    let before = read_rows(&r.join("prepared/expected.csv"), false).expect("the start-up policy's episode");
+    let after = read_rows(&r.join("prepared-swap/expected.csv"), false).expect("the flashed policy's episode");
+    // The same spawn and participant: the two policies command differently.
+    assert_ne!(before[0].agent_raw, after[0].agent_raw, "the policies differ at step 0");
+    let flash = text(&d.join("flash.out"));
+    assert!(flash.contains("checked and activated") && flash.contains("exit 0"), "{flash}");
+    let id = text(&r.join("flash-id")).trim().to_string();
+    let ecu_out = text(&d.join("ecu.out"));
+    assert!(ecu_out.contains(&format!("slot B active: weights id {id}")), "{ecu_out}");
+    for (ep, want) in [(1, &before), (2, &after)] {
+        let got = read_rows(&d.join(format!("{ep}/closed_loop.csv")), false).expect("closed-loop rows");
+        assert_eq!(got.len(), want.len(), "episode {ep}: length");
+        for (a, b) in want.iter().zip(&got) {
+            assert_eq!(a, b, "episode {ep}: step {} differs", a.step);
+        }
+        assert!(text(&d.join(format!("{ep}/sim.out"))).contains("sim exit 0"));
+    }
+    // The ECU's trace: both episodes, one after the other.
+    let trace = read_rows(&d.join("ecu.csv"), true).expect("ECU trace");
+    let both: Vec<StepRow> = before.iter().chain(after.iter()).copied().collect();
+    assert_eq!(trace, both, "the ECU's trace is the two reference episodes");
+    // Nothing lost from the log: the bridge's recording is a session of two
+    // episodes that rebuilds step for step (each state hashed as logged, I
+    // recomputed from the logged steering and agent commands).
+    let dir = r.join("swap-session");
+    std::fs::create_dir_all(&dir).expect("dir");
+    std::fs::copy(d.join("bridge.log"), dir.join("session.log")).expect("log");
+    let load = |p: &str| hugdrl_session::Manifest::load(&r.join(p).join("manifest.toml")).expect("manifest");
+    let mut m = load("prepared");
+    let mut second = load("prepared-swap").episodes.remove(0);
+    second.index = 1;
+    m.episodes.push(second);
+    std::fs::write(dir.join("manifest.toml"), toml::to_string(&m).expect("toml")).expect("manifest");
+    let norm = hugdrl_rl::train::driving_normaliser(ObsKind::Compact, 1);
+    let (m, eps, issues) = hugdrl_session::finetune::rebuild(
+        &dir,
+        &Default::default(),
+        hugdrl_sim::SimConfig::default(),
+        ObsKind::Compact,
+        &norm,
+    )
+    .expect("rebuild");
+    assert_eq!(eps.len(), 2);
+    for (e, want) in eps.iter().zip([&before, &after]) {
+        assert!(e.complete, "episode {}: {issues:?}", e.index);
+        assert_eq!(e.steps.len(), m.episodes[e.index as usize].steps as usize);
+        assert!(e.steps.iter().zip(want.iter()).all(|(s, w)| s.human == w.intervention), "episode {}", e.index);
+    }
+    assert_eq!(issues.intervention_mismatches, vec![], "I recomputed from the vcan log");
+    assert!(text(&d.join("bridge.out")).contains("bridge exit 0"));
 }
 
 /// firmware-core's ISO-TP and the kernel's, each way, classic and CAN FD,

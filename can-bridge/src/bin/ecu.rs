@@ -48,16 +48,18 @@ struct Cli {
     /// Answer UDS on 0x7E0/0x7E8 (a weight download into the inactive slot,
     /// docs/ecu-update.md), accepting images signed for this public key
     /// (`hugdrl key new`'s FILE.pub). New weights take over at the next
-    /// episode (sim clock) or control step (wall clock).
+    /// episode (sim clock: at its first observation, or at the terminal one
+    /// of the episode before) or control step (wall clock).
     #[arg(long)]
     uds_key: Option<PathBuf>,
     /// The SecurityAccess secret (hex) of the UDS download.
     #[arg(long, default_value = "0", requires = "uds_key")]
     uds_secret: String,
-    /// Keep the UDS slots in this directory (slot-a.bin, slot-b.bin, active):
-    /// a download and its activation survive a restart, and at start the
-    /// last activated slot drives instead of --policy once its signature and
-    /// blob check again. Without it the slots are in memory.
+    /// Keep the UDS slots in this directory (slot-a.bin, slot-b.bin and the
+    /// boot record, boot.bin): a download and its activation survive a
+    /// restart, and at start the last activated slot that checks again
+    /// (signature, blob) drives instead of --policy. Without it the slots
+    /// are in memory.
     #[arg(long, requires = "uds_key")]
     uds_slots: Option<PathBuf>,
 }
@@ -124,14 +126,22 @@ fn uds(cli: &Cli) -> anyhow::Result<Option<(Diag, Option<Vec<u8>>)>> {
         None => (Slots::Ram(RamSlots::new(SLOT_BYTES)), Slot::A, None),
         Some(dir) => {
             let files = FileSlots::open(dir, SLOT_BYTES).with_context(|| format!("--uds-slots {}", dir.display()))?;
-            match slots::boot::<{ can_bridge::ecu::SCRATCH }>(&files, &verifier) {
-                Ok(Some((slot, blob))) => {
+            let boot = slots::boot::<{ can_bridge::ecu::SCRATCH }>(&files, &verifier);
+            for (copy, e) in &boot.damaged {
+                eprintln!("ecu: {}: {copy:?} copy: {e} (ignored)", files.record_path().display());
+            }
+            for e in &boot.refused {
+                eprintln!("ecu: {e}");
+            }
+            match boot.drive {
+                Some((slot, blob)) => {
                     eprintln!("ecu: slot {slot:?} of {} drives (activated before)", dir.display());
                     (Slots::Files(files), slot, Some(blob))
                 }
-                Ok(None) => (Slots::Files(files), Slot::A, None),
-                Err(e) => {
-                    eprintln!("ecu: {e}: --policy drives instead");
+                None => {
+                    if !boot.refused.is_empty() {
+                        eprintln!("ecu: no recorded slot checks: --policy drives instead");
+                    }
                     (Slots::Files(files), Slot::A, None)
                 }
             }
@@ -164,8 +174,11 @@ fn activate(diag: &mut Option<Diag>, ecu: &mut Ecu) {
     let Some(d) = diag else { return };
     let Some((slot, len)) = d.server.take_activation() else { return };
     let bytes = d.server.store().read(slot).get(..len).unwrap_or(&[]).to_vec();
-    if let Slots::Files(f) = d.server.store() {
-        if let Err(e) = f.record_activation(slot, len) {
+    if let Slots::Files(f) = d.server.store_mut() {
+        // The check passed, so the blob parses; its CRC trailer names it.
+        let crc = firmware_core::policy::Policy::<'_, { can_bridge::ecu::SCRATCH }>::from_bytes(&bytes)
+            .map_or(0, |p| p.blob_crc());
+        if let Err(e) = f.record_activation(slot, len, crc) {
             eprintln!("ecu: slot {slot:?} active, but not recorded for the next start: {e}");
         }
     }
@@ -221,6 +234,9 @@ fn run() -> anyhow::Result<()> {
     let mut next_status = start;
     let mut observations: VecDeque<RawFrame> = VecDeque::new();
     let mut terminals = 0_u32;
+    // Sim clock: no step of the current episode run yet (new weights
+    // downloaded after a terminal observation take over here).
+    let mut episode_fresh = true;
     let send = |port: &CanPort, f: &RawFrame| {
         if let Err(e) = port.send(f) {
             eprintln!("ecu: send 0x{:X}: {e}", f.can_id);
@@ -277,11 +293,15 @@ fn run() -> anyhow::Result<()> {
                     if obs.terminal {
                         ecu.reset_episode()?;
                         activate(&mut diag, &mut ecu);
+                        episode_fresh = true;
                         terminals += 1;
                         if cli.episodes.is_some_and(|n| terminals >= n) {
                             break;
                         }
                         continue;
+                    }
+                    if std::mem::take(&mut episode_fresh) {
+                        activate(&mut diag, &mut ecu);
                     }
                     let t_us = ecu.step_time_us(obs.step);
                     let deadline = Instant::now() + Duration::from_millis(cli.sample_wait_ms);

@@ -38,6 +38,8 @@ mod host {
     #[cfg(feature = "uds")]
     use super::uds;
     #[cfg(feature = "uds")]
+    use firmware_core::boot::{RecordCopy, RecordStore, RECORD_LEN};
+    #[cfg(feature = "uds")]
     use firmware_core::uds::{Slot, SlotStore, StoreError};
     use std::io::{Read, Write};
 
@@ -98,35 +100,51 @@ mod host {
     }
 
     #[cfg(feature = "uds")]
-    /// Two slots in memory, slot A holding the partition's blob.
-    struct Ram([Vec<u8>; 2]);
+    /// The weight partition (layout: src/uds.rs) in memory, each write also
+    /// made to `DIR/weights.bin`, as the target's flash keeps it.
+    struct Partition {
+        bytes: Vec<u8>,
+        file: std::fs::File,
+    }
 
     #[cfg(feature = "uds")]
-    impl Ram {
-        fn index(slot: Slot) -> usize {
-            match slot {
-                Slot::A => 0,
-                Slot::B => 1,
-            }
+    impl Partition {
+        fn program(&mut self, offset: usize, data: &[u8]) -> Result<(), StoreError> {
+            use std::os::unix::fs::FileExt as _;
+            let end = offset.checked_add(data.len()).ok_or(StoreError)?;
+            self.bytes.get_mut(offset..end).ok_or(StoreError)?.copy_from_slice(data);
+            self.file.write_all_at(data, offset as u64).map_err(|_| StoreError)
         }
     }
 
     #[cfg(feature = "uds")]
-    impl SlotStore for Ram {
+    impl SlotStore for Partition {
         fn capacity(&self) -> usize {
-            self.0[0].len()
+            uds::SLOT_BYTES
         }
         fn erase(&mut self, slot: Slot) -> Result<(), StoreError> {
-            self.0[Self::index(slot)].fill(0xFF);
-            Ok(())
+            self.program(uds::slot_offset(slot), &vec![0xFF; uds::SLOT_BYTES])
         }
         fn write(&mut self, slot: Slot, offset: usize, data: &[u8]) -> Result<(), StoreError> {
-            let s = &mut self.0[Self::index(slot)];
-            s.get_mut(offset..offset.saturating_add(data.len())).ok_or(StoreError)?.copy_from_slice(data);
-            Ok(())
+            if offset.checked_add(data.len()).is_none_or(|end| end > uds::SLOT_BYTES) {
+                return Err(StoreError);
+            }
+            self.program(uds::slot_offset(slot) + offset, data)
         }
         fn read(&self, slot: Slot) -> &[u8] {
-            &self.0[Self::index(slot)]
+            &self.bytes[uds::slot_offset(slot)..uds::slot_offset(slot) + uds::SLOT_BYTES]
+        }
+    }
+
+    #[cfg(feature = "uds")]
+    impl RecordStore for Partition {
+        fn read_copy(&self, copy: RecordCopy) -> &[u8] {
+            &self.bytes[uds::record_offset(copy)..uds::record_offset(copy) + RECORD_LEN]
+        }
+        fn write_copy(&mut self, copy: RecordCopy, record: &[u8; RECORD_LEN]) -> Result<(), StoreError> {
+            let mut unit = vec![0xFF; uds::RECORD_UNIT];
+            unit[..RECORD_LEN].copy_from_slice(record);
+            self.program(uds::record_offset(copy), &unit)
         }
     }
 
@@ -135,15 +153,29 @@ mod host {
     /// console on stderr), then the test vectors on the slot that drives.
     fn diagnostic(dir: &std::path::Path, provision: &[u8], part: &[u8]) -> Result<i32, String> {
         let p = uds::Provision::parse(provision).ok_or("uds.bin: not a provisioning record")?;
-        let len = part.get(..4).map_or(0, |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize);
-        let mut a = part.get(4..4 + len).ok_or("weights.bin: shorter than its header says")?.to_vec();
-        a.resize(1 << 19, 0xFF);
+        let mut bytes = part.to_vec();
+        if bytes.len() > uds::PARTITION_BYTES {
+            return Err(format!("weights.bin: {} bytes, the partition has {}", bytes.len(), uds::PARTITION_BYTES));
+        }
+        // Past the file's end the partition is erased.
+        bytes.resize(uds::PARTITION_BYTES, 0xFF);
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .open(dir.join("weights.bin"))
+            .map_err(|e| format!("weights.bin: {e}"))?;
+        let store = Partition { bytes, file };
+        let choice = uds::boot(&store, &p, |args| eprintln!("{args}"));
+        let active = choice.drive.map_or(Slot::A, |r| r.slot);
         let mut line = Stdio { input: std::io::stdin().lock().bytes(), start: std::time::Instant::now() };
-        let (served, slots) = uds::serve(&mut line, Ram([a, vec![0xFF; 1 << 19]]), p, Slot::A, || 0);
+        let (served, slots) = uds::serve(&mut line, store, p, active, || 0);
         eprintln!("ecu: uds: {served:?}");
-        let blob = match served.activated_len {
-            Some(n) => slots.read(served.active)[..n].to_vec(),
-            None => part[4..4 + len].to_vec(),
+        let blob = match (served.activated_len, choice.blob(&slots)) {
+            (Some(n), _) => slots.read(served.active)[..n].to_vec(),
+            (None, Some(b)) => b.to_vec(),
+            (None, None) => {
+                let len = part.get(..4).map_or(0, |b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize);
+                part.get(4..4 + len).ok_or("weights.bin: shorter than its header says")?.to_vec()
+            }
         };
         let mut io = Files {
             inputs: std::fs::File::open(dir.join("inputs.bin")).map_err(|e| format!("inputs.bin: {e}"))?,

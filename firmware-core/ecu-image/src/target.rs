@@ -4,6 +4,8 @@
 
 use super::run::{self, Io};
 use cortex_m_rt::entry;
+#[cfg(feature = "uds")]
+use firmware_core::boot::{RecordCopy, RecordStore, RECORD_LEN};
 use firmware_core::policy::Scratch;
 #[cfg(feature = "uds")]
 use firmware_core::uds::{Slot, SlotStore, StoreError};
@@ -12,6 +14,8 @@ const SYS_OPEN: u32 = 0x01;
 const SYS_WRITE0: u32 = 0x04;
 const SYS_WRITE: u32 = 0x05;
 const SYS_READ: u32 = 0x06;
+#[cfg(feature = "uds")]
+const SYS_SEEK: u32 = 0x0A;
 const SYS_EXIT_EXTENDED: u32 = 0x20;
 const ADP_STOPPED_APPLICATION_EXIT: u32 = 0x2_0026;
 
@@ -296,60 +300,82 @@ fn systick() -> u32 {
     SYST_MAX.wrapping_sub(unsafe { core::ptr::read_volatile(SYST_CVR) })
 }
 
-/// Bytes of one slot: half the weight partition, less its length word.
+/// The weight partition as the two slots and the boot record's two units
+/// (layout: src/uds.rs). QEMU's board maps the region as RAM, so writes go
+/// straight to it where a real part would drive its flash controller; each
+/// write is also made to the partition's file over semihosting
+/// (`weights.bin`, which QEMU's loader placed there), so the emulated part's
+/// flash keeps it across a power cycle, as a part's flash would.
 #[cfg(feature = "uds")]
-const SLOT_BYTES: usize = (1 << 19) - 4;
-
-/// The weight partition's halves as the two slots: slot A is the
-/// partition the loader writes (its length word, then the blob), slot B
-/// the half after it; each slot's bytes start after its length word.
-/// QEMU's board maps the region as RAM, so writes go straight to it where a
-/// real part would drive its flash controller.
-#[cfg(feature = "uds")]
-#[derive(Clone, Copy)]
-struct FlashSlots;
+struct FlashSlots {
+    /// The partition file's semihosting handle (none: writes stay in RAM).
+    file: Option<u32>,
+}
 
 #[cfg(feature = "uds")]
 impl FlashSlots {
-    fn base(slot: Slot) -> *mut u8 {
-        let start = core::ptr::addr_of!(__weights_start) as usize;
-        let half = match slot {
-            Slot::A => 0,
-            Slot::B => 1 << 19,
-        };
-        (start + half + 4) as *mut u8
+    fn open() -> Self {
+        // "r+b": read and write, not truncated.
+        Self { file: open(b"weights.bin\0", 3) }
+    }
+
+    fn at(offset: usize) -> *mut u8 {
+        (core::ptr::addr_of!(__weights_start) as usize + offset) as *mut u8
+    }
+
+    /// Writes `data` at `offset` of the partition, then to its file.
+    fn program(&self, offset: usize, data: impl Iterator<Item = u8>, len: usize) -> Result<(), StoreError> {
+        if offset.checked_add(len).is_none_or(|end| end > crate::uds::PARTITION_BYTES) {
+            return Err(StoreError);
+        }
+        let p = Self::at(offset);
+        for (i, b) in data.take(len).enumerate() {
+            // SAFETY: offset + i < PARTITION_BYTES, checked above; no
+            // reference covers the partition while the server writes.
+            unsafe { core::ptr::write_volatile(p.add(i), b) };
+        }
+        let Some(h) = self.file else { return Ok(()) };
+        let seek = [h, offset as u32];
+        let write = [h, p as u32, len as u32];
+        // SYS_SEEK returns 0, SYS_WRITE the bytes not written.
+        if semihost(SYS_SEEK, seek.as_ptr() as usize) != 0 || semihost(SYS_WRITE, write.as_ptr() as usize) != 0 {
+            return Err(StoreError);
+        }
+        Ok(())
     }
 }
 
 #[cfg(feature = "uds")]
 impl SlotStore for FlashSlots {
     fn capacity(&self) -> usize {
-        SLOT_BYTES
+        crate::uds::SLOT_BYTES
     }
     fn erase(&mut self, slot: Slot) -> Result<(), StoreError> {
-        let p = Self::base(slot);
-        for i in 0..SLOT_BYTES {
-            // SAFETY: within the slot's SLOT_BYTES inside the weight
-            // partition, which no reference covers while the server writes.
-            unsafe { core::ptr::write_volatile(p.add(i), 0xFF) };
-        }
-        Ok(())
+        self.program(crate::uds::slot_offset(slot), core::iter::repeat(0xFF), crate::uds::SLOT_BYTES)
     }
     fn write(&mut self, slot: Slot, offset: usize, data: &[u8]) -> Result<(), StoreError> {
-        if offset.checked_add(data.len()).is_none_or(|end| end > SLOT_BYTES) {
+        if offset.checked_add(data.len()).is_none_or(|end| end > crate::uds::SLOT_BYTES) {
             return Err(StoreError);
         }
-        let p = Self::base(slot);
-        for (i, &b) in data.iter().enumerate() {
-            // SAFETY: offset + i < SLOT_BYTES, checked above.
-            unsafe { core::ptr::write_volatile(p.add(offset + i), b) };
-        }
-        Ok(())
+        self.program(crate::uds::slot_offset(slot) + offset, data.iter().copied(), data.len())
     }
     fn read(&self, slot: Slot) -> &[u8] {
         // SAFETY: the slot's SLOT_BYTES of the weight partition; the server
         // reads them only between its writes.
-        unsafe { core::slice::from_raw_parts(Self::base(slot), SLOT_BYTES) }
+        unsafe { core::slice::from_raw_parts(Self::at(crate::uds::slot_offset(slot)), crate::uds::SLOT_BYTES) }
+    }
+}
+
+#[cfg(feature = "uds")]
+impl RecordStore for FlashSlots {
+    fn read_copy(&self, copy: RecordCopy) -> &[u8] {
+        // SAFETY: the copy's unit of the weight partition, read between writes.
+        unsafe { core::slice::from_raw_parts(Self::at(crate::uds::record_offset(copy)), RECORD_LEN) }
+    }
+    fn write_copy(&mut self, copy: RecordCopy, record: &[u8; RECORD_LEN]) -> Result<(), StoreError> {
+        // The unit erased, then the record programmed into its start.
+        let bytes = record.iter().copied().chain(core::iter::repeat(0xFF));
+        self.program(crate::uds::record_offset(copy), bytes, crate::uds::RECORD_UNIT)
     }
 }
 
@@ -363,15 +389,19 @@ fn diagnostic(
 ) -> i32 {
     io.print("ecu: diagnostic mode: slcan on UART0, requests 0x7E0, responses 0x7E8\n");
     let mut uart = Uart::new();
-    let (served, slots) = crate::uds::serve(&mut uart, FlashSlots, provision, Slot::A, systick);
+    let store = FlashSlots::open();
+    let choice = crate::uds::boot(&store, &provision, |args| run::say(io, args));
+    let active = choice.drive.map_or(Slot::A, |r| r.slot);
+    let (served, slots) = crate::uds::serve(&mut uart, store, provision, active, systick);
     if cfg!(not(feature = "deploy")) {
         let mut line = [0_u8; 64];
         let free = core::ptr::addr_of!(_stack_start) as usize - core::ptr::addr_of!(__sheap) as usize;
         io.print(run::stack_line(stack_high_water(), free, &mut line));
     }
-    let blob = match served.activated_len {
-        Some(len) => slots.read(served.active).get(..len),
-        None => {
+    let blob = match (served.activated_len, choice.blob(&slots)) {
+        (Some(len), _) => slots.read(served.active).get(..len),
+        (None, Some(b)) => Some(b),
+        (None, None) => {
             // SAFETY: as for the partition in `main`.
             let partition = unsafe {
                 core::slice::from_raw_parts(
@@ -385,14 +415,15 @@ fn diagnostic(
     run::say(
         io,
         format_args!(
-            "ecu: uds: {} frames, {} negative, {} transport errors, {} bad lines, {}; slot {:?} drives; check {} ticks",
+            "ecu: uds: {} frames, {} negative, {} transport errors, {} bad lines, {}; slot {:?} drives; check {} ticks{}",
             served.frames,
             served.negative,
             served.transport_errors,
             served.bad_lines,
             if served.reset { "reset" } else { "line closed" },
             served.active,
-            served.check_ticks
+            served.check_ticks,
+            if served.record_failed { "; the boot record was not written" } else { "" }
         ),
     );
     match blob {

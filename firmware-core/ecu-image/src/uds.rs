@@ -8,7 +8,21 @@
 //! arrive on 0x7E0 and responses leave on 0x7E8 (ISO 15765-4, ECU #1);
 //! other frames are ignored. Adapter commands (`O`, `C`, `Sn`, …) are
 //! acknowledged with CR, a malformed line with BEL.
+//!
+//! The weight partition (1 MiB) holds both slots and the boot record
+//! ([`firmware_core::boot`]), which keeps the activated slot across a reset
+//! or a power cycle:
+//!
+//! | offset | bytes | what |
+//! |---|---|---|
+//! | 0 | 4 | slot A's length word (the loader's blob) |
+//! | 4 | [`SLOT_BYTES`] | slot A |
+//! | 512 Ki | 4 | unused (slot B's place for a length word) |
+//! | 512 Ki + 4 | [`SLOT_BYTES`] | slot B |
+//! | 1 Mi − 8 Ki | 4 Ki | boot record, first copy (its own erase unit) |
+//! | 1 Mi − 4 Ki | 4 Ki | boot record, second copy |
 
+use firmware_core::boot::{self, BootChoice, RecordCopy, RecordStore};
 use firmware_core::diag::Endpoint;
 use firmware_core::ed25519::Ed25519Verifier;
 use firmware_core::isotp::IsoTpConfig;
@@ -28,6 +42,53 @@ pub const MAX_BLOCK: usize = 1024;
 /// Bytes of the provisioning record: the Ed25519 public key images are
 /// signed for, then the seed/key secret (u32 LE).
 pub const PROVISION_LEN: usize = 36;
+
+/// Bytes of the weight partition.
+pub const PARTITION_BYTES: usize = 1 << 20;
+/// Half the partition: slot B's offset (less its length word).
+const HALF: usize = PARTITION_BYTES / 2;
+/// One boot-record copy's erase unit (a 4 KiB flash sector).
+pub const RECORD_UNIT: usize = 4096;
+/// Bytes of one slot: half the partition less the length word, and slot B's
+/// half less the boot record's two units. The paper CNN's image (508 230
+/// bytes with its signature) fits.
+pub const SLOT_BYTES: usize = HALF - 4 - 2 * RECORD_UNIT;
+
+/// Where a slot's bytes start in the partition.
+#[must_use]
+pub const fn slot_offset(slot: Slot) -> usize {
+    match slot {
+        Slot::A => 4,
+        Slot::B => HALF + 4,
+    }
+}
+
+/// Where a boot-record copy's unit starts in the partition.
+#[must_use]
+pub const fn record_offset(copy: RecordCopy) -> usize {
+    match copy {
+        RecordCopy::First => PARTITION_BYTES - 2 * RECORD_UNIT,
+        RecordCopy::Second => PARTITION_BYTES - RECORD_UNIT,
+    }
+}
+
+/// The slot the boot record chose, checked again (signature, blob, CRC)
+/// with the provisioned key; each refusal printed with `print`.
+pub fn boot<T: SlotStore + RecordStore>(
+    store: &T,
+    provision: &Provision,
+    mut print: impl FnMut(core::fmt::Arguments<'_>),
+) -> BootChoice {
+    let verifier = Ed25519Verifier::new(provision.public_key);
+    let choice = boot::choose::<_, _, _, SCRATCH>(store, store, &verifier);
+    for (r, why) in choice.refused.iter().flatten() {
+        print(format_args!("ecu: boot: record {} (slot {:?}) refused: {why}", r.sequence, r.slot));
+    }
+    if let Some(r) = &choice.drive {
+        print(format_args!("ecu: boot: record {} chose slot {:?}", r.sequence, r.slot));
+    }
+    choice
+}
 
 /// What a tester is checked against: the ECU's key and secret, from its
 /// provisioning record.
@@ -80,6 +141,9 @@ pub struct Served {
     pub negative: u32,
     /// Ticks the last signature check took.
     pub check_ticks: u32,
+    /// Whether the last activation's boot record could not be written (the
+    /// record before it stands).
+    pub record_failed: bool,
 }
 
 /// The tick counter's width: SysTick's 24 bits.
@@ -107,7 +171,7 @@ impl ImageVerifier for Timed {
 /// what happened and the store. Never inlined: its frame (some 9 KB with the
 /// signature check) must be gone before the inference's stack grows.
 #[inline(never)]
-pub fn serve<S: Serial, T: SlotStore>(
+pub fn serve<S: Serial, T: SlotStore + RecordStore>(
     serial: &mut S,
     store: T,
     provision: Provision,
@@ -129,6 +193,7 @@ pub fn serve<S: Serial, T: SlotStore>(
         transport_errors: 0,
         negative: 0,
         check_ticks: 0,
+        record_failed: false,
     };
     let mut endpoint: Endpoint<T, &Timed, SCRATCH, MAX_BLOCK> =
         Endpoint::new(IsoTpConfig::CLASSIC, UdsServer::new(cfg, store, &verifier, active));
@@ -188,6 +253,14 @@ pub fn serve<S: Serial, T: SlotStore>(
         if let Some((slot, len)) = endpoint.server.take_activation() {
             served.active = slot;
             served.activated_len = Some(len);
+            // The check passed, so the blob parses; its CRC trailer names it.
+            let store = endpoint.server.store_mut();
+            let crc = store
+                .read(slot)
+                .get(..len)
+                .and_then(|b| firmware_core::policy::Policy::<'_, SCRATCH>::from_bytes(b).ok())
+                .map_or(0, |p| p.blob_crc());
+            served.record_failed = boot::record_activation(store, slot, len, crc).is_err();
         }
         if endpoint.server.take_reset() {
             served.reset = true;

@@ -2,6 +2,7 @@
 
 use core::hint::black_box;
 use firmware_core::authority::{Authority, AuthoritySwitch, Faults, SwitchConfig};
+use firmware_core::boot::{self, BootRecord, RecordCopy, RecordStore, RECORD_LEN};
 use firmware_core::control::ControlCore;
 use firmware_core::crc::{crc32, crc8_h2f, Crc32, Crc8H2f};
 use firmware_core::detector::{AngleRule, DetectorConfig, HandwheelSample, InterventionDetector};
@@ -61,6 +62,7 @@ pub fn all() -> u32 {
     policy(&mut m);
     iso_tp(&mut m);
     uds(&mut m);
+    boot_record(&mut m);
     signature(&mut m);
     endpoint(&mut m);
     serial(&mut m);
@@ -428,6 +430,47 @@ fn uds(m: &mut Mix) {
     m.flag(s.active() == Slot::B);
     m.add(s.stats.negative ^ s.stats.activations);
     m.flag(s.store().read(Slot::A).len() == 256);
+}
+
+/// Two record copies in RAM.
+struct Records([[u8; RECORD_LEN]; 2]);
+
+impl RecordStore for Records {
+    fn read_copy(&self, copy: RecordCopy) -> &[u8] {
+        let [a, b] = &self.0;
+        match copy {
+            RecordCopy::First => a,
+            RecordCopy::Second => b,
+        }
+    }
+    fn write_copy(&mut self, copy: RecordCopy, record: &[u8; RECORD_LEN]) -> Result<(), StoreError> {
+        let [a, b] = &mut self.0;
+        *match copy {
+            RecordCopy::First => a,
+            RecordCopy::Second => b,
+        } = *record;
+        Ok(())
+    }
+}
+
+fn boot_record(m: &mut Mix) {
+    let b = bytes();
+    let key: [u8; 32] = black_box(*b.first_chunk().unwrap_or(&[0; 32]));
+    let first: [u8; RECORD_LEN] = black_box(*b.first_chunk().unwrap_or(&[0; RECORD_LEN]));
+    let second: [u8; RECORD_LEN] = black_box(*b.last_chunk().unwrap_or(&[0; RECORD_LEN]));
+    let mut records = Records([first, second]);
+    m.add(BootRecord::parse(b).map_or(1, |r| r.sequence ^ r.blob_len));
+    let slot = if b[8] & 1 == 0 { Slot::A } else { Slot::B };
+    m.add(boot::record_activation(&mut records, slot, usize::from(b[9]), u32::from(b[10])).map_or(3, |r| r.sequence));
+    let mut slots = Slots([[0; 256]; 2]);
+    for (k, chunk) in b.chunks(16).enumerate() {
+        m.flag(slots.write(slot, k * 16, chunk).is_ok());
+    }
+    let choice = boot::choose::<_, _, _, 512>(&slots, &records, &Ed25519Verifier::new(key));
+    m.add(choice.drive.map_or(5, |r| r.blob_crc));
+    m.add(choice.blob(&slots).map_or(0, |s| s.len() as u32));
+    m.flag(choice.refused.iter().flatten().count() == 1);
+    m.add(u32::from(BootRecord { sequence: 1, slot, blob_len: 2, blob_crc: 3 }.emit()[b[11] as usize % RECORD_LEN]));
 }
 
 fn signature(m: &mut Mix) {

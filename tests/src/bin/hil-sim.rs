@@ -41,13 +41,17 @@ struct Episode {
 
 #[derive(Subcommand, Debug)]
 enum Cmd {
-    /// Write policy.hgdl, expected.csv and steering.log into DIR.
+    /// Write policy.hgdl, expected.csv, steering.log and manifest.toml into DIR.
     Prepare {
         dir: PathBuf,
         #[command(flatten)]
         episode: Episode,
         #[arg(long, default_value = "vcan0")]
         interface: String,
+        /// The policy blob driving the episode [default: an untrained MLP
+        /// drawn from the episode seed].
+        #[arg(long)]
+        policy: Option<PathBuf>,
     },
     /// Run the closed loop; writes DIR/closed_loop.csv.
     Run {
@@ -65,8 +69,9 @@ enum Cmd {
     },
     /// Write the weights-over-CAN inputs into DIR: ecu.key.pub, good.img (a
     /// second policy signed with that key), forged.img (the same blob signed
-    /// with another key), good.id (the new blob's weights id, hex), and
-    /// third.img and third.id (a third policy, signed).
+    /// with another key), good.hgdl (its blob, unsigned), good.id (the new
+    /// blob's weights id, hex), and third.img and third.id (a third policy,
+    /// signed).
     FlashImages { dir: PathBuf },
     /// Write cnn.img into DIR: the paper CNN (1×45×80 → … → 1, int8,
     /// untrained), signed with flash-images' key, for the transfer bench.
@@ -340,9 +345,12 @@ fn write_rows(path: &std::path::Path, rows: &[StepRow]) -> anyhow::Result<()> {
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().cmd {
-        Cmd::Prepare { dir, episode: Episode { seed, scenario, max_steps }, interface } => {
+        Cmd::Prepare { dir, episode: Episode { seed, scenario, max_steps }, interface, policy } => {
             std::fs::create_dir_all(&dir)?;
-            let blob = hil::make_policy(seed);
+            let blob = match &policy {
+                Some(p) => std::fs::read(p).with_context(|| format!("--policy {}", p.display()))?,
+                None => hil::make_policy(seed),
+            };
             std::fs::write(dir.join("policy.hgdl"), &blob)?;
             let (rows, log, hashes) = hil::reference_episode(&blob, hil::participant(seed), scenario, seed, max_steps)?;
             let (again, _, _) = hil::reference_episode(
@@ -386,6 +394,7 @@ fn main() -> anyhow::Result<()> {
                 .weights_id;
             std::fs::write(dir.join("ecu.key.pub"), format!("{}\n", key_hex(&public_key(&key))))?;
             std::fs::write(dir.join("good.img"), sign_image(&blob, &key))?;
+            std::fs::write(dir.join("good.hgdl"), &blob)?;
             std::fs::write(dir.join("forged.img"), sign_image(&blob, &other))?;
             std::fs::write(dir.join("good.id"), format!("{id:08x}\n"))?;
             // A third policy, for the download through the kernel's ISO-TP.
