@@ -73,7 +73,12 @@ fn quick_experiments_b_c_and_e_compare_their_groups() {
         ),
         (
             "e",
-            &["Paired t-test (pre-initialised against cold-start", "paper: p = 0.005", "One-way ANOVA over the 3 arms"],
+            &[
+                "Paired t-test (pre-initialised against cold-start",
+                "paper: p = 0.005",
+                "One-way ANOVA over the 3 arms",
+                "episodes reaching the goal (% of the session's)",
+            ],
         ),
     ];
     for (experiment, wanted) in cases {

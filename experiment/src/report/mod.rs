@@ -145,15 +145,21 @@ fn grouped_table(
     results: &[RunResult],
     get: fn(&RunResult) -> f64,
 ) -> MetricTable {
+    let per_run: Vec<f64> = results.iter().map(get).collect();
+    grouped_values(name, groups, plan, &per_run)
+}
+
+/// [`grouped_table`] of one value per run of the plan, in its order.
+fn grouped_values(name: &'static str, groups: &[(String, Vec<String>)], plan: &Plan, per_run: &[f64]) -> MetricTable {
     let values: Vec<Vec<f64>> = groups
         .iter()
         .map(|(_, members)| {
             // A run without the section (no non-guided episode, say) has no value.
             plan.runs
                 .iter()
-                .zip(results)
+                .zip(per_run)
                 .filter(|(s, _)| members.contains(&s.arm))
-                .map(|(_, r)| get(r))
+                .map(|(_, v)| *v)
                 .filter(|v| v.is_finite())
                 .collect()
         })
@@ -421,9 +427,26 @@ pub fn write_report(dir: &Path) -> Result<String, ExperimentError> {
             &PAPER_E_LENGTH,
             Test::Anova { paper_f: f64::NAN, paper_significant: Some(false) },
         );
-        let reward =
-            grouped_table("mean step reward over the session", &shaping, &plan, &results, |r| r.mean_step_reward);
-        write_metric(&mut md, &reward, &[], Test::Anova { paper_f: f64::NAN, paper_significant: Some(false) });
+        // The share of the session's episodes that reached the goal: the
+        // measure the three rewards share (each arm's step reward includes
+        // its own shaping term, so the step rewards are not comparable).
+        let mut success = Vec::with_capacity(plan.runs.len());
+        for s in &plan.runs {
+            let log = hugdrl_rl::job::read_log(&run_dir(dir, &s.id).join("episodes.csv"))
+                .map_err(|source| ExperimentError::Run { id: s.id.clone(), source: Box::new(source) })?;
+            let n = log.len().max(1) as f64;
+            success.push(100.0 * log.iter().filter(|l| l.metrics.success).count() as f64 / n);
+        }
+        let share = grouped_values("episodes reaching the goal (% of the session's)", &shaping, &plan, &success);
+        write_metric(&mut md, &share, &[], Test::Anova { paper_f: f64::NAN, paper_significant: None });
+        let reward = grouped_table(
+            "mean step reward over the session, each arm's own reward (its shaping term included: not comparable across arms)",
+            &shaping,
+            &plan,
+            &results,
+            |r| r.mean_step_reward,
+        );
+        write_metric(&mut md, &reward, &[], Test::Anova { paper_f: f64::NAN, paper_significant: None });
     } else if plan.experiment == "c" {
         let g = |label: &str, members: &[&str]| (label.to_string(), members.iter().map(|m| m.to_string()).collect());
         let np = ["non-proficient-qualified", "non-proficient-unqualified"];
