@@ -64,7 +64,7 @@ fn write_private(path: &Path, text: &str) -> Result<()> {
 }
 
 /// The 32-byte seed in a key file.
-fn load_key(path: &Path) -> Result<[u8; 32]> {
+pub fn load_key(path: &Path) -> Result<[u8; 32]> {
     let text = std::fs::read_to_string(path).with_context(|| format!("--key {}", path.display()))?;
     match diag::parse_key(&text) {
         Some(seed) => Ok(seed),

@@ -20,6 +20,7 @@ mod drive_cli;
 mod ecu_cli;
 mod experiment_cli;
 mod log_cli;
+mod online_cli;
 mod raster;
 mod steering_args;
 mod train_cli;
@@ -166,6 +167,7 @@ enum Command {
     /// guidance, export the new blob, and report (docs/finetune.md).
     ///
     /// Example: hugdrl finetune --checkpoint out/train/checkpoint.bin --session out/session --out out/finetune
+    /// Online: hugdrl finetune --checkpoint out/train/checkpoint.bin --online --sign ecu.key --out out/online
     #[command(verbatim_doc_comment)]
     Finetune {
         /// The base checkpoint: the training run the session's policy was
@@ -173,8 +175,10 @@ enum Command {
         #[arg(long)]
         checkpoint: PathBuf,
         /// Session directory (session.log, manifest.toml).
-        #[arg(long)]
-        session: PathBuf,
+        #[arg(long, required_unless_present = "online", conflicts_with = "online")]
+        session: Option<PathBuf>,
+        #[command(flatten)]
+        online: online_cli::OnlineArgs,
         /// The drive's log in place of the session's session.log: candump,
         /// Vector ASC or BLF (a car's log, with --steering-signal).
         #[arg(long)]
@@ -205,7 +209,8 @@ enum Command {
         /// Noise-free evaluation episodes for the base level and the result.
         #[arg(long, default_value_t = 10)]
         eval_episodes: u64,
-        /// Seed of the online and evaluation episodes.
+        /// Seed of the online and evaluation episodes (--online: of the
+        /// drive's spawns and participant).
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
@@ -546,6 +551,7 @@ fn run() -> Result<()> {
         Command::Finetune {
             checkpoint,
             session,
+            online,
             log,
             steering,
             policy,
@@ -558,6 +564,9 @@ fn run() -> Result<()> {
             seed,
         } => {
             hugdrl_rl::train::set_tensor_threads(0);
+            let Some(session) = session else {
+                return online_cli::run(&online, checkpoint, out, method, updates_per_transition, seed);
+            };
             let policy = match policy {
                 Some(p) => Some(std::fs::read(&p).with_context(|| format!("--policy {}", p.display()))?),
                 None => None,

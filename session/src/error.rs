@@ -129,6 +129,14 @@ pub enum SessionError {
     /// Sessions carry the compact observation only.
     #[error("sessions carry the compact observation")]
     Observation,
+    /// A download of new weights into the session's ECU failed.
+    #[error("the download after episode {episode}: {source}")]
+    Flash {
+        /// The episode it followed.
+        episode: u64,
+        /// The tester's error.
+        source: can_bridge::diag::FlashError,
+    },
     /// The trainer failed.
     #[cfg(feature = "finetune")]
     #[error(transparent)]

@@ -50,6 +50,8 @@
 pub mod error;
 #[cfg(feature = "finetune")]
 pub mod finetune;
+#[cfg(feature = "finetune")]
+pub mod online;
 mod record;
 pub mod steering;
 
@@ -64,7 +66,7 @@ use firmware_core::wire::steering::{Steering, SteeringRepr};
 use firmware_core::wire::{ClassicFrame, EncodeError, GUIDANCE, OBSERVATION, STEERING};
 use hugdrl_sim::human::{HandwheelReading, HumanInput, HumanView};
 use hugdrl_sim::{Env, SimConfig, OBS_DIM, OBS_LAYOUT_ID};
-pub use record::{record, record_with, Observer, RecordedStep, SessionPlan, StepView};
+pub use record::{record, record_with, Between, Observer, RecordedStep, SessionPlan, StepView};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -117,6 +119,18 @@ pub struct EpisodeManifest {
     /// the OBSERVATION codec), 16 hex digits each.
     #[serde(deserialize_with = "state_hashes")]
     pub state_hashes: Vec<String>,
+    /// The weights id that drove the episode where it is not the session's
+    /// `policy_id` (new weights flashed between episodes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy_id: Option<u32>,
+}
+
+impl EpisodeManifest {
+    /// The weights id that drove the episode.
+    #[must_use]
+    pub fn weights_id(&self, session: &Manifest) -> u32 {
+        self.policy_id.unwrap_or(session.policy_id)
+    }
 }
 
 /// `state_hashes`: each 16 hex digits, refused while parsing (with the

@@ -74,6 +74,26 @@ pub trait Observer {
     fn step(&mut self, _view: &StepView<'_>) {}
     /// After each episode, once its frames are in the files.
     fn episode_end(&mut self, _episode: &EpisodeManifest) {}
+    /// After each episode (`last`: the session's final one): what happens
+    /// on the bus before the next one starts.
+    ///
+    /// # Errors
+    /// Whatever the observer's work between episodes fails with; the
+    /// session stops with it, its finished episodes written.
+    fn between_episodes(&mut self, _ended: &EpisodeManifest, _last: bool) -> Result<Between> {
+        Ok(Between::default())
+    }
+}
+
+/// What happens on the bus between two episodes.
+#[derive(Debug, Default)]
+pub struct Between {
+    /// Frames to log after the episode's last GUIDANCE, each with its time
+    /// after it, µs (in order, within the episodes' spacing).
+    pub frames: Vec<(u64, LogFrame)>,
+    /// The blob the ECU activated at the boundary: it drives from the next
+    /// episode on.
+    pub policy: Option<Vec<u8>>,
 }
 
 /// The observer that does nothing.
@@ -104,10 +124,15 @@ pub fn record_with<H: HumanInput>(
     observer: &mut dyn Observer,
 ) -> Result<Manifest> {
     let SessionPlan { scenario, seed, episodes, sim, max_steps } = *plan;
+    let compact = |p: &Policy<'_, SCRATCH>| {
+        if p.input_len() == OBS_DIM {
+            Ok(())
+        } else {
+            Err(SessionError::NotCompact { found: p.input_len(), expected: OBS_DIM })
+        }
+    };
     let policy = Policy::<'_, SCRATCH>::from_bytes(blob)?;
-    if policy.input_len() != OBS_DIM {
-        return Err(SessionError::NotCompact { found: policy.input_len(), expected: OBS_DIM });
-    }
+    compact(&policy)?;
     let mut scratch = Box::new(Scratch::new());
     let env = Env::new(Scenario::built_in(scenario)?, sim)?;
     let period_us = (1e6 / sim.control_hz).round() as u64;
@@ -137,7 +162,12 @@ pub fn record_with<H: HumanInput>(
         path: dir.to_path_buf(),
         source,
     })?;
+    // The blob that drives now (a new one may be activated between episodes).
+    let mut blob = blob.to_vec();
     for e in 0..episodes {
+        let policy = Policy::<'_, SCRATCH>::from_bytes(&blob)?;
+        compact(&policy)?;
+        let weights_id = policy.provenance().weights_id;
         let ep_seed = hugdrl_sim::episode_seed(seed ^ 0x5345_5353, e);
         guided.reset(e, ep_seed)?;
         if !observer.episode_start(e, guided.env()) {
@@ -205,10 +235,18 @@ pub fn record_with<H: HumanInput>(
             reward,
             human: guided.human().inner().available(),
             state_hashes: hashes,
+            policy_id: (weights_id != manifest.policy_id).then_some(weights_id),
         });
         write_files(dir, &log, &manifest)?;
-        if let Some(last) = manifest.episodes.last() {
-            observer.episode_end(last);
+        let Some(ended) = manifest.episodes.last() else { continue };
+        observer.episode_end(ended);
+        let between = observer.between_episodes(ended, e + 1 == episodes)?;
+        let end_us = start_us + u64::from(steps) * period_us;
+        for (dt, f) in between.frames {
+            write_line(&mut log, iface, end_us + dt, f);
+        }
+        if let Some(next) = between.policy {
+            blob = next;
         }
     }
     write_files(dir, &log, &manifest)?;

@@ -214,6 +214,7 @@ pub fn manifest(
             reward: 0.0,
             human: true,
             state_hashes: hashes,
+            policy_id: None,
         }],
     }
 }

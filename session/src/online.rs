@@ -1,0 +1,303 @@
+//! Online fine-tuning (`hugdrl finetune --online`): the policy learns while
+//! a session runs, and the ECU takes each new version over UDS between
+//! episodes, as the paper's Experiment D learns during its guided episodes.
+//!
+//! The session is recorded as `hugdrl session` records one (the same log,
+//! the same manifest). After each episode:
+//!
+//! 1. **Read back** that episode from the session's own log with
+//!    [`crate::finetune::rebuild`], exactly as an offline fine-tune reads it:
+//!    the transitions are the log's, so what was learned replays from it.
+//! 2. **Learn**: its transitions join the base run's replay buffer (n-step,
+//!    as the base stored its own), then `updates_per_transition` updates per
+//!    transition with the chosen method (Hug-DRL: ω_I with k = the episode).
+//! 3. **Export, sign, flash**: the int8 blob (the main job's quantiser),
+//!    signed with the key, downloaded by the UDS tester into the ECU's
+//!    inactive slot over firmware-core's ISO-TP and checked and activated
+//!    there (the ECU is firmware-core's endpoint and server, with slots in
+//!    memory). Every frame of the download goes into the session log on
+//!    0x7E0/0x7E8 between the two episodes, 250 µs apart from 1 s after the
+//!    episode's last GUIDANCE.
+//! 4. **Switch** at the episode boundary: the next episode is driven by the
+//!    blob the ECU activated (read from its slot), and the manifest records
+//!    its weights id for that episode (`policy_id`), so the log replays
+//!    step for step with the weights that drove each episode.
+//!
+//! The directory holds the session (`session.log`, `manifest.toml`), every
+//! blob that drove under `weights/<id>.hgdl`, `online.csv` (per episode: the
+//! weights id, reward, length, human steps, updates, the download's bytes
+//! and frames, the weights id activated for the next), and the last
+//! `checkpoint.bin` and `policy.hgdl`.
+
+use crate::error::{Result, SessionError};
+use crate::finetune::{rebuild, LogInput};
+use crate::record::{record_with, Between, Observer};
+use crate::{EpisodeManifest, SessionPlan};
+use can_bridge::diag::{public_key, sign_image, EcuDiag, Ed25519Verifier, FlashReport, FrameLink, RamSlots, Tester};
+use can_bridge::diag::{REQUEST_ID, RESPONSE_ID};
+use can_log::candump::{CanId, LogFrame};
+use firmware_core::isotp::IsoTpConfig;
+use firmware_core::uds::{Slot, SlotStore, UdsConfig, UdsServer};
+use hugdrl_rl::replay::{mirror_rows, Batch, NStepWindow, Transition};
+use hugdrl_rl::td3::Method;
+use hugdrl_rl::train::Trainer;
+use hugdrl_sim::human::HumanInput;
+use hugdrl_sim::SimConfig;
+use std::collections::VecDeque;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// Online fine-tuning settings.
+#[derive(Clone, Debug)]
+pub struct OnlineConfig {
+    /// Base checkpoint (the deployed policy's training run).
+    pub base: PathBuf,
+    /// Output directory: the session and the fine-tune.
+    pub out: PathBuf,
+    /// The session's episodes (the reward is the base run's).
+    pub plan: SessionPlan,
+    /// Method of the updates.
+    pub method: Method,
+    /// Gradient updates per transition, after each episode.
+    pub updates_per_transition: usize,
+    /// The signing key's secret seed (`hugdrl key new`); the ECU holds its
+    /// public key.
+    pub key: [u8; 32],
+    /// The ECU's SecurityAccess secret.
+    pub secret: u32,
+}
+
+/// One episode of an online fine-tune.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OnlineEpisode {
+    /// Episode index.
+    pub index: u64,
+    /// The weights that drove it.
+    pub weights_id: u32,
+    /// Episodic reward.
+    pub reward: f64,
+    /// Control steps.
+    pub steps: u32,
+    /// Steps with I = 1.
+    pub human_steps: u32,
+    /// Gradient updates after it.
+    pub updates: usize,
+    /// The download after it (none after the last episode).
+    pub flash: Option<FlashReport>,
+    /// The weights learned after it (activated for the next episode).
+    pub next_id: u32,
+}
+
+/// What an online fine-tune did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OnlineReport {
+    /// Per episode.
+    pub episodes: Vec<OnlineEpisode>,
+    /// The start-up weights id.
+    pub base_id: u32,
+}
+
+/// Classic CAN frames of a download, 250 µs apart in log time.
+const FRAME_SPACING_US: u64 = 250;
+/// The download starts this long after the episode's last GUIDANCE.
+const DOWNLOAD_DELAY_US: u64 = 1_000_000;
+/// Bytes of a slot of the in-memory ECU (the `ecu` process's).
+const SLOT_BYTES: usize = 1 << 20;
+/// The ECU's flow controls announce blocks of 32, as the `ecu` process's.
+const BLOCK_SIZE: u8 = 32;
+
+type Ecu = EcuDiag<RamSlots, Ed25519Verifier, { crate::SCRATCH }>;
+
+/// The tester's link straight into the ECU's endpoint: a frame sent is
+/// answered at once; every frame is kept for the log.
+struct Loopback<'a> {
+    ecu: &'a mut Ecu,
+    queue: VecDeque<Vec<u8>>,
+    wire: Vec<(u32, Vec<u8>)>,
+    /// The seed's entropy (fixed per download: the log is reproducible).
+    entropy: u32,
+}
+
+impl FrameLink for Loopback<'_> {
+    fn send(&mut self, data: &[u8]) -> std::io::Result<()> {
+        self.wire.push((REQUEST_ID, data.to_vec()));
+        let now_us = self.wire.len() as u64 * FRAME_SPACING_US;
+        for r in self.ecu.on_frame(now_us, data, self.entropy) {
+            self.wire.push((RESPONSE_ID, r.clone()));
+            self.queue.push_back(r);
+        }
+        Ok(())
+    }
+    fn recv(&mut self, _timeout: Duration) -> std::io::Result<Option<Vec<u8>>> {
+        Ok(self.queue.pop_front())
+    }
+}
+
+struct Learner<'a> {
+    cfg: &'a OnlineConfig,
+    t: Trainer,
+    ecu: Ecu,
+    sim: SimConfig,
+    rows: Vec<OnlineEpisode>,
+    batch: Batch,
+}
+
+impl Learner<'_> {
+    /// Exports the trainer's policy into `weights/<id>.hgdl`; its blob and id.
+    fn export(&mut self) -> Result<(Vec<u8>, u32)> {
+        // The weights id is the CRC of the state's copy of the parameters.
+        self.t.state.agent = self.t.agent.state();
+        let tmp = self.cfg.out.join("weights/export.hgdl");
+        let (blob, _) = hugdrl_rl::job::export(&self.t.float_policy(), &self.t.state, &tmp)?;
+        let id = firmware_core::policy::Policy::<'_, { crate::SCRATCH }>::from_bytes(&blob)?.provenance().weights_id;
+        let path = self.cfg.out.join(format!("weights/{id:08x}.hgdl"));
+        std::fs::rename(&tmp, &path).map_err(|source| SessionError::Io { what: "writing", path, source })?;
+        Ok((blob, id))
+    }
+
+    fn learn(&mut self, ended: &EpisodeManifest) -> Result<usize> {
+        let c = self.t.state.config.clone();
+        let (_, eps, issues) =
+            rebuild(&self.cfg.out, &LogInput::default(), self.sim, c.observation, &self.t.state.norm)?;
+        let e = eps.iter().find(|e| e.index == ended.index).ok_or_else(|| SessionError::Content {
+            path: self.cfg.out.clone(),
+            message: format!("episode {} is not in its own log", ended.index),
+        })?;
+        if !e.complete || !issues.intervention_mismatches.is_empty() {
+            return Err(SessionError::Content {
+                path: self.cfg.out.clone(),
+                message: format!("episode {} does not rebuild from its own log: {issues:?}", ended.index),
+            });
+        }
+        let mut window = NStepWindow::new(c.td3.n_step, c.td3.gamma);
+        let last = e.steps.len().saturating_sub(1);
+        for (i, s) in e.steps.iter().enumerate() {
+            let t1 = Transition {
+                obs: &s.obs,
+                action: s.action,
+                reward: s.reward,
+                done: s.done,
+                next_obs: &s.next_obs,
+                human: s.human,
+                steps: 1,
+            };
+            window.push(&mut self.t.state.replay, t1, i == last);
+        }
+        let updates = e.steps.len() * self.cfg.updates_per_transition;
+        for _ in 0..updates {
+            self.t.state.replay.sample_into(c.td3.batch, &mut self.t.state.rng_update, &mut self.batch);
+            mirror_rows(&mut self.batch, c.observation, &self.t.state.norm, c.mirror, &mut self.t.state.rng_update);
+            self.t.agent.update(&self.batch, ended.index, &mut self.t.state.rng_update)?;
+        }
+        Ok(updates)
+    }
+}
+
+impl Observer for Learner<'_> {
+    fn between_episodes(&mut self, ended: &EpisodeManifest, last: bool) -> Result<Between> {
+        let updates = self.learn(ended)?;
+        let (blob, next_id) = self.export()?;
+        let mut row = OnlineEpisode {
+            index: ended.index,
+            weights_id: 0,
+            reward: ended.reward,
+            steps: ended.steps,
+            human_steps: 0,
+            updates,
+            flash: None,
+            next_id,
+        };
+        let mut between = Between::default();
+        if !last {
+            let image = sign_image(&blob, &self.cfg.key);
+            let slot = self.ecu.server.active().other();
+            let entropy = (ended.index as u32).wrapping_mul(0x9E37_79B9) ^ 0x5EED;
+            let link = Loopback { ecu: &mut self.ecu, queue: VecDeque::new(), wire: Vec::new(), entropy };
+            let mut tester = Tester::new(link, IsoTpConfig::CLASSIC);
+            let report = tester
+                .flash(&image, slot, self.cfg.secret, |_, _| {})
+                .map_err(|source| SessionError::Flash { episode: ended.index, source })?;
+            let wire = tester.into_link().wire;
+            between.frames = wire
+                .into_iter()
+                .enumerate()
+                .map(|(i, (id, data))| {
+                    let at = DOWNLOAD_DELAY_US + i as u64 * FRAME_SPACING_US;
+                    (at, LogFrame::Data { id: CanId::Standard(id as u16), data, len8_dlc: None })
+                })
+                .collect();
+            // The episode boundary: the ECU switches to the slot it checked.
+            let (active, len) = self.ecu.server.take_activation().ok_or_else(|| SessionError::Content {
+                path: self.cfg.out.clone(),
+                message: format!("the download after episode {} was not activated", ended.index),
+            })?;
+            between.policy = Some(self.ecu.server.store().read(active).get(..len).unwrap_or(&[]).to_vec());
+            row.flash = Some(report);
+        }
+        self.rows.push(row);
+        Ok(between)
+    }
+}
+
+/// Records the session with `human`, learning after each episode and
+/// flashing the new weights between episodes; writes everything into
+/// `cfg.out`.
+///
+/// # Errors
+/// The base, the session, the learning, a download or I/O.
+pub fn finetune_online<H: HumanInput>(
+    cfg: &OnlineConfig,
+    human: H,
+    device: &candle_core::Device,
+) -> Result<OnlineReport> {
+    let mut t = Trainer::resume(&cfg.base, device)?;
+    t.state.config.method = cfg.method;
+    let sim = SimConfig { reward: t.state.config.reward, ..cfg.plan.sim };
+    let plan = SessionPlan { sim, ..cfg.plan };
+    let weights = cfg.out.join("weights");
+    std::fs::create_dir_all(&weights).map_err(|source| SessionError::Io { what: "creating", path: weights, source })?;
+    let verifier = Ed25519Verifier::new(public_key(&cfg.key));
+    let server = UdsServer::new(
+        UdsConfig { secret: cfg.secret, ..UdsConfig::DEFAULT },
+        RamSlots::new(SLOT_BYTES),
+        verifier,
+        Slot::A,
+    );
+    let ecu = EcuDiag::new(IsoTpConfig { block_size: BLOCK_SIZE, ..IsoTpConfig::CLASSIC }, server);
+    let mut learner = Learner { cfg, t, ecu, sim, rows: Vec::new(), batch: Batch::default() };
+    let (start_blob, base_id) = learner.export()?;
+    let m = record_with(&cfg.out, &start_blob, human, &plan, None, &mut learner)?;
+    // Each row's weights and human steps, from the manifest and the log.
+    let mut rows = learner.rows;
+    let (_, eps, _) =
+        rebuild(&cfg.out, &LogInput::default(), sim, learner.t.state.config.observation, &learner.t.state.norm)?;
+    for (row, e) in rows.iter_mut().zip(&m.episodes) {
+        row.weights_id = e.weights_id(&m);
+        row.human_steps =
+            eps.iter().find(|r| r.index == e.index).map_or(0, |r| r.steps.iter().filter(|s| s.human).count() as u32);
+    }
+    learner.t.set_checkpoint(cfg.out.join("checkpoint.bin"));
+    learner.t.save()?;
+    if let Some(last) = rows.last() {
+        let from = cfg.out.join(format!("weights/{:08x}.hgdl", last.next_id));
+        let to = cfg.out.join("policy.hgdl");
+        std::fs::copy(&from, &to).map_err(|source| SessionError::Io { what: "writing", path: to, source })?;
+    }
+    write_csv(&cfg.out, &rows)?;
+    Ok(OnlineReport { episodes: rows, base_id })
+}
+
+fn write_csv(dir: &Path, rows: &[OnlineEpisode]) -> Result<()> {
+    let mut s = String::from("episode,weights_id,reward,steps,human_steps,updates,flash_bytes,flash_frames,next_id\n");
+    for r in rows {
+        let (bytes, frames) = r.flash.map_or((0, 0), |f| (f.bytes, f.frames));
+        let _ = writeln!(
+            s,
+            "{},{:08x},{:.5},{},{},{},{bytes},{frames},{:08x}",
+            r.index, r.weights_id, r.reward, r.steps, r.human_steps, r.updates, r.next_id
+        );
+    }
+    hugdrl_sim::io::write_atomic(&dir.join("online.csv"), s.as_bytes())?;
+    Ok(())
+}
