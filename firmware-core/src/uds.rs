@@ -648,4 +648,4 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize> UdsServer<S, V, N> {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

@@ -1,4 +1,5 @@
 use super::*;
+use crate::uds::tests::{keys, Ed25519};
 use crate::uds::{SlotStore, StoreError};
 use std::string::ToString;
 use std::vec::Vec;
@@ -53,18 +54,6 @@ impl RecordStore for Units {
         unit[..n].copy_from_slice(&record[..n]);
         Ok(())
     }
-}
-
-struct Ed25519(ed25519_compact::PublicKey);
-
-impl ImageVerifier for Ed25519 {
-    fn verify(&self, blob: &[u8], signature: &[u8; SIGNATURE_LEN]) -> bool {
-        self.0.verify(blob, &ed25519_compact::Signature::new(*signature)).is_ok()
-    }
-}
-
-fn keys() -> ed25519_compact::KeyPair {
-    ed25519_compact::KeyPair::from_seed(ed25519_compact::Seed::new([7; 32]))
 }
 
 /// Both slots hold the signed example blob.

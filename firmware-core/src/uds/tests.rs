@@ -38,7 +38,8 @@ impl SlotStore for Ram {
     }
 }
 
-struct Ed25519(ed25519_compact::PublicKey);
+/// `ed25519-compact` as the verifier (the tests' reference).
+pub(crate) struct Ed25519(pub(crate) ed25519_compact::PublicKey);
 
 impl ImageVerifier for Ed25519 {
     fn verify(&self, blob: &[u8], signature: &[u8; SIGNATURE_LEN]) -> bool {
@@ -46,7 +47,8 @@ impl ImageVerifier for Ed25519 {
     }
 }
 
-fn keys() -> ed25519_compact::KeyPair {
+/// The tests' signing key.
+pub(crate) fn keys() -> ed25519_compact::KeyPair {
     ed25519_compact::KeyPair::from_seed(ed25519_compact::Seed::new([7; 32]))
 }
 
