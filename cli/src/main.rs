@@ -539,7 +539,7 @@ fn run() -> Result<()> {
                         wheel.counts.0,
                         wheel.counts.1
                     );
-                    hugdrl_session::record(&out, &blob, wheel, &plan)?
+                    online_cli::redrive(&path, &out, &blob, wheel, &plan)?
                 }
                 other => bail!("--human {other:?}: expected participant, live or log"),
             };

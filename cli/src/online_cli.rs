@@ -91,3 +91,29 @@ fn print_written(out: &Path) {
         out.display()
     );
 }
+
+/// Records a session re-driven by `wheel`; where `wheel_log` is an online
+/// session, each episode with the weights that drove it there (`blob`
+/// must be its first episode's).
+pub fn redrive(
+    wheel_log: &Path,
+    out: &Path,
+    blob: &[u8],
+    wheel: hugdrl_session::LoggedWheel,
+    plan: &hugdrl_session::SessionPlan,
+) -> Result<hugdrl_session::Manifest> {
+    use hugdrl_session::online::EpisodeWeights;
+    let weights = if wheel_log.is_dir() { EpisodeWeights::open(wheel_log)? } else { None };
+    let Some(mut w) = weights else { return Ok(hugdrl_session::record(out, blob, wheel, plan)?) };
+    let given =
+        firmware_core::policy::Policy::<'_, { hugdrl_session::SCRATCH }>::from_bytes(blob)?.provenance().weights_id;
+    let first = w.id(0).unwrap_or(given);
+    anyhow::ensure!(
+        given == first,
+        "--policy: weights id {given:08x}, but episode 0 of {} was driven by {first:08x} ({}/weights/{first:08x}.hgdl)",
+        wheel_log.display(),
+        wheel_log.display()
+    );
+    println!("{}: each episode driven by the weights that drove it there", wheel_log.display());
+    Ok(hugdrl_session::record_with(out, blob, wheel, plan, None, &mut w)?)
+}

@@ -414,15 +414,18 @@ pub fn rebuild(
                 let mut clock = can_bridge::ecu::SampleClock::default();
                 let mut offset = None;
                 let mut v = Vec::new();
-                // Up to 1 s before the first observation, but none from
-                // before the previous episode's last one: the ECU restarts
-                // its sample clock at that (terminal) observation.
+                // The ECU restarts its sample clock at an episode's terminal
+                // observation: an episode's samples are those between the
+                // terminal observations before and after it. Where one is
+                // not logged, from 1 s before the episode's first
+                // observation to 1 s before the next episode's.
                 let margin = 1_000_000;
-                let after = lo.checked_sub(1).and_then(|i| frames.observation.get(i)).map_or(0, |o| o.0);
-                for s in frames
-                    .steering
-                    .iter()
-                    .filter(|s| s.t_us + margin >= t_lo && s.t_us + margin < t_hi && s.t_us > after)
+                let terminal = |i: Option<usize>| {
+                    i.and_then(|i| frames.observation.get(i)).filter(|(_, o)| o.terminal).map(|(t, _)| *t)
+                };
+                let after = terminal(lo.checked_sub(1)).unwrap_or(0);
+                let until = terminal(hi.checked_sub(1)).unwrap_or(t_hi.saturating_sub(margin + 1));
+                for s in frames.steering.iter().filter(|s| s.t_us + margin >= t_lo && s.t_us > after && s.t_us <= until)
                 {
                     let idx = clock.index(s.counter, s.t_us * 1000, sp);
                     if s.usable {
@@ -553,6 +556,37 @@ fn evaluate(t: &Trainer, env: &mut dyn RlEnv, seed: u64, n: u64, stage: &'static
     Ok(rows)
 }
 
+/// Adds a rebuilt episode's transitions to `replay` through `window`
+/// (n-step returns, as the base run stored its own).
+pub(crate) fn add_episode(replay: &mut Replay, window: &mut NStepWindow, e: &RebuiltEpisode) {
+    let last = e.steps.len().saturating_sub(1);
+    for (i, s) in e.steps.iter().enumerate() {
+        let t1 = Transition {
+            obs: &s.obs,
+            action: s.action,
+            reward: s.reward,
+            done: s.done,
+            next_obs: &s.next_obs,
+            human: s.human,
+            steps: 1,
+        };
+        window.push(replay, t1, i == last);
+    }
+}
+
+/// `n` updates of `t`'s agent on minibatches of its replay buffer (mirrored
+/// as the base run's), ω_I's k = `k`.
+pub(crate) fn update(t: &mut Trainer, n: usize, k: u64, batch: &mut Batch) -> Result<()> {
+    let c = &t.state.config;
+    let (size, observation, mirror) = (c.td3.batch, c.observation, c.mirror);
+    for _ in 0..n {
+        t.state.replay.sample_into(size, &mut t.state.rng_update, batch);
+        mirror_rows(batch, observation, &t.state.norm, mirror, &mut t.state.rng_update);
+        t.agent.update(batch, k, &mut t.state.rng_update)?;
+    }
+    Ok(())
+}
+
 /// Runs the whole fine-tune.
 ///
 /// # Errors
@@ -595,20 +629,8 @@ pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> Result<Fi
     let mut window = NStepWindow::new(c.td3.n_step, c.td3.gamma);
     let mut transitions = 0;
     for (k, e) in episodes.iter().enumerate() {
-        let last = e.steps.len().saturating_sub(1);
-        for (i, s) in e.steps.iter().enumerate() {
-            let t1 = Transition {
-                obs: &s.obs,
-                action: s.action,
-                reward: s.reward,
-                done: s.done,
-                next_obs: &s.next_obs,
-                human: s.human,
-                steps: 1,
-            };
-            window.push(&mut t.state.replay, t1, i == last);
-            transitions += 1;
-        }
+        add_episode(&mut t.state.replay, &mut window, e);
+        transitions += e.steps.len();
         rows.push(ReportRow {
             stage: "guided",
             episode: k as u64,
@@ -621,11 +643,7 @@ pub fn finetune(cfg: &FinetuneConfig, device: &candle_core::Device) -> Result<Fi
     // Offline updates on the guided stage, episode by episode (ω_I's k).
     let mut batch = Batch::default();
     for (k, e) in episodes.iter().enumerate() {
-        for _ in 0..e.steps.len() * cfg.updates_per_transition {
-            t.state.replay.sample_into(c.td3.batch, &mut t.state.rng_update, &mut batch);
-            mirror_rows(&mut batch, c.observation, &t.state.norm, c.mirror, &mut t.state.rng_update);
-            t.agent.update(&batch, k as u64, &mut t.state.rng_update)?;
-        }
+        update(&mut t, e.steps.len() * cfg.updates_per_transition, k as u64, &mut batch)?;
     }
     // Online, without guidance. The base run stopped at its step budget;
     // the online stage is counted in episodes, so the budget must not end

@@ -30,7 +30,7 @@
 //! `checkpoint.bin` and `policy.hgdl`.
 
 use crate::error::{Result, SessionError};
-use crate::finetune::{rebuild, LogInput};
+use crate::finetune::{add_episode, rebuild, update, LogInput};
 use crate::record::{record_with, Between, Observer};
 use crate::{EpisodeManifest, SessionPlan};
 use can_bridge::diag::{public_key, sign_image, EcuDiag, Ed25519Verifier, FlashReport, FrameLink, RamSlots, Tester};
@@ -38,7 +38,7 @@ use can_bridge::diag::{REQUEST_ID, RESPONSE_ID};
 use can_log::candump::{CanId, LogFrame};
 use firmware_core::isotp::IsoTpConfig;
 use firmware_core::uds::{Slot, SlotStore, UdsConfig, UdsServer};
-use hugdrl_rl::replay::{mirror_rows, Batch, NStepWindow, Transition};
+use hugdrl_rl::replay::{Batch, NStepWindow};
 use hugdrl_rl::td3::Method;
 use hugdrl_rl::train::Trainer;
 use hugdrl_sim::human::HumanInput;
@@ -171,25 +171,9 @@ impl Learner<'_> {
             });
         }
         let mut window = NStepWindow::new(c.td3.n_step, c.td3.gamma);
-        let last = e.steps.len().saturating_sub(1);
-        for (i, s) in e.steps.iter().enumerate() {
-            let t1 = Transition {
-                obs: &s.obs,
-                action: s.action,
-                reward: s.reward,
-                done: s.done,
-                next_obs: &s.next_obs,
-                human: s.human,
-                steps: 1,
-            };
-            window.push(&mut self.t.state.replay, t1, i == last);
-        }
+        add_episode(&mut self.t.state.replay, &mut window, e);
         let updates = e.steps.len() * self.cfg.updates_per_transition;
-        for _ in 0..updates {
-            self.t.state.replay.sample_into(c.td3.batch, &mut self.t.state.rng_update, &mut self.batch);
-            mirror_rows(&mut self.batch, c.observation, &self.t.state.norm, c.mirror, &mut self.t.state.rng_update);
-            self.t.agent.update(&self.batch, ended.index, &mut self.t.state.rng_update)?;
-        }
+        update(&mut self.t, updates, ended.index, &mut self.batch)?;
         Ok(updates)
     }
 }
@@ -300,4 +284,51 @@ fn write_csv(dir: &Path, rows: &[OnlineEpisode]) -> Result<()> {
     }
     hugdrl_sim::io::write_atomic(&dir.join("online.csv"), s.as_bytes())?;
     Ok(())
+}
+
+/// Drives each episode with the weights an online session's manifest names
+/// for it (`weights/<id>.hgdl` beside it), so that re-driving the session
+/// with its logged wheel (`hugdrl session --human log --wheel-log DIR`)
+/// equals it step for step.
+#[derive(Debug)]
+pub struct EpisodeWeights {
+    dir: PathBuf,
+    ids: Vec<u32>,
+}
+
+impl EpisodeWeights {
+    /// The weights of the session in `dir`; `None` where one set of weights
+    /// drove every episode.
+    ///
+    /// # Errors
+    /// The manifest.
+    pub fn open(dir: &Path) -> Result<Option<Self>> {
+        let m = crate::Manifest::load(&dir.join("manifest.toml"))?;
+        if m.episodes.iter().all(|e| e.policy_id.is_none()) {
+            return Ok(None);
+        }
+        Ok(Some(Self { dir: dir.to_path_buf(), ids: m.episodes.iter().map(|e| e.weights_id(&m)).collect() }))
+    }
+
+    /// The weights id that drove episode `k`.
+    #[must_use]
+    pub fn id(&self, k: usize) -> Option<u32> {
+        self.ids.get(k).copied()
+    }
+
+    /// The blob of weights `id`.
+    ///
+    /// # Errors
+    /// The file is missing or unreadable.
+    pub fn blob(&self, id: u32) -> Result<Vec<u8>> {
+        let path = self.dir.join(format!("weights/{id:08x}.hgdl"));
+        std::fs::read(&path).map_err(|source| SessionError::Io { what: "reading", path, source })
+    }
+}
+
+impl Observer for EpisodeWeights {
+    fn between_episodes(&mut self, ended: &EpisodeManifest, _last: bool) -> Result<Between> {
+        let next = usize::try_from(ended.index).ok().and_then(|k| self.id(k + 1));
+        Ok(Between { frames: Vec::new(), policy: next.map(|id| self.blob(id)).transpose()? })
+    }
 }

@@ -11,7 +11,7 @@ use hugdrl_rl::config::{training_reward, TrainConfig};
 use hugdrl_rl::td3::Method;
 use hugdrl_rl::train::Trainer;
 use hugdrl_session::finetune::{rebuild, LogInput};
-use hugdrl_session::online::{finetune_online, OnlineConfig};
+use hugdrl_session::online::{finetune_online, EpisodeWeights, OnlineConfig};
 use hugdrl_session::{Manifest, SessionPlan};
 use hugdrl_sim::human::{GuidanceMode, ParticipantParams, Proficiency, Qualification, SimulatedParticipant};
 use hugdrl_sim::{ObsKind, SimConfig};
@@ -105,6 +105,18 @@ fn an_online_fine_tune_flashes_each_new_policy_between_episodes_and_its_log_repl
     assert!(eps.iter().all(|x| x.complete) && eps.len() == 3, "{issues:?}");
     assert_eq!(issues.intervention_mismatches, vec![]);
     assert!(issues.foreign >= sent[0] + sent[1], "the download's frames are foreign to the session");
+    // Re-driven with its logged wheel, each episode with the weights that
+    // drove it, the session equals itself step for step.
+    let weights = EpisodeWeights::open(&out).expect("manifest").expect("per-episode weights");
+    let again = dir.join("again");
+    let wheel = hugdrl_session::LoggedWheel::open(&out, hugdrl_session::FrameIds::default().steering, sim.control_hz)
+        .expect("the session's wheel");
+    let mut w = weights;
+    let m2 = hugdrl_session::record_with(&again, &blobs[0], wheel, &online.plan, None, &mut w).expect("re-drive");
+    for (a, b) in m.episodes.iter().zip(&m2.episodes) {
+        assert_eq!((a.steps, &a.state_hashes, a.weights_id(&m)), (b.steps, &b.state_hashes, b.weights_id(&m2)));
+    }
+    assert_eq!(m2.episodes.len(), 3);
     // The last learned weights are the directory's policy.hgdl.
     let last = std::fs::read(out.join("policy.hgdl")).expect("policy");
     let last = Policy::<SCRATCH>::from_bytes(&last).expect("blob");
