@@ -156,7 +156,9 @@ impl Learner<'_> {
         Ok((blob, id))
     }
 
-    fn learn(&mut self, ended: &EpisodeManifest) -> Result<usize> {
+    /// Learns from the ended episode as its log holds it; the updates run
+    /// and the episode's steps with I = 1.
+    fn learn(&mut self, ended: &EpisodeManifest) -> Result<(usize, u32)> {
         let c = self.t.state.config.clone();
         let (_, eps, issues) =
             rebuild(&self.cfg.out, &LogInput::default(), self.sim, c.observation, &self.t.state.norm)?;
@@ -174,20 +176,20 @@ impl Learner<'_> {
         add_episode(&mut self.t.state.replay, &mut window, e);
         let updates = e.steps.len() * self.cfg.updates_per_transition;
         update(&mut self.t, updates, ended.index, &mut self.batch)?;
-        Ok(updates)
+        Ok((updates, e.steps.iter().filter(|s| s.human).count() as u32))
     }
 }
 
 impl Observer for Learner<'_> {
     fn between_episodes(&mut self, ended: &EpisodeManifest, last: bool) -> Result<Between> {
-        let updates = self.learn(ended)?;
+        let (updates, human_steps) = self.learn(ended)?;
         let (blob, next_id) = self.export()?;
         let mut row = OnlineEpisode {
             index: ended.index,
             weights_id: 0,
             reward: ended.reward,
             steps: ended.steps,
-            human_steps: 0,
+            human_steps,
             updates,
             flash: None,
             next_id,
@@ -252,14 +254,10 @@ pub fn finetune_online<H: HumanInput>(
     let mut learner = Learner { cfg, t, ecu, sim, rows: Vec::new(), batch: Batch::default() };
     let (start_blob, base_id) = learner.export()?;
     let m = record_with(&cfg.out, &start_blob, human, &plan, None, &mut learner)?;
-    // Each row's weights and human steps, from the manifest and the log.
+    // Each row's weights: those the manifest records as having driven.
     let mut rows = learner.rows;
-    let (_, eps, _) =
-        rebuild(&cfg.out, &LogInput::default(), sim, learner.t.state.config.observation, &learner.t.state.norm)?;
     for (row, e) in rows.iter_mut().zip(&m.episodes) {
         row.weights_id = e.weights_id(&m);
-        row.human_steps =
-            eps.iter().find(|r| r.index == e.index).map_or(0, |r| r.steps.iter().filter(|s| s.human).count() as u32);
     }
     learner.t.set_checkpoint(cfg.out.join("checkpoint.bin"));
     learner.t.save()?;
