@@ -56,17 +56,20 @@ panic_proof() {
 
 fuzz_smoke() {
     local dir
+    # One target directory for both fuzz workspaces: their locks pin the same
+    # libfuzzer-sys and build dependencies, so libFuzzer's C++ builds once.
+    local target_dir=$PWD/target/fuzz
     for dir in firmware-core/fuzz can-log/fuzz; do
         (
             cd "$dir" || exit 1
             export RUSTC_BOOTSTRAP=1
-            cargo fuzz build -O || exit 1
+            cargo fuzz build -O --target-dir "$target_dir" || exit 1
             for target in $(cargo fuzz list); do
                 mkdir -p "corpus/$target"
                 echo "fuzz $dir $target for ${FUZZ_SECONDS}s"
                 local log="artifacts/$target.log"
                 mkdir -p artifacts
-                if ! cargo fuzz run -O "$target" "corpus/$target" "seeds/$target" -- \
+                if ! cargo fuzz run -O --target-dir "$target_dir" "$target" "corpus/$target" "seeds/$target" -- \
                     -max_total_time="$FUZZ_SECONDS" -rss_limit_mb=2048 >"$log" 2>&1; then
                     tail -40 "$log"
                     echo "fuzz $target FAILED; the crashing input is under $dir/artifacts/$target/"
@@ -92,7 +95,7 @@ check "fuzz smoke (${FUZZ_SECONDS}s per target)" fuzz_smoke
 
 echo
 # What the run left on disk, so that a machine with little of it can be sized.
-du -sh target firmware-core/fuzz/target can-log/fuzz/target 2>/dev/null | sed 's/^/disk: /'
+du -sh target target/fuzz 2>/dev/null | sed 's/^/disk: /'
 if [ "$failed" -gt 0 ]; then
     printf 'failed: %s\n' "${failures[@]}"
 fi
