@@ -340,6 +340,15 @@ hil-sim uds-abort $F/third.img --slot a --secret c0ffee00 --blocks 1 --then stal
 echo "exit $?" >> $D/stall.out
 hil-sim uds-abort $F/third.img --slot a --secret c0ffee00 --blocks 1 --then reset > $D/reset.out 2>&1
 echo "exit $?" >> $D/reset.out
+# Faults on the bus, each in a download into slot A (B drives on): a lost,
+# a repeated and a bit-flipped consecutive frame, a storm of WAIT flow
+# controls under the ECU's id, and a download without SecurityAccess. The
+# pause lets the ECU's N_Cr (1 s) pass before the next tester starts.
+for fault in lose-cf repeat-cf flip-bit wait-storm locked; do
+    hil-sim uds-fault $F/third.img --slot a --secret c0ffee00 --fault $fault > $D/$fault.out 2>&1
+    echo "exit $?" >> $D/$fault.out
+    sleep 1.5
+done
 # A third image through the kernel's ISO-TP sockets as the tester's transport,
 # into slot A (B drives now).
 can-bridge flash $F/third.img --interface isotp:vcan0 --slot a --secret c0ffee00 > $D/kernel.out 2>&1

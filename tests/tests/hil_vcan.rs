@@ -241,7 +241,10 @@ fn a_full_disk_loses_log_lines_not_frames_and_names_the_gap() {
 /// `isotpsend`/`isotprecv`) talk to the `ecu`'s endpoint, a single frame
 /// and a request in first and consecutive frames; a forged image is refused
 /// and the running ECU keeps its weights; a signed one is downloaded,
-/// checked and activated, and POLICY_STATUS carries its weights id.
+/// checked and activated, and POLICY_STATUS carries its weights id; faults
+/// on the bus (a stall, a reset, a lost, a repeated and a flipped frame, a
+/// WAIT storm, no SecurityAccess) each end their download as documented,
+/// counted in POLICY_STATUS, the active weights driving on.
 #[test]
 fn new_weights_reach_the_running_ecu_over_can() {
     let d = results().join("flash");
@@ -287,16 +290,47 @@ fn new_weights_reach_the_running_ecu_over_can() {
         let refused = "after the fault: TransferData: the ECU refused with 0x7F";
         assert!(out.contains(fault) && out.contains(refused) && out.contains("exit 0"), "{out}");
     }
+    // Faults on the bus, each answered as documented (docs/ecu-update.md):
+    // a lost or repeated consecutive frame leaves the tester without the
+    // next flow control (N_Bs), a flipped bit fails the signature check, a
+    // WAIT storm ends at N_WFTmax, a download without SecurityAccess is
+    // refused with 0x33.
+    for (fault, told) in [
+        ("lose-cf", "LoseCf: TransferData: ISO-TP: no flow control within N_Bs"),
+        ("repeat-cf", "RepeatCf: TransferData: ISO-TP: no flow control within N_Bs"),
+        ("flip-bit", "FlipBit: the ECU's check refused the image: its signature does not verify"),
+        ("wait-storm", "WaitStorm: TransferData: ISO-TP: 11 WAIT flow controls in a row"),
+        ("locked", "Locked: RequestDownload: the ECU refused with 0x33 securityAccessDenied"),
+    ] {
+        let out = text(&d.join(format!("{fault}.out")));
+        assert!(out.contains(told) && out.contains("exit 0"), "{fault}: {out}");
+    }
+    // The storm was on the bus, under the ECU's response id.
+    let uds = text(&d.join("uds.log"));
+    let storm = uds.lines().filter(|l| l.ends_with(" vcan0 7E8#310000CCCCCCCCCC")).count();
+    assert_eq!(storm, 16, "WAIT flow controls on the bus");
     // POLICY_STATUS byte 15 (the last update event, its count in the high
     // nibble): the forged image refused (2), the second activated (1), the
     // stalled message (6, at N_Cr) and its download dropped at S3 (4), the
-    // reset's dropped download (4), the third activated (1).
+    // reset's dropped download (4); the lost frame (6) and its download
+    // dropped by the next tester's session (4), the repeated frame (6) and
+    // its download dropped (4), the flipped bit (2), the storm's message at
+    // N_Cr (6) and its download dropped (4); the third activated (1). The
+    // status goes out every 50 ms: an event the next one follows sooner
+    // (a dropped download and the next tester's fault, a few requests
+    // apart) may not be seen, every fault's own event is.
     let mut updates: Vec<u8> = status_bytes(&d.join("status.log")).iter().map(|b| b[15]).collect();
     updates.dedup();
-    assert_eq!(updates, [0x00, 0x12, 0x21, 0x36, 0x44, 0x54, 0x61], "{updates:02X?}");
+    let all = [0x00, 0x12, 0x21, 0x36, 0x44, 0x54, 0x66, 0x74, 0x86, 0x94, 0xA2, 0xB6, 0xC4, 0xD1];
+    let mut rest = all.iter();
+    assert!(updates.iter().all(|u| rest.any(|a| a == u)), "{updates:02X?} in the order of {all:02X?}");
+    for seen in [0x12, 0x21, 0x36, 0x44, 0x54, 0x66, 0x86, 0xA2, 0xB6, 0xD1] {
+        assert!(updates.contains(&seen), "{seen:02X} missing from {updates:02X?}");
+    }
     assert!(
-        ecu.contains("failed_checks: 1, activations: 2, dropped: 2 }")
-            && ecu.contains("last update event Activated (6 so far"),
+        ecu.contains(
+            "UdsStats { negative: 4, wrong_keys: 0, failed_checks: 2, activations: 2, dropped: 5 }, 4 ISO-TP errors"
+        ) && ecu.contains("last update event Activated (13 so far"),
         "{ecu}"
     );
     // Restarted with the same slots: slot A's image drives from the start.

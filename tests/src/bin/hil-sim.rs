@@ -11,6 +11,9 @@
 //!   and `isotpsend` (the kernel's), with the pacing each side saw.
 //! * `uds-abort`: a signed download broken off mid-way (a stalled ISO-TP
 //!   message and then S3, or an ECUReset), and what the ECU answers after.
+//! * `uds-fault`: a signed download through a fault on the bus (a lost, a
+//!   repeated or a bit-flipped consecutive frame, a storm of WAIT flow
+//!   controls) or without SecurityAccess, and what the tester is told.
 
 use anyhow::Context as _;
 use clap::{Parser, Subcommand};
@@ -136,6 +139,22 @@ enum Cmd {
         #[arg(long, value_enum)]
         then: Abort,
     },
+    /// Download IMAGE into SLOT through FAULT; the download must fail, and
+    /// the tester's error is printed.
+    UdsFault {
+        image: PathBuf,
+        #[arg(long, default_value = "vcan0")]
+        interface: String,
+        /// Slot downloaded into (the inactive one).
+        #[arg(long, default_value = "a")]
+        slot: String,
+        /// SecurityAccess secret, hex.
+        #[arg(long, default_value = "0")]
+        secret: String,
+        /// The fault.
+        #[arg(long, value_enum)]
+        fault: Fault,
+    },
     /// Run a command and print its wall time, µs (busybox's `time` has 10 ms).
     Time {
         #[arg(required = true, trailing_var_arg = true, allow_hyphen_values = true)]
@@ -228,6 +247,120 @@ fn uds_abort(
     match t.transfer(counter(blocks), chunks[blocks]) {
         Ok(()) => anyhow::bail!("TransferData after the fault was accepted"),
         Err(e) => println!("uds-abort: after the fault: {e}"),
+    }
+    Ok(())
+}
+
+/// What `uds-fault` does to a download: the faults that
+/// can-bridge/src/diag/tests.rs injects over channels, here on the bus
+/// between the tester and the `ecu` process.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum Fault {
+    /// The first TransferData message's second consecutive frame is never
+    /// sent.
+    LoseCf,
+    /// That frame is sent twice.
+    RepeatCf,
+    /// That frame is sent with one bit of an image byte flipped (ISO-TP has
+    /// no checksum: the signature check must catch it).
+    FlipBit,
+    /// The ECU's flow control for that message is answered, on the bus and
+    /// under the ECU's response id, by [`WAIT_STORM`] WAIT flow controls.
+    WaitStorm,
+    /// RequestDownload in the programming session without SecurityAccess.
+    Locked,
+}
+
+/// WAIT flow controls in `--fault wait-storm`: past the tester's limit of
+/// 10 in a row (ISO 15765-2 N_WFTmax, firmware-core's `DEFAULT_MAX_WAITS`).
+const WAIT_STORM: usize = 16;
+
+/// The tester's CAN link with one fault in the first TransferData message.
+struct FaultyLink {
+    inner: can_bridge::diag::CanLink,
+    /// Puts the storm on the bus as if the ECU sent it.
+    injector: can_bridge::diag::CanLink,
+    fault: Fault,
+    /// Frames of the first TransferData message sent so far.
+    sent: usize,
+    done: bool,
+}
+
+impl can_bridge::diag::FrameLink for FaultyLink {
+    fn send(&mut self, data: &[u8]) -> std::io::Result<()> {
+        let first_transfer = data.first().map(|b| b >> 4) == Some(1) && data.get(2) == Some(&0x36);
+        if self.sent > 0 || first_transfer {
+            self.sent += 1;
+        }
+        // The third frame: the first frame, a consecutive frame, this one.
+        if self.done || self.sent != 3 {
+            return self.inner.send(data);
+        }
+        self.done = true;
+        match self.fault {
+            Fault::LoseCf => Ok(()),
+            Fault::RepeatCf => {
+                self.inner.send(data)?;
+                self.inner.send(data)
+            }
+            Fault::FlipBit => {
+                let mut d = data.to_vec();
+                if let Some(b) = d.get_mut(5) {
+                    *b ^= 0x01;
+                }
+                self.inner.send(&d)
+            }
+            Fault::WaitStorm | Fault::Locked => self.inner.send(data),
+        }
+    }
+
+    fn recv(&mut self, timeout: Duration) -> std::io::Result<Option<Vec<u8>>> {
+        let got = self.inner.recv(timeout)?;
+        if self.fault != Fault::WaitStorm || self.done || self.sent != 1 {
+            return Ok(got);
+        }
+        match got {
+            // The ECU's clear-to-send is not seen; the storm is, off the bus.
+            Some(fc) if fc.first() == Some(&0x30) => {
+                self.done = true;
+                for _ in 0..WAIT_STORM {
+                    self.injector.send(&[0x31, 0, 0, 0xCC, 0xCC, 0xCC, 0xCC, 0xCC])?;
+                }
+                println!("uds-fault: the ECU's flow control {fc:02X?} answered by {WAIT_STORM} WAITs on the bus");
+                self.inner.recv(timeout)
+            }
+            other => Ok(other),
+        }
+    }
+}
+
+fn uds_fault(interface: &str, image: &[u8], slot: &str, secret: &str, fault: Fault) -> anyhow::Result<()> {
+    use can_bridge::diag::{parse_secret, parse_slot, CanLink, Tester};
+    use can_bridge::diag::{REQUEST_ID, RESPONSE_ID};
+    use firmware_core::isotp::IsoTpConfig;
+    use firmware_core::uds::sid;
+    let slot = parse_slot(slot).with_context(|| format!("--slot {slot:?}: expected a or b"))?;
+    let secret = parse_secret(secret).with_context(|| format!("--secret {secret:?}: expected up to 8 hex digits"))?;
+    let open = |tx, rx| CanLink::open(interface, tx, rx).with_context(|| format!("--interface {interface}"));
+    let link = FaultyLink {
+        inner: open(REQUEST_ID, RESPONSE_ID)?,
+        injector: open(RESPONSE_ID, REQUEST_ID)?,
+        fault,
+        sent: 0,
+        done: false,
+    };
+    // A lost or repeated frame leaves the ECU silent: 1 s is enough to know.
+    let mut t = Tester::new(link, IsoTpConfig::CLASSIC).with_timeout(Duration::from_secs(1));
+    let result = if fault == Fault::Locked {
+        t.request("DiagnosticSessionControl (default)", &[sid::SESSION, 0x01])?;
+        t.request("DiagnosticSessionControl (programming)", &[sid::SESSION, 0x02])?;
+        t.request_download(slot, image.len()).map(|_| ())
+    } else {
+        t.flash(image, slot, secret, |_, _| {}).map(|_| ())
+    };
+    match result {
+        Ok(()) => anyhow::bail!("{fault:?}: the download went through"),
+        Err(e) => println!("uds-fault: {fault:?}: {e}"),
     }
     Ok(())
 }
@@ -424,6 +557,10 @@ fn main() -> anyhow::Result<()> {
         Cmd::UdsAbort { image, interface, slot, secret, blocks, then } => {
             let bytes = std::fs::read(&image).with_context(|| format!("{}", image.display()))?;
             uds_abort(&interface, &bytes, &slot, &secret, blocks, then)
+        }
+        Cmd::UdsFault { image, interface, slot, secret, fault } => {
+            let bytes = std::fs::read(&image).with_context(|| format!("{}", image.display()))?;
+            uds_fault(&interface, &bytes, &slot, &secret, fault)
         }
         Cmd::Time { command } => {
             let start = std::time::Instant::now();
