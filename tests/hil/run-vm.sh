@@ -63,9 +63,9 @@ fi
 
 # 2. hugdrl's binaries, static (musl).
 log "building the static binaries"
-cargo build --quiet --locked --release --target x86_64-unknown-linux-musl \
+cargo build --quiet --locked --profile hil --target x86_64-unknown-linux-musl \
     -p can-bridge -p hugdrl-tests --bin can-bridge --bin ecu --bin hil-sim
-BIN=$ROOT/target/x86_64-unknown-linux-musl/release
+BIN=$ROOT/target/x86_64-unknown-linux-musl/hil
 
 # 3. The initramfs.
 IR=$WORK/initramfs
