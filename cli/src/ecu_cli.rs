@@ -106,12 +106,7 @@ pub fn flash(args: &FlashArgs) -> Result<()> {
         args.image.display(),
         image.len()
     );
-    if let Some(why) = can_bridge::link::never_opens(&args.interface).filter(|_| !args.interface.starts_with("slcan:"))
-    {
-        bail!("--interface {}: {why}", args.interface);
-    }
-    let mut tester =
-        diag::open_tester(&args.interface, args.fd).with_context(|| format!("--interface {}", args.interface))?;
+    let mut tester = open_tester(&args.interface, args.fd)?;
     let bar = indicatif::ProgressBar::new(image.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:40} {bytes}/{total_bytes} {bytes_per_sec} {eta}")
@@ -129,4 +124,13 @@ pub fn flash(args: &FlashArgs) -> Result<()> {
         r.elapsed.as_secs_f64()
     );
     Ok(())
+}
+
+/// `hugdrl flash`'s tester on `--interface`: an interface that can never
+/// open (no such device, no CAN on this kernel) is named as such.
+pub fn open_tester(interface: &str, fd: bool) -> Result<diag::Tester<Box<dyn diag::Transport>>> {
+    if let Some(why) = can_bridge::link::never_opens(interface).filter(|_| !interface.starts_with("slcan:")) {
+        bail!("--interface {interface}: {why}");
+    }
+    diag::open_tester(interface, fd).with_context(|| format!("--interface {interface}"))
 }

@@ -2,6 +2,7 @@
 //! policy into the ECU between episodes (docs/finetune.md#online).
 
 use anyhow::{Context, Result};
+use hugdrl_session::online::{finetune_online, EcuTarget};
 use hugdrl_sim::human::{GuidanceMode, ParticipantParams, Proficiency, Qualification, SimulatedParticipant};
 use std::path::{Path, PathBuf};
 
@@ -32,6 +33,14 @@ pub struct OnlineArgs {
     /// With --online: stop an episode after this many steps.
     #[arg(long, default_value_t = u32::MAX)]
     pub max_steps: u32,
+    /// With --online: flash an ECU on a bus instead of the in-process one,
+    /// as `hugdrl flash --interface` (a SocketCAN interface,
+    /// `isotp:IFACE`, `slcan:SPEC`) [default: the in-process ECU].
+    #[arg(long)]
+    pub interface: Option<String>,
+    /// With --interface: CAN FD frames of 64 bytes.
+    #[arg(long, requires = "interface")]
+    pub fd: bool,
 }
 
 /// Runs the online fine-tune from `checkpoint` into `out`.
@@ -70,7 +79,15 @@ pub fn run(
         key,
         secret,
     };
-    let r = hugdrl_session::online::finetune_online(&cfg, person, &candle_core::Device::Cpu)?;
+    let cpu = candle_core::Device::Cpu;
+    let r = match &a.interface {
+        None => finetune_online(&cfg, person, &cpu, EcuTarget::InProcess)?,
+        Some(interface) => {
+            let mut tester = crate::ecu_cli::open_tester(interface, a.fd)?;
+            finetune_online(&cfg, person, &cpu, EcuTarget::Remote(&mut tester))
+                .with_context(|| format!("flashing the ECU on {interface}"))?
+        }
+    };
     for e in &r.episodes {
         let flashed = match e.flash {
             Some(f) => format!("; {:08x} flashed ({} bytes in {} frames)", e.next_id, f.bytes, f.frames),

@@ -80,3 +80,20 @@ fn flash_names_the_flag_that_cannot_work() {
     let out = hugdrl().arg("flash").arg(&image).output().expect("hugdrl");
     assert!(String::from_utf8_lossy(&out.stderr).contains("cannot be a blob and its signature"));
 }
+
+#[test]
+fn an_online_fine_tune_names_an_interface_that_cannot_work() {
+    let dir = hugdrl_sim::io::scratch_dir("online-bad").expect("scratch");
+    let key = dir.join("ecu.key");
+    assert!(run(&["key".as_ref(), "new".as_ref(), "--out".as_ref(), key.as_os_str()]).status.success());
+    let out = hugdrl()
+        .args(["finetune", "--checkpoint", "none.bin", "--online", "--interface", "lo", "--sign"])
+        .arg(&key)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .expect("hugdrl");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--interface lo"), "{err}");
+    assert!(!dir.join("out").exists(), "nothing written");
+}

@@ -13,11 +13,14 @@
 //!    transition with the chosen method (Hug-DRL: ω_I with k = the episode).
 //! 3. **Export, sign, flash**: the int8 blob (the main job's quantiser),
 //!    signed with the key, downloaded by the UDS tester into the ECU's
-//!    inactive slot over firmware-core's ISO-TP and checked and activated
-//!    there (the ECU is firmware-core's endpoint and server, with slots in
-//!    memory). Every frame of the download goes into the session log on
-//!    0x7E0/0x7E8 between the two episodes, 250 µs apart from 1 s after the
-//!    episode's last GUIDANCE.
+//!    inactive slot and checked and activated there. The ECU is
+//!    [`EcuTarget::InProcess`] (firmware-core's ISO-TP endpoint and UDS
+//!    server, with slots in memory: every frame of the download goes into
+//!    the session log on 0x7E0/0x7E8 between the two episodes, 250 µs apart
+//!    from 1 s after the episode's last GUIDANCE) or [`EcuTarget::Remote`],
+//!    an ECU on a bus that `hugdrl flash`'s tester reaches (SocketCAN, the
+//!    kernel's ISO-TP, an slcan line: the `ecu` process, the Cortex-M4
+//!    image).
 //! 4. **Switch** at the episode boundary: the next episode is driven by the
 //!    blob the ECU activated (read from its slot), and the manifest records
 //!    its weights id for that episode (`policy_id`), so the log replays
@@ -34,7 +37,7 @@ use crate::finetune::{add_episode, rebuild, update, LogInput};
 use crate::record::{record_with, Between, Observer};
 use crate::{EpisodeManifest, SessionPlan};
 use can_bridge::diag::{public_key, sign_image, EcuDiag, Ed25519Verifier, FlashReport, FrameLink, RamSlots, Tester};
-use can_bridge::diag::{REQUEST_ID, RESPONSE_ID};
+use can_bridge::diag::{FlashError, Transport, REQUEST_ID, RESPONSE_ID};
 use can_log::candump::{CanId, LogFrame};
 use firmware_core::isotp::IsoTpConfig;
 use firmware_core::uds::{Slot, SlotStore, UdsConfig, UdsServer};
@@ -109,6 +112,50 @@ const BLOCK_SIZE: u8 = 32;
 
 type Ecu = EcuDiag<RamSlots, Ed25519Verifier, { crate::SCRATCH }>;
 
+/// A UDS tester that downloads an image into a slot and has the ECU check
+/// and activate it ([`Tester::flash`], over any transport).
+pub trait Flasher {
+    /// The whole flash sequence for `image` into `slot`.
+    ///
+    /// # Errors
+    /// The tester's [`FlashError`], naming the step.
+    fn flash_image(&mut self, image: &[u8], slot: Slot, secret: u32) -> std::result::Result<FlashReport, FlashError>;
+}
+
+impl<T: Transport> Flasher for Tester<T> {
+    fn flash_image(&mut self, image: &[u8], slot: Slot, secret: u32) -> std::result::Result<FlashReport, FlashError> {
+        self.flash(image, slot, secret, |_, _| {})
+    }
+}
+
+/// The ECU each new policy is downloaded into.
+pub enum EcuTarget<'a> {
+    /// firmware-core's endpoint and UDS server in this process, slots in
+    /// memory; each download's frames go into the session log.
+    InProcess,
+    /// An ECU on a bus, through `tester`. A download goes into the slot the
+    /// ECU does not drive: B first, A if the ECU refuses B as its active
+    /// slot (0x70), then each time the other. The session log holds no
+    /// frames of it (they are the bus's); the next episode is driven by the
+    /// blob the ECU checked and activated.
+    Remote(&'a mut dyn Flasher),
+}
+
+impl std::fmt::Debug for EcuTarget<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::InProcess => "InProcess",
+            Self::Remote(_) => "Remote",
+        })
+    }
+}
+
+/// Where the downloads go, while the session runs.
+enum Downloads<'a> {
+    Local(Box<Ecu>),
+    Remote { tester: &'a mut dyn Flasher, next: Slot },
+}
+
 /// The tester's link straight into the ECU's endpoint: a frame sent is
 /// answered at once; every frame is kept for the log.
 struct Loopback<'a> {
@@ -137,7 +184,7 @@ impl FrameLink for Loopback<'_> {
 struct Learner<'a> {
     cfg: &'a OnlineConfig,
     t: Trainer,
-    ecu: Ecu,
+    ecu: Downloads<'a>,
     sim: SimConfig,
     rows: Vec<OnlineEpisode>,
     batch: Batch,
@@ -197,28 +244,23 @@ impl Observer for Learner<'_> {
         let mut between = Between::default();
         if !last {
             let image = sign_image(&blob, &self.cfg.key);
-            let slot = self.ecu.server.active().other();
-            let entropy = (ended.index as u32).wrapping_mul(0x9E37_79B9) ^ 0x5EED;
-            let link = Loopback { ecu: &mut self.ecu, queue: VecDeque::new(), wire: Vec::new(), entropy };
-            let mut tester = Tester::new(link, IsoTpConfig::CLASSIC);
-            let report = tester
-                .flash(&image, slot, self.cfg.secret, |_, _| {})
-                .map_err(|source| SessionError::Flash { episode: ended.index, source })?;
-            let wire = tester.into_link().wire;
-            between.frames = wire
-                .into_iter()
-                .enumerate()
-                .map(|(i, (id, data))| {
-                    let at = DOWNLOAD_DELAY_US + i as u64 * FRAME_SPACING_US;
-                    (at, LogFrame::Data { id: CanId::Standard(id as u16), data, len8_dlc: None })
-                })
-                .collect();
-            // The episode boundary: the ECU switches to the slot it checked.
-            let (active, len) = self.ecu.server.take_activation().ok_or_else(|| SessionError::Content {
-                path: self.cfg.out.clone(),
-                message: format!("the download after episode {} was not activated", ended.index),
-            })?;
-            between.policy = Some(self.ecu.server.store().read(active).get(..len).unwrap_or(&[]).to_vec());
+            let (report, between_) = match &mut self.ecu {
+                Downloads::Local(ecu) => flash_local(ecu, &image, ended.index, self.cfg)?,
+                Downloads::Remote { tester, next } => {
+                    let flash = |t: &mut dyn Flasher, slot| t.flash_image(&image, slot, self.cfg.secret);
+                    let report = match flash(&mut **tester, *next) {
+                        Err(FlashError::Negative { service: "RequestDownload", nrc: 0x70 }) => {
+                            *next = next.other();
+                            flash(&mut **tester, *next)
+                        }
+                        other => other,
+                    }
+                    .map_err(|source| SessionError::Flash { episode: ended.index, source })?;
+                    *next = next.other();
+                    (report, Between { frames: Vec::new(), policy: Some(blob) })
+                }
+            };
+            between = between_;
             row.flash = Some(report);
         }
         self.rows.push(row);
@@ -226,9 +268,36 @@ impl Observer for Learner<'_> {
     }
 }
 
+/// Downloads `image` into the in-process ECU's inactive slot; the frames
+/// and the blob it activated at the boundary.
+fn flash_local(ecu: &mut Ecu, image: &[u8], episode: u64, cfg: &OnlineConfig) -> Result<(FlashReport, Between)> {
+    let slot = ecu.server.active().other();
+    let entropy = (episode as u32).wrapping_mul(0x9E37_79B9) ^ 0x5EED;
+    let link = Loopback { ecu, queue: VecDeque::new(), wire: Vec::new(), entropy };
+    let mut tester = Tester::new(link, IsoTpConfig::CLASSIC);
+    let report =
+        tester.flash(image, slot, cfg.secret, |_, _| {}).map_err(|source| SessionError::Flash { episode, source })?;
+    let wire = tester.into_link().wire;
+    let frames = wire
+        .into_iter()
+        .enumerate()
+        .map(|(i, (id, data))| {
+            let at = DOWNLOAD_DELAY_US + i as u64 * FRAME_SPACING_US;
+            (at, LogFrame::Data { id: CanId::Standard(id as u16), data, len8_dlc: None })
+        })
+        .collect();
+    // The episode boundary: the ECU switches to the slot it checked.
+    let (active, len) = ecu.server.take_activation().ok_or_else(|| SessionError::Content {
+        path: cfg.out.clone(),
+        message: format!("the download after episode {episode} was not activated"),
+    })?;
+    let policy = Some(ecu.server.store().read(active).get(..len).unwrap_or(&[]).to_vec());
+    Ok((report, Between { frames, policy }))
+}
+
 /// Records the session with `human`, learning after each episode and
-/// flashing the new weights between episodes; writes everything into
-/// `cfg.out`.
+/// flashing the new weights into `target` between episodes; writes
+/// everything into `cfg.out`.
 ///
 /// # Errors
 /// The base, the session, the learning, a download or I/O.
@@ -236,6 +305,7 @@ pub fn finetune_online<H: HumanInput>(
     cfg: &OnlineConfig,
     human: H,
     device: &candle_core::Device,
+    target: EcuTarget<'_>,
 ) -> Result<OnlineReport> {
     let mut t = Trainer::resume(&cfg.base, device)?;
     t.state.config.method = cfg.method;
@@ -243,14 +313,21 @@ pub fn finetune_online<H: HumanInput>(
     let plan = SessionPlan { sim, ..cfg.plan };
     let weights = cfg.out.join("weights");
     std::fs::create_dir_all(&weights).map_err(|source| SessionError::Io { what: "creating", path: weights, source })?;
-    let verifier = Ed25519Verifier::new(public_key(&cfg.key));
-    let server = UdsServer::new(
-        UdsConfig { secret: cfg.secret, ..UdsConfig::DEFAULT },
-        RamSlots::new(SLOT_BYTES),
-        verifier,
-        Slot::A,
-    );
-    let ecu = EcuDiag::new(IsoTpConfig { block_size: BLOCK_SIZE, ..IsoTpConfig::CLASSIC }, server);
+    let ecu = match target {
+        EcuTarget::InProcess => {
+            let server = UdsServer::new(
+                UdsConfig { secret: cfg.secret, ..UdsConfig::DEFAULT },
+                RamSlots::new(SLOT_BYTES),
+                Ed25519Verifier::new(public_key(&cfg.key)),
+                Slot::A,
+            );
+            Downloads::Local(Box::new(EcuDiag::new(
+                IsoTpConfig { block_size: BLOCK_SIZE, ..IsoTpConfig::CLASSIC },
+                server,
+            )))
+        }
+        EcuTarget::Remote(tester) => Downloads::Remote { tester, next: Slot::B },
+    };
     let mut learner = Learner { cfg, t, ecu, sim, rows: Vec::new(), batch: Batch::default() };
     let (start_blob, base_id) = learner.export()?;
     let m = record_with(&cfg.out, &start_blob, human, &plan, None, &mut learner)?;

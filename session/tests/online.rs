@@ -11,7 +11,7 @@ use hugdrl_rl::config::{training_reward, TrainConfig};
 use hugdrl_rl::td3::Method;
 use hugdrl_rl::train::Trainer;
 use hugdrl_session::finetune::{rebuild, LogInput};
-use hugdrl_session::online::{finetune_online, EpisodeWeights, OnlineConfig};
+use hugdrl_session::online::{finetune_online, EcuTarget, EpisodeWeights, OnlineConfig};
 use hugdrl_session::{Manifest, SessionPlan};
 use hugdrl_sim::human::{GuidanceMode, ParticipantParams, Proficiency, Qualification, SimulatedParticipant};
 use hugdrl_sim::{ObsKind, SimConfig};
@@ -41,7 +41,8 @@ fn an_online_fine_tune_flashes_each_new_policy_between_episodes_and_its_log_repl
         key: [7; 32],
         secret: 0xC0FF_EE00,
     };
-    let r = finetune_online(&online, person, &candle_core::Device::Cpu).expect("online fine-tune");
+    let r =
+        finetune_online(&online, person, &candle_core::Device::Cpu, EcuTarget::InProcess).expect("online fine-tune");
     let e = &r.episodes;
     assert_eq!(e.len(), 3);
     // Each episode's weights: the base's, then those learned after the

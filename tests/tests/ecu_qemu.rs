@@ -410,6 +410,93 @@ fn the_activated_slot_survives_power_cycles_and_a_power_loss_mid_download() {
 /// The seeds are the image's own (its entropy is its clock's), read from
 /// its SecurityAccess responses; nothing else in the exchange depends on
 /// time or chance.
+/// Online fine-tuning with the ECU image on the emulated Cortex-M4 as its
+/// ECU: after each episode the new weights go over the image's UART (an
+/// slcan line) into its inactive slot, B and then A, where the image's own
+/// check and activation take them and its boot record keeps them; after
+/// the tester's reset the image drives with the last weights learned, bit
+/// for bit as the host computes them.
+#[test]
+fn an_online_fine_tune_flashes_the_ecu_image_between_episodes() {
+    use can_bridge::diag::public_key;
+    use hugdrl_rl::config::{training_reward, TrainConfig};
+    use hugdrl_rl::train::Trainer;
+    use hugdrl_session::online::{finetune_online, EcuTarget, OnlineConfig};
+    use hugdrl_sim::human::{GuidanceMode, ParticipantParams, Proficiency, Qualification, SimulatedParticipant};
+    let dir = ecu::repo().join("target/ecu-qemu/online");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("ecu")).unwrap();
+    let cpu = candle_core::Device::Cpu;
+    let mut t = Trainer::new(TrainConfig { max_steps: 300, episodes: 50, seed: 5, ..TrainConfig::default() }, &cpu)
+        .expect("trainer");
+    t.set_checkpoint(dir.join("base/checkpoint.bin"));
+    t.run(&mut |_| {}).expect("base run");
+    // The image starts with the base's weights in slot A.
+    t.state.agent = t.agent.state();
+    let (start_up, _) = hugdrl_rl::job::export(&t.float_policy(), &t.state, &dir.join("base/policy.hgdl")).unwrap();
+    let (key, secret) = ([0x42_u8; 32], 0xC0FF_EE00_u32);
+    let online = OnlineConfig {
+        base: dir.join("base/checkpoint.bin"),
+        out: dir.join("online"),
+        plan: hugdrl_session::SessionPlan {
+            scenario: 0,
+            seed: 9,
+            episodes: 3,
+            sim: hugdrl_sim::SimConfig { reward: training_reward(), ..hugdrl_sim::SimConfig::default() },
+            max_steps: 120,
+        },
+        method: hugdrl_rl::td3::Method::HugDrl,
+        updates_per_transition: 1,
+        key,
+        secret,
+    };
+    let person = SimulatedParticipant::new(
+        ParticipantParams::draw(Proficiency::Proficient, Qualification::Qualified, 3),
+        GuidanceMode::Continuous,
+        3,
+    );
+    let inputs = calibration_set(ObsKind::Compact, 20, 2, 79);
+    let image = ecu::build_image().unwrap();
+    let r = ecu::run_diagnostic(
+        &image,
+        &dir.join("ecu"),
+        Some(&start_up),
+        &public_key(&key),
+        secret,
+        &inputs,
+        true,
+        false,
+        |tester: &mut PowerTester| {
+            let report = finetune_online(&online, person, &cpu, EcuTarget::Remote(&mut *tester));
+            (report, tester.request("ECUReset", &[0x11, 0x01]))
+        },
+    )
+    .unwrap();
+    let console = &r.run.console;
+    let (report, reset) = r.session;
+    let report = report.unwrap_or_else(|e| panic!("{e}\n{console}"));
+    assert_eq!(reset.unwrap(), [0x51, 0x01]);
+    let e = &report.episodes;
+    assert_eq!(e.len(), 3);
+    assert_eq!((e[0].weights_id, e[1].weights_id, e[2].weights_id), (report.base_id, e[0].next_id, e[1].next_id));
+    assert!(e[0].flash.is_some() && e[1].flash.is_some() && e[2].flash.is_none(), "{e:?}");
+    println!("online: downloads {:?}\n{console}", e.iter().filter_map(|x| x.flash).collect::<Vec<_>>());
+    // Downloads into B, then A, which drives after the reset; nothing refused.
+    assert!(console.contains("0 negative, 0 transport errors, 0 bad lines, reset; slot A drives"), "{console}");
+    let last = std::fs::read(dir.join(format!("online/weights/{:08x}.hgdl", e[1].next_id))).unwrap();
+    let p = Policy::<SCRATCH>::from_bytes(&last).unwrap();
+    assert!(console.contains(&format!("crc {:08x}", p.blob_crc())), "the last weights drive\n{console}");
+    let mut s = Box::new(Scratch::<SCRATCH>::new());
+    assert_eq!(r.run.records.len(), inputs.len());
+    for (x, got) in inputs.iter().zip(&r.run.records) {
+        let want = p.infer(x, &mut s).unwrap();
+        assert_eq!(
+            (got.output_q, got.alpha_bits, got.angle_bits),
+            (want.output_q, want.alpha.to_bits(), want.angle_deg.to_bits())
+        );
+    }
+}
+
 fn same_bytes_as_the_host_endpoint(frames: &[(bool, Vec<u8>)], key: &[u8; 32], secret: u32) {
     use can_bridge::diag::{public_key, Ed25519Verifier, RamSlots};
     use firmware_core::diag::Endpoint;
