@@ -349,6 +349,9 @@ for fault in lose-cf repeat-cf flip-bit wait-storm locked; do
     echo "exit $?" >> $D/$fault.out
     sleep 1.5
 done
+# A blob damaged before it was signed: its signature verifies, its CRC not.
+can-bridge flash $F/broken.img --interface vcan0 --slot a --secret c0ffee00 > $D/broken.out 2>&1
+echo "exit $?" >> $D/broken.out
 # A third image through the kernel's ISO-TP sockets as the tester's transport,
 # into slot A (B drives now).
 can-bridge flash $F/third.img --interface isotp:vcan0 --slot a --secret c0ffee00 > $D/kernel.out 2>&1

@@ -538,6 +538,12 @@ fn main() -> anyhow::Result<()> {
                 .weights_id;
             std::fs::write(dir.join("third.img"), sign_image(&third, &key))?;
             std::fs::write(dir.join("third.id"), format!("{third_id:08x}\n"))?;
+            // The third blob with a weight byte flipped before signing: the
+            // signature verifies, the blob's CRC does not.
+            let mut broken = third.clone();
+            let mid = broken.len() / 2;
+            broken[mid] ^= 0x01;
+            std::fs::write(dir.join("broken.img"), sign_image(&broken, &key))?;
             println!("hil-sim: flash images for weights id {id:08x}");
             Ok(())
         }
