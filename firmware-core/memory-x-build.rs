@@ -3,7 +3,7 @@
 //! `link.x`.
 use std::{env, fs, path::PathBuf};
 
-fn main() {
+pub fn main() {
     let out = PathBuf::from(env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
     fs::copy("memory.x", out.join("memory.x")).expect("memory.x is next to Cargo.toml");
     // cortex-m-rt's `device` feature includes a `device.x` (a PAC's weak

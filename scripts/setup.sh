@@ -25,6 +25,15 @@ apt_install() {
     done
 }
 
+# `setup.sh --cmsis-nn`: only the cross compiler `ecu-bench --against
+# cmsis-nn` builds ARM's CMSIS-NN with (gcc and newlib's headers), nothing
+# else; the test command never asks for it.
+if [ "${1:-}" = "--cmsis-nn" ]; then
+    apt_install gcc-arm-none-eabi libnewlib-arm-none-eabi
+    log "ready (cmsis-nn)"
+    exit 0
+fi
+
 # Rust: the toolchain pinned by rust-toolchain.toml with its components and
 # targets (Cortex-M4F for firmware-core and the ECU images, musl for the HIL VM).
 rustup show active-toolchain >/dev/null

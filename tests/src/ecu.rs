@@ -40,10 +40,27 @@ pub fn build_deploy_uds_image() -> anyhow::Result<PathBuf> {
     build("ecu-deploy-uds", &["--features", "deploy"])
 }
 
+/// The ECU image with ARM's CMSIS-NN beside firmware-core (the `cmsis-nn`
+/// feature, no diagnostic mode), CMSIS-NN from `cmsis_nn` compiled with
+/// arm-none-eabi-gcc at `opt` (`-O2`, `-Ofast`).
+///
+/// # Errors
+/// When cargo cannot be run or the build fails.
+pub fn build_cmsis_image(cmsis_nn: &Path, opt: &str) -> anyhow::Result<PathBuf> {
+    let dir = format!("ecu-cmsis{opt}");
+    let env = [("CMSIS_NN_DIR", cmsis_nn.as_os_str()), ("CMSIS_NN_OPT", opt.as_ref())];
+    build_with(&dir, &["--no-default-features", "--features", "cmsis-nn"], &env)
+}
+
 fn build(dir: &str, extra: &[&str]) -> anyhow::Result<PathBuf> {
+    build_with(dir, extra, &[])
+}
+
+fn build_with(dir: &str, extra: &[&str], env: &[(&str, &std::ffi::OsStr)]) -> anyhow::Result<PathBuf> {
     let target_dir = repo().join("target").join(dir);
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let status = Command::new(cargo)
+        .envs(env.iter().copied())
         .current_dir(repo())
         .args(["build", "--quiet", "--locked", "-p", "ecu-image", "--profile", "firmware"])
         .args(["--target", "thumbv7em-none-eabihf"])

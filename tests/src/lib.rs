@@ -7,3 +7,4 @@
 
 pub mod ecu;
 pub mod hil;
+pub mod peer;

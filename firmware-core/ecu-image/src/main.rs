@@ -10,7 +10,8 @@
 //! `-icount shift=0` they count instructions. The exit status is the
 //! firmware's own (semihosting SYS_EXIT_EXTENDED): 0 on success, 2 for a
 //! refused blob, 3 for an input error, 4 for an I/O error, 5 when the two
-//! kernels disagree.
+//! kernels disagree, 6 when CMSIS-NN (the `cmsis-nn` feature, src/cmsis.rs)
+//! decides otherwise than firmware-core.
 //!
 //! Built for the host (`cargo run -p ecu-image -- DIR`), the same code reads
 //! `DIR/weights.bin` and the files with std, so the host and the target run
@@ -25,6 +26,8 @@
 #![cfg_attr(target_os = "none", no_std)]
 #![cfg_attr(target_os = "none", no_main)]
 
+#[cfg(all(feature = "cmsis-nn", target_os = "none"))]
+mod cmsis;
 mod run;
 #[cfg(feature = "uds")]
 mod uds;

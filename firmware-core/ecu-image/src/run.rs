@@ -132,8 +132,10 @@ pub fn run_blob(io: &mut impl Io, blob: &[u8], scratch: &mut Scratch<SCRATCH>, i
     // A dense network's weights are extended into the scratch's unused part
     // once, here (the prepared plan); the `deploy` build is the paper CNN's
     // production image, which the prepared plan does not take, so it leaves
-    // that code out.
-    #[cfg(not(feature = "deploy"))]
+    // that code out. Beside CMSIS-NN the image runs the blocked plan, which
+    // like CMSIS-NN's kernels reads the int8 weights where they are (the
+    // prepared plan's figure is the plain image's).
+    #[cfg(not(any(feature = "deploy", feature = "cmsis-nn")))]
     let mut prep = {
         io.start_ticks();
         let p = policy.prepare(scratch);
@@ -144,6 +146,11 @@ pub fn run_blob(io: &mut impl Io, blob: &[u8], scratch: &mut Scratch<SCRATCH>, i
         );
         p
     };
+    // The peer, on the same inputs (`ecu-bench --against cmsis-nn`).
+    #[cfg(all(feature = "cmsis-nn", target_os = "none"))]
+    let mut cmsis_words = [0_i32; crate::cmsis::PARAM_WORDS];
+    #[cfg(all(feature = "cmsis-nn", target_os = "none"))]
+    let mut peer = Peer::new(io, policy, &mut cmsis_words);
     let mut raw = [0_u8; 4 * 64];
     let mut count = 0_u32;
     let mut min_t = u32::MAX;
@@ -157,6 +164,10 @@ pub fn run_blob(io: &mut impl Io, blob: &[u8], scratch: &mut Scratch<SCRATCH>, i
             match io.read_exact(&mut raw[..4 * take]) {
                 Ok(true) => {}
                 Ok(false) if filled == 0 => {
+                    #[cfg(all(feature = "cmsis-nn", target_os = "none"))]
+                    if let Some(p) = &peer {
+                        p.report(io, count);
+                    }
                     say(
                         io,
                         format_args!(
@@ -177,9 +188,9 @@ pub fn run_blob(io: &mut impl Io, blob: &[u8], scratch: &mut Scratch<SCRATCH>, i
             filled += take;
         }
         io.start_ticks();
-        #[cfg(not(feature = "deploy"))]
+        #[cfg(not(any(feature = "deploy", feature = "cmsis-nn")))]
         let decided = prep.infer_with(x, Kernel::DEFAULT);
-        #[cfg(feature = "deploy")]
+        #[cfg(any(feature = "deploy", feature = "cmsis-nn"))]
         let decided = policy.infer_with(x, scratch, Kernel::DEFAULT);
         let r = match decided {
             Ok(r) => r,
@@ -192,14 +203,20 @@ pub fn run_blob(io: &mut impl Io, blob: &[u8], scratch: &mut Scratch<SCRATCH>, i
         let mut t_portable = 0_u32;
         if cfg!(not(feature = "deploy")) && count < KERNEL_CHECK && Kernel::DEFAULT != Kernel::Portable {
             io.start_ticks();
-            #[cfg(not(feature = "deploy"))]
+            #[cfg(not(any(feature = "deploy", feature = "cmsis-nn")))]
             let p = prep.infer_with(x, Kernel::Portable);
-            #[cfg(feature = "deploy")]
+            #[cfg(any(feature = "deploy", feature = "cmsis-nn"))]
             let p = policy.infer_with(x, scratch, Kernel::Portable);
             t_portable = io.ticks();
             if p != Ok(r) {
                 say(io, format_args!("ecu: input {count}: DSP and portable kernels differ"));
                 return 5;
+            }
+        }
+        #[cfg(all(feature = "cmsis-nn", target_os = "none"))]
+        if let Some(p) = &mut peer {
+            if !p.decide(io, x, r.output_q, count) {
+                return 6;
             }
         }
         min_t = min_t.min(t);
@@ -216,5 +233,80 @@ pub fn run_blob(io: &mut impl Io, blob: &[u8], scratch: &mut Scratch<SCRATCH>, i
             return 4;
         }
         count += 1;
+    }
+}
+
+/// CMSIS-NN beside firmware-core: its plan, and its ticks summed per layer
+/// and per decision.
+#[cfg(all(feature = "cmsis-nn", target_os = "none"))]
+struct Peer<'a, 'w> {
+    plan: crate::cmsis::Plan<'a, 'w, SCRATCH>,
+    layer_ticks: [u64; crate::cmsis::MAX_LAYERS],
+    /// firmware-core's blocked-plan kernels per layer.
+    our_layer_ticks: [u64; crate::cmsis::MAX_LAYERS],
+    sum: u64,
+    min: u32,
+    max: u32,
+}
+
+#[cfg(all(feature = "cmsis-nn", target_os = "none"))]
+impl<'a, 'w> Peer<'a, 'w> {
+    fn new(
+        io: &mut impl Io,
+        policy: Policy<'a, SCRATCH>,
+        words: &'w mut [i32; crate::cmsis::PARAM_WORDS],
+    ) -> Option<Self> {
+        let plan = crate::cmsis::Plan::new(policy, words);
+        if plan.is_none() {
+            say(io, format_args!("ecu: cmsis-nn: this network is not planned (dense layers and LUTs only)"));
+        }
+        let plan = plan?;
+        let zero = [0; crate::cmsis::MAX_LAYERS];
+        Some(Self { plan, layer_ticks: zero, our_layer_ticks: zero, sum: 0, min: u32::MAX, max: 0 })
+    }
+
+    /// CMSIS-NN's decision for `x`, which must equal firmware-core's
+    /// `output_q`; false (and the reason printed) otherwise.
+    fn decide(&mut self, io: &mut impl Io, x: &[f32], output_q: i8, count: u32) -> bool {
+        let mut ticks = [0_u32; crate::cmsis::MAX_LAYERS];
+        let Some((q, total)) = self.plan.run(io, x, &mut ticks) else {
+            say(io, format_args!("ecu: cmsis-nn: input {count}: a kernel failed"));
+            return false;
+        };
+        if q != output_q {
+            say(io, format_args!("ecu: cmsis-nn: input {count}: output {q}, firmware-core's {output_q}"));
+            return false;
+        }
+        for (s, t) in self.layer_ticks.iter_mut().zip(ticks) {
+            *s += u64::from(t);
+        }
+        let mut ours = [0_u32; crate::cmsis::MAX_LAYERS];
+        if self.plan.run_ours(io, x, &mut ours) != Some(output_q) {
+            say(io, format_args!("ecu: cmsis-nn: input {count}: the blocked kernels layer by layer decide otherwise"));
+            return false;
+        }
+        for (s, t) in self.our_layer_ticks.iter_mut().zip(ours) {
+            *s += u64::from(t);
+        }
+        self.sum += u64::from(total);
+        self.min = self.min.min(total);
+        self.max = self.max.max(total);
+        true
+    }
+
+    fn report(&self, io: &mut impl Io, count: u32) {
+        let n = u64::from(count.max(1));
+        say(
+            io,
+            format_args!(
+                "ecu: cmsis-nn: {count} decisions equal; ticks per decision min {} mean {} max {}",
+                self.min,
+                self.sum / n,
+                self.max
+            ),
+        );
+        for (k, (s, o)) in self.layer_ticks.iter().zip(&self.our_layer_ticks).take(self.plan.layers()).enumerate() {
+            say(io, format_args!("ecu: cmsis-nn: layer {k} mean {} ticks, firmware-core's {}", s / n, o / n));
+        }
     }
 }

@@ -96,7 +96,13 @@ impl Io for Semihosting {
     fn ticks(&mut self) -> u32 {
         // SAFETY: as in `start_ticks`.
         let cvr = unsafe { core::ptr::read_volatile(SYST_CVR) };
-        SYST_MAX.wrapping_sub(cvr)
+        // CVR stays at the 0 `start_ticks` wrote until the first tick
+        // reloads it: an interval shorter than a tick is 0 ticks.
+        if cvr == 0 {
+            0
+        } else {
+            SYST_MAX.wrapping_sub(cvr)
+        }
     }
 }
 

@@ -551,6 +551,22 @@ impl<'a, const N: usize> Policy<'a, N> {
         self.checked.macs
     }
 
+    /// Layer `index` with its input's shape and zero point: what another
+    /// library needs to run the same layer on the same integers
+    /// (`ecu-bench --against cmsis-nn`). `None` past the last layer.
+    #[must_use]
+    pub fn layer(&self, index: usize) -> Option<(Layer<'a>, Shape, i8)> {
+        let layer = *self.checked.model.layers.iter().nth(index)?;
+        Some((layer, *self.checked.shapes.get(index)?, *self.checked.zps.get(index)?))
+    }
+
+    /// The decision for the network's int8 output `q`: dequantised and
+    /// mapped by the blob's action mapping, as [`Policy::infer`] ends.
+    #[must_use]
+    pub fn decide(&self, q: i8) -> Inference {
+        self.checked.finish(q)
+    }
+
     /// Normalises and quantises an observation into `out` (length
     /// [`Policy::input_len`]), as inference does.
     ///

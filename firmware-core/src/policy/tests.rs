@@ -125,6 +125,43 @@ fn hand_computed_dense_and_lut() {
     assert_eq!(p.infer(&[0.0], &mut s), Err(InputError::Length { expected: 2, found: 1 }));
 }
 
+/// `layer` and `decide` give another library what it needs: the layers,
+/// each input's shape and zero point, and the action mapping; run with the
+/// reference kernels they make the same decision as `infer`.
+#[test]
+fn layer_by_layer_through_the_accessors_equals_infer() {
+    let o = owned();
+    let blob = seal(&model(&o));
+    let p = Policy::<16>::from_bytes(&blob).unwrap();
+    let mut s = Scratch::<16>::new();
+    for x in [[2.0, 1.0], [-3.0, 2.0], [0.25, -0.75]] {
+        let mut t = [0_i8; 2];
+        p.quantize_input(&x, &mut t).unwrap();
+        let mut v = t.to_vec();
+        let mut k = 0;
+        while let Some((layer, shape, zp)) = p.layer(k) {
+            assert_eq!(shape.len(), v.len());
+            v = match layer {
+                Layer::Dense { in_features, out_features, weights, bias, multiplier, shift, output, relu } => {
+                    let mut y = vec![0; usize::from(out_features)];
+                    let rq = Requant { bias, multiplier, shift, out_zp: output.zero_point, relu };
+                    kernels::dense(&v, zp, usize::from(in_features), weights, &rq, &mut y);
+                    y
+                }
+                Layer::Lut { table, .. } => {
+                    let mut y = vec![0; v.len()];
+                    kernels::lut(&v, table, &mut y);
+                    y
+                }
+                other => panic!("not in this model: {other:?}"),
+            };
+            k += 1;
+        }
+        assert_eq!((k, p.layer(k)), (2, None));
+        assert_eq!(p.decide(v[0]), p.infer(&x, &mut s).unwrap(), "{x:?}");
+    }
+}
+
 #[test]
 fn every_corruption_is_refused_with_a_typed_error() {
     let o = owned();

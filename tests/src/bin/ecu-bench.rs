@@ -3,6 +3,10 @@
 //! `--profile` also prints the instructions per function of one traced
 //! decision (a QEMU translation-block trace: exact counts).
 //!
+//! `--against cmsis-nn [--cmsis-nn DIR]` measures the compact MLP against
+//! ARM's CMSIS-NN in the same image instead (`hugdrl_tests::peer`; its own
+//! section of docs/benchmarks.md with `--write`).
+//!
 //! Instructions per decision on the emulated Cortex-M4 (QEMU `-icount
 //! shift=0`, SysTick calibrated against a loop of known length), for both
 //! policies and both kernels, with code size, RAM and the stack high-water
@@ -91,8 +95,83 @@ fn weight_bytes(blob: &[u8]) -> Result<usize> {
         .sum())
 }
 
+/// `--against cmsis-nn`: the compact MLP in the image with CMSIS-NN
+/// beside firmware-core's blocked plan (hugdrl_tests::peer), and in the
+/// plain image (the prepared plan).
+fn against_cmsis_nn(dir: &std::path::Path, write: Option<String>) -> Result<()> {
+    let calib = calibration_set(ObsKind::Compact, 2000, 3, 1);
+    let mut net = FloatNet::mlp(&[64, 64], 11);
+    net.fit_normalisation(&calib);
+    let blob = quantize(&net, &calib).to_blob();
+    let inputs = calibration_set(ObsKind::Compact, 100, 2, 77);
+    let Some(runs) = hugdrl_tests::peer::measure(dir, &blob, &inputs)? else {
+        println!("ecu-bench --against cmsis-nn: skipped: no CMSIS-NN at {} (--cmsis-nn DIR)", dir.display());
+        return Ok(());
+    };
+    let plain = ecu::run(&ecu::build_image()?, &ecu::repo().join("target/ecu-qemu/cmsis-plain"), &blob, &inputs, true)?;
+    ensure!(plain.status == Some(0), "ECU image failed:\n{}", plain.console);
+    let per_tick = plain.instructions_per_tick().context("no calibration line")?;
+    let prepared =
+        plain.records.iter().map(|r| f64::from(r.ticks)).sum::<f64>() / plain.records.len() as f64 * per_tick;
+    ensure!(
+        plain.records.iter().zip(&runs[0].outputs).all(|(r, q)| r.output_q == *q),
+        "the prepared plan decides differently"
+    );
+    let mut body = format!(
+        "compact MLP (27→64→64→1), {} decisions, every int8 output equal (firmware-core's prepared and blocked \
+         plans, CMSIS-NN at both optimisation levels); instructions per decision, each side with the same input \
+         quantisation and action mapping:\n\n\
+         | CMSIS-NN build | firmware-core, blocked plan | CMSIS-NN | blocked ÷ CMSIS-NN | firmware-core, prepared plan | prepared ÷ CMSIS-NN |\n\
+         |---|---|---|---|---|---|\n",
+        inputs.len()
+    );
+    for m in &runs {
+        body += &format!(
+            "| {} | {:.0} | {:.0} | {:.2} | {prepared:.0} | {:.2} |\n",
+            m.opt,
+            m.ours,
+            m.theirs,
+            m.ours / m.theirs,
+            prepared / m.theirs
+        );
+    }
+    body += &format!(
+        "\nPer layer (CMSIS-NN {}; the LUT is firmware-core's on both sides, under a tick):\n\n\
+         | layer | firmware-core, blocked kernels | CMSIS-NN | ratio |\n|---|---|---|---|\n",
+        runs[0].opt
+    );
+    let names = ["dense 27→64, ReLU", "dense 64→64, ReLU", "dense 64→1", "LUT (tanh)"];
+    for (k, (o, t)) in runs[0].ours_layers.iter().zip(&runs[0].theirs_layers).enumerate() {
+        let ratio = if *t > 0.0 { format!("{:.2}", o / t) } else { "–".into() };
+        body += &format!("| {} | {o:.0} | {t:.0} | {ratio} |\n", names.get(k).unwrap_or(&"?"));
+    }
+    for m in &runs {
+        body += &format!(
+            "\nCMSIS-NN {}: `arm_fully_connected_per_channel_s8` and `arm_nn_vec_mat_mult_t_per_ch_s8`, {} bytes of code.",
+            m.opt, m.code_bytes
+        );
+    }
+    body += "\n\nMeasured with `cargo run --release -p hugdrl-tests --bin ecu-bench -- --against cmsis-nn --write docs/benchmarks.md` \
+             (CMSIS-NN from `../shared/anchors/cmsis-nn`, arm-none-eabi-gcc 12.2 `-mcpu=cortex-m4 -mfloat-abi=hard \
+             -mfpu=fpv4-sp-d16`).\n";
+    print!("{body}");
+    if let Some(path) = write {
+        let doc = std::fs::read_to_string(&path).unwrap_or_else(|_| "# Benchmarks\n".into());
+        hugdrl_sim::io::write_atomic(
+            std::path::Path::new(&path),
+            replace_section(&doc, "ecu-bench-cmsis-nn", &body).as_bytes(),
+        )?;
+        println!("updated {path}");
+    }
+    Ok(())
+}
+
 fn main() -> Result<()> {
     let write = std::env::args().skip_while(|a| a != "--write").nth(1);
+    if std::env::args().skip_while(|a| a != "--against").nth(1).as_deref() == Some("cmsis-nn") {
+        let dir = std::env::args().skip_while(|a| a != "--cmsis-nn").nth(1);
+        return against_cmsis_nn(&dir.map_or_else(hugdrl_tests::peer::default_dir, std::path::PathBuf::from), write);
+    }
     let image = ecu::build_image()?;
     let (text, rodata, ram) = ecu::section_sizes(&image)?;
     let deploy = ecu::build_deploy_image()?;
