@@ -11,12 +11,11 @@ fn main() {
     cmsis_nn();
 }
 
-/// CMSIS-NN's sources that the image calls, relative to its `Source/`.
+/// CMSIS-NN's directories the image draws on, relative to its `Source/`:
+/// their int8 sources are compiled, and the link keeps what is called.
 #[cfg(feature = "cmsis-nn")]
-const CMSIS_NN_SOURCES: [&str; 2] = [
-    "FullyConnectedFunctions/arm_fully_connected_per_channel_s8.c",
-    "NNSupportFunctions/arm_nn_vec_mat_mult_t_per_ch_s8.c",
-];
+const CMSIS_NN_DIRS: [&str; 4] =
+    ["FullyConnectedFunctions", "ConvolutionFunctions", "PoolingFunctions", "NNSupportFunctions"];
 
 #[cfg(feature = "cmsis-nn")]
 fn cmsis_nn() {
@@ -48,10 +47,32 @@ fn cmsis_nn() {
         .flag("-ffunction-sections")
         .flag("-fdata-sections")
         .include(dir.join("Include"));
-    for s in CMSIS_NN_SOURCES {
-        let f = dir.join("Source").join(s);
-        println!("cargo:rerun-if-changed={}", f.display());
-        b.file(f);
+    for d in CMSIS_NN_DIRS {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(dir.join("Source").join(d))
+            .unwrap_or_else(|e| panic!("{}/Source/{d}: {e}", dir.display()))
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+                // int8 kernels and their helpers (no float, no 4- or 16-bit
+                // kernel that takes no int8 either).
+                let other = ["s4", "s16"].iter().any(|x| name.contains(x)) && !name.contains("s8");
+                name.ends_with(".c") && !other && !["f16", "f32", "lstm", "svdf"].iter().any(|x| name.contains(x))
+            })
+            .collect();
+        files.sort();
+        for f in files {
+            println!("cargo:rerun-if-changed={}", f.display());
+            b.file(f);
+        }
     }
     b.compile("cmsisnn");
+    // Both libraries' tensors and parameters in one image: the bench image
+    // has 256 KiB of RAM where the production image has 64 (QEMU's
+    // mps2-an386 maps 4 MiB there).
+    let out = PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
+    let memory = std::fs::read_to_string(manifest.join("memory.x")).expect("memory.x");
+    let bigger =
+        memory.replace("RAM     : ORIGIN = 0x20000000, LENGTH = 64K", "RAM     : ORIGIN = 0x20000000, LENGTH = 256K");
+    assert_ne!(memory, bigger, "memory.x: the RAM line changed");
+    std::fs::write(out.join("memory.x"), bigger).expect("writing memory.x");
 }

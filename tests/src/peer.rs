@@ -34,6 +34,8 @@ pub struct Measured {
     pub outputs: Vec<i8>,
     /// Bytes of CMSIS-NN's code in the image (its `arm_*` functions).
     pub code_bytes: u64,
+    /// The largest buffer CMSIS-NN's convolutions asked for, bytes.
+    pub buffer_bytes: usize,
 }
 
 /// Bytes of the functions whose names start with `arm_` in `image`
@@ -119,6 +121,13 @@ pub fn measure(dir: &Path, blob: &[u8], inputs: &[Vec<f32>]) -> Result<Option<Ve
             theirs_layers,
             outputs,
             code_bytes: cmsis_code_bytes(&image)?,
+            buffer_bytes: run
+                .console
+                .lines()
+                .find_map(|l| {
+                    l.strip_prefix("ecu: cmsis-nn: convolution buffer ")?.split_whitespace().next()?.parse().ok()
+                })
+                .context("no convolution buffer line")?,
         });
     }
     Ok(Some(out))

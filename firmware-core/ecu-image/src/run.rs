@@ -215,7 +215,7 @@ pub fn run_blob(io: &mut impl Io, blob: &[u8], scratch: &mut Scratch<SCRATCH>, i
         }
         #[cfg(all(feature = "cmsis-nn", target_os = "none"))]
         if let Some(p) = &mut peer {
-            if !p.decide(io, x, r.output_q, count) {
+            if !p.decide(io, x, scratch, r.output_q, count) {
                 return 6;
             }
         }
@@ -258,7 +258,7 @@ impl<'a, 'w> Peer<'a, 'w> {
     ) -> Option<Self> {
         let plan = crate::cmsis::Plan::new(policy, words);
         if plan.is_none() {
-            say(io, format_args!("ecu: cmsis-nn: this network is not planned (dense layers and LUTs only)"));
+            say(io, format_args!("ecu: cmsis-nn: cannot lay this network out for CMSIS-NN"));
         }
         let plan = plan?;
         let zero = [0; crate::cmsis::MAX_LAYERS];
@@ -267,9 +267,16 @@ impl<'a, 'w> Peer<'a, 'w> {
 
     /// CMSIS-NN's decision for `x`, which must equal firmware-core's
     /// `output_q`; false (and the reason printed) otherwise.
-    fn decide(&mut self, io: &mut impl Io, x: &[f32], output_q: i8, count: u32) -> bool {
+    fn decide(
+        &mut self,
+        io: &mut impl Io,
+        x: &[f32],
+        scratch: &mut Scratch<SCRATCH>,
+        output_q: i8,
+        count: u32,
+    ) -> bool {
         let mut ticks = [0_u32; crate::cmsis::MAX_LAYERS];
-        let Some((q, total)) = self.plan.run(io, x, &mut ticks) else {
+        let Some((q, total)) = self.plan.run(io, x, scratch, &mut ticks) else {
             say(io, format_args!("ecu: cmsis-nn: input {count}: a kernel failed"));
             return false;
         };
@@ -281,7 +288,7 @@ impl<'a, 'w> Peer<'a, 'w> {
             *s += u64::from(t);
         }
         let mut ours = [0_u32; crate::cmsis::MAX_LAYERS];
-        if self.plan.run_ours(io, x, &mut ours) != Some(output_q) {
+        if self.plan.run_ours(io, x, scratch, &mut ours) != Some(output_q) {
             say(io, format_args!("ecu: cmsis-nn: input {count}: the blocked kernels layer by layer decide otherwise"));
             return false;
         }
@@ -305,6 +312,7 @@ impl<'a, 'w> Peer<'a, 'w> {
                 self.max
             ),
         );
+        say(io, format_args!("ecu: cmsis-nn: convolution buffer {} bytes", self.plan.buffer_bytes));
         for (k, (s, o)) in self.layer_ticks.iter().zip(&self.our_layer_ticks).take(self.plan.layers()).enumerate() {
             say(io, format_args!("ecu: cmsis-nn: layer {k} mean {} ticks, firmware-core's {}", s / n, o / n));
         }

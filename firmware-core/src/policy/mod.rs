@@ -61,6 +61,15 @@ impl<const N: usize> Scratch<N> {
     }
 }
 
+impl<const N: usize> Scratch<N> {
+    /// The two activation buffers and the work space, for code that runs
+    /// another library's kernels in the same memory between decisions
+    /// (`ecu-bench --against cmsis-nn`).
+    pub fn parts(&mut self) -> (&mut [i8; N], &mut [i8; N], &mut [u32; fast::WORK_WORDS]) {
+        (&mut self.a, &mut self.b, &mut self.work)
+    }
+}
+
 impl<const N: usize> Default for Scratch<N> {
     fn default() -> Self {
         Self::new()

@@ -95,65 +95,174 @@ fn weight_bytes(blob: &[u8]) -> Result<usize> {
         .sum())
 }
 
-/// `--against cmsis-nn`: the compact MLP in the image with CMSIS-NN
-/// beside firmware-core's blocked plan (hugdrl_tests::peer), and in the
-/// plain image (the prepared plan).
-fn against_cmsis_nn(dir: &std::path::Path, write: Option<String>) -> Result<()> {
-    let calib = calibration_set(ObsKind::Compact, 2000, 3, 1);
-    let mut net = FloatNet::mlp(&[64, 64], 11);
-    net.fit_normalisation(&calib);
-    let blob = quantize(&net, &calib).to_blob();
-    let inputs = calibration_set(ObsKind::Compact, 100, 2, 77);
-    let Some(runs) = hugdrl_tests::peer::measure(dir, &blob, &inputs)? else {
-        println!("ecu-bench --against cmsis-nn: skipped: no CMSIS-NN at {} (--cmsis-nn DIR)", dir.display());
-        return Ok(());
+/// A layer's name in the per-layer table.
+fn layer_name(blob: &[u8], k: usize) -> String {
+    use firmware_core::policy::format::Layer;
+    let Ok(p) = firmware_core::policy::Policy::<18_000>::from_bytes(blob) else { return "?".into() };
+    let Some((layer, input, _)) = p.layer(k) else { return "?".into() };
+    let relu = |r: bool| if r { ", ReLU" } else { "" };
+    match layer {
+        Layer::Dense { in_features, out_features, relu: r, .. } => {
+            format!("dense {in_features}→{out_features}{}", relu(r))
+        }
+        Layer::Conv2d { out_channels, kernel, relu: r, .. } => {
+            format!("conv {kernel}×{kernel}, {}→{out_channels} on {}×{}{}", input.c, input.h, input.w, relu(r))
+        }
+        Layer::MaxPool2d { size } => format!("max pool {size}×{size}"),
+        Layer::Flatten => "flatten".into(),
+        Layer::Lut { .. } => "LUT (tanh)".into(),
+    }
+}
+
+/// Peak activation bytes of one decision, the input and output tensors of
+/// the layer with the largest pair: firmware-core's blocked plan (a
+/// convolution fused with the 2×2 pooling after it writes the pooled
+/// tensor) and CMSIS-NN's kernels (each layer on its own).
+fn peak_tensors(blob: &[u8]) -> Result<(usize, usize)> {
+    use firmware_core::policy::format::Layer;
+    let p = firmware_core::policy::Policy::<18_000>::from_bytes(blob).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (mut ours, mut theirs) = (0, 0);
+    let mut k = 0;
+    while let Some((layer, input, _)) = p.layer(k) {
+        let out = |j: usize| p.layer(j + 1).map_or(1, |(_, s, _)| s.len());
+        theirs = theirs.max(input.len() + out(k));
+        let fused =
+            matches!(layer, Layer::Conv2d { .. }) && matches!(p.layer(k + 1), Some((Layer::MaxPool2d { size: 2 }, ..)));
+        ours = ours.max(input.len() + if fused { out(k + 1) } else { out(k) });
+        k += if fused { 2 } else { 1 };
+    }
+    Ok((ours, theirs))
+}
+
+/// Bytes of firmware-core's inference kernels in `image` (the plan's
+/// `Checked::run`, the blocked, prepared, SIMD and reference kernels, the
+/// `hugdrl_*` assembly loops), from arm-none-eabi-nm's demangled sizes.
+fn kernel_code_bytes(image: &std::path::Path) -> Result<u64> {
+    let out = std::process::Command::new("arm-none-eabi-nm").args(["-S", "-C"]).arg(image).output()?;
+    ensure!(out.status.success(), "arm-none-eabi-nm {}", image.display());
+    let kernel = |name: &str| {
+        name.starts_with("hugdrl_")
+            || name.starts_with("firmware_core::policy::Checked::run")
+            || ["fast::", "simd::", "kernels::", "prepared::"]
+                .iter()
+                .any(|m| name.starts_with(&format!("firmware_core::policy::{m}")))
     };
-    let plain = ecu::run(&ecu::build_image()?, &ecu::repo().join("target/ecu-qemu/cmsis-plain"), &blob, &inputs, true)?;
-    ensure!(plain.status == Some(0), "ECU image failed:\n{}", plain.console);
-    let per_tick = plain.instructions_per_tick().context("no calibration line")?;
-    let prepared =
-        plain.records.iter().map(|r| f64::from(r.ticks)).sum::<f64>() / plain.records.len() as f64 * per_tick;
-    ensure!(
-        plain.records.iter().zip(&runs[0].outputs).all(|(r, q)| r.output_q == *q),
-        "the prepared plan decides differently"
-    );
-    let mut body = format!(
-        "compact MLP (27→64→64→1), {} decisions, every int8 output equal (firmware-core's prepared and blocked \
-         plans, CMSIS-NN at both optimisation levels); instructions per decision, each side with the same input \
-         quantisation and action mapping:\n\n\
-         | CMSIS-NN build | firmware-core, blocked plan | CMSIS-NN | blocked ÷ CMSIS-NN | firmware-core, prepared plan | prepared ÷ CMSIS-NN |\n\
-         |---|---|---|---|---|---|\n",
-        inputs.len()
-    );
-    for m in &runs {
-        body += &format!(
-            "| {} | {:.0} | {:.0} | {:.2} | {prepared:.0} | {:.2} |\n",
-            m.opt,
-            m.ours,
-            m.theirs,
-            m.ours / m.theirs,
-            prepared / m.theirs
+    Ok(String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| {
+            let mut w = l.splitn(4, ' ');
+            let (_, size, kind, name) = (w.next()?, w.next()?, w.next()?, w.next()?);
+            (matches!(kind, "T" | "t") && kernel(name)).then(|| u64::from_str_radix(size, 16).ok()).flatten()
+        })
+        .sum())
+}
+
+/// `--against cmsis-nn`: both policies in the image with CMSIS-NN beside
+/// firmware-core's blocked plan (hugdrl_tests::peer), and in the plain
+/// image (the compact MLP's prepared plan).
+fn against_cmsis_nn(dir: &std::path::Path, write: Option<String>) -> Result<()> {
+    let mut body = String::new();
+    let mut verdicts = Vec::new();
+    let mut code = Vec::new();
+    let plain_image = ecu::build_image()?;
+    for (name, kind) in
+        [("compact MLP (27→64→64→1)", ObsKind::Compact), ("paper CNN (1×45×80 → … → 1)", ObsKind::Image)]
+    {
+        let (blob, inputs) = match kind {
+            ObsKind::Compact => {
+                let calib = calibration_set(ObsKind::Compact, 2000, 3, 1);
+                let mut net = FloatNet::mlp(&[64, 64], 11);
+                net.fit_normalisation(&calib);
+                (quantize(&net, &calib).to_blob(), calibration_set(ObsKind::Compact, 100, 2, 77))
+            }
+            ObsKind::Image => {
+                let calib = calibration_set(ObsKind::Image, 60, 7, 2);
+                (quantize(&FloatNet::paper_cnn(12), &calib).to_blob(), calibration_set(ObsKind::Image, 20, 3, 78))
+            }
+        };
+        let Some(runs) = hugdrl_tests::peer::measure(dir, &blob, &inputs)? else {
+            println!("ecu-bench --against cmsis-nn: skipped: no CMSIS-NN at {} (--cmsis-nn DIR)", dir.display());
+            return Ok(());
+        };
+        let plain = ecu::run(&plain_image, &ecu::repo().join("target/ecu-qemu/cmsis-plain"), &blob, &inputs, true)?;
+        ensure!(plain.status == Some(0), "ECU image failed:\n{}", plain.console);
+        ensure!(
+            plain.records.iter().zip(&runs[0].outputs).all(|(r, q)| r.output_q == *q),
+            "{name}: the plain image decides differently"
         );
-    }
-    body += &format!(
-        "\nPer layer (CMSIS-NN {}; the LUT is firmware-core's on both sides, under a tick):\n\n\
-         | layer | firmware-core, blocked kernels | CMSIS-NN | ratio |\n|---|---|---|---|\n",
-        runs[0].opt
-    );
-    let names = ["dense 27→64, ReLU", "dense 64→64, ReLU", "dense 64→1", "LUT (tanh)"];
-    for (k, (o, t)) in runs[0].ours_layers.iter().zip(&runs[0].theirs_layers).enumerate() {
-        let ratio = if *t > 0.0 { format!("{:.2}", o / t) } else { "–".into() };
-        body += &format!("| {} | {o:.0} | {t:.0} | {ratio} |\n", names.get(k).unwrap_or(&"?"));
-    }
-    for m in &runs {
+        let per_tick = plain.instructions_per_tick().context("no calibration line")?;
+        let default =
+            plain.records.iter().map(|r| f64::from(r.ticks)).sum::<f64>() / plain.records.len() as f64 * per_tick;
+        let prepared = plain.console.contains("ecu: prepared plan yes");
         body += &format!(
-            "\nCMSIS-NN {}: `arm_fully_connected_per_channel_s8` and `arm_nn_vec_mat_mult_t_per_ch_s8`, {} bytes of code.",
-            m.opt, m.code_bytes
+            "**{name}**, {} decisions, every int8 output equal; instructions per decision, each side with the same \
+             input quantisation and action mapping:\n\n\
+             | CMSIS-NN build | firmware-core, blocked plan | CMSIS-NN | blocked ÷ CMSIS-NN | firmware-core, {} | ÷ CMSIS-NN |\n\
+             |---|---|---|---|---|---|\n",
+            inputs.len(),
+            if prepared { "prepared plan (its default)" } else { "its default (the blocked plan)" }
         );
+        for m in &runs {
+            body += &format!(
+                "| {} | {:.0} | {:.0} | {:.2} | {default:.0} | {:.2} |\n",
+                m.opt,
+                m.ours,
+                m.theirs,
+                m.ours / m.theirs,
+                default / m.theirs
+            );
+        }
+        let best = runs.iter().min_by(|a, b| a.theirs.total_cmp(&b.theirs)).context("a build")?;
+        code = runs.iter().map(|m| (m.opt, m.code_bytes)).collect();
+        body += &format!(
+            "\nPer layer (CMSIS-NN {}; a convolution fused with its pooling counts both in firmware-core's \
+             convolution row):\n\n| layer | firmware-core, blocked kernels | CMSIS-NN | ratio |\n|---|---|---|---|\n",
+            best.opt
+        );
+        for (k, (o, t)) in best.ours_layers.iter().zip(&best.theirs_layers).enumerate() {
+            let ratio = if *t > 0.0 && *o > 0.0 { format!("{:.2}", o / t) } else { "–".into() };
+            body += &format!("| {} | {o:.0} | {t:.0} | {ratio} |\n", layer_name(&blob, k));
+        }
+        let (ours_peak, theirs_peak) = peak_tensors(&blob)?;
+        let work = 4 * firmware_core::policy::fast::WORK_WORDS;
+        body += &format!(
+            "\nScratch RAM of one decision: firmware-core's blocked plan {ours_peak} bytes of tensors (a convolution \
+             fused with its pooling) + its {work}-byte work area = {}; CMSIS-NN {theirs_peak} bytes of tensors + \
+             {} bytes of convolution buffer = {}.\n",
+            ours_peak + work,
+            best.buffer_bytes,
+            theirs_peak + best.buffer_bytes
+        );
+        if let (true, Some((_, ram))) = (prepared, prepared_macs(&blob)?) {
+            body += &format!("The prepared plan, its default here, keeps {ram} bytes of extended weights besides.\n");
+        }
+        let verdict = |r: f64| if r <= 0.9 { "met" } else { "**not met**" };
+        verdicts.push(format!(
+            "{name}: firmware-core's default plan {:.2}× the better CMSIS-NN build's instructions per decision \
+             ({}), against the target ≤ 0.9: {}",
+            default / best.theirs,
+            best.opt,
+            verdict(default / best.theirs)
+        ));
+        body += "\n";
     }
-    body += "\n\nMeasured with `cargo run --release -p hugdrl-tests --bin ecu-bench -- --against cmsis-nn --write docs/benchmarks.md` \
-             (CMSIS-NN from `../shared/anchors/cmsis-nn`, arm-none-eabi-gcc 12.2 `-mcpu=cortex-m4 -mfloat-abi=hard \
-             -mfpu=fpv4-sp-d16`).\n";
+    let ours_code = kernel_code_bytes(&ecu::build_deploy_image()?)?;
+    let sizes: Vec<String> = code.iter().map(|(opt, b)| format!("{b} bytes at {opt}")).collect();
+    verdicts.push(format!(
+        "code: firmware-core's inference kernels in the `deploy` build {ours_code} bytes; CMSIS-NN's functions the \
+         image links (`arm_*`) {}: {}",
+        sizes.join(", "),
+        if code.iter().all(|(_, b)| ours_code <= *b) {
+            "no more flash than CMSIS-NN's, met"
+        } else {
+            "**more than CMSIS-NN's**"
+        }
+    ));
+    body += &verdicts.iter().map(|v| format!("- {v}\n")).collect::<String>();
+    body += "\n";
+    body += "Measured with `cargo run --release -p hugdrl-tests --bin ecu-bench -- --against cmsis-nn --write \
+             docs/benchmarks.md` (CMSIS-NN from `../shared/anchors/cmsis-nn`, arm-none-eabi-gcc 12.2 \
+             `-mcpu=cortex-m4 -mfloat-abi=hard -mfpu=fpv4-sp-d16`).\n";
     print!("{body}");
     if let Some(path) = write {
         let doc = std::fs::read_to_string(&path).unwrap_or_else(|_| "# Benchmarks\n".into());
