@@ -523,7 +523,14 @@ impl<S: SlotStore, V: ImageVerifier, const N: usize> UdsServer<S, V, N> {
         // dataFormatIdentifier 00 (neither compressed nor encrypted),
         // addressAndLengthFormatIdentifier 44: 4-byte address and size.
         let [dfi, alfi, a0, a1, a2, a3, s0, s1, s2, s3] = body else { return Err(Nrc::IncorrectLength) };
-        self.programming()?;
+        // A download asked for without SecurityAccess is an access refused
+        // as a wrong key is (POLICY_STATUS shows the attempt).
+        if let Err(nrc) = self.programming() {
+            if nrc == Nrc::SecurityAccessDenied {
+                self.update.record(UpdateResult::AccessRefused);
+            }
+            return Err(nrc);
+        }
         if *dfi != 0 || *alfi != 0x44 {
             return Err(Nrc::RequestOutOfRange);
         }

@@ -318,23 +318,24 @@ fn new_weights_reach_the_running_ecu_over_can() {
     // reset's dropped download (4); the lost frame (6) and its download
     // dropped by the next tester's session (4), the repeated frame (6) and
     // its download dropped (4), the flipped bit (2), the storm's message at
-    // N_Cr (6) and its download dropped (4), the blob broken before it was
-    // signed (3); the third activated (1). The
+    // N_Cr (6) and its download dropped (4), the download without
+    // SecurityAccess (5), the blob broken before it was signed (3); the
+    // third activated (1). The
     // status goes out every 50 ms: an event the next one follows sooner
     // (a dropped download and the next tester's fault, a few requests
     // apart) may not be seen, every fault's own event is.
     let mut updates: Vec<u8> = status_bytes(&d.join("status.log")).iter().map(|b| b[15]).collect();
     updates.dedup();
-    let all = [0x00, 0x12, 0x21, 0x36, 0x44, 0x54, 0x66, 0x74, 0x86, 0x94, 0xA2, 0xB6, 0xC4, 0xD3, 0xE1];
+    let all = [0x00, 0x12, 0x21, 0x36, 0x44, 0x54, 0x66, 0x74, 0x86, 0x94, 0xA2, 0xB6, 0xC4, 0xD5, 0xE3, 0xF1];
     let mut rest = all.iter();
     assert!(updates.iter().all(|u| rest.any(|a| a == u)), "{updates:02X?} in the order of {all:02X?}");
-    for seen in [0x12, 0x21, 0x36, 0x44, 0x54, 0x66, 0x86, 0xA2, 0xB6, 0xD3, 0xE1] {
+    for seen in [0x12, 0x21, 0x36, 0x44, 0x54, 0x66, 0x86, 0xA2, 0xB6, 0xD5, 0xE3, 0xF1] {
         assert!(updates.contains(&seen), "{seen:02X} missing from {updates:02X?}");
     }
     assert!(
         ecu.contains(
             "UdsStats { negative: 4, wrong_keys: 0, failed_checks: 3, activations: 2, dropped: 5 }, 4 ISO-TP errors"
-        ) && ecu.contains("last update event Activated (14 so far"),
+        ) && ecu.contains("last update event Activated (15 so far"),
         "{ecu}"
     );
     // Restarted with the same slots: slot A's image drives from the start.

@@ -222,35 +222,38 @@ fn each_update_event_is_recorded_for_policy_status() {
     ask(&mut s, 0, &[0x27, 0x01]);
     ask(&mut s, 0, &[0x27, 0x02, 0xDE, 0xAD, 0xBE, 0xEF]);
     assert_eq!(last(&s), (U::AccessRefused, 1));
+    // A download without SecurityAccess counts as one too.
+    assert_eq!(ask(&mut s, 0, &[0x34, 0x00, 0x44, 0, 0, 0, 1, 0, 0, 1, 0]), [0x7F, 0x34, 0x33]);
+    assert_eq!(last(&s), (U::AccessRefused, 2));
     let mut flipped = image(&blob());
     flipped[3] ^= 0x10;
     unlock(&mut s);
     download(&mut s, 1, &flipped);
     ask(&mut s, 0, &[0x31, 0x01, 0xFF, 0x01]);
-    assert_eq!(last(&s), (U::SignatureRefused, 2));
+    assert_eq!(last(&s), (U::SignatureRefused, 3));
     let mut broken = blob();
     let end = broken.len() - 1;
     broken[end] ^= 1;
     download(&mut s, 1, &image(&broken));
     ask(&mut s, 0, &[0x31, 0x01, 0xFF, 0x01]);
-    assert_eq!(last(&s), (U::BlobRefused, 3));
+    assert_eq!(last(&s), (U::BlobRefused, 4));
     // Half a download, then a reset.
     let n = (image(&blob()).len() as u32).to_be_bytes();
     ask(&mut s, 0, &[0x34, 0x00, 0x44, 0, 0, 0, 1, n[0], n[1], n[2], n[3]]);
     ask(&mut s, 0, &[0x36, 1, 1, 2, 3]);
     ask(&mut s, 0, &[0x11, 0x01]);
-    assert_eq!(last(&s), (U::Dropped, 4));
+    assert_eq!(last(&s), (U::Dropped, 5));
     // A reset with no download under way is no update event.
     ask(&mut s, 0, &[0x11, 0x01]);
-    assert_eq!(last(&s), (U::Dropped, 4));
+    assert_eq!(last(&s), (U::Dropped, 5));
     unlock(&mut s);
     download(&mut s, 1, &image(&blob()));
     ask(&mut s, 0, &[0x31, 0x01, 0xFF, 0x01]);
     ask(&mut s, 0, &[0x31, 0x01, 0x02, 0x01]);
-    assert_eq!(last(&s), (U::Dropped, 4), "activated only at the boundary");
+    assert_eq!(last(&s), (U::Dropped, 5), "activated only at the boundary");
     s.take_activation();
-    assert_eq!(last(&s), (U::Activated, 5));
-    assert_eq!(s.update_status().to_byte(), 0x51);
+    assert_eq!(last(&s), (U::Activated, 6));
+    assert_eq!(s.update_status().to_byte(), 0x61);
 }
 
 #[test]

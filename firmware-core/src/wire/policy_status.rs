@@ -74,7 +74,8 @@ pub enum UpdateResult {
     /// A download ended before its transfer exit (ECUReset, a session
     /// change, S3).
     Dropped = 4,
-    /// A SecurityAccess key was wrong.
+    /// A SecurityAccess key was wrong, or a download was requested
+    /// without SecurityAccess.
     AccessRefused = 5,
     /// A diagnostic request's ISO-TP message failed (a lost or repeated
     /// consecutive frame, N_Cr).
