@@ -297,16 +297,7 @@ fn new_weights_reach_the_ecu_image_over_uds() {
     let crc = Policy::<SCRATCH>::from_bytes(&new).unwrap().blob_crc();
     assert!(console.contains(&format!("crc {crc:08x}")), "the downloaded blob drives\n{console}");
     same_bytes_as_the_host_endpoint(&r.frames, &key, secret);
-    let p = Policy::<SCRATCH>::from_bytes(&new).unwrap();
-    let mut s = Box::new(Scratch::<SCRATCH>::new());
-    assert_eq!(r.run.records.len(), inputs.len());
-    for (x, got) in inputs.iter().zip(&r.run.records) {
-        let want = p.infer(x, &mut s).unwrap();
-        assert_eq!(
-            (got.output_q, got.alpha_bits, got.angle_bits),
-            (want.output_q, want.alpha.to_bits(), want.angle_deg.to_bits())
-        );
-    }
+    assert_decided_as_the_host(&new, &inputs, &r.run.records);
 }
 
 /// The boot record on the emulated part: a slot activated over UDS drives
@@ -486,9 +477,15 @@ fn an_online_fine_tune_flashes_the_ecu_image_between_episodes() {
     let last = std::fs::read(dir.join(format!("online/weights/{:08x}.hgdl", e[1].next_id))).unwrap();
     let p = Policy::<SCRATCH>::from_bytes(&last).unwrap();
     assert!(console.contains(&format!("crc {:08x}", p.blob_crc())), "the last weights drive\n{console}");
+    assert_decided_as_the_host(&last, &inputs, &r.run.records);
+}
+
+/// Each record the image wrote equals the host's inference with `blob`.
+fn assert_decided_as_the_host(blob: &[u8], inputs: &[Vec<f32>], records: &[ecu::Record]) {
+    let p = Policy::<SCRATCH>::from_bytes(blob).unwrap();
     let mut s = Box::new(Scratch::<SCRATCH>::new());
-    assert_eq!(r.run.records.len(), inputs.len());
-    for (x, got) in inputs.iter().zip(&r.run.records) {
+    assert_eq!(records.len(), inputs.len());
+    for (x, got) in inputs.iter().zip(records) {
         let want = p.infer(x, &mut s).unwrap();
         assert_eq!(
             (got.output_q, got.alpha_bits, got.angle_bits),

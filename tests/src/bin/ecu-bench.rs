@@ -95,6 +95,35 @@ fn weight_bytes(blob: &[u8]) -> Result<usize> {
         .sum())
 }
 
+/// Prints `body` and, with `--write PATH`, puts it into PATH's `section`.
+fn publish(body: &str, write: Option<&str>, section: &str) -> Result<()> {
+    print!("{body}");
+    if let Some(path) = write {
+        let doc = std::fs::read_to_string(path).unwrap_or_else(|_| "# Benchmarks\n".into());
+        hugdrl_sim::io::write_atomic(std::path::Path::new(path), replace_section(&doc, section, body).as_bytes())?;
+        println!("updated {path}");
+    }
+    Ok(())
+}
+
+/// The benchmark's policy of `kind` (the compact MLP or the paper CNN,
+/// calibrated on simulator observations) and its inputs: 100 observations,
+/// or `images` images.
+fn bench_policy(kind: ObsKind, images: usize) -> (Vec<u8>, Vec<Vec<f32>>) {
+    match kind {
+        ObsKind::Compact => {
+            let calib = calibration_set(ObsKind::Compact, 2000, 3, 1);
+            let mut net = FloatNet::mlp(&[64, 64], 11);
+            net.fit_normalisation(&calib);
+            (quantize(&net, &calib).to_blob(), calibration_set(ObsKind::Compact, 100, 2, 77))
+        }
+        ObsKind::Image => {
+            let calib = calibration_set(ObsKind::Image, 60, 7, 2);
+            (quantize(&FloatNet::paper_cnn(12), &calib).to_blob(), calibration_set(ObsKind::Image, images, 3, 78))
+        }
+    }
+}
+
 /// A layer's name in the per-layer table.
 fn layer_name(blob: &[u8], k: usize) -> String {
     use firmware_core::policy::format::Layer;
@@ -168,18 +197,7 @@ fn against_cmsis_nn(dir: &std::path::Path, write: Option<String>) -> Result<()> 
     for (name, kind) in
         [("compact MLP (27→64→64→1)", ObsKind::Compact), ("paper CNN (1×45×80 → … → 1)", ObsKind::Image)]
     {
-        let (blob, inputs) = match kind {
-            ObsKind::Compact => {
-                let calib = calibration_set(ObsKind::Compact, 2000, 3, 1);
-                let mut net = FloatNet::mlp(&[64, 64], 11);
-                net.fit_normalisation(&calib);
-                (quantize(&net, &calib).to_blob(), calibration_set(ObsKind::Compact, 100, 2, 77))
-            }
-            ObsKind::Image => {
-                let calib = calibration_set(ObsKind::Image, 60, 7, 2);
-                (quantize(&FloatNet::paper_cnn(12), &calib).to_blob(), calibration_set(ObsKind::Image, 20, 3, 78))
-            }
-        };
+        let (blob, inputs) = bench_policy(kind, 20);
         let Some(runs) = hugdrl_tests::peer::measure(dir, &blob, &inputs)? else {
             println!("ecu-bench --against cmsis-nn: skipped: no CMSIS-NN at {} (--cmsis-nn DIR)", dir.display());
             return Ok(());
@@ -263,16 +281,7 @@ fn against_cmsis_nn(dir: &std::path::Path, write: Option<String>) -> Result<()> 
     body += "Measured with `cargo run --release -p hugdrl-tests --bin ecu-bench -- --against cmsis-nn --write \
              docs/benchmarks.md` (CMSIS-NN from `../shared/anchors/cmsis-nn`, arm-none-eabi-gcc 12.2 \
              `-mcpu=cortex-m4 -mfloat-abi=hard -mfpu=fpv4-sp-d16`).\n";
-    print!("{body}");
-    if let Some(path) = write {
-        let doc = std::fs::read_to_string(&path).unwrap_or_else(|_| "# Benchmarks\n".into());
-        hugdrl_sim::io::write_atomic(
-            std::path::Path::new(&path),
-            replace_section(&doc, "ecu-bench-cmsis-nn", &body).as_bytes(),
-        )?;
-        println!("updated {path}");
-    }
-    Ok(())
+    publish(&body, write.as_deref(), "ecu-bench-cmsis-nn")
 }
 
 fn main() -> Result<()> {
@@ -294,18 +303,7 @@ fn main() -> Result<()> {
     for (name, kind) in
         [("compact MLP (27→64→64→1)", ObsKind::Compact), ("paper CNN (1×45×80 → … → 1)", ObsKind::Image)]
     {
-        let (blob, inputs) = match kind {
-            ObsKind::Compact => {
-                let calib = calibration_set(ObsKind::Compact, 2000, 3, 1);
-                let mut net = FloatNet::mlp(&[64, 64], 11);
-                net.fit_normalisation(&calib);
-                (quantize(&net, &calib).to_blob(), calibration_set(ObsKind::Compact, 100, 2, 77))
-            }
-            ObsKind::Image => {
-                let calib = calibration_set(ObsKind::Image, 60, 7, 2);
-                (quantize(&FloatNet::paper_cnn(12), &calib).to_blob(), calibration_set(ObsKind::Image, 100, 3, 78))
-            }
-        };
+        let (blob, inputs) = bench_policy(kind, 100);
         let macs =
             firmware_core::policy::Policy::<18_000>::from_bytes(&blob).map_err(|e| anyhow::anyhow!("{e}"))?.macs();
         let dir = ecu::repo().join("target/ecu-qemu/bench");
@@ -440,14 +438,5 @@ fn main() -> Result<()> {
         verdicts.iter().map(|v| format!("- {v}")).collect::<Vec<_>>().join("\n"),
         instructions_per_tick
     );
-    print!("{body}");
-    if let Some(path) = write {
-        let doc = std::fs::read_to_string(&path).unwrap_or_else(|_| "# Benchmarks\n".into());
-        hugdrl_sim::io::write_atomic(
-            std::path::Path::new(&path),
-            replace_section(&doc, "ecu-bench", &body).as_bytes(),
-        )?;
-        println!("updated {path}");
-    }
-    Ok(())
+    publish(&body, write.as_deref(), "ecu-bench")
 }

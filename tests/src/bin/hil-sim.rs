@@ -123,15 +123,8 @@ enum Cmd {
     /// Start a download of IMAGE into SLOT and break it off after BLOCKS
     /// TransferData blocks; then print the ECU's answer to the next block.
     UdsAbort {
-        image: PathBuf,
-        #[arg(long, default_value = "vcan0")]
-        interface: String,
-        /// Slot downloaded into (the inactive one).
-        #[arg(long, default_value = "a")]
-        slot: String,
-        /// SecurityAccess secret, hex.
-        #[arg(long, default_value = "0")]
-        secret: String,
+        #[command(flatten)]
+        download: Download,
         /// Blocks sent whole before the fault.
         #[arg(long, default_value_t = 1)]
         blocks: usize,
@@ -142,15 +135,8 @@ enum Cmd {
     /// Download IMAGE into SLOT through FAULT; the download must fail, and
     /// the tester's error is printed.
     UdsFault {
-        image: PathBuf,
-        #[arg(long, default_value = "vcan0")]
-        interface: String,
-        /// Slot downloaded into (the inactive one).
-        #[arg(long, default_value = "a")]
-        slot: String,
-        /// SecurityAccess secret, hex.
-        #[arg(long, default_value = "0")]
-        secret: String,
+        #[command(flatten)]
+        download: Download,
         /// The fault.
         #[arg(long, value_enum)]
         fault: Fault,
@@ -182,6 +168,26 @@ fn min_gap_us(times: &[(std::time::Instant, bool)]) -> u128 {
 /// The HIL suite's signing key (fixed, so that a run reproduces byte for
 /// byte).
 const TEST_KEY: [u8; 32] = [0x5A; 32];
+
+/// The download `uds-abort` and `uds-fault` start.
+#[derive(clap::Args, Debug)]
+struct Download {
+    image: PathBuf,
+    #[arg(long, default_value = "vcan0")]
+    interface: String,
+    /// Slot downloaded into (the inactive one).
+    #[arg(long, default_value = "a")]
+    slot: String,
+    /// SecurityAccess secret, hex.
+    #[arg(long, default_value = "0")]
+    secret: String,
+}
+
+impl Download {
+    fn image(&self) -> anyhow::Result<Vec<u8>> {
+        std::fs::read(&self.image).with_context(|| format!("{}", self.image.display()))
+    }
+}
 
 /// How `uds-abort` breaks a download off.
 #[derive(clap::ValueEnum, Clone, Copy, Debug)]
@@ -560,14 +566,10 @@ fn main() -> anyhow::Result<()> {
         Cmd::IsotpRecv { interface, rx, tx, bs, st_min_us, timeout_ms } => {
             isotp_recv(&interface, rx, tx, bs, st_min_us, timeout_ms)
         }
-        Cmd::UdsAbort { image, interface, slot, secret, blocks, then } => {
-            let bytes = std::fs::read(&image).with_context(|| format!("{}", image.display()))?;
-            uds_abort(&interface, &bytes, &slot, &secret, blocks, then)
+        Cmd::UdsAbort { download: d, blocks, then } => {
+            uds_abort(&d.interface, &d.image()?, &d.slot, &d.secret, blocks, then)
         }
-        Cmd::UdsFault { image, interface, slot, secret, fault } => {
-            let bytes = std::fs::read(&image).with_context(|| format!("{}", image.display()))?;
-            uds_fault(&interface, &bytes, &slot, &secret, fault)
-        }
+        Cmd::UdsFault { download: d, fault } => uds_fault(&d.interface, &d.image()?, &d.slot, &d.secret, fault),
         Cmd::Time { command } => {
             let start = std::time::Instant::now();
             let status = std::process::Command::new(&command[0])
