@@ -31,6 +31,10 @@ pub const PAPER_STEPS: u64 = 50_000;
 /// and the first updates, not to learn the task (CI's form of the protocol).
 pub const QUICK_STEPS: u64 = 1_000;
 
+/// Minibatch of a `--quick` run's updates: the protocol's every step at a
+/// quarter of the arithmetic (a quick run learns nothing either way).
+pub const QUICK_BATCH: usize = 32;
+
 impl Preset {
     /// The base configuration of every run.
     #[must_use]
@@ -215,6 +219,7 @@ pub fn run_config(
         c.max_steps = QUICK_STEPS;
         c.imitation.demo_episodes = 2;
         c.imitation.steps = 100;
+        c.td3.batch = QUICK_BATCH;
     }
     c.checkpoint_every = 10;
     c
