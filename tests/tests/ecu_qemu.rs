@@ -106,9 +106,14 @@ fn dense(r: &mut XorShift, i: usize, o: usize, relu: bool) -> FloatLayer {
 ///   number of whole groups) → pool → conv 4@2×2 on 5 channels (rows of 10:
 ///   the straddle with two groups) → pool → conv 3@1×1 (no pooling after it:
 ///   unfused) → flatten 36 → dense 7 (one block of four rows, a pair, a
-///   single row) → dense 1 on 7 inputs (a tail of three) → tanh;
+///   single row) → dense 1 on 7 inputs (the lone row's direct kernel, a
+///   partial last group) → tanh;
 /// * 1×12×13 → conv 2@3×3 (a filter of 9: not fusable, reference
-///   convolution and pooling) → pool → flatten 50 → dense 3 → dense 1 → tanh.
+///   convolution and pooling) → pool → flatten 50 → dense 7 → dense 9 →
+///   dense 6 → dense 3 → dense 1 → tanh: the row kernels with a partial
+///   last group of every length (50, 6: two values past the last whole
+///   group; 7: three; 9: one) after four rows, a pair and a single row,
+///   and a layer of 3 inputs (the reference kernel).
 #[test]
 fn every_blocked_plan_path_is_bit_exact_on_the_emulated_cortex_m4() {
     let mut r = XorShift(0x1234_5678_9abc_def1);
@@ -137,7 +142,10 @@ fn every_blocked_plan_path_is_bit_exact_on_the_emulated_cortex_m4() {
                 conv(&mut r, 1, 2, 3, true),
                 FloatLayer::MaxPool2d { size: 2 },
                 FloatLayer::Flatten,
-                dense(&mut r, 50, 3, true),
+                dense(&mut r, 50, 7, true),
+                dense(&mut r, 7, 9, true),
+                dense(&mut r, 9, 6, true),
+                dense(&mut r, 6, 3, true),
                 dense(&mut r, 3, 1, false),
                 FloatLayer::Tanh,
             ],

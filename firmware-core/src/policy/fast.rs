@@ -3,8 +3,10 @@
 //! instructions.
 //!
 //! * **Dense**: the input is extended once into 16-bit pairs
-//!   ([`simd::extend`]) and four weight rows at a time stream past it
-//!   ([`simd::mac_4x1`]; the last rows in pairs, [`simd::mac_2x1`]).
+//!   ([`simd::Extended`], a partial last group included) and four weight
+//!   rows at a time stream past it ([`simd::mac_4x1`]; the last rows, and a
+//!   layer of one output, one by one against the input itself,
+//!   [`simd::dot_1x1`]).
 //! * **Conv2D followed by MaxPool2D(2)** runs fused: for each pooling window
 //!   the four pixels' input patches are extended side by side, each filter
 //!   meets all four at once ([`simd::max_mac_1x4`]), and only the window's
@@ -68,9 +70,15 @@ pub fn words(buf: &mut [i8]) -> &mut [u32] {
 }
 
 /// Fully connected layer on the blocked kernels. `x` has `in_features`
-/// values; `work` holds at least `2·⌊in_features/4⌋` words or the
-/// reference kernel runs (and 4·out_features more for the decoded
-/// requantisation, or each output decodes its own).
+/// values; `work` holds the extended input (`2·⌈in_features/4⌉` words)
+/// and at least 4 words more, or the reference kernel runs (as it does for
+/// fewer than 4 inputs).
+///
+/// The rows' sums go to the rest of the work area a run at a time, then
+/// the run is requantised in one pass: each loop keeps its few values in
+/// registers. Each channel's requantisation is used once per call, so it
+/// is read straight from the blob: a decoded table (the fused convolution's) pays
+/// only where a channel meets many pixels.
 pub fn dense(
     x: &[i8],
     in_zp: i8,
@@ -80,64 +88,79 @@ pub fn dense(
     work: &mut [u32],
     out: &mut [i8],
 ) {
-    let n = in_features.max(1);
-    let groups = n >> 2;
-    let head = groups << 2;
-    let xb = x.get(..n).unwrap_or(&[]);
-    let Some((ext, spare)) = work.split_at_mut_checked(groups.saturating_mul(2)) else {
+    let n = in_features;
+    // A lone output meets the input once: nothing to extend.
+    if let ([y], Some(c)) = (&mut *out, rq.channels().next()) {
+        if let Some(a) = x.get(..n).and_then(|xs| simd::dot_1x1(weights, xs, in_zp)) {
+            *y = requant_channel(rq, c, a, if rq.relu { i32::from(rq.out_zp) } else { -128 });
+            return;
+        }
+    }
+    let parts = work.split_at_mut_checked(simd::Extended::words_for(n)).and_then(|(e, sums)| {
+        let xs = x.get(..n)?;
+        let ext = simd::Extended::new(xs, in_zp, e)?;
+        let whole = sums.len() & !3;
+        Some((xs, ext, sums.get_mut(..whole).filter(|s| !s.is_empty())?))
+    });
+    let Some((xs, ext, sums)) = parts else {
         super::kernels::dense(x, in_zp, in_features, weights, rq, out);
         return;
     };
-    // The requantisation decoded once into the rest of the work area when
-    // it fits (4 words per output), so each output costs a table row.
-    let table = requant_table(rq, spare);
-    let mut trows = table.unwrap_or(&[]).as_chunks::<4>().0.iter();
-    let lo = if rq.relu { i32::from(rq.out_zp) } else { -128 };
-    let (xh, xt) = xb.split_at(head.min(xb.len()));
-    simd::extend(xh, simd::offset2(in_zp), ext, 2);
-    let ext = &*ext;
-    let tail = |row: &[u8]| -> i32 {
-        let wt = row.get(head..).unwrap_or(&[]);
-        wt.iter().zip(xt).fold(0_i32, |acc, (&w, &xv)| {
-            acc.wrapping_add(i32::from(w.cast_signed()).wrapping_mul(i32::from(xv).wrapping_sub(i32::from(in_zp))))
-        })
-    };
-    let mut rows = weights.chunks_exact(n);
-    let mut channels = rq.channels();
-    let mut left = out.len();
-    let mut outs = out.iter_mut();
-    // Four rows at a time, then a pair, then one; one epilogue for all
-    // (the tail of inputs past the last group of four, the requantisation).
-    let mut first_row = 0_usize;
-    while left > 0 {
-        let block = if left >= 4 { 4 } else { left.min(2) };
-        let r0 = weights.get(first_row.saturating_mul(n)..).unwrap_or(&[]);
-        let acc = match block {
-            4 => simd::mac_4x1(r0, n, ext, groups),
-            2 => {
-                let r1 = r0.get(n..).unwrap_or(&[]);
-                let [a0, a1] = simd::mac_2x1(r0, r1, ext, groups);
-                [a0, a1, 0, 0]
-            }
-            _ => {
-                let [a0, _] = simd::mac_2x1(r0, r0, ext, groups);
-                [a0, 0, 0, 0]
-            }
-        };
-        for &a in acc.iter().take(block) {
-            let (Some(r), Some(y)) = (rows.next(), outs.next()) else { return };
-            let a = a.wrapping_add(tail(r));
-            *y = if let Some(t) = trows.next() {
-                requant_row(t, a, rq.out_zp, lo)
-            } else if let Some(c) = channels.next() {
-                rq.apply(c, a)
-            } else {
+    let mut rows = weights;
+    let mut first = 0_usize;
+    for run in out.chunks_mut(sums.len()) {
+        let Some(acc) = sums.get_mut(..run.len()) else { return };
+        // Four rows at a time, then one by one.
+        let (quads, rest) = acc.as_chunks_mut::<4>();
+        for q in quads {
+            if !simd::mac_4x1(rows, n, &ext, q) {
                 return;
-            };
+            }
+            rows = rows.get(n.saturating_mul(4)..).unwrap_or(&[]);
         }
-        left = left.saturating_sub(block);
-        first_row = first_row.saturating_add(block);
+        for a in rest {
+            let (row, next) = rows.split_at(n.min(rows.len()));
+            let Some(sum) = simd::dot_1x1(row, xs, in_zp) else { return };
+            *a = sum.cast_unsigned();
+            rows = next;
+        }
+        requantise(&from_channel(rq, first), acc, run);
+        first = first.saturating_add(run.len());
     }
+}
+
+/// The requantisation of channels `k..` of `rq`.
+fn from_channel<'a>(rq: &Requant<'a>, k: usize) -> Requant<'a> {
+    Requant {
+        bias: rq.bias.get(k.saturating_mul(4)..).unwrap_or(&[]),
+        multiplier: rq.multiplier.get(k.saturating_mul(4)..).unwrap_or(&[]),
+        shift: rq.shift.get(k..).unwrap_or(&[]),
+        ..*rq
+    }
+}
+
+/// A run of sums, one per channel of `rq` in order, requantised into
+/// `out`. Not inlined: alone, its loop keeps every value in a register.
+#[inline(never)]
+fn requantise(rq: &Requant<'_>, sums: &[u32], out: &mut [i8]) {
+    let lo = if rq.relu { i32::from(rq.out_zp) } else { -128 };
+    for ((y, a), c) in out.iter_mut().zip(sums).zip(rq.channels()) {
+        *y = requant_channel(rq, c, a.cast_signed(), lo);
+    }
+}
+
+/// [`Requant::apply`] for one channel read in place: for shift ≤ 0 (a real
+/// multiplier below 1, as a trained layer's are) [`requant_row`]'s
+/// arithmetic with the mask computed on the spot, otherwise `apply`.
+#[inline(always)]
+fn requant_channel(rq: &Requant<'_>, c: super::kernels::Channel, acc_without_bias: i32, lo: i32) -> i8 {
+    if c.shift > 0 {
+        return rq.apply(c, acc_without_bias);
+    }
+    // −31 ≤ shift (the blob's check), so the mask is the `min(31)`.
+    let e = u32::from(c.shift.unsigned_abs()) & 31;
+    let row = [c.bias.cast_unsigned(), c.multiplier.cast_unsigned(), e, 1_u32.wrapping_shl(e).wrapping_sub(1)];
+    requant_row(&row, acc_without_bias, rq.out_zp, lo)
 }
 
 /// Convolution (valid, stride 1, OHWI weights, HWC activations) fused with

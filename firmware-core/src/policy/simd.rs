@@ -23,16 +23,17 @@
 //!   filter's weights extended once per layer ([`extend_weights`]): per
 //!   group one `LDRD`, two `LDM`s and eight `SMLAD`s, 11 instructions for 16
 //!   MACs, and the window's largest sum.
-//! * [`mac_4x1`]: four weight rows against one input: one `LDRD` and, per
-//!   row, `LDR`, two `SXTB16`, two `SMLAD`s: 21 instructions for 16 MACs.
-//! * [`mac_2x1`]: two weight rows against one input (2 words per group): one
-//!   `LDRD` and, per row, `LDR`, two `SXTB16`, two `SMLAD`s: 11 instructions
-//!   for 8 MACs. Weights are used once each in a dense layer, so their
-//!   extension (3 instructions per 4 weights) cannot be shared.
+//! * [`mac_4x1`] ([`rows`]): four int8 weight rows, read in place, against
+//!   one extended input ([`Extended`]): per group one `LDRD` and, per row,
+//!   `LDR`, two `SXTB16`, two `SMLAD`s, 21 instructions for 16 MACs;
+//!   [`dot_1x1`], one row against the int8 input itself.
 //!
 //! Weight rows may sit at any byte offset in the blob (`LDR` is unaligned-safe
 //! on the M4); extended values are word-aligned (`LDRD` needs it).
 #![cfg_attr(hugdrl_dsp, allow(unsafe_code))]
+
+pub mod rows;
+pub use rows::{dot_1x1, mac_4x1, Extended};
 
 /// `SXTAB16 r, a, x`: `a`'s halfwords plus the sign-extended bytes 0 and 2
 /// of `x` (each halfword wrapping).
@@ -101,25 +102,6 @@ pub fn extend(src: &[i8], off: u32, dst: &mut [u32], stride: usize) {
             *o = sxtab16_ror8(off, v);
         }
     }
-}
-
-/// One group of four inputs in [`mac_2x1`]: the input's pair, then per row
-/// a word of weights extended and multiplied in.
-#[cfg(hugdrl_dsp)]
-macro_rules! pair_group {
-    () => {
-        "ldrd {a}, {b}, [{px}], #8
-        ldr {w}, [{p0}], #4
-        sxtb16 {t}, {w}, ror #8
-        sxtb16 {w}, {w}
-        smlad {a0}, {w}, {a}, {a0}
-        smlad {a0}, {t}, {b}, {a0}
-        ldr {w}, [{p1}], #4
-        sxtb16 {t}, {w}, ror #8
-        sxtb16 {w}, {w}
-        smlad {a1}, {w}, {a}, {a1}
-        smlad {a1}, {t}, {b}, {a1}"
-    };
 }
 
 /// One group of four int8 inputs extended into a pixel's slot: load, the
@@ -398,21 +380,35 @@ unsafe fn rows2(s: *const i8, d: *mut u32, pairs: usize, q: usize, stride: usize
     }
 }
 
-/// `SMLAD` emulation: `acc + lo(a)·lo(b) + hi(a)·hi(b)`, wrapping.
-#[cfg(not(hugdrl_dsp))]
-#[inline]
-fn smlad(a: u32, b: u32, acc: i32) -> i32 {
-    let [a0, a1, a2, a3] = a.to_le_bytes();
-    let [b0, b1, b2, b3] = b.to_le_bytes();
-    let lo = i32::from(i16::from_le_bytes([a0, a1])).wrapping_mul(i32::from(i16::from_le_bytes([b0, b1])));
-    let hi = i32::from(i16::from_le_bytes([a2, a3])).wrapping_mul(i32::from(i16::from_le_bytes([b2, b3])));
-    acc.wrapping_add(lo).wrapping_add(hi)
+/// `SMLAD acc, a, b`: `acc + lo(a)·lo(b) + hi(a)·hi(b)` on signed
+/// halfwords, wrapping.
+#[inline(always)]
+#[must_use]
+pub fn smlad(a: u32, b: u32, acc: i32) -> i32 {
+    #[cfg(hugdrl_dsp)]
+    {
+        let r: i32;
+        // SAFETY: register-only DSP instruction.
+        unsafe {
+            core::arch::asm!("smlad {r}, {a}, {b}, {c}", r = lateout(reg) r, a = in(reg) a, b = in(reg) b,
+                c = in(reg) acc, options(pure, nomem, nostack, preserves_flags));
+        }
+        r
+    }
+    #[cfg(not(hugdrl_dsp))]
+    {
+        let [a0, a1, a2, a3] = a.to_le_bytes();
+        let [b0, b1, b2, b3] = b.to_le_bytes();
+        let lo = i32::from(i16::from_le_bytes([a0, a1])).wrapping_mul(i32::from(i16::from_le_bytes([b0, b1])));
+        let hi = i32::from(i16::from_le_bytes([a2, a3])).wrapping_mul(i32::from(i16::from_le_bytes([b2, b3])));
+        acc.wrapping_add(lo).wrapping_add(hi)
+    }
 }
 
-/// `SXTB16` emulation (bytes 0 and 2).
-#[cfg(not(hugdrl_dsp))]
-#[inline]
-fn sxtb16(x: u32) -> u32 {
+/// `SXTB16` (bytes 0 and 2, sign-extended into halfwords).
+#[inline(always)]
+#[must_use]
+pub fn sxtb16(x: u32) -> u32 {
     sxtab16(0, x)
 }
 
@@ -451,41 +447,11 @@ macro_rules! filter_group {
     };
 }
 
-/// One group of four inputs in `hugdrl_mac_4x1`: the input's pair (r4,
-/// r5), then per row (at r0, r0 + r1, r0 + 2·r1, r0 + r12 = r0 + 3·r1) a
-/// word of weights extended in lr and r6 into accumulators r8–r11.
-#[cfg(hugdrl_dsp)]
-macro_rules! dense_group {
-    () => {
-        "    ldrd r4, r5, [r2], #8
-    ldr lr, [r0, r1]
-    sxtb16 r6, lr, ror #8
-    sxtb16 lr, lr
-    smlad r9, lr, r4, r9
-    smlad r9, r6, r5, r9
-    ldr lr, [r0, r1, lsl #1]
-    sxtb16 r6, lr, ror #8
-    sxtb16 lr, lr
-    smlad r10, lr, r4, r10
-    smlad r10, r6, r5, r10
-    ldr lr, [r0, r12]
-    sxtb16 r6, lr, ror #8
-    sxtb16 lr, lr
-    smlad r11, lr, r4, r11
-    smlad r11, r6, r5, r11
-    ldr lr, [r0], #4
-    sxtb16 r6, lr, ror #8
-    sxtb16 lr, lr
-    smlad r8, lr, r4, r8
-    smlad r8, r6, r5, r8"
-    };
-}
-
-// The two loops that do nearly all of the paper CNN's MACs are whole
-// functions (AAPCS: r0–r3 arguments, r4–r11 saved), so that they may use all
-// fourteen general registers: with four words loaded per `LDM` the filter
-// loop needs 13, more than inline assembly may allocate around Rust code
-// (r6, r7 and the stack pointer are not available to it).
+// The loop that does most of the paper CNN's MACs is a whole function
+// (AAPCS: r0–r3 arguments, r4–r11 saved), so that it may use all fourteen
+// general registers: with four words loaded per `LDM` it needs 13, more than
+// inline assembly may allocate around Rust code (r6, r7 and the stack
+// pointer are not available to it).
 #[cfg(hugdrl_dsp)]
 core::arch::global_asm!(
     ".syntax unified",
@@ -526,43 +492,12 @@ core::arch::global_asm!(
     "    mov r0, r4",
     "    pop {{r4-r11, pc}}",
     ".size hugdrl_max_mac_1x4, . - hugdrl_max_mac_1x4",
-    // void hugdrl_mac_4x1(const u8 *row0, usize stride, const u32 *x,
-    //                     usize groups ≥ 1, i32 out[4])
-    ".section .text.hugdrl_mac_4x1,\"ax\",%progbits",
-    ".global hugdrl_mac_4x1",
-    ".type hugdrl_mac_4x1,%function",
-    ".thumb_func",
-    ".p2align 2",
-    "hugdrl_mac_4x1:",
-    "    push {{r4-r11, lr}}",
-    "    add r12, r1, r1, lsl #1",
-    "    movs r8, #0",
-    "    movs r9, #0",
-    "    movs r10, #0",
-    "    movs r11, #0",
-    "    lsrs r3, r3, #1",
-    "    bcc 2f",
-    dense_group!(),
-    "2:",
-    "    cmp r3, #0",
-    "    beq 4f",
-    "3:",
-    dense_group!(),
-    dense_group!(),
-    "    subs r3, r3, #1",
-    "    bne 3b",
-    "4:",
-    "    ldr r0, [sp, #36]",
-    "    stm r0, {{r8-r11}}",
-    "    pop {{r4-r11, pc}}",
-    ".size hugdrl_mac_4x1, . - hugdrl_mac_4x1",
     ".text",
 );
 
 #[cfg(hugdrl_dsp)]
 unsafe extern "C" {
     fn hugdrl_max_mac_1x4(w: *const u32, x: *const u32, groups: usize) -> i32;
-    fn hugdrl_mac_4x1(row0: *const u8, stride: usize, x: *const u32, groups: usize, out: *mut i32);
 }
 
 /// The largest of four pixels' sums Σ over `groups` groups of four inputs
@@ -603,106 +538,6 @@ pub fn max_mac_1x4(w: &[u32], x: &[u32], groups: usize) -> i32 {
     }
 }
 
-/// Σ over `groups` groups of four inputs of four weight rows (int8, the
-/// rows `stride` bytes apart from `w[0]`) against one extended input (2
-/// words per group, [`extend`] with stride 2): one `LDRD` and per row `LDR`,
-/// two `SXTB16`, two `SMLAD`s, 21 instructions for 16 MACs. `groups` is
-/// limited to what the slices hold.
-#[inline]
-#[must_use]
-pub fn mac_4x1(w: &[u8], stride: usize, x: &[u32], groups: usize) -> [i32; 4] {
-    // The last row starts at 3·stride; no row may run into the next.
-    let last = stride.checked_mul(3).and_then(|s| w.len().checked_sub(s)).unwrap_or(0);
-    let groups = groups.min(x.len() >> 1).min(stride >> 2).min(last >> 2);
-    if groups == 0 {
-        return [0; 4];
-    }
-    #[cfg(hugdrl_dsp)]
-    {
-        let mut out = [0_i32; 4];
-        // SAFETY: the four rows' first 4·groups bytes lie inside `w` (checked
-        // above; LDR is unaligned-safe); 2·groups words of `x` (word-aligned
-        // for LDRD); writes the four words of `out`.
-        unsafe { hugdrl_mac_4x1(w.as_ptr(), stride, x.as_ptr(), groups, out.as_mut_ptr()) };
-        out
-    }
-    #[cfg(not(hugdrl_dsp))]
-    {
-        [0_usize, 1, 2, 3].map(|r| {
-            let row = w.get(r.saturating_mul(stride)..).unwrap_or(&[]);
-            let mut a = 0_i32;
-            for (wv, p) in row.as_chunks::<4>().0.iter().zip(x.chunks_exact(2)).take(groups) {
-                if let [e, o] = p {
-                    let wv = u32::from_le_bytes(*wv);
-                    a = smlad(sxtb16(wv.rotate_right(8)), *o, smlad(sxtb16(wv), *e, a));
-                }
-            }
-            a
-        })
-    }
-}
-
-/// Σ over `groups` groups of four inputs of two weight rows (int8) against
-/// one extended input (2 words per group, [`extend`] with stride 2): the two
-/// rows' accumulators. `groups` is limited to what the slices hold.
-#[inline]
-#[must_use]
-pub fn mac_2x1(w0: &[u8], w1: &[u8], x: &[u32], groups: usize) -> [i32; 2] {
-    let groups = groups.min(w0.len() >> 2).min(w1.len() >> 2).min(x.len() >> 1);
-    #[cfg(hugdrl_dsp)]
-    {
-        let (mut a0, mut a1) = (0_i32, 0_i32);
-        if groups == 0 {
-            return [0; 2];
-        }
-        // SAFETY: reads `groups` words from each row (unaligned-safe LDR)
-        // and 2·groups words from `x` (word-aligned, as LDRD needs); writes
-        // only registers.
-        unsafe {
-            core::arch::asm!(
-                "lsrs {n}, {n}, #1",
-                "bcc 2f",
-                pair_group!(),
-                "2:",
-                "cmp {n}, #0",
-                "beq 4f",
-                "3:",
-                pair_group!(),
-                pair_group!(),
-                "subs {n}, {n}, #1",
-                "bne 3b",
-                "4:",
-                n = inout(reg) groups => _,
-                p0 = inout(reg) w0.as_ptr() => _,
-                p1 = inout(reg) w1.as_ptr() => _,
-                px = inout(reg) x.as_ptr() => _,
-                a0 = inout(reg) a0,
-                a1 = inout(reg) a1,
-                w = out(reg) _,
-                t = out(reg) _,
-                a = out(reg) _,
-                b = out(reg) _,
-                options(pure, readonly, nostack),
-            );
-        }
-        [a0, a1]
-    }
-    #[cfg(not(hugdrl_dsp))]
-    {
-        let mut acc = [0_i32; 2];
-        for ((r0, r1), p) in w0.as_chunks::<4>().0.iter().zip(w1.as_chunks::<4>().0).zip(x.chunks_exact(2)).take(groups)
-        {
-            if let [e, o] = p {
-                for (a, r) in acc.iter_mut().zip([r0, r1]) {
-                    let wv = u32::from_le_bytes(*r);
-                    *a = smlad(sxtb16(wv.rotate_right(8)), *o, smlad(sxtb16(wv), *e, *a));
-                }
-            }
-        }
-        acc
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -713,18 +548,12 @@ mod tests {
         w.iter().zip(x).map(|(&w, &x)| i32::from(w) * (i32::from(x) - i32::from(zp))).sum()
     }
 
-    fn single_for(x: &[i8], zp: i8) -> Vec<u32> {
-        let mut e = vec![0_u32; x.len() / 2];
-        extend(x, offset2(zp), &mut e, 2);
-        e
-    }
-
     fn bytes(v: &[i8]) -> Vec<u8> {
         v.iter().map(|b| b.cast_unsigned()).collect()
     }
 
     #[test]
-    fn micro_kernels_match_naive_dot_products() {
+    fn the_filter_kernel_matches_naive_dot_products() {
         let mut seed = 0x1234_5678_u32;
         let mut next = || {
             seed ^= seed << 13;
@@ -736,7 +565,6 @@ mod tests {
             let n = groups * 4;
             for zp in [-128_i8, -7, 0, 127] {
                 let w0: Vec<i8> = (0..n).map(|_| next()).collect();
-                let w1: Vec<i8> = (0..n).map(|_| next()).collect();
                 let px: Vec<Vec<i8>> = (0..4).map(|_| (0..n).map(|_| next()).collect()).collect();
                 // Extreme values too.
                 let mut px = px;
@@ -751,21 +579,6 @@ mod tests {
                 let got = max_mac_1x4(&wext, &inter, groups);
                 let want = (0..4).map(|p| naive(&w0, &px[p], zp)).max().unwrap();
                 assert_eq!(got, want, "1x4 groups {groups} zp {zp}");
-                // Four rows 2n + 3 bytes apart (an odd stride: unaligned rows).
-                let stride = n + n + 3;
-                let mut rows = vec![0_u8; 3 * stride + n];
-                let rw: Vec<Vec<i8>> = (0..4).map(|_| (0..n).map(|_| next()).collect()).collect();
-                for (r, row) in rw.iter().enumerate() {
-                    rows[r * stride..r * stride + n].copy_from_slice(&bytes(row));
-                }
-                let got = mac_4x1(&rows, stride, &single_for(&px[1], zp), groups);
-                for r in 0..4 {
-                    assert_eq!(got[r], naive(&rw[r], &px[1], zp), "4x1 groups {groups} zp {zp} row {r}");
-                }
-                let mut single = vec![0_u32; 2 * groups];
-                extend(&px[2], offset2(zp), &mut single, 2);
-                let got = mac_2x1(&bytes(&w0), &bytes(&w1), &single, groups);
-                assert_eq!(got, [naive(&w0, &px[2], zp), naive(&w1, &px[2], zp)], "2x1 groups {groups} zp {zp}");
             }
         }
     }
@@ -774,9 +587,5 @@ mod tests {
     fn short_slices_limit_the_group_count() {
         let x = [0x0001_0001_u32; 8];
         assert_eq!(max_mac_1x4(&[0x0001_0001; 2], &x, 5), 4);
-        assert_eq!(mac_4x1(&[1; 16], 4, &x, 5), [4; 4]);
-        assert_eq!(mac_4x1(&[1; 40], 10, &x, 5), [8; 4]);
-        assert_eq!(mac_4x1(&[1; 15], 4, &x, 1), [0; 4]);
-        assert_eq!(mac_2x1(&[1, 1, 1, 1], &[], &x, 5), [0, 0]);
     }
 }

@@ -329,6 +329,37 @@ fn documented_example_blob() {
     assert_eq!(shown, hex, "docs/weights.md example differs from the encoder");
 }
 
+/// The blocked dense layer against the reference kernel at every input
+/// length around the group size (a partial last group of 1–3 values, the
+/// lone output's direct kernel), output counts that leave 0–3 rows past the
+/// blocks of four, real multipliers above 1 (shift > 0) and below, and work
+/// areas from the reference fallback through runs of four sums to one run.
+#[test]
+fn blocked_dense_matches_the_reference_at_every_shape() {
+    let mut next = xorshift32(0x2545_f491_u32);
+    let mut positive_shifts = 0;
+    for n in (1_usize..=21).chain([27, 64, 129]) {
+        for out in [1_usize, 2, 3, 4, 5, 7, 9, 64] {
+            for (gain, zp, relu) in [(60.0, -128_i8, true), (200.0, 5, false), (3.0e5, 127, true)] {
+                let l = rand_layer(&mut next, n * out, out, 3000, gain);
+                positive_shifts += l.shift.iter().filter(|&&s| (s as i8) > 0).count();
+                let rq = kernels::Requant { bias: &l.bias, multiplier: &l.mult, shift: &l.shift, out_zp: -7, relu };
+                let x: Vec<i8> = (0..n).map(|_| next() as u8 as i8).collect();
+                let mut want = vec![0_i8; out];
+                kernels::dense(&x, zp, n, &l.w, &rq, &mut want);
+                let ext = simd::Extended::words_for(n);
+                for work_words in [ext + 3, ext + 4, ext + 5, ext + 8, fast::WORK_WORDS] {
+                    let mut work = vec![0_u32; work_words];
+                    let mut got = vec![0_i8; out];
+                    fast::dense(&x, zp, n, &l.w, &rq, &mut work, &mut got);
+                    assert_eq!(got, want, "n {n} out {out} gain {gain} zp {zp} work {work_words}");
+                }
+            }
+        }
+    }
+    assert!(positive_shifts > 100, "{positive_shifts} channels with shift > 0");
+}
+
 /// Owned arrays of one random layer.
 struct RandLayer {
     w: Vec<u8>,

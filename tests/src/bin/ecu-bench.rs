@@ -5,7 +5,8 @@
 //!
 //! `--against cmsis-nn [--cmsis-nn DIR]` measures the compact MLP against
 //! ARM's CMSIS-NN in the same image instead (`hugdrl_tests::peer`; its own
-//! section of docs/benchmarks.md with `--write`).
+//! section of docs/benchmarks.md with `--write`; `--profile` prints both
+//! sides' instructions per function).
 //!
 //! Instructions per decision on the emulated Cortex-M4 (QEMU `-icount
 //! shift=0`, SysTick calibrated against a loop of known length), for both
@@ -231,6 +232,14 @@ fn against_cmsis_nn(dir: &std::path::Path, write: Option<String>) -> Result<()> 
             );
         }
         let best = runs.iter().min_by(|a, b| a.theirs.total_cmp(&b.theirs)).context("a build")?;
+        if std::env::args().any(|a| a == "--profile") {
+            let image = ecu::build_cmsis_image(dir, best.opt)?;
+            let prof = ecu::profile(&image, &ecu::repo().join("target/ecu-qemu/cmsis-trace"), &blob, &inputs[0])?;
+            println!("{name}: instructions per function, one decision through both (CMSIS-NN {}):", best.opt);
+            for (sym, n) in prof.iter().take(20) {
+                println!("  {n:>10}  {sym}");
+            }
+        }
         code = runs.iter().map(|m| (m.opt, m.code_bytes)).collect();
         body += &format!(
             "\nPer layer (CMSIS-NN {}; a convolution fused with its pooling counts both in firmware-core's \
