@@ -83,7 +83,8 @@ pub fn measure(dir: &Path, blob: &[u8], inputs: &[Vec<f32>]) -> Result<Option<Ve
         ensure!(run.status == Some(0), "the CMSIS-NN image ({opt}) failed:\n{}", run.console);
         let per_tick = run.instructions_per_tick().context("no calibration line")?;
         let ours = run.records.iter().map(|r| f64::from(r.ticks)).sum::<f64>() / run.records.len().max(1) as f64;
-        let mean_after = |prefix: &str| -> Option<f64> {
+        // The number after `prefix` on the first console line that has it.
+        let number_after = |prefix: &str| -> Option<f64> {
             run.console.lines().find_map(|l| l.strip_prefix(prefix)?.split_whitespace().next()?.parse().ok())
         };
         let summary = run
@@ -102,15 +103,16 @@ pub fn measure(dir: &Path, blob: &[u8], inputs: &[Vec<f32>]) -> Result<Option<Ve
             .nth(1)
             .and_then(|t| t.split_whitespace().next()?.parse::<f64>().ok())
             .context("the summary's mean")?;
-        let ours_layers: Vec<f64> = (0..)
+        // "ecu: cmsis-nn: layer K mean T ticks, firmware-core's U"
+        let (theirs_layers, ours_layers): (Vec<f64>, Vec<f64>) = (0..)
             .map_while(|k| {
-                let l = run.console.lines().find(|l| l.starts_with(&format!("ecu: cmsis-nn: layer {k} mean ")))?;
-                l.split("firmware-core's ").nth(1)?.trim().parse::<f64>().ok()
+                let prefix = format!("ecu: cmsis-nn: layer {k} mean ");
+                let l = run.console.lines().find_map(|l| l.strip_prefix(&prefix))?;
+                let theirs = l.split_whitespace().next()?.parse::<f64>().ok()?;
+                let ours = l.split("firmware-core's ").nth(1)?.trim().parse::<f64>().ok()?;
+                Some((theirs * per_tick, ours * per_tick))
             })
-            .map(|t| t * per_tick)
-            .collect();
-        let theirs_layers: Vec<f64> =
-            (0..).map_while(|k| mean_after(&format!("ecu: cmsis-nn: layer {k} mean "))).map(|t| t * per_tick).collect();
+            .unzip();
         let outputs = run.records.iter().map(|r| r.output_q).collect();
         out.push(Measured {
             opt,
@@ -121,13 +123,8 @@ pub fn measure(dir: &Path, blob: &[u8], inputs: &[Vec<f32>]) -> Result<Option<Ve
             theirs_layers,
             outputs,
             code_bytes: cmsis_code_bytes(&image)?,
-            buffer_bytes: run
-                .console
-                .lines()
-                .find_map(|l| {
-                    l.strip_prefix("ecu: cmsis-nn: convolution buffer ")?.split_whitespace().next()?.parse().ok()
-                })
-                .context("no convolution buffer line")?,
+            buffer_bytes: number_after("ecu: cmsis-nn: convolution buffer ").context("no convolution buffer line")?
+                as usize,
         });
     }
     Ok(Some(out))
