@@ -22,7 +22,8 @@ use hugdrl_tests::ecu;
 
 /// MACs the two assembly loops do in the blocked plan: fused convolutions
 /// (each 2×2 window's four pixels, filters a multiple of 4) and dense layers'
-/// rows in blocks of four (whole groups of four inputs).
+/// rows in blocks of four (the inputs in groups of four, a partial last
+/// group counted whole).
 fn kernel_macs(blob: &[u8]) -> Result<(u64, u64)> {
     use firmware_core::policy::format::Layer;
     let p = firmware_core::policy::Policy::<18_000>::from_bytes(blob).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -49,7 +50,7 @@ fn kernel_macs(blob: &[u8]) -> Result<(u64, u64)> {
             Layer::MaxPool2d { size } => (h, w) = (h / u64::from(size), w / u64::from(size)),
             Layer::Flatten => (c, h, w) = (c * h * w, 1, 1),
             Layer::Dense { in_features, out_features, .. } => {
-                dense += u64::from(out_features) / 4 * 4 * (u64::from(in_features) / 4 * 4);
+                dense += u64::from(out_features) / 4 * 4 * (u64::from(in_features).div_ceil(4) * 4);
                 c = u64::from(out_features);
             }
             Layer::Lut { .. } => {}
@@ -126,6 +127,23 @@ fn bench_policy(kind: ObsKind, images: usize) -> (Vec<u8>, Vec<Vec<f32>>) {
 }
 
 /// A layer's name in the per-layer table.
+/// The MACs of layer `k` (a convolution's over every output pixel, as
+/// CMSIS-NN computes them; 0 for a layer without weights).
+fn layer_macs(blob: &[u8], k: usize) -> u64 {
+    use firmware_core::policy::format::Layer;
+    let Ok(p) = firmware_core::policy::Policy::<18_000>::from_bytes(blob) else { return 0 };
+    let Some((layer, input, _)) = p.layer(k) else { return 0 };
+    match layer {
+        Layer::Dense { in_features, out_features, .. } => u64::from(in_features) * u64::from(out_features),
+        Layer::Conv2d { out_channels, kernel, .. } => {
+            let k = kernel as usize;
+            let (oh, ow) = ((input.h + 1).saturating_sub(k), (input.w + 1).saturating_sub(k));
+            (oh * ow * k * k * input.c) as u64 * u64::from(out_channels)
+        }
+        _ => 0,
+    }
+}
+
 fn layer_name(blob: &[u8], k: usize) -> String {
     use firmware_core::policy::format::Layer;
     let Ok(p) = firmware_core::policy::Policy::<18_000>::from_bytes(blob) else { return "?".into() };
@@ -243,13 +261,23 @@ fn against_cmsis_nn(dir: &std::path::Path, write: Option<String>) -> Result<()> 
         code = runs.iter().map(|m| (m.opt, m.code_bytes)).collect();
         body += &format!(
             "\nPer layer (CMSIS-NN {}; a convolution fused with its pooling counts both in firmware-core's \
-             convolution row):\n\n| layer | firmware-core, blocked kernels | CMSIS-NN | ratio |\n|---|---|---|---|\n",
+             convolution row; per MAC: the layer's MACs over every output pixel):\n\n\
+             | layer | MACs | firmware-core, blocked kernels | per MAC | CMSIS-NN | per MAC | ratio |\n\
+             |---|---|---|---|---|---|---|\n",
             best.opt
         );
+        let row = |name: &str, macs: u64, o: f64, t: f64| {
+            let ratio = if t > 0.0 && o > 0.0 { format!("{:.2}", o / t) } else { "–".into() };
+            let per = |n: f64| if macs > 0 && n > 0.0 { format!("{:.2}", n / macs as f64) } else { "–".into() };
+            let shown = if macs > 0 { macs.to_string() } else { "–".into() };
+            format!("| {name} | {shown} | {o:.0} | {} | {t:.0} | {} | {ratio} |\n", per(o), per(t))
+        };
+        let mut all_macs = 0;
         for (k, (o, t)) in best.ours_layers.iter().zip(&best.theirs_layers).enumerate() {
-            let ratio = if *t > 0.0 && *o > 0.0 { format!("{:.2}", o / t) } else { "–".into() };
-            body += &format!("| {} | {o:.0} | {t:.0} | {ratio} |\n", layer_name(&blob, k));
+            all_macs += layer_macs(&blob, k);
+            body += &row(&layer_name(&blob, k), layer_macs(&blob, k), *o, *t);
         }
+        body += &row("**the whole decision** (with the input's quantisation)", all_macs, best.ours, best.theirs);
         let (ours_peak, theirs_peak) = peak_tensors(&blob)?;
         let work = 4 * firmware_core::policy::fast::WORK_WORDS;
         body += &format!(
