@@ -103,17 +103,11 @@ impl<'a> Extended<'a> {
 
     /// The number of inputs, `n`: the bytes each row must hold.
     #[must_use]
-    pub fn len(&self) -> usize {
+    pub fn inputs(&self) -> usize {
         (self.groups << 2).wrapping_add(if self.overlap == 0 { 0 } else { 4_usize.wrapping_sub(self.overlap) })
     }
 
-    /// Never: an extended input has at least 4 values.
-    #[must_use]
-    pub fn is_empty(&self) -> bool {
-        false
-    }
-
-    /// Σ of one row (at least [`Self::len`] bytes) against the input, as
+    /// Σ of one row (at least [`Self::inputs`] bytes) against the input, as
     /// the instructions compute it.
     #[cfg(not(hugdrl_dsp))]
     fn dot(&self, row: &[u8]) -> i32 {
@@ -219,7 +213,7 @@ unsafe extern "C" {
 /// row would be shorter than the input or run into the next.
 #[inline]
 pub fn mac_4x1(w: &[u8], stride: usize, x: &Extended<'_>, out: &mut [u32; 4]) -> bool {
-    let n = x.len();
+    let n = x.inputs();
     let end = stride.checked_mul(3).and_then(|s| s.checked_add(n));
     if stride < n || end.is_none_or(|e| w.len() < e) {
         return false;
@@ -350,7 +344,7 @@ mod tests {
                 x[n - 1] = 127;
                 let mut work = vec![0_u32; n.div_ceil(4) * 2];
                 let ext = Extended::new(&x, zp, &mut work).unwrap();
-                assert_eq!(ext.len(), n);
+                assert_eq!(ext.inputs(), n);
                 // Four rows 2n + 3 bytes apart (an odd stride: unaligned
                 // rows), the last one ending the slice: no byte past a row
                 // is read.
