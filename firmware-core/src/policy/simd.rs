@@ -538,29 +538,42 @@ pub fn max_mac_1x4(w: &[u32], x: &[u32], groups: usize) -> i32 {
     }
 }
 
+/// What the micro-kernels' tests share.
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use std::vec;
+pub(crate) mod testing {
     use std::vec::Vec;
 
-    fn naive(w: &[i8], x: &[i8], zp: i8) -> i32 {
+    /// Σ w·(x − zp) the long way.
+    pub fn naive(w: &[i8], x: &[i8], zp: i8) -> i32 {
         w.iter().zip(x).map(|(&w, &x)| i32::from(w) * (i32::from(x) - i32::from(zp))).sum()
     }
 
-    fn bytes(v: &[i8]) -> Vec<u8> {
+    /// int8 values as the blob's bytes.
+    pub fn bytes(v: &[i8]) -> Vec<u8> {
         v.iter().map(|b| b.cast_unsigned()).collect()
     }
 
-    #[test]
-    fn the_filter_kernel_matches_naive_dot_products() {
-        let mut seed = 0x1234_5678_u32;
-        let mut next = || {
+    /// A reproducible stream of int8 values (xorshift32's top byte).
+    pub fn int8s(mut seed: u32) -> impl FnMut() -> i8 {
+        move || {
             seed ^= seed << 13;
             seed ^= seed >> 17;
             seed ^= seed << 5;
             (seed >> 24) as u8 as i8
-        };
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::testing::{bytes, int8s, naive};
+    use super::*;
+    use std::vec;
+    use std::vec::Vec;
+
+    #[test]
+    fn the_filter_kernel_matches_naive_dot_products() {
+        let mut next = int8s(0x1234_5678);
         for groups in [1_usize, 2, 3, 9, 54] {
             let n = groups * 4;
             for zp in [-128_i8, -7, 0, 127] {

@@ -316,27 +316,14 @@ pub fn dot_1x1(w: &[u8], x: &[i8], zp: i8) -> Option<i32> {
 
 #[cfg(test)]
 mod tests {
+    use super::super::testing::{bytes, int8s, naive};
     use super::*;
     use std::vec;
     use std::vec::Vec;
 
-    fn naive(w: &[i8], x: &[i8], zp: i8) -> i32 {
-        w.iter().zip(x).map(|(&w, &x)| i32::from(w) * (i32::from(x) - i32::from(zp))).sum()
-    }
-
-    fn bytes(v: &[i8]) -> Vec<u8> {
-        v.iter().map(|b| b.cast_unsigned()).collect()
-    }
-
     #[test]
     fn row_kernels_match_naive_dot_products_at_every_length() {
-        let mut seed = 0x9e37_79b9_u32;
-        let mut next = || {
-            seed ^= seed << 13;
-            seed ^= seed >> 17;
-            seed ^= seed << 5;
-            (seed >> 24) as u8 as i8
-        };
+        let mut next = int8s(0x9e37_79b9);
         for n in (4_usize..=19).chain([27, 64, 215, 216]) {
             for zp in [-128_i8, -7, 0, 127] {
                 let mut x: Vec<i8> = (0..n).map(|_| next()).collect();
