@@ -32,6 +32,23 @@
 //! on the M4); extended values are word-aligned (`LDRD` needs it).
 #![cfg_attr(hugdrl_dsp, allow(unsafe_code))]
 
+/// The directives that open the Thumb function `name` of a `global_asm!`
+/// in its own section (so that the linker drops it when unused).
+#[cfg(hugdrl_dsp)]
+#[rustfmt::skip]
+macro_rules! thumb_function {
+    ($name:literal) => {
+        concat!(
+            ".section .text.", $name, ",\"ax\",%progbits\n",
+            ".global ", $name, "\n",
+            ".type ", $name, ",%function\n",
+            ".thumb_func\n",
+            ".p2align 2\n",
+            $name, ":"
+        )
+    };
+}
+
 pub mod rows;
 pub use rows::{dot_1x1, mac_4x1, Extended};
 
@@ -457,12 +474,7 @@ core::arch::global_asm!(
     ".syntax unified",
     ".thumb",
     // i32 hugdrl_max_mac_1x4(const u32 *w, const u32 *x, usize groups ≥ 1)
-    ".section .text.hugdrl_max_mac_1x4,\"ax\",%progbits",
-    ".global hugdrl_max_mac_1x4",
-    ".type hugdrl_max_mac_1x4,%function",
-    ".thumb_func",
-    ".p2align 2",
-    "hugdrl_max_mac_1x4:",
+    thumb_function!("hugdrl_max_mac_1x4"),
     "    push {{r4-r11, lr}}",
     "    movs r4, #0",
     "    movs r5, #0",

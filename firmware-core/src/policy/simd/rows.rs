@@ -165,12 +165,7 @@ core::arch::global_asm!(
     ".thumb",
     // void hugdrl_mac_4x1(const u8 *row0, usize stride, const u32 *x,
     //                     usize groups ≥ 1, u32 out[4], usize overlap ≤ 3)
-    ".section .text.hugdrl_mac_4x1,\"ax\",%progbits",
-    ".global hugdrl_mac_4x1",
-    ".type hugdrl_mac_4x1,%function",
-    ".thumb_func",
-    ".p2align 2",
-    "hugdrl_mac_4x1:",
+    thumb_function!("hugdrl_mac_4x1"),
     "    push {{r4-r11, lr}}",
     "    add r12, r1, r1, lsl #1",
     "    movs r8, #0",
