@@ -83,6 +83,8 @@ impl<'a> Extended<'a> {
         let len = Self::words_for(n);
         let words = work.get_mut(..len)?;
         let off = offset2(zp);
+        // [`super::extend`] with stride 2 does the same, but its strided
+        // chunks cost the paper CNN 16 bytes of its last 470 of flash.
         let (quads, _) = x.as_chunks::<4>();
         for (q, d) in quads.iter().zip(words.chunks_exact_mut(2)) {
             let v = u32::from_le_bytes(q.map(i8::cast_unsigned));
