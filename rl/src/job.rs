@@ -376,7 +376,15 @@ pub fn run(
 /// I/O.
 pub fn write_eval(dir: &Path, r: &JobReport) -> Result<()> {
     let mut md = String::from("# Evaluation\n\n");
-    let _ = writeln!(md, "Randomised spawns, 50 Hz, no human. Float vs int8 agreement: {:?}\n", r.quant);
+    md.push_str("Randomised spawns, 50 Hz, no human.");
+    if let Some(q) = &r.quant {
+        let _ = write!(
+            md,
+            " Float against int8 on {} held-out observations (guided drives and the policy's own): mean |Δ| {:.2}°, max {:.2}° of handwheel angle.",
+            q.samples, q.mean_abs_deg, q.max_abs_deg
+        );
+    }
+    md.push_str("\n\n");
     md.push_str(&table(&[("float", &r.float_eval), ("int8", &r.int8_eval)]));
     write_atomic(&dir.join(files::EVAL), md.as_bytes())?;
     let cols: Vec<String> =
