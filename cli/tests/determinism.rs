@@ -15,9 +15,9 @@ const ARGS: &[&str] =
 
 /// FNV-1a 64 of checkpoint.bin, episodes.csv and policy.hgdl.
 const PINNED: [(&str, u64); 3] = [
-    ("checkpoint.bin", 0x7872_b18f_5f5e_3485),
-    ("episodes.csv", 0x0141_85d5_58e5_c26a),
-    ("policy.hgdl", 0x37c0_45a0_c634_dfb8),
+    ("checkpoint.bin", 0xf853_4b88_0e16_a713),
+    ("episodes.csv", 0x908d_25b8_9517_e5c4),
+    ("policy.hgdl", 0xed78_d641_f0a8_5abf),
 ];
 
 fn fnv1a(bytes: &[u8]) -> u64 {

@@ -20,9 +20,18 @@ pub enum Preset {
     Paper,
     /// hugdrl's defaults (docs/training.md lists each deviation from the
     /// paper with its reason), with pre-initialisation as the paper's
-    /// experiments use it.
+    /// experiments use it, and the compact critics of the published cohorts
+    /// (256, 256: `PROJECT_CRITIC_HIDDEN`).
     Project,
 }
+
+/// The compact critics' hidden widths under the project preset: Fujimoto's
+/// 256, 256, which the published cohorts (docs/experiments/*-project) were
+/// trained with. The trainer's default is 128, 128
+/// ([`hugdrl_rl::config::DRIVING_CRITIC_HIDDEN`], chosen after those
+/// cohorts); the preset keeps the published width so that a cohort rerun
+/// from the repository gives the published runs byte for byte.
+pub const PROJECT_CRITIC_HIDDEN: [usize; 2] = [256, 256];
 
 /// Steps of one run under the paper preset (Supp. Table 1, "maximum steps").
 pub const PAPER_STEPS: u64 = 50_000;
@@ -40,6 +49,9 @@ impl Preset {
     #[must_use]
     pub fn base(self) -> TrainConfig {
         let mut c = TrainConfig { pretrain: true, ..TrainConfig::default() };
+        if self == Self::Project {
+            c.td3.critic_hidden = PROJECT_CRITIC_HIDDEN.to_vec();
+        }
         if self == Self::Paper {
             c.observation = ObsKind::Image;
             c.td3.gamma = 0.95;

@@ -58,12 +58,22 @@ pub const DRIVING_N_STEP: usize = 20;
 /// (docs/training.md). `--gamma 0.95` restores the paper's.
 pub const DRIVING_GAMMA: f32 = 0.99;
 
+/// Critic hidden widths of the driving task's default run (Fujimoto et
+/// al.'s TD3 and [`Td3Config::default`]: 256, 256). Three quarters of a
+/// run's CPU time went to the update's matrix products, most of it the
+/// critics' 256 × 256 layer; at 128, 128 that layer costs a quarter, the
+/// main job takes 160 s instead of 343 s, and its eight seeds passed
+/// 84.4 % of the test spawns against 78.8 % (not significant:
+/// docs/results/2026-12-24-main-job-critic.md).
+/// `--critic-hidden 256,256` restores Fujimoto's.
+pub const DRIVING_CRITIC_HIDDEN: [usize; 2] = [128, 128];
+
 /// Environment steps of the driving task's default run: three times the
 /// paper's 50 000 (Supp. Table 1 "maximum steps"), because the default run
 /// trains on augmented spawns ([`DRIVING_EGO_SPEED_JITTER_MPS`] and the two
 /// after it), which take longer to
-/// learn than scenario 0 as written (docs/training.md). About 10 minutes on
-/// 2 cores.
+/// learn than scenario 0 as written (docs/training.md). 160 s on 2 cores
+/// (docs/results/2026-12-24-main-job-critic.md).
 pub const DRIVING_MAX_STEPS: u64 = 150_000;
 
 /// Spawn augmentation of the default run: the ego's speed within ± 5 m/s of
@@ -174,7 +184,12 @@ impl Default for TrainConfig {
             pretrain: false,
             checkpoint_every: 10,
             // 20-step returns: see [`DRIVING_N_STEP`].
-            td3: Td3Config { n_step: DRIVING_N_STEP, gamma: DRIVING_GAMMA, ..Td3Config::default() },
+            td3: Td3Config {
+                n_step: DRIVING_N_STEP,
+                gamma: DRIVING_GAMMA,
+                critic_hidden: DRIVING_CRITIC_HIDDEN.to_vec(),
+                ..Td3Config::default()
+            },
             guidance: GuidanceConfig::default(),
             imitation: ImitationConfig::default(),
         }
