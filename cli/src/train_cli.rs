@@ -206,7 +206,7 @@ pub struct TrainArgs {
     /// Actor hidden widths, e.g. 64,64.
     #[arg(long, value_delimiter = ',')]
     pub actor_hidden: Option<Vec<usize>>,
-    /// Critic hidden widths, e.g. 256,256.
+    /// Critic hidden widths, e.g. 256,256 (Fujimoto et al.'s).
     #[arg(long, value_delimiter = ',')]
     pub critic_hidden: Option<Vec<usize>>,
     /// Hug-DRL ω_I variant.
@@ -371,6 +371,8 @@ fn toml_at(c: &TrainConfig, path: &str) -> Option<String> {
         toml::Value::String(s) => s,
         // An `f32` field widened to f64: print it as the f32 it is.
         toml::Value::Float(x) if f64::from(x as f32) == x => (x as f32).to_string(),
+        // As the flag takes it: `--critic-hidden 128,128`.
+        toml::Value::Array(a) => a.iter().map(ToString::to_string).collect::<Vec<_>>().join(","),
         other => other.to_string(),
     })
 }
@@ -573,6 +575,19 @@ mod tests {
             assert!(help.contains("[default: "), "--{id}'s help shows no default: {help}");
         }
         assert_eq!(fields.len(), FLAG_FIELDS.len());
+    }
+
+    #[test]
+    fn every_default_help_shows_parses_back_to_the_default() {
+        for &(flag, path) in FLAG_FIELDS {
+            let path: String = path.chars().filter(|c| !c.is_whitespace()).collect();
+            let shown = toml_at(&TrainConfig::default(), &path).unwrap();
+            let long = format!("--{}", flag.replace('_', "-"));
+            let args = <Wrap as clap::Parser>::try_parse_from(["x", &long, &shown])
+                .unwrap_or_else(|e| panic!("{long} {shown}: {e}"))
+                .args;
+            assert!(args.config().unwrap() == TrainConfig::default(), "{long} {shown} changes the configuration");
+        }
     }
 
     #[test]
