@@ -11,6 +11,7 @@ use fantoccini::{Client, ClientBuilder, Locator};
 use firmware_core::wire::guidance::{Guidance, GuidanceRepr};
 use serde_json::{json, Value};
 use std::io::{BufRead, BufReader};
+use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -27,6 +28,20 @@ struct Reaped(Child);
 impl Drop for Reaped {
     fn drop(&mut self) {
         let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Ends a child started in its own process group, and everything else in
+/// that group, when dropped: chromedriver's browser stays in its group, and
+/// killing chromedriver alone left the browser's renderers running (busy,
+/// a core between them) after a failed assertion.
+struct ReapedGroup(Child);
+impl Drop for ReapedGroup {
+    fn drop(&mut self) {
+        if let Ok(pid) = i32::try_from(self.0.id()) {
+            let _ = nix::sys::signal::killpg(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL);
+        }
         let _ = self.0.wait();
     }
 }
@@ -147,7 +162,9 @@ fn a_person_drives_in_the_browser_and_the_session_fine_tunes() {
     let url = first.split_whitespace().find(|w| w.starts_with("http://")).expect("the page's address").to_string();
 
     let wd_port = free_port();
-    let _wd = Reaped(Command::new(driver).arg(format!("--port={wd_port}")).stdout(Stdio::null()).spawn().unwrap());
+    let _wd = ReapedGroup(
+        Command::new(driver).arg(format!("--port={wd_port}")).stdout(Stdio::null()).process_group(0).spawn().unwrap(),
+    );
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let mut caps = serde_json::Map::new();
