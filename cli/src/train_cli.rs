@@ -508,14 +508,7 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<()> {
     let t = Trainer::resume(checkpoint, &candle_core::Device::Cpu)?;
     let net = t.float_policy();
     let (blob, q) = job::export(&net, &t.state, out)?;
-    println!(
-        "{}: {} bytes; float vs int8 on {} observations: mean |Δ| {:.3}°, max {:.3}° of handwheel angle",
-        out.display(),
-        blob.len(),
-        q.samples,
-        q.mean_abs_deg,
-        q.max_abs_deg
-    );
+    println!("{}: {} bytes; {q}", out.display(), blob.len());
     Ok(())
 }
 

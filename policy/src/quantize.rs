@@ -343,6 +343,16 @@ pub struct QuantReport {
     pub mean_abs_deg: f64,
 }
 
+impl std::fmt::Display for QuantReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "float vs int8 on {} observations: mean |Δ| {:.3}°, max {:.3}° of handwheel angle",
+            self.samples, self.mean_abs_deg, self.max_abs_deg
+        )
+    }
+}
+
 /// Why [`compare`] could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum CompareError {

@@ -72,11 +72,7 @@ impl std::fmt::Display for JobReport {
             write!(f, "\npendulum: mean return of the last 10 training episodes {train_mean:.1}, of 10 noise-free episodes {eval_mean:.1}")?;
         }
         if let Some(q) = self.quant {
-            write!(
-                f,
-                "\nint8 export: {} observations, float vs int8 |Δ| mean {:.3}°, max {:.3}° of handwheel angle",
-                q.samples, q.mean_abs_deg, q.max_abs_deg
-            )?;
+            write!(f, "\nint8 export: {q}")?;
         }
         if !self.float_eval.is_empty() {
             write!(
@@ -378,11 +374,7 @@ pub fn write_eval(dir: &Path, r: &JobReport) -> Result<()> {
     let mut md = String::from("# Evaluation\n\n");
     md.push_str("Randomised spawns, 50 Hz, no human.");
     if let Some(q) = &r.quant {
-        let _ = write!(
-            md,
-            " Float against int8 on {} held-out observations (guided drives and the policy's own): mean |Δ| {:.2}°, max {:.2}° of handwheel angle.",
-            q.samples, q.mean_abs_deg, q.max_abs_deg
-        );
+        let _ = write!(md, " The exported blob: {q} (held out: guided drives and the policy's own).");
     }
     md.push_str("\n\n");
     md.push_str(&table(&[("float", &r.float_eval), ("int8", &r.int8_eval)]));
