@@ -23,23 +23,20 @@ fn tmp(name: &str) -> PathBuf {
     hugdrl_sim::io::scratch_dir(&format!("drive-{name}")).expect("scratch dir")
 }
 
-/// Ends a child process when dropped (a failed assertion leaves none behind).
+/// A child started in a process group of its own, which is ended with
+/// everything in it when dropped: a failed assertion leaves nothing behind,
+/// chromedriver's browser included (it stays in chromedriver's group; killing
+/// chromedriver alone left its renderers running, a core between them).
 struct Reaped(Child);
-impl Drop for Reaped {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
+impl Reaped {
+    fn spawn(cmd: &mut Command) -> Self {
+        Self(cmd.process_group(0).spawn().unwrap())
     }
 }
-
-/// Ends a child started in its own process group, and everything else in
-/// that group, when dropped: chromedriver's browser stays in its group, and
-/// killing chromedriver alone left the browser's renderers running (busy,
-/// a core between them) after a failed assertion.
-struct ReapedGroup(Child);
-impl Drop for ReapedGroup {
+impl Drop for Reaped {
     fn drop(&mut self) {
-        if let Ok(pid) = i32::try_from(self.0.id()) {
+        // Only while the leader runs: its id is not reused until it is reaped.
+        if let (Ok(None), Ok(pid)) = (self.0.try_wait(), i32::try_from(self.0.id())) {
             let _ = nix::sys::signal::killpg(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL);
         }
         let _ = self.0.wait();
@@ -139,16 +136,14 @@ fn a_person_drives_in_the_browser_and_the_session_fine_tunes() {
     assert!(!out.status.success() && err.contains("--port") && err.contains("127.0.0.1"), "{err}");
     drop(busy);
 
-    let mut drive = Reaped(
+    let mut drive = Reaped::spawn(
         hugdrl()
             .args(["drive", "--policy"])
             .arg(&blob)
             .args(["--port", "0", "--episodes", "2", "--countdown-s", "1", "--max-steps", "120", "--out"])
             .arg(&session)
             .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap(),
+            .stderr(Stdio::piped()),
     );
     let mut first = String::new();
     let mut stdout = BufReader::new(drive.0.stdout.take().unwrap());
@@ -162,9 +157,7 @@ fn a_person_drives_in_the_browser_and_the_session_fine_tunes() {
     let url = first.split_whitespace().find(|w| w.starts_with("http://")).expect("the page's address").to_string();
 
     let wd_port = free_port();
-    let _wd = ReapedGroup(
-        Command::new(driver).arg(format!("--port={wd_port}")).stdout(Stdio::null()).process_group(0).spawn().unwrap(),
-    );
+    let _wd = Reaped::spawn(Command::new(driver).arg(format!("--port={wd_port}")).stdout(Stdio::null()));
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let mut caps = serde_json::Map::new();
