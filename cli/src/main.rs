@@ -66,6 +66,12 @@ enum Command {
         /// Control rate, Hz (paper's testing: 50).
         #[arg(long, default_value_t = 50.0)]
         hz: f64,
+        /// Also evaluate this many copies of the float actor whose weights
+        /// are moved by seeded noise of int8 rounding's size (± half a
+        /// step of each channel's int8 scale): how far changes as large as
+        /// the int8 export's move this policy's success (checkpoints only).
+        #[arg(long, default_value_t = 0)]
+        weight_noise: u32,
     },
     /// Quantise a checkpoint's actor into the int8 weight blob.
     ///
@@ -658,9 +664,9 @@ fn run() -> Result<()> {
             hugdrl_rl::job::write_curves(&out, &label, &refs)?;
             println!("wrote {}/reward.png, length.png (+ .svg) from {} runs", out.display(), runs.len());
         }
-        Command::Eval { policy, episodes, seed, scenarios, hz } => {
+        Command::Eval { policy, episodes, seed, scenarios, hz, weight_noise } => {
             let cfg = hugdrl_rl::eval::EvalConfig { scenarios, episodes, control_hz: hz, seed };
-            train_cli::eval(&policy, &cfg)?;
+            train_cli::eval(&policy, &cfg, weight_noise)?;
         }
         Command::Export { checkpoint, out, sign } => {
             train_cli::export(&checkpoint, &out)?;

@@ -5,7 +5,7 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use hugdrl_rl::config::{EnvKind, TrainConfig};
-use hugdrl_rl::eval::{evaluate, table, EvalConfig, Int8Policy};
+use hugdrl_rl::eval::{evaluate, overall_success, table, EvalConfig, Int8Policy};
 use hugdrl_rl::job;
 use hugdrl_rl::td3::{Method, OmegaVariant};
 use hugdrl_rl::train::{device, Trainer};
@@ -512,22 +512,46 @@ pub fn export(checkpoint: &Path, out: &Path) -> Result<()> {
     Ok(())
 }
 
-/// `hugdrl eval`: a checkpoint's float actor or an int8 blob over scenarios 1–5.
+/// `hugdrl eval`: a checkpoint's float actor or an int8 blob over scenarios
+/// 1–5; for a checkpoint also `weight_noise` copies of the float actor with
+/// int8-sized weight noise ([`hugdrl_policy::with_rounding_noise`], seeds
+/// 1, 2, …) and the spread of their success.
 ///
 /// # Errors
-/// Reading the policy or evaluation failures.
-pub fn eval(policy: &Path, cfg: &EvalConfig) -> Result<()> {
+/// Reading the policy, `--weight-noise` with a blob, or evaluation failures.
+pub fn eval(policy: &Path, cfg: &EvalConfig, weight_noise: u32) -> Result<()> {
     let bytes = std::fs::read(policy).with_context(|| format!("reading {}", policy.display()))?;
-    let (name, res) = if hugdrl_rl::checkpoint::is_checkpoint(&bytes) {
+    if hugdrl_rl::checkpoint::is_checkpoint(&bytes) {
         let t = Trainer::resume(policy, &candle_core::Device::Cpu)?;
         let mut net = t.float_policy();
-        ("float", evaluate(&mut net, t.state.config.observation, cfg)?)
+        let obs = t.state.config.observation;
+        let mut rows = vec![("float".to_string(), evaluate(&mut net, obs, cfg)?)];
+        for k in 1..=u64::from(weight_noise) {
+            let mut noisy = hugdrl_policy::with_rounding_noise(&net, k);
+            rows.push((format!("noise {k}"), evaluate(&mut noisy, obs, cfg)?));
+        }
+        let refs: Vec<(&str, &[_])> = rows.iter().map(|(n, r)| (n.as_str(), r.as_slice())).collect();
+        print!("{}", table(&refs));
+        if weight_noise > 0 {
+            let s: Vec<f64> = rows[1..].iter().map(|(_, r)| 100.0 * overall_success(r)).collect();
+            let mean = s.iter().sum::<f64>() / s.len() as f64;
+            let sd = (s.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (s.len().max(2) - 1) as f64).sqrt();
+            let (lo, hi) = s.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+            println!(
+                "float {:.1} %; with int8-sized weight noise ({weight_noise} copies): mean {mean:.1} % (SD {sd:.1}), {lo:.1} – {hi:.1} %",
+                100.0 * overall_success(&rows[0].1)
+            );
+        }
     } else {
+        anyhow::ensure!(
+            weight_noise == 0,
+            "--weight-noise {weight_noise}: {} is an int8 blob; the noise is added to a checkpoint's float actor",
+            policy.display()
+        );
         let mut p = Int8Policy::new(&bytes).with_context(|| format!("{}", policy.display()))?;
         let obs = if p.input_len() == hugdrl_sim::IMAGE_LEN { ObsKind::Image } else { ObsKind::Compact };
-        ("int8", evaluate(&mut p, obs, cfg)?)
-    };
-    print!("{}", table(&[(name, &res)]));
+        print!("{}", table(&[("int8", &evaluate(&mut p, obs, cfg)?)]));
+    }
     Ok(())
 }
 

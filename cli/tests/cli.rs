@@ -25,7 +25,9 @@ fn policy_info_validates_like_the_ecu() {
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{text}");
     assert!(
-        text.contains("valid hugdrl weight blob") && text.contains("Dense 27 → 16 + ReLU") && text.contains("Lut Tanh"),
+        text.contains("valid hugdrl weight blob")
+            && text.contains("Dense 27 → 16 + ReLU")
+            && text.contains("Head 16 → 1, tanh in f32"),
         "{text}"
     );
     let mut bad = blob.clone();

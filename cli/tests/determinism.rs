@@ -17,7 +17,7 @@ const ARGS: &[&str] =
 const PINNED: [(&str, u64); 3] = [
     ("checkpoint.bin", 0xf853_4b88_0e16_a713),
     ("episodes.csv", 0x908d_25b8_9517_e5c4),
-    ("policy.hgdl", 0xed78_d641_f0a8_5abf),
+    ("policy.hgdl", 0x1315_c811_7185_dc87),
 ];
 
 fn fnv1a(bytes: &[u8]) -> u64 {

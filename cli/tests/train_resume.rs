@@ -151,6 +151,28 @@ fn export_and_eval_read_a_checkpoint() {
     let out = Command::new(env!("CARGO_BIN_EXE_hugdrl")).args(["eval", "--episodes", "1"]).arg(&blob).output().unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success() && text.contains("| int8 | 5 |"), "{text}");
+    // The float actor with two noisy copies, and their spread.
+    let eval = |policy: &std::path::Path| {
+        Command::new(env!("CARGO_BIN_EXE_hugdrl"))
+            .args(["eval", "--episodes", "2", "--scenarios", "1", "--weight-noise", "2"])
+            .arg(policy)
+            .env("RUST_BACKTRACE", "0")
+            .output()
+            .unwrap()
+    };
+    let out = eval(&d.join("checkpoint.bin"));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        text.contains("| float | 1 |")
+            && text.contains("| noise 2 | 1 |")
+            && text.contains("with int8-sized weight noise (2 copies): mean"),
+        "{text}"
+    );
+    // A blob has no float weights to move: refused, naming the flag and the file.
+    let out = eval(&blob);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--weight-noise 2") && err.contains("again.hgdl"), "{err}");
 }
 
 #[test]

@@ -55,6 +55,9 @@ pub fn blob_info(bytes: &[u8]) -> Result<BlobInfo, BlobError> {
             Layer::MaxPool2d { size } => format!("MaxPool2d {size}"),
             Layer::Flatten => "Flatten".to_string(),
             Layer::Lut { function, .. } => format!("Lut {function:?}"),
+            Layer::Head { weights, scale, .. } => {
+                format!("Head {} → 1, tanh in f32 (sum scale {scale:.3e})", weights.len())
+            }
         })
         .collect();
     Ok(BlobInfo {

@@ -27,7 +27,8 @@ pub mod info;
 pub mod quantize;
 
 pub use quantize::{
-    compare, quantize, quantize_with, CompareError, QuantReport, QuantizedNet, WeightRounding, TANH_CLIP,
+    compare, quantize, quantize_with, with_rounding_noise, CompareError, OutputHead, QuantReport, QuantizedNet,
+    WeightRounding, TANH_CLIP,
 };
 
 /// A float layer (weights OHWI / row-major, activations HWC).
@@ -348,12 +349,83 @@ mod tests {
         println!("MLP: {r:?}");
         assert!(r.mean_abs_deg < 1.0 && r.max_abs_deg < 8.0, "{r:?}");
         // Calibration-aware rounding beats nearest rounding on held-out
-        // observations (on this untrained net 0.343° against 0.357°; on
+        // observations (on this untrained net 0.161° against 0.198°; on
         // trained policies by 20–35 %, docs/weights.md).
-        let nearest =
-            compare::<64>(&net, &quantize_with(&net, &calib, WeightRounding::Nearest).to_blob(), &test).unwrap();
+        let nearest = compare::<64>(
+            &net,
+            &quantize_with(&net, &calib, WeightRounding::Nearest, OutputHead::Float).to_blob(),
+            &test,
+        )
+        .unwrap();
         println!("MLP, nearest rounding: {nearest:?}");
         assert!(r.mean_abs_deg < nearest.mean_abs_deg, "GPTQ {r:?} vs nearest {nearest:?}");
+    }
+
+    /// The float head leaves the action unrounded: more distinct actions
+    /// than the table's 256 levels, and less error than the table on the
+    /// same weights; a table blob is format version 1's graph.
+    #[test]
+    fn the_float_head_is_finer_than_the_table() {
+        let calib = calibration_set(ObsKind::Compact, 2000, 3, 1);
+        let test = calibration_set(ObsKind::Compact, 1000, 5, 99);
+        let mut net = FloatNet::mlp(&[64, 64], 5);
+        net.fit_normalisation(&calib);
+        let (mut errs, mut levels) = (Vec::new(), Vec::new());
+        for head in [OutputHead::Float, OutputHead::Table] {
+            let blob = quantize_with(&net, &calib, WeightRounding::Gptq, head).to_blob();
+            let p = Policy::<64>::from_bytes(&blob).unwrap();
+            let last = p.model().layers.iter().last().copied();
+            assert_eq!(
+                matches!(last, Some(firmware_core::policy::format::Layer::Head { .. })),
+                head == OutputHead::Float
+            );
+            let mut s = Box::new(firmware_core::policy::Scratch::<64>::new());
+            let alphas: std::collections::BTreeSet<u32> =
+                test.iter().map(|x| p.infer(x, &mut s).unwrap().alpha.to_bits()).collect();
+            levels.push(alphas.len());
+            errs.push(compare::<64>(&net, &blob, &test).unwrap().mean_abs_deg);
+        }
+        println!("distinct actions {levels:?}, mean error {errs:?}");
+        assert!(levels[0] > 256 && levels[1] <= 256, "{levels:?}");
+        assert!(errs[0] < errs[1], "{errs:?}");
+    }
+
+    /// The noise is seeded, within half a step of each channel's int8
+    /// scale, and moves the action by the order int8 rounding does (the
+    /// weights' share only: about half of it on this net).
+    #[test]
+    fn rounding_noise_is_seeded_and_of_int8_size() {
+        let calib = calibration_set(ObsKind::Compact, 2000, 3, 1);
+        let mut net = FloatNet::mlp(&[64, 64], 5);
+        net.fit_normalisation(&calib);
+        let (a, b) = (with_rounding_noise(&net, 1), with_rounding_noise(&net, 2));
+        assert_eq!(a, with_rounding_noise(&net, 1));
+        assert_ne!(a, b);
+        for (l0, l1) in net.layers.iter().zip(&a.layers) {
+            if let (FloatLayer::Dense { weights: w0, out_features, .. }, FloatLayer::Dense { weights: w1, .. }) =
+                (l0, l1)
+            {
+                let scales = gptq::channel_scales(w0, *out_features);
+                let per = w0.len() / out_features;
+                for (i, (x, y)) in w0.iter().zip(w1).enumerate() {
+                    assert!((x - y).abs() <= 0.5 * scales[i / per] * 1.0001, "weight {i}: {x} → {y}");
+                }
+            }
+        }
+        let test = calibration_set(ObsKind::Compact, 1000, 5, 99);
+        let deg = |n: &FloatNet| {
+            test.iter().map(|x| f64::from((net.alpha(x) - n.alpha(x)).abs()) * 270.0).sum::<f64>() / test.len() as f64
+        };
+        let int8 = compare::<64>(
+            &net,
+            &quantize_with(&net, &calib, WeightRounding::Nearest, OutputHead::Float).to_blob(),
+            &test,
+        )
+        .unwrap()
+        .mean_abs_deg;
+        let noise = deg(&a);
+        println!("mean |Δ| noise {noise:.3}°, int8 nearest {int8:.3}°");
+        assert!(noise > 0.3 * int8 && noise < 3.0 * int8, "noise {noise}, int8 {int8}");
     }
 
     #[test]

@@ -1,8 +1,9 @@
 //! Post-training int8 quantisation of a [`FloatNet`] and its export to
 //! the firmware-core weight blob: activation ranges calibrated on
 //! observations, weights symmetric per output channel (an MLP's rounded by
-//! GPTQ with bias correction, [`crate::gptq`]), biases int32, the output
-//! table; [`compare`] states the float-vs-int8 error in degrees of
+//! GPTQ with bias correction, [`crate::gptq`]), biases int32, and the
+//! action head (the last Dense layer's int32 sum dequantised, its tanh in
+//! f32); [`compare`] states the float-vs-int8 error in degrees of
 //! handwheel angle.
 
 use crate::{FloatLayer, FloatNet};
@@ -14,8 +15,9 @@ use firmware_core::policy::quant::quantize_multiplier;
 use hugdrl_sim::math as M;
 use hugdrl_sim::OBS_LAYOUT_ID;
 
-/// The pre-tanh range is clipped to ±this (tanh(4) = 0.9993): the 256
-/// levels of the table's input are spent where tanh still changes.
+/// A tanh that is not the action head's (a table) has its input's range
+/// clipped to ±this (tanh(4) = 0.9993): the 256 levels of the table's
+/// input are spent where tanh still changes.
 pub const TANH_CLIP: f32 = 4.0;
 
 /// Int8 quantisation of one tensor from its calibrated range.
@@ -51,11 +53,30 @@ impl QChannels {
 /// An owned quantised layer (the blob borrows from it).
 #[derive(Clone, Debug, PartialEq)]
 enum QLayer {
-    Dense { in_features: u16, out_features: u16, ch: QChannels },
-    Conv2d { out_channels: u16, kernel: u8, ch: QChannels },
-    MaxPool2d { size: u8 },
+    Dense {
+        in_features: u16,
+        out_features: u16,
+        ch: QChannels,
+    },
+    Conv2d {
+        out_channels: u16,
+        kernel: u8,
+        ch: QChannels,
+    },
+    MaxPool2d {
+        size: u8,
+    },
     Flatten,
-    Lut { table: Vec<u8>, output: QParams },
+    Lut {
+        table: Vec<u8>,
+        output: QParams,
+    },
+    /// The last Dense (one output) and the Tanh after it.
+    Head {
+        weights: Vec<u8>,
+        bias: i32,
+        scale: f32,
+    },
 }
 
 /// A quantised network ready to export.
@@ -191,7 +212,20 @@ fn calibrated_rounding(net: &FloatNet, calib: &[Vec<f32>], acts: &[QParams], sca
 #[must_use]
 pub fn quantize(net: &FloatNet, calib: &[Vec<f32>]) -> QuantizedNet {
     let rounding = if net.kind == ModelKind::Mlp { WeightRounding::Gptq } else { WeightRounding::Nearest };
-    quantize_with(net, calib, rounding)
+    quantize_with(net, calib, rounding, OutputHead::Float)
+}
+
+/// How [`quantize_with`] computes the network's last Dense layer and tanh.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum OutputHead {
+    /// The action head (format version 2): the int32 sum dequantised and
+    /// its tanh in f32, so the action is not rounded to 256 levels.
+    #[default]
+    Float,
+    /// TFLite's all-int8 graph: the sum requantised to int8 (its range
+    /// clipped to ±[`TANH_CLIP`]) and a 256-entry tanh table; near
+    /// straight ahead α moves in steps of 0.0157 (4.2° of handwheel).
+    Table,
 }
 
 /// How [`quantize_with`] rounds weights onto their int8 grid.
@@ -204,12 +238,12 @@ pub enum WeightRounding {
     Gptq,
 }
 
-/// [`quantize`] with the weight rounding chosen.
+/// [`quantize`] with the weight rounding and the output head chosen.
 ///
 /// # Panics
 /// As [`quantize`].
 #[must_use]
-pub fn quantize_with(net: &FloatNet, calib: &[Vec<f32>], rounding: WeightRounding) -> QuantizedNet {
+pub fn quantize_with(net: &FloatNet, calib: &[Vec<f32>], rounding: WeightRounding, head: OutputHead) -> QuantizedNet {
     let acts = activation_quant(net, calib);
     // Weight scales from the float weights, before any rounding moves them.
     let scales: Vec<Vec<f32>> = net
@@ -227,9 +261,22 @@ pub fn quantize_with(net: &FloatNet, calib: &[Vec<f32>], rounding: WeightRoundin
     };
     let input_q = acts[0];
     let mut layers = Vec::new();
+    let n = rounded.layers.len();
     for (i, layer) in rounded.layers.iter().enumerate() {
         let (prev, output) = (acts[i], acts[i + 1]);
         match layer {
+            // The action head: one output and the tanh after it, ending the net.
+            FloatLayer::Dense { out_features: 1, weights, bias, relu: false, .. }
+                if head == OutputHead::Float && i + 2 == n && matches!(rounded.layers[i + 1], FloatLayer::Tanh) =>
+            {
+                let s_w = scales[i][0];
+                let scale = (f64::from(prev.scale) * f64::from(s_w)) as f32;
+                let weights = weights.iter().map(|v| ((v / s_w).round().clamp(-127.0, 127.0) as i8) as u8).collect();
+                let bq =
+                    (f64::from(bias[0]) / f64::from(scale)).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX));
+                layers.push(QLayer::Head { weights, bias: bq as i32, scale });
+            }
+            FloatLayer::Tanh if matches!(layers.last(), Some(QLayer::Head { .. })) => {}
             FloatLayer::Dense { in_features, out_features, weights, bias, relu } => {
                 let ch = QChannels::new(weights, bias, &scales[i], prev.scale, output, *relu);
                 layers.push(QLayer::Dense { in_features: *in_features as u16, out_features: *out_features as u16, ch });
@@ -298,6 +345,7 @@ impl QuantizedNet {
                 QLayer::MaxPool2d { size } => Layer::MaxPool2d { size: *size },
                 QLayer::Flatten => Layer::Flatten,
                 QLayer::Lut { table, output } => Layer::Lut { table, output: *output, function: LutFunction::Tanh },
+                QLayer::Head { weights, bias, scale } => Layer::Head { weights, bias: *bias, scale: *scale },
             };
             assert!(table.push(layer).is_ok(), "at most 12 layers");
         }
@@ -330,6 +378,30 @@ impl QuantizedNet {
         blob.extend_from_slice(&crc.to_le_bytes());
         blob
     }
+}
+
+/// `net` with every Dense and Conv2d weight moved by uniform noise of one
+/// int8 step of its output channel (± half the per-channel scale: the
+/// error nearest rounding makes, in no calibrated direction), seeded. How
+/// far such copies move a policy's success says how much of a float-vs-int8
+/// difference is the policy's own margin (`hugdrl eval --weight-noise`).
+#[must_use]
+pub fn with_rounding_noise(net: &FloatNet, seed: u64) -> FloatNet {
+    let mut out = net.clone();
+    for (k, layer) in out.layers.iter_mut().enumerate() {
+        let (FloatLayer::Dense { out_features: o, weights, .. } | FloatLayer::Conv2d { out_channels: o, weights, .. }) =
+            layer
+        else {
+            continue;
+        };
+        let scales = crate::gptq::channel_scales(weights, *o);
+        let per = weights.len() / scales.len().max(1);
+        let mut rng = hugdrl_sim::rng::Rng::substream(seed, k as u64);
+        for (w, s) in weights.iter_mut().zip(scales.iter().flat_map(|&s| std::iter::repeat_n(s, per))) {
+            *w += s * (rng.uniform() as f32 - 0.5);
+        }
+    }
+    out
 }
 
 /// Float vs int8 agreement over a data set, in degrees of handwheel angle.

@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 /// Bytes per output record of the ECU image.
-pub const RECORD: usize = 17;
+pub const RECORD: usize = 20;
 
 /// The repository root.
 #[must_use]
@@ -75,8 +75,8 @@ fn build_with(dir: &str, extra: &[&str], env: &[(&str, &std::ffi::OsStr)]) -> an
 /// One decision as the ECU reported it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Record {
-    /// int8 network output.
-    pub output_q: i8,
+    /// The network's integer output (`Inference::output_q`).
+    pub output_q: i32,
     /// α, f32 bits.
     pub alpha_bits: u32,
     /// Angle, f32 bits.
@@ -140,11 +140,11 @@ fn read_records(dir: &Path) -> Vec<Record> {
     bytes
         .chunks_exact(RECORD)
         .map(|r| Record {
-            output_q: r[0] as i8,
-            alpha_bits: word(r, 1),
-            angle_bits: word(r, 5),
-            ticks: word(r, 9),
-            portable_ticks: word(r, 13),
+            output_q: word(r, 0) as i32,
+            alpha_bits: word(r, 4),
+            angle_bits: word(r, 8),
+            ticks: word(r, 12),
+            portable_ticks: word(r, 16),
         })
         .collect()
 }

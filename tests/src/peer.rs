@@ -31,7 +31,7 @@ pub struct Measured {
     /// CMSIS-NN's mean instructions per layer.
     pub theirs_layers: Vec<f64>,
     /// Each decision's int8 output (both sides').
-    pub outputs: Vec<i8>,
+    pub outputs: Vec<i32>,
     /// Bytes of CMSIS-NN's code in the image (its `arm_*` functions).
     pub code_bytes: u64,
     /// The largest buffer CMSIS-NN's convolutions asked for, bytes.

@@ -11,7 +11,7 @@
 //! kernel. `scripts/setup.sh` installs qemu-system-arm.
 
 use firmware_core::policy::{Policy, Scratch};
-use hugdrl_policy::{calibration_set, quantize, FloatLayer, FloatNet};
+use hugdrl_policy::{calibration_set, quantize, quantize_with, FloatLayer, FloatNet, OutputHead, WeightRounding};
 use hugdrl_sim::ObsKind;
 use hugdrl_tests::ecu;
 
@@ -23,7 +23,7 @@ type PowerTester = can_bridge::diag::Tester<can_bridge::diag::Frames<ecu::Record
 fn run_case(name: &str, blob: &[u8], inputs: &[Vec<f32>]) {
     let p = Policy::<SCRATCH>::from_bytes(blob).unwrap();
     let mut s = Box::new(Scratch::<SCRATCH>::new());
-    let want: Vec<(i8, u32, u32)> = inputs
+    let want: Vec<(i32, u32, u32)> = inputs
         .iter()
         .map(|x| {
             let r = p.infer(x, &mut s).unwrap();
@@ -39,7 +39,7 @@ fn run_case(name: &str, blob: &[u8], inputs: &[Vec<f32>]) {
     let line = if dense_only { "ecu: prepared plan yes" } else { "ecu: prepared plan no" };
     assert!(run.console.contains(line), "{name}: expected \"{line}\"\n{}", run.console);
     assert_eq!(run.records.len(), inputs.len(), "{name}: one record per input");
-    let got: Vec<(i8, u32, u32)> = run.records.iter().map(|r| (r.output_q, r.alpha_bits, r.angle_bits)).collect();
+    let got: Vec<(i32, u32, u32)> = run.records.iter().map(|r| (r.output_q, r.alpha_bits, r.angle_bits)).collect();
     let mismatches = got.iter().zip(&want).filter(|(g, w)| g != w).count();
     for (k, (g, w)) in got.iter().zip(&want).enumerate().filter(|(_, (g, w))| g != w).take(5) {
         eprintln!("{name}: input {k}: ECU {g:?} host {w:?}");
@@ -187,7 +187,7 @@ fn every_blocked_plan_path_is_bit_exact_on_the_emulated_cortex_m4() {
         // The outputs must vary, or equality would prove little.
         let p = Policy::<SCRATCH>::from_bytes(&blob).unwrap();
         let mut s = Box::new(Scratch::<SCRATCH>::new());
-        let distinct: std::collections::BTreeSet<i8> =
+        let distinct: std::collections::BTreeSet<i32> =
             inputs.iter().map(|x| p.infer(x, &mut s).unwrap().output_q).collect();
         assert!(distinct.len() > 10, "{name}: outputs barely vary ({distinct:?})");
         run_case(name, &blob, &inputs);
@@ -199,7 +199,9 @@ fn every_blocked_plan_path_is_bit_exact_on_the_emulated_cortex_m4() {
 /// dense networks whose widths give each layer's input count every residue
 /// of ⌈in/4⌉ mod 4 (a leading group of four or not, an odd group of eight
 /// or not), for the layers that write the next layer's input and for the
-/// last layer, with odd output counts (a phantom row):
+/// last layer (exported with the int8 table after it, `-table`; with the
+/// action head its sum is taken outside the kernels), with odd output
+/// counts (a phantom row):
 ///
 /// * 27 → 13 → 8 → 20 → 6 → 1 (⌈in/4⌉ = 7, 4, 2, 5, then 2 for the last);
 /// * 3 → 17 → 1 (1, then 5); 16 → 12 → 1 (4, then 3); 32 → 1 (8).
@@ -233,14 +235,23 @@ fn every_prepared_kernel_is_bit_exact_on_the_emulated_cortex_m4() {
         let calib = sample(500);
         let inputs = sample(400);
         net.fit_normalisation(&calib);
-        let blob = quantize(&net, &calib).to_blob();
-        let p = Policy::<SCRATCH>::from_bytes(&blob).unwrap();
-        let mut s = Box::new(Scratch::<SCRATCH>::new());
-        assert!(p.prepare(&mut s).is_prepared(), "{name}: the prepared plan declined the network");
-        let distinct: std::collections::BTreeSet<i8> =
-            inputs.iter().map(|x| p.infer(x, &mut s).unwrap().output_q).collect();
-        assert!(distinct.len() > 10, "{name}: outputs barely vary ({distinct:?})");
-        run_case(name, &blob, &inputs);
+        // The action head (the last layer's sum, summed outside the
+        // kernels) and the int8 table (the last layer's own kernel).
+        for (head, suffix) in [(OutputHead::Float, ""), (OutputHead::Table, "-table")] {
+            // A lone head has no dense layer to prepare.
+            if head == OutputHead::Float && widths.len() == 2 {
+                continue;
+            }
+            let name = format!("{name}{suffix}");
+            let blob = quantize_with(&net, &calib, WeightRounding::Gptq, head).to_blob();
+            let p = Policy::<SCRATCH>::from_bytes(&blob).unwrap();
+            let mut s = Box::new(Scratch::<SCRATCH>::new());
+            assert!(p.prepare(&mut s).is_prepared(), "{name}: the prepared plan declined the network");
+            let distinct: std::collections::BTreeSet<i32> =
+                inputs.iter().map(|x| p.infer(x, &mut s).unwrap().output_q).collect();
+            assert!(distinct.len() > 10, "{name}: outputs barely vary ({distinct:?})");
+            run_case(&name, &blob, &inputs);
+        }
     }
 }
 

@@ -4,9 +4,11 @@
 //! `arm_fully_connected_per_channel_s8`, convolutions through
 //! `arm_convolve_wrapper_s8` (the kernel CMSIS-NN chooses for the shape),
 //! max pooling through `arm_max_pool_s8`, all with the blob's weights,
-//! biases and per-channel multipliers and shifts. A LUT runs firmware-core's
-//! kernel (CMSIS-NN has no int8 table lookup) and Flatten is a copy, on both
-//! sides, as are the input's quantisation and the action mapping.
+//! biases and per-channel multipliers and shifts, and the action head's sum
+//! through `arm_nn_mat_mult_nt_t_s8_s32` (int8 operands, an int32 result).
+//! A LUT runs firmware-core's kernel (CMSIS-NN has no int8 table lookup) and
+//! Flatten is a copy, on both sides, as are the input's quantisation and the
+//! action mapping (the head's f32 tanh).
 
 use crate::run::Io;
 use core::ffi::c_void;
@@ -107,6 +109,16 @@ unsafe extern "C" {
         filter_dims: *const Dims,
         output_dims: *const Dims,
     ) -> i32;
+    fn arm_nn_mat_mult_nt_t_s8_s32(
+        lhs: *const i8,
+        rhs: *const i8,
+        dst: *mut i32,
+        lhs_rows: i32,
+        rhs_rows: i32,
+        rhs_cols: i32,
+        lhs_offset: i32,
+        dst_idx_offset: i32,
+    ) -> i32;
     fn arm_max_pool_s8(
         ctx: *const Context,
         pool_params: *const PoolParams,
@@ -185,6 +197,11 @@ impl<'a, 'w, const N: usize> Plan<'a, 'w, N> {
                 s.iter_mut().zip(shift).for_each(|(d, &c)| *d = i32::from(c.cast_signed()));
                 used += 3 * outs;
             }
+            if let Layer::Head { weights, .. } = layer {
+                if weights.len() != input.len() {
+                    return None;
+                }
+            }
             if let Layer::Conv2d { kernel, .. } = layer {
                 let k = usize::from(kernel);
                 let p = conv_params(in_zp, 0, false);
@@ -213,14 +230,15 @@ impl<'a, 'w, const N: usize> Plan<'a, 'w, N> {
 
     /// One decision for `input` with CMSIS-NN's kernels in `scratch`, as
     /// `Policy::infer` makes it, each layer timed into `ticks`; the
-    /// network's int8 output and the whole decision's ticks.
+    /// network's integer output (`Inference::output_q`) and the whole
+    /// decision's ticks.
     pub fn run(
         &self,
         io: &mut impl Io,
         input: &[f32],
         scratch: &mut Scratch<N>,
         ticks: &mut [u32; MAX_LAYERS],
-    ) -> Option<(i8, u32)> {
+    ) -> Option<(i32, u32)> {
         let (mut a, mut b, work) = scratch.parts();
         let n = self.policy.input_len();
         io.start_ticks();
@@ -229,13 +247,21 @@ impl<'a, 'w, const N: usize> Plan<'a, 'w, N> {
         for (step, t) in self.steps.iter().zip(ticks.iter_mut()) {
             let Some(s) = step else { break };
             io.start_ticks();
+            if let Layer::Head { weights, bias, .. } = s.layer {
+                // The last layer (validated): its sum is the output.
+                let sum = head_sum(s, &a[..], weights, bias)?;
+                *t = io.ticks();
+                io.start_ticks();
+                let _ = self.policy.decide(sum);
+                return Some((sum, total.saturating_add(*t).saturating_add(io.ticks())));
+            }
             self.cmsis_layer(s, &a[..], &mut b[..], work)?;
             *t = io.ticks();
             total = total.saturating_add(*t);
             core::mem::swap(&mut a, &mut b);
         }
         io.start_ticks();
-        let q = *a.first()?;
+        let q = i32::from(*a.first()?);
         let _ = self.policy.decide(q);
         Some((q, total.saturating_add(io.ticks())))
     }
@@ -343,6 +369,8 @@ impl<'a, 'w, const N: usize> Plan<'a, 'w, N> {
                 kernels::lut(x, table, y);
                 0
             }
+            // `run` takes the head's sum itself.
+            Layer::Head { .. } => return None,
         };
         (status == 0).then_some(())
     }
@@ -357,7 +385,7 @@ impl<'a, 'w, const N: usize> Plan<'a, 'w, N> {
         input: &[f32],
         scratch: &mut Scratch<N>,
         ticks: &mut [u32; MAX_LAYERS],
-    ) -> Option<i8> {
+    ) -> Option<i32> {
         let (mut a, mut b, work) = scratch.parts();
         let n = self.policy.input_len();
         self.policy.quantize_input(input, a.get_mut(..n)?).ok()?;
@@ -394,11 +422,16 @@ impl<'a, 'w, const N: usize> Plan<'a, 'w, N> {
                 Layer::MaxPool2d { size } => kernels::max_pool(x, s.input, usize::from(size), &mut b[..]),
                 Layer::Flatten => b.get_mut(..x.len())?.copy_from_slice(x),
                 Layer::Lut { table, .. } => kernels::lut(x, table, b.get_mut(..x.len())?),
+                Layer::Head { weights, bias, .. } => {
+                    let sum = kernels::head(x, s.in_zp, weights, bias);
+                    *t = io.ticks();
+                    return Some(sum);
+                }
             }
             *t = io.ticks();
             core::mem::swap(&mut a, &mut b);
         }
-        a.first().copied()
+        a.first().copied().map(i32::from)
     }
 }
 
@@ -418,10 +451,30 @@ fn conv_params(in_zp: i8, out_zp: i8, relu: bool) -> ConvParams {
     }
 }
 
+/// The head's sum `bias + Σ w·(x − zp)` by CMSIS-NN's int8 × int8 → int32
+/// matrix product (one row of `x`, one column of weights).
+fn head_sum(s: &Step<'_>, x: &[i8], weights: &[u8], bias: i32) -> Option<i32> {
+    let n = s.input.len();
+    let x = x.get(..n)?;
+    if weights.len() != n {
+        return None;
+    }
+    let mut acc = 0_i32;
+    let rows = i32::try_from(n).ok()?;
+    // SAFETY: with one row of `x` and one column, the kernel reads `n`
+    // bytes of `x` and of `weights` (both checked above) and adds into the
+    // one word `acc`, zeroed as it requires.
+    let status = unsafe {
+        arm_nn_mat_mult_nt_t_s8_s32(x.as_ptr(), weights.as_ptr().cast(), &mut acc, 1, rows, 1, -i32::from(s.in_zp), 1)
+    };
+    (status == 0).then_some(bias.wrapping_add(acc))
+}
+
 /// The last layer's output shape.
 fn output_of(layer: &Layer<'_>, input: Shape) -> Option<Shape> {
     Some(match *layer {
         Layer::Dense { out_features, .. } => Shape { c: usize::from(out_features), h: 1, w: 1 },
+        Layer::Head { .. } => Shape { c: 1, h: 1, w: 1 },
         Layer::Lut { .. } => input,
         _ => return None,
     })

@@ -3,8 +3,8 @@
 //! firmware-core's int8 policy on a Cortex-M4F: the weight blob is read in
 //! place from the weight partition, test inputs come from the host over
 //! semihosting (`inputs.bin`: n × input_len f32 LE), and every decision goes
-//! back (`outputs.bin`: per input `output_q: i8, alpha: f32 LE, angle_deg:
-//! f32 LE, ticks: u32 LE, portable_ticks: u32 LE`). The first 100 inputs
+//! back (`outputs.bin`: per input `output_q: i32 LE, alpha: f32 LE,
+//! angle_deg: f32 LE, ticks: u32 LE, portable_ticks: u32 LE`). The first 100 inputs
 //! also run the portable kernel, which must agree with the DSP kernel bit for
 //! bit. Ticks are SysTick counts of the processor clock; under QEMU's
 //! `-icount shift=0` they count instructions. The exit status is the

@@ -13,9 +13,10 @@ pub const MAX_INPUT: usize = 3_600;
 /// `deploy` build).
 pub const KERNEL_CHECK: u32 = 100;
 
-/// Bytes per output record: output_q i8, alpha f32, angle_deg f32, ticks of
-/// the default kernel u32, ticks of the portable kernel u32 (0 if not run).
-pub const RECORD: usize = 17;
+/// Bytes per output record: output_q i32, alpha f32, angle_deg f32, ticks
+/// of the default kernel u32, ticks of the portable kernel u32 (0 if not
+/// run), all little endian.
+pub const RECORD: usize = 20;
 
 /// What the program needs from its platform.
 pub trait Io {
@@ -223,11 +224,11 @@ pub fn run_blob(io: &mut impl Io, blob: &[u8], scratch: &mut Scratch<SCRATCH>, i
         max_t = max_t.max(t);
         sum_t += u64::from(t);
         let mut rec = [0_u8; RECORD];
-        rec[0] = r.output_q as u8;
-        rec[1..5].copy_from_slice(&r.alpha.to_le_bytes());
-        rec[5..9].copy_from_slice(&r.angle_deg.to_le_bytes());
-        rec[9..13].copy_from_slice(&t.to_le_bytes());
-        rec[13..17].copy_from_slice(&t_portable.to_le_bytes());
+        rec[0..4].copy_from_slice(&r.output_q.to_le_bytes());
+        rec[4..8].copy_from_slice(&r.alpha.to_le_bytes());
+        rec[8..12].copy_from_slice(&r.angle_deg.to_le_bytes());
+        rec[12..16].copy_from_slice(&t.to_le_bytes());
+        rec[16..20].copy_from_slice(&t_portable.to_le_bytes());
         if io.write(&rec).is_err() {
             say(io, format_args!("ecu: cannot write outputs"));
             return 4;
@@ -272,7 +273,7 @@ impl<'a, 'w> Peer<'a, 'w> {
         io: &mut impl Io,
         x: &[f32],
         scratch: &mut Scratch<SCRATCH>,
-        output_q: i8,
+        output_q: i32,
         count: u32,
     ) -> bool {
         let mut ticks = [0_u32; crate::cmsis::MAX_LAYERS];

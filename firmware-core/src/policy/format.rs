@@ -10,8 +10,10 @@ use serde::{de, ser::SerializeSeq, Deserialize, Deserializer, Serialize, Seriali
 
 /// First four bytes of every blob.
 pub const MAGIC: [u8; 4] = *b"HGDL";
-/// The format version this code reads and writes.
-pub const FORMAT_VERSION: u16 = 1;
+/// The format version this code writes. Version 2 added [`Layer::Head`].
+pub const FORMAT_VERSION: u16 = 2;
+/// The oldest format version this code reads (version 1: no `Head`).
+pub const OLDEST_FORMAT_VERSION: u16 = 1;
 /// Most layers a model may have.
 pub const MAX_LAYERS: usize = 12;
 
@@ -129,6 +131,20 @@ pub enum Layer<'a> {
         output: QParams,
         /// What the table computes (informational).
         function: LutFunction,
+    },
+    /// The action head, the network's last layer: one output
+    /// `y = tanh(scale · (bias + Σ_i w[i]·(x[i] − zp_in)))` in f32
+    /// ([`super::kernels::tanh`], within 1.5e-7 of tanh). The sum is
+    /// dequantised instead of requantised to int8, so the action is not
+    /// rounded to 256 levels (an int8 pre-tanh tensor moves α in steps of
+    /// 0.0157 near straight ahead, 4.2° of handwheel).
+    Head {
+        /// One int8 weight per input (symmetric).
+        weights: &'a [u8],
+        /// The bias (scale `scale`).
+        bias: i32,
+        /// The sum's real scale `s_in·s_w`: finite, > 0.
+        scale: f32,
     },
 }
 

@@ -127,6 +127,45 @@ pub fn dot(w: &[u8], x: &[i8], in_zp: i8) -> i32 {
     acc.wrapping_sub(i32::from(in_zp).wrapping_mul(sum_w))
 }
 
+/// The action head's sum `bias + Σ w·(x − zp)` ([`super::format::Layer::Head`]).
+#[must_use]
+pub fn head(x: &[i8], in_zp: i8, weights: &[u8], bias: i32) -> i32 {
+    bias.wrapping_add(dot(weights, x, in_zp))
+}
+
+/// |z| is clamped here: tanh(9) = 1 − 3.0e-8, within 6e-8 of tanh beyond.
+const TANH_SATURATE: f32 = 9.0;
+
+/// The action head's tanh in f32, within 1.5e-7 of tanh (1.2e-7 at worst
+/// on a 2⁻¹³ grid over ±10; α itself is an f32 near 0.5, ulp 6e-8):
+/// tanh|z| = 1 − 2/(e^(2|z|) + 1), with e^x = 2^n·e^r, n = round(x·log₂e),
+/// r = x − n·ln 2 in two parts (Cody and Waite), |r| ≤ 0.35, and e^r its
+/// degree-7 Taylor polynomial (error < 5e-9). Cheaper in instructions and
+/// flash on the ECU than libm's `tanhf`, whose `expm1f` is exact to the
+/// ulp, which the action does not need (`docs/benchmarks.md`);
+/// `docs/weights.md` specifies it step by step.
+#[must_use]
+pub fn tanh(z: f32) -> f32 {
+    const LOG2_E: f32 = core::f32::consts::LOG2_E;
+    // ln 2 = LN2_HI + LN2_LO, LN2_HI with 8 trailing zero bits, so n·LN2_HI is exact.
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    // The head's z is always finite; no branch for NaN or the tails.
+    let x = 2.0 * libm::fabsf(z).min(TANH_SATURATE);
+    #[allow(clippy::cast_possible_truncation)] // 0 ≤ x·log₂e + 0.5 < 27 (NaN: 0)
+    let n = (x * LOG2_E + 0.5) as i32;
+    #[allow(clippy::cast_precision_loss)] // n < 27
+    let nf = n as f32;
+    let r = (x - nf * LN2_HI) - nf * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (1.0 / 2.0
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    let two_n = f32::from_bits(u32::try_from(n.wrapping_add(127)).unwrap_or(127).wrapping_shl(23));
+    let t = 1.0 - 2.0 / (p * two_n + 1.0);
+    libm::copysignf(t, z)
+}
+
 /// Fully connected layer (TFLite `FullyConnected` reference).
 pub fn dense(x: &[i8], in_zp: i8, in_features: usize, weights: &[u8], rq: &Requant<'_>, out: &mut [i8]) {
     for (o, (row, y)) in weights.chunks_exact(in_features.max(1)).zip(out.iter_mut()).enumerate() {

@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! blob (flash) ──Policy::from_bytes──► Policy (borrows the blob; validated)
-//! observation ──normalise, quantise──► int8 ──layers──► int8 ──LUT──► y ──► α, angle
+//! observation ──normalise, quantise──► int8 ──layers──► int8 ──head: Σ, f32 tanh──► y ──► α, angle
 //! ```
 //!
 //! * Symmetric int8 weights with one scale per output channel, asymmetric
@@ -10,9 +10,11 @@
 //!   requantisation with a Q31 multiplier and shift using gemmlowp rounding
 //!   ([`quant`]): TFLite's `FullyConnected`/`ConvPerChannel` reference
 //!   kernels, which CMSIS-NN reproduces.
-//! * Layers: Dense, Conv2D (valid, stride 1), MaxPool2D, ReLU (fused), the
-//!   output non-linearity as a 256-entry table (TFLite's int8 tanh/logistic
-//!   LUT), Flatten.
+//! * Layers: Dense, Conv2D (valid, stride 1), MaxPool2D, ReLU (fused),
+//!   Flatten, and either the output non-linearity as a 256-entry table
+//!   (TFLite's int8 tanh/logistic LUT) or the action head (since format
+//!   version 2: the last layer's int32 sum dequantised and its tanh in f32,
+//!   so the action is not rounded to 256 levels).
 //! * [`Policy::from_bytes`] checks everything before returning: length,
 //!   CRC-32, magic, version, every layer's shapes against the previous
 //!   layer's output, array lengths, quantisation parameters, and that the
@@ -37,7 +39,7 @@ pub mod quant;
 pub mod simd;
 
 use crate::crc::crc32;
-use format::{Layer, Model, ModelKind, Provenance, FORMAT_VERSION, MAGIC, MAX_LAYERS};
+use format::{Layer, Model, ModelKind, Provenance, FORMAT_VERSION, MAGIC, MAX_LAYERS, OLDEST_FORMAT_VERSION};
 pub use kernels::Kernel;
 use kernels::{Requant, Shape};
 
@@ -100,7 +102,7 @@ pub enum BlobError {
     #[error("weight blob: magic {0:02X?} is not \"HGDL\"")]
     Magic([u8; 4]),
     /// A format version this code does not read.
-    #[error("weight blob: format version {found}, this reader supports {FORMAT_VERSION}")]
+    #[error("weight blob: format version {found}, this reader supports {OLDEST_FORMAT_VERSION} to {FORMAT_VERSION}")]
     Version {
         /// Version in the blob.
         found: u16,
@@ -154,8 +156,10 @@ pub enum InputError {
 /// One decision.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Inference {
-    /// The int8 network output.
-    pub output_q: i8,
+    /// The network's integer output: the last int8 tensor's value, or for
+    /// a network ending in a [`Layer::Head`] its int32 sum (what another
+    /// implementation of the same integer kernels must reproduce).
+    pub output_q: i32,
     /// The dequantised network output.
     pub y: f32,
     /// Steering action α ∈ [0, 1].
@@ -184,6 +188,18 @@ struct Checked<'a> {
     inv_in_scale: f32,
     /// Bytes of the largest tensor (per scratch buffer).
     needed: usize,
+    out: OutputMap,
+}
+
+/// How the network's integer output becomes y, fixed by validation.
+#[derive(Clone, Copy, Debug)]
+enum OutputMap {
+    /// y = scale·(q − zp) with the last Dense, Conv2d or Lut output's
+    /// QParams (MaxPool2d and Flatten keep their input's; the input's for
+    /// a network of neither).
+    Dequantise(format::QParams),
+    /// y = tanh(f32(q)·scale): the action head.
+    Head(f32),
 }
 
 #[inline]
@@ -196,10 +212,14 @@ fn f32_at(b: &[u8], i: usize) -> f32 {
 }
 
 fn check_q(q: format::QParams, index: usize) -> Result<(), BlobError> {
-    if q.scale.is_finite() && q.scale > 0.0 {
+    check_scale(q.scale, index)
+}
+
+fn check_scale(scale: f32, index: usize) -> Result<(), BlobError> {
+    if scale.is_finite() && scale > 0.0 {
         Ok(())
     } else {
-        Err(BlobError::Layer { index, reason: "output scale must be finite and > 0" })
+        Err(BlobError::Layer { index, reason: "scale must be finite and > 0" })
     }
 }
 
@@ -276,7 +296,7 @@ impl<'a> Checked<'a> {
         if model.magic != MAGIC {
             return Err(BlobError::Magic(model.magic));
         }
-        if model.format_version != FORMAT_VERSION {
+        if !(OLDEST_FORMAT_VERSION..=FORMAT_VERSION).contains(&model.format_version) {
             return Err(BlobError::Version { found: model.format_version });
         }
         let a = model.action;
@@ -311,6 +331,7 @@ impl<'a> Checked<'a> {
         let mut zp = inp.quant.zero_point;
         let mut needed = shape.len();
         let mut macs = 0_u64;
+        let mut out = OutputMap::Dequantise(inp.quant);
         for (index, layer) in model.layers.iter().enumerate() {
             let bad = |reason| Err(BlobError::Layer { index, reason });
             match *layer {
@@ -330,6 +351,7 @@ impl<'a> Checked<'a> {
                     macs = macs.saturating_add((i as u64).saturating_mul(o as u64));
                     shape = Shape { c: o, h: 1, w: 1 };
                     zp = output.zero_point;
+                    out = OutputMap::Dequantise(output);
                 }
                 Layer::Conv2d { out_channels, kernel, weights, bias, multiplier, shift, output, .. } => {
                     let (o, k) = (usize::from(out_channels), usize::from(kernel));
@@ -353,6 +375,7 @@ impl<'a> Checked<'a> {
                     macs = macs.saturating_add((next.len() as u64).saturating_mul(filter as u64));
                     shape = next;
                     zp = output.zero_point;
+                    out = OutputMap::Dequantise(output);
                 }
                 Layer::MaxPool2d { size } => {
                     let s = usize::from(size);
@@ -372,6 +395,20 @@ impl<'a> Checked<'a> {
                     }
                     check_q(output, index)?;
                     zp = output.zero_point;
+                    out = OutputMap::Dequantise(output);
+                }
+                Layer::Head { weights, scale, .. } => {
+                    let i = weights.len();
+                    if model.format_version < 2 || index.saturating_add(1) != model.layers.len() {
+                        return bad("Head must be the last layer of a version 2 blob");
+                    }
+                    if shape.h != 1 || shape.w != 1 || shape.c != i || i > MAX_DOT_LEN {
+                        return bad("Head input does not match the previous output (flatten first)");
+                    }
+                    check_scale(scale, index)?;
+                    macs = macs.saturating_add(i as u64);
+                    shape = Shape { c: 1, h: 1, w: 1 };
+                    out = OutputMap::Head(scale);
                 }
             }
             needed = needed.max(shape.len());
@@ -385,7 +422,7 @@ impl<'a> Checked<'a> {
         if shape.len() != 1 {
             return Err(BlobError::Output(shape.len()));
         }
-        Ok(Self { model, crc: stored, shapes, zps, macs, inv_in_scale: 1.0 / inp.quant.scale, needed })
+        Ok(Self { model, crc: stored, shapes, zps, macs, inv_in_scale: 1.0 / inp.quant.scale, needed, out })
     }
 
     fn input_len(&self) -> usize {
@@ -429,6 +466,7 @@ impl<'a> Checked<'a> {
     #[inline(never)]
     fn run(&self, a: &mut [i8], b: &mut [i8], work: &mut [u32], kernel: Kernel) -> Inference {
         let mut src_is_a = true;
+        let mut head_sum = None;
         let blocked = kernel == Kernel::Dsp;
         let mut layers = self.model.layers.iter().enumerate().peekable();
         while let Some((index, layer)) = layers.next() {
@@ -483,28 +521,32 @@ impl<'a> Checked<'a> {
                     }
                 }
                 Layer::Lut { table, .. } => kernels::lut(x, table, y),
+                // The last layer (validated): its sum is the output.
+                Layer::Head { weights, bias, .. } => {
+                    head_sum = Some(kernels::head(x, in_zp, weights, bias));
+                    break;
+                }
             }
             src_is_a = !src_is_a;
         }
         let out = if src_is_a { a.first() } else { b.first() };
-        self.finish(out.copied().unwrap_or(0))
+        self.finish(head_sum.unwrap_or_else(|| i32::from(out.copied().unwrap_or(0))))
     }
 
-    /// The decision for the network's int8 output `q`: dequantised, mapped
-    /// to α and the handwheel angle by the blob's action mapping.
-    fn finish(&self, q: i8) -> Inference {
-        // MaxPool2d and Flatten keep their input's quantisation.
-        let oq = self
-            .model
-            .layers
-            .iter()
-            .filter_map(|l| match *l {
-                Layer::Dense { output, .. } | Layer::Conv2d { output, .. } | Layer::Lut { output, .. } => Some(output),
-                Layer::MaxPool2d { .. } | Layer::Flatten => None,
-            })
-            .last()
-            .unwrap_or(self.model.input.quant);
-        let y = oq.scale * (f32::from(q) - f32::from(oq.zero_point));
+    /// The decision for the network's integer output `q` (an int8 value,
+    /// or a [`Layer::Head`]'s sum): dequantised, mapped to α and the
+    /// handwheel angle by the blob's action mapping. Not inlined: one copy
+    /// serves every plan (flash is what the paper CNN's image lacks).
+    #[inline(never)]
+    fn finish(&self, q: i32) -> Inference {
+        // The nearest f32 (exact for an int8 value).
+        #[allow(clippy::cast_precision_loss)] // |sum| < 2^31, as specified
+        let qf = q as f32;
+        let y = match self.out {
+            // f32(sum)·scale, then tanh, each rounded to f32.
+            OutputMap::Head(scale) => kernels::tanh(qf * scale),
+            OutputMap::Dequantise(oq) => oq.scale * (qf - f32::from(oq.zero_point)),
+        };
         let a = self.model.action;
         let alpha = crate::units::clamp_finite(a.alpha_scale * y + a.alpha_offset, 0.0, 1.0);
         Inference { output_q: q, y, alpha, angle_deg: (0.5 - alpha) * 2.0 * a.handwheel_range_deg }
@@ -569,10 +611,11 @@ impl<'a, const N: usize> Policy<'a, N> {
         Some((layer, *self.checked.shapes.get(index)?, *self.checked.zps.get(index)?))
     }
 
-    /// The decision for the network's int8 output `q`: dequantised and
-    /// mapped by the blob's action mapping, as [`Policy::infer`] ends.
+    /// The decision for the network's integer output `q` (see
+    /// [`Inference::output_q`]): dequantised and mapped by the blob's
+    /// action mapping, as [`Policy::infer`] ends.
     #[must_use]
-    pub fn decide(&self, q: i8) -> Inference {
+    pub fn decide(&self, q: i32) -> Inference {
         self.checked.finish(q)
     }
 

@@ -59,6 +59,10 @@
 //! | 4 if `tail` | r₀'s first two words of weight pairs, then r₁'s |
 //! | 8 per group of eight | r₀'s four words, then r₁'s |
 //! | 8 | r₀: `K` low, `K` high, `m`, `e − 1`; then r₁'s |
+//!
+//! An action head after the last dense layer ([`Layer::Head`]) follows
+//! the streams: its bias with the zero point folded in, then ⌈in/2⌉ words
+//! of weight pairs, one `SMLAD` each against the input words.
 #![cfg_attr(hugdrl_dsp, allow(unsafe_code))]
 
 use super::format::{Layer, MAX_LAYERS};
@@ -91,6 +95,13 @@ pub(super) struct Plan {
     count: usize,
     /// Index of the first layer after the last dense one (tables only).
     after: usize,
+    /// The network ends in a [`Layer::Head`]: every dense step extends its
+    /// output for the next, and the head's sum is taken from the last.
+    head: bool,
+    /// Where the head's words start: its bias with the input's zero point
+    /// folded in (`b − zp·Σw`), then its weights as 16-bit pairs (one word
+    /// per input word, a zero high half past an odd count).
+    head_at: usize,
     /// Input normalisation: `2·inputs` words (offset, scale as f32 bits) at
     /// the region's start.
     norm_words: usize,
@@ -256,7 +267,8 @@ pub(super) fn prepare(c: &Checked<'_>, region: &mut [u32]) -> Option<Plan> {
     if !inv2.is_finite() {
         return None;
     }
-    let mut plan = Plan { steps: [Step::default(); MAX_LAYERS], count: 0, after: 0, norm_words, inv2 };
+    let mut plan =
+        Plan { steps: [Step::default(); MAX_LAYERS], count: 0, after: 0, head: false, head_at: 0, norm_words, inv2 };
     let mut cursor = norm_words;
     let mut width = n_in;
     let mut seen_table = false;
@@ -290,10 +302,31 @@ pub(super) fn prepare(c: &Checked<'_>, region: &mut [u32]) -> Option<Plan> {
             }
             Layer::Flatten => {}
             Layer::Lut { .. } => seen_table = true,
+            Layer::Head { weights, bias, .. } => {
+                let i = weights.len();
+                if seen_table || i != width {
+                    return None;
+                }
+                let end = cursor.checked_add(i.div_ceil(2))?.checked_add(1)?;
+                let words = region.get_mut(cursor..end)?;
+                let zp = i32::from(c.zps.get(index).copied().unwrap_or(0));
+                let sum_w = weights.iter().fold(0_i32, |a, &w| a.wrapping_add(i32::from(w.cast_signed())));
+                let (first, rest) = words.split_first_mut()?;
+                *first = bias.wrapping_sub(zp.wrapping_mul(sum_w)).cast_unsigned();
+                for (k, d) in rest.iter_mut().enumerate() {
+                    let at = k.wrapping_mul(2);
+                    *d = pair(weight(weights, i, 0, at), weight(weights, i, 0, at.wrapping_add(1)));
+                }
+                plan.head = true;
+                plan.head_at = cursor;
+                cursor = end;
+                width = 1;
+            }
             Layer::Conv2d { .. } | Layer::MaxPool2d { .. } => return None,
         }
     }
-    // The network ends in one value, so the last dense layer has one row.
+    // The network ends in one value: the last dense layer has one row, or
+    // the head follows it.
     (plan.count > 0 && width == 1).then_some(plan)
 }
 
@@ -458,7 +491,7 @@ pub(super) fn run(
         xa.get_mut(..input_words(first.ncode)).unwrap_or(&mut []),
     )?;
     let mut q = 0_i8;
-    let last = plan.count.saturating_sub(1);
+    let last = if plan.head { usize::MAX } else { plan.count.saturating_sub(1) };
     for (i, s) in plan.steps.iter().take(plan.count).enumerate() {
         let stream = region.get(s.start..s.start.saturating_add(s.len)).unwrap_or(&[]);
         if i == last {
@@ -469,11 +502,27 @@ pub(super) fn run(
         }
     }
     for layer in c.model.layers.iter().skip(plan.after) {
-        if let Layer::Lut { table, .. } = layer {
-            q = table.get(usize::from(q.cast_unsigned() ^ 0x80)).copied().unwrap_or(0).cast_signed();
+        match *layer {
+            Layer::Lut { table, .. } => {
+                q = table.get(usize::from(q.cast_unsigned() ^ 0x80)).copied().unwrap_or(0).cast_signed();
+            }
+            Layer::Head { weights, .. } => {
+                let n = weights.len().div_ceil(2);
+                let words = region.get(plan.head_at..plan.head_at.saturating_add(n).saturating_add(1)).unwrap_or(&[]);
+                return Ok(c.finish(head_sum(words, xa)));
+            }
+            _ => {}
         }
     }
-    Ok(c.finish(q))
+    Ok(c.finish(i32::from(q)))
+}
+
+/// The head's sum from its prepared words (the folded bias, then weight
+/// pairs) and its input words: one `SMLAD` per pair of inputs, the same
+/// integer as [`super::kernels::head`].
+fn head_sum(words: &[u32], x: &[u32]) -> i32 {
+    let Some((&bias, w)) = words.split_first() else { return 0 };
+    w.iter().zip(x).fold(bias.cast_signed(), |acc, (&w, &x)| super::simd::smlad(w, x, acc))
 }
 
 // The kernels: AAPCS functions with every general register (r4–r11 saved),

@@ -2,6 +2,8 @@ use super::format::*;
 use super::*;
 use std::{vec, vec::Vec};
 
+mod head;
+
 /// Marsaglia's 32-bit xorshift from `seed` (not 0): the tests' inputs.
 fn xorshift32(mut rng: u32) -> impl FnMut() -> u32 {
     move || {
@@ -83,6 +85,16 @@ fn model(o: &Owned) -> Model<'_> {
     }
 }
 
+/// [`model`]'s 2 → 1 network with its Dense + Lut replaced by a head on
+/// the same weights and bias, scale 1/8.
+fn head_model(o: &Owned) -> Model<'_> {
+    let mut m = model(o);
+    let mut layers = LayerTable::new();
+    layers.push(Layer::Head { weights: &o.w, bias: 10, scale: 0.125 }).unwrap();
+    m.layers = layers;
+    m
+}
+
 #[test]
 fn the_output_is_dequantised_with_the_last_requantising_layer_s_params() {
     // Dense then Flatten: Flatten keeps the Dense output's QParams (0.1,
@@ -158,7 +170,7 @@ fn layer_by_layer_through_the_accessors_equals_infer() {
             k += 1;
         }
         assert_eq!((k, p.layer(k)), (2, None));
-        assert_eq!(p.decide(v[0]), p.infer(&x, &mut s).unwrap(), "{x:?}");
+        assert_eq!(p.decide(i32::from(v[0])), p.infer(&x, &mut s).unwrap(), "{x:?}");
     }
 }
 
@@ -312,14 +324,13 @@ fn conv_and_pool_match_a_naive_reference() {
 
 /// The blob `docs/weights.md` shows (a valid one for other modules' tests).
 pub(crate) fn example_blob() -> Vec<u8> {
-    seal(&model(&owned()))
+    seal(&head_model(&owned()))
 }
 
 /// `docs/weights.md` shows this blob byte for byte; keep them equal.
 #[test]
 fn documented_example_blob() {
-    let o = owned();
-    let blob = seal(&model(&o));
+    let blob = example_blob();
     let hex: std::string::String = blob.iter().map(|b| std::format!("{b:02x}")).collect::<Vec<_>>().join(" ");
     let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/weights.md")).unwrap();
     let start = doc.find("<!-- example-blob:start -->").unwrap();

@@ -53,7 +53,8 @@ fn kernel_macs(blob: &[u8]) -> Result<(u64, u64)> {
                 dense += u64::from(out_features) / 4 * 4 * (u64::from(in_features).div_ceil(4) * 4);
                 c = u64::from(out_features);
             }
-            Layer::Lut { .. } => {}
+            // One row: the portable dot product, not the assembly loops.
+            Layer::Lut { .. } | Layer::Head { .. } => {}
         }
         i += 1;
     }
@@ -77,7 +78,8 @@ fn prepared_macs(blob: &[u8]) -> Result<Option<(u64, u64)>> {
                 words += pairs * (2 + 4 * (in4 & 1) + 8 * (in4 / 2) + 8);
             }
             Layer::Conv2d { .. } | Layer::MaxPool2d { .. } => return Ok(None),
-            Layer::Flatten | Layer::Lut { .. } => {}
+            // The head's one row is summed outside the kernels.
+            Layer::Flatten | Layer::Lut { .. } | Layer::Head { .. } => {}
         }
     }
     Ok(Some((macs, 4 * words)))
@@ -91,7 +93,7 @@ fn weight_bytes(blob: &[u8]) -> Result<usize> {
         .layers
         .iter()
         .map(|l| match l {
-            Layer::Dense { weights, .. } | Layer::Conv2d { weights, .. } => weights.len(),
+            Layer::Dense { weights, .. } | Layer::Conv2d { weights, .. } | Layer::Head { weights, .. } => weights.len(),
             _ => 0,
         })
         .sum())
@@ -135,6 +137,7 @@ fn layer_macs(blob: &[u8], k: usize) -> u64 {
     let Some((layer, input, _)) = p.layer(k) else { return 0 };
     match layer {
         Layer::Dense { in_features, out_features, .. } => u64::from(in_features) * u64::from(out_features),
+        Layer::Head { weights, .. } => weights.len() as u64,
         Layer::Conv2d { out_channels, kernel, .. } => {
             let k = kernel as usize;
             let (oh, ow) = ((input.h + 1).saturating_sub(k), (input.w + 1).saturating_sub(k));
@@ -159,6 +162,7 @@ fn layer_name(blob: &[u8], k: usize) -> String {
         Layer::MaxPool2d { size } => format!("max pool {size}×{size}"),
         Layer::Flatten => "flatten".into(),
         Layer::Lut { .. } => "LUT (tanh)".into(),
+        Layer::Head { weights, .. } => format!("head {}→1 (its sum; the tanh after it in f32)", weights.len()),
     }
 }
 
