@@ -405,6 +405,34 @@ fn rand_layer(next: &mut impl FnMut() -> u32, weights: usize, out: usize, bias_r
     RandLayer { w, bias: le32(&bias), mult: le32(&mult), shift }
 }
 
+/// A ReLU convolution over `l`'s arrays, output scale 0.05.
+fn conv_of(l: &RandLayer, o: u16, k: u8, zp: i8) -> Layer<'_> {
+    Layer::Conv2d {
+        out_channels: o,
+        kernel: k,
+        weights: &l.w[..],
+        bias: &l.bias[..],
+        multiplier: &l.mult[..],
+        shift: &l.shift[..],
+        output: QParams { scale: 0.05, zero_point: zp },
+        relu: true,
+    }
+}
+
+/// A dense layer over `l`'s arrays, output scale 0.05.
+fn dense_of(l: &RandLayer, i: u16, o: u16, zp: i8, relu: bool) -> Layer<'_> {
+    Layer::Dense {
+        in_features: i,
+        out_features: o,
+        weights: &l.w[..],
+        bias: &l.bias[..],
+        multiplier: &l.mult[..],
+        shift: &l.shift[..],
+        output: QParams { scale: 0.05, zero_point: zp },
+        relu,
+    }
+}
+
 /// The blocked plan (fused convolution + pooling, SMLAD micro-kernels,
 /// emulated off ARM) gives the reference kernels' outputs bit for bit, on
 /// shapes that exercise every path: a C_in = 1 filter whose rows are not
@@ -430,39 +458,15 @@ fn blocked_plan_matches_the_reference_bit_for_bit() {
         let d1 = rand_layer(&mut next, flat * 7, 7, 3000, 200.0);
         let d2 = rand_layer(&mut next, 7, 1, 3000, 200.0);
         let mut layers = LayerTable::new();
-        fn conv(l: &RandLayer, o: u16, k: u8, zp: i8) -> Layer<'_> {
-            Layer::Conv2d {
-                out_channels: o,
-                kernel: k,
-                weights: &l.w[..],
-                bias: &l.bias[..],
-                multiplier: &l.mult[..],
-                shift: &l.shift[..],
-                output: QParams { scale: 0.05, zero_point: zp },
-                relu: true,
-            }
-        }
-        fn dense(l: &RandLayer, i: u16, o: u16, zp: i8, relu: bool) -> Layer<'_> {
-            Layer::Dense {
-                in_features: i,
-                out_features: o,
-                weights: &l.w[..],
-                bias: &l.bias[..],
-                multiplier: &l.mult[..],
-                shift: &l.shift[..],
-                output: QParams { scale: 0.05, zero_point: zp },
-                relu,
-            }
-        }
-        layers.push(conv(&c1, 4, 6, -100)).unwrap();
+        layers.push(conv_of(&c1, 4, 6, -100)).unwrap();
         layers.push(Layer::MaxPool2d { size: 2 }).unwrap();
-        layers.push(conv(&c2, 3, 2, -20)).unwrap();
+        layers.push(conv_of(&c2, 3, 2, -20)).unwrap();
         if pool2 {
             layers.push(Layer::MaxPool2d { size: 2 }).unwrap();
         }
         layers.push(Layer::Flatten).unwrap();
-        layers.push(dense(&d1, flat as u16, 7, 11, true)).unwrap();
-        layers.push(dense(&d2, 7, 1, -3, false)).unwrap();
+        layers.push(dense_of(&d1, flat as u16, 7, 11, true)).unwrap();
+        layers.push(dense_of(&d2, 7, 1, -3, false)).unwrap();
         let m = image_model([1, 15, 17], layers, 2);
         let blob = seal(&m);
         let p = Policy::<480>::from_bytes(&blob).unwrap();
@@ -668,31 +672,9 @@ fn prepared_plan_matches_the_reference_bit_for_bit() {
     let c = rand_layer(&mut next, 4, 1, 100, 10.0);
     let d = rand_layer(&mut next, 9, 1, 100, 10.0);
     let mut layers = LayerTable::new();
-    layers
-        .push(Layer::Conv2d {
-            out_channels: 1,
-            kernel: 2,
-            weights: &c.w,
-            bias: &c.bias,
-            multiplier: &c.mult,
-            shift: &c.shift,
-            output: QParams { scale: 0.05, zero_point: -128 },
-            relu: true,
-        })
-        .unwrap();
+    layers.push(conv_of(&c, 1, 2, -128)).unwrap();
     layers.push(Layer::Flatten).unwrap();
-    layers
-        .push(Layer::Dense {
-            in_features: 9,
-            out_features: 1,
-            weights: &d.w,
-            bias: &d.bias,
-            multiplier: &d.mult,
-            shift: &d.shift,
-            output: QParams { scale: 0.05, zero_point: 0 },
-            relu: false,
-        })
-        .unwrap();
+    layers.push(dense_of(&d, 9, 1, 0, false)).unwrap();
     let blob = seal(&image_model([1, 4, 4], layers, 5));
     let p = Policy::<4096>::from_bytes(&blob).unwrap();
     let mut s = Scratch::<4096>::new();

@@ -124,32 +124,10 @@ fn every_plan_computes_the_same_head() {
     let d = rand_layer(&mut next, 144 * 5, 5, 3000, 150.0);
     let h = rand_layer(&mut next, 5, 1, 3000, 150.0);
     let mut layers = LayerTable::new();
-    layers
-        .push(Layer::Conv2d {
-            out_channels: 4,
-            kernel: 3,
-            weights: &c.w,
-            bias: &c.bias,
-            multiplier: &c.mult,
-            shift: &c.shift,
-            output: QParams { scale: 0.05, zero_point: -128 },
-            relu: true,
-        })
-        .unwrap();
+    layers.push(conv_of(&c, 4, 3, -128)).unwrap();
     layers.push(Layer::MaxPool2d { size: 2 }).unwrap();
     layers.push(Layer::Flatten).unwrap();
-    layers
-        .push(Layer::Dense {
-            in_features: 144,
-            out_features: 5,
-            weights: &d.w,
-            bias: &d.bias,
-            multiplier: &d.mult,
-            shift: &d.shift,
-            output: QParams { scale: 0.05, zero_point: -128 },
-            relu: true,
-        })
-        .unwrap();
+    layers.push(dense_of(&d, 144, 5, -128, true)).unwrap();
     let layers = with_head(&layers, 0, &h, 0.002);
     let blob = seal(&image_model([1, 14, 14], layers, 4));
     let p = Policy::<1024>::from_bytes(&blob).unwrap();
