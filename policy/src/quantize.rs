@@ -97,6 +97,16 @@ fn le_f32(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
 
+/// A weight on the symmetric int8 grid of scale `s_w`, as its byte.
+fn int8_weight(v: f32, s_w: f32) -> u8 {
+    ((v / s_w).round().clamp(-127.0, 127.0) as i8) as u8
+}
+
+/// A bias as the int32 sum it is added to, of scale `scale`.
+fn int32_bias(b: f32, scale: f64) -> i32 {
+    (f64::from(b) / scale).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+}
+
 /// Symmetric per-output-channel int8 weights (scale `scales[o]`), int32
 /// biases, multipliers.
 fn quantize_channels(
@@ -110,10 +120,9 @@ fn quantize_channels(
     let (mut qw, mut qb, mut qm, mut qs) = (Vec::with_capacity(w.len()), Vec::new(), Vec::new(), Vec::new());
     for (o, &s_w) in scales.iter().enumerate() {
         let row = &w[o * per..(o + 1) * per];
-        qw.extend(row.iter().map(|v| ((v / s_w).round().clamp(-127.0, 127.0) as i8) as u8));
+        qw.extend(row.iter().map(|&v| int8_weight(v, s_w)));
         let bias_scale = f64::from(s_in) * f64::from(s_w);
-        let bq = (f64::from(b[o]) / bias_scale).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32;
-        qb.extend(bq.to_le_bytes());
+        qb.extend(int32_bias(b[o], bias_scale).to_le_bytes());
         let (m, s) = quantize_multiplier(bias_scale / f64::from(s_out));
         qm.extend(m.to_le_bytes());
         qs.push(s as u8);
@@ -271,10 +280,8 @@ pub fn quantize_with(net: &FloatNet, calib: &[Vec<f32>], rounding: WeightRoundin
             {
                 let s_w = scales[i][0];
                 let scale = (f64::from(prev.scale) * f64::from(s_w)) as f32;
-                let weights = weights.iter().map(|v| ((v / s_w).round().clamp(-127.0, 127.0) as i8) as u8).collect();
-                let bq =
-                    (f64::from(bias[0]) / f64::from(scale)).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX));
-                layers.push(QLayer::Head { weights, bias: bq as i32, scale });
+                let weights = weights.iter().map(|&v| int8_weight(v, s_w)).collect();
+                layers.push(QLayer::Head { weights, bias: int32_bias(bias[0], f64::from(scale)), scale });
             }
             FloatLayer::Tanh if matches!(layers.last(), Some(QLayer::Head { .. })) => {}
             FloatLayer::Dense { in_features, out_features, weights, bias, relu } => {
