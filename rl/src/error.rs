@@ -148,14 +148,16 @@ pub enum CheckpointError {
         path: PathBuf,
     },
     /// Another format version.
-    #[error("{}: checkpoint format {found} (this hugdrl reads format {expected}); resume it with the hugdrl that wrote it", path.display())]
+    #[error("{}: checkpoint format {found} (this hugdrl reads formats {oldest} to {newest}); resume it with the hugdrl that wrote it", path.display())]
     Format {
         /// The file.
         path: PathBuf,
         /// Its format digit.
         found: char,
-        /// The digit this build reads.
-        expected: char,
+        /// The oldest digit this build reads.
+        oldest: char,
+        /// The digit this build writes.
+        newest: char,
     },
     /// No hugdrl magic.
     #[error("{}: not a hugdrl checkpoint (magic {magic:?})", path.display())]

@@ -11,10 +11,21 @@
 //! A stored transition may span k ≥ 1 steps ([`NStepWindow`]): r is then the
 //! discounted sum r_t + γ r_t+1 + … + γ^(k−1) r_t+k−1, s′ is s_t+k, and the
 //! critic target discounts the bootstrap by γ^k instead of γ.
+//!
+//! Observations whose values come from a small set (the semantic image's six
+//! category values) are stored as one byte each, an index into a table of
+//! those values' exact bit patterns ([`MAX_CODES`] at most), and decoded
+//! bit for bit when sampled: the paper CNN's replay holds 7.2 kB a
+//! transition instead of 28.8 kB, and training is unchanged. The first
+//! observation that would need one value more turns the store into plain
+//! f32 (the compact vector after a handful of steps).
 
 use hugdrl_sim::rng::Rng;
 use hugdrl_sim::{Normaliser, ObsKind};
 use serde::{Deserialize, Serialize};
+
+/// Distinct values a coded observation store holds (one byte's indices).
+pub const MAX_CODES: usize = 256;
 
 /// A ring buffer of transitions with a fixed capacity.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -23,13 +34,112 @@ pub struct Replay {
     obs_dim: usize,
     len: usize,
     next: usize,
-    obs: Vec<f32>,
-    next_obs: Vec<f32>,
+    store: ObsStore,
     action: Vec<f32>,
     reward: Vec<f32>,
     done: Vec<f32>,
     human: Vec<f32>,
     steps: Vec<f32>,
+}
+
+/// s_t and s_t+k of every slot, `obs_dim` values each, slot-major.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+enum ObsStore {
+    /// One byte per value: an index into `table`, the distinct values seen
+    /// (compared by their bits, so −0.0 and 0.0 stay apart).
+    Coded { table: Vec<f32>, obs: Vec<u8>, next_obs: Vec<u8> },
+    /// The values as they came.
+    Plain { obs: Vec<f32>, next_obs: Vec<f32> },
+}
+
+impl ObsStore {
+    /// Codes `values` against `table` into `out`, adding values it lacks;
+    /// false (with `out` partly written) once the table would outgrow
+    /// [`MAX_CODES`].
+    fn encode(table: &mut Vec<f32>, values: &[f32], out: &mut [u8]) -> bool {
+        let mut last = (f32::NAN.to_bits(), 0_u8);
+        for (v, o) in values.iter().zip(out) {
+            let bits = v.to_bits();
+            if bits != last.0 {
+                let at = match table.iter().position(|t| t.to_bits() == bits) {
+                    Some(at) => at,
+                    None if table.len() < MAX_CODES => {
+                        table.push(*v);
+                        table.len() - 1
+                    }
+                    None => return false,
+                };
+                // `at` < MAX_CODES = 256.
+                last = (bits, at as u8);
+            }
+            *o = last.1;
+        }
+        true
+    }
+
+    /// A store of plain rows, coded where the values allow it.
+    fn from_plain(obs: Vec<f32>, next_obs: Vec<f32>) -> Self {
+        let mut table = Vec::new();
+        let (mut o, mut n) = (vec![0; obs.len()], vec![0; next_obs.len()]);
+        if Self::encode(&mut table, &obs, &mut o) && Self::encode(&mut table, &next_obs, &mut n) {
+            Self::Coded { table, obs: o, next_obs: n }
+        } else {
+            Self::Plain { obs, next_obs }
+        }
+    }
+
+    /// Makes room for one more slot of `d` values at the end.
+    fn grow(&mut self, d: usize) {
+        match self {
+            Self::Coded { obs, next_obs, .. } => {
+                obs.resize(obs.len() + d, 0);
+                next_obs.resize(next_obs.len() + d, 0);
+            }
+            Self::Plain { obs, next_obs } => {
+                obs.resize(obs.len() + d, 0.0);
+                next_obs.resize(next_obs.len() + d, 0.0);
+            }
+        }
+    }
+
+    /// Writes slot `i` (which exists) of width `d`.
+    fn write(&mut self, i: usize, d: usize, obs: &[f32], next_obs: &[f32]) {
+        let at = i * d..(i + 1) * d;
+        if let Self::Coded { table, obs: o, next_obs: n } = self {
+            if Self::encode(table, obs, &mut o[at.clone()]) && Self::encode(table, next_obs, &mut n[at.clone()]) {
+                return;
+            }
+            let decode = |c: &[u8]| c.iter().map(|&c| table[usize::from(c)]).collect::<Vec<f32>>();
+            *self = Self::Plain { obs: decode(o), next_obs: decode(n) };
+        }
+        if let Self::Plain { obs: o, next_obs: n } = self {
+            o[at.clone()].copy_from_slice(obs);
+            n[at].copy_from_slice(next_obs);
+        }
+    }
+
+    /// Appends slot `i`'s s_t and s_t+k (width `d`) to `obs` and `next_obs`.
+    fn read(&self, i: usize, d: usize, obs: &mut Vec<f32>, next_obs: &mut Vec<f32>) {
+        let at = i * d..(i + 1) * d;
+        match self {
+            Self::Coded { table, obs: o, next_obs: n } => {
+                obs.extend(o[at.clone()].iter().map(|&c| table[usize::from(c)]));
+                next_obs.extend(n[at].iter().map(|&c| table[usize::from(c)]));
+            }
+            Self::Plain { obs: o, next_obs: n } => {
+                obs.extend_from_slice(&o[at.clone()]);
+                next_obs.extend_from_slice(&n[at]);
+            }
+        }
+    }
+
+    /// Bytes the stored values take.
+    fn bytes(&self) -> usize {
+        match self {
+            Self::Coded { table, obs, next_obs } => 4 * table.len() + obs.len() + next_obs.len(),
+            Self::Plain { obs, next_obs } => 4 * (obs.len() + next_obs.len()),
+        }
+    }
 }
 
 /// One transition to store.
@@ -82,8 +192,7 @@ impl Replay {
             obs_dim,
             len: 0,
             next: 0,
-            obs: Vec::new(),
-            next_obs: Vec::new(),
+            store: ObsStore::Coded { table: Vec::new(), obs: Vec::new(), next_obs: Vec::new() },
             action: Vec::new(),
             reward: Vec::new(),
             done: Vec::new(),
@@ -110,6 +219,20 @@ impl Replay {
         self.obs_dim
     }
 
+    /// Whether observations are stored as one byte each (at most
+    /// [`MAX_CODES`] distinct values so far).
+    #[must_use]
+    pub fn is_coded(&self) -> bool {
+        matches!(self.store, ObsStore::Coded { .. })
+    }
+
+    /// Bytes the stored transitions take in memory: both observations, the
+    /// code table and the five per-transition scalars.
+    #[must_use]
+    pub fn bytes(&self) -> usize {
+        self.store.bytes() + 4 * 5 * self.action.len()
+    }
+
     /// Transitions stored with I = 1.
     #[must_use]
     pub fn human_count(&self) -> usize {
@@ -125,16 +248,15 @@ impl Replay {
         assert_eq!(t.next_obs.len(), self.obs_dim, "next observation length");
         let (d, i) = (self.obs_dim, self.next);
         if self.len < self.capacity && i == self.action.len() {
-            self.obs.extend_from_slice(t.obs);
-            self.next_obs.extend_from_slice(t.next_obs);
+            self.store.grow(d);
+            self.store.write(i, d, t.obs, t.next_obs);
             self.action.push(t.action);
             self.reward.push(t.reward);
             self.done.push(f32::from(u8::from(t.done)));
             self.human.push(f32::from(u8::from(t.human)));
             self.steps.push(t.steps.max(1) as f32);
         } else {
-            self.obs[i * d..(i + 1) * d].copy_from_slice(t.obs);
-            self.next_obs[i * d..(i + 1) * d].copy_from_slice(t.next_obs);
+            self.store.write(i, d, t.obs, t.next_obs);
             self.action[i] = t.action;
             self.reward[i] = t.reward;
             self.done[i] = f32::from(u8::from(t.done));
@@ -167,8 +289,7 @@ impl Replay {
             v.clear();
         }
         for &i in idx {
-            out.obs.extend_from_slice(&self.obs[i * d..(i + 1) * d]);
-            out.next_obs.extend_from_slice(&self.next_obs[i * d..(i + 1) * d]);
+            self.store.read(i, d, &mut out.obs, &mut out.next_obs);
             out.action.push(self.action[i]);
             out.reward.push(self.reward[i]);
             out.done.push(self.done[i]);
@@ -182,6 +303,65 @@ impl Replay {
     #[must_use]
     pub fn human_indices(&self) -> Vec<usize> {
         (0..self.len).filter(|&i| self.human[i] > 0.5).collect()
+    }
+}
+
+/// [`Replay`] as checkpoint format A stored it (observations as f32 rows),
+/// read to resume or evaluate an older run.
+#[derive(Deserialize)]
+#[cfg_attr(test, derive(Serialize))]
+pub(crate) struct ReplayFormatA {
+    capacity: usize,
+    obs_dim: usize,
+    len: usize,
+    next: usize,
+    obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    action: Vec<f32>,
+    reward: Vec<f32>,
+    done: Vec<f32>,
+    human: Vec<f32>,
+    steps: Vec<f32>,
+}
+
+impl From<ReplayFormatA> for Replay {
+    fn from(r: ReplayFormatA) -> Self {
+        Self {
+            capacity: r.capacity,
+            obs_dim: r.obs_dim,
+            len: r.len,
+            next: r.next,
+            store: ObsStore::from_plain(r.obs, r.next_obs),
+            action: r.action,
+            reward: r.reward,
+            done: r.done,
+            human: r.human,
+            steps: r.steps,
+        }
+    }
+}
+
+#[cfg(test)]
+impl Replay {
+    /// This buffer as format A stored it.
+    pub(crate) fn to_format_a(&self) -> ReplayFormatA {
+        let (mut obs, mut next_obs) = (Vec::new(), Vec::new());
+        for i in 0..self.action.len() {
+            self.store.read(i, self.obs_dim, &mut obs, &mut next_obs);
+        }
+        ReplayFormatA {
+            capacity: self.capacity,
+            obs_dim: self.obs_dim,
+            len: self.len,
+            next: self.next,
+            obs,
+            next_obs,
+            action: self.action.clone(),
+            reward: self.reward.clone(),
+            done: self.done.clone(),
+            human: self.human.clone(),
+            steps: self.steps.clone(),
+        }
     }
 }
 
@@ -310,6 +490,65 @@ mod tests {
         assert_eq!(b.done, vec![0.0, 1.0, 0.0]);
         assert_eq!(b.human, vec![0.0, 1.0, 1.0]);
         assert_eq!(r.human_count(), 2);
+    }
+
+    /// Pushes `rows` (s_t, s_t+1) into `r` and returns every slot gathered.
+    fn fill(r: &mut Replay, rows: &[(Vec<f32>, Vec<f32>)]) -> Batch {
+        for (k, (o, n)) in rows.iter().enumerate() {
+            r.push(Transition {
+                obs: o,
+                action: k as f32,
+                reward: 0.0,
+                done: false,
+                next_obs: n,
+                human: false,
+                steps: 1,
+            });
+        }
+        let mut b = Batch::default();
+        r.gather_into(&(0..r.len()).collect::<Vec<_>>(), &mut b);
+        b
+    }
+
+    fn bits(x: &[f32]) -> Vec<u32> {
+        x.iter().map(|v| v.to_bits()).collect()
+    }
+
+    /// Category values (and −0.0, a value of its own) in a ring of three
+    /// slots: one byte a value, read back bit for bit after the overwrite.
+    #[test]
+    fn few_distinct_values_are_stored_as_bytes_and_read_back_bit_for_bit() {
+        use hugdrl_sim::observe::category as c;
+        let values = [c::OFF_ROAD, c::ROAD, c::MARKING, c::EGO, c::VEHICLE, c::PEDESTRIAN, -0.0];
+        let row = |k: usize| (0..40).map(|j| values[(j + k) % values.len()]).collect::<Vec<f32>>();
+        let rows: Vec<_> = (0..5).map(|k| (row(k), row(k + 1))).collect();
+        let mut r = Replay::new(3, 40);
+        let b = fill(&mut r, &rows);
+        assert!(r.is_coded());
+        assert_eq!(r.bytes(), 4 * values.len() + 2 * 3 * 40 + 4 * 5 * 3);
+        // Slots 0 and 1 hold rows 3 and 4, slot 2 holds row 2.
+        let want: Vec<f32> = [3, 4, 2].iter().flat_map(|&k| rows[k].0.clone()).collect();
+        let want_next: Vec<f32> = [3, 4, 2].iter().flat_map(|&k| rows[k].1.clone()).collect();
+        assert_eq!((bits(&b.obs), bits(&b.next_obs)), (bits(&want), bits(&want_next)));
+        assert_eq!(b.action, vec![3.0, 4.0, 2.0]);
+    }
+
+    /// The first push that needs a 257th value turns the store plain and
+    /// loses no row, the one being pushed included.
+    #[test]
+    fn a_value_beyond_the_table_turns_the_store_plain_and_keeps_every_row() {
+        let row = |from: usize| (from..from + 100).map(|v| v as f32 * 0.5).collect::<Vec<f32>>();
+        let rows = vec![(row(0), row(100)), (row(0), row(50)), (row(200), row(300)), (row(0), row(7))];
+        let mut r = Replay::new(8, 100);
+        let b2 = fill(&mut r, &rows[..2]);
+        assert!(r.is_coded(), "200 distinct values");
+        assert_eq!(b2.next_obs[100..], row(50)[..]);
+        let mut r4 = Replay::new(8, 100);
+        let b = fill(&mut r4, &rows);
+        assert!(!r4.is_coded());
+        assert_eq!(r4.bytes(), 4 * 2 * 4 * 100 + 4 * 5 * 4);
+        assert_eq!(b.obs, rows.iter().flat_map(|x| x.0.clone()).collect::<Vec<_>>());
+        assert_eq!(b.next_obs, rows.iter().flat_map(|x| x.1.clone()).collect::<Vec<_>>());
     }
 
     /// Three-step returns by hand: rewards 1, 2, 4, 8 with γ = 0.5 and a
