@@ -534,11 +534,11 @@ pub fn eval(policy: &Path, cfg: &EvalConfig, weight_noise: u32) -> Result<()> {
         print!("{}", table(&refs));
         if weight_noise > 0 {
             let s: Vec<f64> = rows[1..].iter().map(|(_, r)| 100.0 * overall_success(r)).collect();
-            let mean = s.iter().sum::<f64>() / s.len() as f64;
-            let sd = (s.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (s.len().max(2) - 1) as f64).sqrt();
+            let (mean, sd) = hugdrl_experiment::stats::mean_sd(&s);
             let (lo, hi) = s.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+            let sd = if sd.is_finite() { format!(" (SD {sd:.1})") } else { String::new() };
             println!(
-                "float {:.1} %; with int8-sized weight noise ({weight_noise} copies): mean {mean:.1} % (SD {sd:.1}), {lo:.1} – {hi:.1} %",
+                "float {:.1} %; with int8-sized weight noise ({weight_noise} copies): mean {mean:.1} %{sd}, {lo:.1} – {hi:.1} %",
                 100.0 * overall_success(&rows[0].1)
             );
         }

@@ -105,6 +105,14 @@ fn mean(x: &[f64]) -> f64 {
     x.iter().sum::<f64>() / x.len() as f64
 }
 
+/// The mean and the sample SD (n − 1 in the denominator) of `x`; the SD is
+/// NaN below two values and both are NaN for none.
+#[must_use]
+pub fn mean_sd(x: &[f64]) -> (f64, f64) {
+    let sd = if x.len() > 1 { (sum_sq_dev(x) / (x.len() - 1) as f64).sqrt() } else { f64::NAN };
+    (mean(x), sd)
+}
+
 /// Σ (x − mean)².
 fn sum_sq_dev(x: &[f64]) -> f64 {
     let m = mean(x);
@@ -402,6 +410,16 @@ pub fn kruskal_wallis(groups: &[&[f64]]) -> Result<TestResult, StatsError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn mean_sd_is_the_sample_sd() {
+        let (m, sd) = mean_sd(&[1.0, 2.0, 3.0, 4.0]);
+        // SD² = (2.25 + 0.25 + 0.25 + 2.25) / 3 = 5 / 3.
+        assert_eq!((m, sd), (2.5, (5.0_f64 / 3.0).sqrt()));
+        let (m, sd) = mean_sd(&[7.0]);
+        assert!(m == 7.0 && sd.is_nan());
+        assert!(mean_sd(&[]).0.is_nan());
+    }
 
     #[test]
     fn ranks_average_ties() {

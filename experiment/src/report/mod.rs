@@ -119,13 +119,6 @@ pub struct MetricTable {
     pub values: Vec<Vec<f64>>,
 }
 
-fn mean_sd_of(v: &[f64]) -> (f64, f64) {
-    let n = v.len() as f64;
-    let m = v.iter().sum::<f64>() / n;
-    let sd = if v.len() > 1 { (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() } else { f64::NAN };
-    (m, sd)
-}
-
 fn table(
     name: &'static str,
     arms: &[String],
@@ -171,7 +164,7 @@ fn grouped_values(name: &'static str, groups: &[(String, Vec<String>)], plan: &P
             .iter()
             .zip(&values)
             .map(|((label, _), g)| {
-                let (m, sd) = mean_sd_of(g);
+                let (m, sd) = crate::stats::mean_sd(g);
                 (label.clone(), m, sd, g.len())
             })
             .collect(),
@@ -513,7 +506,7 @@ pub fn write_report(dir: &Path) -> Result<String, ExperimentError> {
     for a in &arms {
         let rs = arm_results(&plan, &results, a);
         let m = |f: fn(&RunResult) -> f64| {
-            mean_sd_of(&rs.iter().map(|r| f(r)).filter(|v| v.is_finite()).collect::<Vec<_>>()).0
+            crate::stats::mean_sd(&rs.iter().map(|r| f(r)).filter(|v| v.is_finite()).collect::<Vec<_>>()).0
         };
         let omega = m(|r| r.omega_mean);
         let capped = m(|r| r.omega_cap_share);
