@@ -568,21 +568,25 @@ impl Agent {
             }
             None => (self.actor.forward(s)?, None),
         };
-        // The critic is a constant here: only the actor's weights get gradients.
-        let q_mu = Self::q_frozen(&self.q1, s_flat, &mu)?;
         let vals = |t: Tensor| -> Result<Vec<f32>, NnError> { Ok(t.flatten_all()?.to_vec1::<f32>()?) };
-        // Only the Q values the chosen ω_I variant reads (Eq. 9: the online
-        // critic; the authors' code: the target critic).
-        let (q_a, q_mu_v, qt_a, qt_mu) = match (self.method, self.guidance.omega) {
-            (Method::HugDrl, OmegaVariant::Paper) => {
-                (vals(Self::q_frozen(&self.q1, s_flat, a)?)?, vals(q_mu.detach())?, Vec::new(), Vec::new())
+        // The critic is a constant here: only the actor's weights get
+        // gradients. ω_I reads Q(s, a) too (Eq. 9: the online critic; the
+        // authors' code: the target critic), a pass of the same size that
+        // needs nothing of μ: the two run side by side, one thread each.
+        let q_mu_pass = || Self::q_frozen(&self.q1, s_flat, &mu);
+        let (q_mu, q_human) = match (self.method, self.guidance.omega) {
+            (Method::HugDrl, omega) => {
+                let human_net = if omega == OmegaVariant::Paper { &self.q1 } else { &self.q1_t };
+                let (q_mu, q_human) = both(q_mu_pass, || vals(Self::q_frozen(human_net, s_flat, a)?));
+                (q_mu?, q_human?)
             }
-            (Method::HugDrl, OmegaVariant::AuthorsCode) => (
-                Vec::new(),
-                Vec::new(),
-                vals(Self::q_frozen(&self.q1_t, s_flat, a)?)?,
-                vals(Self::q_frozen(&self.q1_t, s_flat, &mu.detach())?)?,
-            ),
+            _ => (q_mu_pass()?, Vec::new()),
+        };
+        let (q_a, q_mu_v, qt_a, qt_mu) = match (self.method, self.guidance.omega) {
+            (Method::HugDrl, OmegaVariant::Paper) => (q_human, vals(q_mu.detach())?, Vec::new(), Vec::new()),
+            (Method::HugDrl, OmegaVariant::AuthorsCode) => {
+                (Vec::new(), Vec::new(), q_human, vals(Self::q_frozen(&self.q1_t, s_flat, &mu.detach())?)?)
+            }
             _ => Default::default(),
         };
         let w = actor_weights(
