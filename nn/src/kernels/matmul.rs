@@ -192,10 +192,24 @@ fn ordered_avx512(_cpu: Avx512, dst: &mut [f32], acc: bool, a: View<'_>, b: View
 /// chains in flight to hide the FMA latency: 4 rows × 8 columns, a row ×
 /// 32 columns for a single row (the policy acting on one observation), 8
 /// rows at a time for a single column (the networks' output layers).
+///
+/// The networks' one-output layers have faster forms of the same chains:
+/// a depth of one (the output layer's input gradient) is a row of
+/// products per output row; a single column over a transposed `a` (the
+/// output layer's weight gradient, `xᵀ·g`) keeps one chain per row in a
+/// vector lane; a single column over a row-major `a` (the output layer's
+/// forward pass, the critic's action-column gradient) runs 16 scalar
+/// chains over rows read as slices.
 #[inline(always)]
 fn ordered_kernel(dst: &mut [f32], acc: bool, a: View<'_>, b: View<'_>) {
     let (m, n) = (a.rows, b.cols);
-    if n < 8 {
+    if a.cols == 1 && b.col_stride == 1 {
+        outer_products(dst, acc, a, b);
+    } else if n == 1 && a.row_stride == 1 {
+        column_lanes(dst, acc, a, b);
+    } else if n == 1 && a.col_stride == 1 && b.row_stride == 1 {
+        row_chains(dst, acc, a, b);
+    } else if n < 8 {
         blocks::<8, 1>(dst, acc, a, b);
     } else if m < 4 {
         blocks::<1, 32>(dst, acc, a, b);
@@ -232,5 +246,74 @@ fn blocks<const R: usize, const C: usize>(dst: &mut [f32], acc: bool, a: View<'_
                 }
             }
         }
+    }
+}
+
+/// `a.cols == 1`, `b`'s row contiguous: each output is one product
+/// (`fma(a, b, 0)`, the chain of one term).
+#[inline(always)]
+fn outer_products(dst: &mut [f32], acc: bool, a: View<'_>, b: View<'_>) {
+    let (m, n) = (a.rows, b.cols);
+    let brow = &b.data[..n];
+    for (i, drow) in dst.chunks_exact_mut(n).take(m).enumerate() {
+        let ai = a.at(i, 0);
+        for (d, &bv) in drow.iter_mut().zip(brow) {
+            let s = ai.mul_add(bv, 0.0);
+            *d = if acc { *d + s } else { s };
+        }
+    }
+}
+
+/// `b.cols == 1`, `a` transposed (its column `kk` contiguous over rows):
+/// [`LANES`] rows' chains side by side in vector lanes, each in k order.
+#[inline(always)]
+fn column_lanes(dst: &mut [f32], acc: bool, a: View<'_>, b: View<'_>) {
+    const LANES: usize = 64;
+    let (m, k) = (a.rows, a.cols);
+    for i0 in (0..m).step_by(LANES) {
+        let rb = LANES.min(m - i0);
+        let mut s = [0.0_f32; LANES];
+        for kk in 0..k {
+            let bv = b.at(kk, 0);
+            // Inside `data`: i0 + rb − 1 + kk·col_stride is an element of the view.
+            let col = &a.data[i0 + kk * a.col_stride..][..rb];
+            for (s, &x) in s.iter_mut().zip(col) {
+                *s = x.mul_add(bv, *s);
+            }
+        }
+        for (d, &s) in dst[i0..i0 + rb].iter_mut().zip(&s) {
+            *d = if acc { *d + s } else { s };
+        }
+    }
+}
+
+/// `b.cols == 1` and contiguous, `a` row-major: 8 rows' chains at a time
+/// (enough to cover the FMA latency, few enough to keep every row's
+/// pointer in a register), each row and `b` read as slices.
+#[inline(always)]
+fn row_chains(dst: &mut [f32], acc: bool, a: View<'_>, b: View<'_>) {
+    const R: usize = 8;
+    let (m, k) = (a.rows, a.cols);
+    let bcol = &b.data[..k];
+    let row = |i: usize| &a.data[i * a.row_stride..][..k];
+    let mut i0 = 0;
+    while i0 + R <= m {
+        let [r0, r1, r2, r3, r4, r5, r6, r7]: [&[f32]; R] = std::array::from_fn(|r| row(i0 + r));
+        let mut s = [0.0_f32; R];
+        for (kk, &bv) in bcol.iter().enumerate() {
+            // Every row is k long: the indices need no check past the first.
+            let x = [r0[kk], r1[kk], r2[kk], r3[kk], r4[kk], r5[kk], r6[kk], r7[kk]];
+            for (s, x) in s.iter_mut().zip(x) {
+                *s = x.mul_add(bv, *s);
+            }
+        }
+        for (d, &s) in dst[i0..i0 + R].iter_mut().zip(&s) {
+            *d = if acc { *d + s } else { s };
+        }
+        i0 += R;
+    }
+    for (i, d) in dst.iter_mut().enumerate().take(m).skip(i0) {
+        let s = row(i).iter().zip(bcol).fold(0.0_f32, |s, (&x, &bv)| x.mul_add(bv, s));
+        *d = if acc { *d + s } else { s };
     }
 }

@@ -213,8 +213,19 @@ fn matrix_products_sum_in_the_documented_order_on_every_path() {
     // The networks' shapes (batch 128 and 1; 256-wide layers; one-output
     // heads; the image critic's 3601 inputs), each way round, with
     // accumulation: gemm's kernel and the fixed-order one alike.
-    let shapes =
-        [(128, 256, 256), (128, 256, 1), (1, 256, 256), (1, 256, 1), (128, 3601, 64), (5, 7, 3), (256, 128, 2)];
+    let shapes = [
+        (128, 256, 256),
+        (128, 256, 1),
+        (1, 256, 256),
+        (1, 256, 1),
+        (128, 3601, 64),
+        (5, 7, 3),
+        (256, 128, 2),
+        (256, 128, 1),
+        (128, 1, 256),
+        (37, 19, 1),
+        (70, 3, 1),
+    ];
     for (si, &(m, k, n)) in shapes.iter().enumerate() {
         let (a, b) = (values(m * k, 59 + si as u32), values(k * n, 61 + si as u32));
         let (at, bt) = (values(k * m, 67), values(n * k, 71));
