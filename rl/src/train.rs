@@ -98,6 +98,12 @@ pub fn build_env(c: &TrainConfig, norm: &Normaliser) -> Result<Box<dyn RlEnv>> {
 /// on 2 threads than on 1 with it, `hugdrl bench td3`), and the update's
 /// arithmetic is all in the engine's passes.
 ///
+/// glibc's malloc keeps the update's freed buffers for the next update
+/// instead of returning them to the kernel
+/// ([`hugdrl_nn::keep_freed_memory`]; measured on the compact update: 1.26×
+/// faster by the median of 18 runs, the minor page faults from 300 000 to
+/// 3 600 in 3 000 updates).
+///
 /// The calling thread joins rayon's global pool as its thread 0, so that
 /// the update's side-by-side passes start from a pool thread instead of
 /// being handed to the pool and waited for (measured: 1.1–1.3× faster
@@ -115,6 +121,7 @@ pub fn set_tensor_threads(requested: usize) {
         },
     };
     std::env::set_var("RAYON_NUM_THREADS", n.to_string());
+    hugdrl_nn::keep_freed_memory();
     if n > 1 {
         // An Err is a pool built already: it stays as it is.
         let _ = rayon::ThreadPoolBuilder::new().num_threads(n).use_current_thread().build_global();

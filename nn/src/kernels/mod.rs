@@ -695,6 +695,7 @@ pub(crate) fn pool_forward(step: &Step, x: &[f32], out: &mut [f32], argmax: &mut
 }
 
 mod adam;
+pub(crate) mod heap;
 pub(crate) use adam::AdamStep;
 pub(crate) mod matmul;
 pub(crate) use matmul::{matmul, View};
