@@ -93,7 +93,7 @@ pub fn save_checkpoint(path: &Path, st: &TrainState) -> Result<(), CheckpointErr
 /// Reads a checkpoint.
 ///
 /// # Errors
-/// I/O, a wrong magic, a format older than [`OLDEST_FORMAT`] or newer than
+/// I/O, a wrong magic, a format older than A (`OLDEST_FORMAT`) or newer than
 /// this hugdrl's, a CRC mismatch or a decoding error, naming the file.
 pub fn load_checkpoint(path: &Path) -> Result<TrainState, CheckpointError> {
     let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {

@@ -101,7 +101,7 @@ pub fn build_env(c: &TrainConfig, norm: &Normaliser) -> Result<Box<dyn RlEnv>> {
 /// glibc's malloc keeps the update's freed buffers for the next update
 /// instead of returning them to the kernel
 /// ([`hugdrl_nn::keep_freed_memory`]; measured on the compact update: 1.26×
-/// faster by the median of 18 runs, the minor page faults from 300 000 to
+/// faster by the median of 18 timings, the minor page faults from 300 000 to
 /// 3 600 in 3 000 updates).
 ///
 /// The calling thread joins rayon's global pool as its thread 0, so that
