@@ -104,18 +104,17 @@ pub fn load_checkpoint(path: &Path) -> Result<TrainState, CheckpointError> {
     let body_len = bytes.len().checked_sub(4).filter(|&n| n >= CHECKPOINT_MAGIC.len());
     let Some(body_len) = body_len else { return Err(CheckpointError::TooShort { path: path.to_path_buf() }) };
     let (body, crc) = bytes.split_at(body_len);
-    let digit = body[7];
-    let known = (OLDEST_FORMAT..=CHECKPOINT_MAGIC[7]).contains(&digit);
-    if !(body.starts_with(&CHECKPOINT_MAGIC[..7]) && known) {
-        if body.starts_with(&CHECKPOINT_MAGIC[..7]) {
-            return Err(CheckpointError::Format {
-                path: path.to_path_buf(),
-                found: char::from(digit),
-                oldest: char::from(OLDEST_FORMAT),
-                newest: char::from(CHECKPOINT_MAGIC[7]),
-            });
-        }
+    if !is_checkpoint(body) {
         return Err(CheckpointError::Magic { path: path.to_path_buf(), magic: body[..8].to_vec() });
+    }
+    let digit = body[7];
+    if !(OLDEST_FORMAT..=CHECKPOINT_MAGIC[7]).contains(&digit) {
+        return Err(CheckpointError::Format {
+            path: path.to_path_buf(),
+            found: char::from(digit),
+            oldest: char::from(OLDEST_FORMAT),
+            newest: char::from(CHECKPOINT_MAGIC[7]),
+        });
     }
     let want = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
     let got = firmware_core::crc::crc32(body);

@@ -574,20 +574,22 @@ impl Agent {
         // authors' code: the target critic), a pass of the same size that
         // needs nothing of μ: the two run side by side, one thread each.
         let q_mu_pass = || Self::q_frozen(&self.q1, s_flat, &mu);
-        let (q_mu, q_human) = match (self.method, self.guidance.omega) {
-            (Method::HugDrl, omega) => {
-                let human_net = if omega == OmegaVariant::Paper { &self.q1 } else { &self.q1_t };
-                let (q_mu, q_human) = both(q_mu_pass, || vals(Self::q_frozen(human_net, s_flat, a)?));
-                (q_mu?, q_human?)
-            }
-            _ => (q_mu_pass()?, Vec::new()),
+        let beside_q_a = |net: &Net| -> Result<(Tensor, Vec<f32>), NnError> {
+            let (q_mu, q_a) = both(q_mu_pass, || vals(Self::q_frozen(net, s_flat, a)?));
+            Ok((q_mu?, q_a?))
         };
-        let (q_a, q_mu_v, qt_a, qt_mu) = match (self.method, self.guidance.omega) {
-            (Method::HugDrl, OmegaVariant::Paper) => (q_human, vals(q_mu.detach())?, Vec::new(), Vec::new()),
-            (Method::HugDrl, OmegaVariant::AuthorsCode) => {
-                (Vec::new(), Vec::new(), q_human, vals(Self::q_frozen(&self.q1_t, s_flat, &mu.detach())?)?)
+        let (q_mu, q_a, q_mu_v, qt_a, qt_mu) = match (self.method, self.guidance.omega) {
+            (Method::HugDrl, OmegaVariant::Paper) => {
+                let (q_mu, q_a) = beside_q_a(&self.q1)?;
+                let q_mu_v = vals(q_mu.detach())?;
+                (q_mu, q_a, q_mu_v, Vec::new(), Vec::new())
             }
-            _ => Default::default(),
+            (Method::HugDrl, OmegaVariant::AuthorsCode) => {
+                let (q_mu, qt_a) = beside_q_a(&self.q1_t)?;
+                let qt_mu = vals(Self::q_frozen(&self.q1_t, s_flat, &mu.detach())?)?;
+                (q_mu, Vec::new(), Vec::new(), qt_a, qt_mu)
+            }
+            _ => (q_mu_pass()?, Vec::new(), Vec::new(), Vec::new(), Vec::new()),
         };
         let w = actor_weights(
             self.method,
