@@ -77,6 +77,10 @@ pub struct RunArgs {
     /// ω_I's cap in every run (`inf`: none) [default: the trainer's, 20].
     #[arg(long)]
     omega_max: Option<f32>,
+    /// Quantisation-aware training in every run: each actor computes with
+    /// its weights on the int8 export's grid (`hugdrl train --quant-aware`).
+    #[arg(long)]
+    quant_aware: bool,
     /// A small cohort and short runs: the protocol end to end, not a result.
     #[arg(long)]
     quick: bool,
@@ -121,6 +125,9 @@ fn start(a: &RunArgs, name: &str, plan_of: fn(Cohort, Preset, bool) -> Plan) -> 
     let mut plan = plan_of(cohort, a.preset, a.quick);
     if let Some(cap) = a.omega_max {
         plan = plan.with_omega_max(cap);
+    }
+    if a.quant_aware {
+        plan = plan.with_quant_aware();
     }
     if a.fresh_replay {
         anyhow::ensure!(name == "d", "--fresh-replay: only experiment d fine-tunes from a base run");

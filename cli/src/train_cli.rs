@@ -149,6 +149,11 @@ pub struct TrainArgs {
     /// Supervised pre-initialisation of the actor (pre-trained start).
     #[arg(long)]
     pub pretrain: bool,
+    /// Quantisation-aware training: the actor computes with its weights on
+    /// the int8 export's grid (gradients straight through), so the exported
+    /// policy is the one trained.
+    #[arg(long)]
+    pub quant_aware: bool,
     /// Checkpoint every N episodes.
     #[arg(long)]
     pub checkpoint_every: Option<u64>,
@@ -356,6 +361,7 @@ impl TrainArgs {
             c.qualification = Qualification::Unqualified;
         }
         c.pretrain |= self.pretrain;
+        c.quant_aware |= self.quant_aware;
         self.apply_flags(&mut c);
         Ok(c)
     }
@@ -565,7 +571,7 @@ mod tests {
     const RUN_FLAGS: &[&str] = &["config", "out", "resume", "force", "cuda", "threads", "eval_episodes"];
 
     /// Presence flags: each sets one field when given.
-    const PRESENCE_FLAGS: &[&str] = &["non_proficient", "unqualified", "pretrain"];
+    const PRESENCE_FLAGS: &[&str] = &["non_proficient", "unqualified", "pretrain", "quant_aware"];
 
     #[derive(clap::Parser)]
     struct Wrap {

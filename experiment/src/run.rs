@@ -58,6 +58,16 @@ impl Plan {
         self
     }
 
+    /// Every run trains its actor for the int8 export
+    /// ([`TrainConfig::quant_aware`], `--quant-aware`).
+    #[must_use]
+    pub fn with_quant_aware(mut self) -> Self {
+        for r in &mut self.runs {
+            r.config.quant_aware = true;
+        }
+        self
+    }
+
     /// Every run's cap on ω_I (`--omega-max`; ∞ or 0: no cap).
     #[must_use]
     pub fn with_omega_max(mut self, omega_max: f32) -> Self {

@@ -21,6 +21,10 @@ use std::sync::Arc;
 /// Half-width of the output layer's uniform initialisation (DDPG's 3e-3).
 pub const OUT_INIT: f64 = 3e-3;
 
+/// Largest level of a symmetric int8 weight (−127..=127: TFLite's int8
+/// quantisation specification, the export's grid, `hugdrl_policy::gptq`).
+const INT8_WEIGHT_MAX: f32 = 127.0;
+
 /// A feed-forward network.
 ///
 /// The parameters are one flat candle [`Var`] (per parametrised layer W,
@@ -40,6 +44,11 @@ pub struct Net {
     ranges: Vec<(Range<usize>, Vec<usize>)>,
     plan: Arc<Plan>,
     tapes: Arc<TapePool>,
+    /// Quantisation-aware training: [`Net::set_int8_weights`].
+    int8_weights: bool,
+    /// With it: `host`'s weights on the int8 export's grid (biases as they
+    /// are), the values every pass uses.
+    grid: Option<Tensor>,
 }
 
 impl Net {
@@ -93,6 +102,8 @@ impl Net {
             ranges,
             plan: Arc::new(plan),
             tapes: Arc::default(),
+            int8_weights: false,
+            grid: None,
         })
     }
 
@@ -110,7 +121,63 @@ impl Net {
             ranges: self.ranges.clone(),
             plan: Arc::clone(&self.plan),
             tapes: Arc::default(),
+            int8_weights: self.int8_weights,
+            grid: self.grid.as_ref().map(Tensor::copy).transpose()?,
         })
+    }
+
+    /// Quantisation-aware training (Jacob et al., "Quantization and
+    /// training of neural networks for efficient integer-arithmetic-only
+    /// inference", CVPR 2018), weights only: with `on`, every pass computes
+    /// with the weights rounded to the int8 export's grid (symmetric per
+    /// output channel, scale max|w|/127, nearest level) and the gradient
+    /// reaches the unrounded weights unchanged (the straight-through
+    /// estimator). The network the passes compute is then the one
+    /// [`to_float_net`](Self::to_float_net) exports; [`params`](Self::params)
+    /// keeps the unrounded weights, which a resumed run goes on from.
+    ///
+    /// # Errors
+    /// candle allocation failures.
+    pub fn set_int8_weights(&mut self, on: bool) -> Result<(), NnError> {
+        self.int8_weights = on;
+        self.grid = None;
+        self.sync()
+    }
+
+    /// Whether [`set_int8_weights`](Self::set_int8_weights) is on.
+    #[must_use]
+    pub fn int8_weights(&self) -> bool {
+        self.int8_weights
+    }
+
+    /// The parameters the passes compute with: `host`, its weights on the
+    /// int8 grid when [`int8_weights`](Self::int8_weights).
+    fn effective(&self) -> Vec<f32> {
+        let mut v = self.host.clone();
+        if self.int8_weights {
+            for (r, shape) in &self.ranges {
+                // Dense W is [in, out] (channel: the column), Conv W
+                // [out, in, k, k] (channel: the leading block); biases stay.
+                let (channels, column) = match shape.as_slice() {
+                    [_, out] => (*out, true),
+                    [out, _, _, _] => (*out, false),
+                    _ => continue,
+                };
+                let w = &mut v[r.clone()];
+                let per = w.len() / channels.max(1);
+                let channel = |k: usize| if column { k % channels } else { k / per.max(1) };
+                let mut max = vec![0.0_f32; channels];
+                for (k, x) in w.iter().enumerate() {
+                    max[channel(k)] = max[channel(k)].max(x.abs());
+                }
+                let scale: Vec<f32> = max.iter().map(|&m| if m > 0.0 { m / INT8_WEIGHT_MAX } else { 1.0 }).collect();
+                for (k, x) in w.iter_mut().enumerate() {
+                    let s = scale[channel(k)];
+                    *x = (*x / s).round().clamp(-INT8_WEIGHT_MAX, INT8_WEIGHT_MAX) * s;
+                }
+            }
+        }
+        v
     }
 
     /// The device the tensors live on.
@@ -164,7 +231,11 @@ impl Net {
         self.sync()
     }
 
-    fn sync(&self) -> Result<(), NnError> {
+    fn sync(&mut self) -> Result<(), NnError> {
+        if self.int8_weights {
+            let q = self.effective();
+            self.grid = Some(Tensor::from_vec(q, self.host.len(), &self.device())?);
+        }
         if self.theta.device().is_cpu() {
             // One copy into the tensor's own storage, no new allocation.
             self.theta.inplace_op1(&CopyIn(&self.host))?;
@@ -215,7 +286,14 @@ impl Net {
     }
 
     fn forward_with(&self, parts: &[&Tensor], frozen: bool) -> Result<Tensor, NnError> {
-        let theta = if frozen { self.theta.as_detached_tensor() } else { self.theta.as_tensor().clone() };
+        let theta = match (&self.grid, frozen) {
+            (None, true) => self.theta.as_detached_tensor(),
+            (None, false) => self.theta.as_tensor().clone(),
+            (Some(q), true) => q.clone(),
+            // The value is q exactly (θ − θ is 0), the gradient θ's: the
+            // straight-through estimator.
+            (Some(q), false) => (q + (self.theta.as_tensor() - self.theta.as_detached_tensor())?)?,
+        };
         if self.theta.device().is_cpu() {
             let op = NetOp::new(Arc::clone(&self.plan), Arc::clone(&self.tapes));
             let rows = |t: &Tensor| -> Result<Tensor, NnError> { Ok(t.flatten_from(1)?.contiguous()?) };
@@ -294,8 +372,9 @@ impl Net {
     #[must_use]
     pub fn to_float_net(&self, kind: ModelKind, norm: (&[f32], &[f32])) -> FloatNet {
         let mut layers = Vec::new();
-        let params = self.params();
-        let mut p = params.iter();
+        let effective = self.effective();
+        let params: Vec<&[f32]> = self.ranges.iter().map(|(r, _)| &effective[r.clone()]).collect();
+        let mut p = params.iter().copied();
         let [mut c, mut h, mut w] = self.input_shape;
         // Pending permutation of a flattened CHW vector into HWC order.
         let mut chw: Option<(usize, usize, usize)> = None;
@@ -324,7 +403,7 @@ impl Net {
                         in_features: inputs,
                         out_features: outputs,
                         weights: rows,
-                        bias: b.clone(),
+                        bias: b.to_vec(),
                         relu,
                     });
                     (c, h, w) = (outputs, 1, 1);
@@ -347,7 +426,7 @@ impl Net {
                         out_channels,
                         kernel: k,
                         weights: ohwi,
-                        bias: b.clone(),
+                        bias: b.to_vec(),
                         relu: true,
                     });
                     (c, h, w) = (out_channels, h + 1 - k, w + 1 - k);
@@ -500,6 +579,66 @@ mod tests {
             let f = net.to_float_net(kind, (&[], &[]));
             let a = f.alpha(&x);
             assert!((a - y[0]).abs() < 1e-5, "{kind:?}: float net {a} vs candle {}", y[0]);
+        }
+    }
+
+    /// With int8 weights on, a pass computes what the same net with its
+    /// weights replaced by their grid values computes, bit for bit, and the
+    /// gradient reaching θ is that net's (straight through); the grid is
+    /// the export's (every exported weight s·k, k ∈ −127..=127, s the
+    /// channel's max|w|/127); `params` keeps the unrounded weights.
+    #[test]
+    fn int8_weights_compute_on_the_export_grid_with_straight_through_gradients() {
+        let dev = Device::Cpu;
+        let mut rng = Rng::seed_from_u64(5);
+        for (specs, shape, kind) in [
+            (mlp_specs(27, &[64, 64], 1), [27, 1, 1], ModelKind::Mlp),
+            (paper_cnn_specs(), [1, 45, 80], ModelKind::Cnn),
+        ] {
+            let mut qat = Net::new(&specs, Head::Alpha, shape, &mut rng, &dev).expect("net");
+            let raw = qat.params();
+            qat.set_int8_weights(true).expect("int8");
+            assert!(qat.int8_weights());
+            assert_eq!(qat.params(), raw, "the unrounded weights stay");
+            let f = qat.to_float_net(kind, (&[], &[]));
+            for layer in &f.layers {
+                let (hugdrl_policy::FloatLayer::Dense { weights, .. }
+                | hugdrl_policy::FloatLayer::Conv2d { weights, .. }) = layer
+                else {
+                    continue;
+                };
+                let out = match layer {
+                    hugdrl_policy::FloatLayer::Dense { out_features, .. } => *out_features,
+                    hugdrl_policy::FloatLayer::Conv2d { out_channels, .. } => *out_channels,
+                    _ => unreachable!(),
+                };
+                let scales = hugdrl_policy::gptq::channel_scales(weights, out);
+                let per = weights.len() / out;
+                for (k, &w) in weights.iter().enumerate() {
+                    let q = w / scales[k / per];
+                    assert!((q - q.round()).abs() < 1e-3 && q.abs() <= 127.001, "{kind:?}: {w} is not on the grid");
+                }
+            }
+            // The same net with the grid values as its weights, in float.
+            let mut plain = qat.duplicate().expect("dup");
+            plain.set_int8_weights(false).expect("float");
+            let grid: Vec<Vec<f32>> = {
+                let e = qat.effective();
+                qat.ranges.iter().map(|(r, _)| e[r.clone()].to_vec()).collect()
+            };
+            assert_ne!(grid, raw);
+            plain.set_params(grid).expect("set");
+            let n: usize = shape.iter().product();
+            let dims: Vec<usize> = if kind == ModelKind::Cnn { vec![4, 1, 45, 80] } else { vec![4, n] };
+            let x: Vec<f32> = (0..4 * n).map(|_| rng.uniform() as f32).collect();
+            let x = Tensor::from_slice(&x, dims.as_slice(), &dev).expect("x");
+            let (yq, yp) = (qat.forward(&x).expect("q"), plain.forward(&x).expect("p"));
+            assert_eq!(vec_of(&yq), vec_of(&yp), "{kind:?}: the pass");
+            assert_eq!(vec_of(&qat.forward_frozen(&x).expect("q")), vec_of(&yp), "{kind:?}: the frozen pass");
+            let (gq, gp) =
+                (yq.sum_all().expect("s").backward().expect("b"), yp.sum_all().expect("s").backward().expect("b"));
+            let (gq, gp) = (gq.get(qat.theta.as_tensor()).expect("gq"), gp.get(plain.theta.as_tensor()).expect("gp"));
+            assert_eq!(vec_of(gq), vec_of(gp), "{kind:?}: the gradient");
         }
     }
 

@@ -14,7 +14,8 @@ use std::path::Path;
 /// Checkpoint file magic: "HGDLCKP" and the format version digit. Bump the
 /// digit whenever `TrainState` changes (postcard is not self-describing).
 /// B: the replay's observations coded as bytes where they allow it.
-const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKPB";
+/// C: [`TrainConfig::quant_aware`].
+const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKPC";
 
 /// The oldest format digit [`load_checkpoint`] reads: A, whose replay held
 /// every observation as f32 (read into today's store, coded where it can).
@@ -31,12 +32,12 @@ pub fn is_checkpoint(bytes: &[u8]) -> bool {
 /// Everything a resumed run needs.
 pub type TrainState = TrainStateOf<Replay>;
 
-/// [`TrainState`] over the replay's stored form (only the replay changed
-/// between the checkpoint formats).
+/// [`TrainState`] over the replay's and the settings' stored forms (what
+/// changed between the checkpoint formats).
 #[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct TrainStateOf<R> {
+pub struct TrainStateOf<R, C = TrainConfig> {
     /// The run's settings (a resume must use the same).
-    pub config: TrainConfig,
+    pub config: C,
     /// Next episode index.
     pub episode: u64,
     /// Environment steps taken.
@@ -57,10 +58,61 @@ pub struct TrainStateOf<R> {
     pub log: Vec<EpisodeLog>,
 }
 
-impl<R> TrainStateOf<R> {
-    fn map_replay<S>(self, f: impl FnOnce(R) -> S) -> TrainStateOf<S> {
+/// [`TrainConfig`] as formats A and B stored it: without
+/// [`TrainConfig::quant_aware`] (such a run trained in float).
+#[derive(Deserialize)]
+#[cfg_attr(test, derive(Serialize))]
+struct TrainConfigB {
+    env: crate::config::EnvKind,
+    method: crate::td3::Method,
+    observation: hugdrl_sim::ObsKind,
+    scenario: usize,
+    proficiency: hugdrl_sim::human::Proficiency,
+    qualification: hugdrl_sim::human::Qualification,
+    guidance_mode: hugdrl_sim::human::GuidanceMode,
+    reward: hugdrl_sim::reward::RewardConfig,
+    augment: hugdrl_sim::SpawnAugment,
+    mirror: f64,
+    episodes: u64,
+    max_steps: u64,
+    seed: u64,
+    pretrain: bool,
+    checkpoint_every: u64,
+    td3: crate::td3::Td3Config,
+    guidance: crate::td3::GuidanceConfig,
+    imitation: crate::config::ImitationConfig,
+}
+
+impl From<TrainConfigB> for TrainConfig {
+    fn from(c: TrainConfigB) -> Self {
+        Self {
+            env: c.env,
+            method: c.method,
+            observation: c.observation,
+            scenario: c.scenario,
+            proficiency: c.proficiency,
+            qualification: c.qualification,
+            guidance_mode: c.guidance_mode,
+            reward: c.reward,
+            augment: c.augment,
+            mirror: c.mirror,
+            episodes: c.episodes,
+            max_steps: c.max_steps,
+            seed: c.seed,
+            pretrain: c.pretrain,
+            quant_aware: false,
+            checkpoint_every: c.checkpoint_every,
+            td3: c.td3,
+            guidance: c.guidance,
+            imitation: c.imitation,
+        }
+    }
+}
+
+impl<R, C> TrainStateOf<R, C> {
+    fn map<S, D>(self, f: impl FnOnce(R) -> S, g: impl FnOnce(C) -> D) -> TrainStateOf<S, D> {
         TrainStateOf {
-            config: self.config,
+            config: g(self.config),
             episode: self.episode,
             steps: self.steps,
             explore_sd: self.explore_sd,
@@ -122,10 +174,12 @@ pub fn load_checkpoint(path: &Path) -> Result<TrainState, CheckpointError> {
         return Err(CheckpointError::Crc { path: path.to_path_buf(), stored: want, computed: got });
     }
     let payload = &body[CHECKPOINT_MAGIC.len()..];
-    let decoded = if digit == OLDEST_FORMAT {
-        postcard::from_bytes::<TrainStateOf<ReplayFormatA>>(payload).map(|st| st.map_replay(Replay::from))
-    } else {
-        postcard::from_bytes(payload)
+    let decoded = match digit {
+        b'A' => postcard::from_bytes::<TrainStateOf<ReplayFormatA, TrainConfigB>>(payload)
+            .map(|st| st.map(Replay::from, TrainConfig::from)),
+        b'B' => postcard::from_bytes::<TrainStateOf<Replay, TrainConfigB>>(payload)
+            .map(|st| st.map(|r| r, TrainConfig::from)),
+        _ => postcard::from_bytes(payload),
     };
     decoded.map_err(|source| CheckpointError::Decode { path: path.to_path_buf(), source })
 }
@@ -155,10 +209,11 @@ mod tests {
     }
 
     /// A format-A checkpoint (f32 rows) loads into today's replay, coded
-    /// where the values allow it, with every row as it was; a digit beyond
-    /// this build's is refused by name.
+    /// where the values allow it, with every row as it was; a format-B one
+    /// (no `quant_aware`) loads as a float run; a digit beyond this build's
+    /// is refused by name.
     #[test]
-    fn a_format_a_checkpoint_loads_and_a_newer_one_is_refused() {
+    fn formats_a_and_b_load_and_a_newer_one_is_refused() {
         use hugdrl_sim::observe::category as c;
         let mut image = Replay::new(16, 30);
         for k in 0..20 {
@@ -176,7 +231,7 @@ mod tests {
         let st = state_with(image);
         let dir = hugdrl_sim::io::scratch_dir("checkpoint-format-a").expect("scratch");
         let old = dir.join("a.bin");
-        let legacy = st.clone().map_replay(|r| r.to_format_a());
+        let legacy = st.clone().map(|r| r.to_format_a(), |c| legacy_config(&c));
         write_raw(&old, b"HGDLCKPA", &postcard::to_allocvec(&legacy).expect("encode"));
         let back = load_checkpoint(&old).expect("format A loads");
         assert!(back.replay.is_coded());
@@ -184,15 +239,51 @@ mod tests {
         assert_eq!((back.replay.len(), back.replay.human_count()), (16, 8));
         assert_eq!(back.agent.nets, st.agent.nets);
 
-        let now = dir.join("b.bin");
-        save_checkpoint(&now, &st).expect("save");
-        let again = load_checkpoint(&now).expect("format B loads");
-        assert_eq!(again.replay, st.replay);
-        assert!(std::fs::metadata(&now).expect("b").len() < std::fs::metadata(&old).expect("a").len());
+        let b = dir.join("b.bin");
+        let legacy = st.clone().map(|r| r, |c| legacy_config(&c));
+        write_raw(&b, b"HGDLCKPB", &postcard::to_allocvec(&legacy).expect("encode"));
+        let from_b = load_checkpoint(&b).expect("format B loads");
+        assert_eq!(from_b.replay, st.replay);
+        assert_eq!(from_b.config, st.config);
+        assert!(std::fs::metadata(&b).expect("b").len() < std::fs::metadata(&old).expect("a").len());
 
-        let newer = dir.join("c.bin");
-        write_raw(&newer, b"HGDLCKPC", &[0; 16]);
-        let e = load_checkpoint(&newer).expect_err("format C").to_string();
-        assert!(e.contains("c.bin: checkpoint format C (this hugdrl reads formats A to B)"), "{e}");
+        let now = dir.join("c.bin");
+        let mut qat = st.clone();
+        qat.config.quant_aware = true;
+        save_checkpoint(&now, &qat).expect("save");
+        let again = load_checkpoint(&now).expect("format C loads");
+        assert_eq!((again.replay, again.config), (qat.replay, qat.config));
+
+        let newer = dir.join("d.bin");
+        write_raw(&newer, b"HGDLCKPD", &[0; 16]);
+        let e = load_checkpoint(&newer).expect_err("format D").to_string();
+        assert!(e.contains("d.bin: checkpoint format D (this hugdrl reads formats A to C)"), "{e}");
+    }
+
+    /// `c` as formats A and B stored it (`quant_aware` is false in every
+    /// test that writes one).
+    fn legacy_config(c: &TrainConfig) -> TrainConfigB {
+        assert!(!c.quant_aware);
+        let c = c.clone();
+        TrainConfigB {
+            env: c.env,
+            method: c.method,
+            observation: c.observation,
+            scenario: c.scenario,
+            proficiency: c.proficiency,
+            qualification: c.qualification,
+            guidance_mode: c.guidance_mode,
+            reward: c.reward,
+            augment: c.augment,
+            mirror: c.mirror,
+            episodes: c.episodes,
+            max_steps: c.max_steps,
+            seed: c.seed,
+            pretrain: c.pretrain,
+            checkpoint_every: c.checkpoint_every,
+            td3: c.td3,
+            guidance: c.guidance,
+            imitation: c.imitation,
+        }
     }
 }

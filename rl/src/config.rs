@@ -148,6 +148,14 @@ pub struct TrainConfig {
     /// Supervised pre-initialisation of the actor on demonstrations before
     /// a DRL method starts (the paper's "pre-trained start").
     pub pretrain: bool,
+    /// Quantisation-aware training of the actor for its int8 export: every
+    /// actor pass (acting, pre-initialisation, the actor loss, the target
+    /// actor) computes with its weights on the export's int8 grid, the
+    /// gradient straight through to the unrounded weights
+    /// ([`hugdrl_nn::Net::set_int8_weights`]). The exported policy is then
+    /// the network that was trained; activations are still rounded only at
+    /// export. Off by default: the paper trains in float.
+    pub quant_aware: bool,
     /// Checkpoint every this many episodes (0: only at the end).
     pub checkpoint_every: u64,
     /// TD3.
@@ -182,6 +190,7 @@ impl Default for TrainConfig {
             max_steps: DRIVING_MAX_STEPS,
             seed: 1,
             pretrain: false,
+            quant_aware: false,
             checkpoint_every: 10,
             // 20-step returns: see [`DRIVING_N_STEP`].
             td3: Td3Config {

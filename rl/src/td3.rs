@@ -384,6 +384,16 @@ impl Agent {
         &self.device
     }
 
+    /// Quantisation-aware training of the actor and its target
+    /// ([`Net::set_int8_weights`]).
+    ///
+    /// # Errors
+    /// candle allocation failures.
+    pub fn set_int8_actor(&mut self) -> Result<(), NnError> {
+        self.actor.set_int8_weights(true)?;
+        self.actor_t.set_int8_weights(true)
+    }
+
     /// A batch of observations as the actor's input tensor.
     ///
     /// # Errors

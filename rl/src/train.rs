@@ -177,7 +177,10 @@ impl Trainer {
         if !config.method.is_drl() {
             td3.lr_actor = config.imitation.lr;
         }
-        let agent = Agent::new(config.method, td3, config.guidance.clone(), obs, &mut init, device)?;
+        let mut agent = Agent::new(config.method, td3, config.guidance.clone(), obs, &mut init, device)?;
+        if config.quant_aware {
+            agent.set_int8_actor()?;
+        }
         let state = TrainState {
             episode: 0,
             steps: 0,
