@@ -95,8 +95,9 @@ pub(super) fn write(md: &mut String, plan: &Plan, results: &[RunResult], arms: &
         md,
         "## int8 against float\n\nThe firmware-core int8 policy of each run (its exported `policy.hgdl`) on the same \
          spawns; target: within {INT8_TOLERANCE_POINTS} point of the float policy's success over the test scenarios.\n\n\
-         | method | float, all (%) | int8, all (%) | mean abs difference (points) | largest (points) | within {INT8_TOLERANCE_POINTS} point |\n\
-         |---|---|---|---|---|---|"
+         | method | float, all (%) | int8, all (%) | mean abs difference (points) | largest (points) | policies within \
+         {INT8_TOLERANCE_POINTS} point | all within {INT8_TOLERANCE_POINTS} point |\n\
+         |---|---|---|---|---|---|---|"
     );
     for a in arms {
         let rs = arm_results(plan, results, a);
@@ -106,15 +107,26 @@ pub(super) fn write(md: &mut String, plan: &Plan, results: &[RunResult], arms: &
         let diffs: Vec<f64> =
             rs.iter().map(|r| (overall(r, |s| s.int8_success) - overall(r, |s| s.success)).abs()).collect();
         let largest = diffs.iter().copied().fold(0.0, f64::max);
+        let within = diffs.iter().filter(|&&d| within_tolerance(d)).count();
         let _ = writeln!(
             md,
-            "| {a} | {float:.1} | {int8:.1} | {:.2} | {largest:.2} | {} |",
+            "| {a} | {float:.1} | {int8:.1} | {:.2} | {largest:.2} | {within} of {} | {} |",
             diffs.iter().sum::<f64>() / n,
-            if largest <= INT8_TOLERANCE_POINTS { "yes" } else { "no" }
+            rs.len(),
+            if within_tolerance(largest) { "yes" } else { "no" }
         );
     }
     let _ = writeln!(md);
     heat
+}
+
+/// Whether an int8 policy's success differs from its float one's by at most
+/// [`INT8_TOLERANCE_POINTS`]. Differences are whole spawns (multiples of
+/// 100 / spawns points), and one of exactly a point, summed and scaled in
+/// f64, can come out a few ulps above it (1.000 000 000 000 01): the
+/// comparison allows for that, far below a spawn.
+fn within_tolerance(diff_points: f64) -> bool {
+    diff_points <= INT8_TOLERANCE_POINTS * (1.0 + 1e-9)
 }
 
 /// The success heat map (methods × scenarios).
@@ -124,4 +136,48 @@ pub(super) fn heat_map(rows: &[(String, Vec<f64>)], scenarios: &[usize]) -> Resu
     let values: Vec<Vec<f64>> = rows.iter().map(|r| r.1.clone()).collect();
     hugdrl_rl::plot::heatmap_png("Success rate, mean over each method's policies", &names, &cols, &values)
         .map_err(|source| ExperimentError::Plot { what: "success.png", source })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::run::ScenarioScore;
+
+    fn scored(success: &[f64], int8: &[f64]) -> RunResult {
+        let mut r: RunResult = toml::from_str(
+            "id = \"x\"\nepisodes = 1\nsteps = 1\nmean_step_reward = 0.0\nmean_length = 1.0\nasymptotic_reward = 0.0\n\
+             intervention_rate = 0.0\nstep_intervention_rate = 0.0\nepisode_intervention_rate = 0.0\n\
+             guided_step_reward = 0.0\nunguided_step_reward = 0.0\nomega_cap_share = 0.0\nomega_mean = 0.0\n",
+        )
+        .expect("result");
+        r.tests = success
+            .iter()
+            .zip(int8)
+            .enumerate()
+            .map(|(k, (&success, &int8_success))| ScenarioScore {
+                scenario: k + 1,
+                success,
+                int8_success,
+                yaw_rate_rps: 0.0,
+                lat_acc_mps2: 0.0,
+            })
+            .collect();
+        r
+    }
+
+    /// Five spawns of 500 are one point, within the target however the
+    /// sum rounds; six are not.
+    #[test]
+    fn a_difference_of_exactly_one_point_is_within_it() {
+        // Summed in f64 this difference is 1.000 000 000 000 007.
+        let float = [0.23, 0.8, 0.92, 0.37, 0.15];
+        let five = [0.23, 0.8, 0.87, 0.37, 0.15];
+        let d = (overall(&scored(&float, &five), |s| s.int8_success) - overall(&scored(&float, &five), |s| s.success))
+            .abs();
+        assert!(d > INT8_TOLERANCE_POINTS && within_tolerance(d), "{d}");
+        let six = [0.23, 0.8, 0.87, 0.36, 0.15];
+        let d =
+            (overall(&scored(&float, &six), |s| s.int8_success) - overall(&scored(&float, &six), |s| s.success)).abs();
+        assert!(!within_tolerance(d), "{d}");
+    }
 }
