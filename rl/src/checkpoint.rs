@@ -62,6 +62,7 @@ pub struct TrainStateOf<R, C = TrainConfig> {
 /// [`TrainConfig::quant_aware`] (such a run trained in float).
 #[derive(Deserialize)]
 #[cfg_attr(test, derive(Serialize))]
+// serde ignores a field not named here, so a test reads one from today's TOML.
 struct TrainConfigB {
     env: crate::config::EnvKind,
     method: crate::td3::Method,
@@ -261,29 +262,9 @@ mod tests {
     }
 
     /// `c` as formats A and B stored it (`quant_aware` is false in every
-    /// test that writes one).
+    /// test that writes one), through its TOML form.
     fn legacy_config(c: &TrainConfig) -> TrainConfigB {
         assert!(!c.quant_aware);
-        let c = c.clone();
-        TrainConfigB {
-            env: c.env,
-            method: c.method,
-            observation: c.observation,
-            scenario: c.scenario,
-            proficiency: c.proficiency,
-            qualification: c.qualification,
-            guidance_mode: c.guidance_mode,
-            reward: c.reward,
-            augment: c.augment,
-            mirror: c.mirror,
-            episodes: c.episodes,
-            max_steps: c.max_steps,
-            seed: c.seed,
-            pretrain: c.pretrain,
-            checkpoint_every: c.checkpoint_every,
-            td3: c.td3,
-            guidance: c.guidance,
-            imitation: c.imitation,
-        }
+        toml::from_str(&toml::to_string(c).expect("toml")).expect("a format-B configuration")
     }
 }
