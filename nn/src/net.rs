@@ -12,7 +12,7 @@ use crate::kernels::AdamStep;
 use crate::spec::{Head, LayerSpec, NnError};
 use candle_core::{DType, Device, Tensor, Var, D};
 use firmware_core::policy::format::ModelKind;
-use hugdrl_policy::{FloatLayer, FloatNet};
+use hugdrl_policy::{gptq, FloatLayer, FloatNet};
 use hugdrl_sim::rng::Rng;
 use serde::{Deserialize, Serialize};
 use std::ops::Range;
@@ -20,10 +20,6 @@ use std::sync::Arc;
 
 /// Half-width of the output layer's uniform initialisation (DDPG's 3e-3).
 pub const OUT_INIT: f64 = 3e-3;
-
-/// Largest level of a symmetric int8 weight (−127..=127: TFLite's int8
-/// quantisation specification, the export's grid, `hugdrl_policy::gptq`).
-const INT8_WEIGHT_MAX: f32 = 127.0;
 
 /// A feed-forward network.
 ///
@@ -170,10 +166,11 @@ impl Net {
                 for (k, x) in w.iter().enumerate() {
                     max[channel(k)] = max[channel(k)].max(x.abs());
                 }
-                let scale: Vec<f32> = max.iter().map(|&m| if m > 0.0 { m / INT8_WEIGHT_MAX } else { 1.0 }).collect();
+                // The export's grid (hugdrl_policy::gptq), so the export recovers each level.
+                let scale: Vec<f32> = max.iter().map(|&m| gptq::channel_scale(m)).collect();
                 for (k, x) in w.iter_mut().enumerate() {
                     let s = scale[channel(k)];
-                    *x = (*x / s).round().clamp(-INT8_WEIGHT_MAX, INT8_WEIGHT_MAX) * s;
+                    *x = gptq::weight_level(*x, s) * s;
                 }
             }
         }

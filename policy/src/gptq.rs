@@ -24,7 +24,26 @@
 pub const DAMPING: f64 = 0.01;
 
 /// Largest int8 weight level (symmetric: −127..=127, as TFLite).
-const Q_MAX: f64 = 127.0;
+pub const INT8_WEIGHT_MAX: f32 = 127.0;
+const Q_MAX: f64 = INT8_WEIGHT_MAX as f64;
+
+/// The scale of a channel whose largest |w| is `max_abs`: max|w| / 127
+/// (1 for an all-zero channel).
+#[must_use]
+pub fn channel_scale(max_abs: f32) -> f32 {
+    if max_abs > 0.0 {
+        max_abs / INT8_WEIGHT_MAX
+    } else {
+        1.0
+    }
+}
+
+/// The nearest level of `v` on the grid of scale `s_w`, clamped to
+/// ±[`INT8_WEIGHT_MAX`] (an integer, as f32).
+#[must_use]
+pub fn weight_level(v: f32, s_w: f32) -> f32 {
+    (v / s_w).round().clamp(-INT8_WEIGHT_MAX, INT8_WEIGHT_MAX)
+}
 
 /// The second moment H = Σ x xᵀ of a layer's inputs (n × n, row-major).
 #[derive(Clone, Debug, PartialEq)]
@@ -68,16 +87,7 @@ impl Hessian {
 #[must_use]
 pub fn channel_scales(w: &[f32], out: usize) -> Vec<f32> {
     let per = w.len() / out.max(1);
-    (0..out)
-        .map(|o| {
-            let max = w[o * per..(o + 1) * per].iter().fold(0.0_f32, |m, v| m.max(v.abs()));
-            if max > 0.0 {
-                max / Q_MAX as f32
-            } else {
-                1.0
-            }
-        })
-        .collect()
+    (0..out).map(|o| channel_scale(w[o * per..(o + 1) * per].iter().fold(0.0_f32, |m, v| m.max(v.abs())))).collect()
 }
 
 fn nearest(v: f64, s: f64) -> f64 {

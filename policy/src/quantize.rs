@@ -99,7 +99,7 @@ fn le_f32(v: &[f32]) -> Vec<u8> {
 
 /// A weight on the symmetric int8 grid of scale `s_w`, as its byte.
 fn int8_weight(v: f32, s_w: f32) -> u8 {
-    ((v / s_w).round().clamp(-127.0, 127.0) as i8) as u8
+    (crate::gptq::weight_level(v, s_w) as i8) as u8
 }
 
 /// A bias as the int32 sum it is added to, of scale `scale`.
