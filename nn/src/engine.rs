@@ -454,10 +454,15 @@ pub fn side_by_side<R>(f: impl FnOnce() -> R) -> R {
     r
 }
 
+/// Whether this thread runs a pass inside [`side_by_side`].
+pub(crate) fn in_side_by_side() -> bool {
+    SIDE_BY_SIDE.with(std::cell::Cell::get)
+}
+
 /// Threads for one pass: candle's setting (RAYON_NUM_THREADS, else the
 /// cores), or one inside [`side_by_side`].
 fn threads() -> usize {
-    if SIDE_BY_SIDE.with(std::cell::Cell::get) {
+    if in_side_by_side() {
         1
     } else {
         candle_core::utils::get_num_threads()

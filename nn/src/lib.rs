@@ -17,6 +17,7 @@ pub mod engine;
 #[allow(unsafe_code)]
 mod kernels;
 pub mod net;
+pub mod pool;
 pub mod spec;
 
 pub use kernels::heap::keep_freed_memory;

@@ -495,6 +495,9 @@ impl Agent {
     /// # Errors
     /// candle failures.
     pub fn update(&mut self, b: &Batch, episode: u64, rng: &mut Rng) -> Result<UpdateStats, NnError> {
+        // The pool's other threads poll for the passes below that run side
+        // by side instead of sleeping between them.
+        hugdrl_nn::pool::keep_hot();
         let n = b.len;
         let dev = &self.device;
         let s = self.obs_tensor(n, &b.obs)?;
