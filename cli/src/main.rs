@@ -330,9 +330,10 @@ enum BenchCommand {
         /// CNN updates to time.
         #[arg(long, default_value_t = 40)]
         cnn_updates: usize,
-        /// Rounds, each timing hugdrl and then every peer on every case; the
-        /// median round's ratio is reported (a burst of load on this
-        /// machine then hits one round, not one side).
+        /// Rounds, each timing every peer on every case between two timings
+        /// of hugdrl (a peer's ratio is over their mean, so that the
+        /// machine's drift hits both sides); the median round's ratio is
+        /// reported.
         #[arg(long, default_value_t = 3)]
         rounds: usize,
         /// Python with torch and jax installed (scripts/bench-setup.sh makes one).

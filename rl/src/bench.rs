@@ -115,12 +115,15 @@ pub struct Td3Bench {
     pub peers: Vec<Peer>,
 }
 
-/// One case's timings: each round's hugdrl ms and each peer's (NaN: the
-/// peer did not run, [`CaseTimes::failed`] says why).
+/// One case's timings (NaN: the peer did not run, [`CaseTimes::failed`]
+/// says why). A round times hugdrl before the first peer and after every
+/// peer, so that each peer stands between two timings of hugdrl seconds
+/// apart: this machine's speed drifts by up to 2× over a minute, and a
+/// round of every peer takes a minute or two.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct CaseTimes {
-    /// hugdrl, per round.
-    pub hugdrl: Vec<f64>,
+    /// hugdrl, per round: peers + 1 timings, the i-th just before peer i.
+    pub hugdrl: Vec<Vec<f64>>,
     /// Per peer (in [`Td3Bench::peers`]' order), per round.
     pub peers: Vec<Vec<f64>>,
     /// Per peer, why it did not run (None: it ran).
@@ -212,26 +215,38 @@ pub fn td3_bench(cfg: &Td3Bench, mut log: impl FnMut(&str)) -> Result<Td3BenchRe
     for round in 1..=rounds {
         for (case, obs, threads, updates) in cases {
             let times = if case == "mlp" { &mut r.mlp } else { &mut r.cnn };
-            let h = hugdrl_ms(threads, obs, updates)?;
-            times.hugdrl.push(h);
+            let mut h = hugdrl_ms(threads, obs, updates)?;
+            let mut around = vec![h];
             log(&format!("round {round} {case}: hugdrl {h:.2} ms"));
             for (i, peer) in cfg.peers.iter().enumerate() {
                 if times.failed[i].is_some() {
                     times.peers[i].push(f64::NAN);
+                    around.push(h);
                     continue;
                 }
                 match peer_ms(&cfg.python, peer, case, updates) {
                     Ok(t) => {
-                        log(&format!("round {round} {case}: {} {t:.2} ms ({:.2}× hugdrl)", peer.name, t / h));
+                        let after = hugdrl_ms(threads, obs, updates)?;
+                        let beside = 0.5 * (h + after);
+                        log(&format!(
+                            "round {round} {case}: {} {t:.2} ms, hugdrl {after:.2} ms after it ({:.2}× hugdrl's \
+                             mean beside it)",
+                            peer.name,
+                            t / beside
+                        ));
                         times.peers[i].push(t);
+                        h = after;
+                        around.push(h);
                     }
                     Err(e) => {
                         log(&format!("round {round} {case}: {} failed: {e}", peer.name));
                         times.failed[i] = Some(e.to_string());
                         times.peers[i].push(f64::NAN);
+                        around.push(h);
                     }
                 }
             }
+            times.hugdrl.push(around);
         }
     }
     Ok(r)
@@ -250,25 +265,47 @@ fn median(v: &[f64]) -> f64 {
 }
 
 impl CaseTimes {
-    /// Each round's speed-up over the fastest peer of that round (its ms ÷
-    /// hugdrl's).
+    /// Peer `i`'s ms in round `k` over the mean of hugdrl's two timings
+    /// beside it (NaN where the peer did not run).
+    #[must_use]
+    pub fn ratio(&self, i: usize, k: usize) -> f64 {
+        let t = self.peers.get(i).and_then(|p| p.get(k)).copied().unwrap_or(f64::NAN);
+        let h = self.hugdrl.get(k).map_or(f64::NAN, |r| match (r.get(i), r.get(i + 1)) {
+            (Some(a), Some(b)) => 0.5 * (a + b),
+            _ => f64::NAN,
+        });
+        t / h
+    }
+
+    /// Peer `i`'s ratios, one per round.
+    #[must_use]
+    pub fn ratios(&self, i: usize) -> Vec<f64> {
+        (0..self.hugdrl.len()).map(|k| self.ratio(i, k)).collect()
+    }
+
+    /// Each round's speed-up over its fastest peer: the smallest of the
+    /// round's ratios.
     #[must_use]
     pub fn round_speedups(&self) -> Vec<f64> {
         (0..self.hugdrl.len())
             .map(|k| {
-                let fastest = self.peers.iter().filter_map(|p| p.get(k)).copied().filter(|t| t.is_finite());
-                fastest.fold(f64::INFINITY, f64::min) / self.hugdrl[k]
+                (0..self.peers.len()).map(|i| self.ratio(i, k)).filter(|r| r.is_finite()).fold(f64::INFINITY, f64::min)
             })
             .filter(|x| x.is_finite())
             .collect()
     }
 
-    /// The peer with the lowest median time.
+    /// The peer with the lowest median ratio.
     #[must_use]
     pub fn fastest(&self) -> Option<usize> {
         (0..self.peers.len())
-            .filter(|&i| median(&self.peers[i]).is_finite())
-            .min_by(|&a, &b| median(&self.peers[a]).total_cmp(&median(&self.peers[b])))
+            .filter(|&i| median(&self.ratios(i)).is_finite())
+            .min_by(|&a, &b| median(&self.ratios(a)).total_cmp(&median(&self.ratios(b))))
+    }
+
+    /// hugdrl's median over every timing of every round.
+    fn hugdrl_median(&self) -> f64 {
+        median(&self.hugdrl.concat())
     }
 }
 
@@ -286,15 +323,18 @@ impl std::fmt::Display for Td3BenchReport {
             ),
         ];
         for (name, t) in cases {
-            let h = median(&t.hugdrl);
-            writeln!(f, "**{name}**\n\n| implementation | ms/update, median round | ÷ hugdrl |\n|---|---|---|")?;
+            let h = t.hugdrl_median();
+            writeln!(
+                f,
+                "**{name}**\n\n| implementation | ms/update, median | ÷ hugdrl beside it, median round |\n|---|---|---|"
+            )?;
             writeln!(f, "| hugdrl | {h:.2} | 1.00 |")?;
             for (i, p) in self.peers.iter().enumerate() {
                 match &t.failed[i] {
                     Some(why) => writeln!(f, "| {p} | not measured: {} | |", why.replace('|', "/"))?,
                     None => {
                         let m = median(&t.peers[i]);
-                        writeln!(f, "| {p} | {m:.2} | {:.2} |", m / h)?;
+                        writeln!(f, "| {p} | {m:.2} | {:.2} |", median(&t.ratios(i)))?;
                     }
                 }
             }
@@ -304,10 +344,12 @@ impl std::fmt::Display for Td3BenchReport {
             match t.fastest() {
                 Some(i) => writeln!(
                     f,
-                    "\nFastest peer: {} ({:.2} ms). hugdrl's speed-up over the fastest peer of each round: {s:.2}× \
-                     by the median round (every round: {every}); target ≥ {TD3_SPEEDUP_TARGET}×: {}.\n",
+                    "\nFastest peer: {} ({:.2} ms, {:.2}× hugdrl beside it). hugdrl's speed-up over the fastest \
+                     peer of each round: {s:.2}× by the median round (every round: {every}); target ≥ \
+                     {TD3_SPEEDUP_TARGET}×: {}.\n",
                     self.peers[i],
                     median(&t.peers[i]),
+                    median(&t.ratios(i)),
                     if s >= TD3_SPEEDUP_TARGET { "met" } else { "not met" }
                 )?,
                 None => writeln!(f, "\nNo peer ran.\n")?,
@@ -317,9 +359,9 @@ impl std::fmt::Display for Td3BenchReport {
             f,
             "Measured with `cargo run --release -p hugdrl -- bench td3 --python target/py-torch/bin/python --write \
              docs/benchmarks.md` (`scripts/bench-setup.sh` installs the peers) on {cores} cores, every implementation \
-             in the same run: {} rounds, each timing hugdrl and then every peer on both cases ({updates} MLP and \
-             {cnn_updates} CNN updates per side and round, after warm-up; a peer's compilation is outside its \
-             timing). An update is one critic step on both critics plus, every second update, the actor step and \
+             in the same run: {} rounds on both cases, each timing hugdrl before the first peer and after every \
+             peer, a peer's ratio taken over the mean of hugdrl's two timings beside it ({updates} MLP and \
+             {cnn_updates} CNN updates a timing, after warm-up; a peer's compilation is outside its timing). An update is one critic step on both critics plus, every second update, the actor step and \
              the Polyak averaging, as in `rl/src/td3.rs`; the peers are `scripts/td3_pytorch.py` and \
              `scripts/td3_jax.py`.",
             self.mlp.hugdrl.len()
@@ -336,18 +378,27 @@ mod tests {
         assert!((t.ms_per_update - 1.25).abs() < 1e-12);
     }
 
-    /// The speed-up of a round is over that round's fastest peer that ran;
-    /// the fastest peer is the one with the lowest median.
+    /// A peer's ratio is over hugdrl's two timings beside it; the speed-up
+    /// of a round is its smallest ratio among the peers that ran; the
+    /// fastest peer is the one with the lowest median ratio.
     #[test]
-    fn speedups_are_over_each_rounds_fastest_peer() {
+    fn speedups_are_over_each_rounds_fastest_peer_against_hugdrl_beside_it() {
         let t = super::CaseTimes {
-            hugdrl: vec![1.0, 2.0, 1.0],
+            // Round 2's machine slows down while peer 0 runs.
+            hugdrl: vec![vec![1.0, 1.0, 1.0], vec![1.0, 3.0, 3.0], vec![1.0, 1.0, 1.0]],
             peers: vec![vec![3.0, 4.0, 3.0], vec![1.5, f64::NAN, 2.5]],
             failed: vec![None, None],
         };
+        assert_eq!(t.ratio(0, 1), 2.0);
+        assert!(t.ratio(1, 1).is_nan());
         assert_eq!(t.round_speedups(), vec![1.5, 2.0, 2.5]);
         assert_eq!(t.fastest(), Some(1));
-        let none = super::CaseTimes { hugdrl: vec![1.0], peers: vec![vec![f64::NAN]], failed: vec![Some("x".into())] };
+        assert_eq!(t.hugdrl_median(), 1.0);
+        let none = super::CaseTimes {
+            hugdrl: vec![vec![1.0, 1.0]],
+            peers: vec![vec![f64::NAN]],
+            failed: vec![Some("x".into())],
+        };
         assert!(none.round_speedups().is_empty() && none.fastest().is_none());
     }
 }
