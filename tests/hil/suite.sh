@@ -340,6 +340,9 @@ hil-sim uds-abort $F/third.img --slot a --secret c0ffee00 --blocks 1 --then stal
 echo "exit $?" >> $D/stall.out
 hil-sim uds-abort $F/third.img --slot a --secret c0ffee00 --blocks 1 --then reset > $D/reset.out 2>&1
 echo "exit $?" >> $D/reset.out
+# POLICY_STATUS goes out every 100 ms: the reset's dropped download must
+# show in one before the next tester's fault replaces it (~90 ms later).
+sleep 0.5
 # Faults on the bus, each in a download into slot A (B drives on): a lost,
 # a repeated and a bit-flipped consecutive frame, a storm of WAIT flow
 # controls under the ECU's id, and a download without SecurityAccess. The

@@ -321,9 +321,10 @@ fn new_weights_reach_the_running_ecu_over_can() {
     // N_Cr (6) and its download dropped (4), the download without
     // SecurityAccess (5), the blob broken before it was signed (3); the
     // third activated (1). The
-    // status goes out every 50 ms: an event the next one follows sooner
+    // status goes out every 100 ms: an event the next one follows sooner
     // (a dropped download and the next tester's fault, a few requests
-    // apart) may not be seen, every fault's own event is.
+    // apart) may not be seen; the suite pauses after each fault so that
+    // every fault's own event is.
     let mut updates: Vec<u8> = status_bytes(&d.join("status.log")).iter().map(|b| b[15]).collect();
     updates.dedup();
     let all = [0x00, 0x12, 0x21, 0x36, 0x44, 0x54, 0x66, 0x74, 0x86, 0x94, 0xA2, 0xB6, 0xC4, 0xD5, 0xE3, 0xF1];
