@@ -9,6 +9,7 @@ use crate::td3::AgentState;
 use hugdrl_sim::rng::Rng;
 use hugdrl_sim::Normaliser;
 use serde::{Deserialize, Serialize};
+use std::io::{BufWriter, Write};
 use std::path::Path;
 
 /// Checkpoint file magic: "HGDLCKP" and the format version digit. Bump the
@@ -127,20 +128,81 @@ impl<R, C> TrainStateOf<R, C> {
     }
 }
 
-/// Writes a checkpoint atomically.
+/// Writes a checkpoint atomically: the magic, postcard's encoding and the
+/// CRC-32 of both, streamed into the file through a 1 MiB buffer (a
+/// paper-CNN run's state is about 0.4 GB at 50 000 steps: encoded into one
+/// buffer first, a save needed twice that and copied it as the buffer grew).
 ///
 /// # Errors
 /// I/O.
 pub fn save_checkpoint(path: &Path, st: &TrainState) -> Result<(), CheckpointError> {
-    let mut bytes = CHECKPOINT_MAGIC.to_vec();
-    bytes.extend(postcard::to_allocvec(st).map_err(CheckpointError::Encode)?);
-    let crc = firmware_core::crc::crc32(&bytes);
-    bytes.extend_from_slice(&crc.to_le_bytes());
-    hugdrl_sim::io::write_atomic(path, &bytes).map_err(|source| CheckpointError::Io {
-        what: "writing",
-        path: path.to_path_buf(),
-        source,
-    })
+    let io = |source| CheckpointError::Io { what: "writing", path: path.to_path_buf(), source };
+    let write = |f: &mut std::fs::File| match write_state(f, st) {
+        Ok(()) => Ok(()),
+        Err(WriteFailure::Io(e)) => Err(io(e)),
+        Err(WriteFailure::Encode(e)) => Err(CheckpointError::Encode(e)),
+    };
+    hugdrl_sim::io::write_atomic_with(path, write, io)
+}
+
+/// The buffer between postcard, which writes a byte or a value at a time,
+/// and the CRC and the file.
+const WRITE_BUFFER: usize = 1 << 20;
+
+/// Why [`write_state`] stopped.
+#[derive(Debug)]
+enum WriteFailure {
+    Io(std::io::Error),
+    Encode(postcard::Error),
+}
+
+/// The checkpoint's bytes into `out`.
+fn write_state<W: Write>(out: W, st: &TrainState) -> Result<(), WriteFailure> {
+    let mut w = BufWriter::with_capacity(WRITE_BUFFER, CrcWriter { out, crc: crc32fast::Hasher::new(), error: None });
+    let encoded = w
+        .write_all(CHECKPOINT_MAGIC)
+        .map_err(WriteFailure::Io)
+        .and_then(|()| postcard::to_io(st, &mut w).map(|_| ()).map_err(WriteFailure::Encode))
+        .and_then(|()| w.flush().map_err(WriteFailure::Io));
+    // postcard reports a failed write as a full buffer: the writer kept the cause.
+    if let Some(e) = w.get_mut().error.take() {
+        return Err(WriteFailure::Io(e));
+    }
+    encoded?;
+    // Flushed: taking the writer back cannot fail.
+    let mut c = w.into_inner().map_err(|e| WriteFailure::Io(e.into_error()))?;
+    let crc = std::mem::take(&mut c.crc).finalize();
+    c.out.write_all(&crc.to_le_bytes()).map_err(WriteFailure::Io)
+}
+
+/// Passes bytes to `out` and keeps their CRC-32 (IEEE, as
+/// `firmware_core::crc::crc32`, whose 16-entry table the ECU's flash
+/// wants: `crc32fast` folds with carry-less multiplies, 0.01 s against
+/// 0.73 s over a 173 MB checkpoint), and the first write error.
+struct CrcWriter<W> {
+    out: W,
+    crc: crc32fast::Hasher,
+    error: Option<std::io::Error>,
+}
+
+impl<W: Write> Write for CrcWriter<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        match self.out.write(buf) {
+            Ok(n) => {
+                self.crc.update(&buf[..n]);
+                Ok(n)
+            }
+            Err(e) => {
+                let kind = e.kind();
+                self.error.get_or_insert(e);
+                Err(kind.into())
+            }
+        }
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
 }
 
 /// Reads a checkpoint.
@@ -170,7 +232,7 @@ pub fn load_checkpoint(path: &Path) -> Result<TrainState, CheckpointError> {
         });
     }
     let want = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
-    let got = firmware_core::crc::crc32(body);
+    let got = crc32fast::hash(body);
     if want != got {
         return Err(CheckpointError::Crc { path: path.to_path_buf(), stored: want, computed: got });
     }
@@ -259,6 +321,67 @@ mod tests {
         write_raw(&newer, b"HGDLCKPD", &[0; 16]);
         let e = load_checkpoint(&newer).expect_err("format D").to_string();
         assert!(e.contains("d.bin: checkpoint format D (this hugdrl reads formats A to C)"), "{e}");
+    }
+
+    /// The streamed checkpoint is byte for byte the magic, postcard's
+    /// encoding in one buffer and the ECU's CRC-32 of both, so every
+    /// checkpoint written before still loads; a failed write reports the
+    /// writer's own error, not postcard's "buffer full".
+    #[test]
+    fn a_streamed_checkpoint_is_the_buffered_encoding_and_a_failed_write_names_its_cause() {
+        // Rows of distinct values (stored as f32), about 2.6 MB with the nets: the
+        // encoding passes through the buffer more than once.
+        let mut replay = Replay::new(10_000, 30);
+        for k in 0..10_000 {
+            let row: Vec<f32> = (0..30).map(|j| k as f32 * 1e-3 + j as f32).collect();
+            let t = Transition {
+                obs: &row,
+                action: 0.1,
+                reward: 0.5,
+                done: k % 7 == 0,
+                next_obs: &row,
+                human: k % 3 == 0,
+                steps: 1,
+            };
+            replay.push(t);
+        }
+        let st = state_with(replay);
+        let mut streamed = Vec::new();
+        write_state(&mut streamed, &st).expect("write");
+        let mut buffered = CHECKPOINT_MAGIC.to_vec();
+        buffered.extend(postcard::to_allocvec(&st).expect("encode"));
+        let crc = firmware_core::crc::crc32(&buffered);
+        buffered.extend_from_slice(&crc.to_le_bytes());
+        assert!(streamed.len() > 2 * WRITE_BUFFER, "through the buffer more than once: {} bytes", streamed.len());
+        assert_eq!(streamed, buffered);
+
+        /// Takes `left` bytes, then fails as a full disk does.
+        struct Full {
+            left: usize,
+        }
+        impl Write for Full {
+            fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+                if self.left == 0 {
+                    return Err(std::io::Error::new(std::io::ErrorKind::StorageFull, "no space left on the disk"));
+                }
+                let n = buf.len().min(self.left);
+                self.left -= n;
+                Ok(n)
+            }
+            fn flush(&mut self) -> std::io::Result<()> {
+                Ok(())
+            }
+        }
+        for left in [0, 100, streamed.len() / 2, streamed.len() - 2] {
+            match write_state(Full { left }, &st) {
+                Err(WriteFailure::Io(e)) => {
+                    assert_eq!(e.kind(), std::io::ErrorKind::StorageFull, "{left}: {e}");
+                    assert!(e.to_string().contains("no space left"), "{left}: {e}");
+                }
+                other => panic!("{left} bytes of room: {other:?}"),
+            }
+        }
+        assert!(write_state(Full { left: streamed.len() }, &st).is_ok());
     }
 
     /// `c` as formats A and B stored it (`quant_aware` is false in every

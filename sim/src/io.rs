@@ -47,20 +47,35 @@ pub fn scratch_dir(name: &str) -> std::io::Result<PathBuf> {
 /// # Errors
 /// Any I/O error, with the path in the message; the target is untouched then.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    write_atomic_with(path, |f| f.write_all(bytes), |e| e)
+        .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))
+}
+
+/// Writes `path` atomically with what `write` writes into the temporary
+/// file (a file too large to build in memory first, streamed).
+///
+/// # Errors
+/// `write`'s error, or creating, syncing or renaming the temporary file
+/// (through `io_error`); the target is untouched then.
+pub fn write_atomic_with<E>(
+    path: &Path,
+    write: impl FnOnce(&mut std::fs::File) -> Result<(), E>,
+    io_error: impl Fn(std::io::Error) -> E,
+) -> Result<(), E> {
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir)?;
+    std::fs::create_dir_all(dir).map_err(&io_error)?;
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let tmp = dir.join(format!(".{name}.tmp.{}", std::process::id()));
     let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
+        let mut f = std::fs::File::create(&tmp).map_err(&io_error)?;
+        write(&mut f)?;
+        f.sync_all().map_err(&io_error)?;
+        std::fs::rename(&tmp, path).map_err(&io_error)
     })();
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
-    result.map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))
+    result
 }
 
 /// Removes what interrupted [`write_atomic`]s left in `dir`: `.NAME.tmp.PID`
