@@ -361,9 +361,9 @@ impl std::fmt::Display for Td3BenchReport {
              docs/benchmarks.md` (`scripts/bench-setup.sh` installs the peers) on {cores} cores, every implementation \
              in the same run: {} rounds on both cases, each timing hugdrl before the first peer and after every \
              peer, a peer's ratio taken over the mean of hugdrl's two timings beside it ({updates} MLP and \
-             {cnn_updates} CNN updates a timing, after warm-up; a peer's compilation is outside its timing). An update is one critic step on both critics plus, every second update, the actor step and \
-             the Polyak averaging, as in `rl/src/td3.rs`; the peers are `scripts/td3_pytorch.py` and \
-             `scripts/td3_jax.py`.",
+             {cnn_updates} CNN updates a timing, after warm-up; a peer's compilation is outside its timing). An \
+             update is one critic step on both critics plus, every second update, the actor step and the Polyak \
+             averaging, as in `rl/src/td3.rs`; the peers are `scripts/td3_pytorch.py` and `scripts/td3_jax.py`.",
             self.mlp.hugdrl.len()
         )
     }

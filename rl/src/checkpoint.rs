@@ -170,9 +170,8 @@ fn write_state<W: Write>(out: W, st: &TrainState) -> Result<(), WriteFailure> {
     }
     encoded?;
     // Flushed: taking the writer back cannot fail.
-    let mut c = w.into_inner().map_err(|e| WriteFailure::Io(e.into_error()))?;
-    let crc = std::mem::take(&mut c.crc).finalize();
-    c.out.write_all(&crc.to_le_bytes()).map_err(WriteFailure::Io)
+    let CrcWriter { mut out, crc, .. } = w.into_inner().map_err(|e| WriteFailure::Io(e.into_error()))?;
+    out.write_all(&crc.finalize().to_le_bytes()).map_err(WriteFailure::Io)
 }
 
 /// Passes bytes to `out` and keeps their CRC-32 (IEEE, as
