@@ -15,6 +15,7 @@ use hugdrl_sim::topview::EpisodeRecord;
 use hugdrl_sim::{Env, Outcome, SimConfig, World};
 use std::path::PathBuf;
 
+mod audit_cli;
 mod bench_logs;
 mod drive_cli;
 mod ecu_cli;
@@ -307,6 +308,14 @@ enum SimCommand {
         #[arg(long, default_value_t = hugdrl_sim::oracle::DEFAULT_BUDGET)]
         budget: u32,
     },
+    /// Does the reward, under its γ, pay for succeeding? From every state of
+    /// the oracle's successful drives, the discounted return of driving on
+    /// against that of the best of 21 constant steers that fail.
+    ///
+    /// Example: hugdrl sim audit --preset paper
+    ///          hugdrl sim audit --config out/train/config.toml --scenario-file my-scenario.toml
+    #[command(verbatim_doc_comment)]
+    Audit(audit_cli::AuditArgs),
     /// Print a built-in scenario file (to copy and edit).
     ///
     /// Example: hugdrl sim scenario 2 > my-scenario.toml
@@ -625,6 +634,7 @@ fn run() -> Result<()> {
             );
         }
         Command::Sim(SimCommand::Guide { run, episodes, seed }) => guide(&run, episodes, seed)?,
+        Command::Sim(SimCommand::Audit(args)) => audit_cli::run(&args)?,
         Command::Sim(SimCommand::Check { scenario_file, spawns, seed, budget }) => {
             check_scenarios(scenario_file.as_deref(), spawns, seed, budget)?;
         }

@@ -90,7 +90,13 @@ fn scenario_values_far_outside_their_ranges_are_refused_at_once() {
         let text = base.replacen(from, to, 1);
         std::fs::write(&file, &text).unwrap();
         let line = 1 + text.lines().position(|l| l == to).unwrap();
-        for sub in [&["sim", "check"][..], &["sim", "guide", "--episodes", "1"], &["sim", "render", "--out"]] {
+        let subs = [
+            &["sim", "check"][..],
+            &["sim", "audit"],
+            &["sim", "guide", "--episodes", "1"],
+            &["sim", "render", "--out"],
+        ];
+        for sub in subs {
             let mut cmd = hugdrl();
             cmd.args(sub);
             if sub.contains(&"--out") {

@@ -71,3 +71,43 @@ fn sim_scenario_and_render() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("bad.toml:5"), "{err}");
 }
+
+/// `sim audit`: the paper preset's reward pays for failing along scenario
+/// 0's drive, the project preset's does not; a config file in place of a
+/// preset, and a bad one named with its line.
+#[test]
+fn sim_audit_tells_a_reward_that_pays_for_failing() {
+    let dir = tmp("audit");
+    let scenario = dir.join("s0.toml");
+    std::fs::write(&scenario, hugdrl_sim::scenario::Scenario::built_in_text(0).unwrap()).unwrap();
+    let audit = |args: &[&str]| {
+        let out =
+            hugdrl().args(["sim", "audit", "--spawns", "1", "--scenario-file"]).arg(&scenario).args(args).output();
+        let out = out.unwrap();
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (ok, paper, err) = audit(&["--preset", "paper"]);
+    assert!(ok, "{err}");
+    assert!(paper.starts_with("--preset paper: γ 0.95; τ side 2, front 1, smooth 3, fail 10"), "{paper}");
+    assert!(paper.contains("| 1 of 1 |") && paper.contains("failing returns more than the oracle's drive"), "{paper}");
+    let (ok, project, err) = audit(&["--preset", "project"]);
+    assert!(ok && project.contains("failing returns less than the oracle's drive from every one"), "{project}{err}");
+    let config = dir.join("config.toml");
+    let mut c = hugdrl_rl::config::TrainConfig::default();
+    c.td3.gamma = 0.95;
+    std::fs::write(&config, toml::to_string(&c).unwrap()).unwrap();
+    let (ok, file, err) = audit(&["--config", config.to_str().unwrap()]);
+    assert!(
+        ok && file.starts_with(&format!("{}: γ 0.95; τ side 2, front 1, smooth 1, fail 50", config.display())),
+        "{file}{err}"
+    );
+    std::fs::write(&config, "seed = 1\nbogus = 2\n").unwrap();
+    let (ok, _, err) = audit(&["--config", config.to_str().unwrap()]);
+    assert!(!ok && err.contains("config.toml") && err.contains("line 2"), "{err}");
+    let (ok, _, err) = audit(&["--config", config.to_str().unwrap(), "--preset", "paper"]);
+    assert!(!ok && err.contains("cannot be used with"), "{err}");
+}

@@ -370,3 +370,22 @@ mod validate_tests {
         c.validate().unwrap();
     }
 }
+
+#[cfg(test)]
+mod audit_tests {
+    use super::*;
+    use hugdrl_sim::{audit, oracle, scenario::Scenario, Env, SimConfig};
+
+    /// The trainer's reward and γ never make failing the better return
+    /// along a successful drive through scenario 0 (the printed reward
+    /// under γ = 0.95 does from most states: `hugdrl_sim::audit`'s test).
+    #[test]
+    fn the_trainer_reward_never_pays_for_failing() {
+        let c = TrainConfig::default();
+        let sim = SimConfig { reward: c.reward, ..SimConfig::default() };
+        let mut env = Env::new(Scenario::built_in(0).unwrap(), sim).unwrap();
+        let a = audit::audit(&mut env, f64::from(c.td3.gamma), 0, 3, oracle::DEFAULT_BUDGET).unwrap();
+        assert_eq!((a.audited, a.failure_pays), (3, 0), "{a:?}");
+        assert!(a.states > 1000 && a.drive_return > a.failure_return, "{a:?}");
+    }
+}

@@ -16,6 +16,7 @@
 #![deny(unsafe_code)]
 
 pub mod agents;
+pub mod audit;
 pub mod augment;
 pub mod batch;
 pub mod bench;
