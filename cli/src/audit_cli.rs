@@ -84,13 +84,13 @@ pub fn run(a: &AuditArgs) -> Result<()> {
         let mut env = Env::new(sc, SimConfig { reward: r, ..SimConfig::default() })?;
         let x = audit::audit(&mut env, gamma, a.seed, a.spawns, a.budget)?;
         println!(
-            "| {name} | {} of {} | {:.2} | {:.2} | {} | {:.1} % ({} of {}) |",
+            "| {name} | {} of {} | {:.2} | {:.2} | {} | {} ({} of {}) |",
             x.audited,
             x.spawns,
             x.drive_return,
             x.failure_return,
             x.spawns_failure_pays,
-            100.0 * x.failure_pays_share(),
+            percent(u64::from(x.failure_pays), u64::from(x.states)),
             x.failure_pays,
             x.states
         );
@@ -101,10 +101,21 @@ pub fn run(a: &AuditArgs) -> Result<()> {
         println!("failing returns less than the oracle's drive from every one of its {states} states");
     } else {
         println!(
-            "failing returns more than the oracle's drive from {pays} of its {states} states ({:.1} %): a learner \
+            "failing returns more than the oracle's drive from {pays} of its {states} states ({}): a learner \
              that maximises this return learns to fail from there",
-            100.0 * pays as f64 / states.max(1) as f64
+            percent(pays, states)
         );
     }
     Ok(())
+}
+
+/// `part` of `whole` as a percentage with one decimal, "< 0.1 %" where a
+/// few would round to zero.
+fn percent(part: u64, whole: u64) -> String {
+    let p = 100.0 * part as f64 / whole.max(1) as f64;
+    if part > 0 && p < 0.05 {
+        "< 0.1 %".to_owned()
+    } else {
+        format!("{p:.1} %")
+    }
 }
