@@ -1,11 +1,10 @@
 //! `hugdrl sim audit`: does a configuration's reward, under its γ, pay for
 //! succeeding ([`hugdrl_sim::audit`])?
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use hugdrl_experiment::protocol::Preset;
 use hugdrl_rl::config::TrainConfig;
-use hugdrl_sim::scenario::Scenario;
 use hugdrl_sim::{audit, oracle, Env, SimConfig};
 use std::path::PathBuf;
 
@@ -39,9 +38,7 @@ impl AuditArgs {
     /// The configuration audited and where it came from.
     fn config(&self) -> Result<(TrainConfig, String)> {
         if let Some(p) = &self.config {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            let c = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
-            return Ok((c, p.display().to_string()));
+            return Ok((crate::train_cli::read_config(p)?, p.display().to_string()));
         }
         Ok(match self.preset {
             Some(p) => (p.base(), format!("--preset {}", p.name())),
@@ -72,10 +69,7 @@ pub fn run(a: &AuditArgs) -> Result<()> {
         r.shaping,
     );
     println!();
-    let scenarios: Vec<Scenario> = match &a.scenario_file {
-        Some(f) => vec![Scenario::load(f)?],
-        None => (0..6).map(Scenario::built_in).collect::<Result<_, _>>()?,
-    };
+    let scenarios = crate::scenarios(a.scenario_file.as_deref())?;
     println!("| scenario | spawns audited | drive's return from the spawn | best failure's | spawns where failing pays | states where failing pays |");
     println!("|---|---|---|---|---|---|");
     let (mut states, mut pays) = (0_u64, 0_u64);

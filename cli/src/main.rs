@@ -689,11 +689,16 @@ fn run() -> Result<()> {
     Ok(())
 }
 
-fn check_scenarios(file: Option<&std::path::Path>, spawns: u32, seed: u64, budget: u32) -> Result<()> {
-    let scenarios: Vec<Scenario> = match file {
+/// The scenario in `file`, or the built-in scenarios 0–5.
+fn scenarios(file: Option<&std::path::Path>) -> Result<Vec<Scenario>> {
+    Ok(match file {
         Some(f) => vec![Scenario::load(f)?],
         None => (0..6).map(Scenario::built_in).collect::<Result<_, _>>()?,
-    };
+    })
+}
+
+fn check_scenarios(file: Option<&std::path::Path>, spawns: u32, seed: u64, budget: u32) -> Result<()> {
+    let scenarios = scenarios(file)?;
     println!("| scenario | spawns | solvable | unsolvable | undecided (budget) |");
     println!("|---|---|---|---|---|");
     let (mut unsolvable, mut unknown) = (0, 0);

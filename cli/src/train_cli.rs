@@ -347,10 +347,7 @@ impl TrainArgs {
             None => None,
         };
         let mut c = match &file {
-            Some(p) => {
-                let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-                toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?
-            }
+            Some(p) => read_config(p)?,
             None if self.env == Some(EnvKind::Pendulum) => TrainConfig::pendulum(),
             None => TrainConfig::default(),
         };
@@ -365,6 +362,16 @@ impl TrainArgs {
         self.apply_flags(&mut c);
         Ok(c)
     }
+}
+
+/// A [`TrainConfig`] from a TOML file (a run's config.toml).
+///
+/// # Errors
+/// An unreadable file, or TOML that is not a configuration, named with the
+/// parser's line.
+pub fn read_config(path: &std::path::Path) -> Result<TrainConfig> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
 /// The value at `path` (dotted) of a configuration's TOML form.

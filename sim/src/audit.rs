@@ -18,7 +18,7 @@
 //! γ and the reward are what the audit depends on; n-step targets, the
 //! network and the method only change how the same objective is estimated.
 
-use crate::oracle::{lane_angle_deg, solve, Verdict, DECISION_S};
+use crate::oracle::{replay, solve, Verdict};
 use crate::scenario::Lane;
 use crate::{Env, Outcome, SimError};
 
@@ -78,23 +78,16 @@ fn best_failure(env: &Env, gamma: f64) -> Result<Option<f64>, SimError> {
 /// # Errors
 /// A simulator error while stepping.
 pub fn audit_plan(env: &Env, plan: &[Lane], gamma: f64) -> Result<Option<SpawnAudit>, SimError> {
-    let steps = (DECISION_S / env.dt_s()).round().max(1.0) as u32;
-    let mut e = env.clone();
-    let mut states = vec![e.clone()];
+    // The state before each step: the spawn, then every state the drive
+    // goes on from.
+    let mut states = vec![env.clone()];
     let mut rewards = Vec::new();
-    let mut outcome = None;
-    'plan: for &lane in plan {
-        for _ in 0..steps {
-            let alpha = firmware_core::units::alpha_from_angle_deg(lane_angle_deg(&e, lane) as f32);
-            let s = e.step(f64::from(alpha))?;
-            rewards.push(s.reward);
-            if s.terminated || s.truncated {
-                outcome = s.info.outcome;
-                break 'plan;
-            }
+    let outcome = replay(&mut env.clone(), plan, |e, s| {
+        rewards.push(s.reward);
+        if !(s.terminated || s.truncated) {
             states.push(e.clone());
         }
-    }
+    })?;
     if outcome != Some(Outcome::Success) {
         return Ok(None);
     }

@@ -15,7 +15,7 @@
 //! the node budget means no plan of this family exists or is too rare to find.
 
 use super::scenario::Lane;
-use super::{Env, Outcome, SimError};
+use super::{Env, Outcome, SimError, Step};
 
 /// How long each lane choice of a plan is held, s.
 pub const DECISION_S: f64 = 0.5;
@@ -59,12 +59,45 @@ pub fn lane_angle_deg(env: &Env, lane: Lane) -> f64 {
     (delta.to_degrees() * p.steering_ratio).clamp(-135.0, 135.0)
 }
 
+/// Control steps each lane choice of a plan is held ([`DECISION_S`]).
+#[must_use]
+pub fn decision_steps(env: &Env) -> u32 {
+    (DECISION_S / env.dt_s()).round().max(1.0) as u32
+}
+
+/// α of the oracle's controller aimed at the centre of `lane`, on the
+/// wheel's int8 grid as the ECU commands it.
+#[must_use]
+pub fn lane_alpha(env: &Env, lane: Lane) -> f64 {
+    f64::from(firmware_core::units::alpha_from_angle_deg(lane_angle_deg(env, lane) as f32))
+}
+
+/// Drives `plan` (from [`solve`]) in `env`, calling `each` with the state
+/// after every step and the step; the outcome where the episode ends, or
+/// `None` if the plan ends first.
+///
+/// # Errors
+/// A simulator error while stepping.
+pub fn replay(env: &mut Env, plan: &[Lane], mut each: impl FnMut(&Env, &Step)) -> Result<Option<Outcome>, SimError> {
+    let steps = decision_steps(env);
+    for &lane in plan {
+        for _ in 0..steps {
+            let s = env.step(lane_alpha(env, lane))?;
+            each(env, &s);
+            if s.terminated || s.truncated {
+                return Ok(s.info.outcome);
+            }
+        }
+    }
+    Ok(None)
+}
+
 /// Searches a plan for the episode `env` is in (from its current state).
 ///
 /// # Errors
 /// A simulator error while stepping a clone.
 pub fn solve(env: &Env, budget: u32) -> Result<Verdict, SimError> {
-    let steps = (DECISION_S / env.dt_s()).round().max(1.0) as u32;
+    let steps = decision_steps(env);
     let start = Lane::nearest(env.world().ego.y_m);
     let mut left = budget;
     let mut plan = Vec::new();
@@ -90,8 +123,7 @@ fn search(env: &Env, lane: Lane, steps: u32, budget: &mut u32, plan: &mut Vec<La
         let mut e = env.clone();
         let mut outcome = None;
         for _ in 0..steps {
-            let alpha = firmware_core::units::alpha_from_angle_deg(lane_angle_deg(&e, choice) as f32);
-            let s = e.step(f64::from(alpha))?;
+            let s = e.step(lane_alpha(&e, choice))?;
             if let Some(o) = s.info.outcome {
                 outcome = Some(o);
                 break;
@@ -184,17 +216,6 @@ mod tests {
         env.reset(5);
         let Verdict::Solved(plan) = solve(&env, DEFAULT_BUDGET).unwrap() else { panic!("scenario 0 unsolved") };
         assert!(plan.contains(&Lane::Left), "scenario 0 needs the left lane");
-        let steps = (DECISION_S / env.dt_s()).round() as u32;
-        let mut outcome = None;
-        'plan: for lane in plan {
-            for _ in 0..steps {
-                let a = firmware_core::units::alpha_from_angle_deg(lane_angle_deg(&env, lane) as f32);
-                if let Some(o) = env.step(f64::from(a)).unwrap().info.outcome {
-                    outcome = Some(o);
-                    break 'plan;
-                }
-            }
-        }
-        assert_eq!(outcome, Some(Outcome::Success));
+        assert_eq!(replay(&mut env, &plan, |_, _| {}).unwrap(), Some(Outcome::Success));
     }
 }
