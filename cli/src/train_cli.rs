@@ -537,6 +537,9 @@ pub fn eval(policy: &Path, cfg: &EvalConfig, weight_noise: u32) -> Result<()> {
     if hugdrl_rl::checkpoint::is_checkpoint(&bytes) {
         let t = Trainer::resume(policy, &candle_core::Device::Cpu)?;
         let mut net = t.float_policy();
+        if let Some(sat) = t.actor_saturation(hugdrl_rl::train::SATURATION_STATES)? {
+            println!("actor: {sat}");
+        }
         let obs = t.state.config.observation;
         let mut rows = vec![("float".to_string(), evaluate(&mut net, obs, cfg)?)];
         for k in 1..=u64::from(weight_noise) {

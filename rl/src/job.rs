@@ -8,7 +8,7 @@ use crate::checkpoint::TrainState;
 use crate::config::{EnvKind, TrainConfig};
 use crate::error::{Result, RlError};
 use crate::log::EpisodeLog;
-use crate::train::Trainer;
+use crate::train::{Saturation, Trainer, SATURATION_STATES};
 use candle_core::Device;
 use hugdrl_policy::{calibration_set, compare, quantize, FloatNet, QuantReport};
 use hugdrl_sim::io::write_atomic;
@@ -42,6 +42,8 @@ pub struct JobReport {
     pub steps: u64,
     /// Float-vs-int8 agreement (driving only).
     pub quant: Option<QuantReport>,
+    /// The actor's saturation on its replay at the end (none without one).
+    pub saturation: Option<Saturation>,
     /// Float policy evaluation.
     pub float_eval: Vec<ScenarioResult>,
     /// Int8 policy evaluation.
@@ -70,6 +72,9 @@ impl std::fmt::Display for JobReport {
         )?;
         if let Some((train_mean, eval_mean)) = self.pendulum {
             write!(f, "\npendulum: mean return of the last 10 training episodes {train_mean:.1}, of 10 noise-free episodes {eval_mean:.1}")?;
+        }
+        if let Some(sat) = self.saturation {
+            write!(f, "\nactor: {sat}")?;
         }
         if let Some(q) = self.quant {
             write!(f, "\nint8 export: {q}")?;
@@ -338,6 +343,7 @@ pub fn run(
         episodes: st.episode,
         steps: st.steps,
         quant: None,
+        saturation: trainer.actor_saturation(SATURATION_STATES)?,
         float_eval: Vec::new(),
         int8_eval: Vec::new(),
         pendulum: None,
@@ -375,6 +381,9 @@ pub fn write_eval(dir: &Path, r: &JobReport) -> Result<()> {
     md.push_str("Randomised spawns, 50 Hz, no human.");
     if let Some(q) = &r.quant {
         let _ = write!(md, " The exported blob: {q} (held out: guided drives and the policy's own).");
+    }
+    if let Some(sat) = &r.saturation {
+        let _ = write!(md, " The actor at the end of training: {sat}.");
     }
     md.push_str("\n\n");
     md.push_str(&table(&[("float", &r.float_eval), ("int8", &r.int8_eval)]));

@@ -415,6 +415,16 @@ impl Agent {
         Ok(y.first().copied().unwrap_or(0.5).clamp(0.0, 1.0))
     }
 
+    /// μ(s) of `rows` observations, unclamped: an α of exactly 0 or 1 is a
+    /// saturated head, through which no gradient passes in f32.
+    ///
+    /// # Errors
+    /// Length mismatch, candle failures.
+    pub fn act_batch(&self, rows: usize, obs: &[f32]) -> Result<Vec<f32>, NnError> {
+        let x = self.obs_tensor(rows, obs)?;
+        Ok(self.actor.forward(&x)?.flatten_all()?.to_vec1::<f32>()?)
+    }
+
     fn q(net: &Net, s_flat: &Tensor, a: &Tensor) -> Result<Tensor, NnError> {
         net.forward_pair(s_flat, a, false)
     }

@@ -13,7 +13,7 @@
 //! steps the uninterrupted run would have taken.
 
 use super::env::{DrivingEnv, Pendulum, RlEnv};
-use super::replay::{Replay, Transition};
+use super::replay::{Batch, Replay, Transition};
 use super::td3::{Agent, Method, ObsShape};
 use crate::checkpoint::{load_checkpoint, save_checkpoint, TrainState};
 use crate::config::{EnvKind, TrainConfig};
@@ -30,6 +30,41 @@ use hugdrl_sim::scenario::Scenario;
 use hugdrl_sim::{episode_seed, observe_env, Normaliser, ObsKind};
 use hugdrl_sim::{Env, SimConfig};
 use std::path::{Path, PathBuf};
+
+/// Replay states the end of a run reads the actor's saturation on
+/// ([`Trainer::actor_saturation`]).
+pub const SATURATION_STATES: usize = 2000;
+
+/// Rows per actor pass of the saturation count.
+const SATURATION_CHUNK: usize = 256;
+
+/// How many of the states an actor trains on it answers with α exactly 0
+/// or 1. There the head α = ½ + ½·tanh z has rounded in f32 (z beyond
+/// about 8.3 or below −9), its slope ½·(1 − (2α − 1)²) is exactly 0, and neither the
+/// policy gradient nor an imitation term moves the actor on that state
+/// again: an actor saturated on every state has stopped learning for good
+/// (measured: the paper CNN's actor in its first few hundred updates at the
+/// paper's actor learning rate, docs/training.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Saturation {
+    /// States read.
+    pub states: usize,
+    /// Of them, those with α exactly 0 or 1.
+    pub saturated: usize,
+}
+
+impl std::fmt::Display for Saturation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "saturated on {} of {} replay states", self.saturated, self.states)?;
+        if self.saturated > 0 {
+            write!(f, " (α exactly 0 or 1: no gradient reaches the actor there)")?;
+        }
+        if self.saturated == self.states {
+            write!(f, "; it no longer learns")?;
+        }
+        Ok(())
+    }
+}
 
 /// The normaliser for the driving vector observation: min-max over guided
 /// lane-keeper episodes in scenarios 0–5 (the quantiser's calibration set).
@@ -430,6 +465,30 @@ impl Trainer {
             actor_loss: losses.actor_mean(),
             explore_sd: self.state.explore_sd,
         })
+    }
+
+    /// The actor's saturation on up to `max_states` states of its replay,
+    /// evenly spaced (no random stream is drawn); `None` with an empty
+    /// replay (Vanilla-IL keeps none).
+    ///
+    /// # Errors
+    /// Network failures.
+    pub fn actor_saturation(&self, max_states: usize) -> Result<Option<Saturation>> {
+        let replay = &self.state.replay;
+        let len = replay.len();
+        if len == 0 || max_states == 0 {
+            return Ok(None);
+        }
+        let n = len.min(max_states);
+        let idx: Vec<usize> = (0..n).map(|k| k * len / n).collect();
+        let mut batch = Batch::default();
+        let mut saturated = 0;
+        for chunk in idx.chunks(SATURATION_CHUNK) {
+            replay.gather_into(chunk, &mut batch);
+            let alpha = self.agent.act_batch(chunk.len(), &batch.obs)?;
+            saturated += alpha.iter().filter(|&&a| a <= 0.0 || a >= 1.0).count();
+        }
+        Ok(Some(Saturation { states: n, saturated }))
     }
 
     /// The actor as a float policy for export and evaluation.
