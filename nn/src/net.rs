@@ -122,6 +122,18 @@ impl Net {
         })
     }
 
+    /// A copy that ends in `head` instead (with [`Head::Linear`], an
+    /// actor's pre-tanh output z).
+    ///
+    /// # Errors
+    /// candle allocation failures.
+    pub fn with_head(&self, head: Head) -> Result<Self, NnError> {
+        let mut n = self.duplicate()?;
+        n.head = head;
+        n.plan = Arc::new(Plan::new(&self.specs, head, self.input_shape)?);
+        Ok(n)
+    }
+
     /// Quantisation-aware training (Jacob et al., "Quantization and
     /// training of neural networks for efficient integer-arithmetic-only
     /// inference", CVPR 2018), weights only: with `on`, every pass computes

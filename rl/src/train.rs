@@ -45,12 +45,14 @@ const SATURATION_CHUNK: usize = 256;
 /// again: an actor saturated on every state has stopped learning for good
 /// (measured: the paper CNN's actor in its first few hundred updates at the
 /// paper's actor learning rate, docs/training.md).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Saturation {
     /// States read.
     pub states: usize,
     /// Of them, those with α exactly 0 or 1.
     pub saturated: usize,
+    /// The pre-tanh z over them: minimum, quartiles, maximum (nearest rank).
+    pub z_quartiles: [f32; 5],
 }
 
 impl std::fmt::Display for Saturation {
@@ -59,6 +61,8 @@ impl std::fmt::Display for Saturation {
         if self.saturated > 0 {
             write!(f, " (α exactly 0 or 1: no gradient reaches the actor there)")?;
         }
+        let [lo, q1, med, q3, hi] = self.z_quartiles;
+        write!(f, "; pre-tanh z {lo:.1} to {hi:.1}, quartiles {q1:.2}, {med:.2}, {q3:.2}")?;
         if self.saturated == self.states {
             write!(f, "; it no longer learns")?;
         }
@@ -481,14 +485,18 @@ impl Trainer {
         }
         let n = len.min(max_states);
         let idx: Vec<usize> = (0..n).map(|k| k * len / n).collect();
+        let pre_tanh = self.agent.actor_pre_tanh()?;
         let mut batch = Batch::default();
-        let mut saturated = 0;
+        let (mut saturated, mut zs) = (0, Vec::with_capacity(n));
         for chunk in idx.chunks(SATURATION_CHUNK) {
             replay.gather_into(chunk, &mut batch);
-            let alpha = self.agent.act_batch(chunk.len(), &batch.obs)?;
+            let (alpha, z) = self.agent.act_batch(&pre_tanh, chunk.len(), &batch.obs)?;
             saturated += alpha.iter().filter(|&&a| a <= 0.0 || a >= 1.0).count();
+            zs.extend(z);
         }
-        Ok(Some(Saturation { states: n, saturated }))
+        zs.sort_by(f32::total_cmp);
+        let at = |q: usize| zs.get(q * (n - 1) / 4).copied().unwrap_or(f32::NAN);
+        Ok(Some(Saturation { states: n, saturated, z_quartiles: [at(0), at(1), at(2), at(3), at(4)] }))
     }
 
     /// The actor as a float policy for export and evaluation.

@@ -26,13 +26,20 @@ fn a_saturated_actor_is_counted_and_gets_no_gradient() {
     assert!(n > 200, "replay {n}");
 
     with_output_bias(&mut t, 0.0);
-    assert_eq!(t.actor_saturation(SATURATION_STATES).unwrap(), Some(Saturation { states: n, saturated: 0 }));
+    let sat = t.actor_saturation(SATURATION_STATES).unwrap().expect("a replay");
+    assert_eq!((sat.states, sat.saturated), (n, 0));
+    let z0 = sat.z_quartiles;
+    assert!(z0.windows(2).all(|w| w[0] <= w[1]) && z0[0] < z0[4], "{z0:?}");
     assert_eq!(t.actor_saturation(50).unwrap().map(|s| s.states), Some(50), "evenly spaced, at most max_states");
 
-    for b in [50.0, -50.0] {
+    for b in [50.0_f32, -50.0] {
         with_output_bias(&mut t, b);
-        let sat = t.actor_saturation(SATURATION_STATES).unwrap().expect("a replay");
-        assert_eq!(sat, Saturation { states: n, saturated: n }, "bias {b}");
+        let sat: Saturation = t.actor_saturation(SATURATION_STATES).unwrap().expect("a replay");
+        assert_eq!((sat.states, sat.saturated), (n, n), "bias {b}");
+        // z is the same pass before its head: every quartile moved by b.
+        for (z, z0) in sat.z_quartiles.iter().zip(z0) {
+            assert!((z - z0 - b).abs() < 1e-3, "bias {b}: z {z} against {z0}");
+        }
         assert!(sat.to_string().ends_with("it no longer learns"), "{sat}");
         // What the count means: the head's slope, and so every parameter's
         // gradient, is exactly 0.
