@@ -349,6 +349,7 @@ impl TrainArgs {
         let mut c = match &file {
             Some(p) => read_config(p)?,
             None if self.env == Some(EnvKind::Pendulum) => TrainConfig::pendulum(),
+            None if self.observation == Some(ObsKind::Image) => TrainConfig::image(),
             None => TrainConfig::default(),
         };
         if self.non_proficient {
@@ -391,17 +392,24 @@ fn toml_at(c: &TrainConfig, path: &str) -> Option<String> {
 }
 
 /// `hugdrl train`'s arguments with each configuration flag's default (and
-/// the pendulum preset's, where it differs) added to its help.
+/// the pendulum's and the image networks' defaults, where they differ)
+/// added to its help.
 #[must_use]
 pub fn with_defaults(mut cmd: clap::Command) -> clap::Command {
-    let (driving, pendulum) = (TrainConfig::default(), TrainConfig::pendulum());
+    let driving = TrainConfig::default();
+    let others = [("--env pendulum", TrainConfig::pendulum()), ("--observation image", TrainConfig::image())];
     for &(flag, path) in FLAG_FIELDS {
         let path: String = path.chars().filter(|c| !c.is_whitespace()).collect();
         let Some(d) = toml_at(&driving, &path) else { continue };
-        let note = match toml_at(&pendulum, &path) {
-            Some(p) if p != d => format!("[default: {d}; with --env pendulum: {p}]"),
-            _ => format!("[default: {d}]"),
-        };
+        let mut note = format!("[default: {d}");
+        for (when, c) in &others {
+            // The observation flag's own help names its values.
+            match toml_at(c, &path) {
+                Some(v) if v != d && path != "observation" => note.push_str(&format!("; with {when}: {v}")),
+                _ => {}
+            }
+        }
+        note.push(']');
         cmd = cmd.mut_arg(flag, |a| {
             let help = a.get_help().map(ToString::to_string).unwrap_or_default();
             let a = a.help(format!("{help} {note}"));
@@ -639,5 +647,19 @@ mod tests {
         let c = parse(&["--seed", "3", "--lane-flip", "0.1"]);
         assert_eq!((c.seed, c.max_steps, c.augment.lane_flip), (3, 1234, 0.1));
         std::fs::remove_dir_all(dir).unwrap();
+    }
+
+    #[test]
+    fn the_image_networks_default_to_their_own_actor_rate() {
+        let parse = |argv: &[&str]| <Wrap as clap::Parser>::parse_from(argv).args.config().unwrap();
+        let c = parse(&["x", "--observation", "image"]);
+        assert_eq!((c.observation, c.td3.lr_actor), (ObsKind::Image, hugdrl_rl::config::IMAGE_LR_ACTOR));
+        let mut compact = c.clone();
+        (compact.observation, compact.td3.lr_actor) = (ObsKind::Compact, TrainConfig::default().td3.lr_actor);
+        assert_eq!(job::first_difference(&compact, &TrainConfig::default()), None, "nothing else differs");
+        assert_eq!(parse(&["x", "--observation", "image", "--lr-actor", "0.0003"]).td3.lr_actor, 3e-4);
+        assert_eq!(parse(&["x", "--observation", "compact"]).td3.lr_actor, TrainConfig::default().td3.lr_actor);
+        let help = with_defaults(Wrap::command()).render_long_help().to_string();
+        assert!(help.contains("with --observation image: 0.00005]"), "{help}");
     }
 }

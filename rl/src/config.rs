@@ -68,6 +68,18 @@ pub const DRIVING_GAMMA: f32 = 0.99;
 /// `--critic-hidden 256,256` restores Fujimoto's.
 pub const DRIVING_CRITIC_HIDDEN: [usize; 2] = [128, 128];
 
+/// Actor learning rate of the image networks' default run (`--observation
+/// image`), a tenth of Supp. Table 1's 5e-4. Adam moves every weight by
+/// about its learning rate per step whatever the gradient's size, and the
+/// paper CNN's first dense layer sums 1 792 inputs where the compact
+/// actor's sums 27: at 5e-4 its α reached exactly 0 or 1 on 98.7–100 % of
+/// the replay's states within 1 000 steps (three seeds; at 5e-5 on none),
+/// where no gradient reaches it, and a pre-initialised run with 20-step
+/// targets never came back in 2 000 episodes where at 5e-5 it learned
+/// (docs/results/2026-12-25-actor-saturation.md). Supp. Tables 9–10 give
+/// the CNN 1e-5 for imitation.
+pub const IMAGE_LR_ACTOR: f32 = 5e-5;
+
 /// Environment steps of the driving task's default run: three times the
 /// paper's 50 000 (Supp. Table 1 "maximum steps"), because the default run
 /// trains on augmented spawns ([`DRIVING_EGO_SPEED_JITTER_MPS`] and the two
@@ -206,6 +218,16 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// The driving defaults with the paper's 45×80 semantic image and CNN
+    /// actor, at the actor learning rate the CNN keeps learning with
+    /// ([`IMAGE_LR_ACTOR`]).
+    #[must_use]
+    pub fn image() -> Self {
+        let mut c = Self { observation: ObsKind::Image, ..Self::default() };
+        c.td3.lr_actor = IMAGE_LR_ACTOR;
+        c
+    }
+
     /// rl-baselines3-zoo's TD3 settings for Pendulum-v1: γ 0.98, lr 1e-3,
     /// [400, 300] networks, 10 000 random steps before learning, N(0, 0.1)
     /// exploration (0.025 in α), τ 0.005, 20 000 steps.
@@ -347,6 +369,7 @@ mod validate_tests {
     fn the_defaults_are_valid_and_each_bad_value_names_its_field() {
         TrainConfig::default().validate().unwrap();
         TrainConfig::pendulum().validate().unwrap();
+        TrainConfig::image().validate().unwrap();
         type Case = (fn(&mut TrainConfig), &'static str);
         let cases: [Case; 10] = [
             (|c| c.td3.gamma = 2.0, "td3.gamma"),
