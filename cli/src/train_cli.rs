@@ -12,6 +12,7 @@ use hugdrl_rl::train::{device, Trainer};
 use hugdrl_sim::human::{GuidanceMode, Proficiency, Qualification};
 use hugdrl_sim::reward::Shaping;
 use hugdrl_sim::ObsKind;
+use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// Training flags; each overrides one field of the configuration.
@@ -405,7 +406,9 @@ pub fn with_defaults(mut cmd: clap::Command) -> clap::Command {
         for (when, c) in &others {
             // The observation flag's own help names its values.
             match toml_at(c, &path) {
-                Some(v) if v != d && path != "observation" => note.push_str(&format!("; with {when}: {v}")),
+                Some(v) if v != d && path != "observation" => {
+                    let _ = write!(note, "; with {when}: {v}");
+                }
                 _ => {}
             }
         }

@@ -415,27 +415,6 @@ impl Agent {
         Ok(y.first().copied().unwrap_or(0.5).clamp(0.0, 1.0))
     }
 
-    /// μ(s) of `rows` observations, unclamped, and the pre-tanh z of each
-    /// (through `pre_tanh`, [`Self::actor_pre_tanh`]): an α of exactly 0
-    /// or 1 is a saturated head, through which no gradient passes in f32.
-    ///
-    /// # Errors
-    /// Length mismatch, candle failures.
-    pub fn act_batch(&self, pre_tanh: &Net, rows: usize, obs: &[f32]) -> Result<(Vec<f32>, Vec<f32>), NnError> {
-        let x = self.obs_tensor(rows, obs)?;
-        let alpha = self.actor.forward_frozen(&x)?.flatten_all()?.to_vec1::<f32>()?;
-        let z = pre_tanh.forward_frozen(&x)?.flatten_all()?.to_vec1::<f32>()?;
-        Ok((alpha, z))
-    }
-
-    /// The actor without its head: z of α = ½ + ½·tanh z.
-    ///
-    /// # Errors
-    /// candle allocation failures.
-    pub fn actor_pre_tanh(&self) -> Result<Net, NnError> {
-        self.actor.with_head(Head::Linear)
-    }
-
     fn q(net: &Net, s_flat: &Tensor, a: &Tensor) -> Result<Tensor, NnError> {
         net.forward_pair(s_flat, a, false)
     }

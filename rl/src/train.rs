@@ -485,14 +485,20 @@ impl Trainer {
         }
         let n = len.min(max_states);
         let idx: Vec<usize> = (0..n).map(|k| k * len / n).collect();
-        let pre_tanh = self.agent.actor_pre_tanh()?;
+        // α from the actor as trained (its own head decides what rounds),
+        // z from the same layers without the head.
+        let actor = &self.agent.actor;
+        let pre_tanh = actor.with_head(hugdrl_nn::Head::Linear)?;
         let mut batch = Batch::default();
         let (mut saturated, mut zs) = (0, Vec::with_capacity(n));
         for chunk in idx.chunks(SATURATION_CHUNK) {
             replay.gather_into(chunk, &mut batch);
-            let (alpha, z) = self.agent.act_batch(&pre_tanh, chunk.len(), &batch.obs)?;
-            saturated += alpha.iter().filter(|&&a| a <= 0.0 || a >= 1.0).count();
-            zs.extend(z);
+            let x = self.agent.obs_tensor(chunk.len(), &batch.obs)?;
+            let out = |net: &hugdrl_nn::Net| -> std::result::Result<Vec<f32>, hugdrl_nn::NnError> {
+                Ok(net.forward_frozen(&x)?.flatten_all()?.to_vec1::<f32>()?)
+            };
+            saturated += out(actor)?.iter().filter(|&&a| a <= 0.0 || a >= 1.0).count();
+            zs.extend(out(&pre_tanh)?);
         }
         zs.sort_by(f32::total_cmp);
         let at = |q: usize| zs.get(q * (n - 1) / 4).copied().unwrap_or(f32::NAN);
