@@ -14,7 +14,8 @@
 //!   samples are timestamped by a **sample clock**: the first usable frame
 //!   after start or a terminal observation is t = 0, and each later frame is
 //!   `counter step × period` later (the alive counter counts samples; the
-//!   receive time resolves wraps of more than 15 samples). Before a step at
+//!   receive time against the sender's schedule resolves wraps of more than
+//!   15 samples, [`crate::sample_clock`]). Before a step at
 //!   time t the binary waits until a sample at ≥ t has arrived (or its wait
 //!   times out), then exactly the samples with time ≤ t go to the detector.
 //!   A repeated OBSERVATION for a step already taken gets the same GUIDANCE
@@ -108,31 +109,7 @@ pub struct EcuStats {
     pub foreign: u64,
 }
 
-/// The STEERING sample clock of [`Clock::Sim`]: sample indices from alive
-/// counter steps, with whole counter wraps resolved by receive times.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct SampleClock {
-    last: Option<(u8, i64, u64)>, // counter, index, rx time ns
-}
-
-impl SampleClock {
-    /// Sample index of a CRC-good frame with `counter` received at `rx_ns`
-    /// (the first frame is index 0).
-    pub fn index(&mut self, counter: u8, rx_ns: u64, period_us: u64) -> i64 {
-        let idx = match self.last {
-            None => 0,
-            Some((c, i, t)) => {
-                let step = i64::from((counter.wrapping_sub(c)) & 0x0F).max(1);
-                // Whole counter wraps the receive times say were missed.
-                let elapsed = i64::try_from(rx_ns.saturating_sub(t) / 1000 / period_us.max(1)).unwrap_or(i64::MAX);
-                let wraps = ((elapsed - step + 8).max(0)) / 16;
-                i + step + 16 * wraps
-            }
-        };
-        self.last = Some((counter, idx, rx_ns));
-        idx
-    }
-}
+pub use crate::sample_clock::SampleClock;
 
 /// What one control step produced.
 #[derive(Clone, Copy, Debug)]

@@ -36,6 +36,7 @@ pub mod link;
 pub mod port;
 pub mod recorder;
 pub mod replay;
+pub mod sample_clock;
 pub mod shm;
 pub mod slcan_link;
 pub mod slots;

@@ -41,6 +41,23 @@ fn text(path: &Path) -> String {
     std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
+/// What a closed loop's failure needs to be read: the longest gap between
+/// STEERING frames in the bridge's recording (a late sender) and the ECU's
+/// counts (frames lost or refused).
+fn loop_context(dir: &Path) -> String {
+    let log = text(&dir.join("bridge.log"));
+    let times: Vec<u128> = log
+        .lines()
+        .filter_map(|l| {
+            let mut w = l.split_whitespace();
+            let (t, _, f) = (w.next()?, w.next()?, w.next()?);
+            f.starts_with("0C1#").then(|| parse_time(t))
+        })
+        .collect();
+    let gap_ms = times.windows(2).map(|w| (w[1] - w[0]) / 1_000_000).max().unwrap_or(0);
+    format!("longest STEERING gap {gap_ms} ms; ecu.out:\n{}", text(&dir.join("ecu.out")))
+}
+
 #[test]
 fn interop_with_can_utils() {
     let d = results().join("interop");
@@ -64,7 +81,7 @@ fn closed_loop_equals_the_in_process_episode() {
     assert!(expected.iter().filter(|s| s.intervention).count() >= 10, "the episode has interventions");
     for (name, got) in [("closed loop", &closed), ("ECU trace", &ecu)] {
         for (a, b) in expected.iter().zip(got.iter()) {
-            assert_eq!(a, b, "{name}: step {} differs", a.step);
+            assert_eq!(a, b, "{name}: step {} differs; {}", a.step, loop_context(&r.join("loop")));
         }
         assert_eq!(expected.len(), got.len(), "{name}: episode length");
     }
@@ -410,7 +427,7 @@ fn a_policy_flashed_between_episodes_drives_the_next_one() {
         let got = read_rows(&d.join(format!("{ep}/closed_loop.csv")), false).expect("closed-loop rows");
         assert_eq!(got.len(), want.len(), "episode {ep}: length");
         for (a, b) in want.iter().zip(&got) {
-            assert_eq!(a, b, "episode {ep}: step {} differs", a.step);
+            assert_eq!(a, b, "episode {ep}: step {} differs; {}", a.step, loop_context(&d));
         }
         assert!(text(&d.join(format!("{ep}/sim.out"))).contains("sim exit 0"));
     }
