@@ -30,14 +30,14 @@ pub const EARLY_SLACK: i64 = 2;
 /// Counter values of the alive counter (4 bits).
 const COUNTER_MODULUS: i64 = 16;
 
+use std::collections::VecDeque;
+
 /// Sample indices from alive-counter steps and receive times.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Debug, Default)]
 pub struct SampleClock {
     last: Option<(u8, i64)>,
-    /// `rx − index·T` of the last frames, ns, a ring of `len` entries.
-    origins: [i128; ORIGIN_WINDOW],
-    len: usize,
-    next: usize,
+    /// `rx − index·T` of the last [`ORIGIN_WINDOW`] frames, ns.
+    origins: VecDeque<i128>,
 }
 
 impl SampleClock {
@@ -46,7 +46,7 @@ impl SampleClock {
     pub fn index(&mut self, counter: u8, rx_ns: u64, period_us: u64) -> i64 {
         let period_ns = i128::from(period_us.max(1)) * 1000;
         let rx = i128::from(rx_ns);
-        let idx = match (self.last, self.origin_ns()) {
+        let idx = match (self.last, self.origins.iter().min()) {
             (Some((c, i)), Some(origin)) => {
                 // An unchanged counter is a repeat to E2E, which does not
                 // pass it on; here it can only be a whole wrap.
@@ -56,26 +56,17 @@ impl SampleClock {
                 };
                 let next = i + step;
                 // The latest sample the schedule lets the sender have sent by now.
-                let due = i64::try_from((rx - origin).div_euclid(period_ns)).unwrap_or(i64::MAX);
+                let due = i64::try_from((rx - *origin).div_euclid(period_ns)).unwrap_or(i64::MAX);
                 let wraps = (due.saturating_add(EARLY_SLACK) - next).div_euclid(COUNTER_MODULUS).max(0);
                 next + COUNTER_MODULUS * wraps
             }
             _ => 0,
         };
         self.last = Some((counter, idx));
-        self.push_origin(rx - i128::from(idx) * period_ns);
-        idx
-    }
-
-    fn origin_ns(&self) -> Option<i128> {
-        self.origins.iter().take(self.len).copied().min()
-    }
-
-    fn push_origin(&mut self, origin_ns: i128) {
-        if let Some(slot) = self.origins.get_mut(self.next) {
-            *slot = origin_ns;
+        if self.origins.len() == ORIGIN_WINDOW {
+            self.origins.pop_front();
         }
-        self.next = (self.next + 1) % ORIGIN_WINDOW;
-        self.len = (self.len + 1).min(ORIGIN_WINDOW);
+        self.origins.push_back(rx - i128::from(idx) * period_ns);
+        idx
     }
 }

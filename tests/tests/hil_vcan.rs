@@ -3,7 +3,7 @@
 //! TCG), which runs `tests/hil/suite.sh` with the real `can-bridge`, `ecu`
 //! and `hil-sim` binaries and can-utils, and checks what came back.
 
-use can_log::candump::{LogFrame, OnError, Reader};
+use can_log::candump::{CanId, LogFrame, OnError, Reader};
 use hugdrl_tests::hil::{read_rows, StepRow};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -46,15 +46,12 @@ fn text(path: &Path) -> String {
 /// counts (frames lost or refused).
 fn loop_context(dir: &Path) -> String {
     let log = text(&dir.join("bridge.log"));
-    let times: Vec<u128> = log
-        .lines()
-        .filter_map(|l| {
-            let mut w = l.split_whitespace();
-            let (t, _, f) = (w.next()?, w.next()?, w.next()?);
-            f.starts_with("0C1#").then(|| parse_time(t))
-        })
+    let times: Vec<u64> = Reader::new(log.as_bytes(), OnError::Skip)
+        .filter_map(|r| r.ok())
+        .filter(|(_, r)| matches!(r.frame, LogFrame::Data { id: CanId::Standard(0x0C1), .. }))
+        .map(|(_, r)| hugdrl_session::record_us(&r))
         .collect();
-    let gap_ms = times.windows(2).map(|w| (w[1] - w[0]) / 1_000_000).max().unwrap_or(0);
+    let gap_ms = times.windows(2).map(|w| (w[1] - w[0]) / 1000).max().unwrap_or(0);
     format!("longest STEERING gap {gap_ms} ms; ecu.out:\n{}", text(&dir.join("ecu.out")))
 }
 
