@@ -78,7 +78,8 @@ pub struct RunArgs {
     #[arg(long)]
     omega_max: Option<f32>,
     /// Quantisation-aware training in every run: each actor computes with
-    /// its weights on the int8 export's grid (`hugdrl train --quant-aware`).
+    /// its weights and activations on the int8 export's grids (`hugdrl
+    /// train --quant-aware`).
     #[arg(long)]
     quant_aware: bool,
     /// A small cohort and short runs: the protocol end to end, not a result.

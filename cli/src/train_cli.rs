@@ -151,8 +151,9 @@ pub struct TrainArgs {
     #[arg(long)]
     pub pretrain: bool,
     /// Quantisation-aware training: the actor computes with its weights on
-    /// the int8 export's grid (gradients straight through), so the exported
-    /// policy is the one trained.
+    /// the int8 export's grid and its activations rounded on learned
+    /// ranges (gradients straight through), so the exported policy is the
+    /// one trained.
     #[arg(long)]
     pub quant_aware: bool,
     /// Checkpoint every N episodes.

@@ -15,7 +15,7 @@ const ARGS: &[&str] =
 
 /// FNV-1a 64 of checkpoint.bin, episodes.csv and policy.hgdl.
 const PINNED: [(&str, u64); 3] = [
-    ("checkpoint.bin", 0x6468_51ad_45a1_d4a0),
+    ("checkpoint.bin", 0x3c8a_3f6a_eec3_d25c),
     ("episodes.csv", 0x908d_25b8_9517_e5c4),
     ("policy.hgdl", 0x1315_c811_7185_dc87),
 ];

@@ -25,6 +25,8 @@
 use crate::kernels::{conv_backward, conv_forward, matmul, pool_forward, resize, Step, View};
 use crate::spec::{Head, LayerSpec, NnError};
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Shape, Storage, Tensor};
+use firmware_core::policy::format::QParams;
+use hugdrl_policy::quantize::fake_quant;
 use hugdrl_sim::math as M;
 use std::ops::Range;
 use std::sync::{Arc, Mutex};
@@ -33,6 +35,8 @@ use std::sync::{Arc, Mutex};
 #[derive(Debug)]
 pub struct Plan {
     steps: Vec<Step>,
+    /// Each step's index in the specs (a flatten is a spec, not a step).
+    step_spec: Vec<usize>,
     head: Head,
     in_len: usize,
     n_params: usize,
@@ -47,7 +51,11 @@ impl Plan {
         let [mut c, mut h, mut w] = input_shape;
         let mut off = 0;
         let mut steps = Vec::new();
+        let mut step_spec = Vec::new();
         for (i, s) in specs.iter().enumerate() {
+            if !matches!(s, LayerSpec::Flatten) {
+                step_spec.push(i);
+            }
             match *s {
                 LayerSpec::Dense { inputs, outputs, relu } => {
                     if inputs != c * h * w {
@@ -91,7 +99,13 @@ impl Plan {
             }
         }
         let [c0, h0, w0] = input_shape;
-        Ok(Self { steps, head, in_len: c0 * h0 * w0, n_params: off })
+        Ok(Self { steps, step_spec, head, in_len: c0 * h0 * w0, n_params: off })
+    }
+
+    /// The spec index of every step (a flatten has no step).
+    #[must_use]
+    pub fn step_specs(&self) -> &[usize] {
+        &self.step_spec
     }
 
     /// Parameters the flat vector holds.
@@ -110,6 +124,14 @@ impl Plan {
     /// concatenation of `parts` (each `batch × width`, row-major); the
     /// activations stay on `tape`, the head's output is returned.
     ///
+    /// `quant` (empty: none) fake-quantises activations, indexed as the
+    /// tape (0: the input, i + 1: step i's output): each one with an entry
+    /// is rounded to its int8 grid after the step's ReLU, its range before
+    /// rounding is kept ([`Tape::ranges`]), and the backward pass lets the
+    /// gradient through where the value was inside the grid and (after a
+    /// ReLU) positive, zero elsewhere (the straight-through estimator with
+    /// clipping, Jacob et al. 2018).
+    ///
     /// # Panics
     /// When the parts' widths do not add up to the input length or `theta`
     /// is not [`n_params`](Self::n_params) long (the ops check both first).
@@ -119,12 +141,17 @@ impl Plan {
         parts: &[&[f32]],
         batch: usize,
         tape: &'t mut Tape,
+        quant: &[Option<QParams>],
         threads: usize,
     ) -> &'t [f32] {
         assert_eq!(theta.len(), self.n_params, "engine: parameter count");
         tape.batch = batch;
         tape.acts.resize_with(self.steps.len() + 1, Vec::new);
         tape.argmax.resize_with(self.steps.len(), Vec::new);
+        tape.pass.resize_with(self.steps.len() + 1, Vec::new);
+        tape.ranges.clear();
+        tape.ranges.resize(self.steps.len() + 1, None);
+        tape.pass.iter_mut().for_each(Vec::clear);
         let Some(input) = tape.acts.first_mut() else { unreachable!("acts has steps + 1 entries") };
         resize(input, batch * self.in_len);
         let widths: Vec<usize> = parts.iter().map(|p| p.len() / batch.max(1)).collect();
@@ -135,6 +162,9 @@ impl Plan {
                 row[at..at + wd].copy_from_slice(&p[r * wd..(r + 1) * wd]);
                 at += wd;
             }
+        }
+        if let Some(Some(q)) = quant.first() {
+            tape.quantise(0, *q, false);
         }
         for (i, step) in self.steps.iter().enumerate() {
             let (done, todo) = tape.acts.split_at_mut(i + 1);
@@ -155,6 +185,9 @@ impl Plan {
             // (A convolution applies its ReLU itself.)
             if step.relu() && !matches!(step, Step::Conv { .. }) {
                 out.iter_mut().for_each(|v| *v = v.max(0.0));
+            }
+            if let Some(Some(q)) = quant.get(i + 1) {
+                tape.quantise(i + 1, *q, step.relu());
             }
         }
         let z = tape.acts.last().map_or(&[][..], Vec::as_slice);
@@ -211,7 +244,11 @@ impl Plan {
                 break;
             }
             let (x, out) = (&tape.acts[i], &tape.acts[i + 1]);
-            if step.relu() {
+            let pass = &tape.pass[i + 1];
+            if !pass.is_empty() {
+                // A fake-quantised output: its mask holds the ReLU's too.
+                g.iter_mut().zip(pass).for_each(|(g, p)| *g = if *p { *g } else { 0.0 });
+            } else if step.relu() {
                 // A select, not a branch: the loop vectorises.
                 g.iter_mut().zip(out).for_each(|(g, o)| *g = if *o > 0.0 { *g } else { 0.0 });
             }
@@ -233,6 +270,7 @@ impl Plan {
                         resize(&mut gin, batch * cols.len());
                         matmul(&mut gin, false, View::rm(&g, batch, outputs), wsub.t(), threads);
                         if i == 0 {
+                            tape.mask_input(&mut gin, &cols);
                             tape.grads = [g, Vec::new()];
                             return (gin, want_theta.then_some(dtheta));
                         }
@@ -272,7 +310,9 @@ impl Plan {
         // first layer (g now holds the whole input gradient) or was not wanted.
         let dx = if want_dx {
             let w = self.in_len;
-            g.chunks_exact(w).flat_map(|row| row[dx_cols.clone()].iter().copied()).collect()
+            let mut dx: Vec<f32> = g.chunks_exact(w).flat_map(|row| row[dx_cols.clone()].iter().copied()).collect();
+            tape.mask_input(&mut dx, &dx_cols);
+            dx
         } else {
             Vec::new()
         };
@@ -292,6 +332,62 @@ pub struct Tape {
     /// The head's output.
     y: Vec<f32>,
     grads: [Vec<f32>; 2],
+    /// Per fake-quantised activation, where its gradient passes (else empty).
+    pass: Vec<Vec<bool>>,
+    /// Per fake-quantised activation, its (min, max) before rounding.
+    ranges: Vec<Option<(f32, f32)>>,
+}
+
+impl Tape {
+    /// Each activation's (min, max) over the batch before rounding, where
+    /// the pass fake-quantised it (indexed as [`Plan::forward`]'s `quant`).
+    #[must_use]
+    pub fn ranges(&self) -> &[Option<(f32, f32)>] {
+        &self.ranges
+    }
+
+    /// Activation `k`'s (min, max) as the tape holds it (after any
+    /// rounding); `None` if the pass had no such activation or it is empty.
+    #[must_use]
+    pub fn act_range(&self, k: usize) -> Option<(f32, f32)> {
+        let a = self.acts.get(k).filter(|a| !a.is_empty())?;
+        Some(a.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v))))
+    }
+
+    /// Fake-quantises activation `k` on `q`'s grid, keeping its range and
+    /// where its gradient passes.
+    fn quantise(&mut self, k: usize, q: QParams, relu: bool) {
+        let (Some(a), Some(pass), Some(range)) = (self.acts.get_mut(k), self.pass.get_mut(k), self.ranges.get_mut(k))
+        else {
+            return;
+        };
+        let zp = f32::from(q.zero_point);
+        let (lo, hi) = (q.scale * (-128.0 - zp), q.scale * (127.0 - zp));
+        let (mut min, mut max) = (f32::INFINITY, f32::NEG_INFINITY);
+        pass.clear();
+        pass.extend(a.iter_mut().map(|v| {
+            min = min.min(*v);
+            max = max.max(*v);
+            let through = *v >= lo && *v <= hi && (!relu || *v > 0.0);
+            *v = fake_quant(*v, q);
+            through
+        }));
+        *range = Some((min, max));
+    }
+
+    /// Zeroes the input gradient `dx` (columns `cols` of every row) where
+    /// the input was fake-quantised outside its grid.
+    fn mask_input(&self, dx: &mut [f32], cols: &Range<usize>) {
+        let Some(pass) = self.pass.first().filter(|p| !p.is_empty()) else { return };
+        let (w, n) = (pass.len() / self.batch.max(1), cols.len());
+        for (r, row) in dx.chunks_exact_mut(n.max(1)).enumerate() {
+            for (c, d) in row.iter_mut().enumerate() {
+                if !pass[r * w + cols.start + c] {
+                    *d = 0.0;
+                }
+            }
+        }
+    }
 }
 
 /// Tapes of finished passes, handed to the next ones.
@@ -321,6 +417,8 @@ impl TapePool {
 pub struct NetOp {
     plan: Arc<Plan>,
     pool: Arc<TapePool>,
+    /// Fake quantisation of the activations ([`Plan::forward`]).
+    quant: Arc<[Option<QParams>]>,
     tape: Mutex<Option<Tape>>,
     /// Width of the first input part (the rest is the second's).
     split: Mutex<usize>,
@@ -330,7 +428,13 @@ impl NetOp {
     /// A pass of `plan` with tapes from `pool`.
     #[must_use]
     pub fn new(plan: Arc<Plan>, pool: Arc<TapePool>) -> Self {
-        Self { plan, pool, tape: Mutex::new(None), split: Mutex::new(0) }
+        Self::quantised(plan, pool, Arc::from(Vec::new()))
+    }
+
+    /// A pass that fake-quantises its activations on `quant`'s grids.
+    #[must_use]
+    pub fn quantised(plan: Arc<Plan>, pool: Arc<TapePool>, quant: Arc<[Option<QParams>]>) -> Self {
+        Self { plan, pool, quant, tape: Mutex::new(None), split: Mutex::new(0) }
     }
 
     fn fwd(
@@ -360,7 +464,7 @@ impl NetOp {
             *s = slices.first().map_or(0, |d| d.len() / batch.max(1));
         }
         let mut tape = self.pool.take();
-        let y = self.plan.forward(theta, &slices, batch, &mut tape, threads()).to_vec();
+        let y = self.plan.forward(theta, &slices, batch, &mut tape, &self.quant, threads()).to_vec();
         if let Ok(mut t) = self.tape.lock() {
             *t = Some(tape);
         }
@@ -461,7 +565,7 @@ pub(crate) fn in_side_by_side() -> bool {
 
 /// Threads for one pass: candle's setting (RAYON_NUM_THREADS, else the
 /// cores), or one inside [`side_by_side`].
-fn threads() -> usize {
+pub(crate) fn threads() -> usize {
     if in_side_by_side() {
         1
     } else {

@@ -7,11 +7,12 @@
 //! copies instead of dozens of small tensor ops per parameter, and makes a
 //! checkpoint a list of vectors.
 
-use crate::engine::{NetOp, Plan, TapePool};
+use crate::engine::{NetOp, Plan, Tape, TapePool};
 use crate::kernels::AdamStep;
 use crate::spec::{Head, LayerSpec, NnError};
 use candle_core::{DType, Device, Tensor, Var, D};
-use firmware_core::policy::format::ModelKind;
+use firmware_core::policy::format::{ModelKind, QParams};
+use hugdrl_policy::quantize::qparams;
 use hugdrl_policy::{gptq, FloatLayer, FloatNet};
 use hugdrl_sim::rng::Rng;
 use serde::{Deserialize, Serialize};
@@ -20,6 +21,11 @@ use std::sync::Arc;
 
 /// Half-width of the output layer's uniform initialisation (DDPG's 3e-3).
 pub const OUT_INIT: f64 = 3e-3;
+
+/// Decay of the moving averages of the activation ranges in
+/// quantisation-aware training: TensorFlow's `MovingAvgQuantize` default
+/// (`ema_decay = 0.999`, the scheme of Jacob et al. 2018).
+pub const ACT_RANGE_DECAY: f32 = 0.999;
 
 /// A feed-forward network.
 ///
@@ -45,6 +51,11 @@ pub struct Net {
     /// With it: `host`'s weights on the int8 export's grid (biases as they
     /// are), the values every pass uses.
     grid: Option<Tensor>,
+    /// Quantisation-aware activations: [`Net::set_int8_activations`]. Per
+    /// activation (0: the input, j + 1: spec j's output), its learned range.
+    act_ranges: Option<Vec<Option<(f32, f32)>>>,
+    /// The engine's grids from `act_ranges` (indexed as its tape).
+    act_quant: Arc<[Option<QParams>]>,
 }
 
 impl Net {
@@ -100,6 +111,8 @@ impl Net {
             tapes: Arc::default(),
             int8_weights: false,
             grid: None,
+            act_ranges: None,
+            act_quant: Arc::from(Vec::new()),
         })
     }
 
@@ -119,6 +132,8 @@ impl Net {
             tapes: Arc::default(),
             int8_weights: self.int8_weights,
             grid: self.grid.as_ref().map(Tensor::copy).transpose()?,
+            act_ranges: self.act_ranges.clone(),
+            act_quant: Arc::clone(&self.act_quant),
         })
     }
 
@@ -156,6 +171,117 @@ impl Net {
     #[must_use]
     pub fn int8_weights(&self) -> bool {
         self.int8_weights
+    }
+
+    /// Quantisation-aware training of the activations (Jacob et al. 2018):
+    /// with `on`, every pass rounds the input and each hidden Dense or
+    /// convolution output (after its ReLU) to the int8 grid the export
+    /// gives it (TFLite's per-tensor asymmetric scheme,
+    /// [`hugdrl_policy::quantize::qparams`]), and the gradient passes where
+    /// the value lay inside the grid (the straight-through estimator with
+    /// clipping). The grids come from ranges learned by
+    /// [`observe_activations`](Self::observe_activations); until the first
+    /// observation the passes are float. The output layer's sum is not
+    /// rounded: the export's action head dequantises it.
+    pub fn set_int8_activations(&mut self, on: bool) {
+        self.act_ranges = on.then(Vec::new);
+        self.act_quant = Arc::from(Vec::new());
+    }
+
+    /// Whether [`set_int8_activations`](Self::set_int8_activations) is on.
+    #[must_use]
+    pub fn int8_activations(&self) -> bool {
+        self.act_ranges.is_some()
+    }
+
+    /// The learned activation ranges (empty before the first observation
+    /// or without [`set_int8_activations`](Self::set_int8_activations)),
+    /// indexed as [`FloatNet::act_ranges`].
+    #[must_use]
+    pub fn act_ranges(&self) -> Vec<Option<(f32, f32)>> {
+        self.act_ranges.clone().unwrap_or_default()
+    }
+
+    /// Sets the learned activation ranges (a checkpoint), turning
+    /// [`set_int8_activations`](Self::set_int8_activations) on.
+    ///
+    /// # Errors
+    /// [`NnError::Shape`] when `ranges` is neither empty nor one per
+    /// activation.
+    pub fn set_act_ranges(&mut self, ranges: Vec<Option<(f32, f32)>>) -> Result<(), NnError> {
+        let n = self.specs.len() + 1;
+        if !ranges.is_empty() && ranges.len() != n {
+            return Err(NnError::Shape { index: 0, found: ranges.len(), expected: n });
+        }
+        self.act_ranges = Some(ranges);
+        self.rebuild_act_quant();
+        Ok(())
+    }
+
+    /// Which activations the export quantises per tensor (indexed as
+    /// [`FloatNet::act_ranges`]): the input and every Dense or convolution
+    /// output but the last layer's.
+    fn quantised_activations(&self) -> Vec<bool> {
+        let last = self.specs.iter().rposition(|s| matches!(s, LayerSpec::Dense { .. } | LayerSpec::Conv { .. }));
+        std::iter::once(true)
+            .chain(
+                self.specs
+                    .iter()
+                    .enumerate()
+                    .map(|(j, s)| matches!(s, LayerSpec::Dense { .. } | LayerSpec::Conv { .. }) && Some(j) != last),
+            )
+            .collect()
+    }
+
+    /// Moves the learned activation ranges towards those of the batch `x`
+    /// (its pass with the current grids): r ← r + (1 − d)(r_batch − r),
+    /// d = [`ACT_RANGE_DECAY`]; the first batch sets them. Does nothing
+    /// without [`set_int8_activations`](Self::set_int8_activations).
+    ///
+    /// # Errors
+    /// Shape mismatches; candle failures.
+    pub fn observe_activations(&mut self, x: &Tensor) -> Result<(), NnError> {
+        let Some(learned) = &self.act_ranges else { return Ok(()) };
+        let batch = x.dim(0)?;
+        let rows = x.flatten_all()?.to_vec1::<f32>()?;
+        let theta = self.effective();
+        let mut tape = Tape::default();
+        self.plan.forward(&theta, &[&rows], batch, &mut tape, &self.act_quant, crate::engine::threads());
+        let wanted = self.quantised_activations();
+        let mut next = vec![None; wanted.len()];
+        for (t, k) in std::iter::once(0).chain(self.plan.step_specs().iter().map(|j| j + 1)).enumerate() {
+            if !wanted.get(k).copied().unwrap_or(false) {
+                continue;
+            }
+            // Before rounding where this pass rounded it, else its float value.
+            let Some((lo, hi)) = tape.ranges().get(t).copied().flatten().or_else(|| tape.act_range(t)) else {
+                continue;
+            };
+            next[k] = Some(match learned.get(k).copied().flatten() {
+                Some((r_lo, r_hi)) => {
+                    let d = 1.0 - ACT_RANGE_DECAY;
+                    (r_lo + d * (lo - r_lo), r_hi + d * (hi - r_hi))
+                }
+                None => (lo, hi),
+            });
+        }
+        self.act_ranges = Some(next);
+        self.rebuild_act_quant();
+        Ok(())
+    }
+
+    /// The engine's grids (indexed as its tape) from the learned ranges.
+    fn rebuild_act_quant(&mut self) {
+        let ranges = self.act_ranges.as_deref().unwrap_or_default();
+        let q: Vec<Option<QParams>> = if ranges.is_empty() {
+            Vec::new()
+        } else {
+            std::iter::once(0)
+                .chain(self.plan.step_specs().iter().map(|j| j + 1))
+                .map(|k| ranges.get(k).copied().flatten().map(|(lo, hi)| qparams(lo, hi)))
+                .collect()
+        };
+        self.act_quant = Arc::from(q);
     }
 
     /// The parameters the passes compute with: `host`, its weights on the
@@ -262,6 +388,11 @@ impl Net {
         for (t, o) in self.host.iter_mut().zip(&online.host) {
             *t += tau * (o - *t);
         }
+        // A target computes on the online network's activation grids.
+        if online.act_ranges.is_some() {
+            self.act_ranges.clone_from(&online.act_ranges);
+            self.act_quant = Arc::clone(&online.act_quant);
+        }
         self.sync()
     }
 
@@ -304,7 +435,7 @@ impl Net {
             (Some(q), false) => (q + (self.theta.as_tensor() - self.theta.as_detached_tensor())?)?,
         };
         if self.theta.device().is_cpu() {
-            let op = NetOp::new(Arc::clone(&self.plan), Arc::clone(&self.tapes));
+            let op = NetOp::quantised(Arc::clone(&self.plan), Arc::clone(&self.tapes), Arc::clone(&self.act_quant));
             let rows = |t: &Tensor| -> Result<Tensor, NnError> { Ok(t.flatten_from(1)?.contiguous()?) };
             return Ok(match parts {
                 [x] => rows(x)?.apply_op2(&theta, op)?,
@@ -328,21 +459,33 @@ impl Net {
             .map(|(r, shape)| theta.narrow(0, r.start, r.len())?.reshape(shape.as_slice()))
             .collect::<Result<Vec<_>, _>>()?;
         let mut p = params.iter();
+        // The engine's fake quantisation (Plan::forward), as candle ops.
+        let quant = |a: Tensor, t: usize, relu: bool| -> Result<Tensor, NnError> {
+            let Some(Some(q)) = self.act_quant.get(t) else { return Ok(a) };
+            let zp = f64::from(q.zero_point);
+            let s = f64::from(q.scale);
+            let fq = ((a.affine(1.0 / s, zp)?.round()?.clamp(-128.0_f32, 127.0_f32)? - zp)? * s)?;
+            let inside = a.ge(s * (-128.0 - zp))?.mul(&a.le(s * (127.0 - zp))?)?;
+            let pass = if relu { inside.mul(&a.gt(0.0)?)? } else { inside }.to_dtype(DType::F32)?;
+            // The value fq, the gradient a's where it passes.
+            Ok((fq.detach() + ((&a - a.detach())? * pass)?)?)
+        };
+        a = quant(a, 0, false)?;
+        let mut t = 0;
         for s in &self.specs {
+            if !matches!(s, LayerSpec::Flatten) {
+                t += 1;
+            }
             a = match *s {
                 LayerSpec::Dense { relu, .. } => {
                     let (Some(w), Some(b)) = (p.next(), p.next()) else { unreachable!("one W and b per dense layer") };
                     let y = a.matmul(w)?.broadcast_add(b)?;
-                    if relu {
-                        y.relu()?
-                    } else {
-                        y
-                    }
+                    quant(if relu { y.relu()? } else { y }, t, relu)?
                 }
                 LayerSpec::Conv { out_channels, .. } => {
                     let (Some(w), Some(b)) = (p.next(), p.next()) else { unreachable!("one W and b per conv layer") };
                     let y = a.conv2d(w, 0, 1, 1, 1)?;
-                    y.broadcast_add(&b.reshape((1, out_channels, 1, 1))?)?.relu()?
+                    quant(y.broadcast_add(&b.reshape((1, out_channels, 1, 1))?)?.relu()?, t, true)?
                 }
                 LayerSpec::MaxPool { size } => {
                     // Not candle's max_pool2d: its gradient is the true one
@@ -462,6 +605,7 @@ impl Net {
             norm_offset: norm.0.to_vec(),
             norm_scale: norm.1.to_vec(),
             layers,
+            act_ranges: self.act_ranges(),
         }
     }
 }
@@ -556,186 +700,4 @@ impl candle_core::InplaceOp1 for CopyIn<'_> {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::spec::{mlp_specs, paper_cnn_specs};
-
-    #[test]
-    fn dense_forward_matches_hand_computation() {
-        let mut rng = Rng::seed_from_u64(1);
-        let mut net = Net::new(&mlp_specs(2, &[2], 1), Head::Linear, [2, 1, 1], &mut rng, &Device::Cpu).expect("net");
-        // W1 = [[1, -1], [2, 0.5]] ([in, out]), b1 = [0, 1]; W2 = [[1], [2]], b2 = [0.5].
-        net.set_params(vec![vec![1.0, -1.0, 2.0, 0.5], vec![0.0, 1.0], vec![1.0, 2.0], vec![0.5]]).expect("set");
-        let x = Tensor::from_slice(&[1.0_f32, 1.0], (1, 2), &Device::Cpu).expect("x");
-        // h = relu([1+2, -1+0.5+1]) = [3, 0.5]; y = 3 + 1 + 0.5 = 4.5.
-        let y = net.forward(&x).expect("fwd").flatten_all().expect("f").to_vec1::<f32>().expect("v");
-        assert_eq!(y, vec![4.5]);
-    }
-
-    #[test]
-    fn actor_export_matches_candle_forward() {
-        let mut rng = Rng::seed_from_u64(7);
-        for (specs, shape, kind) in [
-            (mlp_specs(27, &[64, 64], 1), [27, 1, 1], ModelKind::Mlp),
-            (paper_cnn_specs(), [1, 45, 80], ModelKind::Cnn),
-        ] {
-            let net = Net::new(&specs, Head::Alpha, shape, &mut rng, &Device::Cpu).expect("net");
-            let n: usize = shape.iter().product();
-            let x: Vec<f32> = (0..n).map(|_| rng.uniform() as f32).collect();
-            let dims: Vec<usize> = if kind == ModelKind::Cnn { vec![1, 1, 45, 80] } else { vec![1, n] };
-            let t = Tensor::from_slice(&x, dims.as_slice(), &Device::Cpu).expect("t");
-            let y = net.forward(&t).expect("fwd").flatten_all().expect("f").to_vec1::<f32>().expect("v");
-            let f = net.to_float_net(kind, (&[], &[]));
-            let a = f.alpha(&x);
-            assert!((a - y[0]).abs() < 1e-5, "{kind:?}: float net {a} vs candle {}", y[0]);
-        }
-    }
-
-    /// With int8 weights on, a pass computes what the same net with its
-    /// weights replaced by their grid values computes, bit for bit, and the
-    /// gradient reaching θ is that net's (straight through); the grid is
-    /// the export's (every exported weight s·k, k ∈ −127..=127, s the
-    /// channel's max|w|/127); `params` keeps the unrounded weights.
-    #[test]
-    fn int8_weights_compute_on_the_export_grid_with_straight_through_gradients() {
-        let dev = Device::Cpu;
-        let mut rng = Rng::seed_from_u64(5);
-        for (specs, shape, kind) in [
-            (mlp_specs(27, &[64, 64], 1), [27, 1, 1], ModelKind::Mlp),
-            (paper_cnn_specs(), [1, 45, 80], ModelKind::Cnn),
-        ] {
-            let mut qat = Net::new(&specs, Head::Alpha, shape, &mut rng, &dev).expect("net");
-            let raw = qat.params();
-            qat.set_int8_weights(true).expect("int8");
-            assert!(qat.int8_weights());
-            assert_eq!(qat.params(), raw, "the unrounded weights stay");
-            let f = qat.to_float_net(kind, (&[], &[]));
-            for layer in &f.layers {
-                let (hugdrl_policy::FloatLayer::Dense { weights, .. }
-                | hugdrl_policy::FloatLayer::Conv2d { weights, .. }) = layer
-                else {
-                    continue;
-                };
-                let out = match layer {
-                    hugdrl_policy::FloatLayer::Dense { out_features, .. } => *out_features,
-                    hugdrl_policy::FloatLayer::Conv2d { out_channels, .. } => *out_channels,
-                    _ => unreachable!(),
-                };
-                let scales = hugdrl_policy::gptq::channel_scales(weights, out);
-                let per = weights.len() / out;
-                for (k, &w) in weights.iter().enumerate() {
-                    let q = w / scales[k / per];
-                    assert!((q - q.round()).abs() < 1e-3 && q.abs() <= 127.001, "{kind:?}: {w} is not on the grid");
-                }
-            }
-            // The same net with the grid values as its weights, in float.
-            let mut plain = qat.duplicate().expect("dup");
-            plain.set_int8_weights(false).expect("float");
-            let grid: Vec<Vec<f32>> = {
-                let e = qat.effective();
-                qat.ranges.iter().map(|(r, _)| e[r.clone()].to_vec()).collect()
-            };
-            assert_ne!(grid, raw);
-            plain.set_params(grid).expect("set");
-            let n: usize = shape.iter().product();
-            let dims: Vec<usize> = if kind == ModelKind::Cnn { vec![4, 1, 45, 80] } else { vec![4, n] };
-            let x: Vec<f32> = (0..4 * n).map(|_| rng.uniform() as f32).collect();
-            let x = Tensor::from_slice(&x, dims.as_slice(), &dev).expect("x");
-            let (yq, yp) = (qat.forward(&x).expect("q"), plain.forward(&x).expect("p"));
-            assert_eq!(vec_of(&yq), vec_of(&yp), "{kind:?}: the pass");
-            assert_eq!(vec_of(&qat.forward_frozen(&x).expect("q")), vec_of(&yp), "{kind:?}: the frozen pass");
-            let (gq, gp) =
-                (yq.sum_all().expect("s").backward().expect("b"), yp.sum_all().expect("s").backward().expect("b"));
-            let (gq, gp) = (gq.get(qat.theta.as_tensor()).expect("gq"), gp.get(plain.theta.as_tensor()).expect("gp"));
-            assert_eq!(vec_of(gq), vec_of(gp), "{kind:?}: the gradient");
-        }
-    }
-
-    /// Relative closeness of two vectors (max |a − b| over max |b|).
-    fn close(what: &str, a: &[f32], b: &[f32], tol: f32) {
-        assert_eq!(a.len(), b.len(), "{what}: lengths");
-        let scale = b.iter().fold(1e-6_f32, |m, v| m.max(v.abs()));
-        let err = a.iter().zip(b).fold(0.0_f32, |m, (x, y)| m.max((x - y).abs()));
-        assert!(err <= tol * scale, "{what}: max error {err} at scale {scale}");
-    }
-
-    fn vec_of(t: &Tensor) -> Vec<f32> {
-        t.flatten_all().expect("flat").to_vec1::<f32>().expect("vec")
-    }
-
-    /// The engine's pass and candle's own ops give the same outputs and the
-    /// same gradients (parameters and tracked inputs), and the engine
-    /// computes no parameter gradient for a frozen network.
-    #[test]
-    fn the_engine_matches_candles_autograd() {
-        let dev = Device::Cpu;
-        let mut rng = Rng::seed_from_u64(11);
-        let cases: [(Vec<LayerSpec>, Head, [usize; 3], usize); 3] = [
-            (mlp_specs(27, &[64, 64], 1), Head::Alpha, [27, 1, 1], 0),
-            (mlp_specs(28, &[256, 256], 1), Head::Linear, [28, 1, 1], 1),
-            (paper_cnn_specs(), Head::Alpha, [1, 45, 80], 0),
-        ];
-        for (specs, head, shape, pair) in cases {
-            let net = Net::new(&specs, head, shape, &mut rng, &dev).expect("net");
-            let batch = 5;
-            let n: usize = shape.iter().product::<usize>() - pair;
-            let xs: Vec<f32> = (0..batch * n).map(|_| rng.uniform() as f32).collect();
-            let dims: Vec<usize> = if shape[1] > 1 { vec![batch, 1, shape[1], shape[2]] } else { vec![batch, n] };
-            // The input as a tracked variable, so that its gradient is compared too.
-            let x = Var::from_slice(&xs, dims.as_slice(), &dev).expect("x");
-            let a = Var::from_slice(&(0..batch).map(|_| rng.uniform() as f32).collect::<Vec<_>>(), (batch, 1), &dev)
-                .expect("a");
-            let r = Tensor::from_slice(&(0..batch).map(|_| rng.normal() as f32).collect::<Vec<_>>(), (batch, 1), &dev)
-                .expect("r");
-            let parts: Vec<&Tensor> = if pair == 1 { vec![x.as_tensor(), a.as_tensor()] } else { vec![x.as_tensor()] };
-            let theta = net.theta.as_tensor().clone();
-            let y_ref = net.candle_forward(&parts, &theta).expect("candle");
-            let y = net.forward_with(&parts, false).expect("engine");
-            close("output", &vec_of(&y), &vec_of(&y_ref), 1e-5);
-            // L = Σ r·y: dL/dy = r, every gradient of the pass is exercised.
-            let g_ref = (y_ref * &r).expect("mul").sum_all().expect("sum").backward().expect("bwd");
-            let g = (y * &r).expect("mul").sum_all().expect("sum").backward().expect("bwd");
-            let get = |g: &candle_core::backprop::GradStore, t: &Tensor| vec_of(g.get(t).expect("a gradient"));
-            let (dt, dt_ref) = (get(&g, &theta), get(&g_ref, &theta));
-            for (i, (r, _)) in net.ranges.iter().enumerate() {
-                close(&format!("dθ {head:?} {shape:?} tensor {i}"), &dt[r.clone()], &dt_ref[r.clone()], 1e-4);
-            }
-            close("dx", &get(&g, x.as_tensor()), &get(&g_ref, x.as_tensor()), 1e-4);
-            if pair == 1 {
-                close("da", &get(&g, a.as_tensor()), &get(&g_ref, a.as_tensor()), 1e-4);
-                // Frozen, with only the action tracked: the action's gradient alone.
-                let s = Tensor::from_slice(&xs, (batch, n), &dev).expect("s");
-                let y = net.forward_pair(&s, a.as_tensor(), true).expect("frozen");
-                let g = (y * &r).expect("mul").sum_all().expect("sum").backward().expect("bwd");
-                assert!(g.get(&theta).is_none(), "a frozen pass has no parameter gradient");
-                close("da (frozen)", &get(&g, a.as_tensor()), &get(&g_ref, a.as_tensor()), 1e-4);
-            }
-        }
-    }
-
-    #[test]
-    fn adam_first_step_moves_each_weight_by_lr() {
-        // With bias correction, Adam's first step is lr·sign(g) (|g| ≫ ε).
-        let mut rng = Rng::seed_from_u64(3);
-        let mut net = Net::new(&mlp_specs(1, &[], 1), Head::Linear, [1, 1, 1], &mut rng, &Device::Cpu).expect("net");
-        net.set_params(vec![vec![2.0], vec![0.0]]).expect("set");
-        let x = Tensor::from_slice(&[1.0_f32], (1, 1), &Device::Cpu).expect("x");
-        let loss = net.forward(&x).expect("fwd").sqr().expect("sq").sum_all().expect("sum");
-        let grads = loss.backward().expect("bwd");
-        let mut adam = Adam::new(&net, 0.1);
-        adam.step(&mut net, &grads).expect("step");
-        let p = net.params();
-        assert!((p[0][0] - 1.9).abs() < 1e-6 && (p[1][0] + 0.1).abs() < 1e-6, "{p:?}");
-    }
-
-    #[test]
-    fn soft_update_is_polyak() {
-        let mut rng = Rng::seed_from_u64(3);
-        let mut a = Net::new(&mlp_specs(1, &[], 1), Head::Linear, [1, 1, 1], &mut rng, &Device::Cpu).expect("net");
-        let mut b = a.duplicate().expect("dup");
-        a.set_params(vec![vec![1.0], vec![1.0]]).expect("set");
-        b.set_params(vec![vec![0.0], vec![0.0]]).expect("set");
-        b.soft_update_from(&a, 0.25).expect("polyak");
-        assert_eq!(b.params(), &[vec![0.25], vec![0.25]]);
-    }
-}
+mod tests;

@@ -84,6 +84,11 @@ pub struct FloatNet {
     pub norm_scale: Vec<f32>,
     /// Layers.
     pub layers: Vec<FloatLayer>,
+    /// Activation ranges (lo, hi) learned in quantisation-aware training,
+    /// indexed as [`forward_hooked`](Self::forward_hooked)'s hook (0: the
+    /// normalised input, i + 1: layer i's output); the export takes these
+    /// instead of calibrating where one is given. Empty: calibrate all.
+    pub act_ranges: Vec<Option<(f32, f32)>>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -111,6 +116,7 @@ impl FloatNet {
             input_shape: [OBS_DIM, 1, 1],
             norm_offset: Vec::new(),
             norm_scale: Vec::new(),
+            act_ranges: Vec::new(),
             layers,
         }
     }
@@ -133,7 +139,14 @@ impl FloatNet {
             dense(&mut rng, 64, 1, false),
             FloatLayer::Tanh,
         ];
-        Self { kind: ModelKind::Cnn, input_shape: [1, 45, 80], norm_offset: Vec::new(), norm_scale: Vec::new(), layers }
+        Self {
+            kind: ModelKind::Cnn,
+            input_shape: [1, 45, 80],
+            norm_offset: Vec::new(),
+            norm_scale: Vec::new(),
+            layers,
+            act_ranges: Vec::new(),
+        }
     }
 
     /// Number of input elements.

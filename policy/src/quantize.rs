@@ -20,8 +20,10 @@ use hugdrl_sim::OBS_LAYOUT_ID;
 /// input are spent where tanh still changes.
 pub const TANH_CLIP: f32 = 4.0;
 
-/// Int8 quantisation of one tensor from its calibrated range.
-fn qparams(lo: f32, hi: f32) -> QParams {
+/// Int8 quantisation of one activation tensor from its range (TFLite's
+/// asymmetric per-tensor scheme, 0 exactly representable).
+#[must_use]
+pub fn qparams(lo: f32, hi: f32) -> QParams {
     let lo = lo.min(0.0);
     let hi = hi.max(0.0).max(lo + 1e-6);
     let scale = (hi - lo) / 255.0;
@@ -132,16 +134,19 @@ fn quantize_channels(
 
 /// Per-tensor fake quantisation: what the int8 kernels hold for `v`, in
 /// float.
-fn fake_quant(v: f32, q: QParams) -> f32 {
+#[must_use]
+pub fn fake_quant(v: f32, q: QParams) -> f32 {
     let zp = f32::from(q.zero_point);
     q.scale * (((v / q.scale).round() + zp).clamp(-128.0, 127.0) - zp)
 }
 
 /// The quantisation of the input (index 0) and of every layer's output
-/// (index i + 1), from the activation ranges over `calib`.
+/// (index i + 1), from the activation ranges over `calib`, or from the
+/// trained ones where `net` has them ([`FloatNet::act_ranges`]).
 fn activation_quant(net: &FloatNet, calib: &[Vec<f32>]) -> Vec<QParams> {
     let mut ranges: Vec<(f32, f32)> = vec![(f32::INFINITY, f32::NEG_INFINITY); net.layers.len() + 1];
-    for x in calib {
+    let calibrated = (0..ranges.len()).any(|k| net.act_ranges.get(k).copied().flatten().is_none());
+    for x in calib.iter().filter(|_| calibrated) {
         net.forward_hooked(x, &mut |k, a| {
             let r = &mut ranges[k];
             for &v in a.iter() {
@@ -149,6 +154,11 @@ fn activation_quant(net: &FloatNet, calib: &[Vec<f32>]) -> Vec<QParams> {
                 r.1 = r.1.max(v);
             }
         });
+    }
+    for (r, trained) in ranges.iter_mut().zip(&net.act_ranges) {
+        if let Some(t) = trained {
+            *r = *t;
+        }
     }
     let mut acts = vec![qparams(ranges[0].0, ranges[0].1)];
     for (i, layer) in net.layers.iter().enumerate() {
@@ -213,14 +223,23 @@ fn calibrated_rounding(net: &FloatNet, calib: &[Vec<f32>], acts: &[QParams], sca
 /// job's policy this cut the mean float-vs-int8 handwheel error from 3.1°
 /// to 2.3° (docs/weights.md has four policies). A CNN's weights are
 /// rounded to nearest (its float forward over the calibration set, once per
-/// layer, would cost minutes at export).
+/// layer, would cost minutes at export). Where `net` carries trained
+/// activation ranges ([`FloatNet::act_ranges`]) those are used and every
+/// weight goes to its nearest level.
 ///
 /// # Panics
 /// If `net` is malformed (shapes that do not chain); `FloatNet`s built here
 /// always chain.
 #[must_use]
 pub fn quantize(net: &FloatNet, calib: &[Vec<f32>]) -> QuantizedNet {
-    let rounding = if net.kind == ModelKind::Mlp { WeightRounding::Gptq } else { WeightRounding::Nearest };
+    // A net trained on the int8 grid with its activations fake-quantised is
+    // already the network to export: GPTQ's error feedback and bias
+    // correction would move it towards the float one it never was.
+    let rounding = if net.kind == ModelKind::Mlp && net.act_ranges.is_empty() {
+        WeightRounding::Gptq
+    } else {
+        WeightRounding::Nearest
+    };
     quantize_with(net, calib, rounding, OutputHead::Float)
 }
 
@@ -459,4 +478,26 @@ pub fn compare<const N: usize>(net: &FloatNet, blob: &[u8], data: &[Vec<f32>]) -
         sum += d;
     }
     Ok(QuantReport { samples: data.len(), max_abs_deg: max, mean_abs_deg: sum / data.len().max(1) as f64 })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A net with trained activation ranges exports the same blob whatever
+    /// the calibration set (the ranges, not the set, fix every grid, and
+    /// its weights go to nearest), and another blob without them.
+    #[test]
+    fn trained_activation_ranges_replace_calibration() {
+        let mut net = FloatNet::mlp(&[16, 16], 3);
+        let n = net.input_len();
+        let set = |k: f32| -> Vec<Vec<f32>> {
+            (0..50).map(|i| (0..n).map(|j| k * ((i * 7 + j * 3) % 11) as f32 / 11.0 - 0.4).collect()).collect()
+        };
+        let calibrated = quantize(&net, &set(1.0)).to_blob();
+        net.act_ranges = vec![Some((-1.0, 1.0)), Some((0.0, 2.0)), Some((0.0, 3.0)), None, None];
+        let (a, b) = (quantize(&net, &set(1.0)).to_blob(), quantize(&net, &set(4.0)).to_blob());
+        assert_eq!(a, b);
+        assert_ne!(a, calibrated);
+    }
 }

@@ -16,7 +16,8 @@ use std::path::Path;
 /// digit whenever `TrainState` changes (postcard is not self-describing).
 /// B: the replay's observations coded as bytes where they allow it.
 /// C: [`TrainConfig::quant_aware`].
-const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKPC";
+/// D: the actor's learned activation ranges ([`AgentState::act_ranges`]).
+const CHECKPOINT_MAGIC: &[u8; 8] = b"HGDLCKPD";
 
 /// The oldest format digit [`load_checkpoint`] reads: A, whose replay held
 /// every observation as f32 (read into today's store, coded where it can).
@@ -33,10 +34,10 @@ pub fn is_checkpoint(bytes: &[u8]) -> bool {
 /// Everything a resumed run needs.
 pub type TrainState = TrainStateOf<Replay>;
 
-/// [`TrainState`] over the replay's and the settings' stored forms (what
-/// changed between the checkpoint formats).
+/// [`TrainState`] over the replay's, the settings' and the agent's stored
+/// forms (what changed between the checkpoint formats).
 #[derive(Clone, Debug, Serialize, Deserialize)]
-pub struct TrainStateOf<R, C = TrainConfig> {
+pub struct TrainStateOf<R, C = TrainConfig, A = AgentState> {
     /// The run's settings (a resume must use the same).
     pub config: C,
     /// Next episode index.
@@ -50,7 +51,7 @@ pub struct TrainStateOf<R, C = TrainConfig> {
     /// Minibatch and target-noise stream.
     pub rng_update: Rng,
     /// Networks and optimisers.
-    pub agent: AgentState,
+    pub agent: A,
     /// Replay (DRL) or the aggregated data set (imitation).
     pub replay: R,
     /// Observation normalisation.
@@ -111,8 +112,31 @@ impl From<TrainConfigB> for TrainConfig {
     }
 }
 
-impl<R, C> TrainStateOf<R, C> {
-    fn map<S, D>(self, f: impl FnOnce(R) -> S, g: impl FnOnce(C) -> D) -> TrainStateOf<S, D> {
+/// [`AgentState`] as formats A to C stored it: without
+/// [`AgentState::act_ranges`] (a quantisation-aware run of those formats
+/// learned no activation ranges; resumed, it learns them from its next
+/// batch on).
+#[derive(Deserialize)]
+#[cfg_attr(test, derive(Serialize))]
+struct AgentStateC {
+    nets: Vec<Vec<Vec<f32>>>,
+    opts: Vec<hugdrl_nn::Adam>,
+    updates: u64,
+}
+
+impl From<AgentStateC> for AgentState {
+    fn from(a: AgentStateC) -> Self {
+        Self { nets: a.nets, opts: a.opts, updates: a.updates, act_ranges: Vec::new() }
+    }
+}
+
+impl<R, C, A> TrainStateOf<R, C, A> {
+    fn map<S, D, B>(
+        self,
+        f: impl FnOnce(R) -> S,
+        g: impl FnOnce(C) -> D,
+        h: impl FnOnce(A) -> B,
+    ) -> TrainStateOf<S, D, B> {
         TrainStateOf {
             config: g(self.config),
             episode: self.episode,
@@ -120,7 +144,7 @@ impl<R, C> TrainStateOf<R, C> {
             explore_sd: self.explore_sd,
             rng_explore: self.rng_explore,
             rng_update: self.rng_update,
-            agent: self.agent,
+            agent: h(self.agent),
             replay: f(self.replay),
             norm: self.norm,
             log: self.log,
@@ -237,10 +261,12 @@ pub fn load_checkpoint(path: &Path) -> Result<TrainState, CheckpointError> {
     }
     let payload = &body[CHECKPOINT_MAGIC.len()..];
     let decoded = match digit {
-        b'A' => postcard::from_bytes::<TrainStateOf<ReplayFormatA, TrainConfigB>>(payload)
-            .map(|st| st.map(Replay::from, TrainConfig::from)),
-        b'B' => postcard::from_bytes::<TrainStateOf<Replay, TrainConfigB>>(payload)
-            .map(|st| st.map(|r| r, TrainConfig::from)),
+        b'A' => postcard::from_bytes::<TrainStateOf<ReplayFormatA, TrainConfigB, AgentStateC>>(payload)
+            .map(|st| st.map(Replay::from, TrainConfig::from, AgentState::from)),
+        b'B' => postcard::from_bytes::<TrainStateOf<Replay, TrainConfigB, AgentStateC>>(payload)
+            .map(|st| st.map(|r| r, TrainConfig::from, AgentState::from)),
+        b'C' => postcard::from_bytes::<TrainStateOf<Replay, TrainConfig, AgentStateC>>(payload)
+            .map(|st| st.map(|r| r, |c| c, AgentState::from)),
         _ => postcard::from_bytes(payload),
     };
     decoded.map_err(|source| CheckpointError::Decode { path: path.to_path_buf(), source })
@@ -272,10 +298,11 @@ mod tests {
 
     /// A format-A checkpoint (f32 rows) loads into today's replay, coded
     /// where the values allow it, with every row as it was; a format-B one
-    /// (no `quant_aware`) loads as a float run; a digit beyond this build's
+    /// (no `quant_aware`) loads as a float run; a format-C one (no
+    /// activation ranges) with none learned; a digit beyond this build's
     /// is refused by name.
     #[test]
-    fn formats_a_and_b_load_and_a_newer_one_is_refused() {
+    fn formats_a_to_c_load_and_a_newer_one_is_refused() {
         use hugdrl_sim::observe::category as c;
         let mut image = Replay::new(16, 30);
         for k in 0..20 {
@@ -293,7 +320,7 @@ mod tests {
         let st = state_with(image);
         let dir = hugdrl_sim::io::scratch_dir("checkpoint-format-a").expect("scratch");
         let old = dir.join("a.bin");
-        let legacy = st.clone().map(|r| r.to_format_a(), |c| legacy_config(&c));
+        let legacy = st.clone().map(|r| r.to_format_a(), |c| legacy_config(&c), legacy_agent);
         write_raw(&old, b"HGDLCKPA", &postcard::to_allocvec(&legacy).expect("encode"));
         let back = load_checkpoint(&old).expect("format A loads");
         assert!(back.replay.is_coded());
@@ -302,24 +329,35 @@ mod tests {
         assert_eq!(back.agent.nets, st.agent.nets);
 
         let b = dir.join("b.bin");
-        let legacy = st.clone().map(|r| r, |c| legacy_config(&c));
+        let legacy = st.clone().map(|r| r, |c| legacy_config(&c), legacy_agent);
         write_raw(&b, b"HGDLCKPB", &postcard::to_allocvec(&legacy).expect("encode"));
         let from_b = load_checkpoint(&b).expect("format B loads");
         assert_eq!(from_b.replay, st.replay);
         assert_eq!(from_b.config, st.config);
         assert!(std::fs::metadata(&b).expect("b").len() < std::fs::metadata(&old).expect("a").len());
 
-        let now = dir.join("c.bin");
         let mut qat = st.clone();
         qat.config.quant_aware = true;
-        save_checkpoint(&now, &qat).expect("save");
-        let again = load_checkpoint(&now).expect("format C loads");
-        assert_eq!((again.replay, again.config), (qat.replay, qat.config));
+        let c = dir.join("c.bin");
+        write_raw(
+            &c,
+            b"HGDLCKPC",
+            &postcard::to_allocvec(&qat.clone().map(|r| r, |c| c, legacy_agent)).expect("encode"),
+        );
+        let from_c = load_checkpoint(&c).expect("format C loads");
+        assert_eq!((&from_c.replay, &from_c.config), (&qat.replay, &qat.config));
+        assert!(from_c.agent.act_ranges.is_empty());
 
-        let newer = dir.join("d.bin");
-        write_raw(&newer, b"HGDLCKPD", &[0; 16]);
-        let e = load_checkpoint(&newer).expect_err("format D").to_string();
-        assert!(e.contains("d.bin: checkpoint format D (this hugdrl reads formats A to C)"), "{e}");
+        let now = dir.join("d.bin");
+        qat.agent.act_ranges = vec![vec![Some((0.0, 1.5)), None], vec![Some((-0.5, 2.0)), None]];
+        save_checkpoint(&now, &qat).expect("save");
+        let again = load_checkpoint(&now).expect("format D loads");
+        assert_eq!((again.replay, again.config, again.agent), (qat.replay, qat.config, qat.agent));
+
+        let newer = dir.join("e.bin");
+        write_raw(&newer, b"HGDLCKPE", &[0; 16]);
+        let e = load_checkpoint(&newer).expect_err("format E").to_string();
+        assert!(e.contains("e.bin: checkpoint format E (this hugdrl reads formats A to D)"), "{e}");
     }
 
     /// The streamed checkpoint is byte for byte the magic, postcard's
@@ -381,6 +419,12 @@ mod tests {
             }
         }
         assert!(write_state(Full { left: streamed.len() }, &st).is_ok());
+    }
+
+    /// `a` as formats A to C stored it (no activation ranges).
+    fn legacy_agent(a: AgentState) -> AgentStateC {
+        assert!(a.act_ranges.is_empty());
+        AgentStateC { nets: a.nets, opts: a.opts, updates: a.updates }
     }
 
     /// `c` as formats A and B stored it (`quant_aware` is false in every

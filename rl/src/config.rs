@@ -164,9 +164,11 @@ pub struct TrainConfig {
     /// actor pass (acting, pre-initialisation, the actor loss, the target
     /// actor) computes with its weights on the export's int8 grid, the
     /// gradient straight through to the unrounded weights
-    /// ([`hugdrl_nn::Net::set_int8_weights`]). The exported policy is then
-    /// the network that was trained; activations are still rounded only at
-    /// export. Off by default: the paper trains in float.
+    /// ([`hugdrl_nn::Net::set_int8_weights`]), and its input and hidden
+    /// activations rounded to int8 grids on ranges learned from its
+    /// training batches ([`hugdrl_nn::Net::set_int8_activations`]), which
+    /// the export takes. The exported policy is then the network that was
+    /// trained. Off by default: the paper trains in float.
     pub quant_aware: bool,
     /// Checkpoint every this many episodes (0: only at the end).
     pub checkpoint_every: u64,

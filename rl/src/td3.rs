@@ -328,6 +328,9 @@ pub struct AgentState {
     pub opts: Vec<Adam>,
     /// Critic updates taken.
     pub updates: u64,
+    /// μ's and μ′'s learned activation ranges (quantisation-aware runs;
+    /// [`Net::act_ranges`]), empty for a float run.
+    pub act_ranges: Vec<Vec<Option<(f32, f32)>>>,
 }
 
 impl Agent {
@@ -384,14 +387,19 @@ impl Agent {
         &self.device
     }
 
-    /// Quantisation-aware training of the actor and its target
-    /// ([`Net::set_int8_weights`]).
+    /// Quantisation-aware training of the actor and its target: weights
+    /// on the int8 grid ([`Net::set_int8_weights`]) and activations
+    /// fake-quantised on ranges learned from the actor's training batches
+    /// ([`Net::set_int8_activations`]).
     ///
     /// # Errors
     /// candle allocation failures.
     pub fn set_int8_actor(&mut self) -> Result<(), NnError> {
         self.actor.set_int8_weights(true)?;
-        self.actor_t.set_int8_weights(true)
+        self.actor_t.set_int8_weights(true)?;
+        self.actor.set_int8_activations(true);
+        self.actor_t.set_int8_activations(true);
+        Ok(())
     }
 
     /// A batch of observations as the actor's input tensor.
@@ -540,6 +548,7 @@ impl Agent {
             } else {
                 None
             };
+            self.actor.observe_activations(&s)?;
             let (actor_loss, w) = self.actor_loss(b, &s, &s_flat, &a, episode, perturbed.as_deref())?;
             let grads = actor_loss.backward()?;
             self.opt_actor.step(&mut self.actor, &grads)?;
@@ -650,6 +659,7 @@ impl Agent {
         let n = labels.len();
         let s = self.obs_tensor(n, obs)?;
         let y = Tensor::from_slice(labels, (n, 1), &self.device)?;
+        self.actor.observe_activations(&s)?;
         let loss = (self.actor.forward(&s)? - y)?.sqr()?.mean_all()?;
         let grads = loss.backward()?;
         self.opt_actor.step(&mut self.actor, &grads)?;
@@ -674,6 +684,11 @@ impl Agent {
                 .collect(),
             opts: vec![self.opt_actor.clone(), self.opt_q1.clone(), self.opt_q2.clone()],
             updates: self.updates,
+            act_ranges: if self.actor.int8_activations() {
+                vec![self.actor.act_ranges(), self.actor_t.act_ranges()]
+            } else {
+                Vec::new()
+            },
         }
     }
 
@@ -697,6 +712,11 @@ impl Agent {
             _ => return Err(NnError::Shape { index: 0, found: 0, expected: 3 }),
         }
         self.updates = st.updates;
+        if self.actor.int8_activations() {
+            let mut r = st.act_ranges.into_iter();
+            self.actor.set_act_ranges(r.next().unwrap_or_default())?;
+            self.actor_t.set_act_ranges(r.next().unwrap_or_default())?;
+        }
         Ok(())
     }
 }

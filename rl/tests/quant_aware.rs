@@ -1,7 +1,7 @@
 //! Quantisation-aware training (`quant_aware`): the policy a run exports
-//! has every weight on the int8 grid, a resumed run goes on computing on
-//! it from the unrounded weights it kept, and the flag changes what is
-//! learned.
+//! has every weight on the int8 grid and carries its learned activation
+//! ranges, a resumed run goes on computing on them from the unrounded
+//! weights it kept, and the flag changes what is learned.
 
 use hugdrl_policy::{gptq::channel_scales, FloatLayer, FloatNet};
 use hugdrl_rl::config::TrainConfig;
@@ -56,5 +56,11 @@ fn a_quant_aware_run_exports_its_grid_and_resumes_on_it() {
     assert!(back.state.config.quant_aware && back.agent.actor.int8_weights());
     assert_eq!(back.state.agent.nets, t.state.agent.nets, "the unrounded weights were kept");
     assert_eq!(back.float_policy().alpha(&x), f.alpha(&x));
+    // The activations' learned ranges: the input's and both hidden layers', kept by the checkpoint.
+    let ranges = &f.act_ranges;
+    assert_eq!(ranges.iter().map(Option::is_some).collect::<Vec<_>>(), [true, true, true, false], "{ranges:?}");
+    assert!(ranges[1..3].iter().flatten().all(|&(lo, hi)| lo == 0.0 && hi > 0.0), "ReLU outputs: {ranges:?}");
+    assert_eq!(back.float_policy().act_ranges, f.act_ranges);
+    assert!(float.act_ranges.is_empty());
     let _ = std::fs::remove_dir_all(&dir);
 }

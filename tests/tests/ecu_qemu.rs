@@ -158,6 +158,7 @@ fn every_blocked_plan_path_is_bit_exact_on_the_emulated_cortex_m4() {
             norm_offset: Vec::new(),
             norm_scale: Vec::new(),
             layers,
+            act_ranges: Vec::new(),
         };
         let (h, w) = (shape[1], shape[2]);
         // Images like the semantic one: a few filled rectangles of random
@@ -225,6 +226,7 @@ fn every_prepared_kernel_is_bit_exact_on_the_emulated_cortex_m4() {
             norm_offset: Vec::new(),
             norm_scale: Vec::new(),
             layers,
+            act_ranges: Vec::new(),
         };
         // Inputs of different ranges per element, as observations have.
         let mut sample = |k: usize| -> Vec<Vec<f32>> {
