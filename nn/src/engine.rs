@@ -127,10 +127,10 @@ impl Plan {
     /// `quant` (empty: none) fake-quantises activations, indexed as the
     /// tape (0: the input, i + 1: step i's output): each one with an entry
     /// is rounded to its int8 grid after the step's ReLU, its range before
-    /// rounding is kept ([`Tape::ranges`]), and the backward pass lets the
-    /// gradient through where the value was inside the grid and (after a
-    /// ReLU) positive, zero elsewhere (the straight-through estimator with
-    /// clipping, Jacob et al. 2018).
+    /// rounding is kept ([`Tape::ranges`]), and the backward pass takes the
+    /// rounding and the clipping as the identity (the straight-through
+    /// estimator; a ReLU's gradient still stops where its output was 0
+    /// before rounding).
     ///
     /// # Panics
     /// When the parts' widths do not add up to the input length or `theta`
@@ -246,7 +246,7 @@ impl Plan {
             let (x, out) = (&tape.acts[i], &tape.acts[i + 1]);
             let pass = &tape.pass[i + 1];
             if !pass.is_empty() {
-                // A fake-quantised output: its mask holds the ReLU's too.
+                // A rounded ReLU output: its sign before rounding.
                 g.iter_mut().zip(pass).for_each(|(g, p)| *g = if *p { *g } else { 0.0 });
             } else if step.relu() {
                 // A select, not a branch: the loop vectorises.
@@ -270,7 +270,6 @@ impl Plan {
                         resize(&mut gin, batch * cols.len());
                         matmul(&mut gin, false, View::rm(&g, batch, outputs), wsub.t(), threads);
                         if i == 0 {
-                            tape.mask_input(&mut gin, &cols);
                             tape.grads = [g, Vec::new()];
                             return (gin, want_theta.then_some(dtheta));
                         }
@@ -310,9 +309,7 @@ impl Plan {
         // first layer (g now holds the whole input gradient) or was not wanted.
         let dx = if want_dx {
             let w = self.in_len;
-            let mut dx: Vec<f32> = g.chunks_exact(w).flat_map(|row| row[dx_cols.clone()].iter().copied()).collect();
-            tape.mask_input(&mut dx, &dx_cols);
-            dx
+            g.chunks_exact(w).flat_map(|row| row[dx_cols.clone()].iter().copied()).collect()
         } else {
             Vec::new()
         };
@@ -332,7 +329,8 @@ pub struct Tape {
     /// The head's output.
     y: Vec<f32>,
     grads: [Vec<f32>; 2],
-    /// Per fake-quantised activation, where its gradient passes (else empty).
+    /// Per fake-quantised ReLU output, where it was positive before
+    /// rounding (else empty).
     pass: Vec<Vec<bool>>,
     /// Per fake-quantised activation, its (min, max) before rounding.
     ranges: Vec<Option<(f32, f32)>>,
@@ -354,41 +352,29 @@ impl Tape {
         Some(a.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v))))
     }
 
-    /// Fake-quantises activation `k` on `q`'s grid, keeping its range and
-    /// where its gradient passes.
+    /// Fake-quantises activation `k` on `q`'s grid, keeping its range and,
+    /// after a ReLU, where it was positive.
     fn quantise(&mut self, k: usize, q: QParams, relu: bool) {
         let (Some(a), Some(pass), Some(range)) = (self.acts.get_mut(k), self.pass.get_mut(k), self.ranges.get_mut(k))
         else {
             return;
         };
-        let zp = f32::from(q.zero_point);
-        let (lo, hi) = (q.scale * (-128.0 - zp), q.scale * (127.0 - zp));
         let (mut min, mut max) = (f32::INFINITY, f32::NEG_INFINITY);
-        pass.clear();
-        pass.extend(a.iter_mut().map(|v| {
+        for v in a.iter() {
             min = min.min(*v);
             max = max.max(*v);
-            let through = *v >= lo && *v <= hi && (!relu || *v > 0.0);
-            *v = fake_quant(*v, q);
-            through
-        }));
+        }
+        pass.clear();
+        if relu {
+            pass.extend(a.iter().map(|v| *v > 0.0));
+        }
+        a.iter_mut().for_each(|v| *v = fake_quant(*v, q));
         *range = Some((min, max));
     }
-
-    /// Zeroes the input gradient `dx` (columns `cols` of every row) where
-    /// the input was fake-quantised outside its grid.
-    fn mask_input(&self, dx: &mut [f32], cols: &Range<usize>) {
-        let Some(pass) = self.pass.first().filter(|p| !p.is_empty()) else { return };
-        let (w, n) = (pass.len() / self.batch.max(1), cols.len());
-        for (r, row) in dx.chunks_exact_mut(n.max(1)).enumerate() {
-            for (c, d) in row.iter_mut().enumerate() {
-                if !pass[r * w + cols.start + c] {
-                    *d = 0.0;
-                }
-            }
-        }
-    }
 }
+
+/// The activation ranges an observed pass leaves (indexed as its tape).
+pub type RangeSlot = Arc<Mutex<Option<Vec<Option<(f32, f32)>>>>>;
 
 /// Tapes of finished passes, handed to the next ones.
 #[derive(Debug, Default)]
@@ -419,6 +405,9 @@ pub struct NetOp {
     pool: Arc<TapePool>,
     /// Fake quantisation of the activations ([`Plan::forward`]).
     quant: Arc<[Option<QParams>]>,
+    /// Where to leave the pass's activation ranges: per tape entry wanted,
+    /// its (min, max) before rounding ([`NetOp::observed`]).
+    observe: Option<(Arc<[bool]>, RangeSlot)>,
     tape: Mutex<Option<Tape>>,
     /// Width of the first input part (the rest is the second's).
     split: Mutex<usize>,
@@ -434,7 +423,15 @@ impl NetOp {
     /// A pass that fake-quantises its activations on `quant`'s grids.
     #[must_use]
     pub fn quantised(plan: Arc<Plan>, pool: Arc<TapePool>, quant: Arc<[Option<QParams>]>) -> Self {
-        Self { plan, pool, quant, tape: Mutex::new(None), split: Mutex::new(0) }
+        Self { plan, pool, quant, observe: None, tape: Mutex::new(None), split: Mutex::new(0) }
+    }
+
+    /// This pass also leaves in `slot` the range of every tape entry
+    /// `wanted` marks (before rounding where it rounds it).
+    #[must_use]
+    pub fn observed(mut self, wanted: Arc<[bool]>, slot: RangeSlot) -> Self {
+        self.observe = Some((wanted, slot));
+        self
     }
 
     fn fwd(
@@ -465,6 +462,18 @@ impl NetOp {
         }
         let mut tape = self.pool.take();
         let y = self.plan.forward(theta, &slices, batch, &mut tape, &self.quant, threads()).to_vec();
+        if let Some((wanted, slot)) = &self.observe {
+            let ranges = wanted
+                .iter()
+                .enumerate()
+                .map(|(t, &w)| {
+                    w.then(|| tape.ranges().get(t).copied().flatten().or_else(|| tape.act_range(t))).flatten()
+                })
+                .collect();
+            if let Ok(mut s) = slot.lock() {
+                *s = Some(ranges);
+            }
+        }
         if let Ok(mut t) = self.tape.lock() {
             *t = Some(tape);
         }

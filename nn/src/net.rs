@@ -7,7 +7,7 @@
 //! copies instead of dozens of small tensor ops per parameter, and makes a
 //! checkpoint a list of vectors.
 
-use crate::engine::{NetOp, Plan, Tape, TapePool};
+use crate::engine::{NetOp, Plan, RangeSlot, TapePool};
 use crate::kernels::AdamStep;
 use crate::spec::{Head, LayerSpec, NnError};
 use candle_core::{DType, Device, Tensor, Var, D};
@@ -56,6 +56,8 @@ pub struct Net {
     act_ranges: Option<Vec<Option<(f32, f32)>>>,
     /// The engine's grids from `act_ranges` (indexed as its tape).
     act_quant: Arc<[Option<QParams>]>,
+    /// The ranges the last [`forward_observed`](Net::forward_observed) saw.
+    observed: RangeSlot,
 }
 
 impl Net {
@@ -113,6 +115,7 @@ impl Net {
             grid: None,
             act_ranges: None,
             act_quant: Arc::from(Vec::new()),
+            observed: RangeSlot::default(),
         })
     }
 
@@ -134,6 +137,7 @@ impl Net {
             grid: self.grid.as_ref().map(Tensor::copy).transpose()?,
             act_ranges: self.act_ranges.clone(),
             act_quant: Arc::clone(&self.act_quant),
+            observed: RangeSlot::default(),
         })
     }
 
@@ -177,10 +181,11 @@ impl Net {
     /// with `on`, every pass rounds the input and each hidden Dense or
     /// convolution output (after its ReLU) to the int8 grid the export
     /// gives it (TFLite's per-tensor asymmetric scheme,
-    /// [`hugdrl_policy::quantize::qparams`]), and the gradient passes where
-    /// the value lay inside the grid (the straight-through estimator with
-    /// clipping). The grids come from ranges learned by
-    /// [`observe_activations`](Self::observe_activations); until the first
+    /// [`hugdrl_policy::quantize::qparams`]), and the gradient takes the
+    /// rounding and clipping as the identity (the straight-through
+    /// estimator, Bengio et al. 2013). The grids come from ranges learned by
+    /// [`forward_observed`](Self::forward_observed) passes
+    /// ([`fold_observed`](Self::fold_observed)); until the first
     /// observation the passes are float. The output layer's sum is not
     /// rounded: the export's action head dequantises it.
     pub fn set_int8_activations(&mut self, on: bool) {
@@ -233,30 +238,42 @@ impl Net {
             .collect()
     }
 
-    /// Moves the learned activation ranges towards those of the batch `x`
-    /// (its pass with the current grids): r ← r + (1 − d)(r_batch − r),
-    /// d = [`ACT_RANGE_DECAY`]; the first batch sets them. Does nothing
-    /// without [`set_int8_activations`](Self::set_int8_activations).
+    /// A forward pass (as [`forward`](Self::forward)) whose activation
+    /// ranges [`fold_observed`](Self::fold_observed) then learns from: an
+    /// actor's training batch. Without
+    /// [`set_int8_activations`](Self::set_int8_activations), `forward`.
     ///
     /// # Errors
-    /// Shape mismatches; candle failures.
-    pub fn observe_activations(&mut self, x: &Tensor) -> Result<(), NnError> {
-        let Some(learned) = &self.act_ranges else { return Ok(()) };
-        let batch = x.dim(0)?;
-        let rows = x.flatten_all()?.to_vec1::<f32>()?;
-        let theta = self.effective();
-        let mut tape = Tape::default();
-        self.plan.forward(&theta, &[&rows], batch, &mut tape, &self.act_quant, crate::engine::threads());
+    /// Shape mismatches.
+    pub fn forward_observed(&self, x: &Tensor) -> Result<Tensor, NnError> {
+        if self.act_ranges.is_none() || !self.theta.device().is_cpu() {
+            return self.forward(x);
+        }
         let wanted = self.quantised_activations();
-        let mut next = vec![None; wanted.len()];
+        let per_tape: Arc<[bool]> = std::iter::once(0)
+            .chain(self.plan.step_specs().iter().map(|j| j + 1))
+            .map(|k| wanted.get(k).copied().unwrap_or(false))
+            .collect();
+        let op = NetOp::quantised(Arc::clone(&self.plan), Arc::clone(&self.tapes), Arc::clone(&self.act_quant))
+            .observed(per_tape, Arc::clone(&self.observed));
+        let theta = match &self.grid {
+            Some(q) => (q + (self.theta.as_tensor() - self.theta.as_detached_tensor())?)?,
+            None => self.theta.as_tensor().clone(),
+        };
+        Ok(x.flatten_from(1)?.contiguous()?.apply_op2(&theta, op)?)
+    }
+
+    /// Moves the learned activation ranges towards those the last
+    /// [`forward_observed`](Self::forward_observed) pass saw (before its
+    /// rounding): r ← r + (1 − d)(r_batch − r), d = [`ACT_RANGE_DECAY`];
+    /// the first batch sets them. Does nothing if no pass was observed
+    /// since the last fold.
+    pub fn fold_observed(&mut self) {
+        let Some(learned) = &self.act_ranges else { return };
+        let Some(seen) = self.observed.lock().ok().and_then(|mut s| s.take()) else { return };
+        let mut next = vec![None; self.specs.len() + 1];
         for (t, k) in std::iter::once(0).chain(self.plan.step_specs().iter().map(|j| j + 1)).enumerate() {
-            if !wanted.get(k).copied().unwrap_or(false) {
-                continue;
-            }
-            // Before rounding where this pass rounded it, else its float value.
-            let Some((lo, hi)) = tape.ranges().get(t).copied().flatten().or_else(|| tape.act_range(t)) else {
-                continue;
-            };
+            let Some((lo, hi)) = seen.get(t).copied().flatten() else { continue };
             next[k] = Some(match learned.get(k).copied().flatten() {
                 Some((r_lo, r_hi)) => {
                     let d = 1.0 - ACT_RANGE_DECAY;
@@ -267,7 +284,6 @@ impl Net {
         }
         self.act_ranges = Some(next);
         self.rebuild_act_quant();
-        Ok(())
     }
 
     /// The engine's grids (indexed as its tape) from the learned ranges.
@@ -460,17 +476,15 @@ impl Net {
             .collect::<Result<Vec<_>, _>>()?;
         let mut p = params.iter();
         // The engine's fake quantisation (Plan::forward), as candle ops.
-        let quant = |a: Tensor, t: usize, relu: bool| -> Result<Tensor, NnError> {
+        let quant = |a: Tensor, t: usize| -> Result<Tensor, NnError> {
             let Some(Some(q)) = self.act_quant.get(t) else { return Ok(a) };
             let zp = f64::from(q.zero_point);
             let s = f64::from(q.scale);
             let fq = ((a.affine(1.0 / s, zp)?.round()?.clamp(-128.0_f32, 127.0_f32)? - zp)? * s)?;
-            let inside = a.ge(s * (-128.0 - zp))?.mul(&a.le(s * (127.0 - zp))?)?;
-            let pass = if relu { inside.mul(&a.gt(0.0)?)? } else { inside }.to_dtype(DType::F32)?;
-            // The value fq, the gradient a's where it passes.
-            Ok((fq.detach() + ((&a - a.detach())? * pass)?)?)
+            // The value fq, the gradient a's (straight through).
+            Ok((fq.detach() + (&a - a.detach())?)?)
         };
-        a = quant(a, 0, false)?;
+        a = quant(a, 0)?;
         let mut t = 0;
         for s in &self.specs {
             if !matches!(s, LayerSpec::Flatten) {
@@ -480,12 +494,12 @@ impl Net {
                 LayerSpec::Dense { relu, .. } => {
                     let (Some(w), Some(b)) = (p.next(), p.next()) else { unreachable!("one W and b per dense layer") };
                     let y = a.matmul(w)?.broadcast_add(b)?;
-                    quant(if relu { y.relu()? } else { y }, t, relu)?
+                    quant(if relu { y.relu()? } else { y }, t)?
                 }
                 LayerSpec::Conv { out_channels, .. } => {
                     let (Some(w), Some(b)) = (p.next(), p.next()) else { unreachable!("one W and b per conv layer") };
                     let y = a.conv2d(w, 0, 1, 1, 1)?;
-                    quant(y.broadcast_add(&b.reshape((1, out_channels, 1, 1))?)?.relu()?, t, true)?
+                    quant(y.broadcast_add(&b.reshape((1, out_channels, 1, 1))?)?.relu()?, t)?
                 }
                 LayerSpec::MaxPool { size } => {
                     // Not candle's max_pool2d: its gradient is the true one

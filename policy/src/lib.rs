@@ -191,11 +191,15 @@ impl FloatNet {
 
     /// Forward pass that hands `hook` the normalised input (index 0) and
     /// every layer's output (index i + 1 after layer i), which it may change
-    /// in place (fake quantisation); returns the first output element.
+    /// in place (fake quantisation); returns the first output element. An
+    /// activation with a trained range ([`act_ranges`](Self::act_ranges))
+    /// is first rounded to its int8 grid, as the quantisation-aware
+    /// training computed it: the float net is the network that was trained.
     pub fn forward_hooked(&self, x: &[f32], hook: &mut dyn FnMut(usize, &mut Vec<f32>)) -> f32 {
         let [c, h, w] = self.input_shape;
         let mut shape = Shape3 { c, h, w };
         let mut a = self.normalise(x);
+        self.round_trained(0, &mut a);
         hook(0, &mut a);
         for (i, layer) in self.layers.iter().enumerate() {
             a = match layer {
@@ -265,9 +269,19 @@ impl FloatNet {
                 }
                 FloatLayer::Tanh => a.iter().map(|&v| M::tanhf(v)).collect(),
             };
+            self.round_trained(i + 1, &mut a);
             hook(i + 1, &mut a);
         }
         a.first().copied().unwrap_or(0.0)
+    }
+
+    /// Rounds activation `k` to the int8 grid of its trained range, if it
+    /// has one.
+    fn round_trained(&self, k: usize, a: &mut [f32]) {
+        if let Some(Some((lo, hi))) = self.act_ranges.get(k) {
+            let q = quantize::qparams(*lo, *hi);
+            a.iter_mut().for_each(|v| *v = quantize::fake_quant(*v, q));
+        }
     }
 
     /// The action α = 0.5 + 0.5·y of an observation.

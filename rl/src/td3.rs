@@ -548,10 +548,10 @@ impl Agent {
             } else {
                 None
             };
-            self.actor.observe_activations(&s)?;
             let (actor_loss, w) = self.actor_loss(b, &s, &s_flat, &a, episode, perturbed.as_deref())?;
             let grads = actor_loss.backward()?;
             self.opt_actor.step(&mut self.actor, &grads)?;
+            self.actor.fold_observed();
             stats.actor_loss = Some(actor_loss.to_scalar::<f32>()?);
             stats.omega = Some(w.omega);
             let tau = c.tau;
@@ -582,13 +582,13 @@ impl Agent {
             Some(p) => {
                 let mut both_obs = b.obs.clone();
                 both_obs.extend_from_slice(p);
-                let out = self.actor.forward(&self.obs_tensor(2 * n, &both_obs)?)?;
+                let out = self.actor.forward_observed(&self.obs_tensor(2 * n, &both_obs)?)?;
                 let mu = out.narrow(0, 0, n)?;
                 let mu_tilde = out.narrow(0, n, n)?;
                 let term = (&mu - &mu_tilde)?.abs()?.mean_all()?.affine(f64::from(self.config.smooth_weight), 0.0)?;
                 (mu, Some(term))
             }
-            None => (self.actor.forward(s)?, None),
+            None => (self.actor.forward_observed(s)?, None),
         };
         let vals = |t: Tensor| -> Result<Vec<f32>, NnError> { Ok(t.flatten_all()?.to_vec1::<f32>()?) };
         // The critic is a constant here: only the actor's weights get
@@ -659,10 +659,10 @@ impl Agent {
         let n = labels.len();
         let s = self.obs_tensor(n, obs)?;
         let y = Tensor::from_slice(labels, (n, 1), &self.device)?;
-        self.actor.observe_activations(&s)?;
-        let loss = (self.actor.forward(&s)? - y)?.sqr()?.mean_all()?;
+        let loss = (self.actor.forward_observed(&s)? - y)?.sqr()?.mean_all()?;
         let grads = loss.backward()?;
         self.opt_actor.step(&mut self.actor, &grads)?;
+        self.actor.fold_observed();
         Ok(loss.to_scalar::<f32>()?)
     }
 

@@ -186,11 +186,11 @@ fn soft_update_is_polyak() {
 /// the input and every hidden layer's output (not the output layer's),
 /// the next one moves them by 1 − ACT_RANGE_DECAY; the engine's pass then
 /// equals the export's float net with those activations fake-quantised,
-/// and candle's ops give the same outputs and gradients, the gradient
-/// stopped where a value fell outside its grid (a batch three times wider
-/// than the ranges) or rounded after a ReLU.
+/// and candle's ops give the same outputs and gradients (straight through
+/// the rounding and the clipping of a batch three times wider than the
+/// ranges; a ReLU's where its output was positive before rounding).
 #[test]
-fn int8_activations_round_on_learned_ranges_with_clipped_straight_through_gradients() {
+fn int8_activations_round_on_learned_ranges_with_straight_through_gradients() {
     let dev = Device::Cpu;
     let mut rng = Rng::seed_from_u64(17);
     for (specs, shape, kind) in
@@ -208,7 +208,8 @@ fn int8_activations_round_on_learned_ranges_with_clipped_straight_through_gradie
             Tensor::from_slice(&xs, dims.as_slice(), &dev).expect("x")
         };
         let x0 = sample(&mut rng, 1.0);
-        net.observe_activations(&x0).expect("observe");
+        net.forward_observed(&x0).expect("observed pass");
+        net.fold_observed();
         let first = net.act_ranges();
         let want: Vec<bool> = net.quantised_activations();
         assert_eq!(first.len(), specs.len() + 1);
@@ -219,16 +220,20 @@ fn int8_activations_round_on_learned_ranges_with_clipped_straight_through_gradie
         let x1 = sample(&mut rng, 3.0);
         let mut plain = net.duplicate().expect("dup");
         plain.set_int8_activations(false);
-        net.observe_activations(&x1).expect("observe");
+        net.forward_observed(&x1).expect("observed pass");
+        net.fold_observed();
         // x1's pass on the first grids, before rounding: the input's range is x1's own.
         let (lo, hi) = vec_of(&x1).iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
         let (r0, r1) = (first[0].expect("input"), net.act_ranges()[0].expect("input"));
         let d = 1.0 - ACT_RANGE_DECAY;
         assert!((r1.0 - (r0.0 + d * (lo - r0.0))).abs() < 1e-6 && (r1.1 - (r0.1 + d * (hi - r0.1))).abs() < 1e-6);
 
-        // The export's float net with the same grids: the engine's values.
+        // The export's float net (which rounds on its trained ranges), and
+        // the same net without them with the grids applied by hand: the
+        // engine's values.
         let f = net.to_float_net(kind, (&[], &[]));
         assert_eq!(f.act_ranges, net.act_ranges());
+        let bare = FloatNet { act_ranges: Vec::new(), ..f.clone() };
         let grids: Vec<Option<firmware_core::policy::format::QParams>> =
             f.act_ranges.iter().map(|r| r.map(|(lo, hi)| qparams(lo, hi))).collect();
         let x = sample(&mut rng, 3.0);
@@ -237,7 +242,7 @@ fn int8_activations_round_on_learned_ranges_with_clipped_straight_through_gradie
         let mut clipped = 0;
         for (r, row) in rows.chunks_exact(n).enumerate() {
             // (One channel: the CNN's CHW and HWC inputs agree.)
-            let a = f.forward_hooked(row, &mut |k, a| {
+            let a = bare.forward_hooked(row, &mut |k, a| {
                 if let Some(Some(q)) = grids.get(k) {
                     let zp = f32::from(q.zero_point);
                     clipped +=
@@ -245,8 +250,10 @@ fn int8_activations_round_on_learned_ranges_with_clipped_straight_through_gradie
                     a.iter_mut().for_each(|v| *v = hugdrl_policy::quantize::fake_quant(*v, *q));
                 }
             });
-            let alpha = 0.5 + 0.5 * hugdrl_sim::math::tanhf(a);
-            assert!((alpha - y[r]).abs() < 1e-5, "{kind:?} row {r}: export {alpha} vs engine {}", y[r]);
+            // (The float net ends in its tanh.)
+            let alpha = 0.5 + 0.5 * a;
+            assert!((alpha - y[r]).abs() < 1e-5, "{kind:?} row {r}: by hand {alpha} vs engine {}", y[r]);
+            assert_eq!(f.alpha(row), alpha.clamp(0.0, 1.0), "{kind:?} row {r}: the float net rounds as trained");
         }
         assert!(clipped > 0, "{kind:?}: the wide batch leaves some grid");
         assert_ne!(y, vec_of(&plain.forward(&x).expect("float")), "{kind:?}: the rounding shows");
