@@ -137,7 +137,25 @@ fn quantize_channels(
 #[must_use]
 pub fn fake_quant(v: f32, q: QParams) -> f32 {
     let zp = f32::from(q.zero_point);
-    q.scale * (((v / q.scale).round() + zp).clamp(-128.0, 127.0) - zp)
+    q.scale * ((round_half_away(v / q.scale) + zp).clamp(-128.0, 127.0) - zp)
+}
+
+/// `f32::round` (half away from zero) of a finite `y`, bit for bit, in
+/// operations that vectorise (`round` is a libm call on baseline x86-64,
+/// a third of a quantisation-aware imitation run). Beyond ±2²⁴ every f32
+/// is an integer and the caller clamps to ±128 anyway, so `y` is clamped
+/// first to where the cast truncates exactly.
+#[inline]
+fn round_half_away(y: f32) -> f32 {
+    let y = y.clamp(-16_777_216.0, 16_777_216.0);
+    // (The sign again: a negative y above −1 truncates to −0, as round gives it.)
+    let t = ((y as i32) as f32).copysign(y);
+    // y − t is exact (both share y's exponent or t is 0).
+    if (y - t).abs() >= 0.5 {
+        t + 1.0_f32.copysign(y)
+    } else {
+        t
+    }
 }
 
 /// The quantisation of the input (index 0) and of every layer's output
@@ -483,6 +501,27 @@ pub fn compare<const N: usize>(net: &FloatNet, blob: &[u8], data: &[Vec<f32>]) -
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The vectorising rounding is `f32::round` on halves, their
+    /// neighbours, large values and a sweep of ordinary ones.
+    #[test]
+    fn round_half_away_is_f32_round() {
+        let mut ys: Vec<f32> = vec![0.0, -0.0, 0.5, -0.5, 1.5, -1.5, 2.5, -2.5, 8_388_607.5, 16_777_216.0, -3.0e7];
+        for k in -300..300 {
+            let h = k as f32 + 0.5;
+            ys.extend([h, f32::from_bits(h.to_bits() + 1), f32::from_bits(h.to_bits() - 1)]);
+        }
+        let mut x = 0x1234_5678_u32;
+        for _ in 0..200_000 {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            ys.push((x as f32 / u32::MAX as f32 - 0.5) * 600.0);
+        }
+        for y in ys {
+            assert_eq!(round_half_away(y).to_bits(), y.round().clamp(-16_777_216.0, 16_777_216.0).to_bits(), "{y}");
+        }
+    }
 
     /// A net with trained activation ranges exports the same blob whatever
     /// the calibration set (the ranges, not the set, fix every grid, and
