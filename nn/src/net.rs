@@ -244,10 +244,14 @@ impl Net {
     /// [`set_int8_activations`](Self::set_int8_activations), `forward`.
     ///
     /// # Errors
-    /// Shape mismatches.
+    /// Shape mismatches; [`NnError::Spec`] on a device other than the CPU,
+    /// where no engine pass observes the ranges.
     pub fn forward_observed(&self, x: &Tensor) -> Result<Tensor, NnError> {
-        if self.act_ranges.is_none() || !self.theta.device().is_cpu() {
+        if self.act_ranges.is_none() {
             return self.forward(x);
+        }
+        if !self.theta.device().is_cpu() {
+            return Err(NnError::Spec("quantisation-aware activations learn their ranges on the CPU only".into()));
         }
         let wanted = self.quantised_activations();
         let per_tape: Arc<[bool]> = std::iter::once(0)
