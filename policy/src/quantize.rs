@@ -135,6 +135,7 @@ fn quantize_channels(
 /// Per-tensor fake quantisation: what the int8 kernels hold for `v`, in
 /// float.
 #[must_use]
+#[inline]
 pub fn fake_quant(v: f32, q: QParams) -> f32 {
     let zp = f32::from(q.zero_point);
     q.scale * ((round_half_away(v / q.scale) + zp).clamp(-128.0, 127.0) - zp)
