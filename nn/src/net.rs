@@ -254,10 +254,7 @@ impl Net {
             return Err(NnError::Spec("quantisation-aware activations learn their ranges on the CPU only".into()));
         }
         let wanted = self.quantised_activations();
-        let per_tape: Arc<[bool]> = std::iter::once(0)
-            .chain(self.plan.step_specs().iter().map(|j| j + 1))
-            .map(|k| wanted.get(k).copied().unwrap_or(false))
-            .collect();
+        let per_tape: Arc<[bool]> = self.tape_activations().map(|k| wanted.get(k).copied().unwrap_or(false)).collect();
         let op = NetOp::quantised(Arc::clone(&self.plan), Arc::clone(&self.tapes), Arc::clone(&self.act_quant))
             .observed(per_tape, Arc::clone(&self.observed));
         let theta = match &self.grid {
@@ -276,7 +273,7 @@ impl Net {
         let Some(learned) = &self.act_ranges else { return };
         let Some(seen) = self.observed.lock().ok().and_then(|mut s| s.take()) else { return };
         let mut next = vec![None; self.specs.len() + 1];
-        for (t, k) in std::iter::once(0).chain(self.plan.step_specs().iter().map(|j| j + 1)).enumerate() {
+        for (t, k) in self.tape_activations().enumerate() {
             let Some((lo, hi)) = seen.get(t).copied().flatten() else { continue };
             next[k] = Some(match learned.get(k).copied().flatten() {
                 Some((r_lo, r_hi)) => {
@@ -290,16 +287,19 @@ impl Net {
         self.rebuild_act_quant();
     }
 
+    /// For each engine tape entry, the activation it holds (indexed as
+    /// [`FloatNet::act_ranges`]: 0 the input, j + 1 spec j's output).
+    fn tape_activations(&self) -> impl Iterator<Item = usize> + '_ {
+        std::iter::once(0).chain(self.plan.step_specs().iter().map(|j| j + 1))
+    }
+
     /// The engine's grids (indexed as its tape) from the learned ranges.
     fn rebuild_act_quant(&mut self) {
         let ranges = self.act_ranges.as_deref().unwrap_or_default();
         let q: Vec<Option<QParams>> = if ranges.is_empty() {
             Vec::new()
         } else {
-            std::iter::once(0)
-                .chain(self.plan.step_specs().iter().map(|j| j + 1))
-                .map(|k| ranges.get(k).copied().flatten().map(|(lo, hi)| qparams(lo, hi)))
-                .collect()
+            self.tape_activations().map(|k| ranges.get(k).copied().flatten().map(|(lo, hi)| qparams(lo, hi))).collect()
         };
         self.act_quant = Arc::from(q);
     }
